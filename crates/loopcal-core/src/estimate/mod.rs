@@ -1,0 +1,3 @@
+//! Estimators. [`lm`] is the Levenberg–Marquardt core every other estimator builds on.
+
+pub mod lm;
