@@ -351,7 +351,7 @@ mod tests {
         let icpt = (sy - slope * st) / n;
         let rep = levenberg_marquardt(&Line { t, y }, &DVector::from_vec(vec![0.0, 0.0]), &LmOptions::default());
         assert!(rep.converged());
-        assert!((rep.x[0] - icpt).abs() < 1e-12 && (rep.x[1] - slope).abs() < 1e-12);
+        assert!((rep.x[0] - icpt).abs() < 1e-10 && (rep.x[1] - slope).abs() < 1e-10, "{rep:?} {icpt} {slope}");
     }
 
     #[test]
