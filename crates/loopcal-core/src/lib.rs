@@ -6,10 +6,19 @@
 //! phi, stacked over poses and solved by iterative least squares.
 //!
 //! Layers, each depending only on those above it: [`error`], [`io`], [`model`], [`params`],
-//! [`loops`], [`problem`], [`analysis`], [`estimate`], [`sim`].
+//! [`loops`], [`problem`], [`analysis`], [`estimate`], [`calibrate`], [`sim`].
 
+pub mod analysis;
+pub mod calibrate;
 pub mod error;
 pub mod estimate;
+pub mod io;
+pub mod loops;
 pub mod mechanism;
+pub mod model;
+pub mod params;
+pub mod problem;
+pub mod register;
+pub mod sim;
 
 pub use error::{Error, Location, Result};

@@ -1,0 +1,127 @@
+//! Which parameters the data can separate (`parameters = "auto"`).
+//!
+//! The whitened identification Jacobian J (equations x candidates) is evaluated at the
+//! start values over the calibration poses, and its columns are scaled to unit norm so
+//! that lengths and angles compare. Candidates are taken in priority order (base, tools,
+//! then joints base to tip, then non-geometric terms; within a joint a, alpha, d, theta):
+//! a column is kept when the part of it orthogonal to the span of the columns kept so far
+//! has relative norm above the tolerance (a sequential rank-revealing Gram–Schmidt, the
+//! same decision as a QR factorisation without pivoting in that order). A dropped
+//! parameter is kept at its nominal value and named, together with the combination of
+//! kept parameters its column equals: "d1 = +1.000 base.z" means a change of d1 moves
+//! every measurement exactly as the same change of base.z does.
+
+use nalgebra::{DMatrix, DVector};
+
+/// Default relative tolerance: a scaled column whose component outside the span of the
+/// kept columns is below this norm (the sine of its angle to that span) is unidentifiable.
+pub const DEFAULT_TOLERANCE: f64 = 1e-6;
+
+/// A parameter that the data cannot separate from the kept ones.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Dropped {
+    /// Index of the candidate (in the order given to [`select`]).
+    pub candidate: usize,
+    /// Relative norm of its column's part outside the kept span (0 when it has no effect).
+    pub residual: f64,
+    /// Whether the parameter has no effect at all on the measurements.
+    pub no_effect: bool,
+    /// Its column as a combination of kept candidates: (candidate, coefficient), in the
+    /// parameters' own units, largest first.
+    pub combination: Vec<(usize, f64)>,
+}
+
+/// Result of [`select`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct Selection {
+    /// Kept candidates, in the order given.
+    pub kept: Vec<usize>,
+    /// Dropped candidates.
+    pub dropped: Vec<Dropped>,
+}
+
+/// Splits the columns of `jac` (candidates in priority order) into identifiable and
+/// unidentifiable ones (module documentation).
+pub fn select(jac: &DMatrix<f64>, tolerance: f64) -> Selection {
+    let m = jac.nrows();
+    let norms: Vec<f64> = (0..jac.ncols()).map(|c| jac.column(c).norm()).collect();
+    let max_norm = norms.iter().cloned().fold(0.0, f64::max);
+    let mut basis: Vec<DVector<f64>> = Vec::new();
+    let mut kept = Vec::new();
+    let mut dropped = Vec::new();
+    for c in 0..jac.ncols() {
+        if norms[c] <= 1e-14 * max_norm.max(f64::MIN_POSITIVE) {
+            dropped.push(Dropped {
+                candidate: c,
+                residual: 0.0,
+                no_effect: true,
+                combination: vec![],
+            });
+            continue;
+        }
+        let mut v: DVector<f64> = jac.column(c) / norms[c];
+        // Two passes of modified Gram–Schmidt for orthogonality to rounding.
+        for _ in 0..2 {
+            for b in &basis {
+                let d = b.dot(&v);
+                v.axpy(-d, b, 1.0);
+            }
+        }
+        let res = v.norm();
+        if res > tolerance {
+            basis.push(v / res);
+            kept.push(c);
+        } else {
+            dropped.push(Dropped {
+                candidate: c,
+                residual: res,
+                no_effect: false,
+                combination: vec![],
+            });
+        }
+    }
+    // Combinations: least squares of each dropped column on the kept columns.
+    if !kept.is_empty() {
+        let mut jk = DMatrix::zeros(m, kept.len());
+        for (i, &c) in kept.iter().enumerate() {
+            jk.set_column(i, &jac.column(c));
+        }
+        let qr = jk.qr();
+        for d in dropped.iter_mut().filter(|d| !d.no_effect) {
+            let mut b = jac.column(d.candidate).into_owned();
+            qr.q_tr_mul(&mut b);
+            let mut x = b.rows(0, kept.len()).into_owned();
+            if qr.r().solve_upper_triangular_mut(&mut x) {
+                let mut terms: Vec<(usize, f64)> = kept
+                    .iter()
+                    .zip(x.iter())
+                    .filter(|(&k, &coef)| (coef * norms[k]).abs() > 1e-6 * norms[d.candidate])
+                    .map(|(&k, &coef)| (k, coef))
+                    .collect();
+                terms.sort_by(|a, b| (b.1 * norms[b.0]).abs().total_cmp(&(a.1 * norms[a.0]).abs()));
+                d.combination = terms;
+            }
+        }
+    }
+    Selection { kept, dropped }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn dependent_columns_are_dropped_with_their_combination() {
+        // Columns: a, b, 2a - b (dependent), zero, c.
+        let m = DMatrix::from_row_slice(4, 5, &[1.0, 0.0, 2.0, 0.0, 1.0, 0.0, 1.0, -1.0, 0.0, 2.0, 1.0, 1.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0]);
+        let s = select(&m, DEFAULT_TOLERANCE);
+        assert_eq!(s.kept, vec![0, 1, 4]);
+        assert_eq!(s.dropped.len(), 2);
+        let d = &s.dropped[0];
+        assert_eq!(d.candidate, 2);
+        assert_eq!(d.combination.len(), 2);
+        let coef = |k| d.combination.iter().find(|t| t.0 == k).unwrap().1;
+        assert!((coef(0) - 2.0).abs() < 1e-12 && (coef(1) + 1.0).abs() < 1e-12);
+        assert!(s.dropped[1].no_effect);
+    }
+}

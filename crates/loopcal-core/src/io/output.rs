@@ -1,0 +1,263 @@
+//! Outputs of exchange format v1: `result.json` and `calibrated.toml`.
+
+use std::path::Path;
+
+use serde::Serialize;
+
+use crate::analysis::stats::ErrorStats;
+use crate::calibrate::{estimated_arm, Outcome, Status};
+use crate::error::{Error, Location, Result};
+use crate::io::setup::Setup;
+use crate::model::serial::{Frame6, SerialArm};
+use crate::params::Quantity;
+
+/// One parameter row of `result.json`.
+#[derive(Debug, Clone, Serialize)]
+pub struct ParameterRow {
+    /// Name.
+    pub name: String,
+    /// Nominal (start) value, SI.
+    pub nominal: f64,
+    /// Estimate, SI.
+    pub estimate: f64,
+    /// 1-sigma standard error (0 when fixed).
+    pub std: f64,
+    /// `identified` or `fixed`.
+    pub status: &'static str,
+    /// `m`, `rad` or `1` (extension).
+    pub unit: &'static str,
+}
+
+/// An unidentifiable parameter and why (extension).
+#[derive(Debug, Clone, Serialize)]
+pub struct UnidentifiableRow {
+    /// Name.
+    pub name: String,
+    /// Why, e.g. "d1 = +1.0000 base.z".
+    pub reason: String,
+}
+
+/// `observability` of `result.json`.
+#[derive(Debug, Clone, Serialize)]
+pub struct Observability {
+    /// Rank of the column-scaled identification Jacobian of the free parameters.
+    pub rank: usize,
+    /// Its condition number.
+    pub condition_number: f64,
+    /// Its singular values, largest first (extension).
+    pub singular_values: Vec<f64>,
+    /// Observability index O1 of Borm & Menq (extension).
+    pub o1: f64,
+}
+
+/// Error summary of one data set.
+#[derive(Debug, Clone, Serialize)]
+pub struct ErrorSummary {
+    /// Number of poses.
+    pub poses: usize,
+    /// RMS error of the nominal model (base registered when unknown), m.
+    pub rms_before: f64,
+    /// RMS error of the calibrated model, m.
+    pub rms_after: f64,
+    /// Largest error of the nominal model, m (extension).
+    pub max_before: f64,
+    /// Largest error of the calibrated model, m.
+    pub max_after: f64,
+    /// RMS orientation error before (pose only), rad.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub rms_angle_before: Option<f64>,
+    /// RMS orientation error after (pose only), rad.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub rms_angle_after: Option<f64>,
+}
+
+impl ErrorSummary {
+    fn new(before: &ErrorStats, after: &ErrorStats) -> Self {
+        ErrorSummary {
+            poses: before.errors.len(),
+            rms_before: before.rms,
+            rms_after: after.rms,
+            max_before: before.max,
+            max_after: after.max,
+            rms_angle_before: before.rms_angle,
+            rms_angle_after: after.rms_angle,
+        }
+    }
+}
+
+/// The whole `result.json`.
+#[derive(Debug, Clone, Serialize)]
+pub struct ResultJson {
+    /// Whether the estimator reached a minimum.
+    pub converged: bool,
+    /// Estimator iterations (Jacobian evaluations).
+    pub iterations: usize,
+    /// Estimator name.
+    pub estimator: String,
+    /// Why the estimator stopped (extension).
+    pub termination: String,
+    /// Every parameter.
+    pub parameters: Vec<ParameterRow>,
+    /// Names of the parameters kept at nominal because the data cannot separate them.
+    pub unidentifiable: Vec<String>,
+    /// The same with reasons (extension).
+    pub unidentifiable_reasons: Vec<UnidentifiableRow>,
+    /// Observability at the solution.
+    pub observability: Observability,
+    /// A posteriori variance factor |r|^2 / (m - n) of the whitened residuals (extension).
+    pub variance_factor: f64,
+    /// Degrees of freedom m - n (extension).
+    pub degrees_of_freedom: usize,
+    /// Whether the standard errors are scaled by the variance factor (extension).
+    pub std_scaled_by_variance_factor: bool,
+    /// Whether the base was registered from the data (extension).
+    pub base_registered: bool,
+    /// Errors on the calibration data.
+    pub calibration: ErrorSummary,
+    /// Errors on the validation data.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub validation: Option<ErrorSummary>,
+}
+
+/// Builds `result.json` from an outcome.
+pub fn result_json(setup: &Setup, o: &Outcome) -> ResultJson {
+    let parameters = o
+        .layout
+        .params
+        .iter()
+        .enumerate()
+        .map(|(k, p)| ParameterRow {
+            name: p.name.clone(),
+            nominal: p.nominal,
+            estimate: o.estimate[k],
+            std: o.std[k],
+            status: match o.status[k] {
+                Status::Identified => "identified",
+                Status::Fixed => "fixed",
+            },
+            unit: match p.quantity {
+                Quantity::Length => "m",
+                Quantity::Angle => "rad",
+                Quantity::Ratio => "1",
+            },
+        })
+        .collect();
+    ResultJson {
+        converged: o.lm.converged(),
+        iterations: o.lm.iterations,
+        estimator: setup.method.estimator.clone(),
+        termination: o.lm.termination.describe().to_string(),
+        parameters,
+        unidentifiable: o.unidentifiable.iter().map(|u| o.layout.params[u.index].name.clone()).collect(),
+        unidentifiable_reasons: o
+            .unidentifiable
+            .iter()
+            .map(|u| UnidentifiableRow {
+                name: o.layout.params[u.index].name.clone(),
+                reason: u.reason.clone(),
+            })
+            .collect(),
+        observability: Observability {
+            rank: o.covariance.rank,
+            condition_number: o.covariance.condition_number,
+            singular_values: o.covariance.singular_values.clone(),
+            o1: o.covariance.o1,
+        },
+        variance_factor: o.covariance.variance_factor,
+        degrees_of_freedom: o.covariance.dof,
+        std_scaled_by_variance_factor: setup.method.scale_covariance,
+        base_registered: o.base_registered,
+        calibration: ErrorSummary::new(&o.calibration.0, &o.calibration.1),
+        validation: o.validation.as_ref().map(|(b, a)| ErrorSummary::new(b, a)),
+    }
+}
+
+/// Writes `text` to `path`, naming the file on failure.
+pub fn write_file(path: &Path, text: &str) -> Result<()> {
+    std::fs::write(path, text).map_err(|e| Error::input(Location::file(path), format!("cannot write file: {e}")))
+}
+
+/// Writes `result.json` into `out`.
+pub fn write_result_json(out: &Path, r: &ResultJson) -> Result<()> {
+    let text = serde_json::to_string_pretty(r).expect("result serialises");
+    write_file(&out.join("result.json"), &(text + "\n"))
+}
+
+/// `path` relative to folder `from` where both can be made absolute, else absolute.
+fn relative_to(path: &Path, from: &Path) -> String {
+    let abs = |p: &Path| std::fs::canonicalize(p).unwrap_or_else(|_| p.to_path_buf());
+    let (p, f) = (abs(path), abs(from));
+    pathdiff::diff_paths(&p, &f).unwrap_or(p).to_string_lossy().into_owned()
+}
+
+fn float_array(v: &[f64]) -> toml::Value {
+    toml::Value::Array(v.iter().map(|&x| toml::Value::Float(x)).collect())
+}
+
+/// The setup text with the robot replaced by `arm` (when given, in the setup's units,
+/// base and tool written out) and the data paths replaced by `data` and `validation`.
+pub fn setup_toml(setup: &Setup, arm: Option<&SerialArm>, data: String, validation: Option<String>, header: &str) -> String {
+    let (ls, an) = (setup.units.length, setup.units.angle);
+    let mut t = setup.raw.clone();
+    if let (Some(arm), Some(toml::Value::Table(robot))) = (arm, t.get_mut("robot")) {
+        if let Some(toml::Value::Array(joints)) = robot.get_mut("joints") {
+            for (row, j) in arm.joints.iter().zip(joints.iter_mut()) {
+                if let toml::Value::Table(j) = j {
+                    j.insert("a".into(), toml::Value::Float(row.a / ls));
+                    j.insert("alpha".into(), toml::Value::Float(row.alpha / an));
+                    j.insert("d".into(), toml::Value::Float(row.d / ls));
+                    j.insert("theta".into(), toml::Value::Float(row.theta / an));
+                    if row.gain != 0.0 || j.contains_key("gain") {
+                        j.insert("gain".into(), toml::Value::Float(row.gain));
+                    }
+                }
+            }
+        }
+        let frame = |f: &Frame6| {
+            let mut tb = toml::Table::new();
+            tb.insert("xyz".into(), float_array(&f.xyz.map(|v| v / ls)));
+            tb.insert("rpy".into(), float_array(&f.rpy.map(|v| v / an)));
+            toml::Value::Table(tb)
+        };
+        robot.insert("base".into(), frame(&arm.base));
+        robot.insert("tool".into(), frame(&arm.tools[0]));
+    }
+    if let Some(toml::Value::Table(m)) = t.get_mut("measurement") {
+        m.insert("data".into(), toml::Value::String(data));
+    }
+    match validation {
+        Some(v) => {
+            let mut vt = toml::Table::new();
+            vt.insert("data".into(), toml::Value::String(v));
+            t.insert("validation".into(), toml::Value::Table(vt));
+        }
+        None => {
+            t.remove("validation");
+        }
+    }
+    let body = toml::to_string(&t).expect("toml serialises");
+    format!("{header}{body}")
+}
+
+/// The setup with robot, base and tool replaced by the estimates, in the setup's units,
+/// data paths made relative to `out`, so that it can be fed back in.
+pub fn calibrated_toml(setup: &Setup, o: &Outcome, out: &Path) -> String {
+    let arm = estimated_arm(setup, o);
+    let header = format!(
+        "# Calibrated by loopcal {} from {}.\n# Robot, base and tool hold the estimates; feed this file back to `loopcal calibrate`.\n",
+        env!("CARGO_PKG_VERSION"),
+        setup.path.display()
+    );
+    setup_toml(
+        setup,
+        Some(&arm),
+        relative_to(&setup.measurement.data, out),
+        setup.validation.as_ref().map(|v| relative_to(v, out)),
+        &header,
+    )
+}
+
+/// Writes `calibrated.toml` into `out`.
+pub fn write_calibrated_toml(setup: &Setup, o: &Outcome, out: &Path) -> Result<()> {
+    write_file(&out.join("calibrated.toml"), &calibrated_toml(setup, o, out))
+}

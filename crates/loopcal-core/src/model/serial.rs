@@ -1,0 +1,164 @@
+//! Serial arms described by DH or MDH tables, with base and tool frames, as [`Chain`]s.
+//!
+//! Joint transforms (exchange format v1), q the reading:
+//! - `dh`:  T_i = Rz(theta_i + q) Tz(d_i) Tx(a_i) Rx(alpha_i); prismatic: q added to d_i;
+//! - `mdh`: T_i = Rx(alpha_i) Tx(a_i) Rz(theta_i + q) Tz(d_i) (Craig's a_{i-1}, alpha_{i-1}).
+//!
+//! Base and tool frames are xyz + rpy with R = Rz(yaw) Ry(pitch) Rx(roll):
+//! T = Tx(x) Ty(y) Tz(z) Rz(yaw) Ry(pitch) Rx(roll). Joint gains enter as
+//! (1 + gain_i) q + theta_i.
+
+use super::{Chain, Element};
+use crate::params::{Group, Layout, Quantity};
+
+/// DH convention.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Convention {
+    /// Standard (distal) Denavit–Hartenberg.
+    Dh,
+    /// Craig's modified (proximal) Denavit–Hartenberg.
+    Mdh,
+}
+
+/// Joint type.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum JointType {
+    /// Rotation about the joint's z axis.
+    Revolute,
+    /// Translation along the joint's z axis.
+    Prismatic,
+}
+
+/// One row of a DH/MDH table (SI units).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DhRow {
+    /// Joint type.
+    pub joint_type: JointType,
+    /// Link length a (m).
+    pub a: f64,
+    /// Link twist alpha (rad).
+    pub alpha: f64,
+    /// Link offset d (m).
+    pub d: f64,
+    /// Joint angle offset theta (rad).
+    pub theta: f64,
+    /// Joint gain (dimensionless); the reading enters as (1 + gain) q.
+    pub gain: f64,
+}
+
+/// A frame given as xyz (m) and rpy (rad).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Frame6 {
+    /// Translation.
+    pub xyz: [f64; 3],
+    /// Roll, pitch, yaw: R = Rz(yaw) Ry(pitch) Rx(roll).
+    pub rpy: [f64; 3],
+}
+
+impl Frame6 {
+    /// The frame as an isometry.
+    pub fn isometry(&self) -> nalgebra::Isometry3<f64> {
+        nalgebra::Isometry3::from_parts(
+            nalgebra::Translation3::new(self.xyz[0], self.xyz[1], self.xyz[2]),
+            nalgebra::UnitQuaternion::from_euler_angles(self.rpy[0], self.rpy[1], self.rpy[2]),
+        )
+    }
+    /// The frame of an isometry.
+    pub fn from_isometry(t: &nalgebra::Isometry3<f64>) -> Self {
+        let (r, p, y) = t.rotation.euler_angles();
+        Frame6 {
+            xyz: [t.translation.x, t.translation.y, t.translation.z],
+            rpy: [r, p, y],
+        }
+    }
+}
+
+/// A serial arm: DH/MDH table, base frame and tool frames.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SerialArm {
+    /// Convention of the table.
+    pub convention: Convention,
+    /// Rows base to tip.
+    pub joints: Vec<DhRow>,
+    /// Measurement frame to robot base.
+    pub base: Frame6,
+    /// Tool frames (marker points) in the last link.
+    pub tools: Vec<Frame6>,
+    /// Joints (0-based) that get a gain parameter.
+    pub gains: Vec<usize>,
+}
+
+/// Pushes the six parameters of a frame (`prefix.x` ... `prefix.yaw`) and returns the
+/// elements Tx Ty Tz Rz Ry Rx that realise it.
+pub fn frame_elements(layout: &mut Layout, prefix: &str, f: &Frame6, group: Group) -> Vec<Element> {
+    let mut idx = [0usize; 6];
+    for (k, name) in ["x", "y", "z"].iter().enumerate() {
+        idx[k] = layout.push(format!("{prefix}.{name}"), f.xyz[k], Quantity::Length, group);
+    }
+    for (k, name) in ["roll", "pitch", "yaw"].iter().enumerate() {
+        idx[3 + k] = layout.push(format!("{prefix}.{name}"), f.rpy[k], Quantity::Angle, group);
+    }
+    vec![
+        Element::trans(0, vec![idx[0]]),
+        Element::trans(1, vec![idx[1]]),
+        Element::trans(2, vec![idx[2]]),
+        Element::rot(2, vec![idx[5]]),
+        Element::rot(1, vec![idx[4]]),
+        Element::rot(0, vec![idx[3]]),
+    ]
+}
+
+/// Name prefix of tool `k` of `n` tools: `tool` when there is one, `tool{k+1}` otherwise.
+pub fn tool_prefix(k: usize, n: usize) -> String {
+    if n == 1 {
+        "tool".to_string()
+    } else {
+        format!("tool{}", k + 1)
+    }
+}
+
+impl SerialArm {
+    /// The chain and its parameter layout: `base.*`, then `a{i}`, `alpha{i}`, `d{i}`,
+    /// `theta{i}` per joint, then `tool.*` (or `tool{k}.*`), then `gain{i}`.
+    pub fn build(&self) -> (Chain, Layout) {
+        let mut layout = Layout::default();
+        let mut body = frame_elements(&mut layout, "base", &self.base, Group::Base);
+        let mut joint_params = Vec::new();
+        for (i, row) in self.joints.iter().enumerate() {
+            let n = i + 1;
+            let g = Group::Joint(i);
+            let a = layout.push(format!("a{n}"), row.a, Quantity::Length, g);
+            let alpha = layout.push(format!("alpha{n}"), row.alpha, Quantity::Angle, g);
+            let d = layout.push(format!("d{n}"), row.d, Quantity::Length, g);
+            let theta = layout.push(format!("theta{n}"), row.theta, Quantity::Angle, g);
+            joint_params.push((a, alpha, d, theta));
+        }
+        let mut tools = Vec::new();
+        for (k, f) in self.tools.iter().enumerate() {
+            tools.push(frame_elements(&mut layout, &tool_prefix(k, self.tools.len()), f, Group::Tool(k)));
+        }
+        let mut gain_of = vec![None; self.joints.len()];
+        for &j in &self.gains {
+            gain_of[j] = Some(layout.push(format!("gain{}", j + 1), self.joints[j].gain, Quantity::Ratio, Group::Extra));
+        }
+        for (i, (row, &(a, alpha, d, theta))) in self.joints.iter().zip(&joint_params).enumerate() {
+            let (mut rz, mut tz) = (Element::rot(2, vec![theta]), Element::trans(2, vec![d]));
+            match row.joint_type {
+                JointType::Revolute => rz = rz.with_joint(i, gain_of[i]),
+                JointType::Prismatic => tz = tz.with_joint(i, gain_of[i]),
+            }
+            let (tx, rx) = (Element::trans(0, vec![a]), Element::rot(0, vec![alpha]));
+            match self.convention {
+                Convention::Dh => body.extend([rz, tz, tx, rx]),
+                Convention::Mdh => body.extend([rx, tx, rz, tz]),
+            }
+        }
+        let chain = Chain {
+            body,
+            tools,
+            num_joints: self.joints.len(),
+            num_params: layout.len(),
+        };
+        (chain, layout)
+    }
+}
