@@ -97,7 +97,7 @@ pub fn register_base(chain: &Chain, layout: &Layout, phi: &[f64], poses: &[PoseR
 }
 
 /// Candidate parameters (layout indices, priority order) for the setup's selection.
-fn candidates(setup: &Setup, layout: &Layout) -> Result<Vec<usize>> {
+pub fn candidates(setup: &Setup, layout: &Layout) -> Result<Vec<usize>> {
     let loc = Location::file(&setup.path).field("identify.parameters");
     let mut c: Vec<usize> = match &setup.selection {
         Selection::Auto => (0..layout.len()).filter(|&k| layout.params[k].group != Group::Extra).collect(),
@@ -160,6 +160,56 @@ fn combination_text(layout: &Layout, name: &str, combo: &[(usize, f64)]) -> Stri
     s
 }
 
+/// Splits the candidates into free and unidentifiable parameters at values `phi`
+/// (see [`identifiability`]); an explicit list with unidentifiable names is an error.
+pub fn identify(
+    setup: &Setup,
+    chain: &Chain,
+    block: &Block,
+    layout: &Layout,
+    poses: &[PoseRecord],
+    phi: &[f64],
+    cand: &[usize],
+) -> Result<(Vec<usize>, Vec<Unidentifiable>)> {
+    let probe = CalibrationProblem {
+        chain,
+        block,
+        poses,
+        phi: phi.to_vec(),
+        free: cand.to_vec(),
+    };
+    let mut j0 = DMatrix::zeros(probe.num_residuals(), cand.len());
+    probe.jacobian(&probe.start(), &mut j0);
+    let sel = identifiability::select(&j0, setup.rank_tolerance);
+    let unidentifiable: Vec<Unidentifiable> = sel
+        .dropped
+        .iter()
+        .map(|d: &Dropped| {
+            let index = cand[d.candidate];
+            let combination: Vec<(usize, f64)> = d.combination.iter().map(|&(c, v)| (cand[c], v)).collect();
+            let name = &layout.params[index].name;
+            let reason = if d.no_effect {
+                format!("{name} has no effect on the measurements")
+            } else if combination.is_empty() {
+                format!("{name} is not separable from the other parameters")
+            } else {
+                combination_text(layout, name, &combination)
+            };
+            Unidentifiable { index, reason, combination }
+        })
+        .collect();
+    if let Selection::List(_) = setup.selection {
+        if !unidentifiable.is_empty() {
+            let why: Vec<String> = unidentifiable.iter().map(|u| u.reason.clone()).collect();
+            return Err(Error::unsolvable(
+                Location::file(&setup.path).field("identify.parameters"),
+                format!("unobservable parameters in these data: {}; remove them or use \"auto\"", why.join("; ")),
+            ));
+        }
+    }
+    Ok((sel.kept.iter().map(|&c| cand[c]).collect(), unidentifiable))
+}
+
 /// Runs the whole calibration of `setup` on `calib` (and scores on `valid`).
 pub fn calibrate(setup: &Setup, calib: &Campaign, valid: Option<&Campaign>) -> Result<Outcome> {
     let data_loc = Location::file(&setup.measurement.data);
@@ -177,45 +227,9 @@ pub fn calibrate(setup: &Setup, calib: &Campaign, valid: Option<&Campaign>) -> R
         }
     }
     let cand = candidates(setup, &layout)?;
+    let m = calib.poses.len() * block.equations();
     // Identifiability at the start values.
-    let probe = CalibrationProblem {
-        chain: &chain,
-        block: &block,
-        poses: &calib.poses,
-        phi: phi.clone(),
-        free: cand.clone(),
-    };
-    let m = probe.num_residuals();
-    let mut j0 = DMatrix::zeros(m, cand.len());
-    probe.jacobian(&probe.start(), &mut j0);
-    let sel = identifiability::select(&j0, setup.rank_tolerance);
-    let unidentifiable: Vec<Unidentifiable> = sel
-        .dropped
-        .iter()
-        .map(|d: &Dropped| {
-            let index = cand[d.candidate];
-            let combination: Vec<(usize, f64)> = d.combination.iter().map(|&(c, v)| (cand[c], v)).collect();
-            let name = &layout.params[index].name;
-            let reason = if d.no_effect {
-                format!("{name} has no effect on the measurements")
-            } else if combination.is_empty() {
-                format!("{name} is not separable from the other parameters")
-            } else {
-                combination_text(&layout, name, &combination)
-            };
-            Unidentifiable { index, reason, combination }
-        })
-        .collect();
-    if let Selection::List(_) = setup.selection {
-        if !unidentifiable.is_empty() {
-            let why: Vec<String> = unidentifiable.iter().map(|u| u.reason.clone()).collect();
-            return Err(Error::unsolvable(
-                Location::file(&setup.path).field("identify.parameters"),
-                format!("unobservable parameters in these data: {}; remove them or use \"auto\"", why.join("; ")),
-            ));
-        }
-    }
-    let free: Vec<usize> = sel.kept.iter().map(|&c| cand[c]).collect();
+    let (free, unidentifiable) = identify(setup, &chain, &block, &layout, &calib.poses, &phi, &cand)?;
     if free.is_empty() {
         return Err(Error::unsolvable(data_loc, "no parameter is identifiable from these data"));
     }
@@ -223,7 +237,7 @@ pub fn calibrate(setup: &Setup, calib: &Campaign, valid: Option<&Campaign>) -> R
         return Err(Error::unsolvable(
             data_loc,
             format!(
-                "too few poses: {} poses give {m} equations ({} per pose) for {} free parameters; need more equations than parameters",
+                "too few poses: {} poses give {m} equations ({} per pose), not more than the {} parameters they would have to determine; add poses",
                 calib.poses.len(),
                 block.equations(),
                 free.len()
@@ -244,9 +258,10 @@ pub fn calibrate(setup: &Setup, calib: &Campaign, valid: Option<&Campaign>) -> R
         ..LmOptions::default()
     };
     let lm = levenberg_marquardt(&problem, &problem.start(), &opts);
+    let lm_x = lm.x.clone();
     let estimate = problem.full(&lm.x);
     let mut jac = DMatrix::zeros(m, free.len());
-    problem.jacobian(&lm.x, &mut jac);
+    problem.jacobian(&lm_x, &mut jac);
     let cov = covariance(&jac, &lm.residuals, setup.method.scale_covariance);
     let mut std = vec![0.0; layout.len()];
     let mut status = vec![Status::Fixed; layout.len()];

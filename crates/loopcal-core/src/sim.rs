@@ -36,6 +36,8 @@ pub struct SimOptions {
     pub perturb_only: Option<Vec<String>>,
     /// Add instrument noise to the validation measurements too.
     pub validation_noise: bool,
+    /// Write the calibration measurements without noise (for exact-recovery checks).
+    pub noise_free: bool,
 }
 
 impl Default for SimOptions {
@@ -49,6 +51,7 @@ impl Default for SimOptions {
             perturb_gain: 1e-3,
             perturb_only: None,
             validation_noise: false,
+            noise_free: false,
         }
     }
 }
@@ -104,47 +107,40 @@ fn perturbed_truth(setup: &Setup, layout: &Layout, opts: &SimOptions, rng: &mut 
     truth
 }
 
-fn draw_poses(setup: &Setup, sim_chain: &crate::model::Chain, truth: &[f64], n: usize, noisy: bool, rng: &mut ChaCha8Rng) -> Vec<PoseRecord> {
-    let unit = Normal::new(0.0, 1.0).expect("unit normal");
-    let m = &setup.measurement;
+/// Draws `n` joint configurations uniformly within the limits, measured without noise.
+fn draw_poses(setup: &Setup, chain: &crate::model::Chain, truth: &[f64], n: usize, _noisy: bool, rng: &mut ChaCha8Rng) -> Vec<PoseRecord> {
     (0..n)
         .map(|i| {
             let q: Vec<f64> = setup.limits.iter().map(|&(lo, hi)| rng.random_range(lo..hi)).collect();
-            let frame = sim_chain.tool_frame(truth, &q, 0);
-            let mut p = frame.translation.vector;
-            let mut rot = frame.rotation;
-            let mut q_read = q.clone();
-            if noisy {
-                p += Vector3::from_fn(|_, _| m.sigma * unit.sample(rng));
-                if m.kind == Kind::Pose {
-                    let w = Vector3::from_fn(|_, _| m.sigma_angle * unit.sample(rng));
-                    rot = UnitQuaternion::from_scaled_axis(w) * rot;
-                }
-                for (j, qr) in q_read.iter_mut().enumerate() {
-                    *qr += m.joint_sigma[j] * unit.sample(rng);
-                }
-            }
-            let measured = match m.kind {
-                Kind::Position => Measured::Position(p),
-                Kind::Pose => Measured::Pose(p, rot),
-            };
-            PoseRecord {
-                id: (i + 1).to_string(),
-                line: i + 2,
-                q: q_read,
-                measured,
-            }
+            measure(setup, chain, truth, q, (i + 1).to_string(), i + 2, false, rng)
         })
         .collect()
 }
 
 /// Simulates a campaign for `setup` (module documentation). Deterministic for a seed.
+///
+/// Unless `perturb_only` names them, the perturbed parameters are those that `auto`
+/// identifiability keeps for these poses at the nominal model, so that the true robot is
+/// one the calibrated model can represent exactly (a perturbation of d3 beside d2 on
+/// parallel axes would be invisible to first order, yet leave a second-order model error).
 pub fn simulate(setup: &Setup, opts: &SimOptions) -> Simulated {
     let mut rng = ChaCha8Rng::seed_from_u64(opts.seed);
     let (chain, layout) = setup.arm.build();
-    let truth = perturbed_truth(setup, &layout, opts, &mut rng);
-    let calibration = draw_poses(setup, &chain, &truth, opts.poses, true, &mut rng);
-    let validation = draw_poses(setup, &chain, &truth, opts.validation_poses, opts.validation_noise, &mut rng);
+    let base_truth = perturbed_truth(setup, &layout, &SimOptions { perturb_only: Some(vec![]), ..opts.clone() }, &mut rng);
+    let calibration = draw_poses(setup, &chain, &base_truth, opts.poses, !opts.noise_free, &mut rng);
+    let validation = draw_poses(setup, &chain, &base_truth, opts.validation_poses, opts.validation_noise, &mut rng);
+    let mut chosen = opts.clone();
+    if chosen.perturb_only.is_none() {
+        chosen.perturb_only = identifiable_names(setup, &chain, &layout, &base_truth, &calibration);
+    }
+    let mut truth = perturbed_truth(setup, &layout, &chosen, &mut rng);
+    for (k, p) in layout.params.iter().enumerate() {
+        if p.group == Group::Base && !setup.base_known {
+            truth[k] = base_truth[k];
+        }
+    }
+    let calibration = remeasure(setup, &chain, &truth, calibration, !opts.noise_free, &mut rng);
+    let validation = remeasure(setup, &chain, &truth, validation, opts.validation_noise, &mut rng);
     let true_arm = arm_from_values(&setup.arm, &layout, &truth);
     Simulated {
         layout,
@@ -153,6 +149,55 @@ pub fn simulate(setup: &Setup, opts: &SimOptions) -> Simulated {
         calibration,
         validation,
     }
+}
+
+/// Names of the parameters `auto` keeps at `phi` for the poses' joint readings.
+fn identifiable_names(setup: &Setup, chain: &crate::model::Chain, layout: &Layout, phi: &[f64], poses: &[PoseRecord]) -> Option<Vec<String>> {
+    let cand = crate::calibrate::candidates(setup, layout).ok()?;
+    let block = crate::loops::Block::from_measurement(&setup.measurement);
+    let auto = Setup {
+        selection: crate::io::setup::Selection::Auto,
+        ..setup.clone()
+    };
+    let (free, _) = crate::calibrate::identify(&auto, chain, &block, layout, poses, phi, &cand).ok()?;
+    Some(free.iter().map(|&k| layout.params[k].name.clone()).collect())
+}
+
+/// Measures `poses` again (same true joint values) on the robot `truth`.
+fn remeasure(setup: &Setup, chain: &crate::model::Chain, truth: &[f64], poses: Vec<PoseRecord>, noisy: bool, rng: &mut ChaCha8Rng) -> Vec<PoseRecord> {
+    poses
+        .into_iter()
+        .map(|p| {
+            let q_true = p.q;
+            measure(setup, chain, truth, q_true, p.id, p.line, noisy, rng)
+        })
+        .collect()
+}
+
+/// One measurement of the robot `truth` at true joint values `q`.
+#[allow(clippy::too_many_arguments)]
+fn measure(setup: &Setup, chain: &crate::model::Chain, truth: &[f64], q: Vec<f64>, id: String, line: usize, noisy: bool, rng: &mut ChaCha8Rng) -> PoseRecord {
+    let unit = Normal::new(0.0, 1.0).expect("unit normal");
+    let m = &setup.measurement;
+    let frame = chain.tool_frame(truth, &q, 0);
+    let mut p = frame.translation.vector;
+    let mut rot = frame.rotation;
+    let mut q_read = q;
+    if noisy {
+        p += Vector3::from_fn(|_, _| m.sigma * unit.sample(rng));
+        if m.kind == Kind::Pose {
+            let w = Vector3::from_fn(|_, _| m.sigma_angle * unit.sample(rng));
+            rot = UnitQuaternion::from_scaled_axis(w) * rot;
+        }
+        for (j, qr) in q_read.iter_mut().enumerate() {
+            *qr += m.joint_sigma[j] * unit.sample(rng);
+        }
+    }
+    let measured = match m.kind {
+        Kind::Position => Measured::Position(p),
+        Kind::Pose => Measured::Pose(p, rot),
+    };
+    PoseRecord { id, line, q: q_read, measured }
 }
 
 /// The arm `arm` with every parameter set from `values` (in `layout` order).

@@ -1,1 +1,215 @@
-fn main(){}
+//! `loopcal`: kinematic calibration of robots from the command line.
+//!
+//! Exit status: 0 on success; 2 for bad input or a problem that cannot be solved (one
+//! message on stderr naming the file and the line or field at fault); 1 when the
+//! estimator did not converge (the results are still written).
+
+mod bench;
+mod plots;
+mod report;
+
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+use loopcal_core::calibrate::calibrate;
+use loopcal_core::io::{data, output, setup};
+use loopcal_core::{mechanism, sim, Error, Location};
+
+/// Kinematic calibration of robots: every calibration is a closed loop.
+#[derive(Parser)]
+#[command(name = "loopcal", version, about, long_about = None)]
+struct Cli {
+    /// Print nothing but errors.
+    #[arg(long, short, global = true)]
+    quiet: bool,
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Calibrate a robot: writes result.json, calibrated.toml and report.html into --out.
+    #[command(after_help = "Example:\n  loopcal calibrate examples/puma560/setup.toml --out out/puma560")]
+    Calibrate {
+        /// Setup file (TOML, exchange format v1).
+        setup: PathBuf,
+        /// Output folder (created if missing).
+        #[arg(long, default_value = "loopcal-out")]
+        out: PathBuf,
+        /// Print result.json on stdout.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Write a synthetic campaign (perturbed truth, noisy calibration data, noise-free
+    /// validation data) that `calibrate` accepts.
+    #[command(after_help = "Example:\n  loopcal simulate examples/puma560/setup.toml --poses 200 --seed 7 --out sim\n  loopcal calibrate sim/setup.toml --out sim/result")]
+    Simulate {
+        /// Setup file giving the nominal robot and the noise.
+        setup: PathBuf,
+        /// Calibration poses.
+        #[arg(long, default_value_t = 100)]
+        poses: usize,
+        /// Validation poses (default: half the calibration poses, at least 10).
+        #[arg(long)]
+        validation_poses: Option<usize>,
+        /// Seed of every random draw.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Add instrument noise to the validation data too.
+        #[arg(long)]
+        validation_noise: bool,
+        /// Output folder.
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// Mobility and calibration index C = S - M of a mechanism (seed 000, section 3).
+    #[command(after_help = "Example:\n  loopcal index examples/mechanisms/serial-6r-pose.toml --json")]
+    Index {
+        /// Mechanism file (TOML).
+        mechanism: PathBuf,
+        /// Print JSON.
+        #[arg(long)]
+        json: bool,
+        /// Also give the least number of poses for this many parameters.
+        #[arg(long)]
+        parameters: Option<usize>,
+    },
+    /// Time the calibration of a simulated 6-DOF arm for several campaign sizes.
+    #[command(after_help = "Example:\n  loopcal bench --poses 100,1000,10000,100000")]
+    Bench {
+        /// Campaign sizes (poses), comma separated.
+        #[arg(long, value_delimiter = ',', default_value = "100,1000,10000,100000")]
+        poses: Vec<usize>,
+        /// Repetitions per size (the median is reported).
+        #[arg(long, default_value_t = 5)]
+        repeat: usize,
+    },
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let quiet = cli.quiet;
+    let result = match cli.command {
+        Command::Calibrate { setup, out, json } => run_calibrate(&setup, &out, json, quiet),
+        Command::Simulate {
+            setup,
+            poses,
+            validation_poses,
+            seed,
+            validation_noise,
+            out,
+        } => run_simulate(&setup, poses, validation_poses, seed, validation_noise, &out, quiet),
+        Command::Index { mechanism, json, parameters } => run_index(&mechanism, json, parameters),
+        Command::Bench { poses, repeat } => bench::run(&poses, repeat.max(1), quiet),
+    };
+    match result {
+        Ok(code) => code,
+        Err(e) => {
+            eprintln!("error: {e}");
+            ExitCode::from(2)
+        }
+    }
+}
+
+fn make_dir(out: &Path) -> Result<(), Error> {
+    std::fs::create_dir_all(out).map_err(|e| Error::input(Location::file(out), format!("cannot create output folder: {e}")))
+}
+
+fn run_calibrate(setup_path: &Path, out: &Path, json: bool, quiet: bool) -> Result<ExitCode, Error> {
+    let s = setup::load(setup_path)?;
+    let types: Vec<_> = s.arm.joints.iter().map(|j| j.joint_type).collect();
+    let calib = data::load(&s.measurement.data, s.measurement.kind, &types, &s.units)?;
+    let valid = match &s.validation {
+        Some(v) => Some(data::load(v, s.measurement.kind, &types, &s.units)?),
+        None => None,
+    };
+    for w in calib.warnings.iter().chain(valid.iter().flat_map(|v| v.warnings.iter())) {
+        eprintln!("warning: {w}");
+    }
+    let o = calibrate(&s, &calib, valid.as_ref())?;
+    make_dir(out)?;
+    let r = output::result_json(&s, &o);
+    output::write_result_json(out, &r)?;
+    output::write_calibrated_toml(&s, &o, out)?;
+    output::write_file(&out.join("report.html"), &report::html(&s, &o, &r, &calib.poses))?;
+    if json {
+        println!("{}", serde_json::to_string_pretty(&r).expect("json"));
+    } else if !quiet {
+        println!(
+            "{}: {} after {} iterations ({}); {} identified, {} unidentifiable",
+            s.name,
+            if r.converged { "converged" } else { "NOT converged" },
+            r.iterations,
+            r.termination,
+            o.free.len(),
+            r.unidentifiable.len()
+        );
+        println!(
+            "calibration: {} poses, rms {:.4} mm -> {:.4} mm (max {:.4} mm)",
+            r.calibration.poses,
+            r.calibration.rms_before * 1e3,
+            r.calibration.rms_after * 1e3,
+            r.calibration.max_after * 1e3
+        );
+        if let Some(v) = &r.validation {
+            println!(
+                "validation:  {} poses, rms {:.4} mm -> {:.4} mm (max {:.4} mm)",
+                v.poses,
+                v.rms_before * 1e3,
+                v.rms_after * 1e3,
+                v.max_after * 1e3
+            );
+        }
+        println!("wrote {}/result.json, calibrated.toml, report.html", out.display());
+    }
+    Ok(if r.converged { ExitCode::SUCCESS } else { ExitCode::from(1) })
+}
+
+fn run_simulate(setup_path: &Path, poses: usize, validation_poses: Option<usize>, seed: u64, validation_noise: bool, out: &Path, quiet: bool) -> Result<ExitCode, Error> {
+    let s = setup::load(setup_path)?;
+    if poses == 0 {
+        return Err(Error::input(Location::default().field("--poses"), "must be at least 1"));
+    }
+    let opts = sim::SimOptions {
+        poses,
+        validation_poses: validation_poses.unwrap_or((poses / 2).max(10)),
+        seed,
+        validation_noise,
+        ..Default::default()
+    };
+    let campaign = sim::simulate(&s, &opts);
+    make_dir(out)?;
+    sim::write(&s, &campaign, out)?;
+    if !quiet {
+        println!(
+            "wrote {}/setup.toml with {} calibration and {} validation poses (seed {seed}); the truth is in truth.toml and truth.json",
+            out.display(),
+            opts.poses,
+            opts.validation_poses
+        );
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+fn run_index(path: &Path, json: bool, parameters: Option<usize>) -> Result<ExitCode, Error> {
+    let m = mechanism::load(path)?;
+    let idx = m.index();
+    if json {
+        let mut v = serde_json::to_value(&idx).expect("json");
+        if let (Some(n), Some(obj)) = (parameters, v.as_object_mut()) {
+            obj.insert("parameters".into(), serde_json::json!(n));
+            obj.insert("min_poses".into(), serde_json::json!(idx.min_poses(n)));
+        }
+        println!("{}", serde_json::to_string_pretty(&v).expect("json"));
+    } else {
+        println!("{}", idx.describe());
+        if let Some(n) = parameters {
+            match idx.min_poses(n) {
+                Some(p) => println!("{n} parameters need at least {p} poses"),
+                None => println!("C <= 0: no number of poses identifies {n} parameters"),
+            }
+        }
+    }
+    Ok(ExitCode::SUCCESS)
+}

@@ -1,0 +1,171 @@
+//! End-to-end calibration on simulated campaigns: exact recovery without noise, the noise
+//! limit with noise, honest standard errors (Monte Carlo z-scores), identifiability, units.
+
+use std::path::{Path, PathBuf};
+
+use loopcal_core::calibrate::{calibrate, z_scores, Outcome};
+use loopcal_core::io::data::Campaign;
+use loopcal_core::io::setup::{self, Setup};
+use loopcal_core::sim::{simulate, SimOptions, Simulated};
+
+fn setup_file(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/setups").join(name)
+}
+
+fn load(name: &str) -> Setup {
+    setup::load(&setup_file(name)).expect("test setup loads")
+}
+
+fn campaign(poses: Vec<loopcal_core::io::data::PoseRecord>) -> Campaign {
+    Campaign { poses, warnings: vec![] }
+}
+
+fn run(s: &Setup, sim: &Simulated) -> Outcome {
+    calibrate(s, &campaign(sim.calibration.clone()), Some(&campaign(sim.validation.clone()))).expect("calibrates")
+}
+
+fn names(o: &Outcome) -> Vec<String> {
+    o.unidentifiable.iter().map(|u| o.layout.params[u.index].name.clone()).collect()
+}
+
+#[test]
+fn noise_free_data_are_recovered_to_machine_precision() {
+    for file in ["puma560_dh.toml", "panda_mdh_pose.toml", "ur5_mm_deg_gains.toml"] {
+        let s = load(file);
+        let sim = simulate(
+            &s,
+            &SimOptions {
+                poses: 60,
+                validation_poses: 40,
+                seed: 11,
+                noise_free: true,
+                ..Default::default()
+            },
+        );
+        let o = run(&s, &sim);
+        let (vb, va) = o.validation.as_ref().unwrap();
+        assert!(o.lm.converged(), "{file}: {:?}", o.lm.termination);
+        assert!(vb.rms > 1e-4, "{file}: the perturbation is visible before calibration ({})", vb.rms);
+        assert!(va.rms < 1e-9, "{file}: validation rms after {} m", va.rms);
+        assert!(o.calibration.1.rms < 1e-9, "{file}: calibration rms after {}", o.calibration.1.rms);
+        if let Some(a) = va.rms_angle {
+            assert!(a < 1e-9, "{file}: validation angle rms {a}");
+        }
+    }
+}
+
+#[test]
+fn noisy_data_reach_the_noise_limit() {
+    let s = load("puma560_dh.toml");
+    let sigma = s.measurement.sigma;
+    let sim = simulate(
+        &s,
+        &SimOptions {
+            poses: 400,
+            validation_poses: 100,
+            seed: 5,
+            ..Default::default()
+        },
+    );
+    let o = run(&s, &sim);
+    let expected = sigma * 3f64.sqrt();
+    let got = o.calibration.1.rms;
+    // RMS of |e| over 3 coordinates; the fit absorbs n of the 3N degrees of freedom.
+    let dof_corrected = expected * ((3.0 * 400.0 - o.free.len() as f64) / (3.0 * 400.0)).sqrt();
+    assert!((got / dof_corrected - 1.0).abs() < 0.06, "calibration rms {got} vs {dof_corrected}");
+    let va = o.validation.as_ref().unwrap().1.rms;
+    assert!(va < 0.35 * sigma, "validation rms {va} vs sigma {sigma}");
+    assert!((o.covariance.variance_factor - 1.0).abs() < 0.15, "variance factor {}", o.covariance.variance_factor);
+}
+
+#[test]
+fn auto_identifiability_names_the_classic_dependencies() {
+    let s = load("puma560_dh.toml");
+    let sim = simulate(&s, &SimOptions { poses: 50, ..Default::default() });
+    let o = run(&s, &sim);
+    let n = names(&o);
+    for want in ["d1", "theta1", "d3", "d6"] {
+        assert!(n.contains(&want.to_string()), "{want} should be unidentifiable: {n:?}");
+    }
+    for keep in ["base.z", "base.yaw", "d2", "tool.z", "a2", "a3"] {
+        assert!(!n.contains(&keep.to_string()), "{keep} should be kept: {n:?}");
+    }
+    let d1 = o.unidentifiable.iter().find(|u| o.layout.params[u.index].name == "d1").unwrap();
+    assert!(d1.reason.contains("base.z"), "{}", d1.reason);
+}
+
+/// Runs `runs` seeded campaigns with only the identifiable parameters perturbed and
+/// returns the z-scores of every identified parameter.
+fn monte_carlo_z(s: &Setup, runs: u64, poses: usize) -> Vec<f64> {
+    let probe = run(s, &simulate(s, &SimOptions { poses, ..Default::default() }));
+    let free: Vec<String> = probe.free.iter().map(|&k| probe.layout.params[k].name.clone()).collect();
+    let mut z = Vec::new();
+    for seed in 0..runs {
+        let sim = simulate(
+            s,
+            &SimOptions {
+                poses,
+                validation_poses: 1,
+                seed: 1000 + seed,
+                perturb_only: Some(free.clone()),
+                ..Default::default()
+            },
+        );
+        let o = run(s, &sim);
+        assert!(o.lm.converged());
+        z.extend(z_scores(&o, &sim.truth).into_iter().map(|(_, v)| v));
+    }
+    z
+}
+
+#[test]
+fn standard_errors_match_monte_carlo_scatter() {
+    for file in ["puma560_dh.toml", "panda_mdh_pose.toml"] {
+        let s = load(file);
+        let z = monte_carlo_z(&s, 40, 80);
+        let rms = (z.iter().map(|v| v * v).sum::<f64>() / z.len() as f64).sqrt();
+        let mean = z.iter().sum::<f64>() / z.len() as f64;
+        // About 1000 z-scores: the RMS of unit normals is within a few percent of 1.
+        assert!((rms - 1.0).abs() < 0.1, "{file}: z-score rms {rms} over {} scores", z.len());
+        assert!(mean.abs() < 0.1, "{file}: z-score mean {mean} (bias)");
+    }
+}
+
+#[test]
+fn units_in_mm_and_deg_give_the_same_answer_as_si() {
+    let s = load("ur5_mm_deg_gains.toml");
+    assert!((s.arm.joints[1].a + 0.425).abs() < 1e-15);
+    assert!((s.arm.joints[0].alpha - std::f64::consts::FRAC_PI_2).abs() < 1e-15);
+    assert!((s.measurement.sigma - 2e-5).abs() < 1e-18);
+    let sim = simulate(&s, &SimOptions { poses: 80, seed: 3, ..Default::default() });
+    let o = run(&s, &sim);
+    for g in ["gain2", "gain3"] {
+        let k = o.layout.index_of(g).unwrap();
+        assert_eq!(o.status[k], loopcal_core::calibrate::Status::Identified, "{g}");
+        let z = (o.estimate[k] - sim.truth[k]) / o.std[k];
+        assert!(z.abs() < 4.0, "{g}: z = {z}");
+    }
+    // CSV round trip in the file units reproduces the same campaign.
+    let text = loopcal_core::sim::csv_text(&s, &sim.calibration);
+    let types: Vec<_> = s.arm.joints.iter().map(|j| j.joint_type).collect();
+    let back = loopcal_core::io::data::parse(&text, Path::new("c.csv"), s.measurement.kind, &types, &s.units).unwrap();
+    for (a, b) in back.poses.iter().zip(&sim.calibration) {
+        assert!((a.measured.position() - b.measured.position()).norm() < 1e-15);
+        for (x, y) in a.q.iter().zip(&b.q) {
+            assert!((x - y).abs() < 1e-14);
+        }
+    }
+}
+
+#[test]
+fn too_few_poses_and_unobservable_lists_are_refused() {
+    let s = load("puma560_dh.toml");
+    let sim = simulate(&s, &SimOptions { poses: 5, ..Default::default() });
+    let e = calibrate(&s, &campaign(sim.calibration.clone()), None).unwrap_err().to_string();
+    assert!(e.contains("too few poses"), "{e}");
+    let mut s2 = s.clone();
+    s2.selection = setup::Selection::List(vec!["a2".into(), "d2".into(), "d3".into()]);
+    let sim = simulate(&s2, &SimOptions { poses: 40, ..Default::default() });
+    let e = calibrate(&s2, &campaign(sim.calibration), None).unwrap_err().to_string();
+    assert!(e.contains("unobservable") && e.contains("d3 = 1.0000 d2"), "{e}");
+}

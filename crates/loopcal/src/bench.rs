@@ -1,0 +1,69 @@
+//! `loopcal bench`: time the whole calibration (registration, identifiability, solve,
+//! covariance; no file I/O) of a simulated 6-DOF arm with position measurements and an
+//! unknown base, for several campaign sizes, and the process's peak memory.
+
+use std::process::ExitCode;
+use std::time::Instant;
+
+use indicatif::{ProgressBar, ProgressStyle};
+use loopcal_core::calibrate::calibrate;
+use loopcal_core::io::data::Campaign;
+use loopcal_core::io::setup;
+use loopcal_core::{sim, Error};
+
+/// The bundled example's setup (a PUMA 560 with a laser tracker).
+pub const EXAMPLE_SETUP: &str = include_str!("../../../examples/puma560/setup.toml");
+
+/// Peak resident memory of this process (VmHWM), in MiB, where /proc tells it.
+fn peak_memory_mib() -> Option<f64> {
+    let s = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = s.lines().find(|l| l.starts_with("VmHWM:"))?;
+    let kb: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kb / 1024.0)
+}
+
+/// Runs the benchmark and prints a table.
+pub fn run(sizes: &[usize], repeat: usize, quiet: bool) -> Result<ExitCode, Error> {
+    let s = setup::parse(EXAMPLE_SETUP, std::path::Path::new("examples/puma560/setup.toml"))?;
+    let mut sorted = sizes.to_vec();
+    sorted.sort_unstable();
+    let bar = if quiet { ProgressBar::hidden() } else { ProgressBar::new((sorted.len() * repeat) as u64) };
+    bar.set_style(ProgressStyle::with_template("{bar:40} {pos}/{len} {msg}").expect("template"));
+    let mut rows = Vec::new();
+    for &n in &sorted {
+        let opts = sim::SimOptions {
+            poses: n,
+            validation_poses: 0,
+            seed: 42,
+            ..Default::default()
+        };
+        let c = sim::simulate(&s, &opts);
+        let campaign = Campaign {
+            poses: c.calibration,
+            warnings: vec![],
+        };
+        let mut times = Vec::new();
+        let mut iters = 0;
+        let mut params = 0;
+        for _ in 0..repeat {
+            bar.set_message(format!("{n} poses"));
+            let t0 = Instant::now();
+            let o = calibrate(&s, &campaign, None)?;
+            times.push(t0.elapsed().as_secs_f64());
+            iters = o.lm.iterations;
+            params = o.free.len();
+            bar.inc(1);
+        }
+        times.sort_by(f64::total_cmp);
+        let med = times[times.len() / 2];
+        rows.push((n, params, iters, med, med / iters.max(1) as f64, peak_memory_mib()));
+    }
+    bar.finish_and_clear();
+    println!("| poses | parameters | iterations | whole calibration (ms) | per iteration (ms) | peak memory so far (MiB) |");
+    println!("|---:|---:|---:|---:|---:|---:|");
+    for (n, p, it, t, ti, mem) in rows {
+        let mem = mem.map_or("n/a".to_string(), |m| format!("{m:.0}"));
+        println!("| {n} | {p} | {it} | {:.2} | {:.3} | {mem} |", t * 1e3, ti * 1e3);
+    }
+    Ok(ExitCode::SUCCESS)
+}
