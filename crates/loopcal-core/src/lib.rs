@@ -11,5 +11,6 @@
 pub mod error;
 pub mod estimate;
 pub mod mechanism;
+pub mod urdf;
 
 pub use error::{Error, Location, Result};
