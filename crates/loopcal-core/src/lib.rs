@@ -20,5 +20,6 @@ pub mod params;
 pub mod problem;
 pub mod register;
 pub mod sim;
+pub mod urdf;
 
 pub use error::{Error, Location, Result};
