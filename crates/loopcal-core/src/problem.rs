@@ -7,7 +7,7 @@ use rayon::prelude::*;
 use crate::estimate::lm::LeastSquares;
 use crate::io::data::PoseRecord;
 use crate::loops::Block;
-use crate::model::{Chain, ToolDerivatives};
+use crate::model::{Chain, Prepared, ToolDerivatives};
 
 /// Poses per parallel work item; below two chunks the work stays on one thread.
 const CHUNK: usize = 512;
@@ -45,12 +45,13 @@ impl CalibrationProblem<'_> {
     pub fn evaluate(&self, phi: &[f64], r: &mut DVector<f64>, mut jac: Option<&mut DMatrix<f64>>) {
         let c = self.block.equations();
         let n = self.free.len();
+        let model = Prepared::new(self.chain, phi, 0);
         if self.poses.len() < 2 * CHUNK {
             let mut d = ToolDerivatives::new(self.chain);
             for (i, pose) in self.poses.iter().enumerate() {
                 let row0 = i * c;
                 let jac = jac.as_deref_mut().map(|j| (j, row0, self.free.as_slice()));
-                self.block.evaluate(self.chain, phi, pose, &mut d, &mut r.as_mut_slice()[row0..row0 + c], jac);
+                self.block.evaluate(&model, pose, &mut d, &mut r.as_mut_slice()[row0..row0 + c], jac);
             }
             return;
         }
@@ -65,7 +66,7 @@ impl CalibrationProblem<'_> {
                 let mut local = want_jac.then(|| DMatrix::zeros(poses.len() * c, n));
                 for (i, pose) in poses.iter().enumerate() {
                     let jac = local.as_mut().map(|j| (j, i * c, self.free.as_slice()));
-                    self.block.evaluate(self.chain, phi, pose, &mut d, &mut rs[i * c..(i + 1) * c], jac);
+                    self.block.evaluate(&model, pose, &mut d, &mut rs[i * c..(i + 1) * c], jac);
                 }
                 local
             })

@@ -18,7 +18,13 @@ use loopcal_core::{mechanism, sim, Error, Location};
 
 /// Kinematic calibration of robots: every calibration is a closed loop.
 #[derive(Parser)]
-#[command(name = "loopcal", version, about, long_about = None)]
+#[command(
+    name = "loopcal",
+    version,
+    about,
+    long_about = None,
+    after_help = "Example:\n  loopcal calibrate examples/puma560/setup.toml --out out/puma560\n  loopcal simulate examples/puma560/nominal.toml --poses 200 --seed 7 --out sim\n\nExit status: 0 success; 1 estimator did not converge (results written); 2 bad input or unsolvable problem."
+)]
 struct Cli {
     /// Print nothing but errors.
     #[arg(long, short, global = true)]

@@ -60,6 +60,9 @@ pub fn load(path: &Path, kind: Kind, joint_types: &[JointType], units: &Units) -
 
 /// Parses measurement CSV text (see [`load`]).
 pub fn parse(text: &str, path: &Path, kind: Kind, joint_types: &[JointType], units: &Units) -> Result<Campaign> {
+    if text.trim().is_empty() {
+        return Err(Error::input(Location::file(path), "the file is empty (expected a header row and one row per pose)"));
+    }
     let mut rdr = csv::ReaderBuilder::new().trim(csv::Trim::All).from_reader(text.as_bytes());
     let headers = rdr
         .headers()

@@ -11,7 +11,7 @@ use nalgebra::DMatrix;
 
 use crate::io::data::{Measured, PoseRecord};
 use crate::io::setup::{Kind, Measurement};
-use crate::model::{rotation_error, Chain, ToolDerivatives};
+use crate::model::{rotation_error, Chain, Prepared, ToolDerivatives};
 
 /// Raw (unwhitened) loop-closure error of one pose.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -48,24 +48,23 @@ impl Block {
         self.kind.equations()
     }
 
-    /// Whitened residual of one pose into `r` (length [`Self::equations`]); when `jac` is
+    /// Whitened residual of one pose (model prepared at the parameters) into `r` (length
+    /// [`Self::equations`]); when `jac` is
     /// given, `derivs` are evaluated and the whitened df/dphi rows for the parameters
     /// `free` are written into `jac` at row `row0`.
-    #[allow(clippy::too_many_arguments)]
     pub fn evaluate(
         &self,
-        chain: &Chain,
-        phi: &[f64],
+        model: &Prepared,
         pose: &PoseRecord,
         derivs: &mut ToolDerivatives,
         r: &mut [f64],
         jac: Option<(&mut DMatrix<f64>, usize, &[usize])>,
     ) {
         let frame = if jac.is_some() {
-            chain.tool_derivatives(phi, &pose.q, 0, derivs);
+            model.tool_derivatives(&pose.q, derivs);
             derivs.frame
         } else {
-            chain.tool_frame(phi, &pose.q, 0)
+            model.tool_frame(&pose.q)
         };
         let dp = frame.translation.vector - pose.measured.position();
         let ws = 1.0 / self.sigma;

@@ -160,6 +160,81 @@ impl ToolDerivatives {
     }
 }
 
+/// A chain evaluated at one parameter vector: the transforms of every element that does
+/// not depend on a joint reading are computed once, and runs of them are folded, so that
+/// the per-pose work is only the joint elements (an optimisation for stacked problems).
+#[derive(Debug, Clone)]
+pub struct Prepared<'a> {
+    chain: &'a Chain,
+    phi: &'a [f64],
+    tool: usize,
+    /// Per element: its transform when it does not depend on a reading.
+    constant: Vec<Option<Isometry3<f64>>>,
+    /// The chain as folded constant runs and joint elements (by index).
+    folded: Vec<Step>,
+    /// The elements of the chain with its tool.
+    elements: Vec<&'a Element>,
+}
+
+#[derive(Debug, Clone)]
+enum Step {
+    Fixed(Isometry3<f64>),
+    Joint(usize),
+}
+
+impl<'a> Prepared<'a> {
+    /// Prepares `chain` (tool `tool`) at parameter values `phi`.
+    pub fn new(chain: &'a Chain, phi: &'a [f64], tool: usize) -> Self {
+        let mut constant = Vec::new();
+        let mut folded = Vec::new();
+        let mut run: Option<Isometry3<f64>> = None;
+        for (i, e) in chain.elements(tool).enumerate() {
+            if e.joint.is_none() {
+                let t = e.transform(e.amount(phi, &[]));
+                constant.push(Some(t));
+                run = Some(run.map_or(t, |r| r * t));
+            } else {
+                constant.push(None);
+                if let Some(r) = run.take() {
+                    folded.push(Step::Fixed(r));
+                }
+                folded.push(Step::Joint(i));
+            }
+        }
+        if let Some(r) = run {
+            folded.push(Step::Fixed(r));
+        }
+        Prepared {
+            chain,
+            phi,
+            tool,
+            constant,
+            folded,
+            elements: chain.elements(tool).collect(),
+        }
+    }
+
+    /// Forward kinematics at readings `q` (same as [`Chain::tool_frame`]).
+    pub fn tool_frame(&self, q: &[f64]) -> Isometry3<f64> {
+        let mut t = Isometry3::identity();
+        for s in &self.folded {
+            match s {
+                Step::Fixed(f) => t *= f,
+                Step::Joint(i) => {
+                    let e = self.elements[*i];
+                    t *= e.transform(e.amount(self.phi, q));
+                }
+            }
+        }
+        t
+    }
+
+    /// Forward kinematics with derivatives (same as [`Chain::tool_derivatives`]).
+    pub fn tool_derivatives(&self, q: &[f64], out: &mut ToolDerivatives) {
+        self.chain.derivatives_with(self.phi, q, self.tool, Some(&self.constant), out);
+    }
+}
+
 impl Chain {
     fn elements(&self, tool: usize) -> impl Iterator<Item = &Element> {
         self.body.iter().chain(self.tools[tool].iter())
@@ -186,6 +261,10 @@ impl Chain {
     /// Forward kinematics with the analytic derivatives of the tool point and orientation
     /// with respect to every parameter and every reading (module documentation).
     pub fn tool_derivatives(&self, phi: &[f64], q: &[f64], tool: usize, out: &mut ToolDerivatives) {
+        self.derivatives_with(phi, q, tool, None, out)
+    }
+
+    fn derivatives_with(&self, phi: &[f64], q: &[f64], tool: usize, constant: Option<&[Option<Isometry3<f64>>]>, out: &mut ToolDerivatives) {
         out.dp_dphi.iter_mut().for_each(|v| *v = Vector3::zeros());
         out.dw_dphi.iter_mut().for_each(|v| *v = Vector3::zeros());
         out.dp_dq.iter_mut().for_each(|v| *v = Vector3::zeros());
@@ -194,14 +273,16 @@ impl Chain {
         let n = self.body.len() + self.tools[tool].len();
         let mut axes: Vec<(Vector3<f64>, Vector3<f64>, bool)> = Vec::with_capacity(n);
         let mut t = Isometry3::identity();
-        for e in self.elements(tool) {
-            let v = e.amount(phi, q);
+        for (i, e) in self.elements(tool).enumerate() {
             match &e.motion {
                 Motion::Rotate(a) => axes.push((t.rotation * a.into_inner(), t.translation.vector, true)),
                 Motion::Translate(a) => axes.push((t.rotation * a.into_inner(), t.translation.vector, false)),
                 Motion::Fixed(_) => axes.push((Vector3::zeros(), Vector3::zeros(), false)),
             }
-            t *= e.transform(v);
+            match constant.and_then(|c| c[i].as_ref()) {
+                Some(c) => t *= c,
+                None => t *= e.transform(e.amount(phi, q)),
+            }
         }
         out.frame = t;
         let p = t.translation.vector;
@@ -321,6 +402,13 @@ mod tests {
                 assert!((dw - d.dw_dq[j]).norm() < 1e-7, "joint {j} rot");
             }
             assert!((d.frame.to_homogeneous() - chain.tool_frame(&phi, &q, 0).to_homogeneous()).norm() < 1e-12);
+            let prep = Prepared::new(&chain, &phi, 0);
+            let mut d2 = ToolDerivatives::new(&chain);
+            prep.tool_derivatives(&q, &mut d2);
+            assert!((prep.tool_frame(&q).to_homogeneous() - d.frame.to_homogeneous()).norm() < 1e-12);
+            for k in 0..chain.num_params {
+                assert!((d2.dp_dphi[k] - d.dp_dphi[k]).norm() < 1e-12 && (d2.dw_dphi[k] - d.dw_dphi[k]).norm() < 1e-12);
+            }
         }
     }
 

@@ -1,0 +1,1080 @@
+//! End-to-end tests of the `loopcal` binary: a simulated campaign is calibrated through the
+//! command line, the outputs are checked against the exchange format, and bad inputs (built
+//! by editing a simulated campaign's text) must fail with exit status 2 and one clear
+//! `error:` line on stderr naming the file and the line or field at fault.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+use serde_json::Value;
+use tempfile::TempDir;
+
+// ---------------------------------------------------------------------------------------
+// Helpers
+// ---------------------------------------------------------------------------------------
+
+fn bin() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_loopcal"))
+}
+
+fn run(args: &[&str]) -> Output {
+    bin().args(args).output().expect("run loopcal")
+}
+
+fn stdout(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stdout).into_owned()
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+fn describe(o: &Output) -> String {
+    format!(
+        "status {:?}\n--- stdout ---\n{}\n--- stderr ---\n{}",
+        o.status.code(),
+        stdout(o),
+        stderr(o)
+    )
+}
+
+fn repo_root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
+}
+
+fn puma_nominal() -> PathBuf {
+    repo_root().join("examples/puma560/nominal.toml")
+}
+
+fn pose_setup() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/ur5_pose.toml")
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().expect("utf-8 path")
+}
+
+/// `loopcal simulate SETUP --poses N --seed S --out DIR/name`; returns the campaign folder.
+fn simulate(tmp: &TempDir, setup: &Path, poses: usize, seed: u64, name: &str) -> PathBuf {
+    let out = tmp.path().join(name);
+    let o = run(&[
+        "simulate",
+        s(setup),
+        "--poses",
+        &poses.to_string(),
+        "--seed",
+        &seed.to_string(),
+        "--out",
+        s(&out),
+    ]);
+    assert_eq!(
+        o.status.code(),
+        Some(0),
+        "simulate failed: {}",
+        describe(&o)
+    );
+    for f in [
+        "setup.toml",
+        "calibration.csv",
+        "validation.csv",
+        "truth.json",
+    ] {
+        assert!(out.join(f).is_file(), "simulate did not write {f}");
+    }
+    out
+}
+
+/// A simulated PUMA 560 campaign (position measurements, unknown base).
+fn puma_campaign(tmp: &TempDir) -> PathBuf {
+    simulate(tmp, &puma_nominal(), 40, 11, "sim")
+}
+
+fn calibrate(setup: &Path, out: &Path, extra: &[&str]) -> Output {
+    let mut args = vec!["calibrate", s(setup), "--out", s(out)];
+    args.extend_from_slice(extra);
+    run(&args)
+}
+
+fn read(p: &Path) -> String {
+    std::fs::read_to_string(p).unwrap_or_else(|e| panic!("cannot read {}: {e}", p.display()))
+}
+
+fn write(p: &Path, text: &str) {
+    std::fs::write(p, text).unwrap_or_else(|e| panic!("cannot write {}: {e}", p.display()))
+}
+
+fn read_json(p: &Path) -> Value {
+    serde_json::from_str(&read(p)).unwrap_or_else(|e| panic!("{} is not JSON: {e}", p.display()))
+}
+
+/// Replaces the `n`-th (1-based) occurrence of `from` in `text` by `to`.
+fn replace_nth(text: &str, from: &str, to: &str, n: usize) -> String {
+    let (pos, _) = text
+        .match_indices(from)
+        .nth(n - 1)
+        .unwrap_or_else(|| panic!("`{from}` does not occur {n} times in:\n{text}"));
+    format!("{}{}{}", &text[..pos], to, &text[pos + from.len()..])
+}
+
+fn replace_once(text: &str, from: &str, to: &str) -> String {
+    assert_eq!(
+        text.matches(from).count(),
+        1,
+        "`{from}` must occur exactly once in:\n{text}"
+    );
+    text.replacen(from, to, 1)
+}
+
+/// Edits a setup file in place.
+fn edit_setup(setup: &Path, f: impl FnOnce(&str) -> String) {
+    let t = read(setup);
+    write(setup, &f(&t));
+}
+
+/// CSV text as a header and rows of cells (the simulated files have no quoting).
+fn split_csv(text: &str) -> (Vec<String>, Vec<Vec<String>>) {
+    let mut lines = text.lines().filter(|l| !l.trim().is_empty());
+    let header: Vec<String> = lines
+        .next()
+        .expect("header")
+        .split(',')
+        .map(str::to_string)
+        .collect();
+    let rows = lines
+        .map(|l| l.split(',').map(str::to_string).collect())
+        .collect();
+    (header, rows)
+}
+
+fn join_csv(header: &[String], rows: &[Vec<String>]) -> String {
+    let mut out = header.join(",") + "\n";
+    for r in rows {
+        out += &(r.join(",") + "\n");
+    }
+    out
+}
+
+fn col(header: &[String], name: &str) -> usize {
+    header
+        .iter()
+        .position(|h| h == name)
+        .unwrap_or_else(|| panic!("no column `{name}` in {header:?}"))
+}
+
+/// Sets the cell of data row `row` (1-based; the file line is row + 1) in column `name`.
+fn set_cell(csv: &Path, row: usize, name: &str, value: &str) {
+    let (header, mut rows) = split_csv(&read(csv));
+    let c = col(&header, name);
+    rows[row - 1][c] = value.to_string();
+    write(csv, &join_csv(&header, &rows));
+}
+
+/// Removes column `name` from a CSV file.
+fn drop_column(csv: &Path, name: &str) {
+    let (mut header, mut rows) = split_csv(&read(csv));
+    let c = col(&header, name);
+    header.remove(c);
+    for r in &mut rows {
+        r.remove(c);
+    }
+    write(csv, &join_csv(&header, &rows));
+}
+
+/// Asserts the run failed cleanly with bad input: exit status 2 (not a panic), exactly one
+/// non-empty stderr line, starting with `error:`, containing `file` and every `needle`.
+fn assert_bad_input(o: &Output, file: &Path, needles: &[&str]) -> String {
+    let err = stderr(o);
+    assert_ne!(
+        o.status.code(),
+        Some(101),
+        "loopcal panicked: {}",
+        describe(o)
+    );
+    assert!(
+        !err.contains("panicked"),
+        "loopcal panicked: {}",
+        describe(o)
+    );
+    assert_eq!(
+        o.status.code(),
+        Some(2),
+        "expected exit status 2: {}",
+        describe(o)
+    );
+    let lines: Vec<&str> = err.lines().filter(|l| !l.trim().is_empty()).collect();
+    assert_eq!(
+        lines.len(),
+        1,
+        "expected exactly one line on stderr: {}",
+        describe(o)
+    );
+    let line = lines[0];
+    assert!(
+        line.starts_with("error:"),
+        "stderr line must start with `error:`: {}",
+        describe(o)
+    );
+    assert!(
+        line.len() > "error:".len() + 1,
+        "empty error message: {}",
+        describe(o)
+    );
+    let f = file.display().to_string();
+    assert!(
+        line.contains(&f),
+        "error message does not name the file `{f}`: {}",
+        describe(o)
+    );
+    for n in needles {
+        assert!(
+            line.contains(n),
+            "error message does not contain `{n}`: {}",
+            describe(o)
+        );
+    }
+    // Shown with `--nocapture`, to read the messages.
+    println!("{line}");
+    line.to_string()
+}
+
+fn num(v: &Value, path: &str) -> f64 {
+    v.pointer(path)
+        .and_then(Value::as_f64)
+        .unwrap_or_else(|| panic!("missing number {path} in {v:#}"))
+}
+
+/// Checks an error summary (`calibration` or `validation`) of result.json.
+fn check_summary(r: &Value, key: &str, poses: u64) {
+    let sum = r
+        .get(key)
+        .unwrap_or_else(|| panic!("result.json has no `{key}`"));
+    assert_eq!(sum["poses"].as_u64(), Some(poses), "{key}.poses");
+    for f in ["rms_before", "rms_after", "max_after"] {
+        let v = num(sum, &format!("/{f}"));
+        assert!(v.is_finite() && v >= 0.0, "{key}.{f} = {v}");
+    }
+    let (before, after, max) = (
+        num(sum, "/rms_before"),
+        num(sum, "/rms_after"),
+        num(sum, "/max_after"),
+    );
+    assert!(
+        after < before,
+        "{key}: calibration did not reduce the error ({before} -> {after})"
+    );
+    assert!(max >= after, "{key}: max_after {max} < rms_after {after}");
+}
+
+/// Checks every field of result.json named by the exchange format.
+fn check_result_json(r: &Value, calib_poses: u64, valid_poses: u64) {
+    assert!(r["converged"].is_boolean(), "converged: {r:#}");
+    assert_eq!(r["converged"], Value::Bool(true));
+    assert!(r["iterations"].is_u64(), "iterations");
+    assert_eq!(r["estimator"].as_str(), Some("lm"));
+    let params = r["parameters"].as_array().expect("parameters array");
+    assert!(!params.is_empty());
+    let mut fixed = Vec::new();
+    for p in params {
+        let name = p["name"]
+            .as_str()
+            .unwrap_or_else(|| panic!("parameter without name: {p}"));
+        for f in ["nominal", "estimate", "std"] {
+            let v = p[f]
+                .as_f64()
+                .unwrap_or_else(|| panic!("{name}.{f} is not a number: {p}"));
+            assert!(v.is_finite(), "{name}.{f} = {v}");
+        }
+        let std = p["std"].as_f64().unwrap();
+        assert!(std >= 0.0, "{name}: negative std");
+        match p["status"].as_str() {
+            Some("identified") => {}
+            Some("fixed") => {
+                assert_eq!(std, 0.0, "fixed parameter {name} must have std 0");
+                assert_eq!(
+                    p["estimate"], p["nominal"],
+                    "fixed parameter {name} must keep its nominal value"
+                );
+                fixed.push(name.to_string());
+            }
+            other => panic!("{name}: bad status {other:?}"),
+        }
+    }
+    let unid = r["unidentifiable"]
+        .as_array()
+        .expect("unidentifiable array");
+    for u in unid {
+        let u = u.as_str().expect("unidentifiable names are strings");
+        assert!(
+            fixed.iter().any(|f| f == u),
+            "unidentifiable `{u}` is not a fixed parameter"
+        );
+    }
+    let obs = &r["observability"];
+    let rank = obs["rank"].as_u64().expect("observability.rank");
+    let identified = params
+        .iter()
+        .filter(|p| p["status"] == "identified")
+        .count() as u64;
+    assert_eq!(
+        rank, identified,
+        "rank should equal the number of identified parameters"
+    );
+    let cond = num(obs, "/condition_number");
+    assert!(cond.is_finite() && cond >= 1.0, "condition_number {cond}");
+    check_summary(r, "calibration", calib_poses);
+    check_summary(r, "validation", valid_poses);
+}
+
+// ---------------------------------------------------------------------------------------
+// 1. Happy path
+// ---------------------------------------------------------------------------------------
+
+#[test]
+fn happy_path_puma560_position() {
+    let tmp = TempDir::new().unwrap();
+    let sim = simulate(&tmp, &puma_nominal(), 60, 3, "sim");
+    let out = tmp.path().join("out");
+    let o = calibrate(&sim.join("setup.toml"), &out, &[]);
+    assert_eq!(o.status.code(), Some(0), "{}", describe(&o));
+    assert!(
+        !stdout(&o).trim().is_empty(),
+        "a normal run prints a summary"
+    );
+
+    let r = read_json(&out.join("result.json"));
+    // simulate's default: half the calibration poses, at least 10.
+    check_result_json(&r, 60, 30);
+    // The base was unknown: it is reported among the parameters.
+    let names: Vec<&str> = r["parameters"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|p| p["name"].as_str().unwrap())
+        .collect();
+    for b in [
+        "base.x",
+        "base.y",
+        "base.z",
+        "base.roll",
+        "base.pitch",
+        "base.yaw",
+    ] {
+        assert!(names.contains(&b), "{b} missing from parameters {names:?}");
+    }
+    // The noise is 20 um per coordinate: the fit must get near it.
+    assert!(num(&r, "/calibration/rms_after") < 2e-4, "{r:#}");
+
+    let report = read(&out.join("report.html"));
+    assert!(report.contains("<svg"), "report.html has no SVG plot");
+
+    // calibrated.toml feeds back in and starts at the estimate.
+    let cal = out.join("calibrated.toml");
+    assert!(cal.is_file());
+    let out2 = tmp.path().join("out2");
+    let o2 = calibrate(&cal, &out2, &[]);
+    assert_eq!(o2.status.code(), Some(0), "{}", describe(&o2));
+    let r2 = read_json(&out2.join("result.json"));
+    let after1 = num(&r, "/calibration/rms_after");
+    let before2 = num(&r2, "/calibration/rms_before");
+    assert!(
+        (after1 - before2).abs() <= 1e-9 * after1.abs().max(1e-12),
+        "rms_before of the recalibration {before2} != rms_after of the first run {after1}"
+    );
+    assert_eq!(r2["calibration"]["poses"].as_u64(), Some(60));
+    assert!(num(&r2, "/calibration/rms_after") <= before2 * (1.0 + 1e-9));
+}
+
+#[test]
+fn json_flag_prints_result_json() {
+    let tmp = TempDir::new().unwrap();
+    let sim = puma_campaign(&tmp);
+    let out = tmp.path().join("out");
+    let o = calibrate(&sim.join("setup.toml"), &out, &["--json"]);
+    assert_eq!(o.status.code(), Some(0), "{}", describe(&o));
+    let printed: Value = serde_json::from_str(&stdout(&o))
+        .unwrap_or_else(|e| panic!("stdout is not JSON ({e}): {}", describe(&o)));
+    check_result_json(&printed, 40, 20);
+    assert_eq!(
+        printed,
+        read_json(&out.join("result.json")),
+        "--json output differs from result.json"
+    );
+}
+
+#[test]
+fn quiet_flag_prints_nothing() {
+    let tmp = TempDir::new().unwrap();
+    let out = tmp.path().join("sim");
+    let o = run(&[
+        "--quiet",
+        "simulate",
+        s(&puma_nominal()),
+        "--poses",
+        "40",
+        "--seed",
+        "5",
+        "--out",
+        s(&out),
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", describe(&o));
+    assert_eq!(stdout(&o), "", "simulate --quiet printed on stdout");
+    let res = tmp.path().join("out");
+    let o = calibrate(&out.join("setup.toml"), &res, &["--quiet"]);
+    assert_eq!(o.status.code(), Some(0), "{}", describe(&o));
+    assert_eq!(stdout(&o), "", "calibrate --quiet printed on stdout");
+    assert!(res.join("result.json").is_file());
+    let o = calibrate(&out.join("setup.toml"), &res, &["-q"]);
+    assert_eq!(o.status.code(), Some(0), "{}", describe(&o));
+    assert_eq!(stdout(&o), "", "calibrate -q printed on stdout");
+}
+
+// ---------------------------------------------------------------------------------------
+// 2. Pose measurements
+// ---------------------------------------------------------------------------------------
+
+#[test]
+fn pose_campaign_reports_angle_errors() {
+    let tmp = TempDir::new().unwrap();
+    let sim = simulate(&tmp, &pose_setup(), 40, 4, "sim");
+    let header = read(&sim.join("calibration.csv"))
+        .lines()
+        .next()
+        .unwrap()
+        .to_string();
+    for c in ["qw", "qx", "qy", "qz"] {
+        assert!(
+            header.split(',').any(|h| h == c),
+            "pose CSV lacks `{c}`: {header}"
+        );
+    }
+    let out = tmp.path().join("out");
+    let o = calibrate(&sim.join("setup.toml"), &out, &[]);
+    assert_eq!(o.status.code(), Some(0), "{}", describe(&o));
+    let r = read_json(&out.join("result.json"));
+    check_result_json(&r, 40, 20);
+    for key in ["calibration", "validation"] {
+        let b = num(&r, &format!("/{key}/rms_angle_before"));
+        let a = num(&r, &format!("/{key}/rms_angle_after"));
+        assert!(
+            a.is_finite() && b.is_finite() && a >= 0.0 && a < b,
+            "{key}: rms_angle {b} -> {a}"
+        );
+    }
+    // The tool orientation is visible to a pose measurement.
+    let names: Vec<&str> = r["parameters"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|p| p["name"].as_str().unwrap())
+        .collect();
+    assert!(names.contains(&"tool.roll"), "{names:?}");
+}
+
+#[test]
+fn units_mm_deg_campaign() {
+    let tmp = TempDir::new().unwrap();
+    let setup = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/ur5_mm_deg.toml");
+    let sim = simulate(&tmp, &setup, 40, 9, "sim");
+    let out = tmp.path().join("out");
+    let o = calibrate(&sim.join("setup.toml"), &out, &[]);
+    assert_eq!(o.status.code(), Some(0), "{}", describe(&o));
+    let r = read_json(&out.join("result.json"));
+    check_result_json(&r, 40, 20);
+    // Outputs are SI: a2 = -425 mm, alpha1 = 90 deg; the noise is 0.02 mm.
+    let p = |name: &str| {
+        r["parameters"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|p| p["name"] == name)
+            .unwrap_or_else(|| panic!("no {name}"))
+            .clone()
+    };
+    assert!(
+        (num(&p("a2"), "/nominal") + 0.425).abs() < 1e-12,
+        "{}",
+        p("a2")
+    );
+    assert!(
+        (num(&p("alpha1"), "/nominal") - std::f64::consts::FRAC_PI_2).abs() < 1e-12,
+        "{}",
+        p("alpha1")
+    );
+    assert!(num(&r, "/calibration/rms_after") < 2e-4, "{r:#}");
+    // calibrated.toml keeps the file units and feeds back in.
+    let cal = out.join("calibrated.toml");
+    assert!(
+        read(&cal).contains("mm"),
+        "calibrated.toml lost its [units]"
+    );
+    let out2 = tmp.path().join("out2");
+    let o = calibrate(&cal, &out2, &[]);
+    assert_eq!(o.status.code(), Some(0), "{}", describe(&o));
+    let r2 = read_json(&out2.join("result.json"));
+    let (a, b) = (
+        num(&r, "/calibration/rms_after"),
+        num(&r2, "/calibration/rms_before"),
+    );
+    assert!((a - b).abs() <= 1e-9 * a, "{a} vs {b}");
+}
+
+// ---------------------------------------------------------------------------------------
+// 3. Bad input: exit status 2, one `error:` line naming the file and line or field
+// ---------------------------------------------------------------------------------------
+
+#[test]
+fn missing_setup_file() {
+    let tmp = TempDir::new().unwrap();
+    let setup = tmp.path().join("no-such-setup.toml");
+    let o = calibrate(&setup, &tmp.path().join("out"), &[]);
+    assert_bad_input(&o, &setup, &[]);
+    let o = run(&["simulate", s(&setup), "--out", s(&tmp.path().join("sim"))]);
+    assert_bad_input(&o, &setup, &[]);
+}
+
+#[test]
+fn missing_data_file() {
+    let tmp = TempDir::new().unwrap();
+    let sim = puma_campaign(&tmp);
+    let setup = sim.join("setup.toml");
+    edit_setup(&setup, |t| {
+        replace_once(t, "data = \"calibration.csv\"", "data = \"missing.csv\"")
+    });
+    let o = calibrate(&setup, &tmp.path().join("out"), &[]);
+    assert_bad_input(&o, &sim.join("missing.csv"), &[]);
+}
+
+#[test]
+fn missing_validation_file() {
+    let tmp = TempDir::new().unwrap();
+    let sim = puma_campaign(&tmp);
+    std::fs::remove_file(sim.join("validation.csv")).unwrap();
+    let o = calibrate(&sim.join("setup.toml"), &tmp.path().join("out"), &[]);
+    assert_bad_input(&o, &sim.join("validation.csv"), &[]);
+}
+
+#[test]
+fn toml_syntax_error_names_the_line() {
+    let tmp = TempDir::new().unwrap();
+    let sim = puma_campaign(&tmp);
+    let setup = sim.join("setup.toml");
+    let text = read(&setup);
+    let line = text
+        .lines()
+        .position(|l| l.starts_with("sigma = "))
+        .expect("sigma line")
+        + 1;
+    edit_setup(&setup, |t| {
+        replace_once(t, "sigma = 0.00002", "sigma = 0.00002 0.1")
+    });
+    let o = calibrate(&setup, &tmp.path().join("out"), &[]);
+    assert_bad_input(&o, &setup, &[&format!("line {line}")]);
+}
+
+#[test]
+fn toml_unclosed_table_header_names_the_line() {
+    let tmp = TempDir::new().unwrap();
+    let sim = puma_campaign(&tmp);
+    let setup = sim.join("setup.toml");
+    let text = read(&setup);
+    let line = text
+        .lines()
+        .position(|l| l == "[robot.tool]")
+        .expect("tool line")
+        + 1;
+    edit_setup(&setup, |t| replace_once(t, "[robot.tool]", "[robot.tool"));
+    let o = calibrate(&setup, &tmp.path().join("out"), &[]);
+    assert_bad_input(&o, &setup, &[&format!("line {line}")]);
+}
+
+#[test]
+fn unknown_joint_type_names_the_field() {
+    let tmp = TempDir::new().unwrap();
+    let sim = puma_campaign(&tmp);
+    let setup = sim.join("setup.toml");
+    edit_setup(&setup, |t| {
+        replace_nth(t, "type = \"revolute\"", "type = \"spherical\"", 2)
+    });
+    let o = calibrate(&setup, &tmp.path().join("out"), &[]);
+    assert_bad_input(&o, &setup, &["robot.joints[2].type", "spherical"]);
+}
+
+#[test]
+fn unknown_convention_names_the_field() {
+    let tmp = TempDir::new().unwrap();
+    let sim = puma_campaign(&tmp);
+    let setup = sim.join("setup.toml");
+    edit_setup(&setup, |t| {
+        replace_once(t, "convention = \"dh\"", "convention = \"craig\"")
+    });
+    let o = calibrate(&setup, &tmp.path().join("out"), &[]);
+    assert_bad_input(&o, &setup, &["robot.convention", "craig"]);
+}
+
+#[test]
+fn unknown_measurement_kind_names_the_field() {
+    let tmp = TempDir::new().unwrap();
+    let sim = puma_campaign(&tmp);
+    let setup = sim.join("setup.toml");
+    edit_setup(&setup, |t| {
+        replace_once(t, "kind = \"position\"", "kind = \"sonar\"")
+    });
+    let o = calibrate(&setup, &tmp.path().join("out"), &[]);
+    assert_bad_input(&o, &setup, &["measurement.kind", "sonar"]);
+}
+
+#[test]
+fn negative_sigma_names_the_field() {
+    let tmp = TempDir::new().unwrap();
+    let sim = puma_campaign(&tmp);
+    let setup = sim.join("setup.toml");
+    edit_setup(&setup, |t| {
+        replace_once(t, "sigma = 0.00002", "sigma = -0.00002")
+    });
+    let o = calibrate(&setup, &tmp.path().join("out"), &[]);
+    assert_bad_input(&o, &setup, &["measurement.sigma"]);
+}
+
+#[test]
+fn csv_missing_measurement_column() {
+    let tmp = TempDir::new().unwrap();
+    let sim = puma_campaign(&tmp);
+    let csv = sim.join("calibration.csv");
+    drop_column(&csv, "z");
+    let o = calibrate(&sim.join("setup.toml"), &tmp.path().join("out"), &[]);
+    assert_bad_input(&o, &csv, &["`z`", "line 1"]);
+}
+
+#[test]
+fn csv_non_numeric_cell() {
+    let tmp = TempDir::new().unwrap();
+    let sim = puma_campaign(&tmp);
+    let csv = sim.join("calibration.csv");
+    set_cell(&csv, 5, "q3", "abc");
+    let o = calibrate(&sim.join("setup.toml"), &tmp.path().join("out"), &[]);
+    assert_bad_input(&o, &csv, &["line 6", "q3", "abc"]);
+}
+
+#[test]
+fn csv_nan_cell() {
+    let tmp = TempDir::new().unwrap();
+    let sim = puma_campaign(&tmp);
+    let csv = sim.join("calibration.csv");
+    set_cell(&csv, 7, "y", "NaN");
+    let o = calibrate(&sim.join("setup.toml"), &tmp.path().join("out"), &[]);
+    assert_bad_input(&o, &csv, &["line 8", "`y`"]);
+}
+
+#[test]
+fn csv_inf_cell() {
+    let tmp = TempDir::new().unwrap();
+    let sim = puma_campaign(&tmp);
+    let csv = sim.join("calibration.csv");
+    set_cell(&csv, 2, "q1", "inf");
+    let o = calibrate(&sim.join("setup.toml"), &tmp.path().join("out"), &[]);
+    assert_bad_input(&o, &csv, &["line 3", "q1"]);
+}
+
+#[test]
+fn csv_bad_cell_in_validation_file() {
+    let tmp = TempDir::new().unwrap();
+    let sim = puma_campaign(&tmp);
+    let csv = sim.join("validation.csv");
+    set_cell(&csv, 3, "x", "1.0.0");
+    let o = calibrate(&sim.join("setup.toml"), &tmp.path().join("out"), &[]);
+    assert_bad_input(&o, &csv, &["line 4", "`x`"]);
+}
+
+#[test]
+fn csv_extra_joint_column() {
+    let tmp = TempDir::new().unwrap();
+    let sim = puma_campaign(&tmp);
+    let csv = sim.join("calibration.csv");
+    let (mut header, mut rows) = split_csv(&read(&csv));
+    let at = col(&header, "q6") + 1;
+    header.insert(at, "q7".into());
+    for r in &mut rows {
+        r.insert(at, "0.1".into());
+    }
+    write(&csv, &join_csv(&header, &rows));
+    let o = calibrate(&sim.join("setup.toml"), &tmp.path().join("out"), &[]);
+    assert_bad_input(&o, &csv, &["q7", "6 joints"]);
+}
+
+#[test]
+fn csv_missing_joint_column() {
+    let tmp = TempDir::new().unwrap();
+    let sim = puma_campaign(&tmp);
+    let csv = sim.join("calibration.csv");
+    drop_column(&csv, "q6");
+    let o = calibrate(&sim.join("setup.toml"), &tmp.path().join("out"), &[]);
+    assert_bad_input(&o, &csv, &["q6", "6 joints"]);
+}
+
+#[test]
+fn too_few_poses() {
+    let tmp = TempDir::new().unwrap();
+    let sim = puma_campaign(&tmp);
+    let csv = sim.join("calibration.csv");
+    let (header, rows) = split_csv(&read(&csv));
+    write(&csv, &join_csv(&header, &rows[..3]));
+    let o = calibrate(&sim.join("setup.toml"), &tmp.path().join("out"), &[]);
+    assert_bad_input(&o, &csv, &["poses"]);
+}
+
+#[test]
+fn header_only_csv() {
+    let tmp = TempDir::new().unwrap();
+    let sim = puma_campaign(&tmp);
+    let csv = sim.join("calibration.csv");
+    let (header, _) = split_csv(&read(&csv));
+    write(&csv, &join_csv(&header, &[]));
+    let o = calibrate(&sim.join("setup.toml"), &tmp.path().join("out"), &[]);
+    assert_bad_input(&o, &csv, &[]);
+}
+
+#[test]
+fn pose_quaternion_far_from_unit_norm() {
+    let tmp = TempDir::new().unwrap();
+    let sim = simulate(&tmp, &pose_setup(), 30, 8, "sim");
+    let csv = sim.join("calibration.csv");
+    let (header, mut rows) = split_csv(&read(&csv));
+    let row = 4;
+    for c in ["qw", "qx", "qy", "qz"] {
+        let k = col(&header, c);
+        let v: f64 = rows[row - 1][k].parse().unwrap();
+        rows[row - 1][k] = format!("{}", v * 1.2);
+    }
+    write(&csv, &join_csv(&header, &rows));
+    let o = calibrate(&sim.join("setup.toml"), &tmp.path().join("out"), &[]);
+    assert_bad_input(&o, &csv, &[&format!("line {}", row + 1), "norm"]);
+}
+
+#[test]
+fn pose_setup_without_sigma_angle() {
+    let tmp = TempDir::new().unwrap();
+    let sim = simulate(&tmp, &pose_setup(), 30, 8, "sim");
+    let setup = sim.join("setup.toml");
+    let text = read(&setup);
+    let line = text
+        .lines()
+        .find(|l| l.starts_with("sigma_angle"))
+        .expect("sigma_angle line")
+        .to_string();
+    edit_setup(&setup, |t| replace_once(t, &format!("{line}\n"), ""));
+    let o = calibrate(&setup, &tmp.path().join("out"), &[]);
+    assert_bad_input(&o, &setup, &["measurement.sigma_angle"]);
+}
+
+#[test]
+fn explicit_list_with_unobservable_pair() {
+    let tmp = TempDir::new().unwrap();
+    let sim = puma_campaign(&tmp);
+    let setup = sim.join("setup.toml");
+    // Axes 2 and 3 of the PUMA are parallel: d2 and d3 move the tool along the same line.
+    edit_setup(&setup, |t| {
+        replace_once(
+            t,
+            "parameters = \"auto\"",
+            "parameters = [\"a2\", \"d2\", \"d3\"]",
+        )
+    });
+    let o = calibrate(&setup, &tmp.path().join("out"), &[]);
+    let line = assert_bad_input(&o, &setup, &["identify.parameters", "unobservable"]);
+    assert!(
+        line.contains("d2") || line.contains("d3"),
+        "the message should name d2 or d3: {line}"
+    );
+}
+
+#[test]
+fn explicit_list_with_unknown_parameter() {
+    let tmp = TempDir::new().unwrap();
+    let sim = puma_campaign(&tmp);
+    let setup = sim.join("setup.toml");
+    edit_setup(&setup, |t| {
+        replace_once(t, "parameters = \"auto\"", "parameters = [\"a2\", \"d9\"]")
+    });
+    let o = calibrate(&setup, &tmp.path().join("out"), &[]);
+    assert_bad_input(&o, &setup, &["identify.parameters", "d9"]);
+}
+
+#[test]
+fn degenerate_data_for_unknown_base() {
+    let tmp = TempDir::new().unwrap();
+    let sim = puma_campaign(&tmp);
+    let csv = sim.join("calibration.csv");
+    let (header, mut rows) = split_csv(&read(&csv));
+    let first = rows[0].clone();
+    for r in rows.iter_mut() {
+        for j in 1..=6 {
+            let k = col(&header, &format!("q{j}"));
+            r[k] = first[k].clone();
+        }
+    }
+    write(&csv, &join_csv(&header, &rows));
+    let o = calibrate(&sim.join("setup.toml"), &tmp.path().join("out"), &[]);
+    assert_bad_input(&o, &csv, &[]);
+}
+
+#[test]
+fn simulate_zero_poses_is_bad_input() {
+    let tmp = TempDir::new().unwrap();
+    let o = run(&[
+        "simulate",
+        s(&puma_nominal()),
+        "--poses",
+        "0",
+        "--out",
+        s(&tmp.path().join("sim")),
+    ]);
+    assert_eq!(o.status.code(), Some(2), "{}", describe(&o));
+    let err = stderr(&o);
+    assert!(
+        err.starts_with("error:") && err.contains("--poses"),
+        "{}",
+        describe(&o)
+    );
+}
+
+#[test]
+fn nan_in_setup_names_the_field() {
+    let tmp = TempDir::new().unwrap();
+    let sim = puma_campaign(&tmp);
+    let setup = sim.join("setup.toml");
+    edit_setup(&setup, |t| replace_once(t, "a = 0.4318", "a = nan"));
+    let o = calibrate(&setup, &tmp.path().join("out"), &[]);
+    assert_bad_input(&o, &setup, &["robot.joints[2].a"]);
+}
+
+#[test]
+fn negative_joint_sigma_names_the_field() {
+    let tmp = TempDir::new().unwrap();
+    let sim = puma_campaign(&tmp);
+    let setup = sim.join("setup.toml");
+    edit_setup(&setup, |t| {
+        replace_once(t, "joint_sigma = 0.0", "joint_sigma = -1.0e-5")
+    });
+    let o = calibrate(&setup, &tmp.path().join("out"), &[]);
+    assert_bad_input(&o, &setup, &["measurement.joint_sigma"]);
+}
+
+#[test]
+fn unknown_setup_key_names_the_line() {
+    let tmp = TempDir::new().unwrap();
+    let sim = puma_campaign(&tmp);
+    let setup = sim.join("setup.toml");
+    let text = read(&setup);
+    let line = text
+        .lines()
+        .position(|l| l.starts_with("sigma = "))
+        .expect("sigma line")
+        + 1;
+    edit_setup(&setup, |t| {
+        replace_once(t, "sigma = 0.00002", "sigmaa = 0.00002")
+    });
+    let o = calibrate(&setup, &tmp.path().join("out"), &[]);
+    assert_bad_input(&o, &setup, &[&format!("line {line}"), "sigmaa"]);
+}
+
+#[test]
+fn missing_required_setup_field() {
+    let tmp = TempDir::new().unwrap();
+    let sim = puma_campaign(&tmp);
+    let setup = sim.join("setup.toml");
+    edit_setup(&setup, |t| replace_once(t, "sigma = 0.00002\n", ""));
+    let o = calibrate(&setup, &tmp.path().join("out"), &[]);
+    assert_bad_input(&o, &setup, &["sigma"]);
+}
+
+#[test]
+fn empty_setup_file() {
+    let tmp = TempDir::new().unwrap();
+    let setup = tmp.path().join("empty.toml");
+    write(&setup, "");
+    let o = calibrate(&setup, &tmp.path().join("out"), &[]);
+    assert_bad_input(&o, &setup, &[]);
+}
+
+#[test]
+fn robot_without_joints() {
+    let tmp = TempDir::new().unwrap();
+    let setup = tmp.path().join("setup.toml");
+    write(
+        &setup,
+        "[robot]\nconvention = \"dh\"\n\n[measurement]\nkind = \"position\"\nsigma = 1e-5\ndata = \"c.csv\"\n",
+    );
+    let o = calibrate(&setup, &tmp.path().join("out"), &[]);
+    assert_bad_input(&o, &setup, &["robot.joints"]);
+}
+
+#[test]
+fn csv_row_with_missing_cells() {
+    let tmp = TempDir::new().unwrap();
+    let sim = puma_campaign(&tmp);
+    let csv = sim.join("calibration.csv");
+    let (header, mut rows) = split_csv(&read(&csv));
+    rows[9].pop();
+    write(&csv, &join_csv(&header, &rows));
+    let o = calibrate(&sim.join("setup.toml"), &tmp.path().join("out"), &[]);
+    assert_bad_input(&o, &csv, &["line 11"]);
+}
+
+#[test]
+fn csv_empty_cell() {
+    let tmp = TempDir::new().unwrap();
+    let sim = puma_campaign(&tmp);
+    let csv = sim.join("calibration.csv");
+    set_cell(&csv, 12, "x", "");
+    let o = calibrate(&sim.join("setup.toml"), &tmp.path().join("out"), &[]);
+    assert_bad_input(&o, &csv, &["line 13", "`x`"]);
+}
+
+#[test]
+fn empty_csv_file() {
+    let tmp = TempDir::new().unwrap();
+    let sim = puma_campaign(&tmp);
+    let csv = sim.join("calibration.csv");
+    write(&csv, "");
+    let o = calibrate(&sim.join("setup.toml"), &tmp.path().join("out"), &[]);
+    assert_bad_input(&o, &csv, &[]);
+}
+
+#[test]
+fn pose_csv_nan_quaternion() {
+    let tmp = TempDir::new().unwrap();
+    let sim = simulate(&tmp, &pose_setup(), 30, 8, "sim");
+    let csv = sim.join("calibration.csv");
+    set_cell(&csv, 6, "qz", "nan");
+    let o = calibrate(&sim.join("setup.toml"), &tmp.path().join("out"), &[]);
+    assert_bad_input(&o, &csv, &["line 7", "qz"]);
+}
+
+#[test]
+fn pose_csv_zero_quaternion() {
+    let tmp = TempDir::new().unwrap();
+    let sim = simulate(&tmp, &pose_setup(), 30, 8, "sim");
+    let csv = sim.join("calibration.csv");
+    for c in ["qw", "qx", "qy", "qz"] {
+        set_cell(&csv, 6, c, "0");
+    }
+    let o = calibrate(&sim.join("setup.toml"), &tmp.path().join("out"), &[]);
+    assert_bad_input(&o, &csv, &["line 7"]);
+}
+
+#[test]
+fn too_few_poses_with_known_base() {
+    // calibrated.toml has a known base, so registration does not catch the shortage.
+    let tmp = TempDir::new().unwrap();
+    let sim = puma_campaign(&tmp);
+    let out = tmp.path().join("out");
+    let o = calibrate(&sim.join("setup.toml"), &out, &[]);
+    assert_eq!(o.status.code(), Some(0), "{}", describe(&o));
+    let csv = sim.join("calibration.csv");
+    let (header, rows) = split_csv(&read(&csv));
+    write(&csv, &join_csv(&header, &rows[..3]));
+    let o = calibrate(&out.join("calibrated.toml"), &tmp.path().join("out2"), &[]);
+    // calibrated.toml refers to the data relative to its folder (`../sim/calibration.csv`),
+    // so the message may name the file through that path.
+    let line = assert_bad_input(&o, Path::new("calibration.csv"), &["poses"]);
+    assert!(line.contains("sim"), "{line}");
+}
+
+#[test]
+fn unwritable_output_folder() {
+    let tmp = TempDir::new().unwrap();
+    let sim = puma_campaign(&tmp);
+    let blocker = tmp.path().join("a-file");
+    write(&blocker, "not a folder");
+    let out = blocker.join("out");
+    let o = calibrate(&sim.join("setup.toml"), &out, &[]);
+    assert_bad_input(&o, &out, &[]);
+}
+
+#[test]
+fn unknown_csv_column_is_a_warning() {
+    let tmp = TempDir::new().unwrap();
+    let sim = puma_campaign(&tmp);
+    let csv = sim.join("calibration.csv");
+    let (mut header, mut rows) = split_csv(&read(&csv));
+    header.push("temperature".into());
+    for r in &mut rows {
+        r.push("21.5".into());
+    }
+    write(&csv, &join_csv(&header, &rows));
+    let o = calibrate(&sim.join("setup.toml"), &tmp.path().join("out"), &[]);
+    assert_eq!(o.status.code(), Some(0), "{}", describe(&o));
+    let err = stderr(&o);
+    assert!(
+        err.lines()
+            .any(|l| l.starts_with("warning:") && l.contains("temperature")),
+        "{}",
+        describe(&o)
+    );
+}
+
+#[test]
+fn columns_in_any_order() {
+    let tmp = TempDir::new().unwrap();
+    let sim = puma_campaign(&tmp);
+    let reference = tmp.path().join("ref");
+    let o = calibrate(&sim.join("setup.toml"), &reference, &[]);
+    assert_eq!(o.status.code(), Some(0), "{}", describe(&o));
+    let csv = sim.join("calibration.csv");
+    let (header, rows) = split_csv(&read(&csv));
+    let order: Vec<usize> = (0..header.len()).rev().collect();
+    let pick = |r: &Vec<String>| order.iter().map(|&k| r[k].clone()).collect::<Vec<_>>();
+    let rows: Vec<Vec<String>> = rows.iter().map(pick).collect();
+    write(&csv, &join_csv(&pick(&header), &rows));
+    let out = tmp.path().join("out");
+    let o = calibrate(&sim.join("setup.toml"), &out, &[]);
+    assert_eq!(o.status.code(), Some(0), "{}", describe(&o));
+    let (a, b) = (
+        read_json(&reference.join("result.json")),
+        read_json(&out.join("result.json")),
+    );
+    let (ra, rb) = (
+        num(&a, "/calibration/rms_after"),
+        num(&b, "/calibration/rms_after"),
+    );
+    assert!((ra - rb).abs() <= 1e-9 * ra, "{ra} vs {rb}");
+}
+
+#[test]
+fn index_missing_mechanism_file() {
+    let tmp = TempDir::new().unwrap();
+    let m = tmp.path().join("no-such-mechanism.toml");
+    let o = run(&["index", s(&m), "--json"]);
+    assert_bad_input(&o, &m, &[]);
+}
+
+// ---------------------------------------------------------------------------------------
+// 4. Help
+// ---------------------------------------------------------------------------------------
+
+fn assert_help_has_example(args: &[&str]) {
+    let o = run(args);
+    assert_eq!(
+        o.status.code(),
+        Some(0),
+        "loopcal {args:?}: {}",
+        describe(&o)
+    );
+    assert!(
+        stdout(&o).contains("Example"),
+        "loopcal {args:?} has no Example: {}",
+        describe(&o)
+    );
+}
+
+#[test]
+fn top_level_help_has_example() {
+    assert_help_has_example(&["--help"]);
+}
+
+#[test]
+fn subcommand_help_has_examples() {
+    for sub in ["calibrate", "simulate", "index", "bench"] {
+        assert_help_has_example(&[sub, "--help"]);
+    }
+}
