@@ -11,7 +11,7 @@ use crate::estimate::lm::{levenberg_marquardt, LeastSquares, LmOptions, LmReport
 use crate::io::data::{Campaign, PoseRecord};
 use crate::io::setup::{Kind, Selection, Setup};
 use crate::loops::Block;
-use crate::model::serial::{Frame6, JointType};
+use crate::model::serial::Frame6;
 use crate::model::Chain;
 use crate::params::{Group, Layout, Quantity};
 use crate::problem::CalibrationProblem;
@@ -81,7 +81,7 @@ pub fn register_base(chain: &Chain, layout: &Layout, phi: &[f64], poses: &[PoseR
             phi0[k] = 0.0;
         }
     }
-    let a: Vec<Vector3<f64>> = poses.iter().map(|p| chain.tool_frame(&phi0, &p.q, 0).translation.vector).collect();
+    let a: Vec<Vector3<f64>> = poses.iter().map(|p| chain.tool_frame(&phi0, &p.q, p.tool).translation.vector).collect();
     let b: Vec<Vector3<f64>> = poses.iter().map(|p| p.measured.position()).collect();
     match register(&a, &b) {
         Ok(t) => Ok(Frame6::from_isometry(&t)),
@@ -106,13 +106,7 @@ pub fn candidates(setup: &Setup, layout: &Layout) -> Result<Vec<usize>> {
                 let p = &layout.params[k];
                 match p.group {
                     Group::Base | Group::Tool(_) => true,
-                    Group::Joint(i) => {
-                        let want = match setup.arm.joints[i].joint_type {
-                            JointType::Revolute => "theta",
-                            JointType::Prismatic => "d",
-                        };
-                        p.name == format!("{want}{}", i + 1)
-                    }
+                    Group::Joint(i) => p.name == setup.robot.offset_name(i),
                     Group::Extra => false,
                 }
             })
@@ -213,7 +207,7 @@ pub fn identify(
 /// Runs the whole calibration of `setup` on `calib` (and scores on `valid`).
 pub fn calibrate(setup: &Setup, calib: &Campaign, valid: Option<&Campaign>) -> Result<Outcome> {
     let data_loc = Location::file(&setup.measurement.data);
-    let (chain, mut layout) = setup.arm.build();
+    let (chain, mut layout) = setup.robot.build();
     let block = Block::from_measurement(&setup.measurement);
     let mut phi = layout.nominal();
     let base_registered = !setup.base_known;
@@ -301,32 +295,9 @@ pub fn z_scores(outcome: &Outcome, truth: &[f64]) -> Vec<(String, f64)> {
         .collect()
 }
 
-/// The estimated arm (a copy of the setup's with estimated values) for writing out.
-pub fn estimated_arm(setup: &Setup, outcome: &Outcome) -> crate::model::serial::SerialArm {
-    let mut arm = setup.arm.clone();
-    let v = |name: &str| outcome.layout.index_of(name).map(|k| outcome.estimate[k]);
-    let frame = |prefix: &str| Frame6 {
-        xyz: [v(&format!("{prefix}.x")).unwrap_or(0.0), v(&format!("{prefix}.y")).unwrap_or(0.0), v(&format!("{prefix}.z")).unwrap_or(0.0)],
-        rpy: [
-            v(&format!("{prefix}.roll")).unwrap_or(0.0),
-            v(&format!("{prefix}.pitch")).unwrap_or(0.0),
-            v(&format!("{prefix}.yaw")).unwrap_or(0.0),
-        ],
-    };
-    arm.base = frame("base");
-    let nt = arm.tools.len();
-    for k in 0..nt {
-        arm.tools[k] = frame(&crate::model::serial::tool_prefix(k, nt));
-    }
-    for (i, row) in arm.joints.iter_mut().enumerate() {
-        let n = i + 1;
-        row.a = v(&format!("a{n}")).unwrap_or(row.a);
-        row.alpha = v(&format!("alpha{n}")).unwrap_or(row.alpha);
-        row.d = v(&format!("d{n}")).unwrap_or(row.d);
-        row.theta = v(&format!("theta{n}")).unwrap_or(row.theta);
-        row.gain = v(&format!("gain{n}")).unwrap_or(row.gain);
-    }
-    arm
+/// The estimated robot (the setup's with estimated values) for writing out.
+pub fn estimated_robot(setup: &Setup, outcome: &Outcome) -> crate::model::robot::Robot {
+    setup.robot.with_values(&outcome.layout, &outcome.estimate)
 }
 
 /// Residuals of `phi` on `poses` (whitened), for tests and diagnostics.

@@ -45,13 +45,13 @@ impl CalibrationProblem<'_> {
     pub fn evaluate(&self, phi: &[f64], r: &mut DVector<f64>, mut jac: Option<&mut DMatrix<f64>>) {
         let c = self.block.equations();
         let n = self.free.len();
-        let model = Prepared::new(self.chain, phi, 0);
+        let models: Vec<Prepared> = (0..self.chain.tools.len()).map(|t| Prepared::new(self.chain, phi, t)).collect();
         if self.poses.len() < 2 * CHUNK {
             let mut d = ToolDerivatives::new(self.chain);
             for (i, pose) in self.poses.iter().enumerate() {
                 let row0 = i * c;
                 let jac = jac.as_deref_mut().map(|j| (j, row0, self.free.as_slice()));
-                self.block.evaluate(&model, pose, &mut d, &mut r.as_mut_slice()[row0..row0 + c], jac);
+                self.block.evaluate(&models, pose, &mut d, &mut r.as_mut_slice()[row0..row0 + c], jac);
             }
             return;
         }
@@ -66,7 +66,7 @@ impl CalibrationProblem<'_> {
                 let mut local = want_jac.then(|| DMatrix::zeros(poses.len() * c, n));
                 for (i, pose) in poses.iter().enumerate() {
                     let jac = local.as_mut().map(|j| (j, i * c, self.free.as_slice()));
-                    self.block.evaluate(&model, pose, &mut d, &mut rs[i * c..(i + 1) * c], jac);
+                    self.block.evaluate(&models, pose, &mut d, &mut rs[i * c..(i + 1) * c], jac);
                 }
                 local
             })

@@ -13,7 +13,8 @@ use crate::error::Result;
 use crate::io::data::{Measured, PoseRecord};
 use crate::io::output::{setup_toml, write_file};
 use crate::io::setup::{Kind, Setup};
-use crate::model::serial::{Frame6, JointType, SerialArm};
+use crate::model::robot::Robot;
+use crate::model::serial::JointType;
 use crate::params::{Group, Layout, Quantity};
 
 /// Options of [`simulate`].
@@ -63,8 +64,8 @@ pub struct Simulated {
     pub layout: Layout,
     /// True values of every parameter.
     pub truth: Vec<f64>,
-    /// The true arm.
-    pub true_arm: SerialArm,
+    /// The true robot.
+    pub true_robot: Robot,
     /// Calibration poses (noisy readings and measurements).
     pub calibration: Vec<PoseRecord>,
     /// Validation poses.
@@ -108,13 +109,18 @@ fn perturbed_truth(setup: &Setup, layout: &Layout, opts: &SimOptions, rng: &mut 
 }
 
 /// Draws `n` joint configurations uniformly within the limits, measured without noise.
-fn draw_poses(setup: &Setup, chain: &crate::model::Chain, truth: &[f64], n: usize, _noisy: bool, rng: &mut ChaCha8Rng) -> Vec<PoseRecord> {
-    (0..n)
-        .map(|i| {
-            let q: Vec<f64> = setup.limits.iter().map(|&(lo, hi)| rng.random_range(lo..hi)).collect();
-            measure(setup, chain, truth, q, (i + 1).to_string(), i + 2, false, rng)
-        })
-        .collect()
+fn draw_poses(setup: &Setup, chain: &crate::model::Chain, truth: &[f64], n: usize, rng: &mut ChaCha8Rng) -> Vec<PoseRecord> {
+    let mut out = Vec::new();
+    for i in 0..n {
+        let q: Vec<f64> = setup.limits.iter().map(|&(lo, hi)| rng.random_range(lo..hi)).collect();
+        for tool in 0..chain.tools.len() {
+            let mut rec = measure(setup, chain, truth, &q, tool, false, rng);
+            rec.id = (i + 1).to_string();
+            rec.line = i + 2;
+            out.push(rec);
+        }
+    }
+    out
 }
 
 /// Simulates a campaign for `setup` (module documentation). Deterministic for a seed.
@@ -125,10 +131,10 @@ fn draw_poses(setup: &Setup, chain: &crate::model::Chain, truth: &[f64], n: usiz
 /// parallel axes would be invisible to first order, yet leave a second-order model error).
 pub fn simulate(setup: &Setup, opts: &SimOptions) -> Simulated {
     let mut rng = ChaCha8Rng::seed_from_u64(opts.seed);
-    let (chain, layout) = setup.arm.build();
+    let (chain, layout) = setup.robot.build();
     let base_truth = perturbed_truth(setup, &layout, &SimOptions { perturb_only: Some(vec![]), ..opts.clone() }, &mut rng);
-    let calibration = draw_poses(setup, &chain, &base_truth, opts.poses, !opts.noise_free, &mut rng);
-    let validation = draw_poses(setup, &chain, &base_truth, opts.validation_poses, opts.validation_noise, &mut rng);
+    let calibration = draw_poses(setup, &chain, &base_truth, opts.poses, &mut rng);
+    let validation = draw_poses(setup, &chain, &base_truth, opts.validation_poses, &mut rng);
     let mut chosen = opts.clone();
     if chosen.perturb_only.is_none() {
         chosen.perturb_only = identifiable_names(setup, &chain, &layout, &base_truth, &calibration);
@@ -141,11 +147,11 @@ pub fn simulate(setup: &Setup, opts: &SimOptions) -> Simulated {
     }
     let calibration = remeasure(setup, &chain, &truth, calibration, !opts.noise_free, &mut rng);
     let validation = remeasure(setup, &chain, &truth, validation, opts.validation_noise, &mut rng);
-    let true_arm = arm_from_values(&setup.arm, &layout, &truth);
+    let true_robot = setup.robot.with_values(&layout, &truth);
     Simulated {
         layout,
         truth,
-        true_arm,
+        true_robot,
         calibration,
         validation,
     }
@@ -163,92 +169,96 @@ fn identifiable_names(setup: &Setup, chain: &crate::model::Chain, layout: &Layou
     Some(free.iter().map(|&k| layout.params[k].name.clone()).collect())
 }
 
-/// Measures `poses` again (same true joint values) on the robot `truth`.
+/// Measures `poses` again (same true joint values) on the robot `truth`; the records of
+/// one configuration (one per tool) share one noisy joint reading.
 fn remeasure(setup: &Setup, chain: &crate::model::Chain, truth: &[f64], poses: Vec<PoseRecord>, noisy: bool, rng: &mut ChaCha8Rng) -> Vec<PoseRecord> {
-    poses
-        .into_iter()
-        .map(|p| {
-            let q_true = p.q;
-            measure(setup, chain, truth, q_true, p.id, p.line, noisy, rng)
-        })
-        .collect()
-}
-
-/// One measurement of the robot `truth` at true joint values `q`.
-#[allow(clippy::too_many_arguments)]
-fn measure(setup: &Setup, chain: &crate::model::Chain, truth: &[f64], q: Vec<f64>, id: String, line: usize, noisy: bool, rng: &mut ChaCha8Rng) -> PoseRecord {
     let unit = Normal::new(0.0, 1.0).expect("unit normal");
     let m = &setup.measurement;
-    let frame = chain.tool_frame(truth, &q, 0);
+    let mut out = Vec::with_capacity(poses.len());
+    for group in poses.chunks(chain.tools.len().max(1)) {
+        let q = group[0].q.clone();
+        let mut q_read = q.clone();
+        if noisy {
+            for (j, qr) in q_read.iter_mut().enumerate() {
+                *qr += m.joint_sigma[j] * unit.sample(rng);
+            }
+        }
+        for p in group {
+            let mut rec = measure(setup, chain, truth, &q, p.tool, noisy, rng);
+            rec.id = p.id.clone();
+            rec.line = p.line;
+            rec.q = q_read.clone();
+            out.push(rec);
+        }
+    }
+    out
+}
+
+/// One measurement of tool `tool` of the robot `truth` at true joint values `q` (the
+/// record holds the true readings; instrument noise when `noisy`).
+fn measure(setup: &Setup, chain: &crate::model::Chain, truth: &[f64], q: &[f64], tool: usize, noisy: bool, rng: &mut ChaCha8Rng) -> PoseRecord {
+    let unit = Normal::new(0.0, 1.0).expect("unit normal");
+    let m = &setup.measurement;
+    let frame = chain.tool_frame(truth, q, tool);
     let mut p = frame.translation.vector;
     let mut rot = frame.rotation;
-    let mut q_read = q;
     if noisy {
         p += Vector3::from_fn(|_, _| m.sigma * unit.sample(rng));
         if m.kind == Kind::Pose {
             let w = Vector3::from_fn(|_, _| m.sigma_angle * unit.sample(rng));
             rot = UnitQuaternion::from_scaled_axis(w) * rot;
         }
-        for (j, qr) in q_read.iter_mut().enumerate() {
-            *qr += m.joint_sigma[j] * unit.sample(rng);
-        }
     }
     let measured = match m.kind {
         Kind::Position => Measured::Position(p),
         Kind::Pose => Measured::Pose(p, rot),
     };
-    PoseRecord { id, line, q: q_read, measured }
+    PoseRecord {
+        id: String::new(),
+        line: 0,
+        q: q.to_vec(),
+        measured,
+        tool,
+    }
 }
 
-/// The arm `arm` with every parameter set from `values` (in `layout` order).
-pub fn arm_from_values(arm: &SerialArm, layout: &Layout, values: &[f64]) -> SerialArm {
-    let v = |name: &str, default: f64| layout.index_of(name).map_or(default, |k| values[k]);
-    let frame = |prefix: &str| Frame6 {
-        xyz: [v(&format!("{prefix}.x"), 0.0), v(&format!("{prefix}.y"), 0.0), v(&format!("{prefix}.z"), 0.0)],
-        rpy: [v(&format!("{prefix}.roll"), 0.0), v(&format!("{prefix}.pitch"), 0.0), v(&format!("{prefix}.yaw"), 0.0)],
-    };
-    let mut out = arm.clone();
-    out.base = frame("base");
-    let nt = out.tools.len();
-    for k in 0..nt {
-        out.tools[k] = frame(&crate::model::serial::tool_prefix(k, nt));
-    }
-    for (i, row) in out.joints.iter_mut().enumerate() {
-        let n = i + 1;
-        row.a = v(&format!("a{n}"), row.a);
-        row.alpha = v(&format!("alpha{n}"), row.alpha);
-        row.d = v(&format!("d{n}"), row.d);
-        row.theta = v(&format!("theta{n}"), row.theta);
-        row.gain = v(&format!("gain{n}"), row.gain);
-    }
-    out
-}
-
-/// CSV text of poses in the setup's units.
+/// CSV text of poses in the setup's units: one row per configuration, with the columns
+/// of every marker (records of one configuration are consecutive, one per tool).
 pub fn csv_text(setup: &Setup, poses: &[PoseRecord]) -> String {
-    let n = setup.arm.joints.len();
+    let columns = setup.robot.joint_columns();
+    let types = setup.robot.joint_types();
+    let markers = &setup.markers;
     let mut s = String::from("id");
-    for j in 1..=n {
-        s += &format!(",q{j}");
+    for c in &columns {
+        s += &format!(",{c}");
     }
-    s += ",x,y,z";
+    for &k in markers {
+        if markers.len() == 1 && k == 1 {
+            s += ",x,y,z";
+        } else {
+            s += &format!(",x{k},y{k},z{k}");
+        }
+    }
     if setup.measurement.kind == Kind::Pose {
         s += ",qw,qx,qy,qz";
     }
     s.push('\n');
     let ls = setup.units.length;
-    for p in poses {
-        s += &p.id;
-        for (j, q) in p.q.iter().enumerate() {
-            let scale = match setup.arm.joints[j].joint_type {
+    for row in poses.chunks(markers.len().max(1)) {
+        let first = &row[0];
+        s += &first.id;
+        for (q, t) in first.q.iter().zip(&types) {
+            let scale = match t {
                 JointType::Revolute => setup.units.angle,
                 JointType::Prismatic => ls,
             };
             s += &format!(",{}", q / scale);
         }
-        let x = p.measured.position() / ls;
-        s += &format!(",{},{},{}", x[0], x[1], x[2]);
-        if let Measured::Pose(_, r) = &p.measured {
+        for p in row {
+            let x = p.measured.position() / ls;
+            s += &format!(",{},{},{}", x[0], x[1], x[2]);
+        }
+        if let Measured::Pose(_, r) = &first.measured {
             let q = r.quaternion();
             s += &format!(",{},{},{},{}", q.w, q.i, q.j, q.k);
         }
@@ -271,8 +281,19 @@ pub fn write(setup: &Setup, sim: &Simulated, out: &Path) -> Result<()> {
     let header = "# The true robot of this synthetic campaign (not for fitting).\n";
     write_file(
         &out.join("truth.toml"),
-        &setup_toml(setup, Some(&sim.true_arm), "calibration.csv".into(), Some("validation.csv".into()), header),
+        &setup_toml(
+            setup,
+            Some((&sim.true_robot, Some("truth.urdf".into()))),
+            "calibration.csv".into(),
+            Some("validation.csv".into()),
+            header,
+        ),
     )?;
+    if let (Robot::Urdf(u), Robot::Urdf(t)) = (&setup.robot, &sim.true_robot) {
+        let origins: Vec<(String, [f64; 3], [f64; 3])> = t.chain.movable().map(|j| (j.name.clone(), j.xyz, j.rpy)).collect();
+        let source = crate::io::setup::read_text(&u.path)?;
+        write_file(&out.join("truth.urdf"), &crate::urdf::write_calibrated(&source, &u.path, &origins)?)?;
+    }
     let map: serde_json::Map<String, serde_json::Value> = sim
         .layout
         .params

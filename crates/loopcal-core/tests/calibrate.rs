@@ -134,8 +134,9 @@ fn standard_errors_match_monte_carlo_scatter() {
 #[test]
 fn units_in_mm_and_deg_give_the_same_answer_as_si() {
     let s = load("ur5_mm_deg_gains.toml");
-    assert!((s.arm.joints[1].a + 0.425).abs() < 1e-15);
-    assert!((s.arm.joints[0].alpha - std::f64::consts::FRAC_PI_2).abs() < 1e-15);
+    let loopcal_core::model::robot::Robot::Serial(arm) = &s.robot else { panic!("a DH arm") };
+    assert!((arm.joints[1].a + 0.425).abs() < 1e-15);
+    assert!((arm.joints[0].alpha - std::f64::consts::FRAC_PI_2).abs() < 1e-15);
     assert!((s.measurement.sigma - 2e-5).abs() < 1e-18);
     let sim = simulate(&s, &SimOptions { poses: 80, seed: 3, ..Default::default() });
     let o = run(&s, &sim);
@@ -147,8 +148,8 @@ fn units_in_mm_and_deg_give_the_same_answer_as_si() {
     }
     // CSV round trip in the file units reproduces the same campaign.
     let text = loopcal_core::sim::csv_text(&s, &sim.calibration);
-    let types: Vec<_> = s.arm.joints.iter().map(|j| j.joint_type).collect();
-    let back = loopcal_core::io::data::parse(&text, Path::new("c.csv"), s.measurement.kind, &types, &s.units).unwrap();
+    let cols = loopcal_core::io::data::Columns::of(&s);
+    let back = loopcal_core::io::data::parse(&text, Path::new("c.csv"), &cols, &s.units).unwrap();
     for (a, b) in back.poses.iter().zip(&sim.calibration) {
         assert!((a.measured.position() - b.measured.position()).norm() < 1e-15);
         for (x, y) in a.q.iter().zip(&b.q) {

@@ -124,10 +124,10 @@ fn make_dir(out: &Path) -> Result<(), Error> {
 
 fn run_calibrate(setup_path: &Path, out: &Path, json: bool, quiet: bool) -> Result<ExitCode, Error> {
     let s = setup::load(setup_path)?;
-    let types: Vec<_> = s.arm.joints.iter().map(|j| j.joint_type).collect();
-    let calib = data::load(&s.measurement.data, s.measurement.kind, &types, &s.units)?;
+    let cols = data::Columns::of(&s);
+    let calib = data::load(&s.measurement.data, &cols, &s.units)?;
     let valid = match &s.validation {
-        Some(v) => Some(data::load(v, s.measurement.kind, &types, &s.units)?),
+        Some(v) => Some(data::load(v, &cols, &s.units)?),
         None => None,
     };
     for w in calib.warnings.iter().chain(valid.iter().flat_map(|v| v.warnings.iter())) {

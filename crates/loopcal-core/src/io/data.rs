@@ -41,6 +41,8 @@ pub struct PoseRecord {
     pub q: Vec<f64>,
     /// The measurement.
     pub measured: Measured,
+    /// Which tool (marker point) was measured: index into the setup's markers.
+    pub tool: usize,
 }
 
 /// A measurement file.
@@ -52,14 +54,50 @@ pub struct Campaign {
     pub warnings: Vec<String>,
 }
 
-/// Reads a measurement CSV for an arm with joints `joint_types` and measurement `kind`.
-pub fn load(path: &Path, kind: Kind, joint_types: &[JointType], units: &Units) -> Result<Campaign> {
+/// What a measurement file must hold.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Columns {
+    /// Measurement kind.
+    pub kind: Kind,
+    /// Joint reading columns (`q1..qn` or URDF joint names).
+    pub joints: Vec<String>,
+    /// Joint types, for units.
+    pub joint_types: Vec<JointType>,
+    /// Markers used (1-based); one record per marker per row.
+    pub markers: Vec<usize>,
+}
+
+impl Columns {
+    /// The columns a setup's calibration and validation files must have.
+    pub fn of(setup: &super::setup::Setup) -> Self {
+        Columns {
+            kind: setup.measurement.kind,
+            joints: setup.robot.joint_columns(),
+            joint_types: setup.robot.joint_types(),
+            markers: setup.markers.clone(),
+        }
+    }
+    /// Position columns of marker `k`: plain `x, y, z` for marker 1 when present.
+    fn marker_columns(k: usize, headers: &csv::StringRecord) -> [String; 3] {
+        let plain = headers.iter().any(|h| h == "x");
+        if k == 1 && plain {
+            ["x".into(), "y".into(), "z".into()]
+        } else {
+            [format!("x{k}"), format!("y{k}"), format!("z{k}")]
+        }
+    }
+}
+
+/// Reads a measurement CSV with the given columns.
+pub fn load(path: &Path, cols: &Columns, units: &Units) -> Result<Campaign> {
     let text = super::setup::read_text(path)?;
-    parse(&text, path, kind, joint_types, units)
+    parse(&text, path, cols, units)
 }
 
 /// Parses measurement CSV text (see [`load`]).
-pub fn parse(text: &str, path: &Path, kind: Kind, joint_types: &[JointType], units: &Units) -> Result<Campaign> {
+pub fn parse(text: &str, path: &Path, cols: &Columns, units: &Units) -> Result<Campaign> {
+    let kind = cols.kind;
+    let joint_types = &cols.joint_types;
     if text.trim().is_empty() {
         return Err(Error::input(Location::file(path), "the file is empty (expected a header row and one row per pose)"));
     }
@@ -70,23 +108,24 @@ pub fn parse(text: &str, path: &Path, kind: Kind, joint_types: &[JointType], uni
         .clone();
     let col = |name: &str| headers.iter().position(|h| h == name);
     let n = joint_types.len();
-    // Joint columns: q1..qn must all be present, and no q{k} with k > n.
+    // Joint columns must all be present; for q1..qn tables, no q{k} with k > n.
     let mut q_cols = Vec::with_capacity(n);
-    for j in 1..=n {
-        match col(&format!("q{j}")) {
+    for name in &cols.joints {
+        match col(name) {
             Some(c) => q_cols.push(c),
             None => {
                 return Err(Error::input(
-                    Location::file(path).line(1).field(format!("q{j}")),
-                    format!("missing joint column `q{j}` (the setup has {n} joints)"),
+                    Location::file(path).line(1).field(name),
+                    format!("missing joint column `{name}` (the setup has {n} joints)"),
                 ))
             }
         }
     }
     let mut warnings = Vec::new();
+    let q_style = cols.joints.iter().enumerate().all(|(i, c)| *c == format!("q{}", i + 1));
     for h in headers.iter() {
         if let Some(k) = h.strip_prefix('q').and_then(|s| s.parse::<usize>().ok()) {
-            if k > n || k == 0 {
+            if q_style && (k > n || k == 0) {
                 return Err(Error::input(
                     Location::file(path).line(1).field(h),
                     format!("joint column `{h}` does not match the setup, which has {n} joints"),
@@ -94,25 +133,33 @@ pub fn parse(text: &str, path: &Path, kind: Kind, joint_types: &[JointType], uni
             }
         }
     }
-    let wanted: &[&str] = match kind {
-        Kind::Position => &["x", "y", "z"],
-        Kind::Pose => &["x", "y", "z", "qw", "qx", "qy", "qz"],
+    let need = |w: &str| -> Result<usize> {
+        col(w).ok_or_else(|| {
+            Error::input(
+                Location::file(path).line(1).field(w),
+                format!("missing column `{w}` needed by a `{}` measurement", kind.name()),
+            )
+        })
     };
-    let mut m_cols = Vec::new();
-    for w in wanted {
-        match col(w) {
-            Some(c) => m_cols.push(c),
-            None => {
-                return Err(Error::input(
-                    Location::file(path).line(1).field(*w),
-                    format!("missing column `{w}` needed by a `{}` measurement", kind.name()),
-                ))
+    // Per marker: the three position columns (and, for poses, the quaternion).
+    let mut m_cols: Vec<Vec<usize>> = Vec::new();
+    for &k in &cols.markers {
+        let mut v = Vec::new();
+        for c in Columns::marker_columns(k, &headers) {
+            v.push(need(&c)?);
+        }
+        if kind == Kind::Pose {
+            for c in ["qw", "qx", "qy", "qz"] {
+                v.push(need(c)?);
             }
         }
+        m_cols.push(v);
     }
     let id_col = col("id");
+    let used: Vec<usize> = m_cols.iter().flatten().cloned().collect();
     for (c, h) in headers.iter().enumerate() {
-        if !q_cols.contains(&c) && !m_cols.contains(&c) && Some(c) != id_col {
+        let other_marker = !markers_column(h).is_empty();
+        if !q_cols.contains(&c) && !used.contains(&c) && Some(c) != id_col && !other_marker {
             warnings.push(format!("{}: ignoring unknown column `{h}`", path.display()));
         }
     }
@@ -139,11 +186,13 @@ pub fn parse(text: &str, path: &Path, kind: Kind, joint_types: &[JointType], uni
             .zip(joint_types)
             .map(|(&c, &t)| cell(c).map(|v| v * units.joint(t)))
             .collect::<Result<Vec<f64>>>()?;
-        let p = Vector3::new(cell(m_cols[0])?, cell(m_cols[1])?, cell(m_cols[2])?) * units.length;
+        let id = id_col.and_then(|c| rec.get(c)).map(str::to_string).unwrap_or_else(|| (row + 1).to_string());
+        for (tool, mc) in m_cols.iter().enumerate() {
+        let p = Vector3::new(cell(mc[0])?, cell(mc[1])?, cell(mc[2])?) * units.length;
         let measured = match kind {
             Kind::Position => Measured::Position(p),
             Kind::Pose => {
-                let quat = Quaternion::new(cell(m_cols[3])?, cell(m_cols[4])?, cell(m_cols[5])?, cell(m_cols[6])?);
+                let quat = Quaternion::new(cell(mc[3])?, cell(mc[4])?, cell(mc[5])?, cell(mc[6])?);
                 let norm = quat.norm();
                 if (norm - 1.0).abs() > QUATERNION_NORM_TOLERANCE {
                     return Err(Error::input(
@@ -154,8 +203,14 @@ pub fn parse(text: &str, path: &Path, kind: Kind, joint_types: &[JointType], uni
                 Measured::Pose(p, UnitQuaternion::from_quaternion(quat))
             }
         };
-        let id = id_col.and_then(|c| rec.get(c)).map(str::to_string).unwrap_or_else(|| (row + 1).to_string());
-        poses.push(PoseRecord { id, line, q, measured });
+        poses.push(PoseRecord {
+            id: id.clone(),
+            line,
+            q: q.clone(),
+            measured,
+            tool,
+        });
+        }
     }
     if poses.is_empty() {
         return Err(Error::input(Location::file(path), "no data rows"));
@@ -163,12 +218,30 @@ pub fn parse(text: &str, path: &Path, kind: Kind, joint_types: &[JointType], uni
     Ok(Campaign { poses, warnings })
 }
 
+/// Marker-coordinate columns (`x3`, `y3`, `z3`, ...) are not "unknown": other markers.
+fn markers_column(h: &str) -> String {
+    let mut c = h.chars();
+    match c.next() {
+        Some('x' | 'y' | 'z') if !c.as_str().is_empty() && c.as_str().chars().all(|d| d.is_ascii_digit()) => h.to_string(),
+        _ => String::new(),
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
 
+    fn cols(kind: Kind, n: usize) -> Columns {
+        Columns {
+            kind,
+            joints: (1..=n).map(|j| format!("q{j}")).collect(),
+            joint_types: vec![JointType::Revolute; n],
+            markers: vec![1],
+        }
+    }
+
     fn parse_pos(text: &str) -> Result<Campaign> {
-        parse(text, Path::new("d.csv"), Kind::Position, &[JointType::Revolute; 2], &Units::default())
+        parse(text, Path::new("d.csv"), &cols(Kind::Position, 2), &Units::default())
     }
 
     #[test]
@@ -194,12 +267,23 @@ mod tests {
     }
 
     #[test]
+    fn several_markers_give_one_record_each() {
+        let mut c = cols(Kind::Position, 1);
+        c.markers = vec![1, 2];
+        let campaign = parse("q1,x1,y1,z1,x2,y2,z2,x3,y3,z3\n0.5,1,2,3,4,5,6,7,8,9\n", Path::new("m.csv"), &c, &Units::default()).unwrap();
+        assert_eq!(campaign.poses.len(), 2);
+        assert_eq!(campaign.poses[1].tool, 1);
+        assert_eq!(campaign.poses[1].measured.position(), Vector3::new(4.0, 5.0, 6.0));
+        assert!(campaign.warnings.is_empty(), "{:?}", campaign.warnings);
+    }
+
+    #[test]
     fn quaternion_far_from_unit_is_rejected() {
-        let j = [JointType::Revolute];
-        let e = parse("q1,x,y,z,qw,qx,qy,qz\n0,0,0,0,1.1,0,0,0\n", Path::new("p.csv"), Kind::Pose, &j, &Units::default())
+        let j = cols(Kind::Pose, 1);
+        let e = parse("q1,x,y,z,qw,qx,qy,qz\n0,0,0,0,1.1,0,0,0\n", Path::new("p.csv"), &j, &Units::default())
             .unwrap_err()
             .to_string();
         assert!(e.contains("norm 1.1"), "{e}");
-        assert!(parse("q1,x,y,z,qw,qx,qy,qz\n0,0,0,0,1.0001,0,0,0\n", Path::new("p.csv"), Kind::Pose, &j, &Units::default()).is_ok());
+        assert!(parse("q1,x,y,z,qw,qx,qy,qz\n0,0,0,0,1.0001,0,0,0\n", Path::new("p.csv"), &j, &Units::default()).is_ok());
     }
 }

@@ -5,10 +5,11 @@ use std::path::Path;
 use serde::Serialize;
 
 use crate::analysis::stats::ErrorStats;
-use crate::calibrate::{estimated_arm, Outcome, Status};
+use crate::calibrate::{estimated_robot, Outcome, Status};
 use crate::error::{Error, Location, Result};
 use crate::io::setup::Setup;
-use crate::model::serial::{Frame6, SerialArm};
+use crate::model::robot::Robot;
+use crate::model::serial::Frame6;
 use crate::params::Quantity;
 
 /// One parameter row of `result.json`.
@@ -194,33 +195,51 @@ fn float_array(v: &[f64]) -> toml::Value {
     toml::Value::Array(v.iter().map(|&x| toml::Value::Float(x)).collect())
 }
 
-/// The setup text with the robot replaced by `arm` (when given, in the setup's units,
-/// base and tool written out) and the data paths replaced by `data` and `validation`.
-pub fn setup_toml(setup: &Setup, arm: Option<&SerialArm>, data: String, validation: Option<String>, header: &str) -> String {
+/// The setup text with the robot replaced by `robot` (when given: in the setup's units,
+/// base and tools written out; a URDF robot refers to `urdf_file`) and the data paths
+/// replaced by `data` and `validation`.
+pub fn setup_toml(setup: &Setup, robot: Option<(&Robot, Option<String>)>, data: String, validation: Option<String>, header: &str) -> String {
     let (ls, an) = (setup.units.length, setup.units.angle);
     let mut t = setup.raw.clone();
-    if let (Some(arm), Some(toml::Value::Table(robot))) = (arm, t.get_mut("robot")) {
-        if let Some(toml::Value::Array(joints)) = robot.get_mut("joints") {
-            for (row, j) in arm.joints.iter().zip(joints.iter_mut()) {
-                if let toml::Value::Table(j) = j {
-                    j.insert("a".into(), toml::Value::Float(row.a / ls));
-                    j.insert("alpha".into(), toml::Value::Float(row.alpha / an));
-                    j.insert("d".into(), toml::Value::Float(row.d / ls));
-                    j.insert("theta".into(), toml::Value::Float(row.theta / an));
-                    if row.gain != 0.0 || j.contains_key("gain") {
-                        j.insert("gain".into(), toml::Value::Float(row.gain));
-                    }
-                }
-            }
-        }
+    if let (Some((robot, urdf_file)), Some(toml::Value::Table(rt))) = (robot, t.get_mut("robot")) {
         let frame = |f: &Frame6| {
             let mut tb = toml::Table::new();
             tb.insert("xyz".into(), float_array(&f.xyz.map(|v| v / ls)));
             tb.insert("rpy".into(), float_array(&f.rpy.map(|v| v / an)));
             toml::Value::Table(tb)
         };
-        robot.insert("base".into(), frame(&arm.base));
-        robot.insert("tool".into(), frame(&arm.tools[0]));
+        let (base, tools, ids) = match robot {
+            Robot::Serial(arm) => {
+                if let Some(toml::Value::Array(joints)) = rt.get_mut("joints") {
+                    for (row, j) in arm.joints.iter().zip(joints.iter_mut()) {
+                        if let toml::Value::Table(j) = j {
+                            j.insert("a".into(), toml::Value::Float(row.a / ls));
+                            j.insert("alpha".into(), toml::Value::Float(row.alpha / an));
+                            j.insert("d".into(), toml::Value::Float(row.d / ls));
+                            j.insert("theta".into(), toml::Value::Float(row.theta / an));
+                            if row.gain != 0.0 || j.contains_key("gain") {
+                                j.insert("gain".into(), toml::Value::Float(row.gain));
+                            }
+                        }
+                    }
+                }
+                (arm.base, &arm.tools, &arm.tool_ids)
+            }
+            Robot::Urdf(u) => {
+                if let Some(f) = urdf_file {
+                    rt.insert("urdf".into(), toml::Value::String(f));
+                }
+                (u.base, &u.tools, &u.tool_ids)
+            }
+        };
+        rt.insert("base".into(), frame(&base));
+        if tools.len() == 1 {
+            rt.insert("tool".into(), frame(&tools[0]));
+        } else {
+            for (f, k) in tools.iter().zip(ids) {
+                rt.insert(format!("tool{k}"), frame(f));
+            }
+        }
     }
     if let Some(toml::Value::Table(m)) = t.get_mut("measurement") {
         m.insert("data".into(), toml::Value::String(data));
@@ -240,24 +259,38 @@ pub fn setup_toml(setup: &Setup, arm: Option<&SerialArm>, data: String, validati
 }
 
 /// The setup with robot, base and tool replaced by the estimates, in the setup's units,
-/// data paths made relative to `out`, so that it can be fed back in.
+/// data paths made relative to `out`, so that it can be fed back in. A URDF robot's
+/// calibrated model is `calibrated.urdf` beside it.
 pub fn calibrated_toml(setup: &Setup, o: &Outcome, out: &Path) -> String {
-    let arm = estimated_arm(setup, o);
+    let robot = estimated_robot(setup, o);
     let header = format!(
         "# Calibrated by loopcal {} from {}.\n# Robot, base and tool hold the estimates; feed this file back to `loopcal calibrate`.\n",
         env!("CARGO_PKG_VERSION"),
         setup.path.display()
     );
+    let urdf = matches!(robot, Robot::Urdf(_)).then(|| "calibrated.urdf".to_string());
     setup_toml(
         setup,
-        Some(&arm),
+        Some((&robot, urdf)),
         relative_to(&setup.measurement.data, out),
         setup.validation.as_ref().map(|v| relative_to(v, out)),
         &header,
     )
 }
 
+/// The calibrated URDF text (corrections and offsets folded into the joint origins;
+/// everything else byte for byte), for a URDF robot.
+pub fn calibrated_urdf(setup: &Setup, o: &Outcome) -> Result<Option<String>> {
+    let Robot::Urdf(u) = &setup.robot else { return Ok(None) };
+    let origins = u.calibrated_origins(&o.layout, &o.estimate);
+    let source = crate::io::setup::read_text(&u.path)?;
+    crate::urdf::write_calibrated(&source, &u.path, &origins).map(Some)
+}
+
 /// Writes `calibrated.toml` into `out`.
 pub fn write_calibrated_toml(setup: &Setup, o: &Outcome, out: &Path) -> Result<()> {
+    if let Some(urdf) = calibrated_urdf(setup, o)? {
+        write_file(&out.join("calibrated.urdf"), &urdf)?;
+    }
     write_file(&out.join("calibrated.toml"), &calibrated_toml(setup, o, out))
 }

@@ -7,7 +7,9 @@ use std::path::{Path, PathBuf};
 use serde::Deserialize;
 
 use crate::error::{Error, Location, Result};
+use crate::model::robot::Robot;
 use crate::model::serial::{Convention, DhRow, Frame6, JointType, SerialArm};
+use crate::model::urdf_arm::UrdfArm;
 
 /// Units of the setup file and its CSV files (`[units]`); values are multiplied by these
 /// scales to get SI.
@@ -116,8 +118,10 @@ pub struct Setup {
     pub units: Units,
     /// Robot name.
     pub name: String,
-    /// The arm, in SI (base is the given one, or identity when unknown).
-    pub arm: SerialArm,
+    /// The robot, in SI (base is the given one, or identity when unknown).
+    pub robot: Robot,
+    /// Markers (1-based marker numbers of the CSV) used, one tool point each.
+    pub markers: Vec<usize>,
     /// Whether `[robot.base]` was given (otherwise it is registered from the data).
     pub base_known: bool,
     /// Joint limits (SI) used by `simulate`, per joint.
@@ -157,7 +161,6 @@ struct RawUnits {
 }
 
 #[derive(Deserialize)]
-#[serde(deny_unknown_fields)]
 struct RawRobot {
     name: Option<String>,
     convention: Option<String>,
@@ -165,6 +168,12 @@ struct RawRobot {
     joints: Vec<RawJoint>,
     base: Option<RawFrame>,
     tool: Option<RawFrame>,
+    urdf: Option<String>,
+    base_link: Option<String>,
+    tip_link: Option<String>,
+    /// `tool1`, `tool2`, ... (checked by name after parsing).
+    #[serde(flatten)]
+    other: toml::Table,
 }
 
 #[derive(Deserialize)]
@@ -216,6 +225,7 @@ struct RawMeasurement {
     sigma_angle: Option<f64>,
     joint_sigma: Option<f64>,
     data: String,
+    markers: Option<Vec<usize>>,
 }
 
 #[derive(Deserialize)]
@@ -252,9 +262,55 @@ pub fn read_text(path: &Path) -> Result<String> {
 }
 
 /// Loads and validates a setup file.
+///
+/// Without `[measurement] markers`, every marker whose columns (`x{k}, y{k}, z{k}`, or
+/// plain `x, y, z` for marker 1) the calibration CSV has is used.
 pub fn load(path: &Path) -> Result<Setup> {
     let text = read_text(path)?;
-    parse(&text, path)
+    let mut s = parse(&text, path)?;
+    if !explicit_markers(&s.raw) {
+        if let Ok(data) = std::fs::read_to_string(&s.measurement.data) {
+            let header: Vec<String> = data.lines().next().unwrap_or("").split(',').map(|h| h.trim().to_string()).collect();
+            let found = markers_in_header(&header);
+            if !found.is_empty() && found != s.markers {
+                s.markers = found;
+                s = with_markers(s, path)?;
+            }
+        }
+    }
+    Ok(s)
+}
+
+fn explicit_markers(raw: &toml::Table) -> bool {
+    raw.get("measurement").and_then(|m| m.get("markers")).is_some()
+}
+
+/// Marker numbers whose three coordinate columns are all in `header`.
+pub fn markers_in_header(header: &[String]) -> Vec<usize> {
+    let has = |c: &str| header.iter().any(|h| h == c);
+    let mut out = Vec::new();
+    if has("x") && has("y") && has("z") {
+        out.push(1);
+    }
+    for k in 1..=64 {
+        if has(&format!("x{k}")) && has(&format!("y{k}")) && has(&format!("z{k}")) && !out.contains(&k) {
+            out.push(k);
+        }
+    }
+    out.sort_unstable();
+    out
+}
+
+/// Re-parses the setup with an explicit marker list (the tools depend on it).
+fn with_markers(s: Setup, path: &Path) -> Result<Setup> {
+    let mut raw = s.raw.clone();
+    if let Some(toml::Value::Table(m)) = raw.get_mut("measurement") {
+        m.insert("markers".into(), toml::Value::Array(s.markers.iter().map(|&k| toml::Value::Integer(k as i64)).collect()));
+    }
+    let text = toml::to_string(&raw).map_err(|e| Error::input(Location::file(path), e.to_string()))?;
+    let mut out = parse(&text, path)?;
+    out.raw = s.raw;
+    Ok(out)
 }
 
 fn finite(path: &Path, field: &str, v: f64) -> Result<f64> {
@@ -301,13 +357,41 @@ pub fn parse(text: &str, path: &Path) -> Result<Setup> {
     }
     let (ls, an) = (units.length, units.angle);
 
-    let convention = match raw.robot.convention.as_deref() {
-        Some("dh") => Convention::Dh,
-        Some("mdh") => Convention::Mdh,
-        Some(other) => return Err(Error::input(loc("robot.convention"), format!("unknown convention `{other}` (expected \"dh\" or \"mdh\")"))),
-        None => return Err(Error::input(loc("robot.convention"), "missing: give \"dh\" or \"mdh\"")),
+    let dir_for_urdf = dir.to_path_buf();
+    let markers: Vec<usize> = match &raw.measurement.markers {
+        Some(m) if m.is_empty() || m.contains(&0) => return Err(Error::input(loc("measurement.markers"), "give marker numbers 1, 2, ... (at least one)")),
+        Some(m) => m.clone(),
+        None => vec![1],
     };
-    if raw.robot.joints.is_empty() {
+    for key in raw.robot.other.keys() {
+        let ok = key.strip_prefix("tool").and_then(|k| k.parse::<usize>().ok()).is_some_and(|k| k >= 1);
+        if !ok {
+            return Err(Error::input(loc(&format!("robot.{key}")), format!("unknown field `{key}` in [robot]")));
+        }
+    }
+    let urdf_chain = match &raw.robot.urdf {
+        Some(u) => {
+            if !raw.robot.joints.is_empty() || raw.robot.convention.is_some() {
+                return Err(Error::input(loc("robot.urdf"), "give either `urdf` or a DH table (`convention` and `joints`), not both"));
+            }
+            let base_link = raw.robot.base_link.as_deref().ok_or_else(|| Error::input(loc("robot.base_link"), "missing: a URDF robot needs `base_link`"))?;
+            let tip_link = raw.robot.tip_link.as_deref().ok_or_else(|| Error::input(loc("robot.tip_link"), "missing: a URDF robot needs `tip_link`"))?;
+            let chain = crate::urdf::load_chain(&dir_for_urdf.join(u), base_link, tip_link)?;
+            if chain.num_movable() == 0 {
+                return Err(Error::input(loc("robot.tip_link"), "the chain from base_link to tip_link has no movable joint"));
+            }
+            Some(chain)
+        }
+        None => None,
+    };
+    let convention = match (raw.robot.convention.as_deref(), &urdf_chain) {
+        (_, Some(_)) => Convention::Dh,
+        (Some("dh"), None) => Convention::Dh,
+        (Some("mdh"), None) => Convention::Mdh,
+        (Some(other), None) => return Err(Error::input(loc("robot.convention"), format!("unknown convention `{other}` (expected \"dh\" or \"mdh\")"))),
+        (None, None) => return Err(Error::input(loc("robot.convention"), "missing: give \"dh\" or \"mdh\" (or `urdf` with `base_link` and `tip_link`)")),
+    };
+    if raw.robot.joints.is_empty() && urdf_chain.is_none() {
         return Err(Error::input(loc("robot.joints"), "the robot has no joints"));
     }
     let mut joints = Vec::new();
@@ -365,6 +449,29 @@ pub fn parse(text: &str, path: &Path) -> Result<Setup> {
     };
     let base = frame(&raw.robot.base, "base")?;
     let tool = frame(&raw.robot.tool, "tool")?;
+    let mut tools = Vec::new();
+    for &k in &markers {
+        let own = raw.robot.other.get(&format!("tool{k}"));
+        let f = match own {
+            Some(v) => {
+                let rf: RawFrame = v.clone().try_into().map_err(|e: toml::de::Error| Error::input(loc(&format!("robot.tool{k}")), e.message().to_string()))?;
+                frame(&Some(rf), &format!("tool{k}"))?
+            }
+            None => tool,
+        };
+        tools.push(f);
+    }
+    if let Some(chain) = &urdf_chain {
+        limits = chain
+            .movable()
+            .map(|j| {
+                j.limits.unwrap_or(match j.kind {
+                    crate::urdf::UrdfJointKind::Prismatic => (0.0, 0.3),
+                    _ => (-std::f64::consts::PI, std::f64::consts::PI),
+                })
+            })
+            .collect();
+    }
 
     let identify = raw.identify.as_ref();
     let selection = match identify.and_then(|i| i.parameters.as_ref()) {
@@ -378,7 +485,7 @@ pub fn parse(text: &str, path: &Path) -> Result<Setup> {
     for (k, e) in extra.iter().enumerate() {
         let j = e.strip_prefix("gain").and_then(|s| s.parse::<usize>().ok());
         match j {
-            Some(j) if j >= 1 && j <= joints.len() => {
+            Some(j) if j >= 1 && j <= joints.len() && urdf_chain.is_none() => {
                 if !gains.contains(&(j - 1)) {
                     gains.push(j - 1);
                 }
@@ -408,7 +515,17 @@ pub fn parse(text: &str, path: &Path) -> Result<Setup> {
     if !(js.is_finite() && js >= 0.0) {
         return Err(Error::input(loc("measurement.joint_sigma"), format!("must be a non-negative number, got {js}")));
     }
-    let joint_sigma = joints.iter().map(|j| js * units.joint(j.joint_type)).collect();
+    let joint_types: Vec<JointType> = match &urdf_chain {
+        Some(c) => c
+            .movable()
+            .map(|j| if j.kind == crate::urdf::UrdfJointKind::Prismatic { JointType::Prismatic } else { JointType::Revolute })
+            .collect(),
+        None => joints.iter().map(|j| j.joint_type).collect(),
+    };
+    let joint_sigma = joint_types.iter().map(|&t| js * units.joint(t)).collect();
+    if kind == Kind::Pose && markers.len() > 1 {
+        return Err(Error::input(loc("measurement.markers"), "a pose measurement has one tool frame: give one marker"));
+    }
     let measurement = Measurement {
         kind,
         sigma,
@@ -436,13 +553,24 @@ pub fn parse(text: &str, path: &Path) -> Result<Setup> {
         path: path.to_path_buf(),
         units,
         name: raw.robot.name.clone().unwrap_or_else(|| "robot".into()),
-        arm: SerialArm {
-            convention,
-            joints,
-            base,
-            tools: vec![tool],
-            gains,
+        robot: match urdf_chain {
+            Some(chain) => Robot::Urdf(UrdfArm {
+                path: dir.join(raw.robot.urdf.as_deref().unwrap_or_default()),
+                chain,
+                base,
+                tools,
+                tool_ids: markers.clone(),
+            }),
+            None => Robot::Serial(SerialArm {
+                convention,
+                joints,
+                base,
+                tools,
+                tool_ids: markers.clone(),
+                gains,
+            }),
         },
+        markers,
         base_known: raw.robot.base.is_some(),
         limits,
         selection,

@@ -48,18 +48,20 @@ impl Block {
         self.kind.equations()
     }
 
-    /// Whitened residual of one pose (model prepared at the parameters) into `r` (length
+    /// Whitened residual of one pose (`models`: the chain prepared at the parameters, one
+    /// per tool) into `r` (length
     /// [`Self::equations`]); when `jac` is
     /// given, `derivs` are evaluated and the whitened df/dphi rows for the parameters
     /// `free` are written into `jac` at row `row0`.
     pub fn evaluate(
         &self,
-        model: &Prepared,
+        models: &[Prepared],
         pose: &PoseRecord,
         derivs: &mut ToolDerivatives,
         r: &mut [f64],
         jac: Option<(&mut DMatrix<f64>, usize, &[usize])>,
     ) {
+        let model = &models[pose.tool];
         let frame = if jac.is_some() {
             model.tool_derivatives(&pose.q, derivs);
             derivs.frame
@@ -121,7 +123,7 @@ impl Block {
 
     /// Raw loop-closure error of one pose.
     pub fn pose_error(&self, chain: &Chain, phi: &[f64], pose: &PoseRecord) -> PoseError {
-        let frame = chain.tool_frame(phi, &pose.q, 0);
+        let frame = chain.tool_frame(phi, &pose.q, pose.tool);
         let position = (frame.translation.vector - pose.measured.position()).norm();
         let angle = match &pose.measured {
             Measured::Pose(_, qm) => Some(frame.rotation.angle_to(qm)),

@@ -25,7 +25,9 @@
 //!
 //! and d/dphi, d/dq follow by the chain rule through v_e.
 
+pub mod robot;
 pub mod serial;
+pub mod urdf_arm;
 
 use nalgebra::{Isometry3, Translation3, Unit, UnitQuaternion, Vector3};
 

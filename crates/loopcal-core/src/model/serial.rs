@@ -84,6 +84,8 @@ pub struct SerialArm {
     pub base: Frame6,
     /// Tool frames (marker points) in the last link.
     pub tools: Vec<Frame6>,
+    /// Marker numbers (1-based, as in the CSV columns) of the tools.
+    pub tool_ids: Vec<usize>,
     /// Joints (0-based) that get a gain parameter.
     pub gains: Vec<usize>,
 }
@@ -135,7 +137,7 @@ impl SerialArm {
         }
         let mut tools = Vec::new();
         for (k, f) in self.tools.iter().enumerate() {
-            tools.push(frame_elements(&mut layout, &tool_prefix(k, self.tools.len()), f, Group::Tool(k)));
+            tools.push(frame_elements(&mut layout, &tool_prefix(self.tool_ids[k] - 1, self.tools.len()), f, Group::Tool(k)));
         }
         let mut gain_of = vec![None; self.joints.len()];
         for &j in &self.gains {
