@@ -174,7 +174,15 @@ pub fn identify(
     };
     let mut j0 = DMatrix::zeros(probe.num_residuals(), cand.len());
     probe.jacobian(&probe.start(), &mut j0);
-    let sel = identifiability::select(&j0, setup.rank_tolerance);
+    let max_std: Vec<f64> = cand
+        .iter()
+        .map(|&k| match layout.params[k].quantity {
+            Quantity::Length => setup.max_std.0,
+            Quantity::Angle => setup.max_std.1,
+            Quantity::Ratio => setup.max_std.2,
+        })
+        .collect();
+    let sel = identifiability::select_with_bounds(&j0, setup.rank_tolerance, &max_std);
     let unidentifiable: Vec<Unidentifiable> = sel
         .dropped
         .iter()
@@ -222,8 +230,39 @@ pub fn calibrate(setup: &Setup, calib: &Campaign, valid: Option<&Campaign>) -> R
     }
     let cand = candidates(setup, &layout)?;
     let m = calib.poses.len() * block.equations();
+    let opts = LmOptions {
+        max_iterations: setup.method.max_iterations,
+        ftol: 1e-12,
+        xtol: 1e-10,
+        ..LmOptions::default()
+    };
+    // Stage 1: the instrument and tool frames alone (a well-posed rigid fit), so that the
+    // identifiability of the robot's own parameters is judged at a sensible tool point
+    // rather than at a rough guess (a tool guess on the last axis hides that joint's offset).
+    let frames: Vec<usize> = cand.iter().cloned().filter(|&k| matches!(layout.params[k].group, Group::Base | Group::Tool(_))).collect();
+    let mut start = phi.clone();
+    if !frames.is_empty() && frames.len() < cand.len() {
+        let auto = Setup {
+            selection: Selection::Auto,
+            ..setup.clone()
+        };
+        let (fr, _) = identify(&auto, &chain, &block, &layout, &calib.poses, &phi, &frames)?;
+        if !fr.is_empty() && fr.len() < m {
+            let rigid = CalibrationProblem {
+                chain: &chain,
+                block: &block,
+                poses: &calib.poses,
+                phi: phi.clone(),
+                free: fr,
+            };
+            let pre = levenberg_marquardt(&rigid, &rigid.start(), &opts);
+            if pre.converged() {
+                start = rigid.full(&pre.x);
+            }
+        }
+    }
     // Identifiability at the start values.
-    let (free, unidentifiable) = identify(setup, &chain, &block, &layout, &calib.poses, &phi, &cand)?;
+    let (free, unidentifiable) = identify(setup, &chain, &block, &layout, &calib.poses, &start, &cand)?;
     if free.is_empty() {
         return Err(Error::unsolvable(data_loc, "no parameter is identifiable from these data"));
     }
@@ -242,14 +281,8 @@ pub fn calibrate(setup: &Setup, calib: &Campaign, valid: Option<&Campaign>) -> R
         chain: &chain,
         block: &block,
         poses: &calib.poses,
-        phi: phi.clone(),
+        phi: start,
         free: free.clone(),
-    };
-    let opts = LmOptions {
-        max_iterations: setup.method.max_iterations,
-        ftol: 1e-12,
-        xtol: 1e-10,
-        ..LmOptions::default()
     };
     let lm = levenberg_marquardt(&problem, &problem.start(), &opts);
     let lm_x = lm.x.clone();

@@ -43,6 +43,14 @@ pub struct Selection {
 /// Splits the columns of `jac` (candidates in priority order) into identifiable and
 /// unidentifiable ones (module documentation).
 pub fn select(jac: &DMatrix<f64>, tolerance: f64) -> Selection {
+    select_with_bounds(jac, tolerance, &vec![f64::INFINITY; jac.ncols()])
+}
+
+/// As [`select`], and also drops a candidate whose standard error, were it added to the
+/// kept ones, would exceed `max_std[c]`: with whitened columns that error is at least
+/// 1 / (|J_c| r_c), r_c the relative norm of its part outside the kept span. Such a
+/// parameter could only be "estimated" from noise.
+pub fn select_with_bounds(jac: &DMatrix<f64>, tolerance: f64, max_std: &[f64]) -> Selection {
     let m = jac.nrows();
     let norms: Vec<f64> = (0..jac.ncols()).map(|c| jac.column(c).norm()).collect();
     let max_norm = norms.iter().cloned().fold(0.0, f64::max);
@@ -68,7 +76,7 @@ pub fn select(jac: &DMatrix<f64>, tolerance: f64) -> Selection {
             }
         }
         let res = v.norm();
-        if res > tolerance {
+        if res > tolerance && 1.0 / (norms[c] * res) <= max_std[c] {
             basis.push(v / res);
             kept.push(c);
         } else {

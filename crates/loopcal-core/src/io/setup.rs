@@ -46,6 +46,9 @@ impl Units {
     }
 }
 
+/// Default bounds of [`Setup::max_std`]: 10 mm, 0.01 rad (0.57 degrees), 0.05.
+pub const DEFAULT_MAX_STD: (f64, f64, f64) = (0.01, 0.01, 0.05);
+
 /// Which parameters to estimate.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Selection {
@@ -132,6 +135,9 @@ pub struct Setup {
     pub extra: Vec<String>,
     /// Relative tolerance of the identifiability test.
     pub rank_tolerance: f64,
+    /// Largest standard error (length m, angle rad, ratio) a parameter of `auto` may
+    /// have, from the stated noise, before it counts as unidentifiable.
+    pub max_std: (f64, f64, f64),
     /// The measurement.
     pub measurement: Measurement,
     /// Validation data file, if any.
@@ -215,6 +221,8 @@ struct RawIdentify {
     #[serde(default)]
     extra: Vec<String>,
     rank_tolerance: Option<f64>,
+    max_std_length: Option<f64>,
+    max_std_angle: Option<f64>,
 }
 
 #[derive(Deserialize)]
@@ -499,6 +507,17 @@ pub fn parse(text: &str, path: &Path) -> Result<Setup> {
         None => crate::analysis::identifiability::DEFAULT_TOLERANCE,
     };
 
+    let max_std = (
+        match identify.and_then(|i| i.max_std_length) {
+            Some(v) => positive(path, "identify.max_std_length", v)? * ls,
+            None => DEFAULT_MAX_STD.0,
+        },
+        match identify.and_then(|i| i.max_std_angle) {
+            Some(v) => positive(path, "identify.max_std_angle", v)? * an,
+            None => DEFAULT_MAX_STD.1,
+        },
+        DEFAULT_MAX_STD.2,
+    );
     let m = &raw.measurement;
     let kind = match m.kind.as_str() {
         "position" => Kind::Position,
@@ -576,6 +595,7 @@ pub fn parse(text: &str, path: &Path) -> Result<Setup> {
         selection,
         extra,
         rank_tolerance,
+        max_std,
         measurement,
         validation,
         method,

@@ -1,0 +1,76 @@
+//! Measured data: the TIAGo arm with Qualisys motion capture (tests/data/real/tiago-qualisys,
+//! FIGAROH, Apache-2.0). Fit on the training session only, score on the validation session,
+//! and guard the figures against the ones published upstream (norm RMS of marker 1, mm,
+//! training / validation): registration 3.37 / 4.87, joint offsets 2.88 / 4.23, full joint
+//! placements 1.64 / 3.07.
+
+use std::path::{Path, PathBuf};
+
+use loopcal_core::calibrate::{calibrate, Outcome};
+use loopcal_core::io::data::{self, Columns};
+use loopcal_core::io::setup;
+use loopcal_core::model::robot::Robot;
+
+fn dir() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/real/tiago-qualisys")
+}
+
+fn run(model: &str) -> (setup::Setup, Outcome) {
+    let s = setup::load(&dir().join(format!("setup_{model}.toml"))).expect("setup");
+    let cols = Columns::of(&s);
+    let train = data::load(&s.measurement.data, &cols, &s.units).expect("training data");
+    let valid = data::load(s.validation.as_ref().unwrap(), &cols, &s.units).expect("validation data");
+    assert_eq!(train.poses.len(), 37);
+    assert_eq!(valid.poses.len(), 62);
+    let o = calibrate(&s, &train, Some(&valid)).expect("calibrates");
+    assert!(o.lm.converged(), "{model}: {:?}", o.lm.termination);
+    (s, o)
+}
+
+fn mm(o: &Outcome) -> (f64, f64) {
+    (o.calibration.1.rms * 1e3, o.validation.as_ref().unwrap().1.rms * 1e3)
+}
+
+#[test]
+fn registration_only_matches_the_published_figure() {
+    let (_, o) = run("registration");
+    let (t, v) = mm(&o);
+    eprintln!("registration: {} parameters, {t:.3} / {v:.3} mm", o.free.len());
+    assert_eq!(o.free.len(), 9);
+    assert!((t - 3.37).abs() < 0.05, "training {t}");
+    assert!(v <= 4.87, "validation {v}");
+}
+
+#[test]
+fn joint_offsets_do_at_least_as_well_as_published() {
+    let (_, o) = run("offsets");
+    let (t, v) = mm(&o);
+    eprintln!("offsets: {} parameters, {t:.3} / {v:.3} mm", o.free.len());
+    assert!(t <= 2.90, "training {t}");
+    assert!(v <= 4.23, "validation {v}");
+}
+
+#[test]
+fn auto_model_beats_the_published_full_placement_model_on_validation() {
+    let (s, o) = run("auto");
+    let (t, v) = mm(&o);
+    eprintln!("auto: {} parameters, {t:.3} / {v:.3} mm", o.free.len());
+    assert!(v <= 3.07, "validation {v} mm (published best 3.07)");
+    assert!(t <= 1.70, "training {t}");
+    // Torso and arm_1 offsets are not separable from the unknown capture frame.
+    let names: Vec<&str> = o.unidentifiable.iter().map(|u| o.layout.params[u.index].name.as_str()).collect();
+    assert!(names.contains(&"torso_lift_joint.offset") && names.contains(&"arm_1_joint.offset"), "{names:?}");
+    // The calibrated URDF reproduces the calibrated model: same tool points everywhere.
+    let text = loopcal_core::io::output::calibrated_urdf(&s, &o).unwrap().unwrap();
+    let Robot::Urdf(u) = &s.robot else { panic!("URDF robot") };
+    let chain = loopcal_core::urdf::parse_chain(&text, Path::new("calibrated.urdf"), "base_link", "wrist_ft_tool_link").unwrap();
+    let calibrated = s.robot.with_values(&o.layout, &o.estimate);
+    let Robot::Urdf(cu) = calibrated else { panic!() };
+    let q = vec![0.2, 0.3, -0.4, -1.0, 1.5, 0.2, 0.7, -0.3];
+    let tool = cu.tools[0].isometry();
+    let base = cu.base.isometry();
+    let from_urdf = base * chain.forward_kinematics(&q) * tool;
+    let from_model = o.chain.tool_frame(&o.estimate, &q, 0);
+    assert!((from_urdf.translation.vector - from_model.translation.vector).norm() < 1e-9);
+    assert_eq!(u.chain.joints.len(), chain.joints.len());
+}
