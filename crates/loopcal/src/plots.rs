@@ -1,6 +1,33 @@
-//! SVG plots for the report (plotters, SVG backend, no fonts needed).
+//! SVG plots for the report: charts drawn with plotters' SVG backend (no fonts needed) and
+//! a hand-written correlation heat map (so that every cell can carry a tooltip).
 
+use std::fmt::Write;
+
+use nalgebra::DMatrix;
+use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;
+
+use crate::report::esc;
+
+/// Most points a scatter series draws; longer series are thinned to evenly spaced samples
+/// so that the report stays small for large campaigns.
+pub const MAX_POINTS: usize = 2000;
+
+/// Colour of calibrated / calibration-data series.
+pub const BLUE: RGBColor = RGBColor(31, 119, 180);
+/// Colour of nominal (before) series and reference lines.
+pub const RED: RGBColor = RGBColor(214, 39, 40);
+/// Colour of validation-data series.
+pub const ORANGE: RGBColor = RGBColor(255, 127, 14);
+
+/// The CSS form of a colour, for legends written in HTML.
+pub fn css(c: RGBColor) -> String {
+    format!("#{:02x}{:02x}{:02x}", c.0, c.1, c.2)
+}
+
+const CAPTION: u32 = 17;
+const LABEL: u32 = 14;
+const DESC: u32 = 15;
 
 /// Scales to a "nice" unit for display: returns (factor, unit name) for lengths in m.
 pub fn length_unit(max_m: f64) -> (f64, &'static str) {
@@ -13,7 +40,8 @@ pub fn length_unit(max_m: f64) -> (f64, &'static str) {
     }
 }
 
-fn upper(v: f64) -> f64 {
+/// Top of a value axis: 8 % above the largest value (1 when there is none).
+pub fn upper(v: f64) -> f64 {
     if v > 0.0 && v.is_finite() {
         v * 1.08
     } else {
@@ -21,76 +49,184 @@ fn upper(v: f64) -> f64 {
     }
 }
 
-/// Per-pose error before and after calibration, one bar pair per pose.
+/// Indices of at most `cap` evenly spaced elements of `0..n`, first and last included.
+pub fn thin(n: usize, cap: usize) -> Vec<usize> {
+    if n <= cap || cap < 2 {
+        (0..n).collect()
+    } else {
+        (0..cap).map(|k| k * (n - 1) / (cap - 1)).collect()
+    }
+}
+
+/// Tick label: the shortest decimal form (up to 6 decimals), no "-0".
+fn tick(v: &f64) -> String {
+    let s = format!("{v:.6}");
+    let s = s.trim_end_matches('0').trim_end_matches('.');
+    if s == "-0" {
+        "0".into()
+    } else {
+        s.into()
+    }
+}
+
+/// Tick label of an integer axis: blank between integers.
+fn int_tick(v: &f64) -> String {
+    if (v - v.round()).abs() < 1e-9 {
+        format!("{}", v.round() as i64)
+    } else {
+        String::new()
+    }
+}
+
+type Chart<'a, 'b> = ChartContext<'a, SVGBackend<'b>, Cartesian2d<RangedCoordf64, RangedCoordf64>>;
+
+/// Axes, tick labels and a light grid.
+fn mesh(
+    chart: &mut Chart,
+    xdesc: &str,
+    ydesc: &str,
+    xfmt: &dyn Fn(&f64) -> String,
+    labels: (usize, usize),
+) {
+    chart
+        .configure_mesh()
+        .x_desc(xdesc)
+        .y_desc(ydesc)
+        .x_labels(labels.0)
+        .y_labels(labels.1)
+        .x_label_formatter(xfmt)
+        .y_label_formatter(&tick)
+        .label_style(("sans-serif", LABEL))
+        .axis_desc_style(("sans-serif", DESC))
+        .bold_line_style(RGBColor(215, 215, 215))
+        .light_line_style(RGBColor(242, 242, 242))
+        .draw()
+        .ok();
+}
+
+/// Per-pose error before and after calibration, one point pair per pose (at most
+/// [`MAX_POINTS`] poses, evenly spaced).
 pub fn per_pose_errors(title: &str, before: &[f64], after: &[f64]) -> String {
     let mut s = String::new();
     let max = before.iter().chain(after).cloned().fold(0.0, f64::max);
     let (f, unit) = length_unit(max);
+    let keep = thin(before.len().max(after.len()), MAX_POINTS);
     {
         let root = SVGBackend::with_string(&mut s, (760, 300)).into_drawing_area();
         root.fill(&WHITE).ok();
         let n = before.len().max(1) as f64;
+        // Head room above the largest error keeps the legend off the points.
+        let top = if max > 0.0 && max.is_finite() {
+            max * f * 1.35
+        } else {
+            1.0
+        };
         let chart = ChartBuilder::on(&root)
-            .caption(title, ("sans-serif", 16))
+            .caption(title, ("sans-serif", CAPTION))
             .margin(10)
-            .x_label_area_size(35)
+            .margin_right(24)
+            .x_label_area_size(40)
             .y_label_area_size(60)
-            .build_cartesian_2d(0.0..n + 1.0, 0.0..upper(max * f));
-        let Ok(mut chart) = chart else { return String::new() };
-        chart.configure_mesh().x_desc("pose").y_desc(format!("error ({unit})")).draw().ok();
-        let series = [(before, RGBColor(214, 39, 40), "before (nominal)"), (after, RGBColor(31, 119, 180), "after (calibrated)")];
+            .build_cartesian_2d(0.0..n + 1.0, 0.0..top);
+        let Ok(mut chart) = chart else {
+            return String::new();
+        };
+        mesh(
+            &mut chart,
+            "pose",
+            &format!("position error ({unit})"),
+            &int_tick,
+            (10, 6),
+        );
+        let series = [
+            (before, RED, "before (nominal)"),
+            (after, BLUE, "after (calibrated)"),
+        ];
         for (data, color, label) in series {
-            if let Ok(a) = chart.draw_series(
-                data.iter()
-                    .enumerate()
-                    .map(|(i, &v)| Circle::new(((i + 1) as f64, v * f), 3, color.filled())),
-            ) {
-                a.label(label).legend(move |(x, y)| Circle::new((x + 8, y), 4, color.filled()));
+            let pts = keep
+                .iter()
+                .filter_map(|&i| data.get(i).map(|&v| ((i + 1) as f64, v * f)));
+            if let Ok(a) = chart.draw_series(pts.map(|p| Circle::new(p, 3, color.filled()))) {
+                a.label(label)
+                    .legend(move |(x, y)| Circle::new((x + 8, y), 4, color.filled()));
             }
         }
-        chart.configure_series_labels().border_style(BLACK).background_style(WHITE.mix(0.8)).draw().ok();
+        chart
+            .configure_series_labels()
+            .position(SeriesLabelPosition::UpperRight)
+            .label_font(("sans-serif", LABEL))
+            .border_style(RGBColor(160, 160, 160))
+            .background_style(WHITE.mix(0.9))
+            .draw()
+            .ok();
     }
     s
 }
 
-/// A line plot on a log-10 y axis (convergence, singular values).
-pub fn log_line(title: &str, xlabel: &str, ylabel: &str, values: &[f64]) -> String {
+/// A line plot on a log-10 y axis (convergence, singular values). The x axis counts from
+/// `first` in steps of one.
+pub fn log_line(title: &str, xlabel: &str, ylabel: &str, values: &[f64], first: usize) -> String {
     let mut s = String::new();
     let logs: Vec<f64> = values.iter().map(|v| v.max(1e-300).log10()).collect();
-    let (lo, hi) = logs.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| (a.min(v), b.max(v)));
-    let (lo, hi) = if lo.is_finite() && hi > lo { (lo - 0.2, hi + 0.2) } else { (lo - 1.0, lo + 1.0) };
+    let (lo, hi) = logs
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| {
+            (a.min(v), b.max(v))
+        });
+    let (lo, hi) = if !lo.is_finite() {
+        (-1.0, 1.0)
+    } else if hi > lo {
+        let pad = 0.06 * (hi - lo);
+        (lo - pad, hi + pad)
+    } else {
+        (lo - 1.0, lo + 1.0)
+    };
+    let x0 = first as f64;
+    let x1 = (first + values.len().max(2) - 1) as f64;
     {
-        let root = SVGBackend::with_string(&mut s, (520, 280)).into_drawing_area();
+        let root = SVGBackend::with_string(&mut s, (520, 300)).into_drawing_area();
         root.fill(&WHITE).ok();
         let chart = ChartBuilder::on(&root)
-            .caption(title, ("sans-serif", 16))
-            .margin(10)
-            .x_label_area_size(35)
-            .y_label_area_size(55)
-            .build_cartesian_2d(0.0..(values.len().max(2) - 1) as f64, lo..hi);
-        let Ok(mut chart) = chart else { return String::new() };
+            .caption(title, ("sans-serif", CAPTION))
+            .margin(12)
+            .margin_right(24)
+            .x_label_area_size(40)
+            .y_label_area_size(58)
+            .build_cartesian_2d(x0 - 0.3..x1 + 0.3, lo..hi);
+        let Ok(mut chart) = chart else {
+            return String::new();
+        };
+        let nx = values.len().clamp(2, 10);
+        mesh(
+            &mut chart,
+            xlabel,
+            &format!("log10 {ylabel}"),
+            &int_tick,
+            (nx, 6),
+        );
+        let pts: Vec<(f64, f64)> = logs
+            .iter()
+            .enumerate()
+            .map(|(i, &v)| (x0 + i as f64, v))
+            .collect();
         chart
-            .configure_mesh()
-            .x_desc(xlabel)
-            .y_desc(format!("log10 {ylabel}"))
-            .draw()
+            .draw_series(LineSeries::new(pts.iter().cloned(), BLUE.stroke_width(2)))
             .ok();
-        let color = RGBColor(31, 119, 180);
         chart
-            .draw_series(LineSeries::new(logs.iter().enumerate().map(|(i, &v)| (i as f64, v)), color.stroke_width(2)))
-            .ok();
-        chart
-            .draw_series(logs.iter().enumerate().map(|(i, &v)| Circle::new((i as f64, v), 3, color.filled())))
+            .draw_series(pts.iter().map(|&p| Circle::new(p, 3, BLUE.filled())))
             .ok();
     }
     s
 }
+
+/// Range of the residual histogram (whitened residuals outside are not drawn).
+pub const HISTOGRAM_RANGE: f64 = 4.5;
 
 /// A histogram of values with the standard normal density overlaid (whitened residuals).
 pub fn residual_histogram(title: &str, values: &[f64]) -> String {
     let mut s = String::new();
     let bins = 30;
-    let (lo, hi) = (-4.5f64, 4.5f64);
+    let (lo, hi) = (-HISTOGRAM_RANGE, HISTOGRAM_RANGE);
     let w = (hi - lo) / bins as f64;
     let mut counts = vec![0usize; bins];
     for &v in values {
@@ -103,28 +239,395 @@ pub fn residual_histogram(title: &str, values: &[f64]) -> String {
     let dens: Vec<f64> = counts.iter().map(|&c| c as f64 / (n * w)).collect();
     let top = dens.iter().cloned().fold(0.4, f64::max) * 1.1;
     {
-        let root = SVGBackend::with_string(&mut s, (520, 280)).into_drawing_area();
+        let root = SVGBackend::with_string(&mut s, (520, 340)).into_drawing_area();
         root.fill(&WHITE).ok();
         let chart = ChartBuilder::on(&root)
-            .caption(title, ("sans-serif", 16))
-            .margin(10)
-            .x_label_area_size(35)
-            .y_label_area_size(50)
+            .caption(title, ("sans-serif", CAPTION))
+            .margin(12)
+            .margin_right(24)
+            .x_label_area_size(40)
+            .y_label_area_size(55)
             .build_cartesian_2d(lo..hi, 0.0..top);
-        let Ok(mut chart) = chart else { return String::new() };
-        chart.configure_mesh().x_desc("whitened residual").y_desc("density").draw().ok();
-        let color = RGBColor(31, 119, 180);
+        let Ok(mut chart) = chart else {
+            return String::new();
+        };
+        mesh(&mut chart, "whitened residual", "density", &tick, (10, 6));
         chart
             .draw_series(dens.iter().enumerate().map(|(i, &d)| {
                 let x0 = lo + i as f64 * w;
-                Rectangle::new([(x0, 0.0), (x0 + w, d)], color.mix(0.6).filled())
+                Rectangle::new([(x0, 0.0), (x0 + w, d)], BLUE.mix(0.6).filled())
             }))
             .ok();
         let normal = (0..=200).map(|i| {
             let x = lo + (hi - lo) * i as f64 / 200.0;
-            (x, (-0.5 * x * x).exp() / (2.0 * std::f64::consts::PI).sqrt())
+            (
+                x,
+                (-0.5 * x * x).exp() / (2.0 * std::f64::consts::PI).sqrt(),
+            )
         });
-        chart.draw_series(LineSeries::new(normal, RGBColor(214, 39, 40).stroke_width(2))).ok();
+        chart
+            .draw_series(LineSeries::new(normal, RED.stroke_width(2)))
+            .ok();
     }
     s
+}
+
+/// Quantile function of the standard normal distribution (Acklam's rational
+/// approximation, relative error below 1.2e-9), for 0 < p < 1.
+pub fn normal_quantile(p: f64) -> f64 {
+    const A: [f64; 6] = [
+        -3.969683028665376e1,
+        2.209460984245205e2,
+        -2.759285104469687e2,
+        1.38357751867269e2,
+        -3.066479806614716e1,
+        2.506628277459239,
+    ];
+    const B: [f64; 5] = [
+        -5.447609879822406e1,
+        1.615858368580409e2,
+        -1.556989798598866e2,
+        6.680131188771972e1,
+        -1.328068155288572e1,
+    ];
+    const C: [f64; 6] = [
+        -7.784894002430293e-3,
+        -3.223964580411365e-1,
+        -2.400758277161838,
+        -2.549732539343734,
+        4.374664141464968,
+        2.938163982698783,
+    ];
+    const D: [f64; 4] = [
+        7.784695709041462e-3,
+        3.224671290700398e-1,
+        2.445134137142996,
+        3.754408661907416,
+    ];
+    if p <= 0.0 {
+        return f64::NEG_INFINITY;
+    }
+    if p >= 1.0 {
+        return f64::INFINITY;
+    }
+    let tail = |q: f64| {
+        (((((C[0] * q + C[1]) * q + C[2]) * q + C[3]) * q + C[4]) * q + C[5])
+            / ((((D[0] * q + D[1]) * q + D[2]) * q + D[3]) * q + 1.0)
+    };
+    if p < 0.02425 {
+        tail((-2.0 * p.ln()).sqrt())
+    } else if p > 1.0 - 0.02425 {
+        -tail((-2.0 * (1.0 - p).ln()).sqrt())
+    } else {
+        let q = p - 0.5;
+        let r = q * q;
+        (((((A[0] * r + A[1]) * r + A[2]) * r + A[3]) * r + A[4]) * r + A[5]) * q
+            / (((((B[0] * r + B[1]) * r + B[2]) * r + B[3]) * r + B[4]) * r + 1.0)
+    }
+}
+
+/// Normal probability (Q–Q) plot: sorted values against standard normal quantiles at Blom's
+/// plotting positions (i - 3/8) / (n + 1/4), with the line y = x.
+pub fn normal_qq(title: &str, values: &[f64]) -> String {
+    let mut v: Vec<f64> = values.iter().cloned().filter(|x| x.is_finite()).collect();
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    let pts: Vec<(f64, f64)> = thin(n, MAX_POINTS)
+        .into_iter()
+        .map(|i| {
+            (
+                normal_quantile((i as f64 + 0.625) / (n as f64 + 0.25)),
+                v[i],
+            )
+        })
+        .collect();
+    let lim = pts
+        .iter()
+        .fold(3.5f64, |m, &(x, y)| m.max(x.abs()).max(y.abs()))
+        * 1.05;
+    let mut s = String::new();
+    {
+        let root = SVGBackend::with_string(&mut s, (420, 340)).into_drawing_area();
+        root.fill(&WHITE).ok();
+        let chart = ChartBuilder::on(&root)
+            .caption(title, ("sans-serif", CAPTION))
+            .margin(12)
+            .margin_right(24)
+            .x_label_area_size(40)
+            .y_label_area_size(50)
+            .build_cartesian_2d(-lim..lim, -lim..lim);
+        let Ok(mut chart) = chart else {
+            return String::new();
+        };
+        mesh(
+            &mut chart,
+            "standard normal quantile",
+            "whitened residual",
+            &tick,
+            (8, 8),
+        );
+        if let Ok(a) = chart.draw_series(LineSeries::new(
+            [(-lim, -lim), (lim, lim)],
+            RED.stroke_width(2),
+        )) {
+            a.label("y = x")
+                .legend(|(x, y)| PathElement::new([(x, y), (x + 16, y)], RED.stroke_width(2)));
+        }
+        if let Ok(a) = chart.draw_series(pts.iter().map(|&p| Circle::new(p, 2, BLUE.filled()))) {
+            a.label("residuals")
+                .legend(|(x, y)| Circle::new((x + 8, y), 3, BLUE.filled()));
+        }
+        chart
+            .configure_series_labels()
+            .position(SeriesLabelPosition::UpperLeft)
+            .label_font(("sans-serif", LABEL))
+            .border_style(RGBColor(160, 160, 160))
+            .background_style(WHITE.mix(0.9))
+            .draw()
+            .ok();
+    }
+    s
+}
+
+/// One series of a scatter plot, in display units.
+pub struct Series<'a> {
+    /// Points (x, y).
+    pub points: &'a [(f64, f64)],
+    /// Colour.
+    pub color: RGBColor,
+}
+
+/// A small scatter plot over the given ranges (the legend is the caller's, in HTML).
+pub fn scatter(
+    title: &str,
+    xdesc: &str,
+    ydesc: &str,
+    x: (f64, f64),
+    y: (f64, f64),
+    series: &[Series],
+) -> String {
+    let mut s = String::new();
+    {
+        let root = SVGBackend::with_string(&mut s, (360, 250)).into_drawing_area();
+        root.fill(&WHITE).ok();
+        let chart = ChartBuilder::on(&root)
+            .caption(title, ("sans-serif", CAPTION))
+            .margin(10)
+            .margin_right(24)
+            .x_label_area_size(40)
+            .y_label_area_size(55)
+            .build_cartesian_2d(x.0..x.1, y.0..y.1);
+        let Ok(mut chart) = chart else {
+            return String::new();
+        };
+        mesh(&mut chart, xdesc, ydesc, &tick, (6, 5));
+        for se in series {
+            let keep = thin(se.points.len(), MAX_POINTS);
+            // Lighter markers where they crowd, so that their density shows.
+            let c = se.color.mix(if keep.len() > 500 { 0.55 } else { 0.85 });
+            chart
+                .draw_series(
+                    keep.iter()
+                        .map(|&i| Circle::new(se.points[i], 2, c.filled())),
+                )
+                .ok();
+        }
+    }
+    s
+}
+
+/// Colour of a correlation coefficient in -1..1 (diverging blue–white–red, ColorBrewer RdBu).
+pub fn diverging(r: f64) -> (u8, u8, u8) {
+    const STOPS: [(u8, u8, u8); 7] = [
+        (33, 102, 172),
+        (103, 169, 207),
+        (209, 229, 240),
+        (247, 247, 247),
+        (253, 219, 199),
+        (239, 138, 98),
+        (178, 24, 43),
+    ];
+    if !r.is_finite() {
+        return (190, 190, 190);
+    }
+    let t = (r.clamp(-1.0, 1.0) + 1.0) * 3.0;
+    let k = (t.floor() as usize).min(5);
+    let u = t - k as f64;
+    let (a, b) = (STOPS[k], STOPS[k + 1]);
+    let mix = |x: u8, y: u8| (x as f64 + (y as f64 - x as f64) * u).round() as u8;
+    (mix(a.0, b.0), mix(a.1, b.1), mix(a.2, b.2))
+}
+
+/// Heat map of a correlation matrix with `names` on both axes, a colour bar -1..1 and a
+/// tooltip per cell. `breaks[k]` draws a separator before row/column k (parameter groups).
+pub fn correlation_heatmap(
+    title: &str,
+    names: &[String],
+    breaks: &[bool],
+    rho: &DMatrix<f64>,
+) -> String {
+    let n = names.len();
+    let cell = (560 / n.max(1)).clamp(8, 28) as f64;
+    let fs = (cell * 0.75).clamp(7.0, 12.0);
+    let longest = names.iter().map(|s| s.chars().count()).max().unwrap_or(1) as f64;
+    let label = (longest * fs * 0.62 + 10.0).ceil();
+    let (left, top) = (label, 34.0);
+    let side = cell * n as f64;
+    let bar_x = left + side + 28.0;
+    let (w, h) = (
+        (bar_x + 16.0 + 48.0).ceil(),
+        (top + side + label + 6.0).ceil(),
+    );
+    let mut s = String::new();
+    let _ = write!(
+        s,
+        "<svg width=\"{w}\" height=\"{h}\" viewBox=\"0 0 {w} {h}\" xmlns=\"http://www.w3.org/2000/svg\" \
+font-family=\"sans-serif\"><rect x=\"0\" y=\"0\" width=\"{w}\" height=\"{h}\" fill=\"#ffffff\"/>\n\
+<text x=\"{}\" y=\"20\" text-anchor=\"middle\" font-size=\"13.7\">{}</text>\n",
+        left + side / 2.0,
+        esc(title)
+    );
+    for i in 0..n {
+        for j in 0..n {
+            let r = rho[(i, j)];
+            let (cr, cg, cb) = diverging(r);
+            let tip = if r.is_finite() {
+                format!("{} / {}: ρ = {:+.4}", esc(&names[i]), esc(&names[j]), r)
+            } else {
+                format!("{} / {}: not available", esc(&names[i]), esc(&names[j]))
+            };
+            let _ = writeln!(
+                s,
+                "<rect x=\"{}\" y=\"{}\" width=\"{cell}\" height=\"{cell}\" fill=\"#{cr:02x}{cg:02x}{cb:02x}\"><title>{tip}</title></rect>",
+                left + j as f64 * cell,
+                top + i as f64 * cell
+            );
+        }
+    }
+    // Parameter-group separators and the frame.
+    for (k, _) in breaks
+        .iter()
+        .enumerate()
+        .filter(|(k, b)| **b && *k > 0 && *k < n)
+    {
+        let p = k as f64 * cell;
+        let _ = writeln!(
+            s,
+            "<line x1=\"{left}\" y1=\"{y}\" x2=\"{x2}\" y2=\"{y}\" stroke=\"#555\" stroke-width=\"0.8\"/>\
+<line x1=\"{x}\" y1=\"{top}\" x2=\"{x}\" y2=\"{y2}\" stroke=\"#555\" stroke-width=\"0.8\"/>",
+            y = top + p,
+            x2 = left + side,
+            x = left + p,
+            y2 = top + side
+        );
+    }
+    let _ = writeln!(
+        s,
+        "<rect x=\"{left}\" y=\"{top}\" width=\"{side}\" height=\"{side}\" fill=\"none\" stroke=\"#333\" stroke-width=\"1\"/>"
+    );
+    for (i, name) in names.iter().enumerate() {
+        let c = (i as f64 + 0.5) * cell;
+        let _ = writeln!(
+            s,
+            "<text x=\"{}\" y=\"{}\" dy=\"0.35em\" text-anchor=\"end\" font-size=\"{fs}\">{}</text>\
+<text transform=\"translate({},{}) rotate(-90)\" dy=\"0.35em\" text-anchor=\"end\" font-size=\"{fs}\">{}</text>",
+            left - 4.0,
+            top + c,
+            esc(name),
+            left + c,
+            top + side + 4.0,
+            esc(name)
+        );
+    }
+    // Colour bar.
+    let steps = 40;
+    let bh = side / steps as f64;
+    for k in 0..steps {
+        let r = 1.0 - 2.0 * (k as f64 + 0.5) / steps as f64;
+        let (cr, cg, cb) = diverging(r);
+        let _ = writeln!(
+            s,
+            "<rect x=\"{bar_x}\" y=\"{:.2}\" width=\"16\" height=\"{:.2}\" fill=\"#{cr:02x}{cg:02x}{cb:02x}\"/>",
+            top + k as f64 * bh,
+            bh + 0.3
+        );
+    }
+    let _ = writeln!(
+        s,
+        "<rect x=\"{bar_x}\" y=\"{top}\" width=\"16\" height=\"{side}\" fill=\"none\" stroke=\"#333\" stroke-width=\"0.8\"/>\
+<text x=\"{}\" y=\"{}\" text-anchor=\"middle\" font-size=\"12\">ρ</text>",
+        bar_x + 8.0,
+        top - 6.0
+    );
+    for r in [1.0, 0.5, 0.0, -0.5, -1.0] {
+        let y = top + (1.0 - r) / 2.0 * side;
+        let _ = writeln!(
+            s,
+            "<line x1=\"{}\" y1=\"{y}\" x2=\"{}\" y2=\"{y}\" stroke=\"#333\"/>\
+<text x=\"{}\" y=\"{y}\" dy=\"0.35em\" font-size=\"11\">{}</text>",
+            bar_x + 16.0,
+            bar_x + 20.0,
+            bar_x + 23.0,
+            tick(&r)
+        );
+    }
+    s += "</svg>\n";
+    s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn normal_quantile_matches_known_values() {
+        for (p, z) in [
+            (0.5, 0.0),
+            (0.975, 1.959963984540054),
+            (0.025, -1.959963984540054),
+            (0.8413447460685429, 1.0),
+            (0.001, -3.090232306167813),
+            (0.999, 3.090232306167813),
+        ] {
+            assert!(
+                (normal_quantile(p) - z).abs() < 1e-8,
+                "p = {p}: {} vs {z}",
+                normal_quantile(p)
+            );
+        }
+    }
+
+    #[test]
+    fn thinning_keeps_ends_and_cap() {
+        assert_eq!(thin(5, 10), vec![0, 1, 2, 3, 4]);
+        let t = thin(100_000, MAX_POINTS);
+        assert_eq!(t.len(), MAX_POINTS);
+        assert_eq!((t[0], *t.last().unwrap()), (0, 99_999));
+        assert!(t.windows(2).all(|w| w[0] < w[1]));
+    }
+
+    #[test]
+    fn colour_scale_ends() {
+        assert_eq!(diverging(-1.0), (33, 102, 172));
+        assert_eq!(diverging(0.0), (247, 247, 247));
+        assert_eq!(diverging(1.0), (178, 24, 43));
+        assert_eq!(diverging(f64::NAN), (190, 190, 190));
+    }
+
+    #[test]
+    fn ticks_are_short() {
+        assert_eq!(tick(&0.30000000004), "0.3");
+        assert_eq!(tick(&-0.0), "0");
+        assert_eq!(tick(&150.0), "150");
+        assert_eq!(int_tick(&2.5), "");
+        assert_eq!(int_tick(&3.0), "3");
+    }
+
+    #[test]
+    fn heatmap_escapes_names() {
+        let rho = DMatrix::from_row_slice(2, 2, &[1.0, 0.5, 0.5, 1.0]);
+        let s = correlation_heatmap("t", &["a<b".into(), "c&d".into()], &[true, true], &rho);
+        assert!(s.contains("a&lt;b") && s.contains("c&amp;d") && !s.contains("a<b"));
+        assert_eq!(s.matches("<title>").count(), 4);
+    }
 }

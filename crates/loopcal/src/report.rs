@@ -1,17 +1,43 @@
-//! The human-readable calibration report: one self-contained HTML file with inline SVG.
+//! The human-readable calibration report: one self-contained HTML file with inline SVG
+//! (no scripts, no external resources).
+//!
+//! Key numbers carry element ids for tools and tests: `converged`, `iterations`,
+//! `identified-count`, `unidentifiable-count`, `{calibration,validation}-{rms,max}-{before,after}`,
+//! `variance-factor`, `condition-number`, `rank`, `o1`; the strongly correlated pairs are
+//! the table `strong-correlations`.
 
 use std::fmt::Write;
 
+use loopcal_core::analysis::covariance::correlation;
 use loopcal_core::calibrate::{whitened_residuals, Outcome, Status};
-use loopcal_core::io::data::PoseRecord;
-use loopcal_core::io::output::ResultJson;
+use loopcal_core::io::data::{self, PoseRecord};
+use loopcal_core::io::output::{ErrorSummary, ResultJson};
 use loopcal_core::io::setup::Setup;
+use loopcal_core::model::serial::JointType;
 use loopcal_core::params::Quantity;
 
 use crate::plots;
 
-fn esc(s: &str) -> String {
-    s.replace('&', "&amp;").replace('<', "&lt;").replace('>', "&gt;")
+/// |ρ| above which a pair of identified parameters is listed as strongly correlated.
+pub const STRONG_CORRELATION: f64 = 0.9;
+
+/// Most strongly correlated pairs listed.
+const MAX_PAIRS: usize = 25;
+
+/// Escapes text for HTML and XML content and attribute values.
+pub fn esc(s: &str) -> String {
+    let mut o = String::with_capacity(s.len());
+    for c in s.chars() {
+        match c {
+            '&' => o.push_str("&amp;"),
+            '<' => o.push_str("&lt;"),
+            '>' => o.push_str("&gt;"),
+            '"' => o.push_str("&quot;"),
+            '\'' => o.push_str("&#39;"),
+            c => o.push(c),
+        }
+    }
+    o
 }
 
 /// Formats a value in display units for its quantity.
@@ -31,47 +57,151 @@ fn show_std(v: f64, q: Quantity) -> String {
     }
 }
 
-fn mm(v: f64) -> String {
+/// A length in m as shown in the report (and by the command line): "0.0105 mm".
+pub fn mm(v: f64) -> String {
     format!("{:.4} mm", v * 1e3)
 }
 
-/// The report for a calibration.
+const STYLE: &str = "\
+body{font-family:sans-serif;max-width:1120px;margin:2em auto;padding:0 1em;color:#222;line-height:1.4}\
+h1{font-size:1.6em}h2{margin-top:1.8em;border-bottom:1px solid #ddd;padding-bottom:.2em}\
+table{border-collapse:collapse;margin:1em 0}td,th{border:1px solid #ccc;padding:3px 8px;text-align:right}\
+th{background:#f0f0f0}td.l,th.l{text-align:left}tr.fixed td{color:#888}.ok{color:#080}.bad{color:#b00}\
+nav.toc{display:inline-block;border:1px solid #ddd;background:#fafafa;padding:.4em 1.2em .4em .6em}\
+nav.toc ol{margin:.3em 0}nav.toc a{text-decoration:none}\
+figure{margin:1em 0}figcaption{font-size:.92em;color:#444;max-width:60em;margin-top:.3em}\
+svg{max-width:100%;height:auto}.row{display:flex;flex-wrap:wrap;gap:16px;align-items:flex-start}\
+.row figure{margin:0;display:table}.row figcaption{display:table-caption;caption-side:bottom}.grid{display:grid;grid-template-columns:repeat(3,minmax(0,1fr));gap:8px}\
+.legend{margin:.4em 0 0 1em;font-size:.92em}.sw{display:inline-block;width:.8em;height:.8em;border-radius:50%;margin:0 .3em 0 1em;vertical-align:middle}\
+code{font-size:.95em}footer{margin-top:3em;color:#888;font-size:.85em}";
+
+/// The report's sections: (anchor, heading), in order; the table of contents lists them.
+const SECTIONS: [(&str, &str); 8] = [
+    ("sec-summary", "Summary"),
+    ("sec-errors", "Error per pose"),
+    ("sec-joints", "Error against joint readings"),
+    ("sec-parameters", "Parameters"),
+    ("sec-unidentifiable", "Unidentifiable parameters"),
+    ("sec-correlation", "Parameter correlations"),
+    ("sec-observability", "Observability"),
+    ("sec-residuals", "Residuals"),
+];
+
+/// The HTML being written, with the running figure number.
+struct Doc {
+    h: String,
+    figures: usize,
+}
+
+impl Doc {
+    fn section(&mut self, id: &str) {
+        let (k, (_, title)) = SECTIONS
+            .iter()
+            .enumerate()
+            .find(|(_, (a, _))| *a == id)
+            .expect("known section");
+        let _ = writeln!(self.h, "<h2 id=\"{id}\">{}. {title}</h2>", k + 1);
+    }
+
+    /// A numbered figure; `body` is SVG or HTML, `caption` HTML.
+    fn figure(&mut self, id: &str, body: &str, caption: &str) -> String {
+        self.figures += 1;
+        format!(
+            "<figure id=\"{id}\">{body}<figcaption><b>Figure {}.</b> {caption}</figcaption></figure>\n",
+            self.figures
+        )
+    }
+}
+
+/// Caption note when a series was thinned for plotting.
+fn thinned(n: usize) -> String {
+    if n > plots::MAX_POINTS {
+        format!(
+            " For size, {} of the {n} poses are drawn, evenly spaced.",
+            plots::MAX_POINTS
+        )
+    } else {
+        String::new()
+    }
+}
+
+/// The report for a calibration on the calibration data `poses`.
 pub fn html(setup: &Setup, o: &Outcome, r: &ResultJson, poses: &[PoseRecord]) -> String {
-    let mut h = String::new();
+    let mut d = Doc {
+        h: String::new(),
+        figures: 0,
+    };
     let title = format!("loopcal calibration report: {}", esc(&setup.name));
     let _ = write!(
-        h,
-        "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\"><title>{title}</title>\n<style>\
-body{{font-family:sans-serif;max-width:1000px;margin:2em auto;color:#222}}table{{border-collapse:collapse;margin:1em 0}}\
-td,th{{border:1px solid #ccc;padding:3px 8px;text-align:right}}th{{background:#f0f0f0}}td.l{{text-align:left}}\
-tr.fixed td{{color:#888}}.ok{{color:#080}}.bad{{color:#b00}}figure{{margin:1em 0}}</style></head><body>\n<h1>{title}</h1>\n"
+        d.h,
+        "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">\
+<meta name=\"viewport\" content=\"width=device-width, initial-scale=1\"><title>{title}</title>\n\
+<style>{STYLE}</style></head><body>\n<h1>{title}</h1>\n<nav class=\"toc\"><b>Contents</b><ol>\n"
     );
+    for (id, t) in SECTIONS {
+        let _ = writeln!(d.h, "<li><a href=\"#{id}\">{t}</a></li>");
+    }
+    d.h += "</ol></nav>\n";
+    summary(&mut d, setup, o, r);
+    per_pose(&mut d, o);
+    joints(&mut d, setup, o, poses);
+    parameters(&mut d, o);
+    unidentifiable(&mut d, o);
+    correlations(&mut d, o);
+    observability(&mut d, o, r);
+    residuals(&mut d, o, r, poses);
+    let _ = writeln!(
+        d.h,
+        "<footer>Written by loopcal {}. Lengths in mm, angles in degrees unless stated.</footer>\n</body></html>",
+        env!("CARGO_PKG_VERSION")
+    );
+    d.h
+}
+
+fn summary(d: &mut Doc, setup: &Setup, o: &Outcome, r: &ResultJson) {
+    d.section("sec-summary");
     let conv = if r.converged {
-        format!("<span class=\"ok\" id=\"converged\">converged</span> in {} iterations ({})", r.iterations, esc(&r.termination))
+        format!(
+            "<span class=\"ok\" id=\"converged\">converged</span> in <span id=\"iterations\">{}</span> iterations ({})",
+            r.iterations,
+            esc(&r.termination)
+        )
     } else {
-        format!("<span class=\"bad\" id=\"converged\">NOT converged</span> after {} iterations ({})", r.iterations, esc(&r.termination))
+        format!(
+            "<span class=\"bad\" id=\"converged\">NOT converged</span> after <span id=\"iterations\">{}</span> iterations ({})",
+            r.iterations,
+            esc(&r.termination)
+        )
     };
-    let n_id = o.status.iter().filter(|s| **s == Status::Identified).count();
-    let _ = write!(
-        h,
+    let n_id = o
+        .status
+        .iter()
+        .filter(|s| **s == Status::Identified)
+        .count();
+    let _ = writeln!(
+        d.h,
         "<p>Setup <code>{}</code>; measurement <b>{}</b> ({} equations per pose), {} calibration poses; \
-estimator <b>{}</b> {conv}. {} parameters identified, {} unidentifiable. \
-{}</p>\n",
+estimator <b>{}</b> {conv}. <span id=\"identified-count\">{n_id}</span> parameters identified, \
+<span id=\"unidentifiable-count\">{}</span> unidentifiable. {}</p>",
         esc(&setup.path.display().to_string()),
         setup.measurement.kind.name(),
         o.block.equations(),
         o.poses,
         esc(&r.estimator),
-        n_id,
         r.unidentifiable.len(),
-        if o.base_registered { "The instrument pose was unknown: it was registered from the data, then estimated jointly." } else { "" }
+        if o.base_registered {
+            "The instrument pose was unknown: it was registered from the data, then estimated jointly."
+        } else {
+            ""
+        }
     );
-    // Errors.
-    h += "<h2>Error before and after</h2>\n<table id=\"errors\"><tr><th>data</th><th>poses</th><th>RMS before</th><th>RMS after</th><th>max before</th><th>max after</th></tr>\n";
-    let mut row = |name: &str, e: &loopcal_core::io::output::ErrorSummary| {
+    d.h += "<table id=\"errors\"><tr><th class=\"l\">data</th><th>poses</th><th>RMS before</th>\
+<th>RMS after</th><th>max before</th><th>max after</th></tr>\n";
+    let mut row = |name: &str, e: &ErrorSummary| {
         let _ = writeln!(
-            h,
-            "<tr><td class=\"l\">{name}</td><td>{}</td><td>{}</td><td id=\"{name}-rms-after\">{}</td><td>{}</td><td>{}</td></tr>",
+            d.h,
+            "<tr><td class=\"l\">{name}</td><td>{}</td><td id=\"{name}-rms-before\">{}</td>\
+<td id=\"{name}-rms-after\"><b>{}</b></td><td id=\"{name}-max-before\">{}</td><td id=\"{name}-max-after\">{}</td></tr>",
             e.poses,
             mm(e.rms_before),
             mm(e.rms_after),
@@ -83,91 +213,359 @@ estimator <b>{}</b> {conv}. {} parameters identified, {} unidentifiable. \
     if let Some(v) = &r.validation {
         row("validation", v);
     }
-    h += "</table>\n";
+    d.h += "</table>\n";
+    if r.validation.is_none() {
+        d.h += "<p>No validation data: the errors above are on the data used for fitting and \
+say little about accuracy elsewhere in the workspace.</p>\n";
+    }
     if let Some(a) = r.calibration.rms_angle_after {
         let _ = writeln!(
-            h,
+            d.h,
             "<p>Orientation RMS on calibration data: {:.5}° before, {:.5}° after.</p>",
             r.calibration.rms_angle_before.unwrap_or(0.0).to_degrees(),
             a.to_degrees()
         );
     }
     let _ = writeln!(
-        h,
-        "<p>Expected calibration RMS for the stated noise (σ√{} per point): {}. A posteriori variance factor s² = {:.4} \
-on {} degrees of freedom (1 means the residuals match the stated noise); standard errors are {}.</p>",
-        3,
+        d.h,
+        "<p>Expected calibration RMS for the stated noise (σ√3 per point): {}. A posteriori variance factor \
+s² = <span id=\"variance-factor\">{:.4}</span> on {} degrees of freedom (1 means the residuals match the \
+stated noise); standard errors are {}.</p>",
         mm(setup.measurement.sigma * 3f64.sqrt()),
         r.variance_factor,
         r.degrees_of_freedom,
-        if r.std_scaled_by_variance_factor { "scaled by s²" } else { "a priori (not scaled)" }
+        if r.std_scaled_by_variance_factor {
+            "scaled by s²"
+        } else {
+            "a priori (not scaled)"
+        }
     );
+}
+
+fn per_pose(d: &mut Doc, o: &Outcome) {
+    d.section("sec-errors");
     let before: Vec<f64> = o.calibration.0.errors.iter().map(|e| e.position).collect();
     let after: Vec<f64> = o.calibration.1.errors.iter().map(|e| e.position).collect();
-    h += "<figure>";
-    h += &plots::per_pose_errors("Calibration data: position error per pose", &before, &after);
-    h += "</figure>\n";
+    let svg = plots::per_pose_errors("Calibration data: position error per pose", &before, &after);
+    let cap = format!(
+        "Position error of each calibration pose with the nominal model (red) and the calibrated model (blue).{}",
+        thinned(before.len())
+    );
+    let fig = d.figure("fig-errors-calibration", &svg, &cap);
+    d.h += &fig;
     if let Some((b, a)) = &o.validation {
         let before: Vec<f64> = b.errors.iter().map(|e| e.position).collect();
         let after: Vec<f64> = a.errors.iter().map(|e| e.position).collect();
-        h += "<figure>";
-        h += &plots::per_pose_errors("Validation data (not used for fitting): position error per pose", &before, &after);
-        h += "</figure>\n";
+        let svg = plots::per_pose_errors(
+            "Validation data (not used for fitting): position error per pose",
+            &before,
+            &after,
+        );
+        let cap = format!(
+            "Position error of each validation pose, which the fit did not see: the honest measure of accuracy.{}",
+            thinned(before.len())
+        );
+        let fig = d.figure("fig-errors-validation", &svg, &cap);
+        d.h += &fig;
     }
-    // Parameters.
-    h += "<h2>Parameters</h2>\n<table id=\"parameters\"><tr><th>name</th><th>nominal</th><th>estimate</th><th>change</th><th>std (1σ)</th><th>status</th></tr>\n";
+}
+
+/// Reloads the validation poses (for their joint readings), if the setup has them and they
+/// match the scored validation errors.
+fn validation_poses(setup: &Setup, o: &Outcome) -> Option<Vec<PoseRecord>> {
+    let path = setup.validation.as_ref()?;
+    let (_, after) = o.validation.as_ref()?;
+    let types: Vec<JointType> = setup.arm.joints.iter().map(|j| j.joint_type).collect();
+    let c = data::load(path, setup.measurement.kind, &types, &setup.units).ok()?;
+    (c.poses.len() == after.errors.len()).then_some(c.poses)
+}
+
+fn joints(d: &mut Doc, setup: &Setup, o: &Outcome, poses: &[PoseRecord]) {
+    d.section("sec-joints");
+    let valid = validation_poses(setup, o);
+    let cal_err: Vec<f64> = o.calibration.1.errors.iter().map(|e| e.position).collect();
+    let val_err: Vec<f64> = match (&valid, &o.validation) {
+        (Some(_), Some((_, a))) => a.errors.iter().map(|e| e.position).collect(),
+        _ => Vec::new(),
+    };
+    let max = cal_err.iter().chain(&val_err).cloned().fold(0.0, f64::max);
+    let (f, unit) = plots::length_unit(max);
+    let ytop = plots::upper(max * f);
+    let mut body = String::from("<div class=\"grid\">");
+    for (i, row) in setup.arm.joints.iter().enumerate() {
+        let (scale, ju) = match row.joint_type {
+            JointType::Revolute => (180.0 / std::f64::consts::PI, "°"),
+            JointType::Prismatic => (1e3, "mm"),
+        };
+        let pts = |ps: &[PoseRecord], err: &[f64]| -> Vec<(f64, f64)> {
+            ps.iter()
+                .zip(err)
+                .filter_map(|(p, &e)| p.q.get(i).map(|&q| (q * scale, e * f)))
+                .collect()
+        };
+        let cal = pts(poses, &cal_err);
+        let val = valid
+            .as_deref()
+            .map(|v| pts(v, &val_err))
+            .unwrap_or_default();
+        // The x axis spans the joint limits, widened to the data if they go beyond.
+        let (mut lo, mut hi) = setup
+            .limits
+            .get(i)
+            .map(|&(a, b)| (a * scale, b * scale))
+            .unwrap_or((f64::INFINITY, f64::NEG_INFINITY));
+        for &(x, _) in cal.iter().chain(&val) {
+            lo = lo.min(x);
+            hi = hi.max(x);
+        }
+        if !(lo.is_finite() && hi > lo) {
+            (lo, hi) = (lo.min(0.0) - 1.0, hi.max(0.0) + 1.0);
+        }
+        let pad = 0.03 * (hi - lo);
+        let series = [
+            plots::Series {
+                points: &cal,
+                color: plots::BLUE,
+            },
+            plots::Series {
+                points: &val,
+                color: plots::ORANGE,
+            },
+        ];
+        body += &plots::scatter(
+            &format!("joint {}", i + 1),
+            &format!("q{} ({ju})", i + 1),
+            &format!("error ({unit})"),
+            (lo - pad, hi + pad),
+            (0.0, ytop),
+            &series,
+        );
+    }
+    body += "</div>";
+    let sw = |c, what| {
+        format!(
+            "<span class=\"sw\" style=\"background:{}\"></span>{what}",
+            plots::css(c)
+        )
+    };
+    let mut legend = format!(
+        "<div class=\"legend\">{}",
+        sw(plots::BLUE, "calibration data")
+    );
+    if valid.is_some() {
+        legend += &sw(plots::ORANGE, "validation data");
+    }
+    legend += "</div>";
+    let body = legend + &body;
+    let cap = format!(
+        "Position error after calibration of each pose against each joint reading (calibration data blue{}); \
+the x axis spans the joint limits of the setup. With a complete model the errors scatter evenly over every \
+joint's range; a trend, a step or a periodic pattern along one joint points to an error the model lacks there \
+(joint compliance under gravity, gear or encoder eccentricity, backlash, a wrong joint offset or scale).{}",
+        if valid.is_some() { ", validation data orange" } else { "" },
+        thinned(cal_err.len().max(val_err.len()))
+    );
+    let fig = d.figure("fig-joint-errors", &body, &cap);
+    d.h += &fig;
+}
+
+fn parameters(d: &mut Doc, o: &Outcome) {
+    d.section("sec-parameters");
+    d.h +=
+        "<table id=\"parameters\"><tr><th class=\"l\">name</th><th>nominal</th><th>estimate</th>\
+<th>change</th><th>std (1σ)</th><th class=\"l\">status</th></tr>\n";
     for (k, p) in o.layout.params.iter().enumerate() {
         let fixed = o.status[k] == Status::Fixed;
         let _ = writeln!(
-            h,
+            d.h,
             "<tr{}><td class=\"l\">{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td class=\"l\">{}</td></tr>",
             if fixed { " class=\"fixed\"" } else { "" },
             esc(&p.name),
             show(p.nominal, p.quantity),
             show(o.estimate[k], p.quantity),
             show(o.estimate[k] - p.nominal, p.quantity),
-            if fixed { "—".into() } else { show_std(o.std[k], p.quantity) },
+            if fixed {
+                "—".into()
+            } else {
+                show_std(o.std[k], p.quantity)
+            },
             if fixed { "fixed" } else { "identified" }
         );
     }
-    h += "</table>\n";
-    // Unidentifiable.
-    h += "<h2>Unidentifiable parameters</h2>\n";
+    d.h += "</table>\n";
+}
+
+fn unidentifiable(d: &mut Doc, o: &Outcome) {
+    d.section("sec-unidentifiable");
     if o.unidentifiable.is_empty() {
-        h += "<p>None: every candidate parameter is separable in these data.</p>\n";
+        d.h += "<p>None: every candidate parameter is separable in these data.</p>\n";
     } else {
-        h += "<p>These are kept at their nominal values. Each line gives the combination of identified parameters that \
-moves the measurements exactly as the parameter does, which is why the data cannot tell them apart.</p>\n<ul id=\"unidentifiable\">\n";
+        d.h += "<p>These are kept at their nominal values. Each line gives the combination of identified \
+parameters that moves the measurements exactly as the parameter does, which is why the data cannot tell them \
+apart.</p>\n<ul id=\"unidentifiable\">\n";
         for u in &o.unidentifiable {
-            let _ = writeln!(h, "<li><code>{}</code></li>", esc(&u.reason));
+            let _ = writeln!(d.h, "<li><code>{}</code></li>", esc(&u.reason));
         }
-        h += "</ul>\n";
+        d.h += "</ul>\n";
     }
-    // Observability.
+}
+
+fn correlations(d: &mut Doc, o: &Outcome) {
+    d.section("sec-correlation");
+    let n = o.free.len();
+    if n < 2 {
+        d.h += "<p>Fewer than two parameters identified: no correlations.</p>\n";
+        return;
+    }
+    let rho = correlation(&o.covariance.covariance);
+    let names: Vec<String> = o
+        .free
+        .iter()
+        .map(|&k| o.layout.params[k].name.clone())
+        .collect();
+    let breaks: Vec<bool> = (0..n)
+        .map(|c| c == 0 || o.layout.params[o.free[c]].group != o.layout.params[o.free[c - 1]].group)
+        .collect();
+    let svg = plots::correlation_heatmap(
+        "Correlation of the identified parameters",
+        &names,
+        &breaks,
+        &rho,
+    );
+    let cap = "Correlation coefficients ρ of the estimates from their covariance at the solution (rows and \
+columns in solve order, lines between parameter groups; hover a cell for its value). Strongly correlated \
+parameters are estimated mostly as a combination: each one's standard error is large compared with that \
+combination's, and their values trade against each other if the data change.";
+    let fig = d.figure("fig-correlation", &svg, cap);
+    let mut pairs: Vec<(usize, usize, f64)> = Vec::new();
+    for i in 0..n {
+        for j in i + 1..n {
+            let r = rho[(i, j)];
+            if r.is_finite() && r.abs() > STRONG_CORRELATION {
+                pairs.push((i, j, r));
+            }
+        }
+    }
+    pairs.sort_by(|a, b| b.2.abs().total_cmp(&a.2.abs()));
+    let max_abs = (0..n)
+        .flat_map(|i| (i + 1..n).map(move |j| (i, j)))
+        .map(|(i, j)| rho[(i, j)].abs())
+        .filter(|r| r.is_finite())
+        .fold(0.0, f64::max);
+    let mut list = String::new();
+    if pairs.is_empty() {
+        let _ = writeln!(
+            list,
+            "<p id=\"strong-correlations\">No pair of identified parameters has |ρ| &gt; {STRONG_CORRELATION} \
+(largest |ρ| = {max_abs:.4}).</p>"
+        );
+    } else {
+        strong_pairs(&mut list, &pairs, &names);
+    }
+    let _ = writeln!(d.h, "<div class=\"row\">{fig}<div>{list}</div></div>");
+}
+
+/// The table of strongly correlated pairs (strongest first).
+fn strong_pairs(list: &mut String, pairs: &[(usize, usize, f64)], names: &[String]) {
     let _ = writeln!(
-        h,
-        "<h2>Observability</h2>\n<p>Column-scaled identification Jacobian of the {} identified parameters at the solution: \
-rank {}, condition number {:.4e}, observability index O1 = {:.4e}.</p>",
+        list,
+        "<p>{} pair{} of identified parameters with |ρ| &gt; {STRONG_CORRELATION}{}:</p>\n\
+<table id=\"strong-correlations\"><tr><th class=\"l\">parameter</th><th class=\"l\">parameter</th><th>ρ</th></tr>",
+        pairs.len(),
+        if pairs.len() == 1 { "" } else { "s" },
+        if pairs.len() > MAX_PAIRS {
+            format!(", the {MAX_PAIRS} strongest shown")
+        } else {
+            String::new()
+        }
+    );
+    for &(i, j, r) in pairs.iter().take(MAX_PAIRS) {
+        let _ = writeln!(
+            list,
+            "<tr><td class=\"l\">{}</td><td class=\"l\">{}</td><td>{r:+.4}</td></tr>",
+            esc(&names[i]),
+            esc(&names[j])
+        );
+    }
+    *list += "</table>\n";
+}
+
+fn observability(d: &mut Doc, o: &Outcome, r: &ResultJson) {
+    d.section("sec-observability");
+    let _ = writeln!(
+        d.h,
+        "<p>Column-scaled identification Jacobian of the {} identified parameters at the solution: \
+rank <span id=\"rank\">{}</span>, condition number <span id=\"condition-number\">{:.4e}</span>, \
+observability index O1 = <span id=\"o1\">{:.4e}</span>.</p>",
         o.free.len(),
         r.observability.rank,
         r.observability.condition_number,
         r.observability.o1
     );
-    h += "<figure>";
-    h += &plots::log_line("Singular values of the scaled Jacobian", "index", "singular value", &r.observability.singular_values);
-    h += &plots::log_line("Convergence", "accepted step", "residual sum of squares", &o.lm.history);
-    h += "</figure>\n";
-    h += &residual_section(o, poses);
-    h += "</body></html>\n";
-    h
+    let sv = plots::log_line(
+        "Singular values of the scaled Jacobian",
+        "index",
+        "singular value",
+        &r.observability.singular_values,
+        1,
+    );
+    let conv = plots::log_line(
+        "Convergence",
+        "accepted step",
+        "residual sum of squares",
+        &o.lm.history,
+        0,
+    );
+    let a = d.figure(
+        "fig-singular-values",
+        &sv,
+        "Singular values of the column-scaled Jacobian, largest first. A sudden drop marks directions the \
+poses hardly excite; their ratio is the condition number.",
+    );
+    let b = d.figure(
+        "fig-convergence",
+        &conv,
+        "Sum of squared whitened residuals after each accepted Levenberg–Marquardt step.",
+    );
+    let _ = writeln!(d.h, "<div class=\"row\">{a}{b}</div>");
 }
 
-/// Whitened residuals at the solution for the histogram.
-fn residual_section(o: &Outcome, poses: &[PoseRecord]) -> String {
-    let r = whitened_residuals(&o.chain, &o.block, &o.estimate, poses);
-    let v: Vec<f64> = r.iter().cloned().collect();
-    format!(
-        "<h2>Residuals</h2>\n<p>Whitened residuals (residual / stated σ) at the solution against the standard normal density.</p>\n<figure>{}</figure>\n",
-        plots::residual_histogram("Whitened residuals", &v)
-    )
+fn residuals(d: &mut Doc, o: &Outcome, r: &ResultJson, poses: &[PoseRecord]) {
+    d.section("sec-residuals");
+    let res = whitened_residuals(&o.chain, &o.block, &o.estimate, poses);
+    let v: Vec<f64> = res.iter().cloned().collect();
+    let outside = v
+        .iter()
+        .filter(|x| x.abs() >= plots::HISTOGRAM_RANGE)
+        .count();
+    let hist = d.figure(
+        "fig-residual-histogram",
+        &plots::residual_histogram("Whitened residuals", &v),
+        &format!(
+            "Histogram of the {} whitened residuals (residual / stated σ) at the solution against the standard \
+normal density (red).{}",
+            v.len(),
+            if outside > 0 {
+                format!(" {outside} beyond ±{} are not drawn.", plots::HISTOGRAM_RANGE)
+            } else {
+                String::new()
+            }
+        ),
+    );
+    let qq = d.figure(
+        "fig-residual-qq",
+        &plots::normal_qq("Normal probability plot", &v),
+        &format!(
+            "Sorted whitened residuals against standard normal quantiles. On the line y = x they are Gaussian \
+with the stated σ; a straight line of another slope means σ is off by that factor (here √s² = {:.3}); \
+bent tails mean outliers or unmodelled errors.{}",
+            r.variance_factor.sqrt(),
+            if v.len() > plots::MAX_POINTS {
+                format!(" {} of the {} order statistics are drawn, evenly spaced.", plots::MAX_POINTS, v.len())
+            } else {
+                String::new()
+            }
+        ),
+    );
+    let _ = writeln!(d.h, "<div class=\"row\">{hist}{qq}</div>");
 }
