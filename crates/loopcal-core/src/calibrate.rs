@@ -10,7 +10,8 @@ use crate::error::{Error, Location, Result};
 use crate::estimate::lm::{levenberg_marquardt, LeastSquares, LmOptions, LmReport};
 use crate::io::data::{Campaign, PoseRecord};
 use crate::io::setup::{Kind, Selection, Setup};
-use crate::loops::Block;
+use crate::loops::kinds::perpendicular_pair;
+use crate::loops::{start, Block};
 use crate::model::serial::Frame6;
 use crate::model::Chain;
 use crate::params::{Group, Layout, Quantity};
@@ -69,6 +70,14 @@ pub struct Outcome {
     pub base_registered: bool,
     /// Number of poses in the calibration data.
     pub poses: usize,
+    /// Things a calibration engineer should look at (degenerate fits, no length reference,
+    /// index not reached).
+    pub warnings: Vec<String>,
+    /// Whether the data fix the overall scale of lengths.
+    pub scale_observable: bool,
+    /// Independent loop equations per pose measured from the Jacobian rank (median over
+    /// poses); equals the calibration index C unless the setup or data are special.
+    pub measured_equations: usize,
 }
 
 /// Registers the nominal model's tool points onto the measured ones and returns the base
@@ -81,8 +90,9 @@ pub fn register_base(chain: &Chain, layout: &Layout, phi: &[f64], poses: &[PoseR
             phi0[k] = 0.0;
         }
     }
-    let a: Vec<Vector3<f64>> = poses.iter().map(|p| chain.tool_frame(&phi0, &p.q, p.tool).translation.vector).collect();
-    let b: Vec<Vector3<f64>> = poses.iter().map(|p| p.measured.position()).collect();
+    let with_point: Vec<&PoseRecord> = poses.iter().filter(|p| p.measured.position().is_some()).collect();
+    let a: Vec<Vector3<f64>> = with_point.iter().map(|p| chain.tool_frame(&phi0, &p.q, p.tool).translation.vector).collect();
+    let b: Vec<Vector3<f64>> = with_point.iter().filter_map(|p| p.measured.position()).collect();
     match register(&a, &b) {
         Ok(t) => Ok(Frame6::from_isometry(&t)),
         Err(RegistrationError::TooFewPoints(n)) => Err(Error::unsolvable(
@@ -105,7 +115,7 @@ pub fn candidates(setup: &Setup, layout: &Layout) -> Result<Vec<usize>> {
             .filter(|&k| {
                 let p = &layout.params[k];
                 match p.group {
-                    Group::Base | Group::Tool(_) => true,
+                    Group::Block | Group::Base | Group::Tool(_) => true,
                     Group::Joint(i) => p.name == setup.robot.offset_name(i),
                     Group::Extra => false,
                 }
@@ -130,8 +140,8 @@ pub fn candidates(setup: &Setup, layout: &Layout) -> Result<Vec<usize>> {
             }
         }
     }
-    if setup.measurement.kind == Kind::Position {
-        // Tool orientation cannot move a point: not a candidate of a position loop, unless
+    if !setup.measurement.kind.uses_orientation() {
+        // Tool orientation cannot move a point: not a candidate of a point loop, unless
         // the user insists (then identifiability names it).
         if !matches!(setup.selection, Selection::List(_)) {
             c.retain(|&k| !(matches!(layout.params[k].group, Group::Tool(_)) && layout.params[k].quantity == Quantity::Angle));
@@ -165,13 +175,7 @@ pub fn identify(
     phi: &[f64],
     cand: &[usize],
 ) -> Result<(Vec<usize>, Vec<Unidentifiable>)> {
-    let probe = CalibrationProblem {
-        chain,
-        block,
-        poses,
-        phi: phi.to_vec(),
-        free: cand.to_vec(),
-    };
+    let probe = CalibrationProblem::new(chain, block, poses, phi.to_vec(), cand.to_vec());
     let mut j0 = DMatrix::zeros(probe.num_residuals(), cand.len());
     probe.jacobian(&probe.start(), &mut j0);
     let max_std: Vec<f64> = cand
@@ -212,13 +216,63 @@ pub fn identify(
     Ok((sel.kept.iter().map(|&c| cand[c]).collect(), unidentifiable))
 }
 
+/// A priori standard deviations of the robot's lengths and angles, applied as
+/// pseudo-observations when the loop has no length reference (passive constraints and
+/// theodolites), to keep the fit in the physical basin near the nominal model.
+pub const PRIOR_SIGMA: (f64, f64, f64) = (0.005, 0.02, 0.01);
+
+/// A variance factor below this flags a solution whose residuals are far below the
+/// stated noise (a degenerate fit).
+pub const SUSPICIOUS_VARIANCE_FACTOR: f64 = 0.05;
+
+fn prior_sigma(q: Quantity) -> f64 {
+    match q {
+        Quantity::Length => PRIOR_SIGMA.0,
+        Quantity::Angle => PRIOR_SIGMA.1,
+        Quantity::Ratio => PRIOR_SIGMA.2,
+    }
+}
+
+/// Appends the block's own parameters (exchange format "Closed-loop kinds") to the layout
+/// with start values (user guesses, else fitted to the nominal predictions).
+fn attach_block(setup: &Setup, chain: &Chain, layout: &mut Layout, phi: &mut Vec<f64>, block: &mut Block, poses: &[PoseRecord]) {
+    let kind = block.kind;
+    let planes = start::plane_ids(poses);
+    let names = start::parameter_names(kind, &planes);
+    let starts = start::start_values(kind, &planes, chain, phi, poses);
+    let mut own = Vec::new();
+    for ((name, q), v0) in names.iter().zip(starts) {
+        let v = setup.measurement.guesses.iter().find(|g| &g.0 == name).map_or(v0, |g| g.1);
+        own.push(layout.push(name.clone(), v, *q, Group::Block));
+        phi.push(v);
+    }
+    if matches!(kind, Kind::Line | Kind::LineOrientation | Kind::Hinge) {
+        let u = Vector3::new(phi[own[3]], phi[own[4]], phi[own[5]]);
+        let u = if u.norm() > 0.0 { u.normalize() } else { Vector3::z() };
+        block.geometry.basis = perpendicular_pair(&u);
+    }
+    block.geometry.own = own;
+    block.geometry.planes = planes;
+    let tool = &chain.tools[0];
+    let t = chain.tool_frame(phi, &vec![0.0; chain.num_joints], 0).translation.vector - chain.flange_frame(phi, &vec![0.0; chain.num_joints]).translation.vector;
+    let _ = tool;
+    block.geometry.tool_length = t.norm().max(0.05);
+}
+
 /// Runs the whole calibration of `setup` on `calib` (and scores on `valid`).
 pub fn calibrate(setup: &Setup, calib: &Campaign, valid: Option<&Campaign>) -> Result<Outcome> {
     let data_loc = Location::file(&setup.measurement.data);
     let (chain, mut layout) = setup.robot.build();
-    let block = Block::from_measurement(&setup.measurement);
+    let mut block = Block::from_measurement(&setup.measurement);
+    let kind = block.kind;
     let mut phi = layout.nominal();
-    let base_registered = !setup.base_known;
+    let base_registered = !setup.base_known && kind.measures_positions();
+    if kind == Kind::Theodolite && !setup.base_known {
+        return Err(Error::input(
+            Location::file(&setup.path).field("robot.base"),
+            "a theodolite measurement needs the instrument's approximate pose in [robot.base] (it cannot be registered from angles)",
+        ));
+    }
     if base_registered {
         let base = register_base(&chain, &layout, &phi, &calib.poses, &data_loc)?;
         let vals = [base.xyz[0], base.xyz[1], base.xyz[2], base.rpy[0], base.rpy[1], base.rpy[2]];
@@ -228,18 +282,45 @@ pub fn calibrate(setup: &Setup, calib: &Campaign, valid: Option<&Campaign>) -> R
             phi[k] = v;
         }
     }
-    let cand = candidates(setup, &layout)?;
+    attach_block(setup, &chain, &mut layout, &mut phi, &mut block, &calib.poses);
+    if let Some(v) = valid {
+        for id in start::plane_ids(&v.poses) {
+            if !block.geometry.planes.contains(&id) {
+                return Err(Error::input(
+                    Location::file(setup.validation.as_deref().unwrap_or(&setup.measurement.data)).field("plane"),
+                    format!("plane {id} of the validation data is not in the calibration data, so its geometry is unknown"),
+                ));
+            }
+        }
+    }
     let m = calib.poses.len() * block.equations();
+    let own_count = block.geometry.own.len();
+    if own_count > 0 && m <= own_count {
+        return Err(Error::unsolvable(
+            data_loc,
+            format!(
+                "too few poses for the `{}` block's own geometry: {} poses give {m} equations for its {own_count} parameters",
+                kind.name(),
+                calib.poses.len()
+            ),
+        ));
+    }
+    let cand = candidates(setup, &layout)?;
     let opts = LmOptions {
         max_iterations: setup.method.max_iterations,
         ftol: 1e-12,
         xtol: 1e-10,
         ..LmOptions::default()
     };
-    // Stage 1: the instrument and tool frames alone (a well-posed rigid fit), so that the
-    // identifiability of the robot's own parameters is judged at a sensible tool point
-    // rather than at a rough guess (a tool guess on the last axis hides that joint's offset).
-    let frames: Vec<usize> = cand.iter().cloned().filter(|&k| matches!(layout.params[k].group, Group::Base | Group::Tool(_))).collect();
+    // Stage 1: the instrument, constraint and tool frames alone (the robot held at
+    // nominal: a well-posed fit), so that the identifiability of the robot's own
+    // parameters is judged at a sensible tool point and constraint rather than at rough
+    // guesses (a tool guess on the last axis hides that joint's offset).
+    let frames: Vec<usize> = cand
+        .iter()
+        .cloned()
+        .filter(|&k| matches!(layout.params[k].group, Group::Block | Group::Base | Group::Tool(_)))
+        .collect();
     let mut start = phi.clone();
     if !frames.is_empty() && frames.len() < cand.len() {
         let auto = Setup {
@@ -248,13 +329,7 @@ pub fn calibrate(setup: &Setup, calib: &Campaign, valid: Option<&Campaign>) -> R
         };
         let (fr, _) = identify(&auto, &chain, &block, &layout, &calib.poses, &phi, &frames)?;
         if !fr.is_empty() && fr.len() < m {
-            let rigid = CalibrationProblem {
-                chain: &chain,
-                block: &block,
-                poses: &calib.poses,
-                phi: phi.clone(),
-                free: fr,
-            };
+            let rigid = CalibrationProblem::new(&chain, &block, &calib.poses, phi.clone(), fr);
             let pre = levenberg_marquardt(&rigid, &rigid.start(), &opts);
             if pre.converged() {
                 start = rigid.full(&pre.x);
@@ -277,17 +352,23 @@ pub fn calibrate(setup: &Setup, calib: &Campaign, valid: Option<&Campaign>) -> R
             ),
         ));
     }
-    let problem = CalibrationProblem {
-        chain: &chain,
-        block: &block,
-        poses: &calib.poses,
-        phi: start,
-        free: free.clone(),
+    let scale_observable = scale_is_observable(&chain, &block, &layout, &calib.poses, &start, &free);
+    // Guards for loops without a length reference: priors on the robot's geometry.
+    let guarded = !kind.has_length_reference() && setup.guards;
+    let priors: Vec<(usize, f64, f64)> = if guarded {
+        free.iter()
+            .filter(|&&k| matches!(layout.params[k].group, Group::Joint(_) | Group::Tool(_) | Group::Extra))
+            .map(|&k| (k, layout.params[k].nominal, prior_sigma(layout.params[k].quantity)))
+            .collect()
+    } else {
+        vec![]
     };
+    let mut problem = CalibrationProblem::new(&chain, &block, &calib.poses, start, free.clone());
+    problem.priors = priors.clone();
     let lm = levenberg_marquardt(&problem, &problem.start(), &opts);
     let lm_x = lm.x.clone();
     let estimate = problem.full(&lm.x);
-    let mut jac = DMatrix::zeros(m, free.len());
+    let mut jac = DMatrix::zeros(problem.num_residuals(), free.len());
     problem.jacobian(&lm_x, &mut jac);
     let cov = covariance(&jac, &lm.residuals, setup.method.scale_covariance);
     let mut std = vec![0.0; layout.len()];
@@ -301,7 +382,42 @@ pub fn calibrate(setup: &Setup, calib: &Campaign, valid: Option<&Campaign>) -> R
         error_stats(&chain, &block, &estimate, &calib.poses),
     );
     let validation = valid.map(|v| (error_stats(&chain, &block, &phi, &v.poses), error_stats(&chain, &block, &estimate, &v.poses)));
+    let measured_equations = measured_equations_per_pose(&chain, &block, &estimate, &calib.poses);
+    let mut warnings = Vec::new();
+    if measured_equations != kind.equations() {
+        warnings.push(format!(
+            "the data give {measured_equations} independent loop equations per pose, not the {} of the calibration index of a `{}` loop (a special or degenerate configuration)",
+            kind.equations(),
+            kind.name()
+        ));
+    }
+    if !scale_observable {
+        warnings.push(format!(
+            "the `{}` loop has no length reference: scaling every length of arm and constraint together leaves the residuals unchanged{}",
+            kind.name(),
+            if guarded { "; a priori sigmas on the robot's geometry keep the fit near the nominal scale" } else { " and no guard is on" }
+        ));
+    }
+    if cov.variance_factor.is_finite() && cov.variance_factor < SUSPICIOUS_VARIANCE_FACTOR {
+        warnings.push(format!(
+            "the residuals are far below the stated noise (variance factor {:.3e}): the solution may be degenerate (lengths collapsing toward zero, a constraint fitted exactly) or the stated sigma too large",
+            cov.variance_factor
+        ));
+    }
+    for &k in &free {
+        let p = &layout.params[k];
+        if matches!(p.group, Group::Joint(_) | Group::Tool(_)) {
+            let moved = (estimate[k] - p.nominal).abs();
+            let limit = 5.0 * prior_sigma(p.quantity);
+            if moved > limit {
+                warnings.push(format!("{} moved implausibly far from nominal ({moved:.4e}, more than {limit:.3e})", p.name));
+            }
+        }
+    }
     Ok(Outcome {
+        warnings,
+        scale_observable,
+        measured_equations,
         chain,
         layout,
         block,
@@ -317,6 +433,49 @@ pub fn calibrate(setup: &Setup, calib: &Campaign, valid: Option<&Campaign>) -> R
         base_registered,
         poses: calib.poses.len(),
     })
+}
+
+/// Whether the overall scale of lengths is observable. For a loop without a length
+/// reference the whitened residual is homogeneous of degree one in all lengths, so the
+/// Jacobian along the scale direction v_s (the current value of every length parameter,
+/// zero elsewhere) reproduces the residual: J v_s = r. That identity, tested to 1e-6, is
+/// the scale's null direction at any exact solution.
+fn scale_is_observable(chain: &Chain, block: &Block, layout: &Layout, poses: &[PoseRecord], phi: &[f64], free: &[usize]) -> bool {
+    let lengths: Vec<usize> = (0..layout.len()).filter(|&k| layout.params[k].quantity == Quantity::Length).collect();
+    let probe = CalibrationProblem::new(chain, block, poses, phi.to_vec(), lengths.clone());
+    let mut j = DMatrix::zeros(probe.num_residuals(), lengths.len());
+    let mut r = DVector::zeros(probe.num_residuals());
+    probe.evaluate(phi, &mut r, Some(&mut j));
+    let vs = DVector::from_iterator(lengths.len(), lengths.iter().map(|&k| phi[k]));
+    let jv = &j * vs;
+    let _ = free;
+    (jv - &r).norm() > 1e-6 * r.norm().max(f64::MIN_POSITIVE)
+}
+
+/// Median over poses of the rank of the whitened loop Jacobian in all the loop's joint
+/// variables of one pose: the robot's readings and the instrument's readings (seed 000,
+/// section 3: C = S - M counts the independent equations each pose gives).
+fn measured_equations_per_pose(chain: &Chain, block: &Block, phi: &[f64], poses: &[PoseRecord]) -> usize {
+    let c = block.equations();
+    let readings = block.kind.readings();
+    if readings >= c {
+        // The instrument's own readings enter with an invertible Jacobian.
+        return c;
+    }
+    let mut d = crate::model::ToolDerivatives::new(chain);
+    let mut ranks: Vec<usize> = poses
+        .iter()
+        .take(200)
+        .map(|p| {
+            chain.tool_derivatives(phi, &p.q, p.tool, &mut d);
+            let jq = block.joint_jacobian(phi, p, &d);
+            let sv = jq.singular_values();
+            let smax = sv.iter().cloned().fold(0.0, f64::max);
+            sv.iter().filter(|&&s| s > 1e-9 * smax.max(f64::MIN_POSITIVE)).count()
+        })
+        .collect();
+    ranks.sort_unstable();
+    ranks.get(ranks.len() / 2).cloned().unwrap_or(0)
 }
 
 /// The identified parameters' z-scores (estimate - truth) / std against `truth` values.
@@ -335,13 +494,7 @@ pub fn estimated_robot(setup: &Setup, outcome: &Outcome) -> crate::model::robot:
 
 /// Residuals of `phi` on `poses` (whitened), for tests and diagnostics.
 pub fn whitened_residuals(chain: &Chain, block: &Block, phi: &[f64], poses: &[PoseRecord]) -> DVector<f64> {
-    let problem = CalibrationProblem {
-        chain,
-        block,
-        poses,
-        phi: phi.to_vec(),
-        free: vec![],
-    };
+    let problem = CalibrationProblem::new(chain, block, poses, phi.to_vec(), vec![]);
     let mut r = DVector::zeros(problem.num_residuals());
     problem.evaluate(phi, &mut r, None);
     r

@@ -17,6 +17,8 @@ pub enum Quantity {
 /// are fixed when they cannot be separated).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
 pub enum Group {
+    /// The instrument's or constraint's own geometry (pivot, plane, line, fixture).
+    Block,
     /// Instrument (measurement frame) to robot base.
     Base,
     /// Tool frame or marker point `k` (0-based).

@@ -24,9 +24,43 @@ pub struct CalibrationProblem<'a> {
     pub phi: Vec<f64>,
     /// Indices (into phi) of the free parameters.
     pub free: Vec<usize>,
+    /// A priori pseudo-observations (parameter, centre, sigma): residual rows
+    /// (phi_k - centre) / sigma after the poses' rows, for free parameters.
+    pub priors: Vec<(usize, f64, f64)>,
 }
 
-impl CalibrationProblem<'_> {
+impl<'a> CalibrationProblem<'a> {
+    /// A problem without priors.
+    pub fn new(chain: &'a Chain, block: &'a Block, poses: &'a [PoseRecord], phi: Vec<f64>, free: Vec<usize>) -> Self {
+        CalibrationProblem {
+            chain,
+            block,
+            poses,
+            phi,
+            free,
+            priors: vec![],
+        }
+    }
+
+    fn pose_rows(&self) -> usize {
+        self.poses.len() * self.block.equations()
+    }
+
+    /// Writes the prior rows (after the poses' rows).
+    fn evaluate_priors(&self, phi: &[f64], r: &mut DVector<f64>, jac: Option<&mut DMatrix<f64>>) {
+        let row0 = self.pose_rows();
+        for (i, &(k, c, s)) in self.priors.iter().enumerate() {
+            r[row0 + i] = (phi[k] - c) / s;
+        }
+        if let Some(jac) = jac {
+            for (i, &(k, _, s)) in self.priors.iter().enumerate() {
+                for (col, &f) in self.free.iter().enumerate() {
+                    jac[(row0 + i, col)] = if f == k { 1.0 / s } else { 0.0 };
+                }
+            }
+        }
+    }
+
     /// All parameter values for free values `x`.
     pub fn full(&self, x: &DVector<f64>) -> Vec<f64> {
         let mut phi = self.phi.clone();
@@ -43,6 +77,11 @@ impl CalibrationProblem<'_> {
 
     /// Whitened residuals and (optionally) the Jacobian at all-parameter values `phi`.
     pub fn evaluate(&self, phi: &[f64], r: &mut DVector<f64>, mut jac: Option<&mut DMatrix<f64>>) {
+        self.evaluate_priors(phi, r, jac.as_deref_mut());
+        self.evaluate_poses(phi, r, jac);
+    }
+
+    fn evaluate_poses(&self, phi: &[f64], r: &mut DVector<f64>, mut jac: Option<&mut DMatrix<f64>>) {
         let c = self.block.equations();
         let n = self.free.len();
         let models: Vec<Prepared> = (0..self.chain.tools.len()).map(|t| Prepared::new(self.chain, phi, t)).collect();
@@ -60,7 +99,7 @@ impl CalibrationProblem<'_> {
         let blocks: Vec<Option<DMatrix<f64>>> = self
             .poses
             .par_chunks(CHUNK)
-            .zip(r.as_mut_slice().par_chunks_mut(CHUNK * c))
+            .zip(r.as_mut_slice()[..self.poses.len() * c].par_chunks_mut(CHUNK * c))
             .map(|(poses, rs)| {
                 let mut d = ToolDerivatives::new(self.chain);
                 let mut local = want_jac.then(|| DMatrix::zeros(poses.len() * c, n));
@@ -84,7 +123,7 @@ impl CalibrationProblem<'_> {
 
 impl LeastSquares for CalibrationProblem<'_> {
     fn num_residuals(&self) -> usize {
-        self.poses.len() * self.block.equations()
+        self.pose_rows() + self.priors.len()
     }
     fn num_params(&self) -> usize {
         self.free.len()

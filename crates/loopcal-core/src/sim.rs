@@ -4,7 +4,7 @@
 
 use std::path::Path;
 
-use nalgebra::{UnitQuaternion, Vector3};
+use nalgebra::{DMatrix, DVector, UnitQuaternion, Vector3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
@@ -14,7 +14,10 @@ use crate::io::data::{Measured, PoseRecord};
 use crate::io::output::{setup_toml, write_file};
 use crate::io::setup::{Kind, Setup};
 use crate::model::robot::Robot;
+use crate::loops::kinds::perpendicular_pair;
+use crate::loops::Block;
 use crate::model::serial::JointType;
+use crate::model::{Chain, Prepared, ToolDerivatives};
 use crate::params::{Group, Layout, Quantity};
 
 /// Options of [`simulate`].
@@ -39,6 +42,8 @@ pub struct SimOptions {
     pub validation_noise: bool,
     /// Write the calibration measurements without noise (for exact-recovery checks).
     pub noise_free: bool,
+    /// Number of planes for a `plane` campaign (touches alternate between them).
+    pub planes: usize,
 }
 
 impl Default for SimOptions {
@@ -53,6 +58,7 @@ impl Default for SimOptions {
             perturb_only: None,
             validation_noise: false,
             noise_free: false,
+            planes: 1,
         }
     }
 }
@@ -108,17 +114,195 @@ fn perturbed_truth(setup: &Setup, layout: &Layout, opts: &SimOptions, rng: &mut 
     truth
 }
 
-/// Draws `n` joint configurations uniformly within the limits, measured without noise.
-fn draw_poses(setup: &Setup, chain: &crate::model::Chain, truth: &[f64], n: usize, rng: &mut ChaCha8Rng) -> Vec<PoseRecord> {
-    let mut out = Vec::new();
-    for i in 0..n {
-        let q: Vec<f64> = setup.limits.iter().map(|&(lo, hi)| rng.random_range(lo..hi)).collect();
-        for tool in 0..chain.tools.len() {
-            let mut rec = measure(setup, chain, truth, &q, tool, false, rng);
-            rec.id = (i + 1).to_string();
-            rec.line = i + 2;
-            out.push(rec);
+/// Draws a configuration uniformly within the joint limits.
+fn random_q(setup: &Setup, rng: &mut ChaCha8Rng) -> Vec<f64> {
+    setup.limits.iter().map(|&(lo, hi)| rng.random_range(lo..hi)).collect()
+}
+
+/// The true geometry of a constraint or instrument block, chosen around the tool frame
+/// of the robot `phi` at configuration `q0`, appended to `layout` and `phi`.
+fn true_block(setup: &Setup, chain: &Chain, layout: &mut Layout, phi: &mut Vec<f64>, opts: &SimOptions, rng: &mut ChaCha8Rng) -> Block {
+    let kind = setup.measurement.kind;
+    let mut block = Block::from_measurement(&setup.measurement);
+    let q0: Vec<f64> = setup.limits.iter().map(|&(lo, hi)| 0.5 * (lo + hi) + 0.25 * (hi - lo) * rng.random_range(-1.0..1.0)).collect();
+    let f0 = chain.tool_frame(phi, &q0, 0);
+    let p0 = f0.translation.vector;
+    let z0 = f0.rotation * Vector3::z();
+    let unit = Normal::new(0.0, 1.0).expect("unit normal");
+    let random_dir = |rng: &mut ChaCha8Rng| Vector3::from_fn(|_, _| unit.sample(rng)).normalize();
+    let planes: Vec<usize> = (0..opts.planes.max(1)).collect();
+    let values: Vec<f64> = match kind {
+        Kind::Plane => planes
+            .iter()
+            .flat_map(|_| {
+                let n = random_dir(rng);
+                let c = p0 + Vector3::from_fn(|_, _| 0.05 * unit.sample(rng));
+                [n.x, n.y, n.z, n.dot(&c)]
+            })
+            .collect(),
+        Kind::Line => {
+            let u = random_dir(rng);
+            vec![p0.x, p0.y, p0.z, u.x, u.y, u.z]
         }
+        Kind::LineOrientation | Kind::Hinge => vec![p0.x, p0.y, p0.z, z0.x, z0.y, z0.z],
+        Kind::Point => vec![p0.x, p0.y, p0.z],
+        Kind::Ballbar => {
+            let c = p0 + random_dir(rng) * 0.25;
+            vec![c.x, c.y, c.z, 0.25]
+        }
+        Kind::Distance => {
+            let c = p0 + random_dir(rng) * 0.4;
+            vec![c.x, c.y, c.z, 0.1]
+        }
+        Kind::Rigid => {
+            let (r, pch, y) = f0.rotation.euler_angles();
+            vec![p0.x, p0.y, p0.z, r, pch, y]
+        }
+        _ => vec![],
+    };
+    let names = crate::loops::start::parameter_names(kind, &planes);
+    for ((name, q), v) in names.into_iter().zip(values) {
+        block.geometry.own.push(layout.push(name, v, q, Group::Block));
+        phi.push(v);
+    }
+    block.geometry.planes = planes;
+    if matches!(kind, Kind::Line | Kind::LineOrientation | Kind::Hinge) {
+        let u = Vector3::new(phi[block.geometry.own[3]], phi[block.geometry.own[4]], phi[block.geometry.own[5]]);
+        block.geometry.basis = perpendicular_pair(&u);
+    }
+    block
+}
+
+/// What the instrument reads at true configuration `q` (noise-free), for measured kinds.
+fn reading(kind: Kind, chain: &Chain, block: &Block, phi: &[f64], q: &[f64], tool: usize) -> Measured {
+    let f = chain.tool_frame(phi, q, tool);
+    let p = f.translation.vector;
+    match kind {
+        Kind::Position => Measured::Position(p),
+        Kind::Pose => Measured::Pose(p, f.rotation),
+        Kind::Pose5 => Measured::Pose5(p, f.rotation * Vector3::z()),
+        Kind::Distance => {
+            let o = &block.geometry.own;
+            let c = Vector3::new(phi[o[0]], phi[o[1]], phi[o[2]]);
+            Measured::Distance((p - c).norm() - phi[o[3]])
+        }
+        Kind::Theodolite => Measured::Angles(p.y.atan2(p.x), p.z.atan2((p.x * p.x + p.y * p.y).sqrt())),
+        _ => Measured::Constraint,
+    }
+}
+
+/// Adds instrument noise to a reading.
+fn noisy_reading(m: Measured, sigma: f64, sigma_angle: f64, rng: &mut ChaCha8Rng) -> Measured {
+    let unit = Normal::new(0.0, 1.0).expect("unit normal");
+    let n3 = |s: f64, rng: &mut ChaCha8Rng| Vector3::from_fn(|_, _| s * unit.sample(rng));
+    match m {
+        Measured::Position(p) => Measured::Position(p + n3(sigma, rng)),
+        Measured::Pose(p, r) => {
+            let p = p + n3(sigma, rng);
+            Measured::Pose(p, UnitQuaternion::from_scaled_axis(n3(sigma_angle, rng)) * r)
+        }
+        Measured::Pose5(p, u) => {
+            let p = p + n3(sigma, rng);
+            let [e1, e2] = perpendicular_pair(&u);
+            let w = e1 * sigma_angle * unit.sample(rng) + e2 * sigma_angle * unit.sample(rng);
+            Measured::Pose5(p, (u + w).normalize())
+        }
+        Measured::Distance(d) => Measured::Distance(d + sigma * unit.sample(rng)),
+        Measured::Angles(a, b) => Measured::Angles(a + sigma_angle * unit.sample(rng), b + sigma_angle * unit.sample(rng)),
+        other => other,
+    }
+}
+
+/// Moves configuration `q` onto a passive constraint: Gauss–Newton on the joint readings,
+/// q <- q - J_q^+ (f(q) - eps), to whitened loop residual `eps` (the constraint's noise).
+/// Returns `None` when it does not converge (the constraint is out of reach from q).
+fn project(chain: &Chain, block: &Block, phi: &[f64], q: &[f64], measured: &Measured, eps: &[f64]) -> Option<Vec<f64>> {
+    let mut q = q.to_vec();
+    let mut d = ToolDerivatives::new(chain);
+    let pose = |q: &[f64]| PoseRecord {
+        id: String::new(),
+        line: 0,
+        q: q.to_vec(),
+        measured: measured.clone(),
+        tool: 0,
+    };
+    let models = [Prepared::new(chain, phi, 0)];
+    let c = block.equations();
+    let mut r = vec![0.0; c];
+    for _ in 0..60 {
+        let rec = pose(&q);
+        let mut dummy = DMatrix::zeros(c, 0);
+        block.evaluate(&models, &rec, &mut d, &mut r, Some((&mut dummy, 0, &[])));
+        let f = DVector::from_iterator(c, r.iter().zip(eps).map(|(a, b)| a - b));
+        if f.norm() < 1e-11 {
+            return Some(q);
+        }
+        let jq = block.joint_jacobian(phi, &rec, &d);
+        let step = jq.svd(true, true).solve(&f, 1e-12).ok()?;
+        let scale = (1.0f64).min(0.3 / step.norm().max(1e-300));
+        for (qi, s) in q.iter_mut().zip(step.iter()) {
+            *qi -= scale * s;
+        }
+    }
+    None
+}
+
+/// Draws `n` configurations (with their noise-free readings, or projected onto the
+/// constraint with whitened noise `noisy`) of the true model `phi`.
+#[allow(clippy::too_many_arguments)]
+fn draw(setup: &Setup, chain: &Chain, block: &Block, phi: &[f64], n: usize, noisy: bool, rng: &mut ChaCha8Rng) -> Vec<PoseRecord> {
+    let kind = block.kind;
+    let m = &setup.measurement;
+    let unit = Normal::new(0.0, 1.0).expect("unit normal");
+    let passive = kind.readings() == 0;
+    let mut out = Vec::new();
+    let mut i = 0;
+    let mut tries = 0;
+    // For constraints, start near a configuration that satisfies them.
+    let mut seeds: Vec<Vec<f64>> = Vec::new();
+    while i < n && tries < 200 * n.max(1) {
+        tries += 1;
+        let mut q = random_q(setup, rng);
+        let mut measured = Measured::Constraint;
+        if passive {
+            if kind == Kind::Plane {
+                let planes = &block.geometry.planes;
+                measured = Measured::Plane(planes[i % planes.len()]);
+            }
+            let c = block.equations();
+            let eps: Vec<f64> = (0..c).map(|_| if noisy { unit.sample(rng) } else { 0.0 }).collect();
+            let start = match seeds.last() {
+                Some(s) if rng.random_bool(0.8) => s.iter().zip(&q).map(|(a, b)| a + 0.3 * (b - a)).collect(),
+                _ => q.clone(),
+            };
+            match project(chain, block, phi, &start, &measured, &eps) {
+                Some(qp) => q = qp,
+                None => continue,
+            }
+            if seeds.len() < 50 {
+                seeds.push(q.clone());
+            }
+        }
+        let mut q_read = q.clone();
+        if noisy {
+            for (j, qr) in q_read.iter_mut().enumerate() {
+                *qr += m.joint_sigma[j] * unit.sample(rng);
+            }
+        }
+        for tool in 0..chain.tools.len() {
+            let mut rec_m = if passive { measured.clone() } else { reading(kind, chain, block, phi, &q, tool) };
+            if noisy && !passive {
+                rec_m = noisy_reading(rec_m, m.sigma, m.sigma_angle, rng);
+            }
+            out.push(PoseRecord {
+                id: (i + 1).to_string(),
+                line: i + 2,
+                q: q_read.clone(),
+                measured: rec_m,
+                tool,
+            });
+        }
+        i += 1;
     }
     out
 }
@@ -129,25 +313,30 @@ fn draw_poses(setup: &Setup, chain: &crate::model::Chain, truth: &[f64], n: usiz
 /// identifiability keeps for these poses at the nominal model, so that the true robot is
 /// one the calibrated model can represent exactly (a perturbation of d3 beside d2 on
 /// parallel axes would be invisible to first order, yet leave a second-order model error).
+/// Passive constraints are met by moving random configurations onto them (Gauss–Newton on
+/// the joint readings), with the constraint's noise (sigma) as the residual left.
 pub fn simulate(setup: &Setup, opts: &SimOptions) -> Simulated {
     let mut rng = ChaCha8Rng::seed_from_u64(opts.seed);
-    let (chain, layout) = setup.robot.build();
-    let base_truth = perturbed_truth(setup, &layout, &SimOptions { perturb_only: Some(vec![]), ..opts.clone() }, &mut rng);
-    let calibration = draw_poses(setup, &chain, &base_truth, opts.poses, &mut rng);
-    let validation = draw_poses(setup, &chain, &base_truth, opts.validation_poses, &mut rng);
+    let (chain, mut layout) = setup.robot.build();
+    let mut truth = perturbed_truth(setup, &layout, &SimOptions { perturb_only: Some(vec![]), ..opts.clone() }, &mut rng);
+    let block = true_block(setup, &chain, &mut layout, &mut truth, opts, &mut rng);
     let mut chosen = opts.clone();
     if chosen.perturb_only.is_none() {
-        chosen.perturb_only = identifiable_names(setup, &chain, &layout, &base_truth, &calibration);
+        let probe = draw(setup, &chain, &block, &truth, opts.poses.clamp(10, 300), false, &mut rng);
+        chosen.perturb_only = identifiable_names(setup, &chain, &block, &layout, &truth, &probe);
     }
-    let mut truth = perturbed_truth(setup, &layout, &chosen, &mut rng);
-    for (k, p) in layout.params.iter().enumerate() {
-        if p.group == Group::Base && !setup.base_known {
-            truth[k] = base_truth[k];
+    let robot_only = Layout {
+        params: layout.params[..chain.num_params].to_vec(),
+    };
+    let perturbed = perturbed_truth(setup, &robot_only, &chosen, &mut rng);
+    for (k, p) in robot_only.params.iter().enumerate() {
+        if !(p.group == Group::Base && !setup.base_known) {
+            truth[k] = perturbed[k];
         }
     }
-    let calibration = remeasure(setup, &chain, &truth, calibration, !opts.noise_free, &mut rng);
-    let validation = remeasure(setup, &chain, &truth, validation, opts.validation_noise, &mut rng);
-    let true_robot = setup.robot.with_values(&layout, &truth);
+    let calibration = draw(setup, &chain, &block, &truth, opts.poses, !opts.noise_free, &mut rng);
+    let validation = draw(setup, &chain, &block, &truth, opts.validation_poses, opts.validation_noise, &mut rng);
+    let true_robot = setup.robot.with_values(&robot_only, &truth[..chain.num_params]);
     Simulated {
         layout,
         truth,
@@ -158,109 +347,73 @@ pub fn simulate(setup: &Setup, opts: &SimOptions) -> Simulated {
 }
 
 /// Names of the parameters `auto` keeps at `phi` for the poses' joint readings.
-fn identifiable_names(setup: &Setup, chain: &crate::model::Chain, layout: &Layout, phi: &[f64], poses: &[PoseRecord]) -> Option<Vec<String>> {
+fn identifiable_names(setup: &Setup, chain: &Chain, block: &Block, layout: &Layout, phi: &[f64], poses: &[PoseRecord]) -> Option<Vec<String>> {
     let cand = crate::calibrate::candidates(setup, layout).ok()?;
-    let block = crate::loops::Block::from_measurement(&setup.measurement);
     let auto = Setup {
         selection: crate::io::setup::Selection::Auto,
         ..setup.clone()
     };
-    let (free, _) = crate::calibrate::identify(&auto, chain, &block, layout, poses, phi, &cand).ok()?;
+    let (free, _) = crate::calibrate::identify(&auto, chain, block, layout, poses, phi, &cand).ok()?;
     Some(free.iter().map(|&k| layout.params[k].name.clone()).collect())
 }
 
-/// Measures `poses` again (same true joint values) on the robot `truth`; the records of
-/// one configuration (one per tool) share one noisy joint reading.
-fn remeasure(setup: &Setup, chain: &crate::model::Chain, truth: &[f64], poses: Vec<PoseRecord>, noisy: bool, rng: &mut ChaCha8Rng) -> Vec<PoseRecord> {
-    let unit = Normal::new(0.0, 1.0).expect("unit normal");
-    let m = &setup.measurement;
-    let mut out = Vec::with_capacity(poses.len());
-    for group in poses.chunks(chain.tools.len().max(1)) {
-        let q = group[0].q.clone();
-        let mut q_read = q.clone();
-        if noisy {
-            for (j, qr) in q_read.iter_mut().enumerate() {
-                *qr += m.joint_sigma[j] * unit.sample(rng);
-            }
-        }
-        for p in group {
-            let mut rec = measure(setup, chain, truth, &q, p.tool, noisy, rng);
-            rec.id = p.id.clone();
-            rec.line = p.line;
-            rec.q = q_read.clone();
-            out.push(rec);
-        }
-    }
-    out
-}
-
-/// One measurement of tool `tool` of the robot `truth` at true joint values `q` (the
-/// record holds the true readings; instrument noise when `noisy`).
-fn measure(setup: &Setup, chain: &crate::model::Chain, truth: &[f64], q: &[f64], tool: usize, noisy: bool, rng: &mut ChaCha8Rng) -> PoseRecord {
-    let unit = Normal::new(0.0, 1.0).expect("unit normal");
-    let m = &setup.measurement;
-    let frame = chain.tool_frame(truth, q, tool);
-    let mut p = frame.translation.vector;
-    let mut rot = frame.rotation;
-    if noisy {
-        p += Vector3::from_fn(|_, _| m.sigma * unit.sample(rng));
-        if m.kind == Kind::Pose {
-            let w = Vector3::from_fn(|_, _| m.sigma_angle * unit.sample(rng));
-            rot = UnitQuaternion::from_scaled_axis(w) * rot;
-        }
-    }
-    let measured = match m.kind {
-        Kind::Position => Measured::Position(p),
-        Kind::Pose => Measured::Pose(p, rot),
-    };
-    PoseRecord {
-        id: String::new(),
-        line: 0,
-        q: q.to_vec(),
-        measured,
-        tool,
-    }
-}
-
 /// CSV text of poses in the setup's units: one row per configuration, with the columns
-/// of every marker (records of one configuration are consecutive, one per tool).
+/// of every marker (records of one configuration are consecutive, one per tool) or the
+/// kind's own reading columns.
 pub fn csv_text(setup: &Setup, poses: &[PoseRecord]) -> String {
     let columns = setup.robot.joint_columns();
     let types = setup.robot.joint_types();
-    let markers = &setup.markers;
+    let kind = setup.measurement.kind;
+    let markers: Vec<usize> = if kind.measures_positions() { setup.markers.clone() } else { vec![1] };
     let mut s = String::from("id");
     for c in &columns {
         s += &format!(",{c}");
     }
-    for &k in markers {
-        if markers.len() == 1 && k == 1 {
-            s += ",x,y,z";
-        } else {
-            s += &format!(",x{k},y{k},z{k}");
+    if kind.measures_positions() {
+        for &k in &markers {
+            if markers.len() == 1 && k == 1 {
+                s += ",x,y,z";
+            } else {
+                s += &format!(",x{k},y{k},z{k}");
+            }
         }
     }
-    if setup.measurement.kind == Kind::Pose {
-        s += ",qw,qx,qy,qz";
-    }
+    s += match kind {
+        Kind::Pose => ",qw,qx,qy,qz",
+        Kind::Pose5 => ",ux,uy,uz",
+        Kind::Distance => ",distance",
+        Kind::Plane => ",plane",
+        Kind::Theodolite => ",pan,tilt",
+        _ => "",
+    };
     s.push('\n');
-    let ls = setup.units.length;
+    let (ls, an) = (setup.units.length, setup.units.angle);
     for row in poses.chunks(markers.len().max(1)) {
         let first = &row[0];
         s += &first.id;
         for (q, t) in first.q.iter().zip(&types) {
             let scale = match t {
-                JointType::Revolute => setup.units.angle,
+                JointType::Revolute => an,
                 JointType::Prismatic => ls,
             };
             s += &format!(",{}", q / scale);
         }
         for p in row {
-            let x = p.measured.position() / ls;
-            s += &format!(",{},{},{}", x[0], x[1], x[2]);
+            if let Some(x) = p.measured.position() {
+                let x = x / ls;
+                s += &format!(",{},{},{}", x[0], x[1], x[2]);
+            }
         }
-        if let Measured::Pose(_, r) = &first.measured {
-            let q = r.quaternion();
-            s += &format!(",{},{},{},{}", q.w, q.i, q.j, q.k);
+        match &first.measured {
+            Measured::Pose(_, r) => {
+                let q = r.quaternion();
+                s += &format!(",{},{},{},{}", q.w, q.i, q.j, q.k);
+            }
+            Measured::Pose5(_, u) => s += &format!(",{},{},{}", u.x, u.y, u.z),
+            Measured::Distance(d) => s += &format!(",{}", d / ls),
+            Measured::Plane(k) => s += &format!(",{k}"),
+            Measured::Angles(a, b) => s += &format!(",{},{}", a / an, b / an),
+            _ => {}
         }
         s.push('\n');
     }

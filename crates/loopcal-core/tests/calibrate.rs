@@ -151,7 +151,7 @@ fn units_in_mm_and_deg_give_the_same_answer_as_si() {
     let cols = loopcal_core::io::data::Columns::of(&s);
     let back = loopcal_core::io::data::parse(&text, Path::new("c.csv"), &cols, &s.units).unwrap();
     for (a, b) in back.poses.iter().zip(&sim.calibration) {
-        assert!((a.measured.position() - b.measured.position()).norm() < 1e-15);
+        assert!((a.measured.position().unwrap() - b.measured.position().unwrap()).norm() < 1e-15);
         for (x, y) in a.q.iter().zip(&b.q) {
             assert!((x - y).abs() < 1e-14);
         }

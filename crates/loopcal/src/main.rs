@@ -138,7 +138,7 @@ fn run_calibrate(setup_path: &Path, out: &Path, json: bool, quiet: bool) -> Resu
     let r = output::result_json(&s, &o);
     output::write_result_json(out, &r)?;
     output::write_calibrated_toml(&s, &o, out)?;
-    output::write_file(&out.join("report.html"), &report::html(&s, &o, &r, &calib.poses))?;
+    output::write_file(&out.join("report.html"), &report::html(&s, &o, &r, &calib.poses, valid.as_ref().map(|c| &c.poses[..])))?;
     if json {
         println!("{}", serde_json::to_string_pretty(&r).expect("json"));
     } else if !quiet {

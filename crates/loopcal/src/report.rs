@@ -10,7 +10,7 @@ use std::fmt::Write;
 
 use loopcal_core::analysis::covariance::correlation;
 use loopcal_core::calibrate::{whitened_residuals, Outcome, Status};
-use loopcal_core::io::data::{self, PoseRecord};
+use loopcal_core::io::data::PoseRecord;
 use loopcal_core::io::output::{ErrorSummary, ResultJson};
 use loopcal_core::io::setup::Setup;
 use loopcal_core::model::serial::JointType;
@@ -126,7 +126,7 @@ fn thinned(n: usize) -> String {
 }
 
 /// The report for a calibration on the calibration data `poses`.
-pub fn html(setup: &Setup, o: &Outcome, r: &ResultJson, poses: &[PoseRecord]) -> String {
+pub fn html(setup: &Setup, o: &Outcome, r: &ResultJson, poses: &[PoseRecord], valid: Option<&[PoseRecord]>) -> String {
     let mut d = Doc {
         h: String::new(),
         figures: 0,
@@ -144,7 +144,7 @@ pub fn html(setup: &Setup, o: &Outcome, r: &ResultJson, poses: &[PoseRecord]) ->
     d.h += "</ol></nav>\n";
     summary(&mut d, setup, o, r);
     per_pose(&mut d, o);
-    joints(&mut d, setup, o, poses);
+    joints(&mut d, setup, o, poses, valid);
     parameters(&mut d, o);
     unidentifiable(&mut d, o);
     correlations(&mut d, o);
@@ -270,19 +270,9 @@ fn per_pose(d: &mut Doc, o: &Outcome) {
     }
 }
 
-/// Reloads the validation poses (for their joint readings), if the setup has them and they
-/// match the scored validation errors.
-fn validation_poses(setup: &Setup, o: &Outcome) -> Option<Vec<PoseRecord>> {
-    let path = setup.validation.as_ref()?;
-    let (_, after) = o.validation.as_ref()?;
-    let types: Vec<JointType> = setup.arm.joints.iter().map(|j| j.joint_type).collect();
-    let c = data::load(path, setup.measurement.kind, &types, &setup.units).ok()?;
-    (c.poses.len() == after.errors.len()).then_some(c.poses)
-}
-
-fn joints(d: &mut Doc, setup: &Setup, o: &Outcome, poses: &[PoseRecord]) {
+fn joints(d: &mut Doc, setup: &Setup, o: &Outcome, poses: &[PoseRecord], valid: Option<&[PoseRecord]>) {
     d.section("sec-joints");
-    let valid = validation_poses(setup, o);
+    let valid = valid.filter(|v| o.validation.as_ref().is_some_and(|(_, a)| a.errors.len() == v.len()));
     let cal_err: Vec<f64> = o.calibration.1.errors.iter().map(|e| e.position).collect();
     let val_err: Vec<f64> = match (&valid, &o.validation) {
         (Some(_), Some((_, a))) => a.errors.iter().map(|e| e.position).collect(),
@@ -292,8 +282,9 @@ fn joints(d: &mut Doc, setup: &Setup, o: &Outcome, poses: &[PoseRecord]) {
     let (f, unit) = plots::length_unit(max);
     let ytop = plots::upper(max * f);
     let mut body = String::from("<div class=\"grid\">");
-    for (i, row) in setup.arm.joints.iter().enumerate() {
-        let (scale, ju) = match row.joint_type {
+    let names = setup.robot.joint_columns();
+    for (i, jt) in setup.robot.joint_types().into_iter().enumerate() {
+        let (scale, ju) = match jt {
             JointType::Revolute => (180.0 / std::f64::consts::PI, "°"),
             JointType::Prismatic => (1e3, "mm"),
         };
@@ -305,7 +296,6 @@ fn joints(d: &mut Doc, setup: &Setup, o: &Outcome, poses: &[PoseRecord]) {
         };
         let cal = pts(poses, &cal_err);
         let val = valid
-            .as_deref()
             .map(|v| pts(v, &val_err))
             .unwrap_or_default();
         // The x axis spans the joint limits, widened to the data if they go beyond.
@@ -333,8 +323,8 @@ fn joints(d: &mut Doc, setup: &Setup, o: &Outcome, poses: &[PoseRecord]) {
             },
         ];
         body += &plots::scatter(
-            &format!("joint {}", i + 1),
-            &format!("q{} ({ju})", i + 1),
+            &format!("joint {}: {}", i + 1, names[i]),
+            &format!("{} ({ju})", names[i]),
             &format!("error ({unit})"),
             (lo - pad, hi + pad),
             (0.0, ytop),

@@ -19,16 +19,30 @@ pub enum Measured {
     Position(Vector3<f64>),
     /// A tool frame: position (m) and orientation.
     Pose(Vector3<f64>, UnitQuaternion<f64>),
+    /// A tool point and the unit direction of the tool z axis.
+    Pose5(Vector3<f64>, Vector3<f64>),
+    /// A measured length (m).
+    Distance(f64),
+    /// A touch of plane `id`.
+    Plane(usize),
+    /// Pan and tilt angles (rad).
+    Angles(f64, f64),
+    /// A passive constraint: no reading.
+    Constraint,
 }
 
 impl Measured {
-    /// The measured position.
-    pub fn position(&self) -> Vector3<f64> {
+    /// The measured position, for kinds that measure one.
+    pub fn position(&self) -> Option<Vector3<f64>> {
         match self {
-            Measured::Position(p) | Measured::Pose(p, _) => *p,
+            Measured::Position(p) | Measured::Pose(p, _) | Measured::Pose5(p, _) => Some(*p),
+            _ => None,
         }
     }
 }
+
+/// How far a measured unit direction's norm may stray from 1.
+pub const DIRECTION_NORM_TOLERANCE: f64 = 1e-3;
 
 /// One pose: joint readings and the measurement.
 #[derive(Debug, Clone, PartialEq)]
@@ -141,15 +155,40 @@ pub fn parse(text: &str, path: &Path, cols: &Columns, units: &Units) -> Result<C
             )
         })
     };
-    // Per marker: the three position columns (and, for poses, the quaternion).
+    // Per marker: the three position columns (and, for poses, the quaternion); other kinds
+    // have their own reading columns, or none.
     let mut m_cols: Vec<Vec<usize>> = Vec::new();
-    for &k in &cols.markers {
+    let markers: &[usize] = if kind.measures_positions() { &cols.markers } else { &[1] };
+    for &k in markers {
+        if !kind.measures_positions() {
+            let mut v = Vec::new();
+            match kind {
+                Kind::Distance => v.push(need("distance")?),
+                Kind::Theodolite => {
+                    v.push(need("pan")?);
+                    v.push(need("tilt")?);
+                }
+                Kind::Plane => {
+                    if let Some(c) = col("plane") {
+                        v.push(c);
+                    }
+                }
+                _ => {}
+            }
+            m_cols.push(v);
+            continue;
+        }
         let mut v = Vec::new();
         for c in Columns::marker_columns(k, &headers) {
             v.push(need(&c)?);
         }
         if kind == Kind::Pose {
             for c in ["qw", "qx", "qy", "qz"] {
+                v.push(need(c)?);
+            }
+        }
+        if kind == Kind::Pose5 {
+            for c in ["ux", "uy", "uz"] {
                 v.push(need(c)?);
             }
         }
@@ -188,9 +227,35 @@ pub fn parse(text: &str, path: &Path, cols: &Columns, units: &Units) -> Result<C
             .collect::<Result<Vec<f64>>>()?;
         let id = id_col.and_then(|c| rec.get(c)).map(str::to_string).unwrap_or_else(|| (row + 1).to_string());
         for (tool, mc) in m_cols.iter().enumerate() {
-        let p = Vector3::new(cell(mc[0])?, cell(mc[1])?, cell(mc[2])?) * units.length;
+        let p = || -> Result<Vector3<f64>> { Ok(Vector3::new(cell(mc[0])?, cell(mc[1])?, cell(mc[2])?) * units.length) };
         let measured = match kind {
-            Kind::Position => Measured::Position(p),
+            Kind::Position => Measured::Position(p()?),
+            Kind::Pose5 => {
+                let u = Vector3::new(cell(mc[3])?, cell(mc[4])?, cell(mc[5])?);
+                let norm = u.norm();
+                if (norm - 1.0).abs() > DIRECTION_NORM_TOLERANCE {
+                    return Err(Error::input(
+                        Location::file(path).line(line).field("ux"),
+                        format!("direction (ux, uy, uz) has norm {norm:.6}, not 1 (tolerance {DIRECTION_NORM_TOLERANCE})"),
+                    ));
+                }
+                Measured::Pose5(p()?, u / norm)
+            }
+            Kind::Distance => Measured::Distance(cell(mc[0])? * units.length),
+            Kind::Theodolite => Measured::Angles(cell(mc[0])? * units.angle, cell(mc[1])? * units.angle),
+            Kind::Plane => {
+                let id = match mc.first() {
+                    Some(&c) => {
+                        let s = rec.get(c).unwrap_or("");
+                        s.parse::<usize>().map_err(|_| {
+                            Error::input(Location::file(path).line(line).field("plane"), format!("`{s}` is not a plane id (0, 1, 2, ...)"))
+                        })?
+                    }
+                    None => 0,
+                };
+                Measured::Plane(id)
+            }
+            Kind::Ballbar | Kind::Line | Kind::Point | Kind::LineOrientation | Kind::Hinge | Kind::Rigid => Measured::Constraint,
             Kind::Pose => {
                 let quat = Quaternion::new(cell(mc[3])?, cell(mc[4])?, cell(mc[5])?, cell(mc[6])?);
                 let norm = quat.norm();
@@ -200,7 +265,7 @@ pub fn parse(text: &str, path: &Path, cols: &Columns, units: &Units) -> Result<C
                         format!("quaternion (qw, qx, qy, qz) has norm {norm:.6}, not 1 (tolerance {QUATERNION_NORM_TOLERANCE})"),
                     ));
                 }
-                Measured::Pose(p, UnitQuaternion::from_quaternion(quat))
+                Measured::Pose(p()?, UnitQuaternion::from_quaternion(quat))
             }
         };
         poses.push(PoseRecord {
@@ -248,7 +313,7 @@ mod tests {
     fn columns_match_by_name_in_any_order() {
         let c = parse_pos("z,q2,x,id,q1,y\n3,0.2,1,a,0.1,2\n").unwrap();
         assert_eq!(c.poses[0].q, vec![0.1, 0.2]);
-        assert_eq!(c.poses[0].measured.position(), Vector3::new(1.0, 2.0, 3.0));
+        assert_eq!(c.poses[0].measured.position(), Some(Vector3::new(1.0, 2.0, 3.0)));
         assert_eq!(c.poses[0].id, "a");
     }
 
@@ -273,7 +338,7 @@ mod tests {
         let campaign = parse("q1,x1,y1,z1,x2,y2,z2,x3,y3,z3\n0.5,1,2,3,4,5,6,7,8,9\n", Path::new("m.csv"), &c, &Units::default()).unwrap();
         assert_eq!(campaign.poses.len(), 2);
         assert_eq!(campaign.poses[1].tool, 1);
-        assert_eq!(campaign.poses[1].measured.position(), Vector3::new(4.0, 5.0, 6.0));
+        assert_eq!(campaign.poses[1].measured.position(), Some(Vector3::new(4.0, 5.0, 6.0)));
         assert!(campaign.warnings.is_empty(), "{:?}", campaign.warnings);
     }
 

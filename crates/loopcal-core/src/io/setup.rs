@@ -60,21 +60,61 @@ pub enum Selection {
     List(Vec<String>),
 }
 
-/// Measurement kinds.
+/// Measurement kinds: the instrument or passive constraint that closes the loop
+/// (seed 000, section 4.1.1), with its calibration index C (equations per pose).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Kind {
-    /// Tool point positions (laser tracker, CMM): 3 equations per pose.
+    /// Tool point positions (laser tracker, CMM): C = 3.
     Position,
-    /// Full tool poses (optical tracker): 6 equations per pose.
+    /// Full tool poses (optical tracker): C = 6.
     Pose,
+    /// Position and the pointing direction of the tool z axis: C = 5.
+    Pose5,
+    /// Length from an unknown pivot to the tool point (LVDT, wire potentiometer): C = 1.
+    Distance,
+    /// Fixed unknown length from an unknown pivot (ball bar): C = 1.
+    Ballbar,
+    /// Tool point on an unknown plane (touch probe): C = 1.
+    Plane,
+    /// Tool point on an unknown line: C = 2.
+    Line,
+    /// Tool point at an unknown fixed point: C = 3.
+    Point,
+    /// Tool z axis along an unknown line (peg in hole): C = 4.
+    LineOrientation,
+    /// Tool attached to an unsensed passive hinge: C = 5.
+    Hinge,
+    /// Tool rigidly fixed to an unknown fixture: C = 6.
+    Rigid,
+    /// Pan and tilt angles from an instrument at the base frame: C = 2.
+    Theodolite,
 }
 
 impl Kind {
+    /// Every kind.
+    pub const ALL: [Kind; 12] = [
+        Kind::Position,
+        Kind::Pose,
+        Kind::Pose5,
+        Kind::Distance,
+        Kind::Ballbar,
+        Kind::Plane,
+        Kind::Line,
+        Kind::Point,
+        Kind::LineOrientation,
+        Kind::Hinge,
+        Kind::Rigid,
+        Kind::Theodolite,
+    ];
     /// Equations per pose (the calibration index C of the loop).
     pub fn equations(self) -> usize {
         match self {
-            Kind::Position => 3,
-            Kind::Pose => 6,
+            Kind::Position | Kind::Point => 3,
+            Kind::Pose | Kind::Rigid => 6,
+            Kind::Pose5 | Kind::Hinge => 5,
+            Kind::Distance | Kind::Ballbar | Kind::Plane => 1,
+            Kind::Line | Kind::Theodolite => 2,
+            Kind::LineOrientation => 4,
         }
     }
     /// Name in the exchange format.
@@ -82,6 +122,45 @@ impl Kind {
         match self {
             Kind::Position => "position",
             Kind::Pose => "pose",
+            Kind::Pose5 => "pose5",
+            Kind::Distance => "distance",
+            Kind::Ballbar => "ballbar",
+            Kind::Plane => "plane",
+            Kind::Line => "line",
+            Kind::Point => "point",
+            Kind::LineOrientation => "line-orientation",
+            Kind::Hinge => "hinge",
+            Kind::Rigid => "rigid",
+            Kind::Theodolite => "theodolite",
+        }
+    }
+    /// The kind called `name`.
+    pub fn from_name(name: &str) -> Option<Kind> {
+        Kind::ALL.into_iter().find(|k| k.name() == name)
+    }
+    /// Whether the tool's orientation enters the loop (tool roll/pitch/yaw are candidates).
+    pub fn uses_orientation(self) -> bool {
+        matches!(self, Kind::Pose | Kind::Pose5 | Kind::LineOrientation | Kind::Hinge | Kind::Rigid)
+    }
+    /// Whether the instrument's pose relative to the robot can be registered from the data
+    /// (the kind measures positions in the instrument frame).
+    pub fn measures_positions(self) -> bool {
+        matches!(self, Kind::Position | Kind::Pose | Kind::Pose5)
+    }
+    /// Whether the loop carries a length reference; without one, scaling every length of
+    /// arm and constraint together leaves every residual zero (seed 000, section 4.1.1).
+    pub fn has_length_reference(self) -> bool {
+        matches!(self, Kind::Position | Kind::Pose | Kind::Pose5 | Kind::Distance)
+    }
+    /// Sensed instrument readings per pose (S_J of the end joint, seed 000 eq. 7).
+    pub fn readings(self) -> usize {
+        match self {
+            Kind::Position => 3,
+            Kind::Pose => 6,
+            Kind::Pose5 => 5,
+            Kind::Distance => 1,
+            Kind::Theodolite => 2,
+            _ => 0,
         }
     }
 }
@@ -99,6 +178,8 @@ pub struct Measurement {
     pub joint_sigma: Vec<f64>,
     /// Calibration data file (resolved against the setup's folder).
     pub data: PathBuf,
+    /// Initial guesses of the block's own parameters, by full name (`pivot.x`), SI.
+    pub guesses: Vec<(String, f64)>,
 }
 
 /// `[method]`.
@@ -135,6 +216,9 @@ pub struct Setup {
     pub extra: Vec<String>,
     /// Relative tolerance of the identifiability test.
     pub rank_tolerance: f64,
+    /// Guards for loops without a length reference (a priori sigmas on the robot's
+    /// geometry); on by default, `[identify] guards = false` turns them off.
+    pub guards: bool,
     /// Largest standard error (length m, angle rad, ratio) a parameter of `auto` may
     /// have, from the stated noise, before it counts as unidentifiable.
     pub max_std: (f64, f64, f64),
@@ -222,18 +306,21 @@ struct RawIdentify {
     extra: Vec<String>,
     rank_tolerance: Option<f64>,
     max_std_length: Option<f64>,
+    guards: Option<bool>,
     max_std_angle: Option<f64>,
 }
 
 #[derive(Deserialize)]
-#[serde(deny_unknown_fields)]
 struct RawMeasurement {
     kind: String,
-    sigma: f64,
+    sigma: Option<f64>,
     sigma_angle: Option<f64>,
     joint_sigma: Option<f64>,
     data: String,
     markers: Option<Vec<usize>>,
+    /// Initial guesses of the block's own geometry (`pivot.x = ...`), checked by name.
+    #[serde(flatten)]
+    guesses: toml::Table,
 }
 
 #[derive(Deserialize)]
@@ -248,6 +335,14 @@ struct RawMethod {
     estimator: Option<String>,
     max_iterations: Option<usize>,
     covariance: Option<String>,
+}
+
+/// 1-based line of the first line of `text` that assigns `key` (`key = ...`).
+pub fn key_line(text: &str, key: &str) -> Option<usize> {
+    text.lines().position(|l| {
+        let t = l.trim_start();
+        t.strip_prefix(key).is_some_and(|rest| rest.trim_start().starts_with('='))
+    }).map(|i| i + 1)
 }
 
 /// 1-based line of byte offset `offset` in `text`.
@@ -519,16 +614,52 @@ pub fn parse(text: &str, path: &Path) -> Result<Setup> {
         DEFAULT_MAX_STD.2,
     );
     let m = &raw.measurement;
-    let kind = match m.kind.as_str() {
-        "position" => Kind::Position,
-        "pose" => Kind::Pose,
-        other => return Err(Error::input(loc("measurement.kind"), format!("unknown measurement kind `{other}` (expected \"position\" or \"pose\")"))),
+    let kind = match Kind::from_name(&m.kind) {
+        Some(k) => k,
+        None => {
+            let names: Vec<&str> = Kind::ALL.iter().map(|k| k.name()).collect();
+            return Err(Error::input(loc("measurement.kind"), format!("unknown measurement kind `{}` (expected one of {})", m.kind, names.join(", "))));
+        }
     };
-    let sigma = positive(path, "measurement.sigma", m.sigma)? * ls;
-    let sigma_angle = match (kind, m.sigma_angle) {
-        (_, Some(s)) => positive(path, "measurement.sigma_angle", s)? * an,
-        (Kind::Pose, None) => return Err(Error::input(loc("measurement.sigma_angle"), "missing: a pose measurement needs the std dev of its orientation")),
-        (Kind::Position, None) => 0.0,
+    let mut guesses = Vec::new();
+    for (prefix, v) in &m.guesses {
+        let toml::Value::Table(t) = v else {
+            let mut l = loc(&format!("measurement.{prefix}"));
+            if let Some(n) = key_line(text, prefix) {
+                l = l.line(n);
+            }
+            return Err(Error::input(l, format!("unknown field `{prefix}` in [measurement]")));
+        };
+        for (k, val) in t {
+            let name = format!("{prefix}.{k}");
+            let Some(q) = crate::loops::start::guess_quantity(kind, &name) else {
+                return Err(Error::input(loc(&format!("measurement.{name}")), format!("`{name}` is not a parameter of a `{}` measurement", kind.name())));
+            };
+            let x = val.as_float().or_else(|| val.as_integer().map(|i| i as f64)).ok_or_else(|| Error::input(loc(&format!("measurement.{name}")), "must be a number"))?;
+            let x = finite(path, &format!("measurement.{name}"), x)?;
+            let scale = match q {
+                crate::params::Quantity::Length => ls,
+                crate::params::Quantity::Angle => an,
+                crate::params::Quantity::Ratio => 1.0,
+            };
+            guesses.push((name, x * scale));
+        }
+    }
+    let sigma = match m.sigma {
+        Some(v) => positive(path, "measurement.sigma", v)? * ls,
+        None => return Err(Error::input(loc("measurement.sigma"), "missing: the std dev of each measured coordinate or constraint equation")),
+    };
+
+    let needs_angle = matches!(kind, Kind::Pose | Kind::Pose5 | Kind::Theodolite | Kind::LineOrientation | Kind::Hinge | Kind::Rigid);
+    let sigma_angle = match m.sigma_angle {
+        Some(s) => positive(path, "measurement.sigma_angle", s)? * an,
+        None if needs_angle => {
+            return Err(Error::input(
+                loc("measurement.sigma_angle"),
+                format!("missing: a `{}` measurement needs the std dev of its angular equations", kind.name()),
+            ))
+        }
+        None => 0.0,
     };
     let js = m.joint_sigma.unwrap_or(0.0);
     if !(js.is_finite() && js >= 0.0) {
@@ -546,6 +677,7 @@ pub fn parse(text: &str, path: &Path) -> Result<Setup> {
         return Err(Error::input(loc("measurement.markers"), "a pose measurement has one tool frame: give one marker"));
     }
     let measurement = Measurement {
+        guesses,
         kind,
         sigma,
         sigma_angle,
@@ -595,6 +727,7 @@ pub fn parse(text: &str, path: &Path) -> Result<Setup> {
         selection,
         extra,
         rank_tolerance,
+        guards: identify.and_then(|i| i.guards).unwrap_or(true),
         max_std,
         measurement,
         validation,

@@ -7,39 +7,53 @@
 //! - `pose` (C = 6): the position part as above, and the rotation-error vector
 //!   s(R(q, phi) R_meas^T) (see [`crate::model::rotation_error`]) divided by sigma_angle.
 
-use nalgebra::DMatrix;
+pub mod kinds;
+pub mod start;
+
+use nalgebra::{DMatrix, Vector3};
 
 use crate::io::data::{Measured, PoseRecord};
 use crate::io::setup::{Kind, Measurement};
-use crate::model::{rotation_error, Chain, Prepared, ToolDerivatives};
+use crate::model::{Chain, Prepared, ToolDerivatives};
+use kinds::{BlockGeometry, Local};
 
 /// Raw (unwhitened) loop-closure error of one pose.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PoseError {
-    /// |p_pred - p_meas| (m).
+    /// Norm of the loop-closure error in metres: |p_pred - p_meas| for measured points;
+    /// for constraints the norm of the residual, angular rows converted to metres at the
+    /// tool length (theodolite: at the instrument distance).
     pub position: f64,
-    /// Rotation error angle (rad), pose measurements only.
+    /// Rotation error angle (rad), pose and pose5 measurements only.
     pub angle: Option<f64>,
 }
 
-/// A measurement block: the kind and its noise.
+/// A measurement block: the kind, its noise and its own geometry.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Block {
     /// Kind of the loop.
     pub kind: Kind,
-    /// Std dev of each position coordinate (m).
+    /// Std dev of each length equation (m).
     pub sigma: f64,
-    /// Std dev of each orientation component (rad).
+    /// Std dev of each angular equation (rad).
     pub sigma_angle: f64,
+    /// The block's own parameters and fixed geometry.
+    pub geometry: BlockGeometry,
 }
 
 impl Block {
-    /// The block of a setup's `[measurement]`.
+    /// The block of a setup's `[measurement]` (own parameters are attached by the caller).
     pub fn from_measurement(m: &Measurement) -> Self {
         Block {
             kind: m.kind,
             sigma: m.sigma,
             sigma_angle: m.sigma_angle,
+            geometry: BlockGeometry {
+                own: vec![],
+                planes: vec![],
+                basis: [Vector3::x(), Vector3::y()],
+                tool_length: 0.1,
+            },
         }
     }
 
@@ -48,11 +62,18 @@ impl Block {
         self.kind.equations()
     }
 
+    fn local(&self, phi: &[f64], frame: &nalgebra::Isometry3<f64>, pose: &PoseRecord) -> Local {
+        kinds::evaluate(self.kind, &self.geometry, phi, frame, pose)
+    }
+
+    fn weight(&self, l: &Local, i: usize) -> f64 {
+        1.0 / if l.angular[i] { self.sigma_angle } else { self.sigma }
+    }
+
     /// Whitened residual of one pose (`models`: the chain prepared at the parameters, one
-    /// per tool) into `r` (length
-    /// [`Self::equations`]); when `jac` is
-    /// given, `derivs` are evaluated and the whitened df/dphi rows for the parameters
-    /// `free` are written into `jac` at row `row0`.
+    /// per tool) into `r` (length [`Self::equations`]); when `jac` is given, `derivs` are
+    /// evaluated and the whitened df/dphi rows for the parameters `free` are written into
+    /// `jac` at row `row0`.
     pub fn evaluate(
         &self,
         models: &[Prepared],
@@ -68,31 +89,22 @@ impl Block {
         } else {
             model.tool_frame(&pose.q)
         };
-        let dp = frame.translation.vector - pose.measured.position();
-        let ws = 1.0 / self.sigma;
-        for k in 0..3 {
-            r[k] = dp[k] * ws;
-        }
-        let mut rot_d = None;
-        if let Measured::Pose(_, qm) = &pose.measured {
-            let (s, d) = rotation_error(&frame.rotation, qm);
-            let wa = 1.0 / self.sigma_angle;
-            for k in 0..3 {
-                r[3 + k] = s[k] * wa;
-            }
-            rot_d = Some((d, wa));
+        let phi = model.phi();
+        let l = self.local(phi, &frame, pose);
+        for i in 0..l.rows {
+            r[i] = l.r[i] * self.weight(&l, i);
         }
         if let Some((jac, row0, free)) = jac {
+            let nrobot = derivs.dp_dphi.len();
             for (c, &k) in free.iter().enumerate() {
-                let v = derivs.dp_dphi[k] * ws;
-                for i in 0..3 {
-                    jac[(row0 + i, c)] = v[i];
-                }
-                if let Some((d, wa)) = &rot_d {
-                    let v = d * derivs.dw_dphi[k] * *wa;
-                    for i in 0..3 {
-                        jac[(row0 + 3 + i, c)] = v[i];
-                    }
+                for i in 0..l.rows {
+                    let w = self.weight(&l, i);
+                    let v = if k < nrobot {
+                        l.dp[i].dot(&derivs.dp_dphi[k]) + l.dw[i].dot(&derivs.dw_dphi[k])
+                    } else {
+                        (0..l.ntheta).find(|&j| l.theta[j] == k).map_or(0.0, |j| l.dtheta[i][j])
+                    };
+                    jac[(row0 + i, c)] = v * w;
                 }
             }
         }
@@ -100,35 +112,33 @@ impl Block {
 
     /// Whitened df/dq of one pose (equations x joints), from derivatives already evaluated
     /// for this pose by [`Self::evaluate`] with a Jacobian.
-    pub fn joint_jacobian(&self, pose: &PoseRecord, derivs: &ToolDerivatives) -> DMatrix<f64> {
+    pub fn joint_jacobian(&self, phi: &[f64], pose: &PoseRecord, derivs: &ToolDerivatives) -> DMatrix<f64> {
         let n = derivs.dp_dq.len();
-        let mut jq = DMatrix::zeros(self.equations(), n);
-        for j in 0..n {
-            let v = derivs.dp_dq[j] / self.sigma;
-            for i in 0..3 {
-                jq[(i, j)] = v[i];
-            }
-        }
-        if let Measured::Pose(_, qm) = &pose.measured {
-            let (_, d) = rotation_error(&derivs.frame.rotation, qm);
-            for j in 0..n {
-                let v = d * derivs.dw_dq[j] / self.sigma_angle;
-                for i in 0..3 {
-                    jq[(3 + i, j)] = v[i];
-                }
-            }
-        }
-        jq
+        let l = self.local(phi, &derivs.frame, pose);
+        DMatrix::from_fn(l.rows, n, |i, j| (l.dp[i].dot(&derivs.dp_dq[j]) + l.dw[i].dot(&derivs.dw_dq[j])) * self.weight(&l, i))
     }
 
-    /// Raw loop-closure error of one pose.
+    /// Raw loop-closure error of one pose (see [`PoseError`]).
     pub fn pose_error(&self, chain: &Chain, phi: &[f64], pose: &PoseRecord) -> PoseError {
         let frame = chain.tool_frame(phi, &pose.q, pose.tool);
-        let position = (frame.translation.vector - pose.measured.position()).norm();
-        let angle = match &pose.measured {
-            Measured::Pose(_, qm) => Some(frame.rotation.angle_to(qm)),
-            Measured::Position(_) => None,
-        };
-        PoseError { position, angle }
+        match &pose.measured {
+            Measured::Position(pm) => PoseError {
+                position: (frame.translation.vector - pm).norm(),
+                angle: None,
+            },
+            Measured::Pose(pm, qm) => PoseError {
+                position: (frame.translation.vector - pm).norm(),
+                angle: Some(frame.rotation.angle_to(qm)),
+            },
+            Measured::Pose5(pm, um) => PoseError {
+                position: (frame.translation.vector - pm).norm(),
+                angle: Some((frame.rotation * Vector3::z()).angle(um)),
+            },
+            _ => {
+                let l = self.local(phi, &frame, pose);
+                let sq: f64 = (0..l.rows).map(|i| if l.angular[i] { (l.r[i] * l.lever).powi(2) } else { l.r[i].powi(2) }).sum();
+                PoseError { position: sq.sqrt(), angle: None }
+            }
+        }
     }
 }

@@ -216,6 +216,11 @@ impl<'a> Prepared<'a> {
         }
     }
 
+    /// The parameter values it was prepared at.
+    pub fn phi(&self) -> &[f64] {
+        self.phi
+    }
+
     /// Forward kinematics at readings `q` (same as [`Chain::tool_frame`]).
     pub fn tool_frame(&self, q: &[f64]) -> Isometry3<f64> {
         let mut t = Isometry3::identity();
