@@ -49,8 +49,8 @@ pub fn select(jac: &DMatrix<f64>, tolerance: f64) -> Selection {
     let mut basis: Vec<DVector<f64>> = Vec::new();
     let mut kept = Vec::new();
     let mut dropped = Vec::new();
-    for c in 0..jac.ncols() {
-        if norms[c] <= 1e-14 * max_norm.max(f64::MIN_POSITIVE) {
+    for (c, &norm) in norms.iter().enumerate() {
+        if norm <= 1e-14 * max_norm.max(f64::MIN_POSITIVE) {
             dropped.push(Dropped {
                 candidate: c,
                 residual: 0.0,
@@ -59,7 +59,7 @@ pub fn select(jac: &DMatrix<f64>, tolerance: f64) -> Selection {
             });
             continue;
         }
-        let mut v: DVector<f64> = jac.column(c) / norms[c];
+        let mut v: DVector<f64> = jac.column(c) / norm;
         // Two passes of modified Gram–Schmidt for orthogonality to rounding.
         for _ in 0..2 {
             for b in &basis {

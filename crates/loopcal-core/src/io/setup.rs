@@ -351,13 +351,13 @@ pub fn parse(text: &str, path: &Path) -> Result<Setup> {
         let mut out = Frame6::default();
         if let Some(f) = f {
             if let Some(xyz) = f.xyz {
-                for k in 0..3 {
-                    out.xyz[k] = finite(path, &format!("robot.{name}.xyz"), xyz[k])? * ls;
+                for (o, x) in out.xyz.iter_mut().zip(xyz) {
+                    *o = finite(path, &format!("robot.{name}.xyz"), x)? * ls;
                 }
             }
             if let Some(rpy) = f.rpy {
-                for k in 0..3 {
-                    out.rpy[k] = finite(path, &format!("robot.{name}.rpy"), rpy[k])? * an;
+                for (o, x) in out.rpy.iter_mut().zip(rpy) {
+                    *o = finite(path, &format!("robot.{name}.rpy"), x)? * an;
                 }
             }
         }
