@@ -25,6 +25,7 @@
 //!
 //! and d/dphi, d/dq follow by the chain rule through v_e.
 
+pub mod convert;
 pub mod serial;
 
 use nalgebra::{Isometry3, Translation3, Unit, UnitQuaternion, Vector3};
