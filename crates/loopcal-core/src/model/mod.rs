@@ -25,6 +25,7 @@
 //!
 //! and d/dphi, d/dq follow by the chain rule through v_e.
 
+pub mod convert;
 pub mod robot;
 pub mod serial;
 pub mod urdf_arm;
