@@ -175,6 +175,32 @@ pub fn identify(
     phi: &[f64],
     cand: &[usize],
 ) -> Result<(Vec<usize>, Vec<Unidentifiable>)> {
+    // A constraint's own geometry (plane, line, pivot, fixture) is expressed in the robot
+    // base frame, so the instrument-to-base pose cannot be separated from it; the residual
+    // vector is not exactly invariant under the constraint's symmetries (only its norm is),
+    // so the rank test alone would not catch every such direction.
+    let base_inseparable = !block.geometry.own.is_empty() && !block.kind.measures_positions();
+    let mut pre_dropped = Vec::new();
+    let cand: Vec<usize> = cand
+        .iter()
+        .cloned()
+        .filter(|&k| {
+            let drop = base_inseparable && layout.params[k].group == Group::Base;
+            if drop {
+                pre_dropped.push(Unidentifiable {
+                    index: k,
+                    reason: format!(
+                        "{} is not separable from the `{}` constraint's own geometry, which is expressed in the robot base frame",
+                        layout.params[k].name,
+                        block.kind.name()
+                    ),
+                    combination: vec![],
+                });
+            }
+            !drop
+        })
+        .collect();
+    let cand = &cand[..];
     let probe = CalibrationProblem::new(chain, block, poses, phi.to_vec(), cand.to_vec());
     let mut j0 = DMatrix::zeros(probe.num_residuals(), cand.len());
     probe.jacobian(&probe.start(), &mut j0);
@@ -187,7 +213,8 @@ pub fn identify(
         })
         .collect();
     let sel = identifiability::select_with_bounds(&j0, setup.rank_tolerance, &max_std);
-    let unidentifiable: Vec<Unidentifiable> = sel
+    let mut unidentifiable: Vec<Unidentifiable> = pre_dropped;
+    unidentifiable.extend(sel
         .dropped
         .iter()
         .map(|d: &Dropped| {
@@ -202,8 +229,7 @@ pub fn identify(
                 combination_text(layout, name, &combination)
             };
             Unidentifiable { index, reason, combination }
-        })
-        .collect();
+        }));
     if let Selection::List(_) = setup.selection {
         if !unidentifiable.is_empty() {
             let why: Vec<String> = unidentifiable.iter().map(|u| u.reason.clone()).collect();
@@ -331,13 +357,19 @@ pub fn calibrate(setup: &Setup, calib: &Campaign, valid: Option<&Campaign>) -> R
         if !fr.is_empty() && fr.len() < m {
             let rigid = CalibrationProblem::new(&chain, &block, &calib.poses, phi.clone(), fr);
             let pre = levenberg_marquardt(&rigid, &rigid.start(), &opts);
-            if pre.converged() {
+            let moved_sanely = rigid.full(&pre.x).iter().zip(&phi).all(|(a, b)| (a - b).abs() < 10.0);
+            if pre.converged() && moved_sanely {
                 start = rigid.full(&pre.x);
             }
         }
     }
     // Identifiability at the start values.
     let (free, unidentifiable) = identify(setup, &chain, &block, &layout, &calib.poses, &start, &cand)?;
+    // Unidentifiable parameters stay at their nominal values (their stage-1 moves are
+    // absorbed by the parameters they combine with, which the solve below re-fits).
+    for u in &unidentifiable {
+        start[u.index] = phi[u.index];
+    }
     if free.is_empty() {
         return Err(Error::unsolvable(data_loc, "no parameter is identifiable from these data"));
     }

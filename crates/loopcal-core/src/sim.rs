@@ -271,13 +271,24 @@ fn draw(setup: &Setup, chain: &Chain, block: &Block, phi: &[f64], n: usize, nois
             }
             let c = block.equations();
             let eps: Vec<f64> = (0..c).map(|_| if noisy { unit.sample(rng) } else { 0.0 }).collect();
+            // Mostly from random configurations (poses spread over the constraint); from a
+            // configuration already on it when random starts keep failing.
             let start = match seeds.last() {
-                Some(s) if rng.random_bool(0.8) => s.iter().zip(&q).map(|(a, b)| a + 0.3 * (b - a)).collect(),
+                Some(s) if tries % 4 == 0 => s.iter().zip(&q).map(|(a, b)| a + 0.3 * (b - a)).collect(),
                 _ => q.clone(),
             };
             match project(chain, block, phi, &start, &measured, &eps) {
                 Some(qp) => q = qp,
                 None => continue,
+            }
+            // Two direction equations are also met by the antipodal axis (z = -u): a peg
+            // inserted the wrong way round is not a real pose.
+            if matches!(kind, Kind::LineOrientation | Kind::Hinge) {
+                let o = &block.geometry.own;
+                let u = Vector3::new(phi[o[3]], phi[o[4]], phi[o[5]]);
+                if (chain.tool_frame(phi, &q, 0).rotation * Vector3::z()).dot(&u) <= 0.0 {
+                    continue;
+                }
             }
             if seeds.len() < 50 {
                 seeds.push(q.clone());

@@ -65,6 +65,12 @@ enum Command {
         /// Add instrument noise to the validation data too.
         #[arg(long)]
         validation_noise: bool,
+        /// Write the calibration data without noise (exact-recovery checks).
+        #[arg(long)]
+        noise_free: bool,
+        /// Planes of a `plane` campaign (touches alternate between them).
+        #[arg(long, default_value_t = 1)]
+        planes: usize,
         /// Output folder.
         #[arg(long)]
         out: PathBuf,
@@ -104,8 +110,21 @@ fn main() -> ExitCode {
             validation_poses,
             seed,
             validation_noise,
+            noise_free,
+            planes,
             out,
-        } => run_simulate(&setup, poses, validation_poses, seed, validation_noise, &out, quiet),
+        } => {
+            let opts = sim::SimOptions {
+                poses,
+                validation_poses: validation_poses.unwrap_or((poses / 2).max(10)),
+                seed,
+                validation_noise,
+                noise_free,
+                planes,
+                ..Default::default()
+            };
+            run_simulate(&setup, &opts, &out, quiet)
+        }
         Command::Index { mechanism, json, parameters } => run_index(&mechanism, json, parameters),
         Command::Bench { poses, repeat } => bench::run(&poses, repeat.max(1), quiet),
     };
@@ -172,21 +191,23 @@ fn run_calibrate(setup_path: &Path, out: &Path, json: bool, quiet: bool) -> Resu
     Ok(if r.converged { ExitCode::SUCCESS } else { ExitCode::from(1) })
 }
 
-fn run_simulate(setup_path: &Path, poses: usize, validation_poses: Option<usize>, seed: u64, validation_noise: bool, out: &Path, quiet: bool) -> Result<ExitCode, Error> {
+fn run_simulate(setup_path: &Path, opts: &sim::SimOptions, out: &Path, quiet: bool) -> Result<ExitCode, Error> {
     let s = setup::load(setup_path)?;
-    if poses == 0 {
+    if opts.poses == 0 {
         return Err(Error::input(Location::default().field("--poses"), "must be at least 1"));
     }
-    let opts = sim::SimOptions {
-        poses,
-        validation_poses: validation_poses.unwrap_or((poses / 2).max(10)),
-        seed,
-        validation_noise,
-        ..Default::default()
-    };
-    let campaign = sim::simulate(&s, &opts);
+    let seed = opts.seed;
+    let campaign = sim::simulate(&s, opts);
     make_dir(out)?;
     sim::write(&s, &campaign, out)?;
+    if campaign.calibration.len() < opts.poses * s.markers.len().max(1) && !s.measurement.kind.measures_positions() {
+        eprintln!(
+            "warning: only {} of {} poses could be placed on the `{}` constraint",
+            campaign.calibration.len(),
+            opts.poses,
+            s.measurement.kind.name()
+        );
+    }
     if !quiet {
         println!(
             "wrote {}/setup.toml with {} calibration and {} validation poses (seed {seed}); the truth is in truth.toml and truth.json",
