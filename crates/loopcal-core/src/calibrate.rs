@@ -3,7 +3,7 @@
 
 use nalgebra::{DMatrix, DVector, Vector3};
 
-use crate::analysis::covariance::{covariance, Covariance};
+use crate::analysis::covariance::{covariance_with_priors, Covariance};
 use crate::analysis::identifiability::{self, Dropped};
 use crate::analysis::stats::{error_stats, ErrorStats};
 use crate::error::{Error, Location, Result};
@@ -75,6 +75,9 @@ pub struct Outcome {
     pub warnings: Vec<String>,
     /// Whether the data fix the overall scale of lengths.
     pub scale_observable: bool,
+    /// Whether the solution looks like a degenerate exact fit of a loop without a length
+    /// reference (residuals far below the noise): flagged, and the command exits 1.
+    pub degenerate: bool,
     /// Independent loop equations per pose measured from the Jacobian rank (median over
     /// poses); equals the calibration index C unless the setup or data are special.
     pub measured_equations: usize,
@@ -231,7 +234,7 @@ pub fn identify(
             Unidentifiable { index, reason, combination }
         }));
     if let Selection::List(_) = setup.selection {
-        if !unidentifiable.is_empty() {
+        if !unidentifiable.is_empty() && (block.kind.has_length_reference() || !setup.guards) {
             let why: Vec<String> = unidentifiable.iter().map(|u| u.reason.clone()).collect();
             return Err(Error::unsolvable(
                 Location::file(&setup.path).field("identify.parameters"),
@@ -239,13 +242,35 @@ pub fn identify(
             ));
         }
     }
-    Ok((sel.kept.iter().map(|&c| cand[c]).collect(), unidentifiable))
+    let mut kept: Vec<usize> = sel.kept.iter().map(|&c| cand[c]).collect();
+    // Without a length reference the loop cannot see the overall scale: hold the longest
+    // identifiable robot length (the scale reference) at nominal, so that the fit cannot
+    // slide along the scale direction toward the zero-length solution.
+    if !block.kind.has_length_reference() && setup.guards {
+        let reference = kept
+            .iter()
+            .cloned()
+            .filter(|&k| matches!(layout.params[k].group, Group::Joint(_)) && layout.params[k].quantity == Quantity::Length)
+            .max_by(|&a, &b| layout.params[a].nominal.abs().total_cmp(&layout.params[b].nominal.abs()));
+        if let Some(k) = reference {
+            unidentifiable.push(Unidentifiable {
+                index: k,
+                reason: format!(
+                    "{} is held at nominal as the scale reference: the `{}` loop has no length reference, so every length is estimated relative to it",
+                    layout.params[k].name,
+                    block.kind.name()
+                ),
+                combination: vec![],
+            });
+            kept.retain(|&c| c != k);
+        }
+    }
+    Ok((kept, unidentifiable))
 }
 
-/// A priori standard deviations of the robot's lengths and angles, applied as
-/// pseudo-observations when the loop has no length reference (passive constraints and
-/// theodolites), to keep the fit in the physical basin near the nominal model.
-pub const PRIOR_SIGMA: (f64, f64, f64) = (0.005, 0.02, 0.01);
+/// Scale of "implausibly far" moves of the robot's lengths, angles and ratios: a move of
+/// more than five of these from nominal is flagged.
+pub const PLAUSIBLE_MOVE: (f64, f64, f64) = (0.005, 0.02, 0.01);
 
 /// A variance factor below this flags a solution whose residuals are far below the
 /// stated noise (a degenerate fit).
@@ -253,9 +278,9 @@ pub const SUSPICIOUS_VARIANCE_FACTOR: f64 = 0.05;
 
 fn prior_sigma(q: Quantity) -> f64 {
     match q {
-        Quantity::Length => PRIOR_SIGMA.0,
-        Quantity::Angle => PRIOR_SIGMA.1,
-        Quantity::Ratio => PRIOR_SIGMA.2,
+        Quantity::Length => PLAUSIBLE_MOVE.0,
+        Quantity::Angle => PLAUSIBLE_MOVE.1,
+        Quantity::Ratio => PLAUSIBLE_MOVE.2,
     }
 }
 
@@ -386,14 +411,24 @@ pub fn calibrate(setup: &Setup, calib: &Campaign, valid: Option<&Campaign>) -> R
     }
     let scale_observable = scale_is_observable(&chain, &block, &layout, &calib.poses, &start, &free);
     // Guards for loops without a length reference: priors on the robot's geometry.
+    // A priori sigmas on the robot's geometry (`[identify] prior_length`, `prior_angle`;
+    // by default 5 mm and 0.02 rad for loops without a length reference): pseudo-
+    // observations that keep the fit in the physical basin near the nominal, away from the
+    // degenerate exact solutions (an arm whose axes meet in one point never moves its tool
+    // point, and satisfies every plane, point or ball-bar constraint).
     let guarded = !kind.has_length_reference() && setup.guards;
-    let priors: Vec<(usize, f64, f64)> = if guarded {
-        free.iter()
+    let prior_sigmas = setup.priors.or(guarded.then_some((PLAUSIBLE_MOVE.0, PLAUSIBLE_MOVE.1)));
+    let priors: Vec<(usize, f64, f64)> = match prior_sigmas {
+        Some((pl, pa)) => free
+            .iter()
             .filter(|&&k| matches!(layout.params[k].group, Group::Joint(_) | Group::Tool(_) | Group::Extra))
-            .map(|&k| (k, layout.params[k].nominal, prior_sigma(layout.params[k].quantity)))
-            .collect()
-    } else {
-        vec![]
+            .filter_map(|&k| match layout.params[k].quantity {
+                Quantity::Length => Some((k, layout.params[k].nominal, pl)),
+                Quantity::Angle => Some((k, layout.params[k].nominal, pa)),
+                Quantity::Ratio => None,
+            })
+            .collect(),
+        None => vec![],
     };
     let mut problem = CalibrationProblem::new(&chain, &block, &calib.poses, start, free.clone());
     problem.priors = priors.clone();
@@ -402,7 +437,7 @@ pub fn calibrate(setup: &Setup, calib: &Campaign, valid: Option<&Campaign>) -> R
     let estimate = problem.full(&lm.x);
     let mut jac = DMatrix::zeros(problem.num_residuals(), free.len());
     problem.jacobian(&lm_x, &mut jac);
-    let cov = covariance(&jac, &lm.residuals, setup.method.scale_covariance);
+    let cov = covariance_with_priors(&jac, &lm.residuals, setup.method.scale_covariance, problem.priors.len());
     let mut std = vec![0.0; layout.len()];
     let mut status = vec![Status::Fixed; layout.len()];
     for (c, &k) in free.iter().enumerate() {
@@ -427,7 +462,11 @@ pub fn calibrate(setup: &Setup, calib: &Campaign, valid: Option<&Campaign>) -> R
         warnings.push(format!(
             "the `{}` loop has no length reference: scaling every length of arm and constraint together leaves the residuals unchanged{}",
             kind.name(),
-            if guarded { "; a priori sigmas on the robot's geometry keep the fit near the nominal scale" } else { " and no guard is on" }
+            if guarded {
+                "; the longest robot length is held at nominal to set the scale (lengths are relative to it) and a priori sigmas keep the geometry near nominal"
+            } else {
+                " and no guard is on: the fit may collapse toward zero lengths"
+            }
         ));
     }
     if cov.variance_factor.is_finite() && cov.variance_factor < SUSPICIOUS_VARIANCE_FACTOR {
@@ -446,7 +485,9 @@ pub fn calibrate(setup: &Setup, calib: &Campaign, valid: Option<&Campaign>) -> R
             }
         }
     }
+    let degenerate = !scale_observable && cov.variance_factor.is_finite() && cov.variance_factor < SUSPICIOUS_VARIANCE_FACTOR;
     Ok(Outcome {
+        degenerate,
         warnings,
         scale_observable,
         measured_equations,

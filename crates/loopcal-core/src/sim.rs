@@ -290,6 +290,14 @@ fn draw(setup: &Setup, chain: &Chain, block: &Block, phi: &[f64], n: usize, nois
                     continue;
                 }
             }
+            // Likewise the rotation-error vector vanishes for a half-turn about any axis.
+            if kind == Kind::Rigid {
+                let o = &block.geometry.own;
+                let rf = UnitQuaternion::from_euler_angles(phi[o[3]], phi[o[4]], phi[o[5]]);
+                if chain.tool_frame(phi, &q, 0).rotation.angle_to(&rf) > std::f64::consts::FRAC_PI_2 {
+                    continue;
+                }
+            }
             if seeds.len() < 50 {
                 seeds.push(q.clone());
             }

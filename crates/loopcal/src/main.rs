@@ -2,7 +2,8 @@
 //!
 //! Exit status: 0 on success; 2 for bad input or a problem that cannot be solved (one
 //! message on stderr naming the file and the line or field at fault); 1 when the
-//! estimator did not converge (the results are still written).
+//! estimator did not converge or the solution is a suspected degenerate exact fit (the
+//! results are still written).
 
 mod bench;
 mod plots;
@@ -153,6 +154,9 @@ fn run_calibrate(setup_path: &Path, out: &Path, json: bool, quiet: bool) -> Resu
         eprintln!("warning: {w}");
     }
     let o = calibrate(&s, &calib, valid.as_ref())?;
+    for w in &o.warnings {
+        eprintln!("warning: {w}");
+    }
     make_dir(out)?;
     let r = output::result_json(&s, &o);
     output::write_result_json(out, &r)?;
@@ -188,7 +192,7 @@ fn run_calibrate(setup_path: &Path, out: &Path, json: bool, quiet: bool) -> Resu
         }
         println!("wrote {}/result.json, calibrated.toml, report.html", out.display());
     }
-    Ok(if r.converged { ExitCode::SUCCESS } else { ExitCode::from(1) })
+    Ok(if r.converged && !r.degenerate { ExitCode::SUCCESS } else { ExitCode::from(1) })
 }
 
 fn run_simulate(setup_path: &Path, opts: &sim::SimOptions, out: &Path, quiet: bool) -> Result<ExitCode, Error> {

@@ -34,9 +34,17 @@ pub struct Covariance {
 /// Covariance and observability from the whitened Jacobian `jac` and residuals `r` at the
 /// solution. `scale` multiplies by the a posteriori variance factor.
 pub fn covariance(jac: &DMatrix<f64>, r: &DVector<f64>, scale: bool) -> Covariance {
+    covariance_with_priors(jac, r, scale, 0)
+}
+
+/// As [`covariance`], where the last `prior_rows` rows of `jac` and `r` are a priori
+/// pseudo-observations. The variance factor then uses the data residuals only, over the
+/// effective degrees of freedom m_d - (n - tr(J_p C J_p^T)): the priors' share of the
+/// fit (the trace of the hat matrix over the prior rows) is not the data's.
+pub fn covariance_with_priors(jac: &DMatrix<f64>, r: &DVector<f64>, scale: bool, prior_rows: usize) -> Covariance {
     let (m, n) = jac.shape();
+    let md = m - prior_rows.min(m);
     let dof = m.saturating_sub(n);
-    let variance_factor = if dof > 0 { r.norm_squared() / dof as f64 } else { f64::NAN };
     let d: Vec<f64> = (0..n).map(|c| jac.column(c).norm().max(f64::MIN_POSITIVE)).collect();
     let mut js = jac.clone();
     for (c, dc) in d.iter().enumerate() {
@@ -54,13 +62,22 @@ pub fn covariance(jac: &DMatrix<f64>, r: &DVector<f64>, scale: bool) -> Covarian
     // R^-1 by back substitution on the identity; C_s = R^-1 R^-T.
     let mut rinv = DMatrix::<f64>::identity(n, n);
     let ok = rfac.solve_upper_triangular_mut(&mut rinv);
-    let factor = if scale && variance_factor.is_finite() { variance_factor } else { 1.0 };
     let mut cov = if ok { &rinv * rinv.transpose() } else { DMatrix::from_element(n, n, f64::INFINITY) };
     for i in 0..n {
         for j in 0..n {
-            cov[(i, j)] *= factor / (d[i] * d[j]);
+            cov[(i, j)] /= d[i] * d[j];
         }
     }
+    let prior_share: f64 = (md..m)
+        .map(|row| {
+            let g = jac.row(row).transpose();
+            (g.transpose() * &cov * &g)[0]
+        })
+        .sum();
+    let dof_eff = md as f64 - (n as f64 - prior_share);
+    let variance_factor = if dof_eff > 0.0 { r.rows(0, md).norm_squared() / dof_eff } else { f64::NAN };
+    let factor = if scale && variance_factor.is_finite() { variance_factor } else { 1.0 };
+    cov *= factor;
     let std = (0..n).map(|i| cov[(i, i)].max(0.0).sqrt()).collect();
     Covariance {
         covariance: cov,

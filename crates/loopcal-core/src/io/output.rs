@@ -86,6 +86,15 @@ impl ErrorSummary {
     }
 }
 
+/// Equations per pose (extension of `result.json`).
+#[derive(Debug, Clone, Serialize)]
+pub struct EquationsPerPose {
+    /// The calibration index C = S - M of the loop (seed 000, eq. 7).
+    pub index: usize,
+    /// Independent equations per pose measured from the Jacobian rank of these data.
+    pub measured: usize,
+}
+
 /// The whole `result.json`.
 #[derive(Debug, Clone, Serialize)]
 pub struct ResultJson {
@@ -113,6 +122,18 @@ pub struct ResultJson {
     pub std_scaled_by_variance_factor: bool,
     /// Whether the base was registered from the data (extension).
     pub base_registered: bool,
+    /// Measurement kind (extension).
+    pub kind: String,
+    /// Equations per pose: the calibration index C of the loop and the number of
+    /// independent loop equations measured from the Jacobian rank (extension).
+    pub equations_per_pose: EquationsPerPose,
+    /// Whether the data fix the overall scale of lengths (extension).
+    pub scale_observable: bool,
+    /// Whether the solution is a suspected degenerate exact fit (extension).
+    pub degenerate: bool,
+    /// Things to look at: degenerate fits, no length reference, index not reached
+    /// (extension).
+    pub warnings: Vec<String>,
     /// Errors on the calibration data.
     pub calibration: ErrorSummary,
     /// Errors on the validation data.
@@ -168,6 +189,14 @@ pub fn result_json(setup: &Setup, o: &Outcome) -> ResultJson {
         degrees_of_freedom: o.covariance.dof,
         std_scaled_by_variance_factor: setup.method.scale_covariance,
         base_registered: o.base_registered,
+        kind: o.block.kind.name().to_string(),
+        equations_per_pose: EquationsPerPose {
+            index: o.block.equations(),
+            measured: o.measured_equations,
+        },
+        scale_observable: o.scale_observable,
+        degenerate: o.degenerate,
+        warnings: o.warnings.clone(),
         calibration: ErrorSummary::new(&o.calibration.0, &o.calibration.1),
         validation: o.validation.as_ref().map(|(b, a)| ErrorSummary::new(b, a)),
     }

@@ -216,9 +216,13 @@ pub struct Setup {
     pub extra: Vec<String>,
     /// Relative tolerance of the identifiability test.
     pub rank_tolerance: f64,
-    /// Guards for loops without a length reference (a priori sigmas on the robot's
-    /// geometry); on by default, `[identify] guards = false` turns them off.
+    /// Guard for loops without a length reference: hold the longest robot length at
+    /// nominal as the scale reference; on by default, `[identify] guards = false` turns it
+    /// off.
     pub guards: bool,
+    /// Optional a priori sigmas (length m, angle rad) on the robot's geometry
+    /// (`[identify] prior_length`, `prior_angle`), as pseudo-observations.
+    pub priors: Option<(f64, f64)>,
     /// Largest standard error (length m, angle rad, ratio) a parameter of `auto` may
     /// have, from the stated noise, before it counts as unidentifiable.
     pub max_std: (f64, f64, f64),
@@ -307,6 +311,8 @@ struct RawIdentify {
     rank_tolerance: Option<f64>,
     max_std_length: Option<f64>,
     guards: Option<bool>,
+    prior_length: Option<f64>,
+    prior_angle: Option<f64>,
     max_std_angle: Option<f64>,
 }
 
@@ -613,6 +619,13 @@ pub fn parse(text: &str, path: &Path) -> Result<Setup> {
         },
         DEFAULT_MAX_STD.2,
     );
+    let priors = match (identify.and_then(|i| i.prior_length), identify.and_then(|i| i.prior_angle)) {
+        (None, None) => None,
+        (l, a) => Some((
+            positive(path, "identify.prior_length", l.unwrap_or(f64::INFINITY))? * ls,
+            positive(path, "identify.prior_angle", a.unwrap_or(f64::INFINITY))? * an,
+        )),
+    };
     let m = &raw.measurement;
     let kind = match Kind::from_name(&m.kind) {
         Some(k) => k,
@@ -728,6 +741,7 @@ pub fn parse(text: &str, path: &Path) -> Result<Setup> {
         extra,
         rank_tolerance,
         guards: identify.and_then(|i| i.guards).unwrap_or(true),
+        priors,
         max_std,
         measurement,
         validation,

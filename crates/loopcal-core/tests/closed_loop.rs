@@ -1,0 +1,176 @@
+//! Closed-loop calibration with every instrument and passive constraint of seed 000,
+//! section 4.1.1, on simulated campaigns: exact recovery without noise, the measured
+//! equations per pose equal the calibration index, the noise limit and honest standard
+//! errors with noise, what `auto` cannot see, and the guards against the degenerate
+//! exact solutions of loops without a length reference.
+
+use std::path::Path;
+
+use loopcal_core::calibrate::{calibrate, z_scores, Outcome};
+use loopcal_core::io::data::Campaign;
+use loopcal_core::io::setup::{self, Kind, Setup};
+use loopcal_core::sim::{simulate, SimOptions};
+
+/// The PUMA 560 test arm (or the 7-DOF Panda for a rigid fixture, which a 6-DOF arm could
+/// not move in), closed by `kind`, with a known base for the constraint kinds.
+fn setup_for(kind: Kind, guards: bool) -> Setup {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/setups");
+    let (file, base) = if kind == Kind::Rigid { ("panda_mdh_pose.toml", "") } else { ("puma560_dh.toml", "[robot.base]\nxyz = [1.2, 0.3, -0.2]\nrpy = [0.0, 0.0, 2.5]\n\n") };
+    let text = std::fs::read_to_string(dir.join(file)).unwrap();
+    let text = text
+        .replace("kind = \"position\"", "kind = \"pose\"")
+        .replace("kind = \"pose\"", &format!("kind = \"{}\"", kind.name()))
+        .replace("[robot.tool]", &format!("{base}[robot.tool]"))
+        .replace("sigma_angle = 1.0e-4\n", "")
+        .replace("[measurement]\n", "[measurement]\nsigma_angle = 1.0e-4\n");
+    let text = match (guards, text.contains("[identify]\n")) {
+        (true, _) => text,
+        (false, true) => text.replace("[identify]\n", "[identify]\nguards = false\n"),
+        (false, false) => text.replace("[measurement]\n", "[identify]\nguards = false\n\n[measurement]\n"),
+    };
+    setup::parse(&text, &dir.join(format!("{}.toml", kind.name()))).unwrap()
+}
+
+fn run(s: &Setup, opts: &SimOptions) -> (Outcome, Vec<f64>) {
+    let sim = simulate(s, opts);
+    let c = Campaign {
+        poses: sim.calibration.clone(),
+        warnings: vec![],
+    };
+    let v = Campaign {
+        poses: sim.validation.clone(),
+        warnings: vec![],
+    };
+    (calibrate(s, &c, Some(&v)).expect("calibrates"), sim.truth)
+}
+
+const KINDS: [Kind; 10] = [
+    Kind::Pose5,
+    Kind::Distance,
+    Kind::Ballbar,
+    Kind::Plane,
+    Kind::Line,
+    Kind::Point,
+    Kind::LineOrientation,
+    Kind::Hinge,
+    Kind::Rigid,
+    Kind::Theodolite,
+];
+
+#[test]
+fn every_kind_recovers_noise_free_truth_and_measures_its_index() {
+    for kind in KINDS {
+        // Exact data: no guard is needed (and a priori sigmas would only trade the last
+        // digits of the fit for stability: about 5e-9 m here).
+        let s = setup_for(kind, false);
+        let (o, _) = run(
+            &s,
+            &SimOptions {
+                poses: 120,
+                validation_poses: 40,
+                seed: 21,
+                noise_free: true,
+                ..Default::default()
+            },
+        );
+        let (vb, va) = o.validation.as_ref().unwrap();
+        eprintln!("{:>16}: C = {} measured {}, {} identified, validation {:.3e} -> {:.3e} m", kind.name(), kind.equations(), o.measured_equations, o.free.len(), vb.rms, va.rms);
+        assert!(o.lm.converged(), "{kind:?}: {:?}", o.lm.termination);
+        assert!(vb.rms > 1e-5, "{kind:?}: the perturbation shows before calibration");
+        assert!(va.rms < 1e-9, "{kind:?}: validation error {} m", va.rms);
+        assert_eq!(o.measured_equations, kind.equations(), "{kind:?}");
+    }
+}
+
+#[test]
+fn every_kind_reaches_the_noise_limit_with_honest_standard_errors() {
+    for kind in KINDS {
+        let s = setup_for(kind, true);
+        let mut z = Vec::new();
+        let mut vf = Vec::new();
+        for seed in 0..12 {
+            let (o, truth) = run(
+                &s,
+                &SimOptions {
+                    poses: 150,
+                    validation_poses: 30,
+                    seed: 100 + seed,
+                    ..Default::default()
+                },
+            );
+            assert!(o.lm.converged(), "{kind:?}");
+            // Robot and tool parameters only: block gauges (a point's slide along its
+            // line, a normal's length) have no truth to compare with.
+            z.extend(
+                z_scores(&o, &truth)
+                    .into_iter()
+                    .filter(|(n, _)| !["pivot", "plane", "line", "point", "hinge", "fixture", "ballbar", "distance"].iter().any(|p| n.starts_with(p)))
+                    .map(|(_, v)| v),
+            );
+            vf.push(o.covariance.variance_factor);
+        }
+        let rms = (z.iter().map(|v| v * v).sum::<f64>() / z.len() as f64).sqrt();
+        let mean_vf = vf.iter().sum::<f64>() / vf.len() as f64;
+        eprintln!("{:>16}: z-score rms {rms:.3} over {} scores, variance factor {mean_vf:.3}", kind.name(), z.len());
+        assert!((mean_vf - 1.0).abs() < 0.15, "{kind:?}: variance factor {mean_vf}");
+        assert!(rms > 0.7 && rms < 1.3, "{kind:?}: z-score rms {rms}");
+    }
+}
+
+fn unidentifiable(o: &Outcome) -> Vec<String> {
+    o.unidentifiable.iter().map(|u| o.layout.params[u.index].name.clone()).collect()
+}
+
+#[test]
+fn auto_names_what_each_constraint_cannot_see() {
+    let opts = SimOptions {
+        poses: 100,
+        seed: 4,
+        ..Default::default()
+    };
+    // A plane cannot see motion within itself, nor where the base is; the unit normal's
+    // length is a gauge.
+    let (o, _) = run(&setup_for(Kind::Plane, true), &opts);
+    let n = unidentifiable(&o);
+    for want in ["base.x", "base.yaw", "plane0.nz", "d1", "theta1"] {
+        assert!(n.contains(&want.to_string()), "plane: {want} in {n:?}");
+    }
+    assert!(!o.scale_observable);
+    // A point fixes the tool point: no base, and a point has no gauge.
+    let (o, _) = run(&setup_for(Kind::Point, true), &opts);
+    let n = unidentifiable(&o);
+    assert!(n.contains(&"base.z".to_string()) && !n.iter().any(|x| x.starts_with("point.")), "point: {n:?}");
+    // A line: the point's slide along it and the direction's length are gauges.
+    let (o, _) = run(&setup_for(Kind::Line, true), &opts);
+    let n = unidentifiable(&o);
+    assert_eq!(n.iter().filter(|x| x.starts_with("line.p")).count(), 1, "line: {n:?}");
+    assert_eq!(n.iter().filter(|x| x.starts_with("line.u")).count(), 1, "line: {n:?}");
+    // A distance measurement carries the length scale; a ball bar does not.
+    let (o, _) = run(&setup_for(Kind::Distance, true), &opts);
+    assert!(o.scale_observable);
+    let (o, _) = run(&setup_for(Kind::Ballbar, true), &opts);
+    assert!(!o.scale_observable);
+    // Rotation of the tool about the peg's axis is invisible.
+    let (o, _) = run(&setup_for(Kind::LineOrientation, true), &opts);
+    assert!(unidentifiable(&o).contains(&"tool.yaw".to_string()), "{:?}", unidentifiable(&o));
+}
+
+#[test]
+fn a_plane_only_campaign_collapses_without_guards_and_not_with_them() {
+    let opts = SimOptions {
+        poses: 150,
+        seed: 9,
+        ..Default::default()
+    };
+    let (bare, _) = run(&setup_for(Kind::Plane, false), &opts);
+    let a2 = bare.layout.index_of("a2").unwrap();
+    // Without guards every length shrinks toward zero and the residual vanishes.
+    assert!(bare.estimate[a2].abs() < 0.01, "a2 = {}", bare.estimate[a2]);
+    assert!(bare.covariance.variance_factor < 1e-6);
+    assert!(bare.degenerate, "the collapse is flagged");
+    assert!(bare.warnings.iter().any(|w| w.contains("far below the stated noise")));
+    let (guarded, truth) = run(&setup_for(Kind::Plane, true), &opts);
+    assert!((guarded.estimate[a2] - truth[a2]).abs() < 2e-3, "a2 = {} vs {}", guarded.estimate[a2], truth[a2]);
+    assert!(!guarded.degenerate);
+    assert!((guarded.covariance.variance_factor - 1.0).abs() < 0.3);
+}
