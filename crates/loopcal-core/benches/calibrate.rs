@@ -12,11 +12,24 @@ use loopcal_core::sim::{simulate, SimOptions};
 fn bench(c: &mut Criterion) {
     let text = include_str!("../../../examples/puma560/setup.toml");
     let s = setup::parse(text, std::path::Path::new("examples/puma560/setup.toml")).expect("example setup");
-    let sim = simulate(&s, &SimOptions { poses: 1000, validation_poses: 0, seed: 42, ..Default::default() });
-    let campaign = Campaign { poses: sim.calibration, warnings: vec![] };
+    let sim = simulate(
+        &s,
+        &SimOptions {
+            poses: 1000,
+            validation_poses: 0,
+            seed: 42,
+            ..Default::default()
+        },
+    );
+    let campaign = Campaign {
+        poses: sim.calibration,
+        warnings: vec![],
+    };
     let mut g = c.benchmark_group("calibrate");
     g.sample_size(30);
-    g.bench_function("puma560_position_1000_poses", |b| b.iter(|| calibrate(&s, &campaign, None).expect("calibrates")));
+    g.bench_function("puma560_position_1000_poses", |b| {
+        b.iter(|| calibrate(&s, &campaign, None).expect("calibrates"))
+    });
     g.finish();
 }
 

@@ -94,7 +94,10 @@ pub fn register_base(chain: &Chain, layout: &Layout, phi: &[f64], poses: &[PoseR
         }
     }
     let with_point: Vec<&PoseRecord> = poses.iter().filter(|p| p.measured.position().is_some()).collect();
-    let a: Vec<Vector3<f64>> = with_point.iter().map(|p| chain.tool_frame(&phi0, &p.q, p.tool).translation.vector).collect();
+    let a: Vec<Vector3<f64>> = with_point
+        .iter()
+        .map(|p| chain.tool_frame(&phi0, &p.q, p.tool).translation.vector)
+        .collect();
     let b: Vec<Vector3<f64>> = with_point.iter().filter_map(|p| p.measured.position()).collect();
     match register(&a, &b) {
         Ok(t) => Ok(Frame6::from_isometry(&t)),
@@ -130,7 +133,12 @@ pub fn candidates(setup: &Setup, layout: &Layout) -> Result<Vec<usize>> {
                 match layout.index_of(n) {
                     Some(k) if !v.contains(&k) => v.push(k),
                     Some(_) => {}
-                    None => return Err(Error::input(loc.clone(), format!("unknown parameter `{n}` (known: {})", layout.names().join(", ")))),
+                    None => {
+                        return Err(Error::input(
+                            loc.clone(),
+                            format!("unknown parameter `{n}` (known: {})", layout.names().join(", ")),
+                        ))
+                    }
                 }
             }
             v
@@ -158,7 +166,13 @@ pub fn candidates(setup: &Setup, layout: &Layout) -> Result<Vec<usize>> {
 fn combination_text(layout: &Layout, name: &str, combo: &[(usize, f64)]) -> String {
     let mut s = format!("{name} =");
     for (i, (k, c)) in combo.iter().take(4).enumerate() {
-        let sign = if *c < 0.0 { "-" } else if i == 0 { "" } else { "+" };
+        let sign = if *c < 0.0 {
+            "-"
+        } else if i == 0 {
+            ""
+        } else {
+            "+"
+        };
         s += &format!(" {sign}{:.4} {}", c.abs(), layout.params[*k].name);
     }
     if combo.len() > 4 {
@@ -217,28 +231,32 @@ pub fn identify(
         .collect();
     let sel = identifiability::select_with_bounds(&j0, setup.rank_tolerance, &max_std);
     let mut unidentifiable: Vec<Unidentifiable> = pre_dropped;
-    unidentifiable.extend(sel
-        .dropped
-        .iter()
-        .map(|d: &Dropped| {
-            let index = cand[d.candidate];
-            let combination: Vec<(usize, f64)> = d.combination.iter().map(|&(c, v)| (cand[c], v)).collect();
-            let name = &layout.params[index].name;
-            let reason = if d.no_effect {
-                format!("{name} has no effect on the measurements")
-            } else if combination.is_empty() {
-                format!("{name} is not separable from the other parameters")
-            } else {
-                combination_text(layout, name, &combination)
-            };
-            Unidentifiable { index, reason, combination }
-        }));
+    unidentifiable.extend(sel.dropped.iter().map(|d: &Dropped| {
+        let index = cand[d.candidate];
+        let combination: Vec<(usize, f64)> = d.combination.iter().map(|&(c, v)| (cand[c], v)).collect();
+        let name = &layout.params[index].name;
+        let reason = if d.no_effect {
+            format!("{name} has no effect on the measurements")
+        } else if combination.is_empty() {
+            format!("{name} is not separable from the other parameters")
+        } else {
+            combination_text(layout, name, &combination)
+        };
+        Unidentifiable {
+            index,
+            reason,
+            combination,
+        }
+    }));
     if let Selection::List(_) = setup.selection {
         if !unidentifiable.is_empty() && (block.kind.has_length_reference() || !setup.guards) {
             let why: Vec<String> = unidentifiable.iter().map(|u| u.reason.clone()).collect();
             return Err(Error::unsolvable(
                 Location::file(&setup.path).field("identify.parameters"),
-                format!("unobservable parameters in these data: {}; remove them or use \"auto\"", why.join("; ")),
+                format!(
+                    "unobservable parameters in these data: {}; remove them or use \"auto\"",
+                    why.join("; ")
+                ),
             ));
         }
     }
@@ -305,7 +323,8 @@ fn attach_block(setup: &Setup, chain: &Chain, layout: &mut Layout, phi: &mut Vec
     block.geometry.own = own;
     block.geometry.planes = planes;
     let tool = &chain.tools[0];
-    let t = chain.tool_frame(phi, &vec![0.0; chain.num_joints], 0).translation.vector - chain.flange_frame(phi, &vec![0.0; chain.num_joints]).translation.vector;
+    let t = chain.tool_frame(phi, &vec![0.0; chain.num_joints], 0).translation.vector
+        - chain.flange_frame(phi, &vec![0.0; chain.num_joints]).translation.vector;
     let _ = tool;
     block.geometry.tool_length = t.norm().max(0.05);
 }
@@ -327,7 +346,10 @@ pub fn calibrate(setup: &Setup, calib: &Campaign, valid: Option<&Campaign>) -> R
     if base_registered {
         let base = register_base(&chain, &layout, &phi, &calib.poses, &data_loc)?;
         let vals = [base.xyz[0], base.xyz[1], base.xyz[2], base.rpy[0], base.rpy[1], base.rpy[2]];
-        for (name, v) in ["base.x", "base.y", "base.z", "base.roll", "base.pitch", "base.yaw"].iter().zip(vals) {
+        for (name, v) in ["base.x", "base.y", "base.z", "base.roll", "base.pitch", "base.yaw"]
+            .iter()
+            .zip(vals)
+        {
             let k = layout.index_of(name).expect("base parameters exist");
             layout.params[k].nominal = v;
             phi[k] = v;
@@ -448,7 +470,12 @@ pub fn calibrate(setup: &Setup, calib: &Campaign, valid: Option<&Campaign>) -> R
         error_stats(&chain, &block, &phi, &calib.poses),
         error_stats(&chain, &block, &estimate, &calib.poses),
     );
-    let validation = valid.map(|v| (error_stats(&chain, &block, &phi, &v.poses), error_stats(&chain, &block, &estimate, &v.poses)));
+    let validation = valid.map(|v| {
+        (
+            error_stats(&chain, &block, &phi, &v.poses),
+            error_stats(&chain, &block, &estimate, &v.poses),
+        )
+    });
     let measured_equations = measured_equations_per_pose(&chain, &block, &estimate, &calib.poses);
     let mut warnings = Vec::new();
     if measured_equations != kind.equations() {
@@ -481,7 +508,10 @@ pub fn calibrate(setup: &Setup, calib: &Campaign, valid: Option<&Campaign>) -> R
             let moved = (estimate[k] - p.nominal).abs();
             let limit = 5.0 * prior_sigma(p.quantity);
             if moved > limit {
-                warnings.push(format!("{} moved implausibly far from nominal ({moved:.4e}, more than {limit:.3e})", p.name));
+                warnings.push(format!(
+                    "{} moved implausibly far from nominal ({moved:.4e}, more than {limit:.3e})",
+                    p.name
+                ));
             }
         }
     }
@@ -514,7 +544,9 @@ pub fn calibrate(setup: &Setup, calib: &Campaign, valid: Option<&Campaign>) -> R
 /// zero elsewhere) reproduces the residual: J v_s = r. That identity, tested to 1e-6, is
 /// the scale's null direction at any exact solution.
 fn scale_is_observable(chain: &Chain, block: &Block, layout: &Layout, poses: &[PoseRecord], phi: &[f64], free: &[usize]) -> bool {
-    let lengths: Vec<usize> = (0..layout.len()).filter(|&k| layout.params[k].quantity == Quantity::Length).collect();
+    let lengths: Vec<usize> = (0..layout.len())
+        .filter(|&k| layout.params[k].quantity == Quantity::Length)
+        .collect();
     let probe = CalibrationProblem::new(chain, block, poses, phi.to_vec(), lengths.clone());
     let mut j = DMatrix::zeros(probe.num_residuals(), lengths.len());
     let mut r = DVector::zeros(probe.num_residuals());
@@ -556,7 +588,12 @@ pub fn z_scores(outcome: &Outcome, truth: &[f64]) -> Vec<(String, f64)> {
     outcome
         .free
         .iter()
-        .map(|&k| (outcome.layout.params[k].name.clone(), (outcome.estimate[k] - truth[k]) / outcome.std[k]))
+        .map(|&k| {
+            (
+                outcome.layout.params[k].name.clone(),
+                (outcome.estimate[k] - truth[k]) / outcome.std[k],
+            )
+        })
         .collect()
 }
 

@@ -213,10 +213,8 @@ impl JointType {
                 Revolute | Prismatic => Ok(1),
                 PointLine => Ok(2),
                 Planar | Free => Ok(3),
-                Helical => Err(
-                    "a screw motion always leaves the plane (a helical joint of \
-                     zero pitch is `revolute`)",
-                ),
+                Helical => Err("a screw motion always leaves the plane (a helical joint of \
+                     zero pitch is `revolute`)"),
                 Cylindrical => Err("in a plane it can only turn (axis normal to the plane) or \
                      only slide (axis in the plane): use `revolute` or `prismatic`"),
                 Universal | Spherical => Err("in a plane it can only turn about the plane's \
@@ -356,9 +354,7 @@ impl Mechanism {
     /// Checks a mechanism built in code (the same checks as [`parse`]; errors name the field
     /// as in a mechanism file, without a file or line).
     pub fn new(space: Space, links: usize, joints: Vec<Joint>) -> Result<Mechanism> {
-        let freedoms = check(space, links, &joints, &|site| {
-            Location::default().field(site.field(&joints))
-        })?;
+        let freedoms = check(space, links, &joints, &|site| Location::default().field(site.field(&joints)))?;
         Ok(Mechanism {
             name: None,
             space,
@@ -559,12 +555,8 @@ impl CalibrationIndex {
         }
         if let Some(n) = self.parameters {
             match self.min_poses(n) {
-                Some(p) => out.push_str(&format!(
-                    "{n} parameters need at least P = ceil({n} / {c}) = {p} poses\n"
-                )),
-                None => out.push_str(&format!(
-                    "{n} parameters cannot be calibrated from any number of poses\n"
-                )),
+                Some(p) => out.push_str(&format!("{n} parameters need at least P = ceil({n} / {c}) = {p} poses\n")),
+                None => out.push_str(&format!("{n} parameters cannot be calibrated from any number of poses\n")),
             }
         }
         out
@@ -602,12 +594,7 @@ fn sum_text(terms: &[usize]) -> String {
 
 /// The semantic checks shared by [`parse`] and [`Mechanism::new`]; returns each joint's
 /// freedom.
-fn check(
-    space: Space,
-    links: usize,
-    joints: &[Joint],
-    at: &dyn Fn(Site) -> Location,
-) -> Result<Vec<usize>> {
+fn check(space: Space, links: usize, joints: &[Joint], at: &dyn Fn(Site) -> Location) -> Result<Vec<usize>> {
     let lambda = space.lambda();
     if links == 0 {
         return Err(Error::input(
@@ -713,10 +700,7 @@ fn check(
             }
         }
     }
-    let lost: Vec<String> = (0..links)
-        .filter(|&l| !reached[l])
-        .map(|l| l.to_string())
-        .collect();
+    let lost: Vec<String> = (0..links).filter(|&l| !reached[l]).map(|l| l.to_string()).collect();
     if !lost.is_empty() {
         let which = if lost.len() == 1 {
             format!("link {} is", lost[0])
@@ -741,12 +725,8 @@ fn check(
 /// Reads and checks a mechanism file (format in the module docs and `exchange-format.md`).
 /// Errors name the file and the line and field at fault.
 pub fn load(path: &Path) -> Result<Mechanism> {
-    let text = std::fs::read_to_string(path).map_err(|e| {
-        Error::input(
-            Location::file(path),
-            format!("cannot read the mechanism file: {e}"),
-        )
-    })?;
+    let text =
+        std::fs::read_to_string(path).map_err(|e| Error::input(Location::file(path), format!("cannot read the mechanism file: {e}")))?;
     parse(&text, path)
 }
 
@@ -832,12 +812,9 @@ pub fn parse(text: &str, path: &Path) -> Result<Mechanism> {
             ),
         )
     })?;
-    let links_value = mech.links.ok_or_else(|| {
-        missing(
-            "mechanism.links",
-            "give the number of links, ground and measurement links included",
-        )
-    })?;
+    let links_value = mech
+        .links
+        .ok_or_else(|| missing("mechanism.links", "give the number of links, ground and measurement links included"))?;
     let links_line = line(links_value.span());
     let links = count(&links_value, at(links_value.span(), "mechanism.links"))?;
     let parameters = match mech.parameters {
@@ -873,9 +850,7 @@ pub fn parse(text: &str, path: &Path) -> Result<Mechanism> {
             }
             (None, None) => {
                 return Err(Error::input(
-                    Location::file(path)
-                        .line(whole)
-                        .field(format!("mechanism.joints[{k}]")),
+                    Location::file(path).line(whole).field(format!("mechanism.joints[{k}]")),
                     format!(
                         "joint {k} has neither `type` nor `freedom`: give `type` (one of {}) \
                          or `freedom = k`",
@@ -898,10 +873,7 @@ pub fn parse(text: &str, path: &Path) -> Result<Mechanism> {
                 })?;
                 (JointKind::Type(jt), line(t.span()))
             }
-            (None, Some(f)) => (
-                JointKind::Freedom(count(f, here(f, "freedom"))?),
-                line(f.span()),
-            ),
+            (None, Some(f)) => (JointKind::Freedom(count(f, here(f, "freedom"))?), line(f.span())),
         };
         let (between, between_line) = match &j.between {
             Some(v) => (link_pair(v, here(v, "between"))?, line(v.span())),
@@ -962,11 +934,7 @@ fn type_list() -> String {
 /// 1-based line of a byte offset.
 fn line_of(text: &str, offset: usize) -> usize {
     let end = offset.min(text.len());
-    text.as_bytes()[..end]
-        .iter()
-        .filter(|&&b| b == b'\n')
-        .count()
-        + 1
+    text.as_bytes()[..end].iter().filter(|&&b| b == b'\n').count() + 1
 }
 
 /// 1-based column (in characters) of a byte offset.
@@ -994,28 +962,17 @@ fn type_name(v: &Value) -> &'static str {
 fn string(v: &Spanned<Value>, loc: Location) -> Result<String> {
     match v.get_ref() {
         Value::String(s) => Ok(s.clone()),
-        other => Err(Error::input(
-            loc,
-            format!("expected a string, found {}", type_name(other)),
-        )),
+        other => Err(Error::input(loc, format!("expected a string, found {}", type_name(other)))),
     }
 }
 
 fn non_negative(v: &Value, loc: Location) -> Result<usize> {
     match v {
-        Value::Integer(i) if *i < 0 => Err(Error::input(
-            loc,
-            format!("must not be negative, found {i}"),
-        )),
-        Value::Integer(i) => {
-            usize::try_from(*i).map_err(|_| Error::input(loc, format!("{i} is too large")))
-        }
+        Value::Integer(i) if *i < 0 => Err(Error::input(loc, format!("must not be negative, found {i}"))),
+        Value::Integer(i) => usize::try_from(*i).map_err(|_| Error::input(loc, format!("{i} is too large"))),
         other => Err(Error::input(
             loc,
-            format!(
-                "expected a non-negative integer, found {}",
-                type_name(other)
-            ),
+            format!("expected a non-negative integer, found {}", type_name(other)),
         )),
     }
 }
@@ -1027,10 +984,8 @@ fn count(v: &Spanned<Value>, loc: Location) -> Result<usize> {
 fn link_pair(v: &Spanned<Value>, loc: Location) -> Result<[usize; 2]> {
     match v.get_ref() {
         Value::Array(items) if items.len() == 2 => {
-            let a = non_negative(&items[0], loc.clone())
-                .map_err(|e| relabel(e, "the first link index"))?;
-            let b = non_negative(&items[1], loc.clone())
-                .map_err(|e| relabel(e, "the second link index"))?;
+            let a = non_negative(&items[0], loc.clone()).map_err(|e| relabel(e, "the first link index"))?;
+            let b = non_negative(&items[1], loc.clone()).map_err(|e| relabel(e, "the second link index"))?;
             Ok([a, b])
         }
         Value::Array(items) => Err(Error::input(
@@ -1043,10 +998,7 @@ fn link_pair(v: &Spanned<Value>, loc: Location) -> Result<[usize; 2]> {
         )),
         other => Err(Error::input(
             loc,
-            format!(
-                "expected two link indices, e.g. [0, 1], found {}",
-                type_name(other)
-            ),
+            format!("expected two link indices, e.g. [0, 1], found {}", type_name(other)),
         )),
     }
 }
@@ -1069,11 +1021,7 @@ fn toml_error(text: &str, path: &Path, e: &toml::de::Error) -> Error {
     let Some(field) = field_at(text, span.start) else {
         return Error::input(
             loc,
-            format!(
-                "invalid TOML (column {}): {}",
-                column_of(text, span.start),
-                e.message()
-            ),
+            format!("invalid TOML (column {}): {}", column_of(text, span.start), e.message()),
         );
     };
     let message = e.message();
@@ -1127,11 +1075,7 @@ fn find_in_table(table: &toml::de::DeTable<'_>, path: &str, offset: usize) -> Op
     None
 }
 
-fn find_in_value(
-    value: &Spanned<toml::de::DeValue<'_>>,
-    path: &str,
-    offset: usize,
-) -> Option<String> {
+fn find_in_value(value: &Spanned<toml::de::DeValue<'_>>, path: &str, offset: usize) -> Option<String> {
     use toml::de::DeValue;
     let inner = match value.get_ref() {
         DeValue::Table(t) => find_in_table(t, path, offset),

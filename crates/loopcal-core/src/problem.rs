@@ -90,7 +90,8 @@ impl<'a> CalibrationProblem<'a> {
             for (i, pose) in self.poses.iter().enumerate() {
                 let row0 = i * c;
                 let jac = jac.as_deref_mut().map(|j| (j, row0, self.free.as_slice()));
-                self.block.evaluate(&models, pose, &mut d, &mut r.as_mut_slice()[row0..row0 + c], jac);
+                self.block
+                    .evaluate(&models, pose, &mut d, &mut r.as_mut_slice()[row0..row0 + c], jac);
             }
             return;
         }

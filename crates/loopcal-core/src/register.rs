@@ -53,7 +53,9 @@ mod tests {
     #[test]
     fn recovers_a_known_rigid_transform() {
         let truth = Isometry3::new(Vector3::new(1.0, -2.0, 0.5), Vector3::new(0.3, 2.0, -0.7));
-        let a: Vec<Vector3<f64>> = (0..10).map(|i| Vector3::new((i as f64).sin(), (i as f64 * 0.7).cos(), i as f64 * 0.1)).collect();
+        let a: Vec<Vector3<f64>> = (0..10)
+            .map(|i| Vector3::new((i as f64).sin(), (i as f64 * 0.7).cos(), i as f64 * 0.1))
+            .collect();
         let b: Vec<Vector3<f64>> = a.iter().map(|p| truth * nalgebra::Point3::from(*p)).map(|p| p.coords).collect();
         let t = register(&a, &b).unwrap();
         assert!((t.to_homogeneous() - truth.to_homogeneous()).norm() < 1e-12);

@@ -13,9 +13,9 @@ use crate::error::Result;
 use crate::io::data::{Measured, PoseRecord};
 use crate::io::output::{setup_toml, write_file};
 use crate::io::setup::{Kind, Setup};
-use crate::model::robot::Robot;
 use crate::loops::kinds::perpendicular_pair;
 use crate::loops::Block;
+use crate::model::robot::Robot;
 use crate::model::serial::JointType;
 use crate::model::{Chain, Prepared, ToolDerivatives};
 use crate::params::{Group, Layout, Quantity};
@@ -124,7 +124,11 @@ fn random_q(setup: &Setup, rng: &mut ChaCha8Rng) -> Vec<f64> {
 fn true_block(setup: &Setup, chain: &Chain, layout: &mut Layout, phi: &mut Vec<f64>, opts: &SimOptions, rng: &mut ChaCha8Rng) -> Block {
     let kind = setup.measurement.kind;
     let mut block = Block::from_measurement(&setup.measurement);
-    let q0: Vec<f64> = setup.limits.iter().map(|&(lo, hi)| 0.5 * (lo + hi) + 0.25 * (hi - lo) * rng.random_range(-1.0..1.0)).collect();
+    let q0: Vec<f64> = setup
+        .limits
+        .iter()
+        .map(|&(lo, hi)| 0.5 * (lo + hi) + 0.25 * (hi - lo) * rng.random_range(-1.0..1.0))
+        .collect();
     let f0 = chain.tool_frame(phi, &q0, 0);
     let p0 = f0.translation.vector;
     let z0 = f0.rotation * Vector3::z();
@@ -309,7 +313,11 @@ fn draw(setup: &Setup, chain: &Chain, block: &Block, phi: &[f64], n: usize, nois
             }
         }
         for tool in 0..chain.tools.len() {
-            let mut rec_m = if passive { measured.clone() } else { reading(kind, chain, block, phi, &q, tool) };
+            let mut rec_m = if passive {
+                measured.clone()
+            } else {
+                reading(kind, chain, block, phi, &q, tool)
+            };
             if noisy && !passive {
                 rec_m = noisy_reading(rec_m, m.sigma, m.sigma_angle, rng);
             }
@@ -337,7 +345,15 @@ fn draw(setup: &Setup, chain: &Chain, block: &Block, phi: &[f64], n: usize, nois
 pub fn simulate(setup: &Setup, opts: &SimOptions) -> Simulated {
     let mut rng = ChaCha8Rng::seed_from_u64(opts.seed);
     let (chain, mut layout) = setup.robot.build();
-    let mut truth = perturbed_truth(setup, &layout, &SimOptions { perturb_only: Some(vec![]), ..opts.clone() }, &mut rng);
+    let mut truth = perturbed_truth(
+        setup,
+        &layout,
+        &SimOptions {
+            perturb_only: Some(vec![]),
+            ..opts.clone()
+        },
+        &mut rng,
+    );
     let block = true_block(setup, &chain, &mut layout, &mut truth, opts, &mut rng);
     let mut chosen = opts.clone();
     if chosen.perturb_only.is_none() {
@@ -349,12 +365,20 @@ pub fn simulate(setup: &Setup, opts: &SimOptions) -> Simulated {
     };
     let perturbed = perturbed_truth(setup, &robot_only, &chosen, &mut rng);
     for (k, p) in robot_only.params.iter().enumerate() {
-        if !(p.group == Group::Base && !setup.base_known) {
+        if p.group != Group::Base || setup.base_known {
             truth[k] = perturbed[k];
         }
     }
     let calibration = draw(setup, &chain, &block, &truth, opts.poses, !opts.noise_free, &mut rng);
-    let validation = draw(setup, &chain, &block, &truth, opts.validation_poses, opts.validation_noise, &mut rng);
+    let validation = draw(
+        setup,
+        &chain,
+        &block,
+        &truth,
+        opts.validation_poses,
+        opts.validation_noise,
+        &mut rng,
+    );
     let true_robot = setup.robot.with_values(&robot_only, &truth[..chain.num_params]);
     Simulated {
         layout,
@@ -366,7 +390,14 @@ pub fn simulate(setup: &Setup, opts: &SimOptions) -> Simulated {
 }
 
 /// Names of the parameters `auto` keeps at `phi` for the poses' joint readings.
-fn identifiable_names(setup: &Setup, chain: &Chain, block: &Block, layout: &Layout, phi: &[f64], poses: &[PoseRecord]) -> Option<Vec<String>> {
+fn identifiable_names(
+    setup: &Setup,
+    chain: &Chain,
+    block: &Block,
+    layout: &Layout,
+    phi: &[f64],
+    poses: &[PoseRecord],
+) -> Option<Vec<String>> {
     let cand = crate::calibrate::candidates(setup, layout).ok()?;
     let auto = Setup {
         selection: crate::io::setup::Selection::Auto,
@@ -383,7 +414,11 @@ pub fn csv_text(setup: &Setup, poses: &[PoseRecord]) -> String {
     let columns = setup.robot.joint_columns();
     let types = setup.robot.joint_types();
     let kind = setup.measurement.kind;
-    let markers: Vec<usize> = if kind.measures_positions() { setup.markers.clone() } else { vec![1] };
+    let markers: Vec<usize> = if kind.measures_positions() {
+        setup.markers.clone()
+    } else {
+        vec![1]
+    };
     let mut s = String::from("id");
     for c in &columns {
         s += &format!(",{c}");
@@ -445,7 +480,10 @@ pub fn csv_text(setup: &Setup, poses: &[PoseRecord]) -> String {
 pub fn write(setup: &Setup, sim: &Simulated, out: &Path) -> Result<()> {
     write_file(&out.join("calibration.csv"), &csv_text(setup, &sim.calibration))?;
     write_file(&out.join("validation.csv"), &csv_text(setup, &sim.validation))?;
-    let header = format!("# Synthetic campaign written by `loopcal simulate` from {}.\n", setup.path.display());
+    let header = format!(
+        "# Synthetic campaign written by `loopcal simulate` from {}.\n",
+        setup.path.display()
+    );
     write_file(
         &out.join("setup.toml"),
         &setup_toml(setup, None, "calibration.csv".into(), Some("validation.csv".into()), &header),

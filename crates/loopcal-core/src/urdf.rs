@@ -82,9 +82,7 @@ impl UrdfJoint {
                 Translation3::identity(),
                 UnitQuaternion::from_axis_angle(&Unit::new_normalize(axis), q),
             ),
-            UrdfJointKind::Prismatic => {
-                Isometry3::from_parts(Translation3::from(axis * q), UnitQuaternion::identity())
-            }
+            UrdfJointKind::Prismatic => Isometry3::from_parts(Translation3::from(axis * q), UnitQuaternion::identity()),
             UrdfJointKind::Fixed => Isometry3::identity(),
         }
     }
@@ -152,12 +150,7 @@ impl UrdfChain {
 /// Reads the URDF file at `path` and extracts the chain from `base_link` to `tip_link`
 /// (see [`parse_chain`]).
 pub fn load_chain(path: &Path, base_link: &str, tip_link: &str) -> Result<UrdfChain> {
-    let xml = std::fs::read_to_string(path).map_err(|e| {
-        Error::input(
-            Location::file(path),
-            format!("cannot read the URDF file: {e}"),
-        )
-    })?;
+    let xml = std::fs::read_to_string(path).map_err(|e| Error::input(Location::file(path), format!("cannot read the URDF file: {e}")))?;
     parse_chain(&xml, path, base_link, tip_link)
 }
 
@@ -171,12 +164,8 @@ pub fn load_chain(path: &Path, base_link: &str, tip_link: &str) -> Result<UrdfCh
 pub fn parse_chain(xml: &str, path: &Path, base_link: &str, tip_link: &str) -> Result<UrdfChain> {
     let doc = Document::scan(xml, path)?;
     doc.check_joints(path)?;
-    let robot = urdf_rs::read_from_string(xml).map_err(|e| {
-        Error::input(
-            Location::file(path),
-            format!("not a valid URDF document: {e}"),
-        )
-    })?;
+    let robot =
+        urdf_rs::read_from_string(xml).map_err(|e| Error::input(Location::file(path), format!("not a valid URDF document: {e}")))?;
     let joint_loc = |name: &str| doc.location(path, "joint", name);
     let link_loc = |name: &str| doc.location(path, "link", name);
 
@@ -203,10 +192,7 @@ pub fn parse_chain(xml: &str, path: &Path, base_link: &str, tip_link: &str) -> R
             if !links.contains(link.as_str()) {
                 return Err(Error::input(
                     joint_loc(&j.name),
-                    format!(
-                        "the {role} link `{link}` of joint `{}` is not a <link> of the robot",
-                        j.name
-                    ),
+                    format!("the {role} link `{link}` of joint `{}` is not a <link> of the robot", j.name),
                 ));
             }
         }
@@ -224,19 +210,14 @@ pub fn parse_chain(xml: &str, path: &Path, base_link: &str, tip_link: &str) -> R
         if !links.contains(link) {
             return Err(Error::input(
                 Location::file(path).field(format!("link `{link}`")),
-                format!(
-                    "the {role} link `{link}` is not a link of robot `{}`",
-                    robot.name
-                ),
+                format!("the {role} link `{link}` is not a link of robot `{}`", robot.name),
             ));
         }
     }
     if base_link == tip_link {
         return Err(Error::input(
             link_loc(tip_link),
-            format!(
-                "base link and tip link are the same link `{tip_link}`; the chain would be empty"
-            ),
+            format!("base link and tip link are the same link `{tip_link}`; the chain would be empty"),
         ));
     }
 
@@ -256,10 +237,7 @@ pub fn parse_chain(xml: &str, path: &Path, base_link: &str, tip_link: &str) -> R
         if chain_rev.len() > robot.joints.len() {
             return Err(Error::input(
                 joint_loc(&j.name),
-                format!(
-                    "the joints above link `{tip_link}` form a cycle through joint `{}`",
-                    j.name
-                ),
+                format!("the joints above link `{tip_link}` form a cycle through joint `{}`", j.name),
             ));
         }
         chain_rev.push(*j);
@@ -307,10 +285,7 @@ fn convert_joint(j: &urdf_rs::Joint, loc: Location) -> Result<UrdfJoint> {
     let xyz = j.origin.xyz.0;
     let rpy = j.origin.rpy.0;
     if xyz.iter().chain(&rpy).any(|v| !v.is_finite()) {
-        return err(format!(
-            "joint `{}` has a non-finite <origin> (xyz {xyz:?}, rpy {rpy:?})",
-            j.name
-        ));
+        return err(format!("joint `{}` has a non-finite <origin> (xyz {xyz:?}, rpy {rpy:?})", j.name));
     }
     let a = Vector3::from(j.axis.xyz.0);
     let norm = a.norm();
@@ -329,10 +304,7 @@ fn convert_joint(j: &urdf_rs::Joint, loc: Location) -> Result<UrdfJoint> {
         T::Revolute | T::Prismatic => {
             let (lo, hi) = (j.limit.lower, j.limit.upper);
             if lo.is_finite() && hi.is_finite() && hi < lo {
-                return err(format!(
-                    "joint `{}` has an upper limit ({hi}) below its lower limit ({lo})",
-                    j.name
-                ));
+                return err(format!("joint `{}` has an upper limit ({hi}) below its lower limit ({lo})", j.name));
             }
             (lo.is_finite() && hi.is_finite() && lo < hi).then_some((lo, hi))
         }
@@ -386,19 +358,10 @@ pub fn rpy_from_rotation(r: &Rotation3<f64>) -> [f64; 3] {
 ///
 /// `path` names the source in error messages. Errors: malformed source, an unknown or
 /// duplicated joint name, a joint with several `<origin>` children, non-finite values.
-pub fn write_calibrated(
-    source_xml: &str,
-    path: &Path,
-    new_origins: &[(String, [f64; 3], [f64; 3])],
-) -> Result<String> {
+pub fn write_calibrated(source_xml: &str, path: &Path, new_origins: &[(String, [f64; 3], [f64; 3])]) -> Result<String> {
     let doc = Document::scan(source_xml, path)?;
     doc.check_joints(path)?;
-    urdf_rs::read_from_string(source_xml).map_err(|e| {
-        Error::input(
-            Location::file(path),
-            format!("not a valid URDF document: {e}"),
-        )
-    })?;
+    urdf_rs::read_from_string(source_xml).map_err(|e| Error::input(Location::file(path), format!("not a valid URDF document: {e}")))?;
 
     // (start, end, replacement) edits of the source, non-overlapping.
     let mut edits: Vec<(usize, usize, String)> = Vec::new();
@@ -406,10 +369,7 @@ pub fn write_calibrated(
     for (name, xyz, rpy) in new_origins {
         let field = Location::file(path).field(format!("joint `{name}`"));
         if !seen.insert(name.as_str()) {
-            return Err(Error::input(
-                field,
-                format!("joint `{name}` is given more than one new origin"),
-            ));
+            return Err(Error::input(field, format!("joint `{name}` is given more than one new origin")));
         }
         if xyz.iter().chain(rpy).any(|v| !v.is_finite()) {
             return Err(Error::input(
@@ -419,19 +379,9 @@ pub fn write_calibrated(
         }
         let joints: Vec<usize> = doc.top_level("joint", name).collect();
         let ji = match joints.as_slice() {
-            [] => {
-                return Err(Error::input(
-                    field,
-                    format!("there is no joint `{name}` in the URDF"),
-                ))
-            }
+            [] => return Err(Error::input(field, format!("there is no joint `{name}` in the URDF"))),
             [ji] => *ji,
-            _ => {
-                return Err(Error::input(
-                    field,
-                    format!("joint `{name}` is declared more than once"),
-                ))
-            }
+            _ => return Err(Error::input(field, format!("joint `{name}` is declared more than once"))),
         };
         let joint = &doc.elements[ji];
         let loc = Location::file(path)
@@ -458,12 +408,7 @@ pub fn write_calibrated(
                 edits.push((after, after, format!("{indent}{tag}")));
             }
             [o] => edits.push((o.open.0, o.end, tag)),
-            _ => {
-                return Err(Error::input(
-                    loc,
-                    format!("joint `{name}` has more than one <origin>"),
-                ))
-            }
+            _ => return Err(Error::input(loc, format!("joint `{name}` has more than one <origin>"))),
         }
     }
 
@@ -493,9 +438,7 @@ pub fn write_calibrated(
         if !ok {
             return Err(Error::input(
                 Location::file(path).field(format!("joint `{name}`")),
-                format!(
-                    "internal error: the rewritten origin of joint `{name}` does not read back"
-                ),
+                format!("internal error: the rewritten origin of joint `{name}` does not read back"),
             ));
         }
     }
@@ -533,10 +476,7 @@ struct Element {
 
 impl Element {
     fn attr(&self, name: &str) -> Option<&str> {
-        self.attrs
-            .iter()
-            .find(|(k, _)| k == name)
-            .map(|(_, v)| v.as_str())
+        self.attrs.iter().find(|(k, _)| k == name).map(|(_, v)| v.as_str())
     }
 }
 
@@ -550,19 +490,14 @@ struct Document {
 impl Document {
     /// Scans `xml`; malformed markup is an error naming `path` and the line.
     fn scan(xml: &str, path: &Path) -> Result<Document> {
-        let line_starts: Vec<usize> = std::iter::once(0)
-            .chain(xml.match_indices('\n').map(|(i, _)| i + 1))
-            .collect();
+        let line_starts: Vec<usize> = std::iter::once(0).chain(xml.match_indices('\n').map(|(i, _)| i + 1)).collect();
         let mut doc = Document {
             elements: Vec::new(),
             line_starts,
         };
         let b = xml.as_bytes();
         let bad = |doc: &Document, at: usize, msg: String| {
-            Error::input(
-                Location::file(path).line(doc.line_of(at)),
-                format!("malformed XML: {msg}"),
-            )
+            Error::input(Location::file(path).line(doc.line_of(at)), format!("malformed XML: {msg}"))
         };
         let mut stack: Vec<usize> = Vec::new();
         let mut roots = 0usize;
@@ -588,9 +523,7 @@ impl Document {
                 let mut k = start + 2;
                 loop {
                     match b.get(k) {
-                        None => {
-                            return Err(bad(&doc, start, "unterminated <!...> declaration".into()))
-                        }
+                        None => return Err(bad(&doc, start, "unterminated <!...> declaration".into())),
                         Some(b'[') => depth += 1,
                         Some(b']') => depth -= 1,
                         Some(b'>') if depth <= 0 => break,
@@ -600,26 +533,16 @@ impl Document {
                 }
                 i = k + 1;
             } else if let Some(after) = rest.strip_prefix("</") {
-                let name_len = after
-                    .find(|c: char| c.is_whitespace() || c == '>')
-                    .unwrap_or(after.len());
+                let name_len = after.find(|c: char| c.is_whitespace() || c == '>').unwrap_or(after.len());
                 let name = &after[..name_len];
                 let Some(gt) = after.find('>') else {
                     return Err(bad(&doc, start, format!("unterminated end tag </{name}")));
                 };
                 if !after[name_len..gt].trim().is_empty() {
-                    return Err(bad(
-                        &doc,
-                        start,
-                        format!("unexpected text in end tag </{name}>"),
-                    ));
+                    return Err(bad(&doc, start, format!("unexpected text in end tag </{name}>")));
                 }
                 let Some(open) = stack.pop() else {
-                    return Err(bad(
-                        &doc,
-                        start,
-                        format!("end tag </{name}> without a start tag"),
-                    ));
+                    return Err(bad(&doc, start, format!("end tag </{name}> without a start tag")));
                 };
                 if doc.elements[open].name != name {
                     let open_name = doc.elements[open].name.clone();
@@ -627,9 +550,7 @@ impl Document {
                     return Err(bad(
                         &doc,
                         start,
-                        format!(
-                            "end tag </{name}> does not match <{open_name}> of line {open_line}"
-                        ),
+                        format!("end tag </{name}> does not match <{open_name}> of line {open_line}"),
                     ));
                 }
                 i = start + 2 + gt + 1;
@@ -683,10 +604,7 @@ impl Document {
         if self.elements[root].name != "robot" {
             return Err(Error::input(
                 Location::file(path).line(self.line_of(self.elements[root].open.0)),
-                format!(
-                    "the root element is <{}>, but a URDF has <robot>",
-                    self.elements[root].name
-                ),
+                format!("the root element is <{}>, but a URDF has <robot>", self.elements[root].name),
             ));
         }
         for (i, e) in self.elements.iter().enumerate() {
@@ -703,37 +621,17 @@ impl Document {
             if e.name == "link" {
                 continue;
             }
-            let loc = || {
-                Location::file(path)
-                    .line(line)
-                    .field(format!("joint `{name}`"))
-            };
-            const TYPES: [&str; 7] = [
-                "revolute",
-                "continuous",
-                "prismatic",
-                "fixed",
-                "floating",
-                "planar",
-                "spherical",
-            ];
+            let loc = || Location::file(path).line(line).field(format!("joint `{name}`"));
+            const TYPES: [&str; 7] = ["revolute", "continuous", "prismatic", "fixed", "floating", "planar", "spherical"];
             match e.attr("type") {
                 Some(t) if TYPES.contains(&t) => {}
                 Some(t) => {
                     return Err(Error::input(
                         loc(),
-                        format!(
-                            "joint `{name}` has an unknown type \"{t}\" (expected one of {})",
-                            TYPES.join(", ")
-                        ),
+                        format!("joint `{name}` has an unknown type \"{t}\" (expected one of {})", TYPES.join(", ")),
                     ))
                 }
-                None => {
-                    return Err(Error::input(
-                        loc(),
-                        format!("joint `{name}` has no type attribute"),
-                    ))
-                }
+                None => return Err(Error::input(loc(), format!("joint `{name}` has no type attribute"))),
             }
             for tag in [
                 "parent",
@@ -754,21 +652,14 @@ impl Document {
                         format!(
                             "joint `{name}` has {} <{tag}> elements; it needs {}",
                             found.len(),
-                            if required {
-                                "exactly one"
-                            } else {
-                                "at most one"
-                            }
+                            if required { "exactly one" } else { "at most one" }
                         ),
                     ));
                 }
                 let numbers: &[(&str, usize)] = match tag {
                     "parent" | "child" => {
                         if found[0].attr("link").is_none() {
-                            return Err(Error::input(
-                                loc(),
-                                format!("the <{tag}> of joint `{name}` has no link attribute"),
-                            ));
+                            return Err(Error::input(loc(), format!("the <{tag}> of joint `{name}` has no link attribute")));
                         }
                         &[]
                     }
@@ -780,10 +671,7 @@ impl Document {
                 for el in &found {
                     for &(attr, n) in numbers {
                         let Some(v) = el.attr(attr) else { continue };
-                        let parsed: Vec<f64> = v
-                            .split_whitespace()
-                            .filter_map(|x| x.parse::<f64>().ok())
-                            .collect();
+                        let parsed: Vec<f64> = v.split_whitespace().filter_map(|x| x.parse::<f64>().ok()).collect();
                         if parsed.len() != n || v.split_whitespace().count() != n {
                             let what = if n == 1 { "a number" } else { "three numbers" };
                             return Err(Error::input(
@@ -806,10 +694,7 @@ impl Document {
     /// Indices of the children of the root element named `tag` with `name="name"`.
     fn top_level<'a>(&'a self, tag: &'a str, name: &'a str) -> impl Iterator<Item = usize> + 'a {
         self.elements.iter().enumerate().filter_map(move |(i, e)| {
-            (e.name == tag
-                && e.attr("name") == Some(name)
-                && e.parent.is_some_and(|p| self.elements[p].parent.is_none()))
-            .then_some(i)
+            (e.name == tag && e.attr("name") == Some(name) && e.parent.is_some_and(|p| self.elements[p].parent.is_none())).then_some(i)
         })
     }
 
@@ -887,9 +772,7 @@ fn parse_start_tag(xml: &str, start: usize) -> std::result::Result<(StartTag, us
         };
         let v0 = k + 1;
         let Some(len) = xml[v0..].find(quote as char) else {
-            return Err(format!(
-                "unterminated value of attribute `{attr}` of <{name}>"
-            ));
+            return Err(format!("unterminated value of attribute `{attr}` of <{name}>"));
         };
         attrs.push((attr, decode_entities(&xml[v0..v0 + len])));
         k = v0 + len + 1;
@@ -944,10 +827,7 @@ mod tests {
 
     #[test]
     fn entities() {
-        assert_eq!(
-            decode_entities("a&amp;b&lt;&#65;&#x42;&bogus;"),
-            "a&b<AB&bogus;"
-        );
+        assert_eq!(decode_entities("a&amp;b&lt;&#65;&#x42;&bogus;"), "a&b<AB&bogus;");
     }
 
     #[test]
@@ -957,18 +837,8 @@ mod tests {
         assert_eq!(doc.elements.len(), 3);
         assert_eq!(doc.elements[1].attr("k"), Some("1 > 0"));
         assert_eq!(doc.line_of(doc.elements[1].open.0), 4);
-        assert_eq!(
-            &xml[doc.elements[2].open.0..doc.elements[2].end],
-            "<b><![CDATA[</c>]]></b>"
-        );
-        for bad in [
-            "<robot>",
-            "<robot></robat>",
-            "<robot a=1/>",
-            "<a/><b/>",
-            "",
-            "<r><!-- </r>",
-        ] {
+        assert_eq!(&xml[doc.elements[2].open.0..doc.elements[2].end], "<b><![CDATA[</c>]]></b>");
+        for bad in ["<robot>", "<robot></robat>", "<robot a=1/>", "<a/><b/>", "", "<r><!-- </r>"] {
             assert!(Document::scan(bad, Path::new("t.urdf")).is_err(), "{bad}");
         }
     }

@@ -75,13 +75,23 @@ fn noisy_data_reach_the_noise_limit() {
     assert!((got / dof_corrected - 1.0).abs() < 0.06, "calibration rms {got} vs {dof_corrected}");
     let va = o.validation.as_ref().unwrap().1.rms;
     assert!(va < 0.35 * sigma, "validation rms {va} vs sigma {sigma}");
-    assert!((o.covariance.variance_factor - 1.0).abs() < 0.15, "variance factor {}", o.covariance.variance_factor);
+    assert!(
+        (o.covariance.variance_factor - 1.0).abs() < 0.15,
+        "variance factor {}",
+        o.covariance.variance_factor
+    );
 }
 
 #[test]
 fn auto_identifiability_names_the_classic_dependencies() {
     let s = load("puma560_dh.toml");
-    let sim = simulate(&s, &SimOptions { poses: 50, ..Default::default() });
+    let sim = simulate(
+        &s,
+        &SimOptions {
+            poses: 50,
+            ..Default::default()
+        },
+    );
     let o = run(&s, &sim);
     let n = names(&o);
     for want in ["d1", "theta1", "d3", "d6"] {
@@ -97,7 +107,16 @@ fn auto_identifiability_names_the_classic_dependencies() {
 /// Runs `runs` seeded campaigns with only the identifiable parameters perturbed and
 /// returns the z-scores of every identified parameter.
 fn monte_carlo_z(s: &Setup, runs: u64, poses: usize) -> Vec<f64> {
-    let probe = run(s, &simulate(s, &SimOptions { poses, ..Default::default() }));
+    let probe = run(
+        s,
+        &simulate(
+            s,
+            &SimOptions {
+                poses,
+                ..Default::default()
+            },
+        ),
+    );
     let free: Vec<String> = probe.free.iter().map(|&k| probe.layout.params[k].name.clone()).collect();
     let mut z = Vec::new();
     for seed in 0..runs {
@@ -134,11 +153,20 @@ fn standard_errors_match_monte_carlo_scatter() {
 #[test]
 fn units_in_mm_and_deg_give_the_same_answer_as_si() {
     let s = load("ur5_mm_deg_gains.toml");
-    let loopcal_core::model::robot::Robot::Serial(arm) = &s.robot else { panic!("a DH arm") };
+    let loopcal_core::model::robot::Robot::Serial(arm) = &s.robot else {
+        panic!("a DH arm")
+    };
     assert!((arm.joints[1].a + 0.425).abs() < 1e-15);
     assert!((arm.joints[0].alpha - std::f64::consts::FRAC_PI_2).abs() < 1e-15);
     assert!((s.measurement.sigma - 2e-5).abs() < 1e-18);
-    let sim = simulate(&s, &SimOptions { poses: 80, seed: 3, ..Default::default() });
+    let sim = simulate(
+        &s,
+        &SimOptions {
+            poses: 80,
+            seed: 3,
+            ..Default::default()
+        },
+    );
     let o = run(&s, &sim);
     for g in ["gain2", "gain3"] {
         let k = o.layout.index_of(g).unwrap();
@@ -161,12 +189,24 @@ fn units_in_mm_and_deg_give_the_same_answer_as_si() {
 #[test]
 fn too_few_poses_and_unobservable_lists_are_refused() {
     let s = load("puma560_dh.toml");
-    let sim = simulate(&s, &SimOptions { poses: 5, ..Default::default() });
+    let sim = simulate(
+        &s,
+        &SimOptions {
+            poses: 5,
+            ..Default::default()
+        },
+    );
     let e = calibrate(&s, &campaign(sim.calibration.clone()), None).unwrap_err().to_string();
     assert!(e.contains("too few poses"), "{e}");
     let mut s2 = s.clone();
     s2.selection = setup::Selection::List(vec!["a2".into(), "d2".into(), "d3".into()]);
-    let sim = simulate(&s2, &SimOptions { poses: 40, ..Default::default() });
+    let sim = simulate(
+        &s2,
+        &SimOptions {
+            poses: 40,
+            ..Default::default()
+        },
+    );
     let e = calibrate(&s2, &campaign(sim.calibration), None).unwrap_err().to_string();
     assert!(e.contains("unobservable") && e.contains("d3 = 1.0000 d2"), "{e}");
 }

@@ -15,7 +15,11 @@ use loopcal_core::sim::{simulate, SimOptions};
 /// not move in), closed by `kind`, with a known base for the constraint kinds.
 fn setup_for(kind: Kind, guards: bool) -> Setup {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/setups");
-    let (file, base) = if kind == Kind::Rigid { ("panda_mdh_pose.toml", "") } else { ("puma560_dh.toml", "[robot.base]\nxyz = [1.2, 0.3, -0.2]\nrpy = [0.0, 0.0, 2.5]\n\n") };
+    let (file, base) = if kind == Kind::Rigid {
+        ("panda_mdh_pose.toml", "")
+    } else {
+        ("puma560_dh.toml", "[robot.base]\nxyz = [1.2, 0.3, -0.2]\nrpy = [0.0, 0.0, 2.5]\n\n")
+    };
     let text = std::fs::read_to_string(dir.join(file)).unwrap();
     let text = text
         .replace("kind = \"position\"", "kind = \"pose\"")
@@ -74,7 +78,15 @@ fn every_kind_recovers_noise_free_truth_and_measures_its_index() {
             },
         );
         let (vb, va) = o.validation.as_ref().unwrap();
-        eprintln!("{:>16}: C = {} measured {}, {} identified, validation {:.3e} -> {:.3e} m", kind.name(), kind.equations(), o.measured_equations, o.free.len(), vb.rms, va.rms);
+        eprintln!(
+            "{:>16}: C = {} measured {}, {} identified, validation {:.3e} -> {:.3e} m",
+            kind.name(),
+            kind.equations(),
+            o.measured_equations,
+            o.free.len(),
+            vb.rms,
+            va.rms
+        );
         assert!(o.lm.converged(), "{kind:?}: {:?}", o.lm.termination);
         assert!(vb.rms > 1e-5, "{kind:?}: the perturbation shows before calibration");
         assert!(va.rms < 1e-9, "{kind:?}: validation error {} m", va.rms);
@@ -104,14 +116,22 @@ fn every_kind_reaches_the_noise_limit_with_honest_standard_errors() {
             z.extend(
                 z_scores(&o, &truth)
                     .into_iter()
-                    .filter(|(n, _)| !["pivot", "plane", "line", "point", "hinge", "fixture", "ballbar", "distance"].iter().any(|p| n.starts_with(p)))
+                    .filter(|(n, _)| {
+                        !["pivot", "plane", "line", "point", "hinge", "fixture", "ballbar", "distance"]
+                            .iter()
+                            .any(|p| n.starts_with(p))
+                    })
                     .map(|(_, v)| v),
             );
             vf.push(o.covariance.variance_factor);
         }
         let rms = (z.iter().map(|v| v * v).sum::<f64>() / z.len() as f64).sqrt();
         let mean_vf = vf.iter().sum::<f64>() / vf.len() as f64;
-        eprintln!("{:>16}: z-score rms {rms:.3} over {} scores, variance factor {mean_vf:.3}", kind.name(), z.len());
+        eprintln!(
+            "{:>16}: z-score rms {rms:.3} over {} scores, variance factor {mean_vf:.3}",
+            kind.name(),
+            z.len()
+        );
         assert!((mean_vf - 1.0).abs() < 0.15, "{kind:?}: variance factor {mean_vf}");
         assert!(rms > 0.7 && rms < 1.3, "{kind:?}: z-score rms {rms}");
     }
@@ -139,7 +159,10 @@ fn auto_names_what_each_constraint_cannot_see() {
     // A point fixes the tool point: no base, and a point has no gauge.
     let (o, _) = run(&setup_for(Kind::Point, true), &opts);
     let n = unidentifiable(&o);
-    assert!(n.contains(&"base.z".to_string()) && !n.iter().any(|x| x.starts_with("point.")), "point: {n:?}");
+    assert!(
+        n.contains(&"base.z".to_string()) && !n.iter().any(|x| x.starts_with("point.")),
+        "point: {n:?}"
+    );
     // A line: the point's slide along it and the direction's length are gauges.
     let (o, _) = run(&setup_for(Kind::Line, true), &opts);
     let n = unidentifiable(&o);
@@ -170,7 +193,12 @@ fn a_plane_only_campaign_collapses_without_guards_and_not_with_them() {
     assert!(bare.degenerate, "the collapse is flagged");
     assert!(bare.warnings.iter().any(|w| w.contains("far below the stated noise")));
     let (guarded, truth) = run(&setup_for(Kind::Plane, true), &opts);
-    assert!((guarded.estimate[a2] - truth[a2]).abs() < 2e-3, "a2 = {} vs {}", guarded.estimate[a2], truth[a2]);
+    assert!(
+        (guarded.estimate[a2] - truth[a2]).abs() < 2e-3,
+        "a2 = {} vs {}",
+        guarded.estimate[a2],
+        truth[a2]
+    );
     assert!(!guarded.degenerate);
     assert!((guarded.covariance.variance_factor - 1.0).abs() < 0.3);
 }

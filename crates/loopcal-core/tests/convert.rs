@@ -5,9 +5,7 @@
 use std::f64::consts::PI;
 use std::path::{Path, PathBuf};
 
-use loopcal_core::model::convert::{
-    change_convention, serial_to_chain, serial_to_urdf, urdf_to_serial,
-};
+use loopcal_core::model::convert::{change_convention, serial_to_chain, serial_to_urdf, urdf_to_serial};
 use loopcal_core::model::serial::{Convention, DhRow, Frame6, JointType, SerialArm};
 use loopcal_core::urdf::{load_chain, parse_chain, UrdfChain, UrdfJointKind};
 use nalgebra::Isometry3;
@@ -15,9 +13,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 fn model(file: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("tests/data/models")
-        .join(file)
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/models").join(file)
 }
 
 fn load(file: &str, base: &str, tip: &str) -> UrdfChain {
@@ -39,19 +35,11 @@ const CHAINS: &[(&str, &str, &str)] = &[
     ("panda.urdf", "panda_link0", "panda_link8"),
     ("panda.urdf", "panda_link0", "panda_leftfinger"),
     ("tiago_hey5.urdf", "base_link", "wrist_ft_tool_link"),
-    (
-        "tiago_hey5.urdf",
-        "base_footprint",
-        "hand_index_flex_3_link",
-    ),
+    ("tiago_hey5.urdf", "base_footprint", "hand_index_flex_3_link"),
     ("tiago.urdf", "base_link", "wrist_ft_tool_link"),
     ("tiago_pro.urdf", "base_link", "arm_left_tool_link"),
     ("kinova.urdf", "base", "j2s6s200_end_effector"),
-    (
-        "talos_left_arm.urdf",
-        "arm_left_1_link",
-        "wrist_left_ft_tool_link",
-    ),
+    ("talos_left_arm.urdf", "arm_left_1_link", "wrist_left_ft_tool_link"),
     ("talos_full_v2.urdf", "base_link", "wrist_left_ft_tool_link"),
     ("talos_full_v2.urdf", "base_link", "right_sole_link"),
     ("tx40_mdh_modified.urdf", "base_link", "tool0"),
@@ -88,8 +76,7 @@ fn configurations(chain: &UrdfChain, rng: &mut ChaCha8Rng) -> Vec<Vec<f64>> {
 
 fn reparse(arm: &SerialArm, name: &str) -> UrdfChain {
     let text = serial_to_urdf(arm, name);
-    parse_chain(&text, Path::new(name), "base_link", "tool0")
-        .unwrap_or_else(|e| panic!("{name}: {e}\n{text}"))
+    parse_chain(&text, Path::new(name), "base_link", "tool0").unwrap_or_else(|e| panic!("{name}: {e}\n{text}"))
 }
 
 #[test]
@@ -103,8 +90,7 @@ fn urdf_models_to_dh_to_mdh_to_urdf() {
         let what = format!("{file} {base} -> {tip}");
         let dh = urdf_to_serial(&urdf, Convention::Dh).unwrap_or_else(|e| panic!("{what}: {e}"));
         let mdh = urdf_to_serial(&urdf, Convention::Mdh).unwrap_or_else(|e| panic!("{what}: {e}"));
-        let dh_mdh =
-            change_convention(&dh, Convention::Mdh).unwrap_or_else(|e| panic!("{what}: {e}"));
+        let dh_mdh = change_convention(&dh, Convention::Mdh).unwrap_or_else(|e| panic!("{what}: {e}"));
         assert_eq!(
             (dh.convention, mdh.convention, dh_mdh.convention),
             (Convention::Dh, Convention::Mdh, Convention::Mdh)
@@ -137,10 +123,7 @@ fn urdf_models_to_dh_to_mdh_to_urdf() {
                 model_max = model_max.max(e);
             }
         }
-        lines.push(format!(
-            "{what}: {} joints, max {model_max:.1e}",
-            urdf.num_movable()
-        ));
+        lines.push(format!("{what}: {} joints, max {model_max:.1e}", urdf.num_movable()));
     }
     eprintln!("{}", lines.join("\n"));
     eprintln!(
@@ -268,9 +251,7 @@ fn degenerate_axes_gains_and_tools() {
             let (cb, lb) = b.build();
             let (cc, lc) = c.build();
             for _ in 0..20 {
-                let q: Vec<f64> = (0..table.len())
-                    .map(|_| rng.random_range(-2.0..2.0))
-                    .collect();
+                let q: Vec<f64> = (0..table.len()).map(|_| rng.random_range(-2.0..2.0)).collect();
                 for tool in 0..2 {
                     let want = ca.tool_frame(&la.nominal(), &q, tool);
                     let eb = pose_diff(&cb.tool_frame(&lb.nominal(), &q, tool), &want);
@@ -279,15 +260,8 @@ fn degenerate_axes_gains_and_tools() {
                 }
                 // The URDF (no gains) at the scaled readings.
                 let urdf = serial_to_chain(&a, "t");
-                let qs: Vec<f64> = q
-                    .iter()
-                    .zip(&a.joints)
-                    .map(|(q, r)| (1.0 + r.gain) * q)
-                    .collect();
-                let e = pose_diff(
-                    &urdf.forward_kinematics(&qs),
-                    &ca.tool_frame(&la.nominal(), &q, 0),
-                );
+                let qs: Vec<f64> = q.iter().zip(&a.joints).map(|(q, r)| (1.0 + r.gain) * q).collect();
+                let e = pose_diff(&urdf.forward_kinematics(&qs), &ca.tool_frame(&la.nominal(), &q, 0));
                 assert!(e < 1e-9, "{e:e}");
             }
         }
@@ -301,21 +275,14 @@ fn parallel_axes_give_zero_twist() {
     use JointType::Revolute as R;
     let a = arm(
         Convention::Dh,
-        vec![
-            row(R, 0.4, 0.0, 0.3, 0.0),
-            row(R, 0.3, 0.0, 0.0, 0.0),
-            row(R, 0.0, 0.0, 0.1, 0.0),
-        ],
+        vec![row(R, 0.4, 0.0, 0.3, 0.0), row(R, 0.3, 0.0, 0.0, 0.0), row(R, 0.0, 0.0, 0.1, 0.0)],
     );
     let urdf = serial_to_chain(&a, "planar");
     for conv in [Convention::Dh, Convention::Mdh] {
         let b = urdf_to_serial(&urdf, conv).unwrap();
         for r in &b.joints {
             let twist = (r.alpha + PI).rem_euclid(2.0 * PI) - PI;
-            assert!(
-                twist.abs() < 1e-12 || (twist.abs() - PI).abs() < 1e-12,
-                "{r:?}"
-            );
+            assert!(twist.abs() < 1e-12 || (twist.abs() - PI).abs() < 1e-12, "{r:?}");
         }
         let a_sum: f64 = b.joints.iter().map(|r| r.a.abs()).sum();
         assert!((a_sum - 0.7).abs() < 1e-12, "{conv:?}: {:?}", b.joints);
@@ -328,13 +295,8 @@ fn impossible_conversions_are_errors() {
     // No movable joint.
     let mut fixed = load("ur10_robot.urdf", "base_link", "tool0");
     fixed.joints.retain(|j| !j.is_movable());
-    let e = urdf_to_serial(&fixed, Convention::Dh)
-        .unwrap_err()
-        .to_string();
-    assert!(
-        e.contains("no movable joint") && e.contains("link `tool0`"),
-        "{e}"
-    );
+    let e = urdf_to_serial(&fixed, Convention::Dh).unwrap_err().to_string();
+    assert!(e.contains("no movable joint") && e.contains("link `tool0`"), "{e}");
 
     // Two nearly parallel axes 0.5 m apart, tilted by 1e-9 rad: the common normal is
     // 5e8 m away.
@@ -347,13 +309,8 @@ fn impossible_conversions_are_errors() {
     );
     let mut urdf = serial_to_chain(&two, "tilted");
     urdf.joints[1].rpy[1] += 1e-9;
-    let e = urdf_to_serial(&urdf, Convention::Mdh)
-        .unwrap_err()
-        .to_string();
-    assert!(
-        e.contains("joint `joint2`") && e.contains("nearly parallel"),
-        "{e}"
-    );
+    let e = urdf_to_serial(&urdf, Convention::Mdh).unwrap_err().to_string();
+    assert!(e.contains("joint `joint2`") && e.contains("nearly parallel"), "{e}");
     // Tilted by 1e-12 rad, they are taken as parallel (error ~1e-12 m).
     urdf.joints[1].rpy[1] = 1e-12;
     let arm2 = urdf_to_serial(&urdf, Convention::Dh).unwrap();

@@ -10,9 +10,7 @@ use loopcal_core::mechanism::{self, CalibrationIndex, Joint, JointType, Mechanis
 use loopcal_core::Error;
 
 fn data(name: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("tests/data/mechanisms")
-        .join(name)
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/mechanisms").join(name)
 }
 
 fn index_of(name: &str) -> CalibrationIndex {
@@ -27,24 +25,10 @@ fn index_of(name: &str) -> CalibrationIndex {
 #[track_caller]
 fn check(name: &str, links: usize, joints: usize, m: i64, s: usize, c: i64) {
     let ix = index_of(name);
-    let got = (
-        ix.links,
-        ix.joints,
-        ix.mobility,
-        ix.sensors,
-        ix.calibration_index,
-    );
-    assert_eq!(
-        got,
-        (links, joints, m, s, c),
-        "{name}: (L, J, M, S, C)\n{}",
-        ix.describe()
-    );
+    let got = (ix.links, ix.joints, ix.mobility, ix.sensors, ix.calibration_index);
+    assert_eq!(got, (links, joints, m, s, c), "{name}: (L, J, M, S, C)\n{}", ix.describe());
     assert_eq!(ix.calibration_index, ix.sensors as i64 - ix.mobility);
-    assert_eq!(
-        ix.mobility,
-        (ix.lambda * (ix.links - 1)) as i64 - ix.constraints as i64
-    );
+    assert_eq!(ix.mobility, (ix.lambda * (ix.links - 1)) as i64 - ix.constraints as i64);
 }
 
 // ---------------------------------------------------------------------------------------
@@ -260,14 +244,8 @@ fn every_example_file_is_tested_and_has_a_header() {
     let this = include_str!("index.rs");
     for name in names {
         let text = std::fs::read_to_string(dir.join(&name)).unwrap();
-        assert!(
-            text.starts_with("# Seed 000") && text.contains("Paper:"),
-            "{name} lacks its header"
-        );
-        assert!(
-            this.contains(&format!("\"{name}\"")),
-            "{name} is not tested"
-        );
+        assert!(text.starts_with("# Seed 000") && text.contains("Paper:"), "{name} lacks its header");
+        assert!(this.contains(&format!("\"{name}\"")), "{name} is not tested");
     }
 }
 
@@ -296,9 +274,7 @@ fn single_loop_calibration_index_is_sensors_plus_constraints_of_the_end_joint() 
             let f = t.freedom(Space::Spatial).unwrap();
             for s in 0..=f {
                 let text = serial_closed_by(n, &format!("type = \"{t}\""), s);
-                let ix = mechanism::parse(&text, Path::new("eq7.toml"))
-                    .unwrap()
-                    .index();
+                let ix = mechanism::parse(&text, Path::new("eq7.toml")).unwrap().index();
                 assert_eq!(ix.calibration_index, (s + 6 - f) as i64, "{n} joints, {t}");
                 assert_eq!(ix.loops, 1);
             }
@@ -308,11 +284,7 @@ fn single_loop_calibration_index_is_sensors_plus_constraints_of_the_end_joint() 
 
 #[test]
 fn freedom_may_replace_type() {
-    let a = mechanism::parse(
-        &serial_closed_by(6, "type = \"point-plane\"", 0),
-        Path::new("a.toml"),
-    )
-    .unwrap();
+    let a = mechanism::parse(&serial_closed_by(6, "type = \"point-plane\"", 0), Path::new("a.toml")).unwrap();
     let b = mechanism::parse(&serial_closed_by(6, "freedom = 5", 0), Path::new("b.toml")).unwrap();
     assert_eq!(a.index(), b.index());
 }
@@ -339,20 +311,12 @@ sensed = 1
 type = "revolute"
 between = [3, 0]
 "#;
-    let ix = mechanism::parse(text, Path::new("fourbar.toml"))
+    let ix = mechanism::parse(text, Path::new("fourbar.toml")).unwrap().index();
+    assert_eq!((ix.lambda, ix.mobility, ix.sensors, ix.calibration_index), (3, 1, 2, 1));
+    // The same linkage as a spherical four-bar has the same counts.
+    let sph = mechanism::parse(&text.replace("planar", "spherical"), Path::new("fourbar.toml"))
         .unwrap()
         .index();
-    assert_eq!(
-        (ix.lambda, ix.mobility, ix.sensors, ix.calibration_index),
-        (3, 1, 2, 1)
-    );
-    // The same linkage as a spherical four-bar has the same counts.
-    let sph = mechanism::parse(
-        &text.replace("planar", "spherical"),
-        Path::new("fourbar.toml"),
-    )
-    .unwrap()
-    .index();
     assert_eq!((sph.mobility, sph.calibration_index), (1, 1));
 }
 
@@ -376,9 +340,7 @@ sensed = 1
 type = "point-line"
 between = [2, 0]
 "#;
-    let ix = mechanism::parse(text, Path::new("slot.toml"))
-        .unwrap()
-        .index();
+    let ix = mechanism::parse(text, Path::new("slot.toml")).unwrap().index();
     assert_eq!((ix.mobility, ix.sensors, ix.calibration_index), (1, 2, 1));
     assert_eq!(JointType::Free.freedom(Space::Planar), Some(3));
     assert_eq!(JointType::Spherical.freedom(Space::Planar), None);
@@ -405,29 +367,22 @@ fn min_poses_is_the_ceiling_of_parameters_over_c() {
     assert_eq!(stewart.min_poses(6), Some(2));
     assert_eq!(stewart.min_poses(42), Some(9));
     assert_eq!(index_of("stewart_plain.toml").min_poses(42), None); // C = 0
-    let negative = Mechanism::new(
-        Space::Spatial,
-        2,
-        vec![Joint::new(JointType::Free, [0, 1], 0)],
-    )
-    .unwrap()
-    .index();
+    let negative = Mechanism::new(Space::Spatial, 2, vec![Joint::new(JointType::Free, [0, 1], 0)])
+        .unwrap()
+        .index();
     assert_eq!(negative.calibration_index, -6);
     assert_eq!(negative.min_poses(10), None);
 }
 
 #[test]
 fn parameters_in_the_file_give_min_poses() {
-    let text = serial_closed_by(6, "type = \"free\"", 6)
-        .replace("links = 7", "links = 7\nparameters = 42\nname = \"arm\"");
+    let text = serial_closed_by(6, "type = \"free\"", 6).replace("links = 7", "links = 7\nparameters = 42\nname = \"arm\"");
     let m = mechanism::parse(&text, Path::new("p.toml")).unwrap();
     assert_eq!(m.parameters(), Some(42));
     assert_eq!(m.name(), Some("arm"));
     let ix = m.index();
     assert_eq!(ix.min_poses, Some(7));
-    assert!(ix
-        .describe()
-        .contains("42 parameters need at least P = ceil(42 / 6) = 7 poses"));
+    assert!(ix.describe().contains("42 parameters need at least P = ceil(42 / 6) = 7 poses"));
 }
 
 #[test]
@@ -440,7 +395,10 @@ fn describe_shows_the_sums() {
     assert!(text.contains("S = sum S_i = 1+1+1+1+1+1+6 = 12"), "{text}");
     assert!(text.contains("C = S - M = 12 - 6 = 6"), "{text}");
     assert!(text.contains("each pose gives 6 equations"), "{text}");
-    assert!(text.starts_with("6R arm, full pose measurement\nspatial mechanism, lambda = 6: L = 7 links, J = 7 joints, 1 independent loop\n"), "{text}");
+    assert!(
+        text.starts_with("6R arm, full pose measurement\nspatial mechanism, lambda = 6: L = 7 links, J = 7 joints, 1 independent loop\n"),
+        "{text}"
+    );
     let zero = index_of("stewart_plain.toml").describe();
     assert!(zero.contains("C = S - M = 6 - 6 = 0"), "{zero}");
     assert!(zero.contains("C = 0"), "{zero}");
@@ -526,9 +484,7 @@ fn bad(text: &str, line: Option<usize>, field: Option<&str>) -> String {
 
 #[test]
 fn good_text_is_accepted() {
-    let ix = mechanism::parse(GOOD, Path::new("good.toml"))
-        .unwrap()
-        .index();
+    let ix = mechanism::parse(GOOD, Path::new("good.toml")).unwrap().index();
     assert_eq!((ix.mobility, ix.sensors, ix.calibration_index), (2, 2, 0));
 }
 
@@ -543,11 +499,7 @@ fn toml_syntax_error_names_its_line() {
     );
     assert!(msg.contains("invalid TOML (column 8)"), "{msg}");
     // An unclosed array is found where the next key appears.
-    bad(
-        &GOOD.replace("between = [1, 2]", "between = [1, 2"),
-        Some(13),
-        None,
-    );
+    bad(&GOOD.replace("between = [1, 2]", "between = [1, 2"), Some(13), None);
     bad(&GOOD.replace("links = 3", "links = "), Some(3), None);
 }
 
@@ -561,58 +513,30 @@ fn missing_mechanism_table() {
 
 #[test]
 fn missing_space() {
-    let msg = bad(
-        &GOOD.replace("space = \"spatial\"\n", ""),
-        Some(1),
-        Some("mechanism.space"),
-    );
+    let msg = bad(&GOOD.replace("space = \"spatial\"\n", ""), Some(1), Some("mechanism.space"));
     assert!(msg.contains("missing `space`"), "{msg}");
 }
 
 #[test]
 fn unknown_space() {
-    let msg = bad(
-        &GOOD.replace("\"spatial\"", "\"3d\""),
-        Some(2),
-        Some("mechanism.space"),
-    );
+    let msg = bad(&GOOD.replace("\"spatial\"", "\"3d\""), Some(2), Some("mechanism.space"));
     assert!(msg.contains("unknown space \"3d\""), "{msg}");
-    bad(
-        &GOOD.replace("\"spatial\"", "6"),
-        Some(2),
-        Some("mechanism.space"),
-    );
+    bad(&GOOD.replace("\"spatial\"", "6"), Some(2), Some("mechanism.space"));
 }
 
 #[test]
 fn missing_links() {
-    let msg = bad(
-        &GOOD.replace("links = 3\n", ""),
-        Some(1),
-        Some("mechanism.links"),
-    );
+    let msg = bad(&GOOD.replace("links = 3\n", ""), Some(1), Some("mechanism.links"));
     assert!(msg.contains("missing `links`"), "{msg}");
 }
 
 #[test]
 fn negative_or_non_integer_links() {
-    let msg = bad(
-        &GOOD.replace("links = 3", "links = -3"),
-        Some(3),
-        Some("mechanism.links"),
-    );
+    let msg = bad(&GOOD.replace("links = 3", "links = -3"), Some(3), Some("mechanism.links"));
     assert!(msg.contains("must not be negative"), "{msg}");
-    let msg = bad(
-        &GOOD.replace("links = 3", "links = 3.5"),
-        Some(3),
-        Some("mechanism.links"),
-    );
+    let msg = bad(&GOOD.replace("links = 3", "links = 3.5"), Some(3), Some("mechanism.links"));
     assert!(msg.contains("found a float"), "{msg}");
-    let msg = bad(
-        "[mechanism]\nspace = \"planar\"\nlinks = 0\n",
-        Some(3),
-        Some("mechanism.links"),
-    );
+    let msg = bad("[mechanism]\nspace = \"planar\"\nlinks = 0\n", Some(3), Some("mechanism.links"));
     assert!(msg.contains("at least 1"), "{msg}");
 }
 
@@ -644,11 +568,7 @@ fn type_and_freedom_together_or_neither() {
         Some("mechanism.joints[0].freedom"),
     );
     assert!(msg.contains("both `type`"), "{msg}");
-    let msg = bad(
-        &GOOD.replacen("type = \"revolute\"\n", "", 1),
-        Some(5),
-        Some("mechanism.joints[0]"),
-    );
+    let msg = bad(&GOOD.replacen("type = \"revolute\"\n", "", 1), Some(5), Some("mechanism.joints[0]"));
     assert!(msg.contains("neither `type` nor `freedom`"), "{msg}");
 }
 
@@ -667,9 +587,7 @@ fn negative_or_excessive_freedom() {
     );
     assert!(msg.contains("exceeds lambda = 6"), "{msg}");
     let msg = bad(
-        &GOOD
-            .replace("spatial", "planar")
-            .replacen("type = \"revolute\"", "freedom = 4", 1),
+        &GOOD.replace("spatial", "planar").replacen("type = \"revolute\"", "freedom = 4", 1),
         Some(6),
         Some("mechanism.joints[0].freedom"),
     );
@@ -679,9 +597,7 @@ fn negative_or_excessive_freedom() {
 #[test]
 fn sensed_exceeds_freedom() {
     let msg = bad(
-        &GOOD
-            .replacen("sensed = 1", "sensed = 2", 2)
-            .replacen("sensed = 2", "sensed = 1", 1),
+        &GOOD.replacen("sensed = 1", "sensed = 2", 2).replacen("sensed = 2", "sensed = 1", 1),
         Some(13),
         Some("mechanism.joints[1].sensed"),
     );
@@ -713,20 +629,12 @@ fn joint_impossible_in_its_space() {
         .replacen("type = \"revolute\"", "type = \"spherical\"", 2)
         .replacen("type = \"spherical\"", "type = \"revolute\"", 1);
     let msg = bad(&text, Some(11), Some("mechanism.joints[1].type"));
-    assert!(
-        msg.contains("cannot be used in a planar mechanism"),
-        "{msg}"
-    );
-    let text = GOOD.replace("spatial", "spherical").replacen(
-        "type = \"revolute\"",
-        "type = \"prismatic\"",
-        1,
-    );
+    assert!(msg.contains("cannot be used in a planar mechanism"), "{msg}");
+    let text = GOOD
+        .replace("spatial", "spherical")
+        .replacen("type = \"revolute\"", "type = \"prismatic\"", 1);
     let msg = bad(&text, Some(6), Some("mechanism.joints[0].type"));
-    assert!(
-        msg.contains("cannot be used in a spherical mechanism"),
-        "{msg}"
-    );
+    assert!(msg.contains("cannot be used in a spherical mechanism"), "{msg}");
 }
 
 #[test]
@@ -745,52 +653,33 @@ fn malformed_between() {
     let msg = bad(&GOOD.replace("[1, 2]", "[1, 2, 0]"), Some(12), f);
     assert!(msg.contains("expected two link indices"), "{msg}");
     let msg = bad(&GOOD.replace("[1, 2]", "[1, -2]"), Some(12), f);
-    assert!(
-        msg.contains("second link index must not be negative"),
-        "{msg}"
-    );
+    assert!(msg.contains("second link index must not be negative"), "{msg}");
     let msg = bad(&GOOD.replace("[1, 2]", "\"1-2\""), Some(12), f);
     assert!(msg.contains("found a string"), "{msg}");
 }
 
 #[test]
 fn joint_to_a_link_that_does_not_exist() {
-    let msg = bad(
-        &GOOD.replace("[1, 2]", "[1, 3]"),
-        Some(12),
-        Some("mechanism.joints[1].between"),
-    );
+    let msg = bad(&GOOD.replace("[1, 2]", "[1, 3]"), Some(12), Some("mechanism.joints[1].between"));
     assert!(msg.contains("link 3 does not exist"), "{msg}");
     assert!(msg.contains("links 0 to 2"), "{msg}");
 }
 
 #[test]
 fn joint_between_a_link_and_itself() {
-    let msg = bad(
-        &GOOD.replace("[1, 2]", "[2, 2]"),
-        Some(12),
-        Some("mechanism.joints[1].between"),
-    );
+    let msg = bad(&GOOD.replace("[1, 2]", "[2, 2]"), Some(12), Some("mechanism.joints[1].between"));
     assert!(msg.contains("joins link 2 to itself"), "{msg}");
 }
 
 #[test]
 fn disconnected_links() {
     // Too few joints to connect the links.
-    let msg = bad(
-        &GOOD.replace("links = 3", "links = 5"),
-        Some(3),
-        Some("mechanism.links"),
-    );
+    let msg = bad(&GOOD.replace("links = 3", "links = 5"), Some(3), Some("mechanism.links"));
     assert!(
         msg.contains("links = 5 but only 2 joints: at least 2 of the links cannot be connected"),
         "{msg}"
     );
-    let msg = bad(
-        "[mechanism]\nspace = \"spatial\"\nlinks = 2\n",
-        Some(3),
-        Some("mechanism.links"),
-    );
+    let msg = bad("[mechanism]\nspace = \"spatial\"\nlinks = 2\n", Some(3), Some("mechanism.links"));
     assert!(msg.contains("only 0 joints"), "{msg}");
     // An absurd number of links is an error, not an allocation.
     bad(
@@ -799,8 +688,7 @@ fn disconnected_links() {
         Some("mechanism.links"),
     );
     // Enough joints, but link 3 hangs on a loop of its own.
-    let text = GOOD.replace("links = 3", "links = 4")
-        + "\n[[mechanism.joints]]\ntype = \"rigid\"\nbetween = [1, 2]\n";
+    let text = GOOD.replace("links = 3", "links = 4") + "\n[[mechanism.joints]]\ntype = \"rigid\"\nbetween = [1, 2]\n";
     let msg = bad(&text, Some(3), Some("mechanism.links"));
     assert!(msg.contains("link 3 is not connected"), "{msg}");
     // A closed loop that does not reach ground.
@@ -816,9 +704,7 @@ fn disconnected_links() {
 #[test]
 fn unknown_keys_are_rejected() {
     let msg = bad(
-        &GOOD
-            .replacen("sensed = 1", "sensd = 1", 2)
-            .replacen("sensd", "sensed", 1),
+        &GOOD.replacen("sensed = 1", "sensd = 1", 2).replacen("sensd", "sensed", 1),
         Some(13),
         Some("mechanism.joints[1].sensd"),
     );

@@ -81,8 +81,7 @@ fn parse_dataset(name: &str, text: &str) -> Dataset {
     let lines: Vec<&str> = text.lines().collect();
     let mut model = String::new();
     let mut in_model = false;
-    let (mut start1, mut start2, mut certified, mut certified_sd) =
-        (vec![], vec![], vec![], vec![]);
+    let (mut start1, mut start2, mut certified, mut certified_sd) = (vec![], vec![], vec![], vec![]);
     let mut certified_rss = None;
     let mut residual_sd = None;
     let mut dof = None;
@@ -102,28 +101,11 @@ fn parse_dataset(name: &str, text: &str) -> Dataset {
         // Parameter lines: "b1 = start1 start2 certified sd".
         if let Some((lhs, rhs)) = t.split_once('=') {
             let lhs = lhs.trim();
-            if lhs.len() >= 2
-                && lhs.starts_with('b')
-                && lhs[1..].chars().all(|c| c.is_ascii_digit())
-                && !in_model
-            {
+            if lhs.len() >= 2 && lhs.starts_with('b') && lhs[1..].chars().all(|c| c.is_ascii_digit()) && !in_model {
                 let idx: usize = lhs[1..].parse().unwrap();
-                assert_eq!(
-                    idx,
-                    start1.len() + 1,
-                    "{name}: parameters out of order at line {}",
-                    i + 1
-                );
-                let v: Vec<f64> = rhs
-                    .split_whitespace()
-                    .map(|s| number(s, "parameter value", name))
-                    .collect();
-                assert_eq!(
-                    v.len(),
-                    4,
-                    "{name}: line {}: expected 4 numbers: {t}",
-                    i + 1
-                );
+                assert_eq!(idx, start1.len() + 1, "{name}: parameters out of order at line {}", i + 1);
+                let v: Vec<f64> = rhs.split_whitespace().map(|s| number(s, "parameter value", name)).collect();
+                assert_eq!(v.len(), 4, "{name}: line {}: expected 4 numbers: {t}", i + 1);
                 start1.push(v[0]);
                 start2.push(v[1]);
                 certified.push(v[2]);
@@ -153,10 +135,7 @@ fn parse_dataset(name: &str, text: &str) -> Dataset {
     let log_response = model.contains("log[y]");
     let (mut y, mut x) = (vec![], vec![]);
     for line in &lines[data_start..] {
-        let v: Vec<f64> = line
-            .split_whitespace()
-            .map(|s| number(s, "datum", name))
-            .collect();
+        let v: Vec<f64> = line.split_whitespace().map(|s| number(s, "datum", name)).collect();
         if v.is_empty() {
             continue;
         }
@@ -459,12 +438,7 @@ const PROBLEMS: &[(&str, &str, usize, ModelFn)] = &[
     ("Misra1a", "y=b1*(1-exp[-b2*x])", 2, exp_saturation),
     ("Chwirut2", "y=exp(-b1*x)/(b2+b3*x)", 3, chwirut),
     ("Chwirut1", "y=exp[-b1*x]/(b2+b3*x)", 3, chwirut),
-    (
-        "Lanczos3",
-        "y=b1*exp(-b2*x)+b3*exp(-b4*x)+b5*exp(-b6*x)",
-        6,
-        lanczos,
-    ),
+    ("Lanczos3", "y=b1*exp(-b2*x)+b3*exp(-b4*x)+b5*exp(-b6*x)", 6, lanczos),
     ("Gauss1", GAUSS, 8, gauss),
     ("Gauss2", GAUSS, 8, gauss),
     ("DanWood", "y=b1*x**b2", 2, danwood),
@@ -473,18 +447,8 @@ const PROBLEMS: &[(&str, &str, usize, ModelFn)] = &[
     ("Hahn1", CUBIC_CUBIC, 7, cubic_cubic),
     ("Nelson", "log[y]=b1-b2*x1*exp[-b3*x2]", 3, nelson),
     ("MGH17", "y=b1+b2*exp[-x*b4]+b3*exp[-x*b5]", 5, mgh17),
-    (
-        "Lanczos1",
-        "y=b1*exp(-b2*x)+b3*exp(-b4*x)+b5*exp(-b6*x)",
-        6,
-        lanczos,
-    ),
-    (
-        "Lanczos2",
-        "y=b1*exp(-b2*x)+b3*exp(-b4*x)+b5*exp(-b6*x)",
-        6,
-        lanczos,
-    ),
+    ("Lanczos1", "y=b1*exp(-b2*x)+b3*exp(-b4*x)+b5*exp(-b6*x)", 6, lanczos),
+    ("Lanczos2", "y=b1*exp(-b2*x)+b3*exp(-b4*x)+b5*exp(-b6*x)", 6, lanczos),
     ("Gauss3", GAUSS, 8, gauss),
     ("Misra1c", "y=b1*(1-(1+2*b2*x)**(-.5))", 2, misra1c),
     ("Misra1d", "y=b1*b2*x*((1+b2*x)**(-1))", 2, misra1d),
@@ -495,12 +459,7 @@ const PROBLEMS: &[(&str, &str, usize, ModelFn)] = &[
     ("BoxBOD", "y=b1*(1-exp[-b2*x])", 2, exp_saturation),
     ("Rat42", "y=b1/(1+exp[b2-b3*x])", 3, rat42),
     ("MGH10", "y=b1*exp[b2/(x+b3)]", 3, mgh10),
-    (
-        "Eckerle4",
-        "y=(b1/b2)*exp[-0.5*((x-b3)/b2)**2]",
-        3,
-        eckerle4,
-    ),
+    ("Eckerle4", "y=(b1/b2)*exp[-0.5*((x-b3)/b2)**2]", 3, eckerle4),
     ("Rat43", "y=b1/((1+exp[b2-b3*x])**(1/b4))", 4, rat43),
     ("Bennett5", "y=b1*(b2+x)**(-1/b3)", 3, bennett5),
 ];
@@ -582,15 +541,9 @@ fn standard_deviations(problem: &Nist, b: &DVector<f64>, rss: f64) -> Vec<f64> {
     problem.jacobian(b, &mut j);
     let r = j.qr().r();
     let mut rinv = DMatrix::<f64>::identity(n, n);
-    assert!(
-        r.solve_upper_triangular_mut(&mut rinv),
-        "{}: singular R",
-        problem.data.name
-    );
+    assert!(r.solve_upper_triangular_mut(&mut rinv), "{}: singular R", problem.data.name);
     let sigma2 = rss / (m - n) as f64;
-    (0..n)
-        .map(|k| (sigma2 * rinv.row(k).norm_squared()).sqrt())
-        .collect()
+    (0..n).map(|k| (sigma2 * rinv.row(k).norm_squared()).sqrt()).collect()
 }
 
 #[test]
@@ -612,17 +565,9 @@ fn all_datasets_parse() {
         if *name == "Rat43" {
             assert_eq!((d.stated_degrees_of_freedom, dof), (9, 11));
         } else {
-            assert_eq!(
-                d.stated_degrees_of_freedom, dof,
-                "{name}: degrees of freedom"
-            );
+            assert_eq!(d.stated_degrees_of_freedom, dof, "{name}: degrees of freedom");
         }
-        assert!(
-            d.y.iter()
-                .chain(d.x.iter().flatten())
-                .all(|v| v.is_finite()),
-            "{name}"
-        );
+        assert!(d.y.iter().chain(d.x.iter().flatten()).all(|v| v.is_finite()), "{name}");
     }
     // Every data file is covered.
     let mut files: Vec<String> = std::fs::read_dir(data_dir())
@@ -654,11 +599,7 @@ fn analytic_derivatives_match_finite_differences() {
     let mut worst: f64 = 0.0;
     for (name, statement, n, model) in PROBLEMS {
         let d = load_checked(name, statement, *n);
-        for (label, b0) in [
-            ("start 1", &d.start1),
-            ("start 2", &d.start2),
-            ("certified", &d.certified),
-        ] {
+        for (label, b0) in [("start 1", &d.start1), ("start 2", &d.start2), ("certified", &d.certified)] {
             let mut g = vec![0.0; *n];
             let mut scratch = vec![0.0; *n];
             // Columns of the analytic and finite-difference Jacobians, and the size of f.
@@ -683,10 +624,7 @@ fn analytic_derivatives_match_finite_differences() {
             }
             for k in 0..*n {
                 let scale = an[k].iter().fold(0.0f64, |a, v| a.max(v.abs()));
-                let err = an[k]
-                    .iter()
-                    .zip(&fd[k])
-                    .fold(0.0f64, |a, (p, q)| a.max((p - q).abs()));
+                let err = an[k].iter().zip(&fd[k]).fold(0.0f64, |a, (p, q)| a.max((p - q).abs()));
                 let allowed = 1e-7 * scale + noise[k];
                 worst = worst.max(err / allowed);
                 assert!(
@@ -725,10 +663,7 @@ fn nist_strd_certified_values() {
     let mut failures = Vec::new();
     for (name, statement, n, model) in PROBLEMS {
         let d = load_checked(name, statement, *n);
-        let problem = Nist {
-            data: &d,
-            model: *model,
-        };
+        let problem = Nist { data: &d, model: *model };
         for (start, b0) in [(1, &d.start1), (2, &d.start2)] {
             let rep = levenberg_marquardt(&problem, &DVector::from_column_slice(b0), &opts);
             let lre_params = rep
@@ -794,10 +729,7 @@ fn nist_strd_certified_values() {
     );
     for (c, ok) in &cases {
         let note = if c.name == "Lanczos1" {
-            format!(
-                "  (RSS {:.1e}; certified RSS below rounding: RSS and sd not checked)",
-                c.rss
-            )
+            format!("  (RSS {:.1e}; certified RSS below rounding: RSS and sd not checked)", c.rss)
         } else if c.name == "BoxBOD" && c.start == 1 && !c.converged {
             "  (allowed failure: not converged, reported)".to_string()
         } else if c.name == "BoxBOD" && c.start == 1 {

@@ -59,7 +59,10 @@ fn auto_model_beats_the_published_full_placement_model_on_validation() {
     assert!(t <= 1.70, "training {t}");
     // Torso and arm_1 offsets are not separable from the unknown capture frame.
     let names: Vec<&str> = o.unidentifiable.iter().map(|u| o.layout.params[u.index].name.as_str()).collect();
-    assert!(names.contains(&"torso_lift_joint.offset") && names.contains(&"arm_1_joint.offset"), "{names:?}");
+    assert!(
+        names.contains(&"torso_lift_joint.offset") && names.contains(&"arm_1_joint.offset"),
+        "{names:?}"
+    );
     // The calibrated URDF reproduces the calibrated model: same tool points everywhere.
     let text = loopcal_core::io::output::calibrated_urdf(&s, &o).unwrap().unwrap();
     let Robot::Urdf(u) = &s.robot else { panic!("URDF robot") };

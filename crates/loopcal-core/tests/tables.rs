@@ -72,9 +72,7 @@ struct Model {
 }
 
 fn data(file: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("tests/data/tables")
-        .join(file)
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/tables").join(file)
 }
 
 fn models() -> BTreeMap<String, Model> {
@@ -155,11 +153,7 @@ fn arm_with(m: &Model, flipped: &[(&str, usize)]) -> Result<SerialArm, String> {
         }
     }
     Ok(SerialArm {
-        convention: if m.mdh {
-            Convention::Mdh
-        } else {
-            Convention::Dh
-        },
+        convention: if m.mdh { Convention::Mdh } else { Convention::Dh },
         joints,
         base: Frame6::from_isometry(&base),
         tools: vec![Frame6::from_isometry(&isometry(&m.tool))],
@@ -216,11 +210,7 @@ fn serial_arms_match_toolbox_forward_kinematics() {
         }
         tested.push(format!("{key} ({}, {model_max:.1e})", m.fk_vectors.len()));
     }
-    eprintln!(
-        "tested {} models, {vectors} vectors: {}",
-        tested.len(),
-        tested.join(", ")
-    );
+    eprintln!("tested {} models, {vectors} vectors: {}", tested.len(), tested.join(", "));
     eprintln!("skipped: {}", skipped.join(", "));
     eprintln!("max element error {:e} ({})", worst.0, worst.1);
     assert_eq!(tested.len(), 16);
@@ -246,10 +236,7 @@ fn csv_tables_agree_with_json() {
     for entry in std::fs::read_dir(data("")).unwrap() {
         let path = entry.unwrap().path();
         let name = path.file_name().unwrap().to_string_lossy().to_string();
-        let Some(key) = name
-            .strip_prefix("dh_")
-            .and_then(|n| n.strip_suffix(".csv"))
-        else {
+        let Some(key) = name.strip_prefix("dh_").and_then(|n| n.strip_suffix(".csv")) else {
             continue;
         };
         let m = &models[key];
@@ -260,24 +247,12 @@ fn csv_tables_agree_with_json() {
         assert!(mdh || head.contains("convention=standard DH"), "{head}");
         assert_eq!(mdh, m.mdh, "{name}");
         let frames = lines.next().unwrap();
-        let (base, tool) = frames
-            .strip_prefix("# base=")
-            .and_then(|f| f.split_once(" tool="))
-            .unwrap();
+        let (base, tool) = frames.strip_prefix("# base=").and_then(|f| f.split_once(" tool=")).unwrap();
         let base: [[f64; 4]; 4] = serde_json::from_str(base).unwrap();
         let tool: [[f64; 4]; 4] = serde_json::from_str(tool).unwrap();
-        assert!(
-            max_diff(&matrix4(&base), &matrix4(&m.base)) < 1e-9,
-            "{name}"
-        );
-        assert!(
-            max_diff(&matrix4(&tool), &matrix4(&m.tool)) < 1e-9,
-            "{name}"
-        );
-        assert_eq!(
-            lines.next().unwrap(),
-            "joint,type,theta,d,a,alpha,offset,qlim_lo,qlim_hi"
-        );
+        assert!(max_diff(&matrix4(&base), &matrix4(&m.base)) < 1e-9, "{name}");
+        assert!(max_diff(&matrix4(&tool), &matrix4(&m.tool)) < 1e-9, "{name}");
+        assert_eq!(lines.next().unwrap(), "joint,type,theta,d,a,alpha,offset,qlim_lo,qlim_hi");
         let rows: Vec<&str> = lines.filter(|l| !l.trim().is_empty()).collect();
         assert_eq!(rows.len(), m.n, "{name}");
         for (i, (row, l)) in rows.iter().zip(&m.links).enumerate() {
@@ -287,10 +262,7 @@ fn csv_tables_agree_with_json() {
             assert_eq!(f[1], if l.sigma == 0 { "R" } else { "P" }, "{name} row {i}");
             let num = |k: usize| f[k].parse::<f64>().unwrap();
             let (lo, hi) = l.qlim.map_or((f64::NAN, f64::NAN), |q| (q[0], q[1]));
-            for (k, want) in [l.theta, l.d, l.a, l.alpha, l.offset, lo, hi]
-                .into_iter()
-                .enumerate()
-            {
+            for (k, want) in [l.theta, l.d, l.a, l.alpha, l.offset, lo, hi].into_iter().enumerate() {
                 let got = num(k + 2);
                 let ok = if want.is_nan() {
                     got.is_nan()
@@ -334,20 +306,11 @@ fn tables_through_urdf_and_back() {
     for (key, m) in &models() {
         let arm = arm(m).unwrap();
         let text = serial_to_urdf(&arm, key);
-        let urdf = parse_chain(&text, Path::new(key), "base_link", "tool0")
-            .unwrap_or_else(|e| panic!("{key}: {e}\n{text}"));
+        let urdf = parse_chain(&text, Path::new(key), "base_link", "tool0").unwrap_or_else(|e| panic!("{key}: {e}\n{text}"));
         assert_eq!(urdf.num_movable(), m.n);
         let dh = urdf_to_serial(&urdf, Convention::Dh).unwrap_or_else(|e| panic!("{key}: {e}"));
         let mdh = urdf_to_serial(&urdf, Convention::Mdh).unwrap_or_else(|e| panic!("{key}: {e}"));
-        let other = change_convention(
-            &arm,
-            if m.mdh {
-                Convention::Dh
-            } else {
-                Convention::Mdh
-            },
-        )
-        .unwrap_or_else(|e| panic!("{key}: {e}"));
+        let other = change_convention(&arm, if m.mdh { Convention::Dh } else { Convention::Mdh }).unwrap_or_else(|e| panic!("{key}: {e}"));
         assert_ne!(other.convention, arm.convention);
         let mut configs = vec![vec![0.0; m.n]];
         configs.extend((0..20).map(|_| random_q(m, &mut rng)));
@@ -380,13 +343,7 @@ fn urdf_link_frames_are_the_table_frames() {
     for key in ["Puma560", "Panda", "Stanford", "AL5D"] {
         let m = &models[key];
         let arm = arm(m).unwrap();
-        let urdf = parse_chain(
-            &serial_to_urdf(&arm, key),
-            Path::new(key),
-            "base_link",
-            "tool0",
-        )
-        .unwrap();
+        let urdf = parse_chain(&serial_to_urdf(&arm, key), Path::new(key), "base_link", "tool0").unwrap();
         let mut t = arm.base.isometry();
         let mut link = Isometry3::identity();
         for (i, row) in arm.joints.iter().enumerate() {

@@ -4,17 +4,12 @@
 use std::f64::consts::{FRAC_PI_2, PI};
 use std::path::{Path, PathBuf};
 
-use loopcal_core::urdf::{
-    load_chain, parse_chain, rotation_from_rpy, rpy_from_rotation, write_calibrated, UrdfChain,
-    UrdfJointKind,
-};
+use loopcal_core::urdf::{load_chain, parse_chain, rotation_from_rpy, rpy_from_rotation, write_calibrated, UrdfChain, UrdfJointKind};
 use nalgebra::{Isometry3, Rotation3, Translation3, UnitQuaternion, Vector3};
 use proptest::prelude::*;
 
 fn model(file: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("tests/data/models")
-        .join(file)
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/models").join(file)
 }
 
 fn load(file: &str, base: &str, tip: &str) -> UrdfChain {
@@ -36,10 +31,7 @@ fn error_text<T: std::fmt::Debug>(r: loopcal_core::Result<T>) -> String {
 struct Lcg(u64);
 impl Lcg {
     fn next(&mut self) -> f64 {
-        self.0 = self
-            .0
-            .wrapping_mul(6364136223846793005)
-            .wrapping_add(1442695040888963407);
+        self.0 = self.0.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
         ((self.0 >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
     }
     fn vec(&mut self, n: usize, scale: f64) -> Vec<f64> {
@@ -66,37 +58,13 @@ const MODELS: &[(&str, &str, &str, usize, usize)] = &[
     ("panda.urdf", "panda_link0", "panda_link8", 7, 8),
     ("panda.urdf", "panda_link0", "panda_leftfinger", 8, 10),
     ("puma560_robot.urdf", "link1", "link7", 6, 6),
-    (
-        "talos_full_v2.urdf",
-        "base_link",
-        "wrist_left_ft_tool_link",
-        9,
-        11,
-    ),
+    ("talos_full_v2.urdf", "base_link", "wrist_left_ft_tool_link", 9, 11),
     ("talos_full_v2.urdf", "base_link", "right_sole_link", 6, 7),
-    (
-        "talos_left_arm.urdf",
-        "arm_left_1_link",
-        "wrist_left_ft_tool_link",
-        6,
-        8,
-    ),
-    (
-        "talos_left_arm.urdf",
-        "arm_left_1_link",
-        "gripper_left_fingertip_1_link",
-        6,
-        11,
-    ),
+    ("talos_left_arm.urdf", "arm_left_1_link", "wrist_left_ft_tool_link", 6, 8),
+    ("talos_left_arm.urdf", "arm_left_1_link", "gripper_left_fingertip_1_link", 6, 11),
     ("tiago.urdf", "base_link", "wrist_ft_tool_link", 8, 12),
     ("tiago_hey5.urdf", "base_link", "wrist_ft_tool_link", 8, 12),
-    (
-        "tiago_hey5.urdf",
-        "base_footprint",
-        "hand_index_flex_3_link",
-        15,
-        21,
-    ),
+    ("tiago_hey5.urdf", "base_footprint", "hand_index_flex_3_link", 15, 21),
     ("tiago_pro.urdf", "base_link", "arm_left_tool_link", 8, 10),
     ("tx40_mdh_modified.urdf", "base_link", "tool0", 6, 7),
     ("ur3_robot.urdf", "base_link", "tool0", 6, 7),
@@ -122,20 +90,13 @@ fn every_model_loads() {
             assert_eq!(w[0].child, w[1].parent, "{file}");
         }
         for j in &c.joints {
-            assert!(
-                (Vector3::from(j.axis).norm() - 1.0).abs() < 1e-12,
-                "{file} {}",
-                j.name
-            );
+            assert!((Vector3::from(j.axis).norm() - 1.0).abs() < 1e-12, "{file} {}", j.name);
             if let Some((lo, hi)) = j.limits {
                 assert!(lo < hi && j.is_movable(), "{file} {}", j.name);
             }
         }
         let fk = c.forward_kinematics(&vec![0.1; movable]);
-        assert!(
-            fk.translation.vector.iter().all(|v| v.is_finite()),
-            "{file}"
-        );
+        assert!(fk.translation.vector.iter().all(|v| v.is_finite()), "{file}");
     }
 }
 
@@ -185,12 +146,10 @@ fn panda_mimic_fingers_outside_the_chain_are_ignored() {
 #[test]
 fn tiago_hey5_torso_is_prismatic_and_arm_revolute() {
     let c = load("tiago_hey5.urdf", "base_link", "wrist_ft_tool_link");
-    let movable: Vec<(&str, UrdfJointKind)> =
-        c.movable().map(|j| (j.name.as_str(), j.kind)).collect();
+    let movable: Vec<(&str, UrdfJointKind)> = c.movable().map(|j| (j.name.as_str(), j.kind)).collect();
     let mut expected = vec![("torso_lift_joint".to_string(), UrdfJointKind::Prismatic)];
     expected.extend((1..=7).map(|i| (format!("arm_{i}_joint"), UrdfJointKind::Revolute)));
-    let expected: Vec<(&str, UrdfJointKind)> =
-        expected.iter().map(|(n, k)| (n.as_str(), *k)).collect();
+    let expected: Vec<(&str, UrdfJointKind)> = expected.iter().map(|(n, k)| (n.as_str(), *k)).collect();
     assert_eq!(movable, expected);
     // Prismatic motion: moving the torso lifts the whole arm along the torso axis.
     let torso = &c.joints[1];
@@ -200,10 +159,7 @@ fn tiago_hey5_torso_is_prismatic_and_arm_revolute() {
     q[0] = 0.2;
     let t1 = c.forward_kinematics(&q);
     let lift = t1.translation.vector - t0.translation.vector;
-    assert!(
-        (lift - Vector3::new(0.0, 0.0, 0.2)).norm() < 1e-12,
-        "{lift}"
-    );
+    assert!((lift - Vector3::new(0.0, 0.0, 0.2)).norm() < 1e-12, "{lift}");
     assert!(t0.rotation.angle_to(&t1.rotation) < 1e-12);
 }
 
@@ -233,12 +189,7 @@ fn mimic_inside_the_chain_is_an_error() {
             "gripper_left_fingertip_left_link",
             "gripper_left_inner_finger_left_joint",
         ),
-        (
-            "panda.urdf",
-            "panda_link0",
-            "panda_rightfinger",
-            "panda_finger_joint2",
-        ),
+        ("panda.urdf", "panda_link0", "panda_rightfinger", "panda_finger_joint2"),
     ] {
         let msg = error_text(load_chain(&model(file), base, tip));
         assert!(msg.contains(file), "{msg}");
@@ -247,11 +198,7 @@ fn mimic_inside_the_chain_is_an_error() {
         assert!(msg.contains("line "), "{msg}");
     }
     // On a fixed joint, <mimic> means nothing and is ignored.
-    let c = load(
-        "talos_left_arm.urdf",
-        "arm_left_1_link",
-        "gripper_left_fingertip_1_link",
-    );
+    let c = load("talos_left_arm.urdf", "arm_left_1_link", "gripper_left_fingertip_1_link");
     assert_eq!(c.joints[9].name, "gripper_left_inner_double_joint");
     assert_eq!(c.joints[9].kind, UrdfJointKind::Fixed);
 }
@@ -267,10 +214,8 @@ fn ur10_dh(q: &[f64]) -> Isometry3<f64> {
     let alpha = [FRAC_PI_2, 0.0, 0.0, FRAC_PI_2, -FRAC_PI_2, 0.0];
     let mut t = Isometry3::identity();
     for i in 0..6 {
-        t *= Isometry3::from_parts(
-            Translation3::identity(),
-            UnitQuaternion::from_axis_angle(&Vector3::z_axis(), q[i]),
-        ) * Isometry3::translation(a[i], 0.0, d[i])
+        t *= Isometry3::from_parts(Translation3::identity(), UnitQuaternion::from_axis_angle(&Vector3::z_axis(), q[i]))
+            * Isometry3::translation(a[i], 0.0, d[i])
             * Isometry3::from_parts(
                 Translation3::identity(),
                 UnitQuaternion::from_axis_angle(&Vector3::x_axis(), alpha[i]),
@@ -282,10 +227,7 @@ fn ur10_dh(q: &[f64]) -> Isometry3<f64> {
 #[test]
 fn ur10_matches_standard_dh() {
     let c = load("ur10_robot.urdf", "base_link", "tool0");
-    let rz_pi = Isometry3::from_parts(
-        Translation3::identity(),
-        UnitQuaternion::from_axis_angle(&Vector3::z_axis(), PI),
-    );
+    let rz_pi = Isometry3::from_parts(Translation3::identity(), UnitQuaternion::from_axis_angle(&Vector3::z_axis(), PI));
     let mut rng = Lcg(10);
     let (mut max_p, mut max_r) = (0.0f64, 0.0f64);
     let mut configs = vec![vec![0.0; 6]];
@@ -320,10 +262,7 @@ fn without_origins(text: &str, joints: &[&str]) -> String {
             .unwrap_or_else(|| panic!("joint {j}"));
         let o = at + text[at..].find("<origin").unwrap();
         let end = o + text[o..].find("/>").unwrap() + 2;
-        assert!(
-            !text[at..o].contains("</joint>"),
-            "origin of {j} not in its joint"
-        );
+        assert!(!text[at..o].contains("</joint>"), "origin of {j} not in its joint");
         text.replace_range(o..end, "");
     }
     text
@@ -338,16 +277,8 @@ fn write_calibrated_round_trip() {
 
     let mut expected = chain.clone();
     let changes = [
-        (
-            "arm_3_joint",
-            [0.0012, -0.0007, 0.3001],
-            [0.001, -0.002, 0.0031],
-        ),
-        (
-            "torso_lift_joint",
-            [-0.062, 0.0004, 0.8],
-            [1e-4, -3e-4, 1.0 / 3.0],
-        ),
+        ("arm_3_joint", [0.0012, -0.0007, 0.3001], [0.001, -0.002, 0.0031]),
+        ("torso_lift_joint", [-0.062, 0.0004, 0.8], [1e-4, -3e-4, 1.0 / 3.0]),
     ];
     let mut new_origins = Vec::new();
     for (name, xyz, rpy) in changes {
@@ -365,10 +296,7 @@ fn write_calibrated_round_trip() {
     let mut rng = Lcg(3);
     for _ in 0..20 {
         let q = rng.vec(8, 1.0);
-        let (dp, dr) = pose_diff(
-            &again.forward_kinematics(&q),
-            &expected.forward_kinematics(&q),
-        );
+        let (dp, dr) = pose_diff(&again.forward_kinematics(&q), &expected.forward_kinematics(&q));
         assert!(dp < 1e-14 && dr < 1e-14);
         let (dp, _) = pose_diff(&again.forward_kinematics(&q), &chain.forward_kinematics(&q));
         assert!(dp > 1e-4);
@@ -378,12 +306,8 @@ fn write_calibrated_round_trip() {
     // inside the arm transmission included).
     let names = ["arm_3_joint", "torso_lift_joint"];
     assert_eq!(without_origins(&out, &names), without_origins(&src, &names));
-    assert!(out
-        .contains("<origin xyz=\"-0.062 0.0004 0.8\" rpy=\"0.0001 -0.0003 0.3333333333333333\"/>"));
-    assert_eq!(
-        src.matches("arm_3_joint").count(),
-        out.matches("arm_3_joint").count()
-    );
+    assert!(out.contains("<origin xyz=\"-0.062 0.0004 0.8\" rpy=\"0.0001 -0.0003 0.3333333333333333\"/>"));
+    assert_eq!(src.matches("arm_3_joint").count(), out.matches("arm_3_joint").count());
 }
 
 #[test]
@@ -392,17 +316,9 @@ fn identity_rewrite_keeps_every_chain() {
         let path = model(file);
         let src = std::fs::read_to_string(&path).unwrap();
         let chain = parse_chain(&src, &path, base, tip).unwrap();
-        let same: Vec<_> = chain
-            .joints
-            .iter()
-            .map(|j| (j.name.clone(), j.xyz, j.rpy))
-            .collect();
+        let same: Vec<_> = chain.joints.iter().map(|j| (j.name.clone(), j.xyz, j.rpy)).collect();
         let out = write_calibrated(&src, &path, &same).unwrap();
-        assert_eq!(
-            parse_chain(&out, &path, base, tip).unwrap(),
-            chain,
-            "{file}"
-        );
+        assert_eq!(parse_chain(&out, &path, base, tip).unwrap(), chain, "{file}");
     }
 }
 
@@ -471,30 +387,18 @@ fn small_robot_defaults_and_inserted_origin() {
 fn bad_files_and_links() {
     let missing = model("no_such_robot.urdf");
     let msg = error_text(load_chain(&missing, "a", "b"));
-    assert!(
-        msg.contains("no_such_robot.urdf") && msg.contains("cannot read"),
-        "{msg}"
-    );
+    assert!(msg.contains("no_such_robot.urdf") && msg.contains("cannot read"), "{msg}");
 
     let ur10 = model("ur10_robot.urdf");
     let msg = error_text(load_chain(&ur10, "base_link", "tool9"));
-    assert!(
-        msg.contains("ur10_robot.urdf") && msg.contains("link `tool9`"),
-        "{msg}"
-    );
+    assert!(msg.contains("ur10_robot.urdf") && msg.contains("link `tool9`"), "{msg}");
     let msg = error_text(load_chain(&ur10, "basis", "tool0"));
-    assert!(
-        msg.contains("link `basis`") && msg.contains("base link"),
-        "{msg}"
-    );
+    assert!(msg.contains("link `basis`") && msg.contains("base link"), "{msg}");
     // Tip not below base: reversed, and on another branch.
     let msg = error_text(load_chain(&ur10, "tool0", "base_link"));
     assert!(msg.contains("not below base link `tool0`"), "{msg}");
     let msg = error_text(load_chain(&ur10, "ee_link", "tool0"));
-    assert!(
-        msg.contains("link `tool0`") && msg.contains("root link `world`"),
-        "{msg}"
-    );
+    assert!(msg.contains("link `tool0`") && msg.contains("root link `world`"), "{msg}");
     let msg = error_text(load_chain(&ur10, "tool0", "tool0"));
     assert!(msg.contains("same link"), "{msg}");
 }
@@ -506,40 +410,22 @@ fn bad_xml_and_urdf() {
         ("".into(), "no root element"),
         ("not xml at all".into(), "no root element"),
         (SMALL.replace("</joint>\n</robot>", "</robot>"), "line 18"),
-        (
-            SMALL.replace("<link name=\"c\"/>", "<link name=\"c\">"),
-            "line ",
-        ),
+        (SMALL.replace("<link name=\"c\"/>", "<link name=\"c\">"), "line "),
         (SMALL.replace("upper=\"1\"", "upper=1"), "not quoted"),
         (SMALL.replace("<parent link=\"b\"/>", ""), "bad.urdf"),
         (SMALL.replace("<link name=\"c\"/>", ""), "joint `j2`"),
         (SMALL.replace("0 0 2", "0 0 0"), "joint `j1`"),
         (SMALL.replace("0 0 2", "0 0 nan"), "joint `j1`"),
         (SMALL.replace("0 0 2", "0 zero 2"), "bad.urdf"),
-        (
-            SMALL.replace("xyz=\"0 0 1\"", "xyz=\"0 0 inf\""),
-            "joint `j2`",
-        ),
+        (SMALL.replace("xyz=\"0 0 1\"", "xyz=\"0 0 inf\""), "joint `j2`"),
         (SMALL.replace("\"prismatic\"", "\"floating\""), "floating"),
         (SMALL.replace("\"prismatic\"", "\"planar\""), "planar"),
         (SMALL.replace("\"revolute\"", "\"gimbal\""), "bad.urdf"),
+        (SMALL.replace("upper=\"0.5\"", "upper=\"-0.5\""), "joint `j2`"),
+        (SMALL.replace("<child link=\"c\"/>", "<child link=\"b\"/>"), "child of two joints"),
+        (SMALL.replace("name=\"j2\"", "name=\"j1\""), "more than once"),
         (
-            SMALL.replace("upper=\"0.5\"", "upper=\"-0.5\""),
-            "joint `j2`",
-        ),
-        (
-            SMALL.replace("<child link=\"c\"/>", "<child link=\"b\"/>"),
-            "child of two joints",
-        ),
-        (
-            SMALL.replace("name=\"j2\"", "name=\"j1\""),
-            "more than once",
-        ),
-        (
-            SMALL.replace(
-                "<child link=\"c\"/>",
-                "<child link=\"c\"/>\n    <mimic joint=\"j1\"/>",
-            ),
+            SMALL.replace("<child link=\"c\"/>", "<child link=\"c\"/>\n    <mimic joint=\"j1\"/>"),
             "mimics joint `j1`",
         ),
     ];
@@ -583,94 +469,44 @@ fn joints_outside_the_chain_are_not_checked() {
     let c = parse_chain(&extra, Path::new("extra.urdf"), "a", "c").unwrap();
     assert_eq!(c.num_movable(), 2);
     let msg = error_text(parse_chain(&extra, Path::new("extra.urdf"), "a", "d"));
-    assert!(
-        msg.contains("joint `free`") && msg.contains("floating"),
-        "{msg}"
-    );
+    assert!(msg.contains("joint `free`") && msg.contains("floating"), "{msg}");
     let msg = error_text(parse_chain(&extra, Path::new("extra.urdf"), "b", "e"));
-    assert!(
-        msg.contains("joint `copy`") && msg.contains("mimics joint `j1`"),
-        "{msg}"
-    );
+    assert!(msg.contains("joint `copy`") && msg.contains("mimics joint `j1`"), "{msg}");
 }
 
 #[test]
 fn quaternion_origins_are_rewritten_as_rpy() {
     let v11 = SMALL
-        .replace(
-            "<robot name=\"small\">",
-            "<robot name=\"small\" version=\"1.1\">",
-        )
+        .replace("<robot name=\"small\">", "<robot name=\"small\" version=\"1.1\">")
         .replace(
             "<origin xyz=\"0 0 1\" rpy=\"0 0 0\"></origin>",
             "<origin xyz=\"0 0 1\" quat_xyzw=\"0 0 0.7071067811865476 0.7071067811865476\"/>",
         );
     let p = Path::new("v11.urdf");
     let c = parse_chain(&v11, p, "a", "c").unwrap();
-    assert!(
-        (c.joints[1].rpy[2] - FRAC_PI_2).abs() < 1e-12,
-        "{:?}",
-        c.joints[1].rpy
-    );
-    let out =
-        write_calibrated(&v11, p, &[("j2".into(), [0.0, 0.0, 1.0], [0.0, 0.0, 0.5])]).unwrap();
+    assert!((c.joints[1].rpy[2] - FRAC_PI_2).abs() < 1e-12, "{:?}", c.joints[1].rpy);
+    let out = write_calibrated(&v11, p, &[("j2".into(), [0.0, 0.0, 1.0], [0.0, 0.0, 0.5])]).unwrap();
     assert!(!out.contains("quat_xyzw"));
-    assert_eq!(
-        parse_chain(&out, p, "a", "c").unwrap().joints[1].rpy,
-        [0.0, 0.0, 0.5]
-    );
+    assert_eq!(parse_chain(&out, p, "a", "c").unwrap().joints[1].rpy, [0.0, 0.0, 0.5]);
 }
 
 #[test]
 fn bad_rewrites() {
     let p = Path::new("small.urdf");
-    let msg = error_text(write_calibrated(
-        SMALL,
-        p,
-        &[("j9".into(), [0.0; 3], [0.0; 3])],
-    ));
-    assert!(
-        msg.contains("joint `j9`") && msg.contains("small.urdf"),
-        "{msg}"
-    );
-    let msg = error_text(write_calibrated(
-        SMALL,
-        p,
-        &[("j1".into(), [f64::NAN, 0.0, 0.0], [0.0; 3])],
-    ));
-    assert!(
-        msg.contains("joint `j1`") && msg.contains("not finite"),
-        "{msg}"
-    );
-    let twice = [
-        ("j1".to_string(), [0.0; 3], [0.0; 3]),
-        ("j1".to_string(), [1.0; 3], [0.0; 3]),
-    ];
+    let msg = error_text(write_calibrated(SMALL, p, &[("j9".into(), [0.0; 3], [0.0; 3])]));
+    assert!(msg.contains("joint `j9`") && msg.contains("small.urdf"), "{msg}");
+    let msg = error_text(write_calibrated(SMALL, p, &[("j1".into(), [f64::NAN, 0.0, 0.0], [0.0; 3])]));
+    assert!(msg.contains("joint `j1`") && msg.contains("not finite"), "{msg}");
+    let twice = [("j1".to_string(), [0.0; 3], [0.0; 3]), ("j1".to_string(), [1.0; 3], [0.0; 3])];
     assert!(error_text(write_calibrated(SMALL, p, &twice)).contains("more than one"));
-    let two_origins = SMALL.replace(
-        "<parent link=\"b\"/>",
-        "<parent link=\"b\"/>\n    <origin xyz=\"1 0 0\"/>",
-    );
-    let msg = error_text(write_calibrated(
-        &two_origins,
-        p,
-        &[("j2".into(), [0.0; 3], [0.0; 3])],
-    ));
-    assert!(
-        msg.contains("2 <origin> elements") && msg.contains("line 13"),
-        "{msg}"
-    );
+    let two_origins = SMALL.replace("<parent link=\"b\"/>", "<parent link=\"b\"/>\n    <origin xyz=\"1 0 0\"/>");
+    let msg = error_text(write_calibrated(&two_origins, p, &[("j2".into(), [0.0; 3], [0.0; 3])]));
+    assert!(msg.contains("2 <origin> elements") && msg.contains("line 13"), "{msg}");
     let msg = error_text(write_calibrated("<robot>", p, &[]));
-    assert!(
-        msg.contains("small.urdf") && msg.contains("never closed"),
-        "{msg}"
-    );
+    assert!(msg.contains("small.urdf") && msg.contains("never closed"), "{msg}");
     // Joint references outside <robot>'s own children are not joints.
     let msg = error_text(write_calibrated(
-        &SMALL.replace(
-            "</robot>",
-            "<transmission name=\"t\"><joint name=\"jt\"/></transmission>\n</robot>",
-        ),
+        &SMALL.replace("</robot>", "<transmission name=\"t\"><joint name=\"jt\"/></transmission>\n</robot>"),
         p,
         &[("jt".into(), [0.0; 3], [0.0; 3])],
     ));

@@ -27,7 +27,11 @@ pub fn run(sizes: &[usize], repeat: usize, quiet: bool) -> Result<ExitCode, Erro
     let s = setup::parse(EXAMPLE_SETUP, std::path::Path::new("examples/puma560/setup.toml"))?;
     let mut sorted = sizes.to_vec();
     sorted.sort_unstable();
-    let bar = if quiet { ProgressBar::hidden() } else { ProgressBar::new((sorted.len() * repeat) as u64) };
+    let bar = if quiet {
+        ProgressBar::hidden()
+    } else {
+        ProgressBar::new((sorted.len() * repeat) as u64)
+    };
     bar.set_style(ProgressStyle::with_template("{bar:40} {pos}/{len} {msg}").expect("template"));
     let mut rows = Vec::new();
     for &n in &sorted {

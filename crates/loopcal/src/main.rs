@@ -50,7 +50,9 @@ enum Command {
     },
     /// Write a synthetic campaign (perturbed truth, noisy calibration data, noise-free
     /// validation data) that `calibrate` accepts.
-    #[command(after_help = "Example:\n  loopcal simulate examples/puma560/setup.toml --poses 200 --seed 7 --out sim\n  loopcal calibrate sim/setup.toml --out sim/result")]
+    #[command(
+        after_help = "Example:\n  loopcal simulate examples/puma560/setup.toml --poses 200 --seed 7 --out sim\n  loopcal calibrate sim/setup.toml --out sim/result"
+    )]
     Simulate {
         /// Setup file giving the nominal robot and the noise.
         setup: PathBuf,
@@ -126,7 +128,11 @@ fn main() -> ExitCode {
             };
             run_simulate(&setup, &opts, &out, quiet)
         }
-        Command::Index { mechanism, json, parameters } => run_index(&mechanism, json, parameters),
+        Command::Index {
+            mechanism,
+            json,
+            parameters,
+        } => run_index(&mechanism, json, parameters),
         Command::Bench { poses, repeat } => bench::run(&poses, repeat.max(1), quiet),
     };
     match result {
@@ -161,7 +167,10 @@ fn run_calibrate(setup_path: &Path, out: &Path, json: bool, quiet: bool) -> Resu
     let r = output::result_json(&s, &o);
     output::write_result_json(out, &r)?;
     output::write_calibrated_toml(&s, &o, out)?;
-    output::write_file(&out.join("report.html"), &report::html(&s, &o, &r, &calib.poses, valid.as_ref().map(|c| &c.poses[..])))?;
+    output::write_file(
+        &out.join("report.html"),
+        &report::html(&s, &o, &r, &calib.poses, valid.as_ref().map(|c| &c.poses[..])),
+    )?;
     if json {
         println!("{}", serde_json::to_string_pretty(&r).expect("json"));
     } else if !quiet {
@@ -192,7 +201,11 @@ fn run_calibrate(setup_path: &Path, out: &Path, json: bool, quiet: bool) -> Resu
         }
         println!("wrote {}/result.json, calibrated.toml, report.html", out.display());
     }
-    Ok(if r.converged && !r.degenerate { ExitCode::SUCCESS } else { ExitCode::from(1) })
+    Ok(if r.converged && !r.degenerate {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::from(1)
+    })
 }
 
 fn run_simulate(setup_path: &Path, opts: &sim::SimOptions, out: &Path, quiet: bool) -> Result<ExitCode, Error> {

@@ -81,13 +81,7 @@ fn int_tick(v: &f64) -> String {
 type Chart<'a, 'b> = ChartContext<'a, SVGBackend<'b>, Cartesian2d<RangedCoordf64, RangedCoordf64>>;
 
 /// Axes, tick labels and a light grid.
-fn mesh(
-    chart: &mut Chart,
-    xdesc: &str,
-    ydesc: &str,
-    xfmt: &dyn Fn(&f64) -> String,
-    labels: (usize, usize),
-) {
+fn mesh(chart: &mut Chart, xdesc: &str, ydesc: &str, xfmt: &dyn Fn(&f64) -> String, labels: (usize, usize)) {
     chart
         .configure_mesh()
         .x_desc(xdesc)
@@ -116,11 +110,7 @@ pub fn per_pose_errors(title: &str, before: &[f64], after: &[f64]) -> String {
         root.fill(&WHITE).ok();
         let n = before.len().max(1) as f64;
         // Head room above the largest error keeps the legend off the points.
-        let top = if max > 0.0 && max.is_finite() {
-            max * f * 1.35
-        } else {
-            1.0
-        };
+        let top = if max > 0.0 && max.is_finite() { max * f * 1.35 } else { 1.0 };
         let chart = ChartBuilder::on(&root)
             .caption(title, ("sans-serif", CAPTION))
             .margin(10)
@@ -131,24 +121,12 @@ pub fn per_pose_errors(title: &str, before: &[f64], after: &[f64]) -> String {
         let Ok(mut chart) = chart else {
             return String::new();
         };
-        mesh(
-            &mut chart,
-            "pose",
-            &format!("position error ({unit})"),
-            &int_tick,
-            (10, 6),
-        );
-        let series = [
-            (before, RED, "before (nominal)"),
-            (after, BLUE, "after (calibrated)"),
-        ];
+        mesh(&mut chart, "pose", &format!("position error ({unit})"), &int_tick, (10, 6));
+        let series = [(before, RED, "before (nominal)"), (after, BLUE, "after (calibrated)")];
         for (data, color, label) in series {
-            let pts = keep
-                .iter()
-                .filter_map(|&i| data.get(i).map(|&v| ((i + 1) as f64, v * f)));
+            let pts = keep.iter().filter_map(|&i| data.get(i).map(|&v| ((i + 1) as f64, v * f)));
             if let Ok(a) = chart.draw_series(pts.map(|p| Circle::new(p, 3, color.filled()))) {
-                a.label(label)
-                    .legend(move |(x, y)| Circle::new((x + 8, y), 4, color.filled()));
+                a.label(label).legend(move |(x, y)| Circle::new((x + 8, y), 4, color.filled()));
             }
         }
         chart
@@ -170,9 +148,7 @@ pub fn log_line(title: &str, xlabel: &str, ylabel: &str, values: &[f64], first: 
     let logs: Vec<f64> = values.iter().map(|v| v.max(1e-300).log10()).collect();
     let (lo, hi) = logs
         .iter()
-        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| {
-            (a.min(v), b.max(v))
-        });
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| (a.min(v), b.max(v)));
     let (lo, hi) = if !lo.is_finite() {
         (-1.0, 1.0)
     } else if hi > lo {
@@ -197,24 +173,10 @@ pub fn log_line(title: &str, xlabel: &str, ylabel: &str, values: &[f64], first: 
             return String::new();
         };
         let nx = values.len().clamp(2, 10);
-        mesh(
-            &mut chart,
-            xlabel,
-            &format!("log10 {ylabel}"),
-            &int_tick,
-            (nx, 6),
-        );
-        let pts: Vec<(f64, f64)> = logs
-            .iter()
-            .enumerate()
-            .map(|(i, &v)| (x0 + i as f64, v))
-            .collect();
-        chart
-            .draw_series(LineSeries::new(pts.iter().cloned(), BLUE.stroke_width(2)))
-            .ok();
-        chart
-            .draw_series(pts.iter().map(|&p| Circle::new(p, 3, BLUE.filled())))
-            .ok();
+        mesh(&mut chart, xlabel, &format!("log10 {ylabel}"), &int_tick, (nx, 6));
+        let pts: Vec<(f64, f64)> = logs.iter().enumerate().map(|(i, &v)| (x0 + i as f64, v)).collect();
+        chart.draw_series(LineSeries::new(pts.iter().cloned(), BLUE.stroke_width(2))).ok();
+        chart.draw_series(pts.iter().map(|&p| Circle::new(p, 3, BLUE.filled()))).ok();
     }
     s
 }
@@ -260,14 +222,9 @@ pub fn residual_histogram(title: &str, values: &[f64]) -> String {
             .ok();
         let normal = (0..=200).map(|i| {
             let x = lo + (hi - lo) * i as f64 / 200.0;
-            (
-                x,
-                (-0.5 * x * x).exp() / (2.0 * std::f64::consts::PI).sqrt(),
-            )
+            (x, (-0.5 * x * x).exp() / (2.0 * std::f64::consts::PI).sqrt())
         });
-        chart
-            .draw_series(LineSeries::new(normal, RED.stroke_width(2)))
-            .ok();
+        chart.draw_series(LineSeries::new(normal, RED.stroke_width(2))).ok();
     }
     s
 }
@@ -298,12 +255,7 @@ pub fn normal_quantile(p: f64) -> f64 {
         4.374664141464968,
         2.938163982698783,
     ];
-    const D: [f64; 4] = [
-        7.784695709041462e-3,
-        3.224671290700398e-1,
-        2.445134137142996,
-        3.754408661907416,
-    ];
+    const D: [f64; 4] = [7.784695709041462e-3, 3.224671290700398e-1, 2.445134137142996, 3.754408661907416];
     if p <= 0.0 {
         return f64::NEG_INFINITY;
     }
@@ -311,8 +263,7 @@ pub fn normal_quantile(p: f64) -> f64 {
         return f64::INFINITY;
     }
     let tail = |q: f64| {
-        (((((C[0] * q + C[1]) * q + C[2]) * q + C[3]) * q + C[4]) * q + C[5])
-            / ((((D[0] * q + D[1]) * q + D[2]) * q + D[3]) * q + 1.0)
+        (((((C[0] * q + C[1]) * q + C[2]) * q + C[3]) * q + C[4]) * q + C[5]) / ((((D[0] * q + D[1]) * q + D[2]) * q + D[3]) * q + 1.0)
     };
     if p < 0.02425 {
         tail((-2.0 * p.ln()).sqrt())
@@ -334,17 +285,9 @@ pub fn normal_qq(title: &str, values: &[f64]) -> String {
     let n = v.len();
     let pts: Vec<(f64, f64)> = thin(n, MAX_POINTS)
         .into_iter()
-        .map(|i| {
-            (
-                normal_quantile((i as f64 + 0.625) / (n as f64 + 0.25)),
-                v[i],
-            )
-        })
+        .map(|i| (normal_quantile((i as f64 + 0.625) / (n as f64 + 0.25)), v[i]))
         .collect();
-    let lim = pts
-        .iter()
-        .fold(3.5f64, |m, &(x, y)| m.max(x.abs()).max(y.abs()))
-        * 1.05;
+    let lim = pts.iter().fold(3.5f64, |m, &(x, y)| m.max(x.abs()).max(y.abs())) * 1.05;
     let mut s = String::new();
     {
         let root = SVGBackend::with_string(&mut s, (420, 340)).into_drawing_area();
@@ -359,23 +302,13 @@ pub fn normal_qq(title: &str, values: &[f64]) -> String {
         let Ok(mut chart) = chart else {
             return String::new();
         };
-        mesh(
-            &mut chart,
-            "standard normal quantile",
-            "whitened residual",
-            &tick,
-            (8, 8),
-        );
-        if let Ok(a) = chart.draw_series(LineSeries::new(
-            [(-lim, -lim), (lim, lim)],
-            RED.stroke_width(2),
-        )) {
+        mesh(&mut chart, "standard normal quantile", "whitened residual", &tick, (8, 8));
+        if let Ok(a) = chart.draw_series(LineSeries::new([(-lim, -lim), (lim, lim)], RED.stroke_width(2))) {
             a.label("y = x")
                 .legend(|(x, y)| PathElement::new([(x, y), (x + 16, y)], RED.stroke_width(2)));
         }
         if let Ok(a) = chart.draw_series(pts.iter().map(|&p| Circle::new(p, 2, BLUE.filled()))) {
-            a.label("residuals")
-                .legend(|(x, y)| Circle::new((x + 8, y), 3, BLUE.filled()));
+            a.label("residuals").legend(|(x, y)| Circle::new((x + 8, y), 3, BLUE.filled()));
         }
         chart
             .configure_series_labels()
@@ -398,14 +331,7 @@ pub struct Series<'a> {
 }
 
 /// A small scatter plot over the given ranges (the legend is the caller's, in HTML).
-pub fn scatter(
-    title: &str,
-    xdesc: &str,
-    ydesc: &str,
-    x: (f64, f64),
-    y: (f64, f64),
-    series: &[Series],
-) -> String {
+pub fn scatter(title: &str, xdesc: &str, ydesc: &str, x: (f64, f64), y: (f64, f64), series: &[Series]) -> String {
     let mut s = String::new();
     {
         let root = SVGBackend::with_string(&mut s, (360, 250)).into_drawing_area();
@@ -426,10 +352,7 @@ pub fn scatter(
             // Lighter markers where they crowd, so that their density shows.
             let c = se.color.mix(if keep.len() > 500 { 0.55 } else { 0.85 });
             chart
-                .draw_series(
-                    keep.iter()
-                        .map(|&i| Circle::new(se.points[i], 2, c.filled())),
-                )
+                .draw_series(keep.iter().map(|&i| Circle::new(se.points[i], 2, c.filled())))
                 .ok();
         }
     }
@@ -460,12 +383,7 @@ pub fn diverging(r: f64) -> (u8, u8, u8) {
 
 /// Heat map of a correlation matrix with `names` on both axes, a colour bar -1..1 and a
 /// tooltip per cell. `breaks[k]` draws a separator before row/column k (parameter groups).
-pub fn correlation_heatmap(
-    title: &str,
-    names: &[String],
-    breaks: &[bool],
-    rho: &DMatrix<f64>,
-) -> String {
+pub fn correlation_heatmap(title: &str, names: &[String], breaks: &[bool], rho: &DMatrix<f64>) -> String {
     let n = names.len();
     let cell = (560 / n.max(1)).clamp(8, 28) as f64;
     let fs = (cell * 0.75).clamp(7.0, 12.0);
@@ -474,10 +392,7 @@ pub fn correlation_heatmap(
     let (left, top) = (label, 34.0);
     let side = cell * n as f64;
     let bar_x = left + side + 28.0;
-    let (w, h) = (
-        (bar_x + 16.0 + 48.0).ceil(),
-        (top + side + label + 6.0).ceil(),
-    );
+    let (w, h) = ((bar_x + 16.0 + 48.0).ceil(), (top + side + label + 6.0).ceil());
     let mut s = String::new();
     let _ = write!(
         s,
@@ -505,11 +420,7 @@ font-family=\"sans-serif\"><rect x=\"0\" y=\"0\" width=\"{w}\" height=\"{h}\" fi
         }
     }
     // Parameter-group separators and the frame.
-    for (k, _) in breaks
-        .iter()
-        .enumerate()
-        .filter(|(k, b)| **b && *k > 0 && *k < n)
-    {
+    for (k, _) in breaks.iter().enumerate().filter(|(k, b)| **b && *k > 0 && *k < n) {
         let p = k as f64 * cell;
         let _ = writeln!(
             s,
@@ -589,11 +500,7 @@ mod tests {
             (0.001, -3.090232306167813),
             (0.999, 3.090232306167813),
         ] {
-            assert!(
-                (normal_quantile(p) - z).abs() < 1e-8,
-                "p = {p}: {} vs {z}",
-                normal_quantile(p)
-            );
+            assert!((normal_quantile(p) - z).abs() < 1e-8, "p = {p}: {} vs {z}", normal_quantile(p));
         }
     }
 

@@ -95,11 +95,7 @@ struct Doc {
 
 impl Doc {
     fn section(&mut self, id: &str) {
-        let (k, (_, title)) = SECTIONS
-            .iter()
-            .enumerate()
-            .find(|(_, (a, _))| *a == id)
-            .expect("known section");
+        let (k, (_, title)) = SECTIONS.iter().enumerate().find(|(_, (a, _))| *a == id).expect("known section");
         let _ = writeln!(self.h, "<h2 id=\"{id}\">{}. {title}</h2>", k + 1);
     }
 
@@ -116,10 +112,7 @@ impl Doc {
 /// Caption note when a series was thinned for plotting.
 fn thinned(n: usize) -> String {
     if n > plots::MAX_POINTS {
-        format!(
-            " For size, {} of the {n} poses are drawn, evenly spaced.",
-            plots::MAX_POINTS
-        )
+        format!(" For size, {} of the {n} poses are drawn, evenly spaced.", plots::MAX_POINTS)
     } else {
         String::new()
     }
@@ -173,11 +166,7 @@ fn summary(d: &mut Doc, setup: &Setup, o: &Outcome, r: &ResultJson) {
             esc(&r.termination)
         )
     };
-    let n_id = o
-        .status
-        .iter()
-        .filter(|s| **s == Status::Identified)
-        .count();
+    let n_id = o.status.iter().filter(|s| **s == Status::Identified).count();
     let _ = writeln!(
         d.h,
         "<p>Setup <code>{}</code>; measurement <b>{}</b> ({} equations per pose), {} calibration poses; \
@@ -256,11 +245,7 @@ fn per_pose(d: &mut Doc, o: &Outcome) {
     if let Some((b, a)) = &o.validation {
         let before: Vec<f64> = b.errors.iter().map(|e| e.position).collect();
         let after: Vec<f64> = a.errors.iter().map(|e| e.position).collect();
-        let svg = plots::per_pose_errors(
-            "Validation data (not used for fitting): position error per pose",
-            &before,
-            &after,
-        );
+        let svg = plots::per_pose_errors("Validation data (not used for fitting): position error per pose", &before, &after);
         let cap = format!(
             "Position error of each validation pose, which the fit did not see: the honest measure of accuracy.{}",
             thinned(before.len())
@@ -295,9 +280,7 @@ fn joints(d: &mut Doc, setup: &Setup, o: &Outcome, poses: &[PoseRecord], valid: 
                 .collect()
         };
         let cal = pts(poses, &cal_err);
-        let val = valid
-            .map(|v| pts(v, &val_err))
-            .unwrap_or_default();
+        let val = valid.map(|v| pts(v, &val_err)).unwrap_or_default();
         // The x axis spans the joint limits, widened to the data if they go beyond.
         let (mut lo, mut hi) = setup
             .limits
@@ -332,16 +315,8 @@ fn joints(d: &mut Doc, setup: &Setup, o: &Outcome, poses: &[PoseRecord], valid: 
         );
     }
     body += "</div>";
-    let sw = |c, what| {
-        format!(
-            "<span class=\"sw\" style=\"background:{}\"></span>{what}",
-            plots::css(c)
-        )
-    };
-    let mut legend = format!(
-        "<div class=\"legend\">{}",
-        sw(plots::BLUE, "calibration data")
-    );
+    let sw = |c, what| format!("<span class=\"sw\" style=\"background:{}\"></span>{what}", plots::css(c));
+    let mut legend = format!("<div class=\"legend\">{}", sw(plots::BLUE, "calibration data"));
     if valid.is_some() {
         legend += &sw(plots::ORANGE, "validation data");
     }
@@ -361,8 +336,7 @@ joint's range; a trend, a step or a periodic pattern along one joint points to a
 
 fn parameters(d: &mut Doc, o: &Outcome) {
     d.section("sec-parameters");
-    d.h +=
-        "<table id=\"parameters\"><tr><th class=\"l\">name</th><th>nominal</th><th>estimate</th>\
+    d.h += "<table id=\"parameters\"><tr><th class=\"l\">name</th><th>nominal</th><th>estimate</th>\
 <th>change</th><th>std (1σ)</th><th class=\"l\">status</th></tr>\n";
     for (k, p) in o.layout.params.iter().enumerate() {
         let fixed = o.status[k] == Status::Fixed;
@@ -374,11 +348,7 @@ fn parameters(d: &mut Doc, o: &Outcome) {
             show(p.nominal, p.quantity),
             show(o.estimate[k], p.quantity),
             show(o.estimate[k] - p.nominal, p.quantity),
-            if fixed {
-                "—".into()
-            } else {
-                show_std(o.std[k], p.quantity)
-            },
+            if fixed { "—".into() } else { show_std(o.std[k], p.quantity) },
             if fixed { "fixed" } else { "identified" }
         );
     }
@@ -408,20 +378,11 @@ fn correlations(d: &mut Doc, o: &Outcome) {
         return;
     }
     let rho = correlation(&o.covariance.covariance);
-    let names: Vec<String> = o
-        .free
-        .iter()
-        .map(|&k| o.layout.params[k].name.clone())
-        .collect();
+    let names: Vec<String> = o.free.iter().map(|&k| o.layout.params[k].name.clone()).collect();
     let breaks: Vec<bool> = (0..n)
         .map(|c| c == 0 || o.layout.params[o.free[c]].group != o.layout.params[o.free[c - 1]].group)
         .collect();
-    let svg = plots::correlation_heatmap(
-        "Correlation of the identified parameters",
-        &names,
-        &breaks,
-        &rho,
-    );
+    let svg = plots::correlation_heatmap("Correlation of the identified parameters", &names, &breaks, &rho);
     let cap = "Correlation coefficients ρ of the estimates from their covariance at the solution (rows and \
 columns in solve order, lines between parameter groups; hover a cell for its value). Strongly correlated \
 parameters are estimated mostly as a combination: each one's standard error is large compared with that \
@@ -499,13 +460,7 @@ observability index O1 = <span id=\"o1\">{:.4e}</span>.</p>",
         &r.observability.singular_values,
         1,
     );
-    let conv = plots::log_line(
-        "Convergence",
-        "accepted step",
-        "residual sum of squares",
-        &o.lm.history,
-        0,
-    );
+    let conv = plots::log_line("Convergence", "accepted step", "residual sum of squares", &o.lm.history, 0);
     let a = d.figure(
         "fig-singular-values",
         &sv,
@@ -524,10 +479,7 @@ fn residuals(d: &mut Doc, o: &Outcome, r: &ResultJson, poses: &[PoseRecord]) {
     d.section("sec-residuals");
     let res = whitened_residuals(&o.chain, &o.block, &o.estimate, poses);
     let v: Vec<f64> = res.iter().cloned().collect();
-    let outside = v
-        .iter()
-        .filter(|x| x.abs() >= plots::HISTOGRAM_RANGE)
-        .count();
+    let outside = v.iter().filter(|x| x.abs() >= plots::HISTOGRAM_RANGE).count();
     let hist = d.figure(
         "fig-residual-histogram",
         &plots::residual_histogram("Whitened residuals", &v),
@@ -551,7 +503,11 @@ with the stated σ; a straight line of another slope means σ is off by that fac
 bent tails mean outliers or unmodelled errors.{}",
             r.variance_factor.sqrt(),
             if v.len() > plots::MAX_POINTS {
-                format!(" {} of the {} order statistics are drawn, evenly spaced.", plots::MAX_POINTS, v.len())
+                format!(
+                    " {} of the {} order statistics are drawn, evenly spaced.",
+                    plots::MAX_POINTS,
+                    v.len()
+                )
             } else {
                 String::new()
             }

@@ -67,18 +67,8 @@ fn simulate(tmp: &TempDir, setup: &Path, poses: usize, seed: u64, name: &str) ->
         "--out",
         s(&out),
     ]);
-    assert_eq!(
-        o.status.code(),
-        Some(0),
-        "simulate failed: {}",
-        describe(&o)
-    );
-    for f in [
-        "setup.toml",
-        "calibration.csv",
-        "validation.csv",
-        "truth.json",
-    ] {
+    assert_eq!(o.status.code(), Some(0), "simulate failed: {}", describe(&o));
+    for f in ["setup.toml", "calibration.csv", "validation.csv", "truth.json"] {
         assert!(out.join(f).is_file(), "simulate did not write {f}");
     }
     out
@@ -117,11 +107,7 @@ fn replace_nth(text: &str, from: &str, to: &str, n: usize) -> String {
 }
 
 fn replace_once(text: &str, from: &str, to: &str) -> String {
-    assert_eq!(
-        text.matches(from).count(),
-        1,
-        "`{from}` must occur exactly once in:\n{text}"
-    );
+    assert_eq!(text.matches(from).count(), 1, "`{from}` must occur exactly once in:\n{text}");
     text.replacen(from, to, 1)
 }
 
@@ -134,15 +120,8 @@ fn edit_setup(setup: &Path, f: impl FnOnce(&str) -> String) {
 /// CSV text as a header and rows of cells (the simulated files have no quoting).
 fn split_csv(text: &str) -> (Vec<String>, Vec<Vec<String>>) {
     let mut lines = text.lines().filter(|l| !l.trim().is_empty());
-    let header: Vec<String> = lines
-        .next()
-        .expect("header")
-        .split(',')
-        .map(str::to_string)
-        .collect();
-    let rows = lines
-        .map(|l| l.split(',').map(str::to_string).collect())
-        .collect();
+    let header: Vec<String> = lines.next().expect("header").split(',').map(str::to_string).collect();
+    let rows = lines.map(|l| l.split(',').map(str::to_string).collect()).collect();
     (header, rows)
 }
 
@@ -184,53 +163,18 @@ fn drop_column(csv: &Path, name: &str) {
 /// non-empty stderr line, starting with `error:`, containing `file` and every `needle`.
 fn assert_bad_input(o: &Output, file: &Path, needles: &[&str]) -> String {
     let err = stderr(o);
-    assert_ne!(
-        o.status.code(),
-        Some(101),
-        "loopcal panicked: {}",
-        describe(o)
-    );
-    assert!(
-        !err.contains("panicked"),
-        "loopcal panicked: {}",
-        describe(o)
-    );
-    assert_eq!(
-        o.status.code(),
-        Some(2),
-        "expected exit status 2: {}",
-        describe(o)
-    );
+    assert_ne!(o.status.code(), Some(101), "loopcal panicked: {}", describe(o));
+    assert!(!err.contains("panicked"), "loopcal panicked: {}", describe(o));
+    assert_eq!(o.status.code(), Some(2), "expected exit status 2: {}", describe(o));
     let lines: Vec<&str> = err.lines().filter(|l| !l.trim().is_empty()).collect();
-    assert_eq!(
-        lines.len(),
-        1,
-        "expected exactly one line on stderr: {}",
-        describe(o)
-    );
+    assert_eq!(lines.len(), 1, "expected exactly one line on stderr: {}", describe(o));
     let line = lines[0];
-    assert!(
-        line.starts_with("error:"),
-        "stderr line must start with `error:`: {}",
-        describe(o)
-    );
-    assert!(
-        line.len() > "error:".len() + 1,
-        "empty error message: {}",
-        describe(o)
-    );
+    assert!(line.starts_with("error:"), "stderr line must start with `error:`: {}", describe(o));
+    assert!(line.len() > "error:".len() + 1, "empty error message: {}", describe(o));
     let f = file.display().to_string();
-    assert!(
-        line.contains(&f),
-        "error message does not name the file `{f}`: {}",
-        describe(o)
-    );
+    assert!(line.contains(&f), "error message does not name the file `{f}`: {}", describe(o));
     for n in needles {
-        assert!(
-            line.contains(n),
-            "error message does not contain `{n}`: {}",
-            describe(o)
-        );
+        assert!(line.contains(n), "error message does not contain `{n}`: {}", describe(o));
     }
     // Shown with `--nocapture`, to read the messages.
     println!("{line}");
@@ -245,23 +189,14 @@ fn num(v: &Value, path: &str) -> f64 {
 
 /// Checks an error summary (`calibration` or `validation`) of result.json.
 fn check_summary(r: &Value, key: &str, poses: u64) {
-    let sum = r
-        .get(key)
-        .unwrap_or_else(|| panic!("result.json has no `{key}`"));
+    let sum = r.get(key).unwrap_or_else(|| panic!("result.json has no `{key}`"));
     assert_eq!(sum["poses"].as_u64(), Some(poses), "{key}.poses");
     for f in ["rms_before", "rms_after", "max_after"] {
         let v = num(sum, &format!("/{f}"));
         assert!(v.is_finite() && v >= 0.0, "{key}.{f} = {v}");
     }
-    let (before, after, max) = (
-        num(sum, "/rms_before"),
-        num(sum, "/rms_after"),
-        num(sum, "/max_after"),
-    );
-    assert!(
-        after < before,
-        "{key}: calibration did not reduce the error ({before} -> {after})"
-    );
+    let (before, after, max) = (num(sum, "/rms_before"), num(sum, "/rms_after"), num(sum, "/max_after"));
+    assert!(after < before, "{key}: calibration did not reduce the error ({before} -> {after})");
     assert!(max >= after, "{key}: max_after {max} < rms_after {after}");
 }
 
@@ -275,13 +210,9 @@ fn check_result_json(r: &Value, calib_poses: u64, valid_poses: u64) {
     assert!(!params.is_empty());
     let mut fixed = Vec::new();
     for p in params {
-        let name = p["name"]
-            .as_str()
-            .unwrap_or_else(|| panic!("parameter without name: {p}"));
+        let name = p["name"].as_str().unwrap_or_else(|| panic!("parameter without name: {p}"));
         for f in ["nominal", "estimate", "std"] {
-            let v = p[f]
-                .as_f64()
-                .unwrap_or_else(|| panic!("{name}.{f} is not a number: {p}"));
+            let v = p[f].as_f64().unwrap_or_else(|| panic!("{name}.{f} is not a number: {p}"));
             assert!(v.is_finite(), "{name}.{f} = {v}");
         }
         let std = p["std"].as_f64().unwrap();
@@ -290,35 +221,21 @@ fn check_result_json(r: &Value, calib_poses: u64, valid_poses: u64) {
             Some("identified") => {}
             Some("fixed") => {
                 assert_eq!(std, 0.0, "fixed parameter {name} must have std 0");
-                assert_eq!(
-                    p["estimate"], p["nominal"],
-                    "fixed parameter {name} must keep its nominal value"
-                );
+                assert_eq!(p["estimate"], p["nominal"], "fixed parameter {name} must keep its nominal value");
                 fixed.push(name.to_string());
             }
             other => panic!("{name}: bad status {other:?}"),
         }
     }
-    let unid = r["unidentifiable"]
-        .as_array()
-        .expect("unidentifiable array");
+    let unid = r["unidentifiable"].as_array().expect("unidentifiable array");
     for u in unid {
         let u = u.as_str().expect("unidentifiable names are strings");
-        assert!(
-            fixed.iter().any(|f| f == u),
-            "unidentifiable `{u}` is not a fixed parameter"
-        );
+        assert!(fixed.iter().any(|f| f == u), "unidentifiable `{u}` is not a fixed parameter");
     }
     let obs = &r["observability"];
     let rank = obs["rank"].as_u64().expect("observability.rank");
-    let identified = params
-        .iter()
-        .filter(|p| p["status"] == "identified")
-        .count() as u64;
-    assert_eq!(
-        rank, identified,
-        "rank should equal the number of identified parameters"
-    );
+    let identified = params.iter().filter(|p| p["status"] == "identified").count() as u64;
+    assert_eq!(rank, identified, "rank should equal the number of identified parameters");
     let cond = num(obs, "/condition_number");
     assert!(cond.is_finite() && cond >= 1.0, "condition_number {cond}");
     check_summary(r, "calibration", calib_poses);
@@ -336,10 +253,7 @@ fn happy_path_puma560_position() {
     let out = tmp.path().join("out");
     let o = calibrate(&sim.join("setup.toml"), &out, &[]);
     assert_eq!(o.status.code(), Some(0), "{}", describe(&o));
-    assert!(
-        !stdout(&o).trim().is_empty(),
-        "a normal run prints a summary"
-    );
+    assert!(!stdout(&o).trim().is_empty(), "a normal run prints a summary");
 
     let r = read_json(&out.join("result.json"));
     // simulate's default: half the calibration poses, at least 10.
@@ -351,14 +265,7 @@ fn happy_path_puma560_position() {
         .iter()
         .map(|p| p["name"].as_str().unwrap())
         .collect();
-    for b in [
-        "base.x",
-        "base.y",
-        "base.z",
-        "base.roll",
-        "base.pitch",
-        "base.yaw",
-    ] {
+    for b in ["base.x", "base.y", "base.z", "base.roll", "base.pitch", "base.yaw"] {
         assert!(names.contains(&b), "{b} missing from parameters {names:?}");
     }
     // The noise is 20 um per coordinate: the fit must get near it.
@@ -391,8 +298,7 @@ fn json_flag_prints_result_json() {
     let out = tmp.path().join("out");
     let o = calibrate(&sim.join("setup.toml"), &out, &["--json"]);
     assert_eq!(o.status.code(), Some(0), "{}", describe(&o));
-    let printed: Value = serde_json::from_str(&stdout(&o))
-        .unwrap_or_else(|e| panic!("stdout is not JSON ({e}): {}", describe(&o)));
+    let printed: Value = serde_json::from_str(&stdout(&o)).unwrap_or_else(|e| panic!("stdout is not JSON ({e}): {}", describe(&o)));
     check_result_json(&printed, 40, 20);
     assert_eq!(
         printed,
@@ -436,16 +342,9 @@ fn quiet_flag_prints_nothing() {
 fn pose_campaign_reports_angle_errors() {
     let tmp = TempDir::new().unwrap();
     let sim = simulate(&tmp, &pose_setup(), 40, 4, "sim");
-    let header = read(&sim.join("calibration.csv"))
-        .lines()
-        .next()
-        .unwrap()
-        .to_string();
+    let header = read(&sim.join("calibration.csv")).lines().next().unwrap().to_string();
     for c in ["qw", "qx", "qy", "qz"] {
-        assert!(
-            header.split(',').any(|h| h == c),
-            "pose CSV lacks `{c}`: {header}"
-        );
+        assert!(header.split(',').any(|h| h == c), "pose CSV lacks `{c}`: {header}");
     }
     let out = tmp.path().join("out");
     let o = calibrate(&sim.join("setup.toml"), &out, &[]);
@@ -455,10 +354,7 @@ fn pose_campaign_reports_angle_errors() {
     for key in ["calibration", "validation"] {
         let b = num(&r, &format!("/{key}/rms_angle_before"));
         let a = num(&r, &format!("/{key}/rms_angle_after"));
-        assert!(
-            a.is_finite() && b.is_finite() && a >= 0.0 && a < b,
-            "{key}: rms_angle {b} -> {a}"
-        );
+        assert!(a.is_finite() && b.is_finite() && a >= 0.0 && a < b, "{key}: rms_angle {b} -> {a}");
     }
     // The tool orientation is visible to a pose measurement.
     let names: Vec<&str> = r["parameters"]
@@ -490,11 +386,7 @@ fn units_mm_deg_campaign() {
             .unwrap_or_else(|| panic!("no {name}"))
             .clone()
     };
-    assert!(
-        (num(&p("a2"), "/nominal") + 0.425).abs() < 1e-12,
-        "{}",
-        p("a2")
-    );
+    assert!((num(&p("a2"), "/nominal") + 0.425).abs() < 1e-12, "{}", p("a2"));
     assert!(
         (num(&p("alpha1"), "/nominal") - std::f64::consts::FRAC_PI_2).abs() < 1e-12,
         "{}",
@@ -503,18 +395,12 @@ fn units_mm_deg_campaign() {
     assert!(num(&r, "/calibration/rms_after") < 2e-4, "{r:#}");
     // calibrated.toml keeps the file units and feeds back in.
     let cal = out.join("calibrated.toml");
-    assert!(
-        read(&cal).contains("mm"),
-        "calibrated.toml lost its [units]"
-    );
+    assert!(read(&cal).contains("mm"), "calibrated.toml lost its [units]");
     let out2 = tmp.path().join("out2");
     let o = calibrate(&cal, &out2, &[]);
     assert_eq!(o.status.code(), Some(0), "{}", describe(&o));
     let r2 = read_json(&out2.join("result.json"));
-    let (a, b) = (
-        num(&r, "/calibration/rms_after"),
-        num(&r2, "/calibration/rms_before"),
-    );
+    let (a, b) = (num(&r, "/calibration/rms_after"), num(&r2, "/calibration/rms_before"));
     assert!((a - b).abs() <= 1e-9 * a, "{a} vs {b}");
 }
 
@@ -537,9 +423,7 @@ fn missing_data_file() {
     let tmp = TempDir::new().unwrap();
     let sim = puma_campaign(&tmp);
     let setup = sim.join("setup.toml");
-    edit_setup(&setup, |t| {
-        replace_once(t, "data = \"calibration.csv\"", "data = \"missing.csv\"")
-    });
+    edit_setup(&setup, |t| replace_once(t, "data = \"calibration.csv\"", "data = \"missing.csv\""));
     let o = calibrate(&setup, &tmp.path().join("out"), &[]);
     assert_bad_input(&o, &sim.join("missing.csv"), &[]);
 }
@@ -559,14 +443,8 @@ fn toml_syntax_error_names_the_line() {
     let sim = puma_campaign(&tmp);
     let setup = sim.join("setup.toml");
     let text = read(&setup);
-    let line = text
-        .lines()
-        .position(|l| l.starts_with("sigma = "))
-        .expect("sigma line")
-        + 1;
-    edit_setup(&setup, |t| {
-        replace_once(t, "sigma = 0.00002", "sigma = 0.00002 0.1")
-    });
+    let line = text.lines().position(|l| l.starts_with("sigma = ")).expect("sigma line") + 1;
+    edit_setup(&setup, |t| replace_once(t, "sigma = 0.00002", "sigma = 0.00002 0.1"));
     let o = calibrate(&setup, &tmp.path().join("out"), &[]);
     assert_bad_input(&o, &setup, &[&format!("line {line}")]);
 }
@@ -577,11 +455,7 @@ fn toml_unclosed_table_header_names_the_line() {
     let sim = puma_campaign(&tmp);
     let setup = sim.join("setup.toml");
     let text = read(&setup);
-    let line = text
-        .lines()
-        .position(|l| l == "[robot.tool]")
-        .expect("tool line")
-        + 1;
+    let line = text.lines().position(|l| l == "[robot.tool]").expect("tool line") + 1;
     edit_setup(&setup, |t| replace_once(t, "[robot.tool]", "[robot.tool"));
     let o = calibrate(&setup, &tmp.path().join("out"), &[]);
     assert_bad_input(&o, &setup, &[&format!("line {line}")]);
@@ -592,9 +466,7 @@ fn unknown_joint_type_names_the_field() {
     let tmp = TempDir::new().unwrap();
     let sim = puma_campaign(&tmp);
     let setup = sim.join("setup.toml");
-    edit_setup(&setup, |t| {
-        replace_nth(t, "type = \"revolute\"", "type = \"spherical\"", 2)
-    });
+    edit_setup(&setup, |t| replace_nth(t, "type = \"revolute\"", "type = \"spherical\"", 2));
     let o = calibrate(&setup, &tmp.path().join("out"), &[]);
     assert_bad_input(&o, &setup, &["robot.joints[2].type", "spherical"]);
 }
@@ -604,9 +476,7 @@ fn unknown_convention_names_the_field() {
     let tmp = TempDir::new().unwrap();
     let sim = puma_campaign(&tmp);
     let setup = sim.join("setup.toml");
-    edit_setup(&setup, |t| {
-        replace_once(t, "convention = \"dh\"", "convention = \"craig\"")
-    });
+    edit_setup(&setup, |t| replace_once(t, "convention = \"dh\"", "convention = \"craig\""));
     let o = calibrate(&setup, &tmp.path().join("out"), &[]);
     assert_bad_input(&o, &setup, &["robot.convention", "craig"]);
 }
@@ -616,9 +486,7 @@ fn unknown_measurement_kind_names_the_field() {
     let tmp = TempDir::new().unwrap();
     let sim = puma_campaign(&tmp);
     let setup = sim.join("setup.toml");
-    edit_setup(&setup, |t| {
-        replace_once(t, "kind = \"position\"", "kind = \"sonar\"")
-    });
+    edit_setup(&setup, |t| replace_once(t, "kind = \"position\"", "kind = \"sonar\""));
     let o = calibrate(&setup, &tmp.path().join("out"), &[]);
     assert_bad_input(&o, &setup, &["measurement.kind", "sonar"]);
 }
@@ -628,9 +496,7 @@ fn negative_sigma_names_the_field() {
     let tmp = TempDir::new().unwrap();
     let sim = puma_campaign(&tmp);
     let setup = sim.join("setup.toml");
-    edit_setup(&setup, |t| {
-        replace_once(t, "sigma = 0.00002", "sigma = -0.00002")
-    });
+    edit_setup(&setup, |t| replace_once(t, "sigma = 0.00002", "sigma = -0.00002"));
     let o = calibrate(&setup, &tmp.path().join("out"), &[]);
     assert_bad_input(&o, &setup, &["measurement.sigma"]);
 }
@@ -773,11 +639,7 @@ fn explicit_list_with_unobservable_pair() {
     let setup = sim.join("setup.toml");
     // Axes 2 and 3 of the PUMA are parallel: d2 and d3 move the tool along the same line.
     edit_setup(&setup, |t| {
-        replace_once(
-            t,
-            "parameters = \"auto\"",
-            "parameters = [\"a2\", \"d2\", \"d3\"]",
-        )
+        replace_once(t, "parameters = \"auto\"", "parameters = [\"a2\", \"d2\", \"d3\"]")
     });
     let o = calibrate(&setup, &tmp.path().join("out"), &[]);
     let line = assert_bad_input(&o, &setup, &["identify.parameters", "unobservable"]);
@@ -820,21 +682,10 @@ fn degenerate_data_for_unknown_base() {
 #[test]
 fn simulate_zero_poses_is_bad_input() {
     let tmp = TempDir::new().unwrap();
-    let o = run(&[
-        "simulate",
-        s(&puma_nominal()),
-        "--poses",
-        "0",
-        "--out",
-        s(&tmp.path().join("sim")),
-    ]);
+    let o = run(&["simulate", s(&puma_nominal()), "--poses", "0", "--out", s(&tmp.path().join("sim"))]);
     assert_eq!(o.status.code(), Some(2), "{}", describe(&o));
     let err = stderr(&o);
-    assert!(
-        err.starts_with("error:") && err.contains("--poses"),
-        "{}",
-        describe(&o)
-    );
+    assert!(err.starts_with("error:") && err.contains("--poses"), "{}", describe(&o));
 }
 
 #[test]
@@ -852,9 +703,7 @@ fn negative_joint_sigma_names_the_field() {
     let tmp = TempDir::new().unwrap();
     let sim = puma_campaign(&tmp);
     let setup = sim.join("setup.toml");
-    edit_setup(&setup, |t| {
-        replace_once(t, "joint_sigma = 0.0", "joint_sigma = -1.0e-5")
-    });
+    edit_setup(&setup, |t| replace_once(t, "joint_sigma = 0.0", "joint_sigma = -1.0e-5"));
     let o = calibrate(&setup, &tmp.path().join("out"), &[]);
     assert_bad_input(&o, &setup, &["measurement.joint_sigma"]);
 }
@@ -865,14 +714,8 @@ fn unknown_setup_key_names_the_line() {
     let sim = puma_campaign(&tmp);
     let setup = sim.join("setup.toml");
     let text = read(&setup);
-    let line = text
-        .lines()
-        .position(|l| l.starts_with("sigma = "))
-        .expect("sigma line")
-        + 1;
-    edit_setup(&setup, |t| {
-        replace_once(t, "sigma = 0.00002", "sigmaa = 0.00002")
-    });
+    let line = text.lines().position(|l| l.starts_with("sigma = ")).expect("sigma line") + 1;
+    edit_setup(&setup, |t| replace_once(t, "sigma = 0.00002", "sigmaa = 0.00002"));
     let o = calibrate(&setup, &tmp.path().join("out"), &[]);
     assert_bad_input(&o, &setup, &[&format!("line {line}"), "sigmaa"]);
 }
@@ -1006,8 +849,7 @@ fn unknown_csv_column_is_a_warning() {
     assert_eq!(o.status.code(), Some(0), "{}", describe(&o));
     let err = stderr(&o);
     assert!(
-        err.lines()
-            .any(|l| l.starts_with("warning:") && l.contains("temperature")),
+        err.lines().any(|l| l.starts_with("warning:") && l.contains("temperature")),
         "{}",
         describe(&o)
     );
@@ -1029,14 +871,8 @@ fn columns_in_any_order() {
     let out = tmp.path().join("out");
     let o = calibrate(&sim.join("setup.toml"), &out, &[]);
     assert_eq!(o.status.code(), Some(0), "{}", describe(&o));
-    let (a, b) = (
-        read_json(&reference.join("result.json")),
-        read_json(&out.join("result.json")),
-    );
-    let (ra, rb) = (
-        num(&a, "/calibration/rms_after"),
-        num(&b, "/calibration/rms_after"),
-    );
+    let (a, b) = (read_json(&reference.join("result.json")), read_json(&out.join("result.json")));
+    let (ra, rb) = (num(&a, "/calibration/rms_after"), num(&b, "/calibration/rms_after"));
     assert!((ra - rb).abs() <= 1e-9 * ra, "{ra} vs {rb}");
 }
 
@@ -1054,17 +890,8 @@ fn index_missing_mechanism_file() {
 
 fn assert_help_has_example(args: &[&str]) {
     let o = run(args);
-    assert_eq!(
-        o.status.code(),
-        Some(0),
-        "loopcal {args:?}: {}",
-        describe(&o)
-    );
-    assert!(
-        stdout(&o).contains("Example"),
-        "loopcal {args:?} has no Example: {}",
-        describe(&o)
-    );
+    assert_eq!(o.status.code(), Some(0), "loopcal {args:?}: {}", describe(&o));
+    assert!(stdout(&o).contains("Example"), "loopcal {args:?} has no Example: {}", describe(&o));
 }
 
 #[test]

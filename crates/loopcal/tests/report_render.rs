@@ -51,11 +51,7 @@ fn calibrate(setup: &Path, dir: &Path) -> (String, Value, PathBuf) {
     let path = out.join("report.html");
     let html = std::fs::read_to_string(&path).expect("report.html");
     let json = std::fs::read_to_string(out.join("result.json")).expect("result.json");
-    (
-        html,
-        serde_json::from_str(&json).expect("result.json parses"),
-        path,
-    )
+    (html, serde_json::from_str(&json).expect("result.json parses"), path)
 }
 
 fn puma(tmp: &TempDir) -> (String, Value, PathBuf) {
@@ -72,18 +68,14 @@ fn num(v: &Value, path: &[&str]) -> f64 {
     for k in path {
         x = &x[*k];
     }
-    x.as_f64()
-        .unwrap_or_else(|| panic!("result.json has no number at {path:?}"))
+    x.as_f64().unwrap_or_else(|| panic!("result.json has no number at {path:?}"))
 }
 
 /// Text content of the element with `id` (tags inside stripped), in HTML or a DOM dump.
 fn text_of_id(html: &str, id: &str) -> Option<String> {
     let at = html.find(&format!("id=\"{id}\""))?;
     let open = html[..at].rfind('<')?;
-    let tag: String = html[open + 1..]
-        .chars()
-        .take_while(|c| c.is_ascii_alphanumeric())
-        .collect();
+    let tag: String = html[open + 1..].chars().take_while(|c| c.is_ascii_alphanumeric()).collect();
     let start = at + html[at..].find('>')? + 1;
     let end = start + html[start..].find(&format!("</{tag}>"))?;
     let mut text = String::new();
@@ -113,23 +105,13 @@ fn report_is_self_contained_with_expected_figures_and_numbers() {
     // Self-contained: the only URL is the SVG namespace, no scripts or external resources.
     let stripped = html.replace(SVG_NS, "");
     let lower = stripped.to_ascii_lowercase();
-    for bad in [
-        "http://", "https://", "<script", "<link", "<img", "<iframe", "@import", "url(",
-    ] {
+    for bad in ["http://", "https://", "<script", "<link", "<img", "<iframe", "@import", "url("] {
         assert!(!lower.contains(bad), "report.html contains `{bad}`");
     }
     assert_eq!(html.matches("<svg").count(), PUMA_SVGS, "SVG figures");
-    assert_eq!(
-        html.matches("</svg>").count(),
-        PUMA_SVGS,
-        "closed SVG figures"
-    );
+    assert_eq!(html.matches("</svg>").count(), PUMA_SVGS, "closed SVG figures");
     assert_eq!(html.matches(SVG_NS).count(), PUMA_SVGS, "SVG namespaces");
-    assert_eq!(
-        html.matches("<figcaption>").count(),
-        PUMA_FIGURES,
-        "captions"
-    );
+    assert_eq!(html.matches("<figcaption>").count(), PUMA_FIGURES, "captions");
     for k in 1..=PUMA_FIGURES {
         assert!(html.contains(&format!("<b>Figure {k}.</b>")), "figure {k}");
     }
@@ -137,25 +119,15 @@ fn report_is_self_contained_with_expected_figures_and_numbers() {
     let all = ids(&html);
     let unique: HashSet<&String> = all.iter().collect();
     assert_eq!(unique.len(), all.len(), "duplicate ids in {all:?}");
-    let toc: Vec<&str> = html
-        .split("href=\"#")
-        .skip(1)
-        .filter_map(|s| s.split('"').next())
-        .collect();
+    let toc: Vec<&str> = html.split("href=\"#").skip(1).filter_map(|s| s.split('"').next()).collect();
     assert!(toc.len() >= 8, "table of contents: {toc:?}");
     for t in toc {
-        assert!(
-            unique.contains(&t.to_string()),
-            "contents link #{t} has no target"
-        );
+        assert!(unique.contains(&t.to_string()), "contents link #{t} has no target");
     }
     // Key numbers, formatted as in the report, from result.json.
     assert_eq!(text_of_id(&html, "converged").as_deref(), Some("converged"));
     let iterations = r["iterations"].as_u64().unwrap().to_string();
-    assert_eq!(
-        text_of_id(&html, "iterations").as_deref(),
-        Some(iterations.as_str())
-    );
+    assert_eq!(text_of_id(&html, "iterations").as_deref(), Some(iterations.as_str()));
     for (set, key) in [
         ("calibration", "rms_after"),
         ("calibration", "rms_before"),
@@ -163,17 +135,10 @@ fn report_is_self_contained_with_expected_figures_and_numbers() {
         ("validation", "max_after"),
     ] {
         let id = format!("{set}-{}", key.replace('_', "-"));
-        assert_eq!(
-            text_of_id(&html, &id),
-            Some(mm(num(&r, &[set, key]))),
-            "#{id}"
-        );
+        assert_eq!(text_of_id(&html, &id), Some(mm(num(&r, &[set, key]))), "#{id}");
     }
     let unid = r["unidentifiable"].as_array().unwrap().len().to_string();
-    assert_eq!(
-        text_of_id(&html, "unidentifiable-count").as_deref(),
-        Some(unid.as_str())
-    );
+    assert_eq!(text_of_id(&html, "unidentifiable-count").as_deref(), Some(unid.as_str()));
     assert_eq!(
         text_of_id(&html, "variance-factor"),
         Some(format!("{:.4}", num(&r, &["variance_factor"])))
@@ -186,9 +151,7 @@ fn report_is_self_contained_with_expected_figures_and_numbers() {
         .filter(|p| p["status"] == "identified")
         .map(|p| p["name"].as_str().unwrap())
         .collect();
-    let heat = &html[html
-        .find("id=\"fig-correlation\"")
-        .expect("heat map figure")..];
+    let heat = &html[html.find("id=\"fig-correlation\"").expect("heat map figure")..];
     let heat = &heat[..heat.find("</svg>").unwrap()];
     assert_eq!(
         heat.matches("<title>").count(),
@@ -196,10 +159,7 @@ fn report_is_self_contained_with_expected_figures_and_numbers() {
         "one tooltip per cell"
     );
     for name in &identified {
-        assert!(
-            heat.contains(&format!(">{name}</text>")),
-            "heat map label {name}"
-        );
+        assert!(heat.contains(&format!(">{name}</text>")), "heat map label {name}");
     }
     assert!(
         heat.contains(">ρ</text>") && heat.contains(">-1</text>") && heat.contains(">1</text>"),
@@ -208,26 +168,13 @@ fn report_is_self_contained_with_expected_figures_and_numbers() {
     assert!(html.contains("id=\"strong-correlations\""));
     // The example's wrist parameters are known to be strongly correlated.
     let strong = text_of_id(&html, "strong-correlations").unwrap();
-    assert!(
-        strong.contains("alpha5") && strong.contains("d5"),
-        "strong pairs: {strong}"
-    );
+    assert!(strong.contains("alpha5") && strong.contains("d5"), "strong pairs: {strong}");
     // The other new figures.
-    for id in [
-        "fig-joint-errors",
-        "fig-residual-qq",
-        "fig-residual-histogram",
-    ] {
-        assert!(
-            html.contains(&format!("<figure id=\"{id}\">")),
-            "figure {id}"
-        );
+    for id in ["fig-joint-errors", "fig-residual-qq", "fig-residual-histogram"] {
+        assert!(html.contains(&format!("<figure id=\"{id}\">")), "figure {id}");
     }
     for j in 1..=6 {
-        assert!(
-            html.contains(&format!("q{j} (°)\n</text>")),
-            "joint {j} axis"
-        );
+        assert!(html.contains(&format!("q{j} (°)\n</text>")), "joint {j} axis");
     }
 }
 
@@ -240,17 +187,11 @@ fn report_escapes_user_text() {
     }
     let text = std::fs::read_to_string(ex.join("setup.toml")).unwrap();
     assert!(text.contains("name = \"puma560\""));
-    let text = text.replace(
-        "name = \"puma560\"",
-        "name = \"puma <b>560</b> & 'co' \\\"x\\\"\"",
-    );
+    let text = text.replace("name = \"puma560\"", "name = \"puma <b>560</b> & 'co' \\\"x\\\"\"");
     let setup = tmp.path().join("setup.toml");
     std::fs::write(&setup, text).unwrap();
     let (html, _, _) = calibrate(&setup, tmp.path());
-    assert!(
-        !html.contains("<b>560</b>"),
-        "raw user markup in the report"
-    );
+    assert!(!html.contains("<b>560</b>"), "raw user markup in the report");
     assert!(
         html.contains("puma &lt;b&gt;560&lt;/b&gt; &amp; &#39;co&#39; &quot;x&quot;"),
         "escaped name missing"
@@ -277,14 +218,7 @@ fn chromium() -> Option<PathBuf> {
 
 /// Runs Chromium headless on `url` with `extra` arguments, stdout to `stdout`; kills its
 /// process group after `secs` seconds.
-fn run_chromium(
-    exe: &Path,
-    work: &Path,
-    extra: &[String],
-    url: &str,
-    stdout: &Path,
-    secs: u64,
-) -> ExitStatus {
+fn run_chromium(exe: &Path, work: &Path, extra: &[String], url: &str, stdout: &Path, secs: u64) -> ExitStatus {
     let profile = work.join("profile");
     let mut cmd = Command::new(exe);
     cmd.args([
@@ -314,9 +248,7 @@ fn run_chromium(
         }
         if Instant::now() > deadline {
             // Only the process group this test started.
-            let _ = Command::new("kill")
-                .args(["-KILL", "--", &format!("-{}", child.id())])
-                .status();
+            let _ = Command::new("kill").args(["-KILL", "--", &format!("-{}", child.id())]).status();
             let _ = child.kill();
             let _ = child.wait();
             panic!(
@@ -338,67 +270,32 @@ fn report_renders_in_headless_chromium() {
     let tmp = TempDir::new().unwrap();
     let (_, r, report) = puma(&tmp);
     let report = report.canonicalize().unwrap();
-    let url = format!(
-        "file://{}",
-        report.display().to_string().replace(' ', "%20")
-    );
+    let url = format!("file://{}", report.display().to_string().replace(' ', "%20"));
     let work = tmp.path().join("chromium");
     std::fs::create_dir_all(&work).unwrap();
-    let chromium_log =
-        || std::fs::read_to_string(work.join("chromium-stderr.txt")).unwrap_or_default();
+    let chromium_log = || std::fs::read_to_string(work.join("chromium-stderr.txt")).unwrap_or_default();
 
     // The DOM, as parsed by the browser.
     let dom_path = work.join("dom.html");
     let st = run_chromium(&exe, &work, &["--dump-dom".into()], &url, &dom_path, 120);
-    assert!(
-        st.success(),
-        "chromium --dump-dom failed ({st}):\n{}",
-        chromium_log()
-    );
+    assert!(st.success(), "chromium --dump-dom failed ({st}):\n{}", chromium_log());
     let dom = std::fs::read_to_string(&dom_path).unwrap();
-    assert_eq!(
-        dom.matches("<svg").count(),
-        PUMA_SVGS,
-        "SVG elements in the DOM"
-    );
-    assert_eq!(
-        dom.matches("<figcaption").count(),
-        PUMA_FIGURES,
-        "figures in the DOM"
-    );
-    assert_eq!(
-        text_of_id(&dom, "converged").as_deref(),
-        Some("converged"),
-        "DOM #converged"
-    );
+    assert_eq!(dom.matches("<svg").count(), PUMA_SVGS, "SVG elements in the DOM");
+    assert_eq!(dom.matches("<figcaption").count(), PUMA_FIGURES, "figures in the DOM");
+    assert_eq!(text_of_id(&dom, "converged").as_deref(), Some("converged"), "DOM #converged");
     for set in ["calibration", "validation"] {
         let want = mm(num(&r, &[set, "rms_after"]));
         let id = format!("{set}-rms-after");
-        assert_eq!(
-            text_of_id(&dom, &id).as_deref(),
-            Some(want.as_str()),
-            "DOM #{id}"
-        );
+        assert_eq!(text_of_id(&dom, &id).as_deref(), Some(want.as_str()), "DOM #{id}");
     }
 
     // The screenshot.
     let shot = work.join("shot.png");
-    let args = [
-        format!("--screenshot={}", shot.display()),
-        "--window-size=1200,3000".into(),
-    ];
+    let args = [format!("--screenshot={}", shot.display()), "--window-size=1200,3000".into()];
     let st = run_chromium(&exe, &work, &args, &url, &work.join("shot-stdout.txt"), 120);
-    assert!(
-        st.success(),
-        "chromium --screenshot failed ({st}):\n{}",
-        chromium_log()
-    );
+    assert!(st.success(), "chromium --screenshot failed ({st}):\n{}", chromium_log());
     let bytes = std::fs::read(&shot).expect("screenshot written");
-    assert!(
-        bytes.len() > 30_000,
-        "screenshot is only {} bytes: blank?",
-        bytes.len()
-    );
+    assert!(bytes.len() > 30_000, "screenshot is only {} bytes: blank?", bytes.len());
     let img = png::decode(&bytes).expect("screenshot decodes");
     let s = img.stats();
     let _ = writeln!(
@@ -422,10 +319,7 @@ fn report_renders_in_headless_chromium() {
     );
     assert!(s.luminance_sd > 15.0, "screenshot is nearly uniform: {s:?}");
     assert!(s.non_white > 0.02, "screenshot is nearly blank: {s:?}");
-    assert!(
-        s.non_white_lower > 0.01,
-        "lower half of the screenshot is blank: {s:?}"
-    );
+    assert!(s.non_white_lower > 0.01, "lower half of the screenshot is blank: {s:?}");
     // The plots were drawn: their marker colours are on the page.
     assert!(s.blue > 500 && s.red > 200, "plot colours missing: {s:?}");
 }
@@ -461,12 +355,9 @@ mod png {
 
         pub fn stats(&self) -> Stats {
             let n = self.width * self.height;
-            let (mut sum, mut sum2, mut nw, mut nw_lower, mut blue, mut red) =
-                (0.0, 0.0, 0usize, 0usize, 0, 0);
+            let (mut sum, mut sum2, mut nw, mut nw_lower, mut blue, mut red) = (0.0, 0.0, 0usize, 0usize, 0, 0);
             let near = |a: (u8, u8, u8), b: (u8, u8, u8)| {
-                (a.0 as i32 - b.0 as i32).abs() < 30
-                    && (a.1 as i32 - b.1 as i32).abs() < 30
-                    && (a.2 as i32 - b.2 as i32).abs() < 30
+                (a.0 as i32 - b.0 as i32).abs() < 30 && (a.1 as i32 - b.1 as i32).abs() < 30 && (a.2 as i32 - b.2 as i32).abs() < 30
             };
             for i in 0..n {
                 let c = self.rgb(i);
@@ -515,8 +406,7 @@ mod png {
             pos += 12 + len;
         }
         let h = ihdr.ok_or("no IHDR")?;
-        let (width, height, depth, ctype, interlace) =
-            (be32(&h[0..]), be32(&h[4..]), h[8], h[9], h[12]);
+        let (width, height, depth, ctype, interlace) = (be32(&h[0..]), be32(&h[4..]), h[8], h[9], h[12]);
         let channels = match ctype {
             0 => 1,
             2 => 3,
@@ -525,9 +415,7 @@ mod png {
             _ => return Err(format!("colour type {ctype} not supported")),
         };
         if depth != 8 || interlace != 0 {
-            return Err(format!(
-                "bit depth {depth} / interlace {interlace} not supported"
-            ));
+            return Err(format!("bit depth {depth} / interlace {interlace} not supported"));
         }
         if idat.len() < 2 || idat[0] & 0x0f != 8 || idat[1] & 0x20 != 0 {
             return Err("not a plain zlib stream".into());
@@ -535,22 +423,14 @@ mod png {
         let raw = inflate(&idat[2..])?;
         let stride = width * channels;
         if raw.len() < height * (stride + 1) {
-            return Err(format!(
-                "{} bytes of image data, need {}",
-                raw.len(),
-                height * (stride + 1)
-            ));
+            return Err(format!("{} bytes of image data, need {}", raw.len(), height * (stride + 1)));
         }
         let mut pixels = vec![0u8; height * stride];
         for y in 0..height {
             let filter = raw[y * (stride + 1)];
             let line = &raw[y * (stride + 1) + 1..(y + 1) * (stride + 1)];
             let (done, rest) = pixels.split_at_mut(y * stride);
-            let prev = if y > 0 {
-                &done[(y - 1) * stride..]
-            } else {
-                &[][..]
-            };
+            let prev = if y > 0 { &done[(y - 1) * stride..] } else { &[][..] };
             let cur = &mut rest[..stride];
             for x in 0..stride {
                 let a = if x >= channels { cur[x - channels] } else { 0 };
@@ -567,11 +447,7 @@ mod png {
                     3 => ((a as u16 + b as u16) / 2) as u8,
                     4 => {
                         let p = a as i16 + b as i16 - c as i16;
-                        let (pa, pb, pc) = (
-                            (p - a as i16).abs(),
-                            (p - b as i16).abs(),
-                            (p - c as i16).abs(),
-                        );
+                        let (pa, pb, pc) = ((p - a as i16).abs(), (p - b as i16).abs(), (p - c as i16).abs());
                         if pa <= pb && pa <= pc {
                             a
                         } else if pb <= pc {
@@ -659,23 +535,19 @@ mod png {
     }
 
     const LBASE: [u16; 29] = [
-        3, 4, 5, 6, 7, 8, 9, 10, 11, 13, 15, 17, 19, 23, 27, 31, 35, 43, 51, 59, 67, 83, 99, 115,
-        131, 163, 195, 227, 258,
+        3, 4, 5, 6, 7, 8, 9, 10, 11, 13, 15, 17, 19, 23, 27, 31, 35, 43, 51, 59, 67, 83, 99, 115, 131, 163, 195, 227, 258,
     ];
     const LEXT: [u8; 29] = [
         0, 0, 0, 0, 0, 0, 0, 0, 1, 1, 1, 1, 2, 2, 2, 2, 3, 3, 3, 3, 4, 4, 4, 4, 5, 5, 5, 5, 0,
     ];
     const DBASE: [u16; 30] = [
-        1, 2, 3, 4, 5, 7, 9, 13, 17, 25, 33, 49, 65, 97, 129, 193, 257, 385, 513, 769, 1025, 1537,
-        2049, 3073, 4097, 6145, 8193, 12289, 16385, 24577,
+        1, 2, 3, 4, 5, 7, 9, 13, 17, 25, 33, 49, 65, 97, 129, 193, 257, 385, 513, 769, 1025, 1537, 2049, 3073, 4097, 6145, 8193, 12289,
+        16385, 24577,
     ];
     const DEXT: [u8; 30] = [
-        0, 0, 0, 0, 1, 1, 2, 2, 3, 3, 4, 4, 5, 5, 6, 6, 7, 7, 8, 8, 9, 9, 10, 10, 11, 11, 12, 12,
-        13, 13,
+        0, 0, 0, 0, 1, 1, 2, 2, 3, 3, 4, 4, 5, 5, 6, 6, 7, 7, 8, 8, 9, 9, 10, 10, 11, 11, 12, 12, 13, 13,
     ];
-    const ORDER: [usize; 19] = [
-        16, 17, 18, 0, 8, 7, 9, 6, 10, 5, 11, 4, 12, 3, 13, 2, 14, 1, 15,
-    ];
+    const ORDER: [usize; 19] = [16, 17, 18, 0, 8, 7, 9, 6, 10, 5, 11, 4, 12, 3, 13, 2, 14, 1, 15];
 
     /// Raw DEFLATE (RFC 1951).
     pub fn inflate(data: &[u8]) -> Result<Vec<u8>, String> {
@@ -696,22 +568,14 @@ mod png {
                     let p = bits.pos;
                     let h = data.get(p..p + 4).ok_or("stored block truncated")?;
                     let len = u16::from_le_bytes([h[0], h[1]]) as usize;
-                    out.extend_from_slice(
-                        data.get(p + 4..p + 4 + len)
-                            .ok_or("stored block truncated")?,
-                    );
+                    out.extend_from_slice(data.get(p + 4..p + 4 + len).ok_or("stored block truncated")?);
                     bits.pos = p + 4 + len;
                 }
                 1 => {
                     let mut l = [8u8; 288];
                     l[144..256].fill(9);
                     l[256..280].fill(7);
-                    codes(
-                        &mut bits,
-                        &mut out,
-                        &Huffman::new(&l),
-                        &Huffman::new(&[5u8; 30]),
-                    )?;
+                    codes(&mut bits, &mut out, &Huffman::new(&l), &Huffman::new(&[5u8; 30]))?;
                 }
                 2 => {
                     let nlen = bits.get(5)? as usize + 257;
@@ -741,12 +605,7 @@ mod png {
                         lens[i..i + rep].fill(v);
                         i += rep;
                     }
-                    codes(
-                        &mut bits,
-                        &mut out,
-                        &Huffman::new(&lens[..nlen]),
-                        &Huffman::new(&lens[nlen..]),
-                    )?;
+                    codes(&mut bits, &mut out, &Huffman::new(&lens[..nlen]), &Huffman::new(&lens[nlen..]))?;
                 }
                 _ => return Err("bad block type".into()),
             }
@@ -756,12 +615,7 @@ mod png {
         }
     }
 
-    fn codes(
-        bits: &mut Bits,
-        out: &mut Vec<u8>,
-        lit: &Huffman,
-        dist: &Huffman,
-    ) -> Result<(), String> {
+    fn codes(bits: &mut Bits, out: &mut Vec<u8>, lit: &Huffman, dist: &Huffman) -> Result<(), String> {
         loop {
             let sym = lit.decode(bits)? as usize;
             match sym {

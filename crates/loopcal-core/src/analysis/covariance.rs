@@ -58,11 +58,19 @@ pub fn covariance_with_priors(jac: &DMatrix<f64>, r: &DVector<f64>, scale: bool,
     let rank = sv.iter().filter(|&&s| s > 1e-10 * smax).count();
     let smin = sv.last().cloned().unwrap_or(0.0);
     let condition_number = if smin > 0.0 { smax / smin } else { f64::INFINITY };
-    let o1 = if n > 0 && m > 0 { (sv.iter().map(|s| s.ln()).sum::<f64>() / n as f64).exp() / (m as f64).sqrt() } else { 0.0 };
+    let o1 = if n > 0 && m > 0 {
+        (sv.iter().map(|s| s.ln()).sum::<f64>() / n as f64).exp() / (m as f64).sqrt()
+    } else {
+        0.0
+    };
     // R^-1 by back substitution on the identity; C_s = R^-1 R^-T.
     let mut rinv = DMatrix::<f64>::identity(n, n);
     let ok = rfac.solve_upper_triangular_mut(&mut rinv);
-    let mut cov = if ok { &rinv * rinv.transpose() } else { DMatrix::from_element(n, n, f64::INFINITY) };
+    let mut cov = if ok {
+        &rinv * rinv.transpose()
+    } else {
+        DMatrix::from_element(n, n, f64::INFINITY)
+    };
     for i in 0..n {
         for j in 0..n {
             cov[(i, j)] /= d[i] * d[j];
@@ -75,8 +83,16 @@ pub fn covariance_with_priors(jac: &DMatrix<f64>, r: &DVector<f64>, scale: bool,
         })
         .sum();
     let dof_eff = md as f64 - (n as f64 - prior_share);
-    let variance_factor = if dof_eff > 0.0 { r.rows(0, md).norm_squared() / dof_eff } else { f64::NAN };
-    let factor = if scale && variance_factor.is_finite() { variance_factor } else { 1.0 };
+    let variance_factor = if dof_eff > 0.0 {
+        r.rows(0, md).norm_squared() / dof_eff
+    } else {
+        f64::NAN
+    };
+    let factor = if scale && variance_factor.is_finite() {
+        variance_factor
+    } else {
+        1.0
+    };
     cov *= factor;
     let std = (0..n).map(|i| cov[(i, i)].max(0.0).sqrt()).collect();
     Covariance {

@@ -121,7 +121,13 @@ mod tests {
     #[test]
     fn dependent_columns_are_dropped_with_their_combination() {
         // Columns: a, b, 2a - b (dependent), zero, c.
-        let m = DMatrix::from_row_slice(4, 5, &[1.0, 0.0, 2.0, 0.0, 1.0, 0.0, 1.0, -1.0, 0.0, 2.0, 1.0, 1.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0]);
+        let m = DMatrix::from_row_slice(
+            4,
+            5,
+            &[
+                1.0, 0.0, 2.0, 0.0, 1.0, 0.0, 1.0, -1.0, 0.0, 2.0, 1.0, 1.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0,
+            ],
+        );
         let s = select(&m, DEFAULT_TOLERANCE);
         assert_eq!(s.kept, vec![0, 1, 4]);
         assert_eq!(s.dropped.len(), 2);

@@ -27,5 +27,10 @@ pub fn error_stats(chain: &Chain, block: &Block, phi: &[f64], poses: &[PoseRecor
         .first()
         .and_then(|e| e.angle)
         .map(|_| (errors.iter().map(|e| e.angle.unwrap_or(0.0).powi(2)).sum::<f64>() / n).sqrt());
-    ErrorStats { errors, rms, max, rms_angle }
+    ErrorStats {
+        errors,
+        rms,
+        max,
+        rms_angle,
+    }
 }

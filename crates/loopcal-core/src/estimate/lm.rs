@@ -139,9 +139,7 @@ impl Termination {
             Termination::Gradient => "gradient orthogonal to the Jacobian's columns (gtol)",
             Termination::Cost => "relative reduction of the cost below ftol",
             Termination::Step => "relative step below xtol",
-            Termination::NoFurtherReduction => {
-                "no further reduction possible (minimum to rounding)"
-            }
+            Termination::NoFurtherReduction => "no further reduction possible (minimum to rounding)",
             Termination::MaxIterations => "iteration limit reached",
             Termination::NonFinite => "residuals at the start point, or a Jacobian, not finite",
         }
@@ -186,12 +184,7 @@ struct DampedStep {
 /// [R; sqrt(par) D] (MINPACK's `qrsolv` idea, with Householder reflections); `par = 0` is
 /// the Gauss–Newton step R p = -qtr. None when the system is singular or the step is not
 /// finite.
-fn damped_step(
-    r: &DMatrix<f64>,
-    qtr: &DVector<f64>,
-    diag: &DVector<f64>,
-    par: f64,
-) -> Option<DampedStep> {
+fn damped_step(r: &DMatrix<f64>, qtr: &DVector<f64>, diag: &DVector<f64>, par: f64) -> Option<DampedStep> {
     let n = r.ncols();
     if par == 0.0 {
         let mut p = -qtr;
@@ -236,13 +229,7 @@ fn par_correction(step: &DampedStep, diag: &DVector<f64>, dxnorm: f64, delta: f6
 /// Gauss–Newton step fits), or |D p| is within 10% of delta (at most 10 safeguarded Newton
 /// iterations on the secular equation, bracketed by [parl, paru]). `par0` is the previous
 /// value, the first guess.
-fn lm_parameter(
-    r: &DMatrix<f64>,
-    qtr: &DVector<f64>,
-    diag: &DVector<f64>,
-    delta: f64,
-    par0: f64,
-) -> Option<(f64, DampedStep)> {
+fn lm_parameter(r: &DMatrix<f64>, qtr: &DVector<f64>, diag: &DVector<f64>, delta: f64, par0: f64) -> Option<(f64, DampedStep)> {
     let dwarf = f64::MIN_POSITIVE;
     // Gauss–Newton step, if R is nonsingular.
     let gn = damped_step(r, qtr, diag, 0.0);
@@ -288,10 +275,7 @@ fn lm_parameter(
         };
         let dxnorm = step.p.component_mul(diag).norm();
         let fp = dxnorm - delta;
-        let done = fp.abs() <= 0.1 * delta
-            || (parl == 0.0 && fp <= fp_prev && fp_prev < 0.0)
-            || iter == 10
-            || dxnorm == 0.0;
+        let done = fp.abs() <= 0.1 * delta || (parl == 0.0 && fp <= fp_prev && fp_prev < 0.0) || iter == 10 || dxnorm == 0.0;
         if done {
             return Some((par, step));
         }
@@ -395,18 +379,11 @@ fn refine<P: LeastSquares + ?Sized>(
     delta: f64,
     opts: &LmOptions,
 ) -> bool {
-    let mut prev = if st.last_step.is_finite() {
-        st.last_step
-    } else {
-        delta
-    };
+    let mut prev = if st.last_step.is_finite() { st.last_step } else { delta };
     let max_cost = st.cost * (1.0 + REFINE_COST_TOL);
     let mut r_trial = DVector::<f64>::zeros(st.r.len());
     for _ in 0..REFINE_STEPS {
-        if st.iterations >= opts.max_iterations
-            || st.cost == 0.0
-            || st.cost.sqrt() <= opts.zero_residual
-        {
+        if st.iterations >= opts.max_iterations || st.cost == 0.0 || st.cost.sqrt() <= opts.zero_residual {
             return false;
         }
         st.iterations += 1;
@@ -447,11 +424,7 @@ fn refine<P: LeastSquares + ?Sized>(
 /// Minimises |r(x)|^2 from `x0` (see the module documentation for the method and its
 /// stopping rules). Never panics on bad numbers: a non-finite start is a `NonFinite`
 /// termination.
-pub fn levenberg_marquardt<P: LeastSquares + ?Sized>(
-    problem: &P,
-    x0: &DVector<f64>,
-    opts: &LmOptions,
-) -> LmReport {
+pub fn levenberg_marquardt<P: LeastSquares + ?Sized>(problem: &P, x0: &DVector<f64>, opts: &LmOptions) -> LmReport {
     let m = problem.num_residuals();
     let n = problem.num_params();
     let mut r0 = DVector::<f64>::zeros(m);
@@ -488,11 +461,7 @@ pub fn levenberg_marquardt<P: LeastSquares + ?Sized>(
     let mut par = opts.initial_damping.max(0.0);
     let mut delta = 0.0;
     // Converged terminations go through the Gauss–Newton refinement first.
-    let done = |mut st: State,
-                jac: &mut DMatrix<f64>,
-                diag: &mut DVector<f64>,
-                delta: f64,
-                t: Termination| {
+    let done = |mut st: State, jac: &mut DMatrix<f64>, diag: &mut DVector<f64>, delta: f64, t: Termination| {
         let t = if refine(problem, &mut st, jac, diag, delta, opts) {
             Termination::Step
         } else {
@@ -524,22 +493,12 @@ pub fn levenberg_marquardt<P: LeastSquares + ?Sized>(
                     .map(|s| s.p.component_mul(&diag).norm())
                     .filter(|d| *d > 0.0 && d.is_finite())
             };
-            delta = if xnorm > 0.0 {
-                FACTOR * xnorm
-            } else {
-                damped().unwrap_or(1.0)
-            };
+            delta = if xnorm > 0.0 { FACTOR * xnorm } else { damped().unwrap_or(1.0) };
         }
         // Inner loop: find an acceptable step inside the trust region.
         loop {
             let Some((new_par, step)) = lm_parameter(&rfac, &qtr, &diag, delta, par) else {
-                return done(
-                    st,
-                    &mut jac,
-                    &mut diag,
-                    delta,
-                    Termination::NoFurtherReduction,
-                );
+                return done(st, &mut jac, &mut diag, delta, Termination::NoFurtherReduction);
             };
             par = new_par;
             let p = step.p;
@@ -600,23 +559,11 @@ pub fn levenberg_marquardt<P: LeastSquares + ?Sized>(
             }
             if !accepted && par == 0.0 && prered <= REFINE_PRERED {
                 // A Gauss–Newton step whose predicted gain is below the cost's rounding.
-                return done(
-                    st,
-                    &mut jac,
-                    &mut diag,
-                    delta,
-                    Termination::NoFurtherReduction,
-                );
+                return done(st, &mut jac, &mut diag, delta, Termination::NoFurtherReduction);
             }
             let noise = actred.abs() <= eps && prered <= eps && ratio <= 2.0;
             if noise || prered == 0.0 || delta <= eps * xnorm || delta < f64::MIN_POSITIVE {
-                return done(
-                    st,
-                    &mut jac,
-                    &mut diag,
-                    delta,
-                    Termination::NoFurtherReduction,
-                );
+                return done(st, &mut jac, &mut diag, delta, Termination::NoFurtherReduction);
             }
             if accepted {
                 break;
@@ -653,17 +600,9 @@ mod tests {
 
     #[test]
     fn rosenbrock_converges_to_closed_form_minimum() {
-        let rep = levenberg_marquardt(
-            &Rosenbrock,
-            &DVector::from_vec(vec![-1.2, 1.0]),
-            &LmOptions::default(),
-        );
+        let rep = levenberg_marquardt(&Rosenbrock, &DVector::from_vec(vec![-1.2, 1.0]), &LmOptions::default());
         assert!(rep.converged(), "{:?}", rep.termination);
-        assert!(
-            (rep.x[0] - 1.0).abs() < 1e-12 && (rep.x[1] - 1.0).abs() < 1e-12,
-            "{}",
-            rep.x
-        );
+        assert!((rep.x[0] - 1.0).abs() < 1e-12 && (rep.x[1] - 1.0).abs() < 1e-12, "{}", rep.x);
         assert!(rep.cost < 1e-24);
     }
 
@@ -706,11 +645,7 @@ mod tests {
         let sty: f64 = t.iter().zip(&y).map(|(a, b)| a * b).sum();
         let slope = (n * sty - st * sy) / (n * stt - st * st);
         let icpt = (sy - slope * st) / n;
-        let rep = levenberg_marquardt(
-            &Line { t, y },
-            &DVector::from_vec(vec![0.0, 0.0]),
-            &LmOptions::default(),
-        );
+        let rep = levenberg_marquardt(&Line { t, y }, &DVector::from_vec(vec![0.0, 0.0]), &LmOptions::default());
         assert!(rep.converged());
         assert!(
             (rep.x[0] - icpt).abs() < 1e-12 && (rep.x[1] - slope).abs() < 1e-12,
@@ -745,9 +680,7 @@ mod tests {
 
     /// Deterministic pseudo-random numbers in [-1, 1) for the tests.
     fn lcg(seed: &mut u64) -> f64 {
-        *seed = seed
-            .wrapping_mul(6364136223846793005)
-            .wrapping_add(1442695040888963407);
+        *seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
         ((*seed >> 11) as f64) / ((1u64 << 52) as f64) - 1.0
     }
 
@@ -772,23 +705,16 @@ mod tests {
                 if par == 0.0 {
                     assert!(len <= 1.1 * delta, "n {n} frac {frac}: {len} > 1.1 {delta}");
                 } else {
-                    assert!(
-                        (len - delta).abs() <= 0.1 * delta,
-                        "n {n} frac {frac}: |D p| {len}, delta {delta}"
-                    );
+                    assert!((len - delta).abs() <= 0.1 * delta, "n {n} frac {frac}: |D p| {len}, delta {delta}");
                 }
                 // (R^T R + par D^2) p = -R^T qtr.
                 let dd = DMatrix::from_diagonal(&diag.component_mul(&diag));
                 let lhs = (r.transpose() * &r + dd * par) * &step.p;
                 let rhs = -(r.transpose() * &qtr);
-                assert!(
-                    (lhs - &rhs).norm() <= 1e-12 * (1.0 + rhs.norm()),
-                    "n {n} frac {frac}"
-                );
+                assert!((lhs - &rhs).norm() <= 1e-12 * (1.0 + rhs.norm()), "n {n} frac {frac}");
                 // S^T S = R^T R + par D^2.
                 let sts = step.s.transpose() * &step.s;
-                let want =
-                    r.transpose() * &r + DMatrix::from_diagonal(&diag.component_mul(&diag)) * par;
+                let want = r.transpose() * &r + DMatrix::from_diagonal(&diag.component_mul(&diag)) * par;
                 assert!((sts - &want).norm() <= 1e-12 * (1.0 + want.norm()));
             }
         }
@@ -823,25 +749,13 @@ mod tests {
     #[test]
     fn rank_deficient_problem_reaches_the_minimum_cost() {
         let t: Vec<f64> = (1..8).map(|i| i as f64).collect();
-        let y: Vec<f64> = t
-            .iter()
-            .map(|&v| 3.0 * v + if (v as i32) % 2 == 0 { 0.2 } else { -0.2 })
-            .collect();
-        let slope = t.iter().zip(&y).map(|(a, b)| a * b).sum::<f64>()
-            / t.iter().map(|v| v * v).sum::<f64>();
+        let y: Vec<f64> = t.iter().map(|&v| 3.0 * v + if (v as i32) % 2 == 0 { 0.2 } else { -0.2 }).collect();
+        let slope = t.iter().zip(&y).map(|(a, b)| a * b).sum::<f64>() / t.iter().map(|v| v * v).sum::<f64>();
         let min_cost: f64 = t.iter().zip(&y).map(|(a, b)| (slope * a - b).powi(2)).sum();
-        let rep = levenberg_marquardt(
-            &Degenerate { t, y },
-            &DVector::from_vec(vec![1.0, 0.5]),
-            &LmOptions::default(),
-        );
+        let rep = levenberg_marquardt(&Degenerate { t, y }, &DVector::from_vec(vec![1.0, 0.5]), &LmOptions::default());
         assert!(rep.converged(), "{:?}", rep.termination);
         assert!(rep.x.iter().all(|v| v.is_finite()));
-        assert!(
-            (rep.x[0] + rep.x[1] - slope).abs() < 1e-10,
-            "{} vs {slope}",
-            rep.x
-        );
+        assert!((rep.x[0] + rep.x[1] - slope).abs() < 1e-10, "{} vs {slope}", rep.x);
         assert!((rep.cost - min_cost).abs() <= 1e-12 * min_cost);
     }
 
@@ -887,11 +801,7 @@ mod tests {
                 j[(0, 0)] = f64::INFINITY;
             }
         }
-        let rep = levenberg_marquardt(
-            &BadJacobian,
-            &DVector::from_vec(vec![0.0]),
-            &LmOptions::default(),
-        );
+        let rep = levenberg_marquardt(&BadJacobian, &DVector::from_vec(vec![0.0]), &LmOptions::default());
         assert_eq!(rep.termination, Termination::NonFinite);
         assert!(!rep.converged());
     }

@@ -113,7 +113,10 @@ pub fn parse(text: &str, path: &Path, cols: &Columns, units: &Units) -> Result<C
     let kind = cols.kind;
     let joint_types = &cols.joint_types;
     if text.trim().is_empty() {
-        return Err(Error::input(Location::file(path), "the file is empty (expected a header row and one row per pose)"));
+        return Err(Error::input(
+            Location::file(path),
+            "the file is empty (expected a header row and one row per pose)",
+        ));
     }
     let mut rdr = csv::ReaderBuilder::new().trim(csv::Trim::All).from_reader(text.as_bytes());
     let headers = rdr
@@ -216,7 +219,10 @@ pub fn parse(text: &str, path: &Path, cols: &Columns, units: &Units) -> Result<C
                 .parse()
                 .map_err(|_| Error::input(Location::file(path).line(line).field(name), format!("`{s}` is not a number")))?;
             if !v.is_finite() {
-                return Err(Error::input(Location::file(path).line(line).field(name), format!("`{s}` is not a finite number")));
+                return Err(Error::input(
+                    Location::file(path).line(line).field(name),
+                    format!("`{s}` is not a finite number"),
+                ));
             }
             Ok(v)
         };
@@ -225,56 +231,62 @@ pub fn parse(text: &str, path: &Path, cols: &Columns, units: &Units) -> Result<C
             .zip(joint_types)
             .map(|(&c, &t)| cell(c).map(|v| v * units.joint(t)))
             .collect::<Result<Vec<f64>>>()?;
-        let id = id_col.and_then(|c| rec.get(c)).map(str::to_string).unwrap_or_else(|| (row + 1).to_string());
+        let id = id_col
+            .and_then(|c| rec.get(c))
+            .map(str::to_string)
+            .unwrap_or_else(|| (row + 1).to_string());
         for (tool, mc) in m_cols.iter().enumerate() {
-        let p = || -> Result<Vector3<f64>> { Ok(Vector3::new(cell(mc[0])?, cell(mc[1])?, cell(mc[2])?) * units.length) };
-        let measured = match kind {
-            Kind::Position => Measured::Position(p()?),
-            Kind::Pose5 => {
-                let u = Vector3::new(cell(mc[3])?, cell(mc[4])?, cell(mc[5])?);
-                let norm = u.norm();
-                if (norm - 1.0).abs() > DIRECTION_NORM_TOLERANCE {
-                    return Err(Error::input(
-                        Location::file(path).line(line).field("ux"),
-                        format!("direction (ux, uy, uz) has norm {norm:.6}, not 1 (tolerance {DIRECTION_NORM_TOLERANCE})"),
-                    ));
-                }
-                Measured::Pose5(p()?, u / norm)
-            }
-            Kind::Distance => Measured::Distance(cell(mc[0])? * units.length),
-            Kind::Theodolite => Measured::Angles(cell(mc[0])? * units.angle, cell(mc[1])? * units.angle),
-            Kind::Plane => {
-                let id = match mc.first() {
-                    Some(&c) => {
-                        let s = rec.get(c).unwrap_or("");
-                        s.parse::<usize>().map_err(|_| {
-                            Error::input(Location::file(path).line(line).field("plane"), format!("`{s}` is not a plane id (0, 1, 2, ...)"))
-                        })?
+            let p = || -> Result<Vector3<f64>> { Ok(Vector3::new(cell(mc[0])?, cell(mc[1])?, cell(mc[2])?) * units.length) };
+            let measured = match kind {
+                Kind::Position => Measured::Position(p()?),
+                Kind::Pose5 => {
+                    let u = Vector3::new(cell(mc[3])?, cell(mc[4])?, cell(mc[5])?);
+                    let norm = u.norm();
+                    if (norm - 1.0).abs() > DIRECTION_NORM_TOLERANCE {
+                        return Err(Error::input(
+                            Location::file(path).line(line).field("ux"),
+                            format!("direction (ux, uy, uz) has norm {norm:.6}, not 1 (tolerance {DIRECTION_NORM_TOLERANCE})"),
+                        ));
                     }
-                    None => 0,
-                };
-                Measured::Plane(id)
-            }
-            Kind::Ballbar | Kind::Line | Kind::Point | Kind::LineOrientation | Kind::Hinge | Kind::Rigid => Measured::Constraint,
-            Kind::Pose => {
-                let quat = Quaternion::new(cell(mc[3])?, cell(mc[4])?, cell(mc[5])?, cell(mc[6])?);
-                let norm = quat.norm();
-                if (norm - 1.0).abs() > QUATERNION_NORM_TOLERANCE {
-                    return Err(Error::input(
-                        Location::file(path).line(line).field("qw"),
-                        format!("quaternion (qw, qx, qy, qz) has norm {norm:.6}, not 1 (tolerance {QUATERNION_NORM_TOLERANCE})"),
-                    ));
+                    Measured::Pose5(p()?, u / norm)
                 }
-                Measured::Pose(p()?, UnitQuaternion::from_quaternion(quat))
-            }
-        };
-        poses.push(PoseRecord {
-            id: id.clone(),
-            line,
-            q: q.clone(),
-            measured,
-            tool,
-        });
+                Kind::Distance => Measured::Distance(cell(mc[0])? * units.length),
+                Kind::Theodolite => Measured::Angles(cell(mc[0])? * units.angle, cell(mc[1])? * units.angle),
+                Kind::Plane => {
+                    let id = match mc.first() {
+                        Some(&c) => {
+                            let s = rec.get(c).unwrap_or("");
+                            s.parse::<usize>().map_err(|_| {
+                                Error::input(
+                                    Location::file(path).line(line).field("plane"),
+                                    format!("`{s}` is not a plane id (0, 1, 2, ...)"),
+                                )
+                            })?
+                        }
+                        None => 0,
+                    };
+                    Measured::Plane(id)
+                }
+                Kind::Ballbar | Kind::Line | Kind::Point | Kind::LineOrientation | Kind::Hinge | Kind::Rigid => Measured::Constraint,
+                Kind::Pose => {
+                    let quat = Quaternion::new(cell(mc[3])?, cell(mc[4])?, cell(mc[5])?, cell(mc[6])?);
+                    let norm = quat.norm();
+                    if (norm - 1.0).abs() > QUATERNION_NORM_TOLERANCE {
+                        return Err(Error::input(
+                            Location::file(path).line(line).field("qw"),
+                            format!("quaternion (qw, qx, qy, qz) has norm {norm:.6}, not 1 (tolerance {QUATERNION_NORM_TOLERANCE})"),
+                        ));
+                    }
+                    Measured::Pose(p()?, UnitQuaternion::from_quaternion(quat))
+                }
+            };
+            poses.push(PoseRecord {
+                id: id.clone(),
+                line,
+                q: q.clone(),
+                measured,
+                tool,
+            });
         }
     }
     if poses.is_empty() {
@@ -335,7 +347,13 @@ mod tests {
     fn several_markers_give_one_record_each() {
         let mut c = cols(Kind::Position, 1);
         c.markers = vec![1, 2];
-        let campaign = parse("q1,x1,y1,z1,x2,y2,z2,x3,y3,z3\n0.5,1,2,3,4,5,6,7,8,9\n", Path::new("m.csv"), &c, &Units::default()).unwrap();
+        let campaign = parse(
+            "q1,x1,y1,z1,x2,y2,z2,x3,y3,z3\n0.5,1,2,3,4,5,6,7,8,9\n",
+            Path::new("m.csv"),
+            &c,
+            &Units::default(),
+        )
+        .unwrap();
         assert_eq!(campaign.poses.len(), 2);
         assert_eq!(campaign.poses[1].tool, 1);
         assert_eq!(campaign.poses[1].measured.position(), Some(Vector3::new(4.0, 5.0, 6.0)));
@@ -345,10 +363,21 @@ mod tests {
     #[test]
     fn quaternion_far_from_unit_is_rejected() {
         let j = cols(Kind::Pose, 1);
-        let e = parse("q1,x,y,z,qw,qx,qy,qz\n0,0,0,0,1.1,0,0,0\n", Path::new("p.csv"), &j, &Units::default())
-            .unwrap_err()
-            .to_string();
+        let e = parse(
+            "q1,x,y,z,qw,qx,qy,qz\n0,0,0,0,1.1,0,0,0\n",
+            Path::new("p.csv"),
+            &j,
+            &Units::default(),
+        )
+        .unwrap_err()
+        .to_string();
         assert!(e.contains("norm 1.1"), "{e}");
-        assert!(parse("q1,x,y,z,qw,qx,qy,qz\n0,0,0,0,1.0001,0,0,0\n", Path::new("p.csv"), &j, &Units::default()).is_ok());
+        assert!(parse(
+            "q1,x,y,z,qw,qx,qy,qz\n0,0,0,0,1.0001,0,0,0\n",
+            Path::new("p.csv"),
+            &j,
+            &Units::default()
+        )
+        .is_ok());
     }
 }

@@ -227,7 +227,13 @@ fn float_array(v: &[f64]) -> toml::Value {
 /// The setup text with the robot replaced by `robot` (when given: in the setup's units,
 /// base and tools written out; a URDF robot refers to `urdf_file`) and the data paths
 /// replaced by `data` and `validation`.
-pub fn setup_toml(setup: &Setup, robot: Option<(&Robot, Option<String>)>, data: String, validation: Option<String>, header: &str) -> String {
+pub fn setup_toml(
+    setup: &Setup,
+    robot: Option<(&Robot, Option<String>)>,
+    data: String,
+    validation: Option<String>,
+    header: &str,
+) -> String {
     let (ls, an) = (setup.units.length, setup.units.angle);
     let mut t = setup.raw.clone();
     if let (Some((robot, urdf_file)), Some(toml::Value::Table(rt))) = (robot, t.get_mut("robot")) {

@@ -345,10 +345,12 @@ struct RawMethod {
 
 /// 1-based line of the first line of `text` that assigns `key` (`key = ...`).
 pub fn key_line(text: &str, key: &str) -> Option<usize> {
-    text.lines().position(|l| {
-        let t = l.trim_start();
-        t.strip_prefix(key).is_some_and(|rest| rest.trim_start().starts_with('='))
-    }).map(|i| i + 1)
+    text.lines()
+        .position(|l| {
+            let t = l.trim_start();
+            t.strip_prefix(key).is_some_and(|rest| rest.trim_start().starts_with('='))
+        })
+        .map(|i| i + 1)
 }
 
 /// 1-based line of byte offset `offset` in `text`.
@@ -414,7 +416,10 @@ pub fn markers_in_header(header: &[String]) -> Vec<usize> {
 fn with_markers(s: Setup, path: &Path) -> Result<Setup> {
     let mut raw = s.raw.clone();
     if let Some(toml::Value::Table(m)) = raw.get_mut("measurement") {
-        m.insert("markers".into(), toml::Value::Array(s.markers.iter().map(|&k| toml::Value::Integer(k as i64)).collect()));
+        m.insert(
+            "markers".into(),
+            toml::Value::Array(s.markers.iter().map(|&k| toml::Value::Integer(k as i64)).collect()),
+        );
     }
     let text = toml::to_string(&raw).map_err(|e| Error::input(Location::file(path), e.to_string()))?;
     let mut out = parse(&text, path)?;
@@ -426,7 +431,10 @@ fn finite(path: &Path, field: &str, v: f64) -> Result<f64> {
     if v.is_finite() {
         Ok(v)
     } else {
-        Err(Error::input(Location::file(path).field(field), format!("must be a finite number, got {v}")))
+        Err(Error::input(
+            Location::file(path).field(field),
+            format!("must be a finite number, got {v}"),
+        ))
     }
 }
 
@@ -434,7 +442,10 @@ fn positive(path: &Path, field: &str, v: f64) -> Result<f64> {
     if v.is_finite() && v > 0.0 {
         Ok(v)
     } else {
-        Err(Error::input(Location::file(path).field(field), format!("must be a positive number, got {v}")))
+        Err(Error::input(
+            Location::file(path).field(field),
+            format!("must be a positive number, got {v}"),
+        ))
     }
 }
 
@@ -453,14 +464,24 @@ pub fn parse(text: &str, path: &Path) -> Result<Setup> {
                 "mm" => (1e-3, "mm"),
                 "cm" => (1e-2, "cm"),
                 "um" => (1e-6, "um"),
-                other => return Err(Error::input(loc("units.length"), format!("unknown length unit `{other}` (expected m, cm, mm or um)"))),
+                other => {
+                    return Err(Error::input(
+                        loc("units.length"),
+                        format!("unknown length unit `{other}` (expected m, cm, mm or um)"),
+                    ))
+                }
             };
         }
         if let Some(a) = &u.angle {
             (units.angle, units.angle_name) = match a.as_str() {
                 "rad" => (1.0, "rad"),
                 "deg" => (std::f64::consts::PI / 180.0, "deg"),
-                other => return Err(Error::input(loc("units.angle"), format!("unknown angle unit `{other}` (expected rad or deg)"))),
+                other => {
+                    return Err(Error::input(
+                        loc("units.angle"),
+                        format!("unknown angle unit `{other}` (expected rad or deg)"),
+                    ))
+                }
             };
         }
     }
@@ -468,26 +489,51 @@ pub fn parse(text: &str, path: &Path) -> Result<Setup> {
 
     let dir_for_urdf = dir.to_path_buf();
     let markers: Vec<usize> = match &raw.measurement.markers {
-        Some(m) if m.is_empty() || m.contains(&0) => return Err(Error::input(loc("measurement.markers"), "give marker numbers 1, 2, ... (at least one)")),
+        Some(m) if m.is_empty() || m.contains(&0) => {
+            return Err(Error::input(
+                loc("measurement.markers"),
+                "give marker numbers 1, 2, ... (at least one)",
+            ))
+        }
         Some(m) => m.clone(),
         None => vec![1],
     };
     for key in raw.robot.other.keys() {
-        let ok = key.strip_prefix("tool").and_then(|k| k.parse::<usize>().ok()).is_some_and(|k| k >= 1);
+        let ok = key
+            .strip_prefix("tool")
+            .and_then(|k| k.parse::<usize>().ok())
+            .is_some_and(|k| k >= 1);
         if !ok {
-            return Err(Error::input(loc(&format!("robot.{key}")), format!("unknown field `{key}` in [robot]")));
+            return Err(Error::input(
+                loc(&format!("robot.{key}")),
+                format!("unknown field `{key}` in [robot]"),
+            ));
         }
     }
     let urdf_chain = match &raw.robot.urdf {
         Some(u) => {
             if !raw.robot.joints.is_empty() || raw.robot.convention.is_some() {
-                return Err(Error::input(loc("robot.urdf"), "give either `urdf` or a DH table (`convention` and `joints`), not both"));
+                return Err(Error::input(
+                    loc("robot.urdf"),
+                    "give either `urdf` or a DH table (`convention` and `joints`), not both",
+                ));
             }
-            let base_link = raw.robot.base_link.as_deref().ok_or_else(|| Error::input(loc("robot.base_link"), "missing: a URDF robot needs `base_link`"))?;
-            let tip_link = raw.robot.tip_link.as_deref().ok_or_else(|| Error::input(loc("robot.tip_link"), "missing: a URDF robot needs `tip_link`"))?;
+            let base_link = raw
+                .robot
+                .base_link
+                .as_deref()
+                .ok_or_else(|| Error::input(loc("robot.base_link"), "missing: a URDF robot needs `base_link`"))?;
+            let tip_link = raw
+                .robot
+                .tip_link
+                .as_deref()
+                .ok_or_else(|| Error::input(loc("robot.tip_link"), "missing: a URDF robot needs `tip_link`"))?;
             let chain = crate::urdf::load_chain(&dir_for_urdf.join(u), base_link, tip_link)?;
             if chain.num_movable() == 0 {
-                return Err(Error::input(loc("robot.tip_link"), "the chain from base_link to tip_link has no movable joint"));
+                return Err(Error::input(
+                    loc("robot.tip_link"),
+                    "the chain from base_link to tip_link has no movable joint",
+                ));
             }
             Some(chain)
         }
@@ -497,8 +543,18 @@ pub fn parse(text: &str, path: &Path) -> Result<Setup> {
         (_, Some(_)) => Convention::Dh,
         (Some("dh"), None) => Convention::Dh,
         (Some("mdh"), None) => Convention::Mdh,
-        (Some(other), None) => return Err(Error::input(loc("robot.convention"), format!("unknown convention `{other}` (expected \"dh\" or \"mdh\")"))),
-        (None, None) => return Err(Error::input(loc("robot.convention"), "missing: give \"dh\" or \"mdh\" (or `urdf` with `base_link` and `tip_link`)")),
+        (Some(other), None) => {
+            return Err(Error::input(
+                loc("robot.convention"),
+                format!("unknown convention `{other}` (expected \"dh\" or \"mdh\")"),
+            ))
+        }
+        (None, None) => {
+            return Err(Error::input(
+                loc("robot.convention"),
+                "missing: give \"dh\" or \"mdh\" (or `urdf` with `base_link` and `tip_link`)",
+            ))
+        }
     };
     if raw.robot.joints.is_empty() && urdf_chain.is_none() {
         return Err(Error::input(loc("robot.joints"), "the robot has no joints"));
@@ -511,7 +567,12 @@ pub fn parse(text: &str, path: &Path) -> Result<Setup> {
         let joint_type = match j.kind.as_str() {
             "revolute" => JointType::Revolute,
             "prismatic" => JointType::Prismatic,
-            other => return Err(Error::input(loc(&f("type")), format!("unknown joint type `{other}` (expected \"revolute\" or \"prismatic\")"))),
+            other => {
+                return Err(Error::input(
+                    loc(&f("type")),
+                    format!("unknown joint type `{other}` (expected \"revolute\" or \"prismatic\")"),
+                ))
+            }
         };
         let row = DhRow {
             joint_type,
@@ -563,7 +624,10 @@ pub fn parse(text: &str, path: &Path) -> Result<Setup> {
         let own = raw.robot.other.get(&format!("tool{k}"));
         let f = match own {
             Some(v) => {
-                let rf: RawFrame = v.clone().try_into().map_err(|e: toml::de::Error| Error::input(loc(&format!("robot.tool{k}")), e.message().to_string()))?;
+                let rf: RawFrame = v
+                    .clone()
+                    .try_into()
+                    .map_err(|e: toml::de::Error| Error::input(loc(&format!("robot.tool{k}")), e.message().to_string()))?;
                 frame(&Some(rf), &format!("tool{k}"))?
             }
             None => tool,
@@ -587,7 +651,12 @@ pub fn parse(text: &str, path: &Path) -> Result<Setup> {
         None => Selection::Auto,
         Some(RawSelection::Word(w)) if w == "auto" => Selection::Auto,
         Some(RawSelection::Word(w)) if w == "offsets" => Selection::Offsets,
-        Some(RawSelection::Word(w)) => return Err(Error::input(loc("identify.parameters"), format!("`{w}` is not \"auto\", \"offsets\" or a list of parameter names"))),
+        Some(RawSelection::Word(w)) => {
+            return Err(Error::input(
+                loc("identify.parameters"),
+                format!("`{w}` is not \"auto\", \"offsets\" or a list of parameter names"),
+            ))
+        }
         Some(RawSelection::List(l)) => Selection::List(l.clone()),
     };
     let extra = identify.map(|i| i.extra.clone()).unwrap_or_default();
@@ -599,7 +668,12 @@ pub fn parse(text: &str, path: &Path) -> Result<Setup> {
                     gains.push(j - 1);
                 }
             }
-            _ => return Err(Error::input(loc(&format!("identify.extra[{}]", k + 1)), format!("unknown extra parameter `{e}` (expected gain1 ... gain{})", joints.len()))),
+            _ => {
+                return Err(Error::input(
+                    loc(&format!("identify.extra[{}]", k + 1)),
+                    format!("unknown extra parameter `{e}` (expected gain1 ... gain{})", joints.len()),
+                ))
+            }
         }
     }
     gains.sort_unstable();
@@ -631,7 +705,10 @@ pub fn parse(text: &str, path: &Path) -> Result<Setup> {
         Some(k) => k,
         None => {
             let names: Vec<&str> = Kind::ALL.iter().map(|k| k.name()).collect();
-            return Err(Error::input(loc("measurement.kind"), format!("unknown measurement kind `{}` (expected one of {})", m.kind, names.join(", "))));
+            return Err(Error::input(
+                loc("measurement.kind"),
+                format!("unknown measurement kind `{}` (expected one of {})", m.kind, names.join(", ")),
+            ));
         }
     };
     let mut guesses = Vec::new();
@@ -646,9 +723,15 @@ pub fn parse(text: &str, path: &Path) -> Result<Setup> {
         for (k, val) in t {
             let name = format!("{prefix}.{k}");
             let Some(q) = crate::loops::start::guess_quantity(kind, &name) else {
-                return Err(Error::input(loc(&format!("measurement.{name}")), format!("`{name}` is not a parameter of a `{}` measurement", kind.name())));
+                return Err(Error::input(
+                    loc(&format!("measurement.{name}")),
+                    format!("`{name}` is not a parameter of a `{}` measurement", kind.name()),
+                ));
             };
-            let x = val.as_float().or_else(|| val.as_integer().map(|i| i as f64)).ok_or_else(|| Error::input(loc(&format!("measurement.{name}")), "must be a number"))?;
+            let x = val
+                .as_float()
+                .or_else(|| val.as_integer().map(|i| i as f64))
+                .ok_or_else(|| Error::input(loc(&format!("measurement.{name}")), "must be a number"))?;
             let x = finite(path, &format!("measurement.{name}"), x)?;
             let scale = match q {
                 crate::params::Quantity::Length => ls,
@@ -660,34 +743,57 @@ pub fn parse(text: &str, path: &Path) -> Result<Setup> {
     }
     let sigma = match m.sigma {
         Some(v) => positive(path, "measurement.sigma", v)? * ls,
-        None => return Err(Error::input(loc("measurement.sigma"), "missing: the std dev of each measured coordinate or constraint equation")),
+        None => {
+            return Err(Error::input(
+                loc("measurement.sigma"),
+                "missing: the std dev of each measured coordinate or constraint equation",
+            ))
+        }
     };
 
-    let needs_angle = matches!(kind, Kind::Pose | Kind::Pose5 | Kind::Theodolite | Kind::LineOrientation | Kind::Hinge | Kind::Rigid);
+    let needs_angle = matches!(
+        kind,
+        Kind::Pose | Kind::Pose5 | Kind::Theodolite | Kind::LineOrientation | Kind::Hinge | Kind::Rigid
+    );
     let sigma_angle = match m.sigma_angle {
         Some(s) => positive(path, "measurement.sigma_angle", s)? * an,
         None if needs_angle => {
             return Err(Error::input(
                 loc("measurement.sigma_angle"),
-                format!("missing: a `{}` measurement needs the std dev of its angular equations", kind.name()),
+                format!(
+                    "missing: a `{}` measurement needs the std dev of its angular equations",
+                    kind.name()
+                ),
             ))
         }
         None => 0.0,
     };
     let js = m.joint_sigma.unwrap_or(0.0);
     if !(js.is_finite() && js >= 0.0) {
-        return Err(Error::input(loc("measurement.joint_sigma"), format!("must be a non-negative number, got {js}")));
+        return Err(Error::input(
+            loc("measurement.joint_sigma"),
+            format!("must be a non-negative number, got {js}"),
+        ));
     }
     let joint_types: Vec<JointType> = match &urdf_chain {
         Some(c) => c
             .movable()
-            .map(|j| if j.kind == crate::urdf::UrdfJointKind::Prismatic { JointType::Prismatic } else { JointType::Revolute })
+            .map(|j| {
+                if j.kind == crate::urdf::UrdfJointKind::Prismatic {
+                    JointType::Prismatic
+                } else {
+                    JointType::Revolute
+                }
+            })
             .collect(),
         None => joints.iter().map(|j| j.joint_type).collect(),
     };
     let joint_sigma = joint_types.iter().map(|&t| js * units.joint(t)).collect();
     if kind == Kind::Pose && markers.len() > 1 {
-        return Err(Error::input(loc("measurement.markers"), "a pose measurement has one tool frame: give one marker"));
+        return Err(Error::input(
+            loc("measurement.markers"),
+            "a pose measurement has one tool frame: give one marker",
+        ));
     }
     let measurement = Measurement {
         guesses,
@@ -701,12 +807,20 @@ pub fn parse(text: &str, path: &Path) -> Result<Setup> {
     let rm = raw.method.as_ref();
     let estimator = rm.and_then(|m| m.estimator.clone()).unwrap_or_else(|| "lm".into());
     if estimator != "lm" {
-        return Err(Error::input(loc("method.estimator"), format!("unknown estimator `{estimator}` (expected \"lm\")")));
+        return Err(Error::input(
+            loc("method.estimator"),
+            format!("unknown estimator `{estimator}` (expected \"lm\")"),
+        ));
     }
     let scale_covariance = match rm.and_then(|m| m.covariance.as_deref()) {
         None | Some("a-posteriori") => true,
         Some("a-priori") => false,
-        Some(o) => return Err(Error::input(loc("method.covariance"), format!("unknown covariance `{o}` (expected \"a-posteriori\" or \"a-priori\")"))),
+        Some(o) => {
+            return Err(Error::input(
+                loc("method.covariance"),
+                format!("unknown covariance `{o}` (expected \"a-posteriori\" or \"a-priori\")"),
+            ))
+        }
     };
     let method = Method {
         estimator,

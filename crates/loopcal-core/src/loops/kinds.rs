@@ -315,8 +315,16 @@ mod tests {
         };
         let cases: Vec<(Kind, Measured, &BlockGeometry)> = vec![
             (Kind::Position, Measured::Position(Vector3::new(0.1, 0.0, 0.5)), &geo),
-            (Kind::Pose, Measured::Pose(Vector3::new(0.1, 0.0, 0.5), UnitQuaternion::from_euler_angles(0.2, -0.4, 0.3)), &geo),
-            (Kind::Pose5, Measured::Pose5(Vector3::new(0.1, 0.0, 0.5), Vector3::new(0.2, -0.3, 0.9).normalize()), &geo),
+            (
+                Kind::Pose,
+                Measured::Pose(Vector3::new(0.1, 0.0, 0.5), UnitQuaternion::from_euler_angles(0.2, -0.4, 0.3)),
+                &geo,
+            ),
+            (
+                Kind::Pose5,
+                Measured::Pose5(Vector3::new(0.1, 0.0, 0.5), Vector3::new(0.2, -0.3, 0.9).normalize()),
+                &geo,
+            ),
             (Kind::Distance, Measured::Distance(0.4), &geo_d),
             (Kind::Ballbar, Measured::Constraint, &geo_d),
             (Kind::Plane, Measured::Plane(0), &geo_p),
@@ -356,7 +364,11 @@ mod tests {
                 let (la, lb) = (evaluate(kind, g, &a, &frame, &pr), evaluate(kind, g, &b, &frame, &pr));
                 for i in 0..l.rows {
                     let fd = (la.r[i] - lb.r[i]) / (2.0 * h);
-                    assert!((fd - l.dtheta[i][j]).abs() < 1e-7, "{kind:?} row {i} theta{j}: {fd} vs {}", l.dtheta[i][j]);
+                    assert!(
+                        (fd - l.dtheta[i][j]).abs() < 1e-7,
+                        "{kind:?} row {i} theta{j}: {fd} vs {}",
+                        l.dtheta[i][j]
+                    );
                 }
             }
         }

@@ -91,8 +91,8 @@ impl Block {
         };
         let phi = model.phi();
         let l = self.local(phi, &frame, pose);
-        for i in 0..l.rows {
-            r[i] = l.r[i] * self.weight(&l, i);
+        for (i, ri) in r.iter_mut().enumerate().take(l.rows) {
+            *ri = l.r[i] * self.weight(&l, i);
         }
         if let Some((jac, row0, free)) = jac {
             let nrobot = derivs.dp_dphi.len();
@@ -115,7 +115,9 @@ impl Block {
     pub fn joint_jacobian(&self, phi: &[f64], pose: &PoseRecord, derivs: &ToolDerivatives) -> DMatrix<f64> {
         let n = derivs.dp_dq.len();
         let l = self.local(phi, &derivs.frame, pose);
-        DMatrix::from_fn(l.rows, n, |i, j| (l.dp[i].dot(&derivs.dp_dq[j]) + l.dw[i].dot(&derivs.dw_dq[j])) * self.weight(&l, i))
+        DMatrix::from_fn(l.rows, n, |i, j| {
+            (l.dp[i].dot(&derivs.dp_dq[j]) + l.dw[i].dot(&derivs.dw_dq[j])) * self.weight(&l, i)
+        })
     }
 
     /// Raw loop-closure error of one pose (see [`PoseError`]).
@@ -136,8 +138,13 @@ impl Block {
             },
             _ => {
                 let l = self.local(phi, &frame, pose);
-                let sq: f64 = (0..l.rows).map(|i| if l.angular[i] { (l.r[i] * l.lever).powi(2) } else { l.r[i].powi(2) }).sum();
-                PoseError { position: sq.sqrt(), angle: None }
+                let sq: f64 = (0..l.rows)
+                    .map(|i| if l.angular[i] { (l.r[i] * l.lever).powi(2) } else { l.r[i].powi(2) })
+                    .sum();
+                PoseError {
+                    position: sq.sqrt(),
+                    angle: None,
+                }
             }
         }
     }

@@ -14,14 +14,31 @@ use crate::params::Quantity;
 /// Short names (after the prefix) and quantities of a kind's own parameters, with the prefix.
 fn names(kind: Kind) -> (&'static str, &'static [(&'static str, Quantity)]) {
     use Quantity::*;
-    const LINE: &[(&str, Quantity)] = &[("px", Length), ("py", Length), ("pz", Length), ("ux", Ratio), ("uy", Ratio), ("uz", Ratio)];
+    const LINE: &[(&str, Quantity)] = &[
+        ("px", Length),
+        ("py", Length),
+        ("pz", Length),
+        ("ux", Ratio),
+        ("uy", Ratio),
+        ("uz", Ratio),
+    ];
     match kind {
         Kind::Distance | Kind::Ballbar => ("pivot", &[("x", Length), ("y", Length), ("z", Length)]),
         Kind::Plane => ("plane", &[("nx", Ratio), ("ny", Ratio), ("nz", Ratio), ("offset", Length)]),
         Kind::Line | Kind::LineOrientation => ("line", LINE),
         Kind::Hinge => ("hinge", LINE),
         Kind::Point => ("point", &[("x", Length), ("y", Length), ("z", Length)]),
-        Kind::Rigid => ("fixture", &[("x", Length), ("y", Length), ("z", Length), ("roll", Angle), ("pitch", Angle), ("yaw", Angle)]),
+        Kind::Rigid => (
+            "fixture",
+            &[
+                ("x", Length),
+                ("y", Length),
+                ("z", Length),
+                ("roll", Angle),
+                ("pitch", Angle),
+                ("yaw", Angle),
+            ],
+        ),
         _ => ("", &[]),
     }
 }

@@ -83,10 +83,7 @@ fn frame6(t: &Isometry3<f64>) -> Frame6 {
 pub fn serial_to_chain(arm: &SerialArm, robot_name: &str) -> UrdfChain {
     let n = arm.joints.len();
     let base = arm.base.isometry();
-    let tool = arm
-        .tools
-        .first()
-        .map_or_else(Isometry3::identity, Frame6::isometry);
+    let tool = arm.tools.first().map_or_else(Isometry3::identity, Frame6::isometry);
     // origins[k]: origin of joint k+1 (k < n), origins[n]: origin of tool0_joint.
     let mut origins = Vec::with_capacity(n + 1);
     match arm.convention {
@@ -133,20 +130,10 @@ pub fn serial_to_chain(arm: &SerialArm, robot_name: &str) -> UrdfChain {
                     link(k + 1),
                     Some((-std::f64::consts::PI, std::f64::consts::PI)),
                 ),
-                JointType::Prismatic => (
-                    format!("joint{}", k + 1),
-                    UrdfJointKind::Prismatic,
-                    link(k + 1),
-                    Some((0.0, 1.0)),
-                ),
+                JointType::Prismatic => (format!("joint{}", k + 1), UrdfJointKind::Prismatic, link(k + 1), Some((0.0, 1.0))),
             }
         } else {
-            (
-                "tool0_joint".to_string(),
-                UrdfJointKind::Fixed,
-                "tool0".to_string(),
-                None,
-            )
+            ("tool0_joint".to_string(), UrdfJointKind::Fixed, "tool0".to_string(), None)
         };
         joints.push(UrdfJoint {
             name,
@@ -226,17 +213,9 @@ fn num(x: f64) -> String {
 fn write_chain(chain: &UrdfChain) -> String {
     let mut s = String::new();
     s.push_str("<?xml version=\"1.0\"?>\n");
-    s.push_str(
-        "<!-- Written by loopcal from a DH/MDH table (model::convert::serial_to_urdf). -->\n",
-    );
-    s.push_str(&format!(
-        "<robot name=\"{}\">\n",
-        xml_escape(&chain.robot_name)
-    ));
-    s.push_str(&format!(
-        "  <link name=\"{}\"/>\n",
-        xml_escape(&chain.base_link)
-    ));
+    s.push_str("<!-- Written by loopcal from a DH/MDH table (model::convert::serial_to_urdf). -->\n");
+    s.push_str(&format!("<robot name=\"{}\">\n", xml_escape(&chain.robot_name)));
+    s.push_str(&format!("  <link name=\"{}\"/>\n", xml_escape(&chain.base_link)));
     for j in &chain.joints {
         s.push_str(&format!("  <link name=\"{}\"/>\n", xml_escape(&j.child)));
     }
@@ -247,10 +226,7 @@ fn write_chain(chain: &UrdfChain) -> String {
             (UrdfJointKind::Prismatic, _) => "prismatic",
             (UrdfJointKind::Fixed, _) => "fixed",
         };
-        s.push_str(&format!(
-            "  <joint name=\"{}\" type=\"{kind}\">\n",
-            xml_escape(&j.name)
-        ));
+        s.push_str(&format!("  <joint name=\"{}\" type=\"{kind}\">\n", xml_escape(&j.name)));
         s.push_str(&format!(
             "    <parent link=\"{}\"/>\n    <child link=\"{}\"/>\n",
             xml_escape(&j.parent),
@@ -320,10 +296,7 @@ fn frame(o: Vector3<f64>, x: Vector3<f64>, z: Vector3<f64>) -> Isometry3<f64> {
     let x = (x - z * z.dot(&x)).normalize();
     let y = z.cross(&x);
     let r = Rotation3::from_matrix_unchecked(Matrix3::from_columns(&[x, y, z]));
-    Isometry3::from_parts(
-        Translation3::from(o),
-        UnitQuaternion::from_rotation_matrix(&r),
-    )
+    Isometry3::from_parts(Translation3::from(o), UnitQuaternion::from_rotation_matrix(&r))
 }
 
 /// Extracts the DH/MDH table of a URDF chain (its movable joints, base to tip), with the
@@ -404,12 +377,7 @@ pub fn urdf_to_serial(chain: &UrdfChain, convention: Convention) -> Result<Seria
             ),
         ));
     };
-    let size = 1.0
-        + chain
-            .joints
-            .iter()
-            .map(|j| Vector3::from(j.xyz).norm())
-            .sum::<f64>();
+    let size = 1.0 + chain.joints.iter().map(|j| Vector3::from(j.xyz).norm()).sum::<f64>();
     let n = axes.len();
 
     // Normal 0 (base side) lands on L_1.
@@ -453,11 +421,7 @@ pub fn urdf_to_serial(chain: &UrdfChain, convention: Convention) -> Result<Seria
             let e = c.p + c.z * c.z.dot(&(r - c.p));
             let v = e - r;
             let v = v - a.z * a.z.dot(&v);
-            let x = if v.norm() > 1e-12 * size {
-                v.normalize()
-            } else {
-                prev.x
-            };
+            let x = if v.norm() > 1e-12 * size { v.normalize() } else { prev.x };
             (r, e, x)
         };
         if x.dot(&prev.x) < 0.0 {
@@ -471,11 +435,7 @@ pub fn urdf_to_serial(chain: &UrdfChain, convention: Convention) -> Result<Seria
     normals.push(Normal {
         s: sn,
         e: sn,
-        x: perpendicular(
-            tip.rotation * Vector3::x(),
-            tip.rotation * Vector3::y(),
-            last.z,
-        ),
+        x: perpendicular(tip.rotation * Vector3::x(), tip.rotation * Vector3::y(), last.z),
     });
 
     let frames: Vec<Isometry3<f64>> = (0..=n)
@@ -578,11 +538,7 @@ pub fn change_convention(arm: &SerialArm, convention: Convention) -> Result<Seri
     let mut out = urdf_to_serial(&serial_to_chain(&flange, "arm"), convention)?;
     // New body * tools[0] = old flange, so old flange * E_k = new body * tools[0] * E_k.
     let to_old_flange = out.tools[0].isometry();
-    out.tools = arm
-        .tools
-        .iter()
-        .map(|e| frame6(&(to_old_flange * e.isometry())))
-        .collect();
+    out.tools = arm.tools.iter().map(|e| frame6(&(to_old_flange * e.isometry()))).collect();
     for (new, old) in out.joints.iter_mut().zip(&arm.joints) {
         new.gain = old.gain;
     }

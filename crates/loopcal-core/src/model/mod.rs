@@ -272,7 +272,14 @@ impl Chain {
         self.derivatives_with(phi, q, tool, None, out)
     }
 
-    fn derivatives_with(&self, phi: &[f64], q: &[f64], tool: usize, constant: Option<&[Option<Isometry3<f64>>]>, out: &mut ToolDerivatives) {
+    fn derivatives_with(
+        &self,
+        phi: &[f64],
+        q: &[f64],
+        tool: usize,
+        constant: Option<&[Option<Isometry3<f64>>]>,
+        out: &mut ToolDerivatives,
+    ) {
         out.dp_dphi.iter_mut().for_each(|v| *v = Vector3::zeros());
         out.dw_dphi.iter_mut().for_each(|v| *v = Vector3::zeros());
         out.dp_dq.iter_mut().for_each(|v| *v = Vector3::zeros());
@@ -340,7 +347,11 @@ mod tests {
         for j in 0..nj {
             for _ in 0..3 {
                 let axis = rng.random_range(0..3);
-                let e = if rng.random_bool(0.5) { Element::rot(axis, vec![np]) } else { Element::trans(axis, vec![np]) };
+                let e = if rng.random_bool(0.5) {
+                    Element::rot(axis, vec![np])
+                } else {
+                    Element::trans(axis, vec![np])
+                };
                 np += 1;
                 body.push(e);
             }
@@ -364,7 +375,11 @@ mod tests {
             np += 1;
             body.push(e);
         }
-        let tool = vec![Element::trans(0, vec![np]), Element::trans(2, vec![np + 1]), Element::rot(1, vec![np + 2])];
+        let tool = vec![
+            Element::trans(0, vec![np]),
+            Element::trans(2, vec![np + 1]),
+            Element::rot(1, vec![np + 2]),
+        ];
         np += 3;
         let chain = Chain {
             body,

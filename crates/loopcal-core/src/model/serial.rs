@@ -137,7 +137,12 @@ impl SerialArm {
         }
         let mut tools = Vec::new();
         for (k, f) in self.tools.iter().enumerate() {
-            tools.push(frame_elements(&mut layout, &tool_prefix(self.tool_ids[k] - 1, self.tools.len()), f, Group::Tool(k)));
+            tools.push(frame_elements(
+                &mut layout,
+                &tool_prefix(self.tool_ids[k] - 1, self.tools.len()),
+                f,
+                Group::Tool(k),
+            ));
         }
         let mut gain_of = vec![None; self.joints.len()];
         for &j in &self.gains {

@@ -87,7 +87,10 @@ impl UrdfArm {
             body.push(Element::rot(2, vec![idx[6]]));
             body.push(Element::rot(1, vec![idx[5]]));
             body.push(Element::rot(0, vec![idx[4]]));
-            body.push(fixed(Isometry3::from_parts(nalgebra::Translation3::identity(), rotation_from_rpy(j.rpy))));
+            body.push(fixed(Isometry3::from_parts(
+                nalgebra::Translation3::identity(),
+                rotation_from_rpy(j.rpy),
+            )));
             let axis = Unit::new_normalize(Vector3::from(j.axis));
             let motion = match j.kind {
                 UrdfJointKind::Prismatic => Motion::Translate(axis),
@@ -127,8 +130,13 @@ impl UrdfArm {
             .movable()
             .map(|j| {
                 let n = &j.name;
-                let mut xyz = [j.xyz[0] + v(format!("{n}.x")), j.xyz[1] + v(format!("{n}.y")), j.xyz[2] + v(format!("{n}.z"))];
-                let corr = nalgebra::UnitQuaternion::from_euler_angles(v(format!("{n}.roll")), v(format!("{n}.pitch")), v(format!("{n}.yaw")));
+                let mut xyz = [
+                    j.xyz[0] + v(format!("{n}.x")),
+                    j.xyz[1] + v(format!("{n}.y")),
+                    j.xyz[2] + v(format!("{n}.z")),
+                ];
+                let corr =
+                    nalgebra::UnitQuaternion::from_euler_angles(v(format!("{n}.roll")), v(format!("{n}.pitch")), v(format!("{n}.yaw")));
                 let mut rot = corr * rotation_from_rpy(j.rpy);
                 let axis = Unit::new_normalize(Vector3::from(j.axis));
                 let offset = v(format!("{n}.offset"));
