@@ -11,7 +11,7 @@ use crate::estimate::lm::{levenberg_marquardt, LeastSquares, LmOptions, LmReport
 use crate::io::data::{Campaign, PoseRecord};
 use crate::io::setup::{Kind, Selection, Setup};
 use crate::loops::kinds::perpendicular_pair;
-use crate::loops::{start, Block};
+use crate::loops::{start, Block, Loops};
 use crate::model::serial::Frame6;
 use crate::model::Chain;
 use crate::params::{Group, Layout, Quantity};
@@ -46,8 +46,8 @@ pub struct Outcome {
     pub chain: Chain,
     /// Parameter layout; `nominal` holds the start values (registered base when unknown).
     pub layout: Layout,
-    /// The measurement block.
-    pub block: Block,
+    /// The loops (measurement blocks).
+    pub loops: Loops,
     /// Estimated values of all parameters.
     pub estimate: Vec<f64>,
     /// 1-sigma standard errors of all parameters (0 for fixed).
@@ -78,9 +78,10 @@ pub struct Outcome {
     /// Whether the solution looks like a degenerate exact fit of a loop without a length
     /// reference (residuals far below the noise): flagged, and the command exits 1.
     pub degenerate: bool,
-    /// Independent loop equations per pose measured from the Jacobian rank (median over
-    /// poses); equals the calibration index C unless the setup or data are special.
-    pub measured_equations: usize,
+    /// Per block: independent loop equations per pose measured from the Jacobian rank
+    /// (median over poses); equals the calibration index C unless the setup or data are
+    /// special.
+    pub measured_equations: Vec<usize>,
 }
 
 /// Registers the nominal model's tool points onto the measured ones and returns the base
@@ -186,7 +187,7 @@ fn combination_text(layout: &Layout, name: &str, combo: &[(usize, f64)]) -> Stri
 pub fn identify(
     setup: &Setup,
     chain: &Chain,
-    block: &Block,
+    loops: &Loops,
     layout: &Layout,
     poses: &[PoseRecord],
     phi: &[f64],
@@ -196,7 +197,7 @@ pub fn identify(
     // base frame, so the instrument-to-base pose cannot be separated from it; the residual
     // vector is not exactly invariant under the constraint's symmetries (only its norm is),
     // so the rank test alone would not catch every such direction.
-    let base_inseparable = !block.geometry.own.is_empty() && !block.kind.measures_positions();
+    let base_inseparable = loops.has_own_geometry() && !loops.measures_positions();
     let mut pre_dropped = Vec::new();
     let cand: Vec<usize> = cand
         .iter()
@@ -209,7 +210,7 @@ pub fn identify(
                     reason: format!(
                         "{} is not separable from the `{}` constraint's own geometry, which is expressed in the robot base frame",
                         layout.params[k].name,
-                        block.kind.name()
+                        loops.kind_names()
                     ),
                     combination: vec![],
                 });
@@ -218,7 +219,7 @@ pub fn identify(
         })
         .collect();
     let cand = &cand[..];
-    let probe = CalibrationProblem::new(chain, block, poses, phi.to_vec(), cand.to_vec());
+    let probe = CalibrationProblem::new(chain, loops, poses, phi.to_vec(), cand.to_vec());
     let mut j0 = DMatrix::zeros(probe.num_residuals(), cand.len());
     probe.jacobian(&probe.start(), &mut j0);
     let max_std: Vec<f64> = cand
@@ -249,7 +250,7 @@ pub fn identify(
         }
     }));
     if let Selection::List(_) = setup.selection {
-        if !unidentifiable.is_empty() && (block.kind.has_length_reference() || !setup.guards) {
+        if !unidentifiable.is_empty() && (loops.has_length_reference() || !setup.guards) {
             let why: Vec<String> = unidentifiable.iter().map(|u| u.reason.clone()).collect();
             return Err(Error::unsolvable(
                 Location::file(&setup.path).field("identify.parameters"),
@@ -264,7 +265,7 @@ pub fn identify(
     // Without a length reference the loop cannot see the overall scale: hold the longest
     // identifiable robot length (the scale reference) at nominal, so that the fit cannot
     // slide along the scale direction toward the zero-length solution.
-    if !block.kind.has_length_reference() && setup.guards {
+    if !loops.has_length_reference() && setup.guards {
         let reference = kept
             .iter()
             .cloned()
@@ -276,7 +277,7 @@ pub fn identify(
                 reason: format!(
                     "{} is held at nominal as the scale reference: the `{}` loop has no length reference, so every length is estimated relative to it",
                     layout.params[k].name,
-                    block.kind.name()
+                    loops.kind_names()
                 ),
                 combination: vec![],
             });
@@ -307,6 +308,9 @@ fn prior_sigma(q: Quantity) -> f64 {
 fn attach_block(setup: &Setup, chain: &Chain, layout: &mut Layout, phi: &mut Vec<f64>, block: &mut Block, poses: &[PoseRecord]) {
     let kind = block.kind;
     let planes = start::plane_ids(poses);
+    if !start::parameter_names(kind, &planes).is_empty() && poses.is_empty() {
+        return;
+    }
     let names = start::parameter_names(kind, &planes);
     let starts = start::start_values(kind, &planes, chain, phi, poses);
     let mut own = Vec::new();
@@ -322,10 +326,8 @@ fn attach_block(setup: &Setup, chain: &Chain, layout: &mut Layout, phi: &mut Vec
     }
     block.geometry.own = own;
     block.geometry.planes = planes;
-    let tool = &chain.tools[0];
-    let t = chain.tool_frame(phi, &vec![0.0; chain.num_joints], 0).translation.vector
-        - chain.flange_frame(phi, &vec![0.0; chain.num_joints]).translation.vector;
-    let _ = tool;
+    let q0 = vec![0.0; chain.num_joints];
+    let t = chain.tool_frame(phi, &q0, 0).translation.vector - chain.flange_frame(phi, &q0).translation.vector;
     block.geometry.tool_length = t.norm().max(0.05);
 }
 
@@ -333,11 +335,10 @@ fn attach_block(setup: &Setup, chain: &Chain, layout: &mut Layout, phi: &mut Vec
 pub fn calibrate(setup: &Setup, calib: &Campaign, valid: Option<&Campaign>) -> Result<Outcome> {
     let data_loc = Location::file(&setup.measurement.data);
     let (chain, mut layout) = setup.robot.build();
-    let mut block = Block::from_measurement(&setup.measurement);
-    let kind = block.kind;
+    let mut loops = Block::from_measurement(&setup.measurement);
     let mut phi = layout.nominal();
-    let base_registered = !setup.base_known && kind.measures_positions();
-    if kind == Kind::Theodolite && !setup.base_known {
+    let base_registered = !setup.base_known && loops.measures_positions();
+    if loops.blocks.iter().any(|b| b.kind == Kind::Theodolite) && !setup.base_known && !loops.measures_positions() {
         return Err(Error::input(
             Location::file(&setup.path).field("robot.base"),
             "a theodolite measurement needs the instrument's approximate pose in [robot.base] (it cannot be registered from angles)",
@@ -355,10 +356,26 @@ pub fn calibrate(setup: &Setup, calib: &Campaign, valid: Option<&Campaign>) -> R
             phi[k] = v;
         }
     }
-    attach_block(setup, &chain, &mut layout, &mut phi, &mut block, &calib.poses);
+    for (b, block) in loops.blocks.iter_mut().enumerate() {
+        let own_poses: Vec<PoseRecord> = calib.poses.iter().filter(|p| p.block == b).cloned().collect();
+        attach_block(setup, &chain, &mut layout, &mut phi, block, &own_poses);
+        let m = own_poses.len() * block.equations();
+        let own_count = block.geometry.own.len();
+        if own_count > 0 && m <= own_count {
+            return Err(Error::unsolvable(
+                data_loc,
+                format!(
+                    "too few poses for the `{}` block's own geometry: {} poses give {m} equations for its {own_count} parameters",
+                    block.kind.name(),
+                    own_poses.len()
+                ),
+            ));
+        }
+    }
     if let Some(v) = valid {
+        let planes: Vec<usize> = loops.blocks.iter().flat_map(|b| b.geometry.planes.clone()).collect();
         for id in start::plane_ids(&v.poses) {
-            if !block.geometry.planes.contains(&id) {
+            if !planes.contains(&id) {
                 return Err(Error::input(
                     Location::file(setup.validation.as_deref().unwrap_or(&setup.measurement.data)).field("plane"),
                     format!("plane {id} of the validation data is not in the calibration data, so its geometry is unknown"),
@@ -366,18 +383,7 @@ pub fn calibrate(setup: &Setup, calib: &Campaign, valid: Option<&Campaign>) -> R
             }
         }
     }
-    let m = calib.poses.len() * block.equations();
-    let own_count = block.geometry.own.len();
-    if own_count > 0 && m <= own_count {
-        return Err(Error::unsolvable(
-            data_loc,
-            format!(
-                "too few poses for the `{}` block's own geometry: {} poses give {m} equations for its {own_count} parameters",
-                kind.name(),
-                calib.poses.len()
-            ),
-        ));
-    }
+    let m = CalibrationProblem::new(&chain, &loops, &calib.poses, vec![], vec![]).pose_rows();
     let cand = candidates(setup, &layout)?;
     let opts = LmOptions {
         max_iterations: setup.method.max_iterations,
@@ -400,9 +406,9 @@ pub fn calibrate(setup: &Setup, calib: &Campaign, valid: Option<&Campaign>) -> R
             selection: Selection::Auto,
             ..setup.clone()
         };
-        let (fr, _) = identify(&auto, &chain, &block, &layout, &calib.poses, &phi, &frames)?;
+        let (fr, _) = identify(&auto, &chain, &loops, &layout, &calib.poses, &phi, &frames)?;
         if !fr.is_empty() && fr.len() < m {
-            let rigid = CalibrationProblem::new(&chain, &block, &calib.poses, phi.clone(), fr);
+            let rigid = CalibrationProblem::new(&chain, &loops, &calib.poses, phi.clone(), fr);
             let pre = levenberg_marquardt(&rigid, &rigid.start(), &opts);
             let moved_sanely = rigid.full(&pre.x).iter().zip(&phi).all(|(a, b)| (a - b).abs() < 10.0);
             if pre.converged() && moved_sanely {
@@ -411,7 +417,7 @@ pub fn calibrate(setup: &Setup, calib: &Campaign, valid: Option<&Campaign>) -> R
         }
     }
     // Identifiability at the start values.
-    let (free, unidentifiable) = identify(setup, &chain, &block, &layout, &calib.poses, &start, &cand)?;
+    let (free, unidentifiable) = identify(setup, &chain, &loops, &layout, &calib.poses, &start, &cand)?;
     // Unidentifiable parameters stay at their nominal values (their stage-1 moves are
     // absorbed by the parameters they combine with, which the solve below re-fits).
     for u in &unidentifiable {
@@ -426,19 +432,18 @@ pub fn calibrate(setup: &Setup, calib: &Campaign, valid: Option<&Campaign>) -> R
             format!(
                 "too few poses: {} poses give {m} equations ({} per pose), not more than the {} parameters they would have to determine; add poses",
                 calib.poses.len(),
-                block.equations(),
+                loops.blocks.iter().map(|b| b.equations().to_string()).collect::<Vec<_>>().join(" or "),
                 free.len()
             ),
         ));
     }
-    let scale_observable = scale_is_observable(&chain, &block, &layout, &calib.poses, &start, &free);
-    // Guards for loops without a length reference: priors on the robot's geometry.
+    let scale_observable = scale_is_observable(&chain, &loops, &layout, &calib.poses, &start, &free);
     // A priori sigmas on the robot's geometry (`[identify] prior_length`, `prior_angle`;
     // by default 5 mm and 0.02 rad for loops without a length reference): pseudo-
     // observations that keep the fit in the physical basin near the nominal, away from the
     // degenerate exact solutions (an arm whose axes meet in one point never moves its tool
     // point, and satisfies every plane, point or ball-bar constraint).
-    let guarded = !kind.has_length_reference() && setup.guards;
+    let guarded = !loops.has_length_reference() && setup.guards;
     let prior_sigmas = setup.priors.or(guarded.then_some((PLAUSIBLE_MOVE.0, PLAUSIBLE_MOVE.1)));
     let priors: Vec<(usize, f64, f64)> = match prior_sigmas {
         Some((pl, pa)) => free
@@ -452,7 +457,7 @@ pub fn calibrate(setup: &Setup, calib: &Campaign, valid: Option<&Campaign>) -> R
             .collect(),
         None => vec![],
     };
-    let mut problem = CalibrationProblem::new(&chain, &block, &calib.poses, start, free.clone());
+    let mut problem = CalibrationProblem::new(&chain, &loops, &calib.poses, start, free.clone());
     problem.priors = priors.clone();
     let lm = levenberg_marquardt(&problem, &problem.start(), &opts);
     let lm_x = lm.x.clone();
@@ -467,28 +472,35 @@ pub fn calibrate(setup: &Setup, calib: &Campaign, valid: Option<&Campaign>) -> R
         status[k] = Status::Identified;
     }
     let calibration = (
-        error_stats(&chain, &block, &phi, &calib.poses),
-        error_stats(&chain, &block, &estimate, &calib.poses),
+        error_stats(&chain, &loops, &phi, &calib.poses),
+        error_stats(&chain, &loops, &estimate, &calib.poses),
     );
     let validation = valid.map(|v| {
         (
-            error_stats(&chain, &block, &phi, &v.poses),
-            error_stats(&chain, &block, &estimate, &v.poses),
+            error_stats(&chain, &loops, &phi, &v.poses),
+            error_stats(&chain, &loops, &estimate, &v.poses),
         )
     });
-    let measured_equations = measured_equations_per_pose(&chain, &block, &estimate, &calib.poses);
+    let measured_equations: Vec<usize> = (0..loops.blocks.len())
+        .map(|b| {
+            let own: Vec<PoseRecord> = calib.poses.iter().filter(|p| p.block == b).cloned().collect();
+            measured_equations_per_pose(&chain, &loops.blocks[b], &estimate, &own)
+        })
+        .collect();
     let mut warnings = Vec::new();
-    if measured_equations != kind.equations() {
-        warnings.push(format!(
-            "the data give {measured_equations} independent loop equations per pose, not the {} of the calibration index of a `{}` loop (a special or degenerate configuration)",
-            kind.equations(),
-            kind.name()
-        ));
+    for (b, &me) in loops.blocks.iter().zip(&measured_equations) {
+        if me != b.equations() {
+            warnings.push(format!(
+                "the data give {me} independent loop equations per pose, not the {} of the calibration index of a `{}` loop (a special or degenerate configuration)",
+                b.equations(),
+                b.kind.name()
+            ));
+        }
     }
     if !scale_observable {
         warnings.push(format!(
             "the `{}` loop has no length reference: scaling every length of arm and constraint together leaves the residuals unchanged{}",
-            kind.name(),
+            loops.kind_names(),
             if guarded {
                 "; the longest robot length is held at nominal to set the scale (lengths are relative to it) and a priori sigmas keep the geometry near nominal"
             } else {
@@ -523,7 +535,7 @@ pub fn calibrate(setup: &Setup, calib: &Campaign, valid: Option<&Campaign>) -> R
         measured_equations,
         chain,
         layout,
-        block,
+        loops,
         estimate,
         std,
         status,
@@ -543,11 +555,11 @@ pub fn calibrate(setup: &Setup, calib: &Campaign, valid: Option<&Campaign>) -> R
 /// Jacobian along the scale direction v_s (the current value of every length parameter,
 /// zero elsewhere) reproduces the residual: J v_s = r. That identity, tested to 1e-6, is
 /// the scale's null direction at any exact solution.
-fn scale_is_observable(chain: &Chain, block: &Block, layout: &Layout, poses: &[PoseRecord], phi: &[f64], free: &[usize]) -> bool {
+fn scale_is_observable(chain: &Chain, loops: &Loops, layout: &Layout, poses: &[PoseRecord], phi: &[f64], free: &[usize]) -> bool {
     let lengths: Vec<usize> = (0..layout.len())
         .filter(|&k| layout.params[k].quantity == Quantity::Length)
         .collect();
-    let probe = CalibrationProblem::new(chain, block, poses, phi.to_vec(), lengths.clone());
+    let probe = CalibrationProblem::new(chain, loops, poses, phi.to_vec(), lengths.clone());
     let mut j = DMatrix::zeros(probe.num_residuals(), lengths.len());
     let mut r = DVector::zeros(probe.num_residuals());
     probe.evaluate(phi, &mut r, Some(&mut j));
@@ -603,8 +615,8 @@ pub fn estimated_robot(setup: &Setup, outcome: &Outcome) -> crate::model::robot:
 }
 
 /// Residuals of `phi` on `poses` (whitened), for tests and diagnostics.
-pub fn whitened_residuals(chain: &Chain, block: &Block, phi: &[f64], poses: &[PoseRecord]) -> DVector<f64> {
-    let problem = CalibrationProblem::new(chain, block, poses, phi.to_vec(), vec![]);
+pub fn whitened_residuals(chain: &Chain, loops: &Loops, phi: &[f64], poses: &[PoseRecord]) -> DVector<f64> {
+    let problem = CalibrationProblem::new(chain, loops, poses, phi.to_vec(), vec![]);
     let mut r = DVector::zeros(problem.num_residuals());
     problem.evaluate(phi, &mut r, None);
     r

@@ -6,7 +6,7 @@ use rayon::prelude::*;
 
 use crate::estimate::lm::LeastSquares;
 use crate::io::data::PoseRecord;
-use crate::loops::Block;
+use crate::loops::Loops;
 use crate::model::{Chain, Prepared, ToolDerivatives};
 
 /// Poses per parallel work item; below two chunks the work stays on one thread.
@@ -16,8 +16,8 @@ const CHUNK: usize = 512;
 pub struct CalibrationProblem<'a> {
     /// The kinematic chain.
     pub chain: &'a Chain,
-    /// The block (instrument) of every pose.
-    pub block: &'a Block,
+    /// The loops (instrument or constraint blocks) the poses belong to.
+    pub loops: &'a Loops,
     /// The poses.
     pub poses: &'a [PoseRecord],
     /// Values of all parameters; the free ones are overwritten by the iterate.
@@ -27,23 +27,34 @@ pub struct CalibrationProblem<'a> {
     /// A priori pseudo-observations (parameter, centre, sigma): residual rows
     /// (phi_k - centre) / sigma after the poses' rows, for free parameters.
     pub priors: Vec<(usize, f64, f64)>,
+    /// First residual row of each pose, and the total after the last.
+    offsets: Vec<usize>,
 }
 
 impl<'a> CalibrationProblem<'a> {
     /// A problem without priors.
-    pub fn new(chain: &'a Chain, block: &'a Block, poses: &'a [PoseRecord], phi: Vec<f64>, free: Vec<usize>) -> Self {
+    pub fn new(chain: &'a Chain, loops: &'a Loops, poses: &'a [PoseRecord], phi: Vec<f64>, free: Vec<usize>) -> Self {
+        let mut offsets = Vec::with_capacity(poses.len() + 1);
+        let mut row = 0;
+        for p in poses {
+            offsets.push(row);
+            row += loops.block(p).equations();
+        }
+        offsets.push(row);
         CalibrationProblem {
             chain,
-            block,
+            loops,
             poses,
             phi,
             free,
             priors: vec![],
+            offsets,
         }
     }
 
-    fn pose_rows(&self) -> usize {
-        self.poses.len() * self.block.equations()
+    /// Residual rows of the poses (before the priors' rows).
+    pub fn pose_rows(&self) -> usize {
+        self.offsets[self.poses.len()]
     }
 
     /// Writes the prior rows (after the poses' rows).
@@ -81,42 +92,45 @@ impl<'a> CalibrationProblem<'a> {
         self.evaluate_poses(phi, r, jac);
     }
 
-    fn evaluate_poses(&self, phi: &[f64], r: &mut DVector<f64>, mut jac: Option<&mut DMatrix<f64>>) {
-        let c = self.block.equations();
+    /// Poses `range` into `r` (their rows, from 0) and `jac` (same rows).
+    fn evaluate_range(&self, models: &[Prepared], range: std::ops::Range<usize>, r: &mut [f64], mut jac: Option<&mut DMatrix<f64>>) {
+        let mut d = ToolDerivatives::new(self.chain);
+        let base = self.offsets[range.start];
+        for i in range {
+            let (a, b) = (self.offsets[i] - base, self.offsets[i + 1] - base);
+            let jac = jac.as_deref_mut().map(|j| (j, a, self.free.as_slice()));
+            self.loops.block(&self.poses[i]).evaluate(models, &self.poses[i], &mut d, &mut r[a..b], jac);
+        }
+    }
+
+    fn evaluate_poses(&self, phi: &[f64], r: &mut DVector<f64>, jac: Option<&mut DMatrix<f64>>) {
         let n = self.free.len();
+        let np = self.poses.len();
         let models: Vec<Prepared> = (0..self.chain.tools.len()).map(|t| Prepared::new(self.chain, phi, t)).collect();
-        if self.poses.len() < 2 * CHUNK {
-            let mut d = ToolDerivatives::new(self.chain);
-            for (i, pose) in self.poses.iter().enumerate() {
-                let row0 = i * c;
-                let jac = jac.as_deref_mut().map(|j| (j, row0, self.free.as_slice()));
-                self.block
-                    .evaluate(&models, pose, &mut d, &mut r.as_mut_slice()[row0..row0 + c], jac);
-            }
+        if np < 2 * CHUNK {
+            let rows = self.pose_rows();
+            self.evaluate_range(&models, 0..np, &mut r.as_mut_slice()[..rows], jac);
             return;
         }
-        // Parallel: each chunk fills its own residual slice and a local Jacobian block.
+        // Parallel: each chunk of poses fills local residuals and a local Jacobian block.
         let want_jac = jac.is_some();
-        let blocks: Vec<Option<DMatrix<f64>>> = self
-            .poses
-            .par_chunks(CHUNK)
-            .zip(r.as_mut_slice()[..self.poses.len() * c].par_chunks_mut(CHUNK * c))
-            .map(|(poses, rs)| {
-                let mut d = ToolDerivatives::new(self.chain);
-                let mut local = want_jac.then(|| DMatrix::zeros(poses.len() * c, n));
-                for (i, pose) in poses.iter().enumerate() {
-                    let jac = local.as_mut().map(|j| (j, i * c, self.free.as_slice()));
-                    self.block.evaluate(&models, pose, &mut d, &mut rs[i * c..(i + 1) * c], jac);
-                }
-                local
+        let chunks: Vec<(usize, Vec<f64>, Option<DMatrix<f64>>)> = (0..np.div_ceil(CHUNK))
+            .into_par_iter()
+            .map(|c| {
+                let range = c * CHUNK..((c + 1) * CHUNK).min(np);
+                let rows = self.offsets[range.end] - self.offsets[range.start];
+                let mut rl = vec![0.0; rows];
+                let mut local = want_jac.then(|| DMatrix::zeros(rows, n));
+                let row0 = self.offsets[range.start];
+                self.evaluate_range(&models, range, &mut rl, local.as_mut());
+                (row0, rl, local)
             })
             .collect();
-        if let Some(jac) = jac {
-            for (b, local) in blocks.into_iter().enumerate() {
-                if let Some(local) = local {
-                    let rows = local.nrows();
-                    jac.view_mut((b * CHUNK * c, 0), (rows, n)).copy_from(&local);
-                }
+        let mut jac = jac;
+        for (row0, rl, local) in chunks {
+            r.rows_mut(row0, rl.len()).copy_from_slice(&rl);
+            if let (Some(jac), Some(local)) = (jac.as_deref_mut(), local) {
+                jac.view_mut((row0, 0), (rl.len(), n)).copy_from(&local);
             }
         }
     }

@@ -14,7 +14,7 @@ use crate::io::data::{Measured, PoseRecord};
 use crate::io::output::{setup_toml, write_file};
 use crate::io::setup::{Kind, Setup};
 use crate::loops::kinds::perpendicular_pair;
-use crate::loops::Block;
+use crate::loops::{Block, Loops};
 use crate::model::robot::Robot;
 use crate::model::serial::JointType;
 use crate::model::{Chain, Prepared, ToolDerivatives};
@@ -121,9 +121,17 @@ fn random_q(setup: &Setup, rng: &mut ChaCha8Rng) -> Vec<f64> {
 
 /// The true geometry of a constraint or instrument block, chosen around the tool frame
 /// of the robot `phi` at configuration `q0`, appended to `layout` and `phi`.
-fn true_block(setup: &Setup, chain: &Chain, layout: &mut Layout, phi: &mut Vec<f64>, opts: &SimOptions, rng: &mut ChaCha8Rng) -> Block {
-    let kind = setup.measurement.kind;
-    let mut block = Block::from_measurement(&setup.measurement);
+fn true_block(
+    setup: &Setup,
+    spec: &crate::io::setup::BlockSpec,
+    chain: &Chain,
+    layout: &mut Layout,
+    phi: &mut Vec<f64>,
+    opts: &SimOptions,
+    rng: &mut ChaCha8Rng,
+) -> Block {
+    let kind = spec.kind;
+    let mut block = Block::new(kind, spec.sigma, spec.sigma_angle);
     let q0: Vec<f64> = setup
         .limits
         .iter()
@@ -229,6 +237,7 @@ fn project(chain: &Chain, block: &Block, phi: &[f64], q: &[f64], measured: &Meas
         q: q.to_vec(),
         measured: measured.clone(),
         tool: 0,
+        block: 0,
     };
     let models = [Prepared::new(chain, phi, 0)];
     let c = block.equations();
@@ -254,7 +263,30 @@ fn project(chain: &Chain, block: &Block, phi: &[f64], q: &[f64], measured: &Meas
 /// Draws `n` configurations (with their noise-free readings, or projected onto the
 /// constraint with whitened noise `noisy`) of the true model `phi`.
 #[allow(clippy::too_many_arguments)]
-fn draw(setup: &Setup, chain: &Chain, block: &Block, phi: &[f64], n: usize, noisy: bool, rng: &mut ChaCha8Rng) -> Vec<PoseRecord> {
+fn draw(setup: &Setup, chain: &Chain, loops: &Loops, phi: &[f64], n: usize, noisy: bool, rng: &mut ChaCha8Rng) -> Vec<PoseRecord> {
+    // Poses are shared out between the blocks in turn.
+    let nb = loops.blocks.len();
+    let mut out = Vec::new();
+    for (b, block) in loops.blocks.iter().enumerate() {
+        let share = n / nb + usize::from(b < n % nb);
+        let mut recs = draw_block(setup, chain, block, phi, share, noisy, rng);
+        for r in &mut recs {
+            r.block = b;
+        }
+        out.extend(recs);
+    }
+    // Renumber rows in file order.
+    let tools = chain.tools.len().max(1);
+    for (i, r) in out.iter_mut().enumerate() {
+        r.id = (i / tools + 1).to_string();
+        r.line = i / tools + 2;
+    }
+    out
+}
+
+/// Draws `n` poses of one block (see [`draw`]).
+#[allow(clippy::too_many_arguments)]
+fn draw_block(setup: &Setup, chain: &Chain, block: &Block, phi: &[f64], n: usize, noisy: bool, rng: &mut ChaCha8Rng) -> Vec<PoseRecord> {
     let kind = block.kind;
     let m = &setup.measurement;
     let unit = Normal::new(0.0, 1.0).expect("unit normal");
@@ -319,7 +351,7 @@ fn draw(setup: &Setup, chain: &Chain, block: &Block, phi: &[f64], n: usize, nois
                 reading(kind, chain, block, phi, &q, tool)
             };
             if noisy && !passive {
-                rec_m = noisy_reading(rec_m, m.sigma, m.sigma_angle, rng);
+                rec_m = noisy_reading(rec_m, block.sigma, block.sigma_angle, rng);
             }
             out.push(PoseRecord {
                 id: (i + 1).to_string(),
@@ -327,6 +359,7 @@ fn draw(setup: &Setup, chain: &Chain, block: &Block, phi: &[f64], n: usize, nois
                 q: q_read.clone(),
                 measured: rec_m,
                 tool,
+                block: 0,
             });
         }
         i += 1;
@@ -354,11 +387,18 @@ pub fn simulate(setup: &Setup, opts: &SimOptions) -> Simulated {
         },
         &mut rng,
     );
-    let block = true_block(setup, &chain, &mut layout, &mut truth, opts, &mut rng);
+    let loops = Loops {
+        blocks: setup
+            .measurement
+            .block_specs()
+            .iter()
+            .map(|spec| true_block(setup, spec, &chain, &mut layout, &mut truth, opts, &mut rng))
+            .collect(),
+    };
     let mut chosen = opts.clone();
     if chosen.perturb_only.is_none() {
-        let probe = draw(setup, &chain, &block, &truth, opts.poses.clamp(10, 300), false, &mut rng);
-        chosen.perturb_only = identifiable_names(setup, &chain, &block, &layout, &truth, &probe);
+        let probe = draw(setup, &chain, &loops, &truth, opts.poses.clamp(10, 300), false, &mut rng);
+        chosen.perturb_only = identifiable_names(setup, &chain, &loops, &layout, &truth, &probe);
     }
     let robot_only = Layout {
         params: layout.params[..chain.num_params].to_vec(),
@@ -369,11 +409,11 @@ pub fn simulate(setup: &Setup, opts: &SimOptions) -> Simulated {
             truth[k] = perturbed[k];
         }
     }
-    let calibration = draw(setup, &chain, &block, &truth, opts.poses, !opts.noise_free, &mut rng);
+    let calibration = draw(setup, &chain, &loops, &truth, opts.poses, !opts.noise_free, &mut rng);
     let validation = draw(
         setup,
         &chain,
-        &block,
+        &loops,
         &truth,
         opts.validation_poses,
         opts.validation_noise,
@@ -393,7 +433,7 @@ pub fn simulate(setup: &Setup, opts: &SimOptions) -> Simulated {
 fn identifiable_names(
     setup: &Setup,
     chain: &Chain,
-    block: &Block,
+    loops: &Loops,
     layout: &Layout,
     phi: &[f64],
     poses: &[PoseRecord],
@@ -403,27 +443,40 @@ fn identifiable_names(
         selection: crate::io::setup::Selection::Auto,
         ..setup.clone()
     };
-    let (free, _) = crate::calibrate::identify(&auto, chain, block, layout, poses, phi, &cand).ok()?;
+    let (free, _) = crate::calibrate::identify(&auto, chain, loops, layout, poses, phi, &cand).ok()?;
     Some(free.iter().map(|&k| layout.params[k].name.clone()).collect())
 }
 
 /// CSV text of poses in the setup's units: one row per configuration, with the columns
-/// of every marker (records of one configuration are consecutive, one per tool) or the
-/// kind's own reading columns.
+/// of every marker (records of one configuration are consecutive, one per tool) and the
+/// kinds' own reading columns; a mixed campaign adds the `block` column, and leaves the
+/// cells a row's kind does not use empty.
 pub fn csv_text(setup: &Setup, poses: &[PoseRecord]) -> String {
     let columns = setup.robot.joint_columns();
     let types = setup.robot.joint_types();
-    let kind = setup.measurement.kind;
-    let markers: Vec<usize> = if kind.measures_positions() {
-        setup.markers.clone()
-    } else {
-        vec![1]
-    };
+    let specs = setup.measurement.block_specs();
+    let mixed = !setup.measurement.blocks.is_empty();
+    let kinds: Vec<Kind> = specs.iter().map(|b| b.kind).collect();
+    let positions = kinds.iter().any(|k| k.measures_positions());
+    let markers: Vec<usize> = if positions { setup.markers.clone() } else { vec![1] };
+    let extra: Vec<(Kind, &[&str])> = [
+        (Kind::Pose, &["qw", "qx", "qy", "qz"][..]),
+        (Kind::Pose5, &["ux", "uy", "uz"][..]),
+        (Kind::Distance, &["distance"][..]),
+        (Kind::Plane, &["plane"][..]),
+        (Kind::Theodolite, &["pan", "tilt"][..]),
+    ]
+    .into_iter()
+    .filter(|(k, _)| kinds.contains(k))
+    .collect();
     let mut s = String::from("id");
+    if mixed {
+        s += ",block";
+    }
     for c in &columns {
         s += &format!(",{c}");
     }
-    if kind.measures_positions() {
+    if positions {
         for &k in &markers {
             if markers.len() == 1 && k == 1 {
                 s += ",x,y,z";
@@ -432,19 +485,20 @@ pub fn csv_text(setup: &Setup, poses: &[PoseRecord]) -> String {
             }
         }
     }
-    s += match kind {
-        Kind::Pose => ",qw,qx,qy,qz",
-        Kind::Pose5 => ",ux,uy,uz",
-        Kind::Distance => ",distance",
-        Kind::Plane => ",plane",
-        Kind::Theodolite => ",pan,tilt",
-        _ => "",
-    };
+    for (_, cols) in &extra {
+        for c in *cols {
+            s += &format!(",{c}");
+        }
+    }
     s.push('\n');
     let (ls, an) = (setup.units.length, setup.units.angle);
-    for row in poses.chunks(markers.len().max(1)) {
+    let tools = markers.len().max(1);
+    for row in poses.chunks(tools) {
         let first = &row[0];
         s += &first.id;
+        if mixed {
+            s += &format!(",{}", specs[first.block].name);
+        }
         for (q, t) in first.q.iter().zip(&types) {
             let scale = match t {
                 JointType::Revolute => an,
@@ -452,22 +506,32 @@ pub fn csv_text(setup: &Setup, poses: &[PoseRecord]) -> String {
             };
             s += &format!(",{}", q / scale);
         }
-        for p in row {
-            if let Some(x) = p.measured.position() {
-                let x = x / ls;
-                s += &format!(",{},{},{}", x[0], x[1], x[2]);
+        if positions {
+            for k in 0..tools {
+                match row.get(k).and_then(|p| p.measured.position()) {
+                    Some(x) => {
+                        let x = x / ls;
+                        s += &format!(",{},{},{}", x[0], x[1], x[2]);
+                    }
+                    None => s += ",,,",
+                }
             }
         }
-        match &first.measured {
-            Measured::Pose(_, r) => {
-                let q = r.quaternion();
-                s += &format!(",{},{},{},{}", q.w, q.i, q.j, q.k);
+        for (k, cols) in &extra {
+            let cells: Vec<String> = match (&first.measured, k) {
+                (Measured::Pose(_, r), Kind::Pose) => {
+                    let q = r.quaternion();
+                    vec![q.w.to_string(), q.i.to_string(), q.j.to_string(), q.k.to_string()]
+                }
+                (Measured::Pose5(_, u), Kind::Pose5) => vec![u.x.to_string(), u.y.to_string(), u.z.to_string()],
+                (Measured::Distance(d), Kind::Distance) => vec![(d / ls).to_string()],
+                (Measured::Plane(id), Kind::Plane) => vec![id.to_string()],
+                (Measured::Angles(a, b), Kind::Theodolite) => vec![(a / an).to_string(), (b / an).to_string()],
+                _ => vec![String::new(); cols.len()],
+            };
+            for c in cells {
+                s += &format!(",{c}");
             }
-            Measured::Pose5(_, u) => s += &format!(",{},{},{}", u.x, u.y, u.z),
-            Measured::Distance(d) => s += &format!(",{}", d / ls),
-            Measured::Plane(k) => s += &format!(",{k}"),
-            Measured::Angles(a, b) => s += &format!(",{},{}", a / an, b / an),
-            _ => {}
         }
         s.push('\n');
     }

@@ -82,7 +82,7 @@ fn every_kind_recovers_noise_free_truth_and_measures_its_index() {
             "{:>16}: C = {} measured {}, {} identified, validation {:.3e} -> {:.3e} m",
             kind.name(),
             kind.equations(),
-            o.measured_equations,
+            o.measured_equations[0],
             o.free.len(),
             vb.rms,
             va.rms
@@ -90,7 +90,7 @@ fn every_kind_recovers_noise_free_truth_and_measures_its_index() {
         assert!(o.lm.converged(), "{kind:?}: {:?}", o.lm.termination);
         assert!(vb.rms > 1e-5, "{kind:?}: the perturbation shows before calibration");
         assert!(va.rms < 1e-9, "{kind:?}: validation error {} m", va.rms);
-        assert_eq!(o.measured_equations, kind.equations(), "{kind:?}");
+        assert_eq!(o.measured_equations[0], kind.equations(), "{kind:?}");
     }
 }
 

@@ -173,8 +173,8 @@ fn summary(d: &mut Doc, setup: &Setup, o: &Outcome, r: &ResultJson) {
 estimator <b>{}</b> {conv}. <span id=\"identified-count\">{n_id}</span> parameters identified, \
 <span id=\"unidentifiable-count\">{}</span> unidentifiable. {}</p>",
         esc(&setup.path.display().to_string()),
-        setup.measurement.kind.name(),
-        o.block.equations(),
+        o.loops.kind_names(),
+        o.loops.blocks.iter().map(|b| b.equations().to_string()).collect::<Vec<_>>().join(" or "),
         o.poses,
         esc(&r.estimator),
         r.unidentifiable.len(),
@@ -477,7 +477,7 @@ poses hardly excite; their ratio is the condition number.",
 
 fn residuals(d: &mut Doc, o: &Outcome, r: &ResultJson, poses: &[PoseRecord]) {
     d.section("sec-residuals");
-    let res = whitened_residuals(&o.chain, &o.block, &o.estimate, poses);
+    let res = whitened_residuals(&o.chain, &o.loops, &o.estimate, poses);
     let v: Vec<f64> = res.iter().cloned().collect();
     let outside = v.iter().filter(|x| x.abs() >= plots::HISTOGRAM_RANGE).count();
     let hist = d.figure(

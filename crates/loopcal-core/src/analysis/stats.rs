@@ -1,7 +1,7 @@
 //! Error statistics over a set of poses.
 
 use crate::io::data::PoseRecord;
-use crate::loops::{Block, PoseError};
+use crate::loops::{Loops, PoseError};
 use crate::model::Chain;
 
 /// Per-pose errors and their summaries.
@@ -18,8 +18,8 @@ pub struct ErrorStats {
 }
 
 /// Errors of the model `phi` on `poses`.
-pub fn error_stats(chain: &Chain, block: &Block, phi: &[f64], poses: &[PoseRecord]) -> ErrorStats {
-    let errors: Vec<PoseError> = poses.iter().map(|p| block.pose_error(chain, phi, p)).collect();
+pub fn error_stats(chain: &Chain, loops: &Loops, phi: &[f64], poses: &[PoseRecord]) -> ErrorStats {
+    let errors: Vec<PoseError> = poses.iter().map(|p| loops.pose_error(chain, phi, p)).collect();
     let n = errors.len().max(1) as f64;
     let rms = (errors.iter().map(|e| e.position * e.position).sum::<f64>() / n).sqrt();
     let max = errors.iter().map(|e| e.position).fold(0.0, f64::max);

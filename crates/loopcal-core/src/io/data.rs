@@ -57,6 +57,8 @@ pub struct PoseRecord {
     pub measured: Measured,
     /// Which tool (marker point) was measured: index into the setup's markers.
     pub tool: usize,
+    /// Which block of a mixed campaign the row belongs to (0 for a single-kind campaign).
+    pub block: usize,
 }
 
 /// A measurement file.
@@ -79,6 +81,9 @@ pub struct Columns {
     pub joint_types: Vec<JointType>,
     /// Markers used (1-based); one record per marker per row.
     pub markers: Vec<usize>,
+    /// Blocks of a mixed campaign (name, kind), chosen per row by the `block` column;
+    /// empty for a single-kind campaign.
+    pub blocks: Vec<(String, Kind)>,
 }
 
 impl Columns {
@@ -89,6 +94,7 @@ impl Columns {
             joints: setup.robot.joint_columns(),
             joint_types: setup.robot.joint_types(),
             markers: setup.markers.clone(),
+            blocks: setup.measurement.blocks.iter().map(|b| (b.name.clone(), b.kind)).collect(),
         }
     }
     /// Position columns of marker `k`: plain `x, y, z` for marker 1 when present.
@@ -108,8 +114,79 @@ pub fn load(path: &Path, cols: &Columns, units: &Units) -> Result<Campaign> {
     parse(&text, path, cols, units)
 }
 
-/// Parses measurement CSV text (see [`load`]).
+/// Parses measurement CSV text (see [`load`]). In a mixed campaign every row names its
+/// block in the `block` column and carries that block's columns (others may be empty).
 pub fn parse(text: &str, path: &Path, cols: &Columns, units: &Units) -> Result<Campaign> {
+    if cols.blocks.is_empty() {
+        return parse_single(text, path, cols, units, 0);
+    }
+    let mut rdr = csv::ReaderBuilder::new().trim(csv::Trim::All).from_reader(text.as_bytes());
+    let headers = rdr
+        .headers()
+        .map_err(|e| Error::input(Location::file(path).line(1), format!("cannot read the header row: {e}")))?
+        .clone();
+    let Some(bcol) = headers.iter().position(|h| h == "block") else {
+        return Err(Error::input(
+            Location::file(path).line(1).field("block"),
+            "missing column `block`: a mixed campaign names each row's block",
+        ));
+    };
+    let names: Vec<&str> = cols.blocks.iter().map(|b| b.0.as_str()).collect();
+    let mut rows: Vec<Vec<(usize, csv::StringRecord)>> = vec![Vec::new(); cols.blocks.len()];
+    for (row, rec) in rdr.records().enumerate() {
+        let rec = rec.map_err(|e| Error::input(Location::file(path).line(row + 2), format!("malformed CSV row: {e}")))?;
+        let line = rec.position().map(|p| p.line() as usize).unwrap_or(row + 2);
+        let name = rec.get(bcol).unwrap_or("");
+        let Some(b) = names.iter().position(|n| *n == name) else {
+            return Err(Error::input(
+                Location::file(path).line(line).field("block"),
+                format!("the row belongs to no block: `{name}` is not one of {}", names.join(", ")),
+            ));
+        };
+        rows[b].push((line, rec));
+    }
+    let mut poses = Vec::new();
+    let mut warnings = Vec::new();
+    for (b, block_rows) in rows.iter().enumerate() {
+        if block_rows.is_empty() {
+            continue;
+        }
+        let mut w = csv::Writer::from_writer(Vec::new());
+        w.write_record(&headers).expect("in-memory CSV");
+        for (_, r) in block_rows {
+            w.write_record(r).expect("in-memory CSV");
+        }
+        let sub_text = String::from_utf8(w.into_inner().expect("in-memory CSV")).expect("UTF-8 in, UTF-8 out");
+        let sub_cols = Columns {
+            kind: cols.blocks[b].1,
+            blocks: vec![],
+            ..cols.clone()
+        };
+        // Lines of the block's own text map back to the file's lines.
+        let map = |l: usize| if l >= 2 { block_rows.get(l - 2).map_or(l, |r| r.0) } else { l };
+        let c = parse_single(&sub_text, path, &sub_cols, units, b).map_err(|e| match e {
+            Error::Input { mut location, message } => {
+                location.line = location.line.map(map);
+                Error::input(location, format!("{message} (block `{}`)", names[b]))
+            }
+            other => other,
+        })?;
+        poses.extend(c.poses.into_iter().map(|mut p| {
+            p.line = map(p.line);
+            p
+        }));
+        // Other blocks' reading columns are not unknown.
+        let known = ["block", "x", "y", "z", "qw", "qx", "qy", "qz", "ux", "uy", "uz", "distance", "plane", "pan", "tilt"];
+        warnings.extend(c.warnings.into_iter().filter(|w| !known.iter().any(|k| w.ends_with(&format!("`{k}`")))));
+    }
+    poses.sort_by_key(|p| (p.line, p.tool));
+    warnings.sort();
+    warnings.dedup();
+    Ok(Campaign { poses, warnings })
+}
+
+/// Parses the rows of one block (`block`) of kind `cols.kind`.
+fn parse_single(text: &str, path: &Path, cols: &Columns, units: &Units, block: usize) -> Result<Campaign> {
     let kind = cols.kind;
     let joint_types = &cols.joint_types;
     if text.trim().is_empty() {
@@ -286,6 +363,7 @@ pub fn parse(text: &str, path: &Path, cols: &Columns, units: &Units) -> Result<C
                 q: q.clone(),
                 measured,
                 tool,
+                block,
             });
         }
     }
@@ -314,6 +392,7 @@ mod tests {
             joints: (1..=n).map(|j| format!("q{j}")).collect(),
             joint_types: vec![JointType::Revolute; n],
             markers: vec![1],
+            blocks: vec![],
         }
     }
 

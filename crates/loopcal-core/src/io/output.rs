@@ -93,6 +93,21 @@ pub struct EquationsPerPose {
     pub index: usize,
     /// Independent equations per pose measured from the Jacobian rank of these data.
     pub measured: usize,
+    /// The same for every block of a mixed campaign.
+    pub blocks: Vec<BlockEquations>,
+}
+
+/// Equations per pose of one block.
+#[derive(Debug, Clone, Serialize)]
+pub struct BlockEquations {
+    /// Block name.
+    pub name: String,
+    /// Kind.
+    pub kind: String,
+    /// Calibration index C.
+    pub index: usize,
+    /// Measured from the Jacobian rank.
+    pub measured: usize,
 }
 
 /// The whole `result.json`.
@@ -189,10 +204,23 @@ pub fn result_json(setup: &Setup, o: &Outcome) -> ResultJson {
         degrees_of_freedom: o.covariance.dof,
         std_scaled_by_variance_factor: setup.method.scale_covariance,
         base_registered: o.base_registered,
-        kind: o.block.kind.name().to_string(),
+        kind: o.loops.kind_names(),
         equations_per_pose: EquationsPerPose {
-            index: o.block.equations(),
-            measured: o.measured_equations,
+            index: o.loops.blocks[0].equations(),
+            measured: o.measured_equations[0],
+            blocks: o
+                .loops
+                .blocks
+                .iter()
+                .zip(&o.measured_equations)
+                .zip(setup.measurement.block_specs())
+                .map(|((b, &m), spec)| BlockEquations {
+                    name: spec.name,
+                    kind: b.kind.name().to_string(),
+                    index: b.equations(),
+                    measured: m,
+                })
+                .collect(),
         },
         scale_observable: o.scale_observable,
         degenerate: o.degenerate,

@@ -180,6 +180,42 @@ pub struct Measurement {
     pub data: PathBuf,
     /// Initial guesses of the block's own parameters, by full name (`pivot.x`), SI.
     pub guesses: Vec<(String, f64)>,
+    /// The blocks of a mixed campaign (`[[measurement.blocks]]`, rows assigned by the CSV's
+    /// `block` column); empty for a single-kind campaign, whose block is this table itself.
+    pub blocks: Vec<BlockSpec>,
+}
+
+/// One block of a mixed campaign.
+#[derive(Debug, Clone, PartialEq)]
+pub struct BlockSpec {
+    /// Name used in the CSV's `block` column.
+    pub name: String,
+    /// Kind of loop.
+    pub kind: Kind,
+    /// Std dev of each length equation (m).
+    pub sigma: f64,
+    /// Std dev of each angular equation (rad).
+    pub sigma_angle: f64,
+}
+
+impl Measurement {
+    /// The blocks: the mixed campaign's, or the single block of `[measurement]`.
+    pub fn block_specs(&self) -> Vec<BlockSpec> {
+        if self.blocks.is_empty() {
+            vec![BlockSpec {
+                name: self.kind.name().to_string(),
+                kind: self.kind,
+                sigma: self.sigma,
+                sigma_angle: self.sigma_angle,
+            }]
+        } else {
+            self.blocks.clone()
+        }
+    }
+    /// Kinds of all blocks.
+    pub fn kinds(&self) -> Vec<Kind> {
+        self.block_specs().iter().map(|b| b.kind).collect()
+    }
 }
 
 /// `[method]`.
@@ -318,8 +354,10 @@ struct RawIdentify {
 
 #[derive(Deserialize)]
 struct RawMeasurement {
-    kind: String,
+    kind: Option<String>,
     sigma: Option<f64>,
+    #[serde(default)]
+    blocks: Vec<RawBlock>,
     sigma_angle: Option<f64>,
     joint_sigma: Option<f64>,
     data: String,
@@ -327,6 +365,15 @@ struct RawMeasurement {
     /// Initial guesses of the block's own geometry (`pivot.x = ...`), checked by name.
     #[serde(flatten)]
     guesses: toml::Table,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawBlock {
+    name: String,
+    kind: String,
+    sigma: f64,
+    sigma_angle: Option<f64>,
 }
 
 #[derive(Deserialize)]
@@ -701,15 +748,42 @@ pub fn parse(text: &str, path: &Path) -> Result<Setup> {
         )),
     };
     let m = &raw.measurement;
-    let kind = match Kind::from_name(&m.kind) {
-        Some(k) => k,
-        None => {
+    let kind_of = |name: &str, field: &str| -> Result<Kind> {
+        Kind::from_name(name).ok_or_else(|| {
             let names: Vec<&str> = Kind::ALL.iter().map(|k| k.name()).collect();
+            Error::input(loc(field), format!("unknown measurement kind `{name}` (expected one of {})", names.join(", ")))
+        })
+    };
+    let mut blocks = Vec::new();
+    for (i, b) in m.blocks.iter().enumerate() {
+        let f = |n: &str| format!("measurement.blocks[{}].{n}", i + 1);
+        let kind = kind_of(&b.kind, &f("kind"))?;
+        if blocks.iter().any(|o: &BlockSpec| o.name == b.name) {
+            return Err(Error::input(loc(&f("name")), format!("two blocks are named `{}`", b.name)));
+        }
+        if kind != Kind::Position && kind != Kind::Pose && blocks.iter().any(|o: &BlockSpec| o.kind == kind) {
             return Err(Error::input(
-                loc("measurement.kind"),
-                format!("unknown measurement kind `{}` (expected one of {})", m.kind, names.join(", ")),
+                loc(&f("kind")),
+                format!("a second `{}` block: its geometry would share the first one's parameter names (use one block; planes take a `plane` id column)", kind.name()),
             ));
         }
+        let sigma = positive(path, &f("sigma"), b.sigma)? * ls;
+        let sigma_angle = match b.sigma_angle {
+            Some(v) => positive(path, &f("sigma_angle"), v)? * an,
+            None => 0.0,
+        };
+        blocks.push(BlockSpec {
+            name: b.name.clone(),
+            kind,
+            sigma,
+            sigma_angle,
+        });
+    }
+    let kind = match (&m.kind, blocks.first()) {
+        (Some(k), _) if k != "mixed" => kind_of(k, "measurement.kind")?,
+        (_, Some(b)) => b.kind,
+        (Some(_), None) => return Err(Error::input(loc("measurement.kind"), "a `mixed` measurement needs [[measurement.blocks]]")),
+        (None, None) => return Err(Error::input(loc("measurement.kind"), "missing: give the measurement kind")),
     };
     let mut guesses = Vec::new();
     for (prefix, v) in &m.guesses {
@@ -797,6 +871,7 @@ pub fn parse(text: &str, path: &Path) -> Result<Setup> {
     }
     let measurement = Measurement {
         guesses,
+        blocks,
         kind,
         sigma,
         sigma_angle,

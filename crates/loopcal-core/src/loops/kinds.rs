@@ -290,6 +290,7 @@ mod tests {
             q: vec![],
             measured,
             tool: 0,
+            block: 0,
         }
     }
 

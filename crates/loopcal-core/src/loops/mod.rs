@@ -28,6 +28,46 @@ pub struct PoseError {
     pub angle: Option<f64>,
 }
 
+/// The loops of a campaign: one block per instrument or constraint; each pose belongs to
+/// one (`PoseRecord::block`). A campaign may mix kinds (seed 000 notes that existing
+/// methods never do).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Loops {
+    /// The blocks.
+    pub blocks: Vec<Block>,
+}
+
+impl Loops {
+    /// The block of a pose.
+    pub fn block(&self, pose: &PoseRecord) -> &Block {
+        &self.blocks[pose.block.min(self.blocks.len() - 1)]
+    }
+    /// Whether some block carries a length reference.
+    pub fn has_length_reference(&self) -> bool {
+        self.blocks.iter().any(|b| b.kind.has_length_reference())
+    }
+    /// Whether some block measures positions in the instrument frame.
+    pub fn measures_positions(&self) -> bool {
+        self.blocks.iter().any(|b| b.kind.measures_positions())
+    }
+    /// Whether some block has geometry of its own (a pivot, plane, line, fixture).
+    pub fn has_own_geometry(&self) -> bool {
+        self.blocks.iter().any(|b| !b.geometry.own.is_empty())
+    }
+    /// Names of the kinds, joined.
+    pub fn kind_names(&self) -> String {
+        self.blocks.iter().map(|b| b.kind.name()).collect::<Vec<_>>().join("+")
+    }
+    /// Whitened df/dq of one pose (see [`Block::joint_jacobian`]).
+    pub fn joint_jacobian(&self, phi: &[f64], pose: &PoseRecord, derivs: &ToolDerivatives) -> DMatrix<f64> {
+        self.block(pose).joint_jacobian(phi, pose, derivs)
+    }
+    /// Raw loop-closure error of one pose (see [`Block::pose_error`]).
+    pub fn pose_error(&self, chain: &Chain, phi: &[f64], pose: &PoseRecord) -> PoseError {
+        self.block(pose).pose_error(chain, phi, pose)
+    }
+}
+
 /// A measurement block: the kind, its noise and its own geometry.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Block {
@@ -42,12 +82,19 @@ pub struct Block {
 }
 
 impl Block {
-    /// The block of a setup's `[measurement]` (own parameters are attached by the caller).
-    pub fn from_measurement(m: &Measurement) -> Self {
+    /// The blocks of a setup's `[measurement]` (own parameters are attached by the caller).
+    pub fn from_measurement(m: &Measurement) -> Loops {
+        Loops {
+            blocks: m.block_specs().iter().map(|b| Block::new(b.kind, b.sigma, b.sigma_angle)).collect(),
+        }
+    }
+
+    /// A block of `kind` with its noise (own parameters are attached by the caller).
+    pub fn new(kind: Kind, sigma: f64, sigma_angle: f64) -> Self {
         Block {
-            kind: m.kind,
-            sigma: m.sigma,
-            sigma_angle: m.sigma_angle,
+            kind,
+            sigma,
+            sigma_angle,
             geometry: BlockGeometry {
                 own: vec![],
                 planes: vec![],
