@@ -202,3 +202,48 @@ fn a_plane_only_campaign_collapses_without_guards_and_not_with_them() {
     assert!(!guarded.degenerate);
     assert!((guarded.covariance.variance_factor - 1.0).abs() < 0.3);
 }
+
+/// A campaign mixing a laser tracker (which also registers the unknown base) with touches
+/// of two planes, which existing methods never combine (seed 000, section 4.1.1).
+fn mixed_setup() -> Setup {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/setups");
+    let text = std::fs::read_to_string(dir.join("puma560_dh.toml")).unwrap().replace(
+        "[measurement]\nkind = \"position\"\nsigma = 2.0e-5\n",
+        "[measurement]\nkind = \"mixed\"\n",
+    ) + "\n[[measurement.blocks]]\nname = \"tracker\"\nkind = \"position\"\nsigma = 2.0e-5\n\n[[measurement.blocks]]\nname = \"table\"\nkind = \"plane\"\nsigma = 2.0e-5\n";
+    setup::parse(&text, &dir.join("mixed.toml")).unwrap()
+}
+
+#[test]
+fn a_mixed_campaign_recovers_its_truth_and_reports_each_block() {
+    let s = mixed_setup();
+    assert_eq!(s.measurement.blocks.len(), 2);
+    let (o, _) = run(
+        &s,
+        &SimOptions {
+            poses: 80,
+            seed: 8,
+            noise_free: true,
+            planes: 2,
+            ..Default::default()
+        },
+    );
+    assert!(o.validation.as_ref().unwrap().1.rms < 1e-9);
+    assert_eq!(o.measured_equations, vec![3, 1]);
+    assert!(o.scale_observable, "the tracker carries the length scale");
+    assert!(o.layout.index_of("plane1.offset").is_some(), "two planes");
+    let mut z = Vec::new();
+    for seed in 0..10 {
+        let (o, truth) = run(
+            &s,
+            &SimOptions {
+                poses: 100,
+                seed: 300 + seed,
+                ..Default::default()
+            },
+        );
+        z.extend(z_scores(&o, &truth).into_iter().filter(|(n, _)| !n.starts_with("plane")).map(|(_, v)| v));
+    }
+    let rms = (z.iter().map(|v| v * v).sum::<f64>() / z.len() as f64).sqrt();
+    assert!(rms > 0.8 && rms < 1.2, "z-score rms {rms}");
+}

@@ -905,3 +905,108 @@ fn subcommand_help_has_examples() {
         assert_help_has_example(&[sub, "--help"]);
     }
 }
+
+// ---- Closed-loop kinds and mixed campaigns: bad input ----
+
+/// A setup closing the PUMA with `kind` (known base), simulated into `tmp/name`.
+fn closed_campaign(tmp: &TempDir, kind: &str, poses: usize, name: &str) -> PathBuf {
+    let text = read(&puma_nominal())
+        .replace("kind = \"position\"", &format!("kind = \"{kind}\"\nsigma_angle = 1.0e-4"))
+        .replace("[robot.tool]", "[robot.base]\nxyz = [1.2, 0.3, -0.2]\nrpy = [0.0, 0.0, 2.5]\n\n[robot.tool]");
+    let setup = tmp.path().join(format!("{name}.toml"));
+    write(&setup, &text);
+    simulate(tmp, &setup, poses, 3, name)
+}
+
+/// The PUMA with a laser tracker and a touch table in one campaign.
+fn mixed_campaign(tmp: &TempDir) -> PathBuf {
+    let text = read(&puma_nominal()).replace(
+        "kind = \"position\"\nsigma = 2.0e-5",
+        "kind = \"mixed\"\n\n[[measurement.blocks]]\nname = \"tracker\"\nkind = \"position\"\nsigma = 2.0e-5\n\n[[measurement.blocks]]\nname = \"table\"\nkind = \"plane\"\nsigma = 2.0e-5\n\n[measurement.x]",
+    );
+    // Move the remaining [measurement] keys above the blocks.
+    let text = text.replace(
+        "kind = \"mixed\"",
+        "kind = \"mixed\"\njoint_sigma = 0.0\ndata = \"calibration.csv\"",
+    );
+    let text = text.replace("\n\n[measurement.x]\njoint_sigma = 0.0\ndata = \"calibration.csv\"", "");
+    let setup = tmp.path().join("mixed.toml");
+    write(&setup, &text);
+    simulate(tmp, &setup, 40, 5, "mixed")
+}
+
+#[test]
+fn mixed_campaign_calibrates() {
+    let tmp = TempDir::new().unwrap();
+    let sim = mixed_campaign(&tmp);
+    let out = tmp.path().join("out");
+    let o = calibrate(&sim.join("setup.toml"), &out, &[]);
+    assert_eq!(o.status.code(), Some(0), "{}", describe(&o));
+    let r = read_json(&out.join("result.json"));
+    assert_eq!(r["kind"], "position+plane");
+    assert_eq!(r["equations_per_pose"]["blocks"][1]["measured"], 1);
+}
+
+#[test]
+fn unknown_block_kind_names_the_field() {
+    let tmp = TempDir::new().unwrap();
+    let sim = mixed_campaign(&tmp);
+    let setup = sim.join("setup.toml");
+    edit_setup(&setup, |t| replace_once(t, "kind = \"plane\"", "kind = \"sphere\""));
+    let o = calibrate(&setup, &tmp.path().join("out"), &[]);
+    assert_bad_input(&o, &setup, &["measurement.blocks[2].kind", "sphere"]);
+}
+
+#[test]
+fn mixed_row_in_no_block_names_the_line() {
+    let tmp = TempDir::new().unwrap();
+    let sim = mixed_campaign(&tmp);
+    let csv = sim.join("calibration.csv");
+    set_cell(&csv, 3, "block", "camera");
+    let o = calibrate(&sim.join("setup.toml"), &tmp.path().join("out"), &[]);
+    assert_bad_input(&o, &csv, &["line 4", "`camera`", "no block"]);
+}
+
+#[test]
+fn mixed_campaign_without_block_column() {
+    let tmp = TempDir::new().unwrap();
+    let sim = mixed_campaign(&tmp);
+    let csv = sim.join("calibration.csv");
+    drop_column(&csv, "block");
+    let o = calibrate(&sim.join("setup.toml"), &tmp.path().join("out"), &[]);
+    assert_bad_input(&o, &csv, &["`block`"]);
+}
+
+#[test]
+fn block_data_lacking_its_columns() {
+    let tmp = TempDir::new().unwrap();
+    let sim = closed_campaign(&tmp, "distance", 30, "lvdt");
+    let csv = sim.join("calibration.csv");
+    drop_column(&csv, "distance");
+    let o = calibrate(&sim.join("setup.toml"), &tmp.path().join("out"), &[]);
+    assert_bad_input(&o, &csv, &["missing column `distance`"]);
+    let sim = closed_campaign(&tmp, "theodolite", 30, "theo");
+    let csv = sim.join("calibration.csv");
+    drop_column(&csv, "tilt");
+    let o = calibrate(&sim.join("setup.toml"), &tmp.path().join("out2"), &[]);
+    assert_bad_input(&o, &csv, &["missing column `tilt`"]);
+}
+
+#[test]
+fn constraint_with_too_few_poses_for_its_own_parameters() {
+    let tmp = TempDir::new().unwrap();
+    // A line has 6 parameters of its own; 2 poses give 4 equations.
+    let sim = closed_campaign(&tmp, "line", 2, "line");
+    let o = calibrate(&sim.join("setup.toml"), &tmp.path().join("out"), &[]);
+    assert_bad_input(&o, &sim.join("calibration.csv"), &["too few poses for the `line` block's own geometry"]);
+}
+
+#[test]
+fn unknown_guess_of_a_block_parameter() {
+    let tmp = TempDir::new().unwrap();
+    let sim = closed_campaign(&tmp, "point", 30, "point");
+    let setup = sim.join("setup.toml");
+    edit_setup(&setup, |t| t.replace("[measurement]\n", "[measurement]\npivot.x = 0.5\n"));
+    let o = calibrate(&setup, &tmp.path().join("out"), &[]);
+    assert_bad_input(&o, &setup, &["pivot.x", "not a parameter of a `point` measurement"]);
+}

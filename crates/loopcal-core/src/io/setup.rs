@@ -815,29 +815,32 @@ pub fn parse(text: &str, path: &Path) -> Result<Setup> {
             guesses.push((name, x * scale));
         }
     }
-    let sigma = match m.sigma {
-        Some(v) => positive(path, "measurement.sigma", v)? * ls,
-        None => {
+    let sigma = match (m.sigma, blocks.first()) {
+        (Some(v), _) => positive(path, "measurement.sigma", v)? * ls,
+        (None, Some(b)) => b.sigma,
+        (None, None) => {
             return Err(Error::input(
                 loc("measurement.sigma"),
                 "missing: the std dev of each measured coordinate or constraint equation",
             ))
         }
     };
-
-    let needs_angle = matches!(
-        kind,
-        Kind::Pose | Kind::Pose5 | Kind::Theodolite | Kind::LineOrientation | Kind::Hinge | Kind::Rigid
-    );
+    let needs_angle = |k: Kind| matches!(k, Kind::Pose | Kind::Pose5 | Kind::Theodolite | Kind::LineOrientation | Kind::Hinge | Kind::Rigid);
+    for (i, b) in blocks.iter().enumerate() {
+        if needs_angle(b.kind) && b.sigma_angle == 0.0 {
+            return Err(Error::input(
+                loc(&format!("measurement.blocks[{}].sigma_angle", i + 1)),
+                format!("missing: a `{}` block needs the std dev of its angular equations", b.kind.name()),
+            ));
+        }
+    }
     let sigma_angle = match m.sigma_angle {
         Some(s) => positive(path, "measurement.sigma_angle", s)? * an,
-        None if needs_angle => {
+        None if !blocks.is_empty() => blocks[0].sigma_angle,
+        None if needs_angle(kind) => {
             return Err(Error::input(
                 loc("measurement.sigma_angle"),
-                format!(
-                    "missing: a `{}` measurement needs the std dev of its angular equations",
-                    kind.name()
-                ),
+                format!("missing: a `{}` measurement needs the std dev of its angular equations", kind.name()),
             ))
         }
         None => 0.0,
