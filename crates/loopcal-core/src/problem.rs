@@ -99,7 +99,9 @@ impl<'a> CalibrationProblem<'a> {
         for i in range {
             let (a, b) = (self.offsets[i] - base, self.offsets[i + 1] - base);
             let jac = jac.as_deref_mut().map(|j| (j, a, self.free.as_slice()));
-            self.loops.block(&self.poses[i]).evaluate(models, &self.poses[i], &mut d, &mut r[a..b], jac);
+            self.loops
+                .block(&self.poses[i])
+                .evaluate(models, &self.poses[i], &mut d, &mut r[a..b], jac);
         }
     }
 

@@ -242,7 +242,12 @@ fn a_mixed_campaign_recovers_its_truth_and_reports_each_block() {
                 ..Default::default()
             },
         );
-        z.extend(z_scores(&o, &truth).into_iter().filter(|(n, _)| !n.starts_with("plane")).map(|(_, v)| v));
+        z.extend(
+            z_scores(&o, &truth)
+                .into_iter()
+                .filter(|(n, _)| !n.starts_with("plane"))
+                .map(|(_, v)| v),
+        );
     }
     let rms = (z.iter().map(|v| v * v).sum::<f64>() / z.len() as f64).sqrt();
     assert!(rms > 0.8 && rms < 1.2, "z-score rms {rms}");

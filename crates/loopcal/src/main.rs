@@ -6,6 +6,7 @@
 //! results are still written).
 
 mod bench;
+mod methods;
 mod plots;
 mod report;
 
@@ -90,6 +91,16 @@ enum Command {
         #[arg(long)]
         parameters: Option<usize>,
     },
+    /// Compare every calibration method (instrument or constraint) on the same simulated arm.
+    #[command(after_help = "Example:\n  loopcal methods --poses 100 --seeds 5")]
+    Methods {
+        /// Poses per campaign.
+        #[arg(long, default_value_t = 100)]
+        poses: usize,
+        /// Seeded campaigns per method (the mean is reported).
+        #[arg(long, default_value_t = 5)]
+        seeds: u64,
+    },
     /// Time the calibration of a simulated 6-DOF arm for several campaign sizes.
     #[command(after_help = "Example:\n  loopcal bench --poses 100,1000,10000,100000")]
     Bench {
@@ -134,6 +145,7 @@ fn main() -> ExitCode {
             parameters,
         } => run_index(&mechanism, json, parameters),
         Command::Bench { poses, repeat } => bench::run(&poses, repeat.max(1), quiet),
+        Command::Methods { poses, seeds } => methods::run(poses, seeds.max(1), quiet),
     };
     match result {
         Ok(code) => code,

@@ -174,7 +174,12 @@ estimator <b>{}</b> {conv}. <span id=\"identified-count\">{n_id}</span> paramete
 <span id=\"unidentifiable-count\">{}</span> unidentifiable. {}</p>",
         esc(&setup.path.display().to_string()),
         o.loops.kind_names(),
-        o.loops.blocks.iter().map(|b| b.equations().to_string()).collect::<Vec<_>>().join(" or "),
+        o.loops
+            .blocks
+            .iter()
+            .map(|b| b.equations().to_string())
+            .collect::<Vec<_>>()
+            .join(" or "),
         o.poses,
         esc(&r.estimator),
         r.unidentifiable.len(),

@@ -912,7 +912,10 @@ fn subcommand_help_has_examples() {
 fn closed_campaign(tmp: &TempDir, kind: &str, poses: usize, name: &str) -> PathBuf {
     let text = read(&puma_nominal())
         .replace("kind = \"position\"", &format!("kind = \"{kind}\"\nsigma_angle = 1.0e-4"))
-        .replace("[robot.tool]", "[robot.base]\nxyz = [1.2, 0.3, -0.2]\nrpy = [0.0, 0.0, 2.5]\n\n[robot.tool]");
+        .replace(
+            "[robot.tool]",
+            "[robot.base]\nxyz = [1.2, 0.3, -0.2]\nrpy = [0.0, 0.0, 2.5]\n\n[robot.tool]",
+        );
     let setup = tmp.path().join(format!("{name}.toml"));
     write(&setup, &text);
     simulate(tmp, &setup, poses, 3, name)
@@ -998,7 +1001,11 @@ fn constraint_with_too_few_poses_for_its_own_parameters() {
     // A line has 6 parameters of its own; 2 poses give 4 equations.
     let sim = closed_campaign(&tmp, "line", 2, "line");
     let o = calibrate(&sim.join("setup.toml"), &tmp.path().join("out"), &[]);
-    assert_bad_input(&o, &sim.join("calibration.csv"), &["too few poses for the `line` block's own geometry"]);
+    assert_bad_input(
+        &o,
+        &sim.join("calibration.csv"),
+        &["too few poses for the `line` block's own geometry"],
+    );
 }
 
 #[test]

@@ -176,8 +176,14 @@ pub fn parse(text: &str, path: &Path, cols: &Columns, units: &Units) -> Result<C
             p
         }));
         // Other blocks' reading columns are not unknown.
-        let known = ["block", "x", "y", "z", "qw", "qx", "qy", "qz", "ux", "uy", "uz", "distance", "plane", "pan", "tilt"];
-        warnings.extend(c.warnings.into_iter().filter(|w| !known.iter().any(|k| w.ends_with(&format!("`{k}`")))));
+        let known = [
+            "block", "x", "y", "z", "qw", "qx", "qy", "qz", "ux", "uy", "uz", "distance", "plane", "pan", "tilt",
+        ];
+        warnings.extend(
+            c.warnings
+                .into_iter()
+                .filter(|w| !known.iter().any(|k| w.ends_with(&format!("`{k}`")))),
+        );
     }
     poses.sort_by_key(|p| (p.line, p.tool));
     warnings.sort();

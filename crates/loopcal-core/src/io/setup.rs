@@ -751,7 +751,10 @@ pub fn parse(text: &str, path: &Path) -> Result<Setup> {
     let kind_of = |name: &str, field: &str| -> Result<Kind> {
         Kind::from_name(name).ok_or_else(|| {
             let names: Vec<&str> = Kind::ALL.iter().map(|k| k.name()).collect();
-            Error::input(loc(field), format!("unknown measurement kind `{name}` (expected one of {})", names.join(", ")))
+            Error::input(
+                loc(field),
+                format!("unknown measurement kind `{name}` (expected one of {})", names.join(", ")),
+            )
         })
     };
     let mut blocks = Vec::new();
@@ -782,7 +785,12 @@ pub fn parse(text: &str, path: &Path) -> Result<Setup> {
     let kind = match (&m.kind, blocks.first()) {
         (Some(k), _) if k != "mixed" => kind_of(k, "measurement.kind")?,
         (_, Some(b)) => b.kind,
-        (Some(_), None) => return Err(Error::input(loc("measurement.kind"), "a `mixed` measurement needs [[measurement.blocks]]")),
+        (Some(_), None) => {
+            return Err(Error::input(
+                loc("measurement.kind"),
+                "a `mixed` measurement needs [[measurement.blocks]]",
+            ))
+        }
         (None, None) => return Err(Error::input(loc("measurement.kind"), "missing: give the measurement kind")),
     };
     let mut guesses = Vec::new();
@@ -825,7 +833,12 @@ pub fn parse(text: &str, path: &Path) -> Result<Setup> {
             ))
         }
     };
-    let needs_angle = |k: Kind| matches!(k, Kind::Pose | Kind::Pose5 | Kind::Theodolite | Kind::LineOrientation | Kind::Hinge | Kind::Rigid);
+    let needs_angle = |k: Kind| {
+        matches!(
+            k,
+            Kind::Pose | Kind::Pose5 | Kind::Theodolite | Kind::LineOrientation | Kind::Hinge | Kind::Rigid
+        )
+    };
     for (i, b) in blocks.iter().enumerate() {
         if needs_angle(b.kind) && b.sigma_angle == 0.0 {
             return Err(Error::input(
@@ -840,7 +853,10 @@ pub fn parse(text: &str, path: &Path) -> Result<Setup> {
         None if needs_angle(kind) => {
             return Err(Error::input(
                 loc("measurement.sigma_angle"),
-                format!("missing: a `{}` measurement needs the std dev of its angular equations", kind.name()),
+                format!(
+                    "missing: a `{}` measurement needs the std dev of its angular equations",
+                    kind.name()
+                ),
             ))
         }
         None => 0.0,
