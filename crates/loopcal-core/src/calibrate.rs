@@ -3,7 +3,7 @@
 
 use nalgebra::{DMatrix, DVector, Vector3};
 
-use crate::analysis::covariance::{covariance_with_priors, Covariance};
+use crate::analysis::covariance::{covariance_parts, Covariance};
 use crate::analysis::identifiability::{self, Dropped};
 use crate::analysis::stats::{error_stats, ErrorStats};
 use crate::error::{Error, Location, Result};
@@ -220,8 +220,11 @@ pub fn identify(
         .collect();
     let cand = &cand[..];
     let probe = CalibrationProblem::new(chain, loops, poses, phi.to_vec(), cand.to_vec());
-    let mut j0 = DMatrix::zeros(probe.num_residuals(), cand.len());
-    probe.jacobian(&probe.start(), &mut j0);
+    // Identifiability from the triangular factor R of J: same inner products (J^T J =
+    // R^T R), so the same decisions and combinations, at O(n^2) memory.
+    let mut r0 = DVector::zeros(probe.num_residuals());
+    probe.evaluate(phi, &mut r0, None);
+    let (j0, _) = probe.factor_at(phi, &r0);
     let max_std: Vec<f64> = cand
         .iter()
         .map(|&k| match layout.params[k].quantity {
@@ -409,7 +412,14 @@ pub fn calibrate(setup: &Setup, calib: &Campaign, valid: Option<&Campaign>) -> R
         let (fr, _) = identify(&auto, &chain, &loops, &layout, &calib.poses, &phi, &frames)?;
         if !fr.is_empty() && fr.len() < m {
             let rigid = CalibrationProblem::new(&chain, &loops, &calib.poses, phi.clone(), fr);
-            let pre = levenberg_marquardt(&rigid, &rigid.start(), &opts);
+            // Only a start for the full fit: loose tolerances.
+            let pre_opts = LmOptions {
+                max_iterations: 30,
+                ftol: 1e-8,
+                xtol: 1e-6,
+                ..opts
+            };
+            let pre = levenberg_marquardt(&rigid, &rigid.start(), &pre_opts);
             let moved_sanely = rigid.full(&pre.x).iter().zip(&phi).all(|(a, b)| (a - b).abs() < 10.0);
             if pre.converged() && moved_sanely {
                 start = rigid.full(&pre.x);
@@ -460,11 +470,22 @@ pub fn calibrate(setup: &Setup, calib: &Campaign, valid: Option<&Campaign>) -> R
     let mut problem = CalibrationProblem::new(&chain, &loops, &calib.poses, start, free.clone());
     problem.priors = priors.clone();
     let lm = levenberg_marquardt(&problem, &problem.start(), &opts);
-    let lm_x = lm.x.clone();
+
     let estimate = problem.full(&lm.x);
-    let mut jac = DMatrix::zeros(problem.num_residuals(), free.len());
-    problem.jacobian(&lm_x, &mut jac);
-    let cov = covariance_with_priors(&jac, &lm.residuals, setup.method.scale_covariance, problem.priors.len());
+    // Covariance from R of the data rows, with the prior rows below it.
+    let data_rows = problem.pose_rows();
+    let data_only = CalibrationProblem::new(&chain, &loops, &calib.poses, estimate.clone(), free.clone());
+    let (r_data, _) = data_only.factor_at(&estimate, &lm.residuals.rows(0, data_rows).into_owned());
+    let np = problem.priors.len();
+    let mut compact = DMatrix::zeros(r_data.nrows() + np, free.len());
+    compact.view_mut((0, 0), (r_data.nrows(), free.len())).copy_from(&r_data);
+    for (i, &(k, _, sg)) in problem.priors.iter().enumerate() {
+        if let Some(col) = free.iter().position(|&f| f == k) {
+            compact[(r_data.nrows() + i, col)] = 1.0 / sg;
+        }
+    }
+    let data_cost = lm.residuals.rows(0, data_rows).norm_squared();
+    let cov = covariance_parts(&compact, data_rows, data_cost, np, setup.method.scale_covariance);
     let mut std = vec![0.0; layout.len()];
     let mut status = vec![Status::Fixed; layout.len()];
     for (c, &k) in free.iter().enumerate() {
@@ -556,6 +577,10 @@ pub fn calibrate(setup: &Setup, calib: &Campaign, valid: Option<&Campaign>) -> R
 /// zero elsewhere) reproduces the residual: J v_s = r. That identity, tested to 1e-6, is
 /// the scale's null direction at any exact solution.
 fn scale_is_observable(chain: &Chain, loops: &Loops, layout: &Layout, poses: &[PoseRecord], phi: &[f64], free: &[usize]) -> bool {
+    if loops.has_length_reference() {
+        // Measured positions or lengths fix the scale by construction.
+        return true;
+    }
     let lengths: Vec<usize> = (0..layout.len())
         .filter(|&k| layout.params[k].quantity == Quantity::Length)
         .collect();

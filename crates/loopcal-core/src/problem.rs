@@ -10,7 +10,7 @@ use crate::loops::Loops;
 use crate::model::{Chain, Prepared, ToolDerivatives};
 
 /// Poses per parallel work item; below two chunks the work stays on one thread.
-const CHUNK: usize = 512;
+const CHUNK: usize = 128;
 
 /// Calibration as a least-squares problem in the free parameters.
 pub struct CalibrationProblem<'a> {
@@ -138,6 +138,83 @@ impl<'a> CalibrationProblem<'a> {
     }
 }
 
+/// Stacks a block of rows [a; b] under a triangular factor and re-triangularises:
+/// returns the n x n factor R of [r_acc; a] and the first n entries of Q^T [q_acc; b].
+fn stack_rows(acc: Option<(DMatrix<f64>, DVector<f64>)>, a: DMatrix<f64>, b: DVector<f64>) -> (DMatrix<f64>, DVector<f64>) {
+    let n = a.ncols();
+    let (m, rhs) = match acc {
+        Some((r, q)) => {
+            let rows = r.nrows() + a.nrows();
+            let mut m = DMatrix::zeros(rows.max(n), n);
+            m.view_mut((0, 0), (r.nrows(), n)).copy_from(&r);
+            m.view_mut((r.nrows(), 0), (a.nrows(), n)).copy_from(&a);
+            let mut rhs = DVector::zeros(rows.max(n));
+            rhs.rows_mut(0, q.len()).copy_from(&q);
+            rhs.rows_mut(q.len(), b.len()).copy_from(&b);
+            (m, rhs)
+        }
+        None => {
+            let rows = a.nrows();
+            let mut m = DMatrix::zeros(rows.max(n), n);
+            m.view_mut((0, 0), (rows, n)).copy_from(&a);
+            let mut rhs = DVector::zeros(rows.max(n));
+            rhs.rows_mut(0, rows).copy_from(&b);
+            (m, rhs)
+        }
+    };
+    let qr = m.qr();
+    let mut rhs = rhs;
+    qr.q_tr_mul(&mut rhs);
+    (qr.r(), rhs.rows(0, n).into_owned())
+}
+
+/// Poses per block of the streaming QR.
+const QR_CHUNK: usize = 64;
+
+impl CalibrationProblem<'_> {
+    /// The triangular factor R of the whitened Jacobian J = Q R at all-parameter values
+    /// `phi` and Q^T r for residuals `r`, accumulated block by block (a tall-skinny QR:
+    /// each block of poses is stacked under the running R and re-triangularised, blocks
+    /// reduced in parallel), so that J is never formed: memory O(n^2 + block), and the
+    /// same factor up to row signs as a QR of the whole J.
+    pub fn factor_at(&self, phi: &[f64], r: &DVector<f64>) -> (DMatrix<f64>, DVector<f64>) {
+        let n = self.free.len();
+        let np = self.poses.len();
+        let models: Vec<Prepared> = (0..self.chain.tools.len()).map(|t| Prepared::new(self.chain, phi, t)).collect();
+        let leaves: Vec<usize> = (0..np.div_ceil(QR_CHUNK)).collect();
+        let reduce = |a: Option<(DMatrix<f64>, DVector<f64>)>, b: Option<(DMatrix<f64>, DVector<f64>)>| match (a, b) {
+            (Some(a), Some((rb, qb))) => Some(stack_rows(Some(a), rb, qb)),
+            (a, None) => a,
+            (None, b) => b,
+        };
+        let leaf = |c: usize| {
+            let range = c * QR_CHUNK..((c + 1) * QR_CHUNK).min(np);
+            let (r0, r1) = (self.offsets[range.start], self.offsets[range.end]);
+            let mut rl = vec![0.0; r1 - r0];
+            let mut jl = DMatrix::zeros(r1 - r0, n);
+            self.evaluate_range(&models, range, &mut rl, Some(&mut jl));
+            Some(stack_rows(None, jl, r.rows(r0, r1 - r0).into_owned()))
+        };
+        let acc = if np < 4 * QR_CHUNK {
+            leaves.into_iter().map(leaf).fold(None, reduce)
+        } else {
+            leaves.into_par_iter().map(leaf).reduce(|| None, reduce)
+        };
+        let mut acc = acc.unwrap_or_else(|| (DMatrix::zeros(n, n), DVector::zeros(n)));
+        if !self.priors.is_empty() {
+            let row0 = self.pose_rows();
+            let mut jp = DMatrix::zeros(self.priors.len(), n);
+            for (i, &(k, _, s)) in self.priors.iter().enumerate() {
+                if let Some(col) = self.free.iter().position(|&f| f == k) {
+                    jp[(i, col)] = 1.0 / s;
+                }
+            }
+            acc = stack_rows(Some(acc), jp, r.rows(row0, self.priors.len()).into_owned());
+        }
+        acc
+    }
+}
+
 impl LeastSquares for CalibrationProblem<'_> {
     fn num_residuals(&self) -> usize {
         self.pose_rows() + self.priors.len()
@@ -150,9 +227,54 @@ impl LeastSquares for CalibrationProblem<'_> {
         self.evaluate(&phi, r, None);
         r.iter().all(|v| v.is_finite())
     }
+    fn r_factor(&self, x: &DVector<f64>, r: &DVector<f64>) -> Option<(DMatrix<f64>, DVector<f64>)> {
+        Some(self.factor_at(&self.full(x), r))
+    }
     fn jacobian(&self, x: &DVector<f64>, j: &mut DMatrix<f64>) {
         let phi = self.full(x);
         let mut r = DVector::zeros(self.num_residuals());
         self.evaluate(&phi, &mut r, Some(j));
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::io::setup;
+    use crate::loops::Block;
+    use crate::sim::{simulate, SimOptions};
+
+    /// The streaming factor reproduces the normal-equation quantities of the full
+    /// Jacobian (R^T R = J^T J, R^T Q^T r = J^T r), with and without priors, serial and
+    /// parallel.
+    #[test]
+    fn streaming_factor_matches_the_full_jacobian() {
+        let text = include_str!("../../../examples/puma560/setup.toml");
+        let s = setup::parse(text, std::path::Path::new("examples/puma560/setup.toml")).unwrap();
+        for poses in [30, 700] {
+            let sim = simulate(
+                &s,
+                &SimOptions {
+                    poses,
+                    ..Default::default()
+                },
+            );
+            let (chain, layout) = s.robot.build();
+            let loops = Block::from_measurement(&s.measurement);
+            let free: Vec<usize> = (6..20).collect();
+            let mut p = CalibrationProblem::new(&chain, &loops, &sim.calibration, layout.nominal(), free.clone());
+            p.priors = vec![(free[2], 0.1, 0.01), (free[5], -0.2, 0.05)];
+            let x = p.start();
+            let mut r = DVector::zeros(p.num_residuals());
+            assert!(p.residuals(&x, &mut r));
+            let mut j = DMatrix::zeros(p.num_residuals(), free.len());
+            p.jacobian(&x, &mut j);
+            let (rf, qtr) = p.r_factor(&x, &r).unwrap();
+            let jtj = j.transpose() * &j;
+            let rtr = rf.transpose() * &rf;
+            assert!((&jtj - &rtr).norm() < 1e-9 * jtj.norm(), "{poses} poses");
+            let jtr = j.transpose() * &r;
+            assert!((jtr - rf.transpose() * qtr).norm() < 1e-9 * (j.norm() * r.norm()));
+        }
     }
 }

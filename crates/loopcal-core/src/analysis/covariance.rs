@@ -42,8 +42,18 @@ pub fn covariance(jac: &DMatrix<f64>, r: &DVector<f64>, scale: bool) -> Covarian
 /// effective degrees of freedom m_d - (n - tr(J_p C J_p^T)): the priors' share of the
 /// fit (the trace of the hat matrix over the prior rows) is not the data's.
 pub fn covariance_with_priors(jac: &DMatrix<f64>, r: &DVector<f64>, scale: bool, prior_rows: usize) -> Covariance {
-    let (m, n) = jac.shape();
-    let md = m - prior_rows.min(m);
+    let md = jac.nrows() - prior_rows.min(jac.nrows());
+    covariance_parts(jac, md, r.rows(0, md).norm_squared(), prior_rows, scale)
+}
+
+/// The covariance from a compact form of the whitened Jacobian: `jac` holds, above its
+/// last `prior_rows` rows (the priors), any rows with the same Gram matrix as the data
+/// rows (the data rows themselves, or their n x n triangular factor R); `m_data` and
+/// `data_cost` are the number of data residuals and their sum of squares.
+pub fn covariance_parts(jac: &DMatrix<f64>, m_data: usize, data_cost: f64, prior_rows: usize, scale: bool) -> Covariance {
+    let (rows, n) = jac.shape();
+    let m = m_data + prior_rows;
+    let md = m_data;
     let dof = m.saturating_sub(n);
     let d: Vec<f64> = (0..n).map(|c| jac.column(c).norm().max(f64::MIN_POSITIVE)).collect();
     let mut js = jac.clone();
@@ -76,18 +86,14 @@ pub fn covariance_with_priors(jac: &DMatrix<f64>, r: &DVector<f64>, scale: bool,
             cov[(i, j)] /= d[i] * d[j];
         }
     }
-    let prior_share: f64 = (md..m)
+    let prior_share: f64 = (rows - prior_rows.min(rows)..rows)
         .map(|row| {
             let g = jac.row(row).transpose();
             (g.transpose() * &cov * &g)[0]
         })
         .sum();
     let dof_eff = md as f64 - (n as f64 - prior_share);
-    let variance_factor = if dof_eff > 0.0 {
-        r.rows(0, md).norm_squared() / dof_eff
-    } else {
-        f64::NAN
-    };
+    let variance_factor = if dof_eff > 0.0 { data_cost / dof_eff } else { f64::NAN };
     let factor = if scale && variance_factor.is_finite() {
         variance_factor
     } else {

@@ -68,11 +68,15 @@ pub fn select_with_bounds(jac: &DMatrix<f64>, tolerance: f64, max_std: &[f64]) -
             continue;
         }
         let mut v: DVector<f64> = jac.column(c) / norm;
-        // Two passes of modified Gram–Schmidt for orthogonality to rounding.
-        for _ in 0..2 {
+        // Modified Gram–Schmidt, repeated once when the first pass cancelled most of the
+        // column ("twice is enough", Kahan–Parlett), so that orthogonality holds to rounding.
+        for pass in 0..2 {
             for b in &basis {
                 let d = b.dot(&v);
                 v.axpy(-d, b, 1.0);
+            }
+            if pass == 0 && v.norm() > 0.5 {
+                break;
             }
         }
         let res = v.norm();

@@ -19,7 +19,7 @@ pub struct ErrorStats {
 
 /// Errors of the model `phi` on `poses`.
 pub fn error_stats(chain: &Chain, loops: &Loops, phi: &[f64], poses: &[PoseRecord]) -> ErrorStats {
-    let errors: Vec<PoseError> = poses.iter().map(|p| loops.pose_error(chain, phi, p)).collect();
+    let errors: Vec<PoseError> = loops.pose_errors(chain, phi, poses);
     let n = errors.len().max(1) as f64;
     let rms = (errors.iter().map(|e| e.position * e.position).sum::<f64>() / n).sqrt();
     let max = errors.iter().map(|e| e.position).fold(0.0, f64::max);

@@ -73,6 +73,13 @@ pub trait LeastSquares {
     fn residuals(&self, x: &DVector<f64>, r: &mut DVector<f64>) -> bool;
     /// Writes dr/dx at x into `j` (m x n).
     fn jacobian(&self, x: &DVector<f64>, j: &mut DMatrix<f64>);
+    /// Optionally, the triangular factor R (n x n) of J = Q R at x and the first n entries
+    /// of Q^T r, where `r` holds r(x), computed without forming J (for example block by
+    /// block). When it returns `Some`, [`levenberg_marquardt`] never asks for the full
+    /// Jacobian, so its memory stays O(n^2) however many residuals there are.
+    fn r_factor(&self, _x: &DVector<f64>, _r: &DVector<f64>) -> Option<(DMatrix<f64>, DVector<f64>)> {
+        None
+    }
 }
 
 /// Tolerances and limits of [`levenberg_marquardt`].
@@ -338,11 +345,35 @@ fn factor<P: LeastSquares + ?Sized>(
     diag: &mut DVector<f64>,
 ) -> Option<(DMatrix<f64>, DVector<f64>, f64)> {
     let n = diag.len();
+    let rnorm = st.cost.sqrt();
+    if let Some((rfac, qtr)) = problem.r_factor(&st.x, &st.r) {
+        // Column norms of J are those of R, and J^T r = R^T (Q^T r).
+        if !rfac.iter().chain(qtr.iter()).all(|v| v.is_finite()) {
+            return None;
+        }
+        let g = rfac.transpose() * &qtr;
+        let mut gmax: f64 = 0.0;
+        for j in 0..n {
+            let cn = rfac.column(j).norm();
+            diag[j] = diag[j].max(cn);
+            if cn > 0.0 {
+                gmax = gmax.max((g[j] / (cn * rnorm)).abs());
+            }
+        }
+        for d in diag.iter_mut() {
+            if *d == 0.0 {
+                *d = 1.0;
+            }
+        }
+        return Some((rfac, qtr, gmax));
+    }
+    if jac.nrows() != st.r.len() {
+        *jac = DMatrix::zeros(st.r.len(), n);
+    }
     problem.jacobian(&st.x, jac);
     if !jac.iter().all(|v| v.is_finite()) {
         return None;
     }
-    let rnorm = st.cost.sqrt();
     let mut gmax: f64 = 0.0;
     for j in 0..n {
         let col = jac.column(j);
@@ -455,7 +486,8 @@ pub fn levenberg_marquardt<P: LeastSquares + ?Sized>(problem: &P, x0: &DVector<f
         return finish(st, Termination::Step);
     }
     let eps = f64::EPSILON;
-    let mut jac = DMatrix::<f64>::zeros(m, n);
+    // Allocated on first use: problems that give `r_factor` never need it.
+    let mut jac = DMatrix::<f64>::zeros(0, n);
     let mut diag = DVector::<f64>::zeros(n);
     let mut r_trial = DVector::<f64>::zeros(m);
     let mut par = opts.initial_damping.max(0.0);

@@ -62,9 +62,13 @@ impl Loops {
     pub fn joint_jacobian(&self, phi: &[f64], pose: &PoseRecord, derivs: &ToolDerivatives) -> DMatrix<f64> {
         self.block(pose).joint_jacobian(phi, pose, derivs)
     }
-    /// Raw loop-closure error of one pose (see [`Block::pose_error`]).
-    pub fn pose_error(&self, chain: &Chain, phi: &[f64], pose: &PoseRecord) -> PoseError {
-        self.block(pose).pose_error(chain, phi, pose)
+    /// Raw loop-closure errors of poses (see [`Block::pose_error`]).
+    pub fn pose_errors(&self, chain: &Chain, phi: &[f64], poses: &[PoseRecord]) -> Vec<PoseError> {
+        let models: Vec<Prepared> = (0..chain.tools.len()).map(|t| Prepared::new(chain, phi, t)).collect();
+        poses
+            .iter()
+            .map(|p| self.block(p).pose_error_at(phi, &models[p.tool].tool_frame(&p.q), p))
+            .collect()
     }
 }
 
@@ -169,7 +173,12 @@ impl Block {
 
     /// Raw loop-closure error of one pose (see [`PoseError`]).
     pub fn pose_error(&self, chain: &Chain, phi: &[f64], pose: &PoseRecord) -> PoseError {
-        let frame = chain.tool_frame(phi, &pose.q, pose.tool);
+        self.pose_error_at(phi, &chain.tool_frame(phi, &pose.q, pose.tool), pose)
+    }
+
+    /// Raw loop-closure error of one pose whose tool frame is `frame`.
+    pub fn pose_error_at(&self, phi: &[f64], frame: &nalgebra::Isometry3<f64>, pose: &PoseRecord) -> PoseError {
+        let frame = *frame;
         match &pose.measured {
             Measured::Position(pm) => PoseError {
                 position: (frame.translation.vector - pm).norm(),

@@ -148,6 +148,8 @@ pub struct ToolDerivatives {
     pub dp_dq: Vec<Vector3<f64>>,
     /// dω/dq_j for each joint j.
     pub dw_dq: Vec<Vector3<f64>>,
+    /// Scratch: world axis, origin and kind of every element of the last evaluation.
+    axes: Vec<(Vector3<f64>, Vector3<f64>, bool)>,
 }
 
 impl ToolDerivatives {
@@ -159,6 +161,7 @@ impl ToolDerivatives {
             dw_dphi: vec![Vector3::zeros(); chain.num_params],
             dp_dq: vec![Vector3::zeros(); chain.num_joints],
             dw_dq: vec![Vector3::zeros(); chain.num_joints],
+            axes: Vec::new(),
         }
     }
 }
@@ -284,9 +287,10 @@ impl Chain {
         out.dw_dphi.iter_mut().for_each(|v| *v = Vector3::zeros());
         out.dp_dq.iter_mut().for_each(|v| *v = Vector3::zeros());
         out.dw_dq.iter_mut().for_each(|v| *v = Vector3::zeros());
-        // Forward pass: world axis and origin of every variable element.
-        let n = self.body.len() + self.tools[tool].len();
-        let mut axes: Vec<(Vector3<f64>, Vector3<f64>, bool)> = Vec::with_capacity(n);
+        // Forward pass: world axis and origin of every variable element (buffer reused
+        // between poses).
+        let mut axes = std::mem::take(&mut out.axes);
+        axes.clear();
         let mut t = Isometry3::identity();
         for (i, e) in self.elements(tool).enumerate() {
             match &e.motion {
@@ -301,7 +305,7 @@ impl Chain {
         }
         out.frame = t;
         let p = t.translation.vector;
-        for (e, (w, o, rot)) in self.elements(tool).zip(axes) {
+        for (e, &(w, o, rot)) in self.elements(tool).zip(axes.iter()) {
             if !e.is_variable() {
                 continue;
             }
@@ -320,6 +324,7 @@ impl Chain {
                 }
             }
         }
+        out.axes = axes;
     }
 }
 
