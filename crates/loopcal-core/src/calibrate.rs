@@ -537,7 +537,8 @@ pub fn calibrate(setup: &Setup, calib: &Campaign, valid: Option<&Campaign>) -> R
     }
     for &k in &free {
         let p = &layout.params[k];
-        if matches!(p.group, Group::Joint(_) | Group::Tool(_)) {
+        // Tool points are often rough guesses; the robot's own geometry is not.
+        if matches!(p.group, Group::Joint(_)) {
             let moved = (estimate[k] - p.nominal).abs();
             let limit = 5.0 * prior_sigma(p.quantity);
             if moved > limit {

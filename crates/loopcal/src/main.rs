@@ -14,8 +14,10 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
-use loopcal_core::calibrate::calibrate;
+use loopcal_core::analysis::stats::ErrorStats;
+use loopcal_core::calibrate::{calibrate, Outcome};
 use loopcal_core::io::{data, output, setup};
+use loopcal_core::loops::PoseError;
 use loopcal_core::{mechanism, sim, Error, Location};
 
 /// Kinematic calibration of robots: every calibration is a closed loop.
@@ -37,7 +39,7 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
-    /// Calibrate a robot: writes result.json, calibrated.toml and report.html into --out.
+    /// Calibrate a robot: writes result.json, calibrated.toml, errors.csv and report.html into --out.
     #[command(after_help = "Example:\n  loopcal calibrate examples/puma560/setup.toml --out out/puma560")]
     Calibrate {
         /// Setup file (TOML, exchange format v1).
@@ -179,6 +181,7 @@ fn run_calibrate(setup_path: &Path, out: &Path, json: bool, quiet: bool) -> Resu
     let r = output::result_json(&s, &o);
     output::write_result_json(out, &r)?;
     output::write_calibrated_toml(&s, &o, out)?;
+    output::write_file(&out.join("errors.csv"), &errors_csv(&s, &o, &calib, valid.as_ref()))?;
     output::write_file(
         &out.join("report.html"),
         &report::html(&s, &o, &r, &calib.poses, valid.as_ref().map(|c| &c.poses[..])),
@@ -211,13 +214,41 @@ fn run_calibrate(setup_path: &Path, out: &Path, json: bool, quiet: bool) -> Resu
                 v.max_after * 1e3
             );
         }
-        println!("wrote {}/result.json, calibrated.toml, report.html", out.display());
+        println!("wrote {}/result.json, calibrated.toml, errors.csv, report.html", out.display());
     }
     Ok(if r.converged && !r.degenerate {
         ExitCode::SUCCESS
     } else {
         ExitCode::from(1)
     })
+}
+
+/// Per-pose errors (m, rad) before and after calibration, with the joint readings, for
+/// plots of error against each joint outside loopcal.
+fn errors_csv(s: &setup::Setup, o: &Outcome, calib: &data::Campaign, valid: Option<&data::Campaign>) -> String {
+    let cols = s.robot.joint_columns();
+    let mut t = format!("set,id,tool,{},error_before,error_after,angle_before,angle_after\n", cols.join(","));
+    let mut rows = |name: &str, poses: &[data::PoseRecord], stats: &(ErrorStats, ErrorStats)| {
+        for ((p, b), a) in poses.iter().zip(&stats.0.errors).zip(&stats.1.errors) {
+            let q: Vec<String> = p.q.iter().map(|v| v.to_string()).collect();
+            let ang = |e: &PoseError| e.angle.map_or(String::new(), |v| v.to_string());
+            t += &format!(
+                "{name},{},{},{},{},{},{},{}\n",
+                p.id,
+                p.tool + 1,
+                q.join(","),
+                b.position,
+                a.position,
+                ang(b),
+                ang(a)
+            );
+        }
+    };
+    rows("calibration", &calib.poses, &o.calibration);
+    if let (Some(v), Some(st)) = (valid, &o.validation) {
+        rows("validation", &v.poses, st);
+    }
+    t
 }
 
 fn run_simulate(setup_path: &Path, opts: &sim::SimOptions, out: &Path, quiet: bool) -> Result<ExitCode, Error> {
