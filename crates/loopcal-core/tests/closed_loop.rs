@@ -48,22 +48,17 @@ fn run(s: &Setup, opts: &SimOptions) -> (Outcome, Vec<f64>) {
     (calibrate(s, &c, Some(&v)).expect("calibrates"), sim.truth)
 }
 
-const KINDS: [Kind; 10] = [
-    Kind::Pose5,
-    Kind::Distance,
-    Kind::Ballbar,
-    Kind::Plane,
-    Kind::Line,
-    Kind::Point,
-    Kind::LineOrientation,
-    Kind::Hinge,
-    Kind::Rigid,
-    Kind::Theodolite,
-];
+/// Every kind besides the position and pose measurements of the core.
+fn kinds() -> Vec<Kind> {
+    Kind::ALL
+        .into_iter()
+        .filter(|k| !matches!(k, Kind::Position | Kind::Pose))
+        .collect()
+}
 
 #[test]
 fn every_kind_recovers_noise_free_truth_and_measures_its_index() {
-    for kind in KINDS {
+    for kind in kinds() {
         // Exact data: no guard is needed (and a priori sigmas would only trade the last
         // digits of the fit for stability: about 5e-9 m here).
         let s = setup_for(kind, false);
@@ -96,7 +91,7 @@ fn every_kind_recovers_noise_free_truth_and_measures_its_index() {
 
 #[test]
 fn every_kind_reaches_the_noise_limit_with_honest_standard_errors() {
-    for kind in KINDS {
+    for kind in kinds() {
         let s = setup_for(kind, true);
         let mut z = Vec::new();
         let mut vf = Vec::new();
