@@ -82,7 +82,7 @@ enum Command {
         out: PathBuf,
     },
     /// Mobility and calibration index C = S - M of a mechanism (seed 000, section 3).
-    #[command(after_help = "Example:\n  loopcal index examples/mechanisms/serial-6r-pose.toml --json")]
+    #[command(after_help = "Example:\n  loopcal index examples/mechanisms/serial_full_pose.toml --json")]
     Index {
         /// Mechanism file (TOML).
         mechanism: PathBuf,

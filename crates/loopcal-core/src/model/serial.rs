@@ -169,3 +169,91 @@ impl SerialArm {
         (chain, layout)
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::ToolDerivatives;
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    /// Random DH and MDH arms with revolute and prismatic joints, gains, base and two tools:
+    /// the analytic Jacobian in the parameters and in the readings against central
+    /// differences.
+    #[test]
+    fn dh_and_mdh_jacobians_match_central_differences() {
+        let mut rng = ChaCha8Rng::seed_from_u64(31);
+        for trial in 0..40 {
+            let n = rng.random_range(1..8);
+            let joints = (0..n)
+                .map(|_| DhRow {
+                    joint_type: if rng.random_bool(0.25) {
+                        JointType::Prismatic
+                    } else {
+                        JointType::Revolute
+                    },
+                    a: rng.random_range(-0.5..0.5),
+                    alpha: rng.random_range(-3.0..3.0),
+                    d: rng.random_range(-0.5..0.5),
+                    theta: rng.random_range(-3.0..3.0),
+                    gain: rng.random_range(-0.01..0.01),
+                })
+                .collect();
+            let frame = |rng: &mut ChaCha8Rng| Frame6 {
+                xyz: [
+                    rng.random_range(-1.0..1.0),
+                    rng.random_range(-1.0..1.0),
+                    rng.random_range(-1.0..1.0),
+                ],
+                rpy: [
+                    rng.random_range(-3.0..3.0),
+                    rng.random_range(-1.5..1.5),
+                    rng.random_range(-3.0..3.0),
+                ],
+            };
+            let arm = SerialArm {
+                convention: if trial % 2 == 0 { Convention::Dh } else { Convention::Mdh },
+                joints,
+                base: frame(&mut rng),
+                tools: vec![frame(&mut rng), frame(&mut rng)],
+                tool_ids: vec![1, 2],
+                gains: (0..n).filter(|j| j % 2 == 0).collect(),
+            };
+            let (chain, layout) = arm.build();
+            let phi = layout.nominal();
+            let q: Vec<f64> = (0..n).map(|_| rng.random_range(-2.0..2.0)).collect();
+            for tool in 0..2 {
+                let mut d = ToolDerivatives::new(&chain);
+                chain.tool_derivatives(&phi, &q, tool, &mut d);
+                let h = 1e-6;
+                let fd = |a: &[f64], b: &[f64], qa: &[f64], qb: &[f64]| {
+                    let (ta, tb) = (chain.tool_frame(a, qa, tool), chain.tool_frame(b, qb, tool));
+                    (
+                        (ta.translation.vector - tb.translation.vector) / (2.0 * h),
+                        (ta.rotation * tb.rotation.inverse()).scaled_axis() / (2.0 * h),
+                    )
+                };
+                for k in 0..layout.len() {
+                    let (mut a, mut b) = (phi.clone(), phi.clone());
+                    a[k] += h;
+                    b[k] -= h;
+                    let (dp, dw) = fd(&a, &b, &q, &q);
+                    assert!(
+                        (dp - d.dp_dphi[k]).norm() < 1e-7,
+                        "{}: {dp} vs {}",
+                        layout.params[k].name,
+                        d.dp_dphi[k]
+                    );
+                    assert!((dw - d.dw_dphi[k]).norm() < 1e-7, "{} rotation", layout.params[k].name);
+                }
+                for j in 0..n {
+                    let (mut a, mut b) = (q.clone(), q.clone());
+                    a[j] += h;
+                    b[j] -= h;
+                    let (dp, dw) = fd(&phi, &phi, &a, &b);
+                    assert!((dp - d.dp_dq[j]).norm() < 1e-7 && (dw - d.dw_dq[j]).norm() < 1e-7, "q{}", j + 1);
+                }
+            }
+        }
+    }
+}
