@@ -77,6 +77,9 @@ enum Command {
         /// Planes of a `plane` campaign (touches alternate between them).
         #[arg(long, default_value_t = 1)]
         planes: usize,
+        /// Print a JSON summary on stdout.
+        #[arg(long)]
+        json: bool,
         /// Output folder.
         #[arg(long)]
         out: PathBuf,
@@ -128,6 +131,7 @@ fn main() -> ExitCode {
             validation_noise,
             noise_free,
             planes,
+            json,
             out,
         } => {
             let opts = sim::SimOptions {
@@ -139,7 +143,7 @@ fn main() -> ExitCode {
                 planes,
                 ..Default::default()
             };
-            run_simulate(&setup, &opts, &out, quiet)
+            run_simulate(&setup, &opts, &out, quiet, json)
         }
         Command::Index {
             mechanism,
@@ -251,7 +255,7 @@ fn errors_csv(s: &setup::Setup, o: &Outcome, calib: &data::Campaign, valid: Opti
     t
 }
 
-fn run_simulate(setup_path: &Path, opts: &sim::SimOptions, out: &Path, quiet: bool) -> Result<ExitCode, Error> {
+fn run_simulate(setup_path: &Path, opts: &sim::SimOptions, out: &Path, quiet: bool, json: bool) -> Result<ExitCode, Error> {
     let s = setup::load(setup_path)?;
     if opts.poses == 0 {
         return Err(Error::input(Location::default().field("--poses"), "must be at least 1"));
@@ -268,7 +272,16 @@ fn run_simulate(setup_path: &Path, opts: &sim::SimOptions, out: &Path, quiet: bo
             s.measurement.kind.name()
         );
     }
-    if !quiet {
+    if json {
+        let summary = serde_json::json!({
+            "setup": out.join("setup.toml"),
+            "calibration_poses": campaign.calibration.len() / s.markers.len().max(1),
+            "validation_poses": campaign.validation.len() / s.markers.len().max(1),
+            "seed": seed,
+            "truth": out.join("truth.json"),
+        });
+        println!("{}", serde_json::to_string_pretty(&summary).expect("json"));
+    } else if !quiet {
         println!(
             "wrote {}/setup.toml with {} calibration and {} validation poses (seed {seed}); the truth is in truth.toml and truth.json",
             out.display(),
