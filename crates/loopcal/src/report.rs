@@ -234,6 +234,24 @@ stated noise); standard errors are {}.</p>",
             "a priori (not scaled)"
         }
     );
+    let blocks = &r.equations_per_pose.blocks;
+    let eq: Vec<String> = blocks
+        .iter()
+        .map(|b| format!("{} `{}`: C = {}, measured {}", b.name, b.kind, b.index, b.measured))
+        .collect();
+    let _ = writeln!(
+        d.h,
+        "<p>Loop equations per pose (calibration index C = S − M, and the independent equations measured from the Jacobian rank): {}.{}</p>",
+        esc(&eq.join("; ")),
+        if r.scale_observable { "" } else { " The loop has no length reference: lengths are relative to the scale reference named below." }
+    );
+    if !r.warnings.is_empty() {
+        d.h += "<div id=\"warnings\" class=\"bad\"><b>Warnings</b><ul>\n";
+        for w in &r.warnings {
+            let _ = writeln!(d.h, "<li>{}</li>", esc(w));
+        }
+        d.h += "</ul></div>\n";
+    }
 }
 
 fn per_pose(d: &mut Doc, o: &Outcome) {

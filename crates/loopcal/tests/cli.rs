@@ -1017,3 +1017,26 @@ fn unknown_guess_of_a_block_parameter() {
     let o = calibrate(&setup, &tmp.path().join("out"), &[]);
     assert_bad_input(&o, &setup, &["pivot.x", "not a parameter of a `point` measurement"]);
 }
+
+#[test]
+fn closed_loop_calibrated_toml_feeds_back_with_its_geometry() {
+    let tmp = TempDir::new().unwrap();
+    let sim = closed_campaign(&tmp, "plane", 60, "plane");
+    let out = tmp.path().join("out");
+    let o = calibrate(&sim.join("setup.toml"), &out, &[]);
+    assert_eq!(o.status.code(), Some(0), "{}", describe(&o));
+    let cal = read(&out.join("calibrated.toml"));
+    assert!(cal.contains("[measurement.plane0]"), "the plane's estimate is written back:\n{cal}");
+    let out2 = tmp.path().join("out2");
+    let o = calibrate(&out.join("calibrated.toml"), &out2, &[]);
+    assert_eq!(o.status.code(), Some(0), "{}", describe(&o));
+    let (a, b) = (read_json(&out.join("result.json")), read_json(&out2.join("result.json")));
+    let after = num(&a, "/calibration/rms_after");
+    assert!((num(&b, "/calibration/rms_before") - after).abs() < 1e-9 + 1e-6 * after);
+    assert_eq!(
+        b["warnings"]
+            .as_array()
+            .map(|w| w.iter().any(|x| x.as_str().unwrap().contains("no length reference"))),
+        Some(true)
+    );
+}

@@ -332,6 +332,27 @@ pub fn calibrated_toml(setup: &Setup, o: &Outcome, out: &Path) -> String {
         setup.path.display()
     );
     let urdf = matches!(robot, Robot::Urdf(_)).then(|| "calibrated.urdf".to_string());
+    // The constraint's or instrument's own geometry goes back as start values.
+    let mut with_guesses = setup.clone();
+    if let Some(toml::Value::Table(m)) = with_guesses.raw.get_mut("measurement") {
+        for (k, p) in o.layout.params.iter().enumerate() {
+            let (crate::params::Group::Block, Some((prefix, key))) = (p.group, p.name.split_once('.')) else {
+                continue;
+            };
+            let scale = match p.quantity {
+                Quantity::Length => setup.units.length,
+                Quantity::Angle => setup.units.angle,
+                Quantity::Ratio => 1.0,
+            };
+            let entry = m
+                .entry(prefix.to_string())
+                .or_insert_with(|| toml::Value::Table(Default::default()));
+            if let toml::Value::Table(t) = entry {
+                t.insert(key.to_string(), toml::Value::Float(o.estimate[k] / scale));
+            }
+        }
+    }
+    let setup = &with_guesses;
     setup_toml(
         setup,
         Some((&robot, urdf)),

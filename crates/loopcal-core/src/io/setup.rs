@@ -804,10 +804,16 @@ pub fn parse(text: &str, path: &Path) -> Result<Setup> {
         };
         for (k, val) in t {
             let name = format!("{prefix}.{k}");
-            let Some(q) = crate::loops::start::guess_quantity(kind, &name) else {
+            let kinds: Vec<Kind> = if blocks.is_empty() {
+                vec![kind]
+            } else {
+                blocks.iter().map(|b| b.kind).collect()
+            };
+            let Some(q) = kinds.iter().find_map(|&k| crate::loops::start::guess_quantity(k, &name)) else {
+                let names: Vec<&str> = kinds.iter().map(|k| k.name()).collect();
                 return Err(Error::input(
                     loc(&format!("measurement.{name}")),
-                    format!("`{name}` is not a parameter of a `{}` measurement", kind.name()),
+                    format!("`{name}` is not a parameter of a `{}` measurement", names.join("` or `")),
                 ));
             };
             let x = val
