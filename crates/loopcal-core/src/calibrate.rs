@@ -15,7 +15,7 @@ use crate::loops::{start, Block, Loops};
 use crate::model::serial::Frame6;
 use crate::model::Chain;
 use crate::params::{Group, Layout, Quantity};
-use crate::problem::CalibrationProblem;
+use crate::problem::{input_noise_weights, CalibrationProblem};
 use crate::register::{register, RegistrationError};
 
 /// Whether a parameter was estimated.
@@ -469,12 +469,43 @@ pub fn calibrate(setup: &Setup, calib: &Campaign, valid: Option<&Campaign>) -> R
     };
     let mut problem = CalibrationProblem::new(&chain, &loops, &calib.poses, start, free.clone());
     problem.priors = priors.clone();
-    let lm = levenberg_marquardt(&problem, &problem.start(), &opts);
-
-    let estimate = problem.full(&lm.x);
+    let mut lm = levenberg_marquardt(&problem, &problem.start(), &opts);
+    let mut estimate = problem.full(&lm.x);
+    // Weighted least squares with input noise: the readings' noise enters each pose's
+    // residual covariance as J_q P J_q^T; the weights are evaluated at the current
+    // estimate and held for one solve, until the estimate stops moving.
+    let mut weights = None;
+    if setup.method.estimator == "weighted" && setup.measurement.joint_sigma.iter().any(|&s| s > 0.0) {
+        for _ in 0..6 {
+            let w = input_noise_weights(&chain, &loops, &calib.poses, &estimate, &setup.measurement.joint_sigma);
+            let mut wp = CalibrationProblem::new(&chain, &loops, &calib.poses, estimate.clone(), free.clone());
+            wp.priors = problem.priors.clone();
+            wp.weights = Some(w.clone());
+            let next = levenberg_marquardt(&wp, &wp.start(), &opts);
+            let new_estimate = wp.full(&next.x);
+            let moved = free
+                .iter()
+                .map(|&k| (new_estimate[k] - estimate[k]).abs() / (estimate[k].abs() + 1e-3))
+                .fold(0.0, f64::max);
+            let mut history = lm.history.clone();
+            history.extend(next.history.iter().skip(1));
+            lm = LmReport {
+                iterations: lm.iterations + next.iterations,
+                evaluations: lm.evaluations + next.evaluations,
+                history,
+                ..next
+            };
+            estimate = new_estimate;
+            weights = Some(w);
+            if moved < 1e-9 {
+                break;
+            }
+        }
+    }
     // Covariance from R of the data rows, with the prior rows below it.
     let data_rows = problem.pose_rows();
-    let data_only = CalibrationProblem::new(&chain, &loops, &calib.poses, estimate.clone(), free.clone());
+    let mut data_only = CalibrationProblem::new(&chain, &loops, &calib.poses, estimate.clone(), free.clone());
+    data_only.weights = weights;
     let (r_data, _) = data_only.factor_at(&estimate, &lm.residuals.rows(0, data_rows).into_owned());
     let np = problem.priors.len();
     let mut compact = DMatrix::zeros(r_data.nrows() + np, free.len());

@@ -29,6 +29,10 @@ pub struct CalibrationProblem<'a> {
     pub priors: Vec<(usize, f64, f64)>,
     /// First residual row of each pose, and the total after the last.
     offsets: Vec<usize>,
+    /// Input-noise weights: per pose, the inverse Cholesky factor L^-1 of the whitened
+    /// residual's covariance I + J_q P J_q^T (see [`input_noise_weights`]), applied to
+    /// its rows; `None` for ordinary least squares.
+    pub weights: Option<Vec<DMatrix<f64>>>,
 }
 
 impl<'a> CalibrationProblem<'a> {
@@ -49,6 +53,7 @@ impl<'a> CalibrationProblem<'a> {
             free,
             priors: vec![],
             offsets,
+            weights: None,
         }
     }
 
@@ -98,10 +103,19 @@ impl<'a> CalibrationProblem<'a> {
         let base = self.offsets[range.start];
         for i in range {
             let (a, b) = (self.offsets[i] - base, self.offsets[i + 1] - base);
-            let jac = jac.as_deref_mut().map(|j| (j, a, self.free.as_slice()));
+            let rows = jac.as_deref_mut().map(|j| (j, a, self.free.as_slice()));
             self.loops
                 .block(&self.poses[i])
-                .evaluate(models, &self.poses[i], &mut d, &mut r[a..b], jac);
+                .evaluate(models, &self.poses[i], &mut d, &mut r[a..b], rows);
+            if let Some(w) = &self.weights {
+                let w = &w[i];
+                let rr = w * DVector::from_column_slice(&r[a..b]);
+                r[a..b].copy_from_slice(rr.as_slice());
+                if let Some(j) = jac.as_deref_mut() {
+                    let rows = j.rows(a, b - a).into_owned();
+                    j.rows_mut(a, b - a).copy_from(&(w * rows));
+                }
+            }
         }
     }
 
@@ -136,6 +150,34 @@ impl<'a> CalibrationProblem<'a> {
             }
         }
     }
+}
+
+/// Input-noise weights (seed 000, weighted least squares with input noise): with the joint
+/// readings noisy, P = diag(joint_sigma^2), the whitened loop residual of a pose has
+/// covariance I + J_q P J_q^T (J_q its whitened Jacobian in the readings); returns, per
+/// pose, L^-1 with L L^T that covariance, evaluated at `phi`.
+pub fn input_noise_weights(chain: &Chain, loops: &Loops, poses: &[PoseRecord], phi: &[f64], joint_sigma: &[f64]) -> Vec<DMatrix<f64>> {
+    let mut d = ToolDerivatives::new(chain);
+    poses
+        .iter()
+        .map(|p| {
+            chain.tool_derivatives(phi, &p.q, p.tool, &mut d);
+            let jq = loops.joint_jacobian(phi, p, &d);
+            let c = jq.nrows();
+            let mut jp = jq.clone();
+            for (j, s) in joint_sigma.iter().enumerate() {
+                jp.column_mut(j).scale_mut(*s);
+            }
+            let cov = DMatrix::<f64>::identity(c, c) + &jp * jp.transpose();
+            match cov.cholesky() {
+                Some(ch) => {
+                    let l = ch.l();
+                    l.try_inverse().unwrap_or_else(|| DMatrix::identity(c, c))
+                }
+                None => DMatrix::identity(c, c),
+            }
+        })
+        .collect()
 }
 
 /// Stacks a block of rows [a; b] under a triangular factor and re-triangularises:

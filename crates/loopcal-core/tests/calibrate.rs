@@ -210,3 +210,62 @@ fn too_few_poses_and_unobservable_lists_are_refused() {
     let e = calibrate(&s2, &campaign(sim.calibration), None).unwrap_err().to_string();
     assert!(e.contains("unobservable") && e.contains("d3 = 1.0000 d2"), "{e}");
 }
+
+/// Noisy joint readings: ordinary least squares with the instrument's sigma alone
+/// understates the errors (variance factor far above 1, a priori z-scores far above 1);
+/// weighting each pose by its full covariance sigma^2 I + J_q P J_q^T restores both.
+#[test]
+fn input_noise_weighting_gives_honest_errors_with_noisy_joints() {
+    let text = std::fs::read_to_string(setup_file("puma560_dh.toml"))
+        .unwrap()
+        .replace("joint_sigma = 0.0", "joint_sigma = 5.0e-5")
+        + "\n[method]\ncovariance = \"a-priori\"\n";
+    let ols = setup::parse(&text, &setup_file("noisy_joints.toml")).unwrap();
+    let weighted = setup::parse(
+        &text.replace("covariance = \"a-priori\"", "covariance = \"a-priori\"\nestimator = \"weighted\""),
+        &setup_file("noisy_joints.toml"),
+    )
+    .unwrap();
+    let probe = run(
+        &ols,
+        &simulate(
+            &ols,
+            &SimOptions {
+                poses: 150,
+                ..Default::default()
+            },
+        ),
+    );
+    let free: Vec<String> = probe.free.iter().map(|&k| probe.layout.params[k].name.clone()).collect();
+    let (mut z_ols, mut z_w, mut vf_ols, mut vf_w) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    for seed in 0..15 {
+        let sim = simulate(
+            &ols,
+            &SimOptions {
+                poses: 150,
+                validation_poses: 1,
+                seed: 500 + seed,
+                perturb_only: Some(free.clone()),
+                ..Default::default()
+            },
+        );
+        let a = run(&ols, &sim);
+        let b = run(&weighted, &sim);
+        z_ols.extend(z_scores(&a, &sim.truth).into_iter().map(|(_, v)| v));
+        z_w.extend(z_scores(&b, &sim.truth).into_iter().map(|(_, v)| v));
+        vf_ols.push(a.covariance.variance_factor);
+        vf_w.push(b.covariance.variance_factor);
+    }
+    let rms = |z: &[f64]| (z.iter().map(|v| v * v).sum::<f64>() / z.len() as f64).sqrt();
+    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
+    eprintln!(
+        "OLS: z rms {:.2}, variance factor {:.2}; weighted: z rms {:.2}, variance factor {:.3}",
+        rms(&z_ols),
+        mean(&vf_ols),
+        rms(&z_w),
+        mean(&vf_w)
+    );
+    assert!(mean(&vf_ols) > 3.0 && rms(&z_ols) > 1.5, "OLS understates");
+    assert!((mean(&vf_w) - 1.0).abs() < 0.15, "weighted variance factor {}", mean(&vf_w));
+    assert!((rms(&z_w) - 1.0).abs() < 0.15, "weighted z rms {}", rms(&z_w));
+}

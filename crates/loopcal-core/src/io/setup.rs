@@ -906,10 +906,10 @@ pub fn parse(text: &str, path: &Path) -> Result<Setup> {
     let validation = raw.validation.as_ref().map(|v| dir.join(&v.data));
     let rm = raw.method.as_ref();
     let estimator = rm.and_then(|m| m.estimator.clone()).unwrap_or_else(|| "lm".into());
-    if estimator != "lm" {
+    if estimator != "lm" && estimator != "weighted" {
         return Err(Error::input(
             loc("method.estimator"),
-            format!("unknown estimator `{estimator}` (expected \"lm\")"),
+            format!("unknown estimator `{estimator}` (expected \"lm\" or \"weighted\")"),
         ));
     }
     let scale_covariance = match rm.and_then(|m| m.covariance.as_deref()) {
