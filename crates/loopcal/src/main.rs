@@ -27,7 +27,7 @@ use loopcal_core::{mechanism, sim, Error, Location};
     version,
     about,
     long_about = None,
-    after_help = "Example:\n  loopcal calibrate examples/puma560/setup.toml --out out/puma560\n  loopcal simulate examples/puma560/nominal.toml --poses 200 --seed 7 --out sim\n\nExit status: 0 success; 1 estimator did not converge (results written); 2 bad input or unsolvable problem."
+    after_help = "Example:\n  loopcal calibrate examples/puma560/setup.toml --out out/puma560\n  loopcal simulate examples/puma560/nominal.toml --poses 200 --seed 7 --out sim\n\nExit status: 0 success; 1 estimator did not converge or the fit is degenerate (results written); 2 bad input or unsolvable problem."
 )]
 struct Cli {
     /// Print nothing but errors.
@@ -84,7 +84,7 @@ enum Command {
         #[arg(long)]
         out: PathBuf,
     },
-    /// Mobility and calibration index C = S - M of a mechanism (seed 000, section 3).
+    /// Mobility and calibration index C = S - M of a mechanism (Hollerbach & Wampler).
     #[command(after_help = "Example:\n  loopcal index examples/mechanisms/serial_full_pose.toml --json")]
     Index {
         /// Mechanism file (TOML).
