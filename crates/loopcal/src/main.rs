@@ -6,6 +6,7 @@
 //! results are still written).
 
 mod bench;
+mod convert;
 mod methods;
 mod plots;
 mod report;
@@ -96,6 +97,26 @@ enum Command {
         #[arg(long)]
         parameters: Option<usize>,
     },
+    /// Convert a DH/MDH setup to URDF, or a URDF chain to a DH/MDH `[robot]` table.
+    #[command(
+        after_help = "Examples:\n  loopcal convert examples/puma560/setup.toml --out puma560.urdf\n  loopcal convert robot.urdf --base-link base_link --tip-link tool0 --convention mdh"
+    )]
+    Convert {
+        /// A setup TOML (DH/MDH robot) or a URDF file.
+        input: PathBuf,
+        /// Output file (default: standard output).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Base link of the URDF chain.
+        #[arg(long)]
+        base_link: Option<String>,
+        /// Tip link of the URDF chain.
+        #[arg(long)]
+        tip_link: Option<String>,
+        /// Convention of the table made from a URDF: dh or mdh.
+        #[arg(long, default_value = "dh")]
+        convention: String,
+    },
     /// Compare every calibration method (instrument or constraint) on the same simulated arm.
     #[command(after_help = "Example:\n  loopcal methods --poses 100 --seeds 5")]
     Methods {
@@ -151,6 +172,13 @@ fn main() -> ExitCode {
             parameters,
         } => run_index(&mechanism, json, parameters),
         Command::Bench { poses, repeat } => bench::run(&poses, repeat.max(1), quiet),
+        Command::Convert {
+            input,
+            out,
+            base_link,
+            tip_link,
+            convention,
+        } => convert::run(&input, out.as_deref(), base_link.as_deref(), tip_link.as_deref(), &convention),
         Command::Methods { poses, seeds } => methods::run(poses, seeds.max(1), quiet),
     };
     match result {

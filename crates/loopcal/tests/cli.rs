@@ -1040,3 +1040,38 @@ fn closed_loop_calibrated_toml_feeds_back_with_its_geometry() {
         Some(true)
     );
 }
+
+#[test]
+fn convert_dh_to_urdf_and_back() {
+    let tmp = TempDir::new().unwrap();
+    let urdf = tmp.path().join("puma.urdf");
+    let o = run(&["convert", s(&puma_nominal()), "--out", s(&urdf)]);
+    assert_eq!(o.status.code(), Some(0), "{}", describe(&o));
+    assert!(read(&urdf).contains("<robot name=\"puma560\">"));
+    let o = run(&[
+        "convert",
+        s(&urdf),
+        "--base-link",
+        "base_link",
+        "--tip-link",
+        "tool0",
+        "--convention",
+        "mdh",
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", describe(&o));
+    let table = stdout(&o);
+    assert!(
+        table.contains("convention = \"mdh\"") && table.matches("[[robot.joints]]").count() == 6,
+        "{table}"
+    );
+    // The table reads back as a setup (with a measurement section added).
+    let setup = tmp.path().join("back.toml");
+    write(
+        &setup,
+        &format!("{table}\n[measurement]\nkind = \"position\"\nsigma = 2.0e-5\ndata = \"none.csv\"\n"),
+    );
+    let o = run(&["simulate", s(&setup), "--poses", "20", "--out", s(&tmp.path().join("sim"))]);
+    assert_eq!(o.status.code(), Some(0), "{}", describe(&o));
+    let o = run(&["convert", s(&urdf)]);
+    assert_bad_input(&o, Path::new("--base-link"), &["--base-link"]);
+}

@@ -1,0 +1,79 @@
+//! `loopcal convert`: a DH/MDH setup to URDF, or a URDF chain to a DH/MDH table.
+
+use std::fmt::Write;
+use std::path::Path;
+use std::process::ExitCode;
+
+use loopcal_core::io::output::write_file;
+use loopcal_core::io::setup;
+use loopcal_core::model::convert::{serial_to_urdf, urdf_to_serial};
+use loopcal_core::model::robot::Robot;
+use loopcal_core::model::serial::{Convention, JointType, SerialArm};
+use loopcal_core::{urdf, Error, Location};
+
+/// A DH/MDH table as the setup file's `[robot]` section (SI units).
+fn robot_toml(arm: &SerialArm, name: &str) -> String {
+    let mut t = String::new();
+    let conv = match arm.convention {
+        Convention::Dh => "dh",
+        Convention::Mdh => "mdh",
+    };
+    let _ = writeln!(t, "[robot]\nname = \"{name}\"\nconvention = \"{conv}\"\n");
+    for j in &arm.joints {
+        let kind = match j.joint_type {
+            JointType::Revolute => "revolute",
+            JointType::Prismatic => "prismatic",
+        };
+        let _ = writeln!(
+            t,
+            "[[robot.joints]]\ntype = \"{kind}\"\na = {:?}\nalpha = {:?}\nd = {:?}\ntheta = {:?}\n",
+            j.a, j.alpha, j.d, j.theta
+        );
+    }
+    let f = |x: [f64; 3]| format!("[{:?}, {:?}, {:?}]", x[0], x[1], x[2]);
+    let _ = writeln!(t, "[robot.base]\nxyz = {}\nrpy = {}\n", f(arm.base.xyz), f(arm.base.rpy));
+    let _ = writeln!(t, "[robot.tool]\nxyz = {}\nrpy = {}", f(arm.tools[0].xyz), f(arm.tools[0].rpy));
+    t
+}
+
+/// Converts `input`: a setup TOML with a DH/MDH robot becomes a URDF file at `out`; a URDF
+/// file (with `base_link` and `tip_link`) becomes a `[robot]` table in `convention`,
+/// printed or written to `out`.
+pub fn run(input: &Path, out: Option<&Path>, base_link: Option<&str>, tip_link: Option<&str>, convention: &str) -> Result<ExitCode, Error> {
+    let is_urdf = input.extension().is_some_and(|e| e == "urdf" || e == "xml");
+    let text = if is_urdf {
+        let (Some(b), Some(t)) = (base_link, tip_link) else {
+            return Err(Error::input(
+                Location::default().field("--base-link"),
+                "a URDF input needs --base-link and --tip-link",
+            ));
+        };
+        let conv = match convention {
+            "dh" => Convention::Dh,
+            "mdh" => Convention::Mdh,
+            other => {
+                return Err(Error::input(
+                    Location::default().field("--convention"),
+                    format!("`{other}` is not dh or mdh"),
+                ))
+            }
+        };
+        let chain = urdf::load_chain(input, b, t)?;
+        let arm = urdf_to_serial(&chain, conv)?;
+        robot_toml(&arm, &chain.robot_name)
+    } else {
+        let s = setup::load(input)?;
+        let Robot::Serial(arm) = &s.robot else {
+            return Err(Error::input(
+                Location::file(input).field("robot.urdf"),
+                "the setup's robot is already a URDF",
+            ));
+        };
+        serial_to_urdf(arm, &s.name)
+    };
+    match out {
+        Some(p) => write_file(p, &text)?,
+        None => print!("{text}"),
+    }
+    Ok(ExitCode::SUCCESS)
+}
