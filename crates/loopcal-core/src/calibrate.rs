@@ -360,7 +360,12 @@ pub fn calibrate(setup: &Setup, calib: &Campaign, valid: Option<&Campaign>) -> R
         }
     }
     for (b, block) in loops.blocks.iter_mut().enumerate() {
-        let own_poses: Vec<PoseRecord> = calib.poses.iter().filter(|p| p.block == b).cloned().collect();
+        // A single-kind campaign uses its poses as they are; a mixed one copies each block's.
+        let own_poses: std::borrow::Cow<[PoseRecord]> = if b == 0 && calib.poses.iter().all(|p| p.block == 0) {
+            std::borrow::Cow::Borrowed(&calib.poses[..])
+        } else {
+            std::borrow::Cow::Owned(calib.poses.iter().filter(|p| p.block == b).cloned().collect())
+        };
         attach_block(setup, &chain, &mut layout, &mut phi, block, &own_poses);
         let m = own_poses.len() * block.equations();
         let own_count = block.geometry.own.len();
@@ -447,7 +452,7 @@ pub fn calibrate(setup: &Setup, calib: &Campaign, valid: Option<&Campaign>) -> R
             ),
         ));
     }
-    let scale_observable = scale_is_observable(&chain, &loops, &layout, &calib.poses, &start, &free);
+    let scale_observable = scale_is_observable(&chain, &loops, &layout, &calib.poses, &start);
     // A priori sigmas on the robot's geometry (`[identify] prior_length`, `prior_angle`;
     // by default 5 mm and 0.02 rad for loops without a length reference): pseudo-
     // observations that keep the fit in the physical basin near the nominal, away from the
@@ -534,10 +539,7 @@ pub fn calibrate(setup: &Setup, calib: &Campaign, valid: Option<&Campaign>) -> R
         )
     });
     let measured_equations: Vec<usize> = (0..loops.blocks.len())
-        .map(|b| {
-            let own: Vec<PoseRecord> = calib.poses.iter().filter(|p| p.block == b).cloned().collect();
-            measured_equations_per_pose(&chain, &loops.blocks[b], &estimate, &own)
-        })
+        .map(|b| measured_equations_per_pose(&chain, &loops.blocks[b], &estimate, calib.poses.iter().filter(|p| p.block == b)))
         .collect();
     let mut warnings = Vec::new();
     for (b, &me) in loops.blocks.iter().zip(&measured_equations) {
@@ -608,7 +610,7 @@ pub fn calibrate(setup: &Setup, calib: &Campaign, valid: Option<&Campaign>) -> R
 /// Jacobian along the scale direction v_s (the current value of every length parameter,
 /// zero elsewhere) reproduces the residual: J v_s = r. That identity, tested to 1e-6, is
 /// the scale's null direction at any exact solution.
-fn scale_is_observable(chain: &Chain, loops: &Loops, layout: &Layout, poses: &[PoseRecord], phi: &[f64], free: &[usize]) -> bool {
+fn scale_is_observable(chain: &Chain, loops: &Loops, layout: &Layout, poses: &[PoseRecord], phi: &[f64]) -> bool {
     if loops.has_length_reference() {
         // Measured positions or lengths fix the scale by construction.
         return true;
@@ -622,14 +624,13 @@ fn scale_is_observable(chain: &Chain, loops: &Loops, layout: &Layout, poses: &[P
     probe.evaluate(phi, &mut r, Some(&mut j));
     let vs = DVector::from_iterator(lengths.len(), lengths.iter().map(|&k| phi[k]));
     let jv = &j * vs;
-    let _ = free;
     (jv - &r).norm() > 1e-6 * r.norm().max(f64::MIN_POSITIVE)
 }
 
 /// Median over poses of the rank of the whitened loop Jacobian in all the loop's joint
 /// variables of one pose: the robot's readings and the instrument's readings (seed 000,
 /// section 3: C = S - M counts the independent equations each pose gives).
-fn measured_equations_per_pose(chain: &Chain, block: &Block, phi: &[f64], poses: &[PoseRecord]) -> usize {
+fn measured_equations_per_pose<'p>(chain: &Chain, block: &Block, phi: &[f64], poses: impl Iterator<Item = &'p PoseRecord>) -> usize {
     let c = block.equations();
     let readings = block.kind.readings();
     if readings >= c {
@@ -638,7 +639,6 @@ fn measured_equations_per_pose(chain: &Chain, block: &Block, phi: &[f64], poses:
     }
     let mut d = crate::model::ToolDerivatives::new(chain);
     let mut ranks: Vec<usize> = poses
-        .iter()
         .take(200)
         .map(|p| {
             chain.tool_derivatives(phi, &p.q, p.tool, &mut d);

@@ -34,16 +34,7 @@ pub struct Covariance {
 /// Covariance and observability from the whitened Jacobian `jac` and residuals `r` at the
 /// solution. `scale` multiplies by the a posteriori variance factor.
 pub fn covariance(jac: &DMatrix<f64>, r: &DVector<f64>, scale: bool) -> Covariance {
-    covariance_with_priors(jac, r, scale, 0)
-}
-
-/// As [`covariance`], where the last `prior_rows` rows of `jac` and `r` are a priori
-/// pseudo-observations. The variance factor then uses the data residuals only, over the
-/// effective degrees of freedom m_d - (n - tr(J_p C J_p^T)): the priors' share of the
-/// fit (the trace of the hat matrix over the prior rows) is not the data's.
-pub fn covariance_with_priors(jac: &DMatrix<f64>, r: &DVector<f64>, scale: bool, prior_rows: usize) -> Covariance {
-    let md = jac.nrows() - prior_rows.min(jac.nrows());
-    covariance_parts(jac, md, r.rows(0, md).norm_squared(), prior_rows, scale)
+    covariance_parts(jac, jac.nrows(), r.norm_squared(), 0, scale)
 }
 
 /// The covariance from a compact form of the whitened Jacobian: `jac` holds, above its

@@ -62,7 +62,7 @@ impl Loops {
     pub fn joint_jacobian(&self, phi: &[f64], pose: &PoseRecord, derivs: &ToolDerivatives) -> DMatrix<f64> {
         self.block(pose).joint_jacobian(phi, pose, derivs)
     }
-    /// Raw loop-closure errors of poses (see [`Block::pose_error`]).
+    /// Raw loop-closure errors of poses (see [`Block::pose_error_at`]).
     pub fn pose_errors(&self, chain: &Chain, phi: &[f64], poses: &[PoseRecord]) -> Vec<PoseError> {
         let models: Vec<Prepared> = (0..chain.tools.len()).map(|t| Prepared::new(chain, phi, t)).collect();
         poses
@@ -171,12 +171,7 @@ impl Block {
         })
     }
 
-    /// Raw loop-closure error of one pose (see [`PoseError`]).
-    pub fn pose_error(&self, chain: &Chain, phi: &[f64], pose: &PoseRecord) -> PoseError {
-        self.pose_error_at(phi, &chain.tool_frame(phi, &pose.q, pose.tool), pose)
-    }
-
-    /// Raw loop-closure error of one pose whose tool frame is `frame`.
+    /// Raw loop-closure error (see [`PoseError`]) of one pose whose tool frame is `frame`.
     pub fn pose_error_at(&self, phi: &[f64], frame: &nalgebra::Isometry3<f64>, pose: &PoseRecord) -> PoseError {
         let frame = *frame;
         match &pose.measured {

@@ -330,7 +330,7 @@ impl Chain {
 
 /// The rotation-error vector of R_pred against R_meas: s(E) = vee(E - E^T) / 2 with
 /// E = R_pred R_meas^T. It equals the rotation vector to first order, and under a
-/// world-frame perturbation R_pred -> exp([δ]) R_pred it changes by (tr(E) I - E) δ / 2.
+/// world-frame perturbation R_pred -> exp(\[δ\]) R_pred it changes by (tr(E) I - E) δ / 2.
 pub fn rotation_error(pred: &UnitQuaternion<f64>, meas: &UnitQuaternion<f64>) -> (Vector3<f64>, nalgebra::Matrix3<f64>) {
     let e = (pred * meas.inverse()).to_rotation_matrix().into_inner();
     let s = Vector3::new(e[(2, 1)] - e[(1, 2)], e[(0, 2)] - e[(2, 0)], e[(1, 0)] - e[(0, 1)]) * 0.5;
