@@ -5,7 +5,7 @@
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use loopcal_core::calibrate::calibrate;
-use loopcal_core::io::data::Campaign;
+use loopcal_core::campaign::Campaign;
 use loopcal_core::io::setup;
 use loopcal_core::sim::{simulate, SimOptions};
 
@@ -13,7 +13,7 @@ fn bench(c: &mut Criterion) {
     let text = include_str!("../../../examples/puma560/setup.toml");
     let s = setup::parse(text, std::path::Path::new("examples/puma560/setup.toml")).expect("example setup");
     let sim = simulate(
-        &s,
+        &s.spec,
         &SimOptions {
             poses: 1000,
             validation_poses: 0,
@@ -28,7 +28,7 @@ fn bench(c: &mut Criterion) {
     let mut g = c.benchmark_group("calibrate");
     g.sample_size(30);
     g.bench_function("puma560_position_1000_poses", |b| {
-        b.iter(|| calibrate(&s, &campaign, None).expect("calibrates"))
+        b.iter(|| calibrate(&s.spec, &campaign, None).expect("calibrates"))
     });
     g.finish();
 }

@@ -1,17 +1,43 @@
 //! One error type for the whole numerical core.
 //!
 //! Every error that reaches a user names where it comes from: the file, and the line or the
-//! field at fault. The command maps every variant to exit status 2 (bad input, or a problem
-//! that cannot be solved); nothing read from a user file may panic.
+//! field at fault. The numerical layers never see file paths: they name the input at fault
+//! by its role ([`Source`]: the setup, the calibration data, the validation data) and `io`
+//! replaces the role by the file ([`Error::resolve`]). The command maps every variant to
+//! exit status 2 (bad input, or a problem that cannot be solved); nothing read from a user
+//! file may panic.
 
 use std::fmt;
 use std::path::{Path, PathBuf};
+
+/// The role of an input, for errors raised where the file is not known.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Source {
+    /// The setup (options, robot, measurement description).
+    Setup,
+    /// The calibration data.
+    Calibration,
+    /// The validation data.
+    Validation,
+}
+
+impl Source {
+    fn describe(self) -> &'static str {
+        match self {
+            Source::Setup => "setup",
+            Source::Calibration => "calibration data",
+            Source::Validation => "validation data",
+        }
+    }
+}
 
 /// Where in a user's input an error was found.
 #[derive(Debug, Clone, Default, PartialEq, Eq)]
 pub struct Location {
     /// The file at fault, if the error comes from a file.
     pub file: Option<PathBuf>,
+    /// The role of the input at fault, when the file is not (yet) known.
+    pub source: Option<Source>,
     /// 1-based line number in that file.
     pub line: Option<usize>,
     /// The field (TOML key path or CSV column) at fault.
@@ -23,6 +49,13 @@ impl Location {
     pub fn file(path: impl AsRef<Path>) -> Self {
         Location {
             file: Some(path.as_ref().to_path_buf()),
+            ..Default::default()
+        }
+    }
+    /// A location naming an input by its role.
+    pub fn of(source: Source) -> Self {
+        Location {
+            source: Some(source),
             ..Default::default()
         }
     }
@@ -43,6 +76,9 @@ impl fmt::Display for Location {
         let mut wrote = false;
         if let Some(p) = &self.file {
             write!(f, "{}", p.display())?;
+            wrote = true;
+        } else if let Some(s) = self.source {
+            write!(f, "{}", s.describe())?;
             wrote = true;
         }
         if let Some(l) = self.line {
@@ -82,6 +118,24 @@ impl Error {
             location,
             message: message.into(),
         }
+    }
+    /// Where the error was found.
+    pub fn location(&self) -> &Location {
+        match self {
+            Error::Input { location, .. } | Error::Unsolvable { location, .. } => location,
+        }
+    }
+    /// The same error with the input role replaced by its file, where `file` knows it.
+    pub fn resolve(mut self, file: impl Fn(Source) -> Option<PathBuf>) -> Self {
+        let location = match &mut self {
+            Error::Input { location, .. } | Error::Unsolvable { location, .. } => location,
+        };
+        if location.file.is_none() {
+            if let Some(p) = location.source.and_then(&file) {
+                location.file = Some(p);
+            }
+        }
+        self
     }
 }
 

@@ -5,21 +5,25 @@
 //! gives loop-closure equations f(x_i, phi) = 0 in the readings x_i and the parameters
 //! phi, stacked over poses and solved by iterative least squares.
 //!
-//! Layers, each depending only on those above it: [`error`], [`io`], [`model`], [`params`],
-//! [`loops`], [`problem`], [`analysis`], [`estimate`], [`calibrate`], [`sim`].
+//! Layers, each depending only on those before it: [`error`], [`params`], [`geometry`],
+//! [`model`] (kinematic models behind [`model::Kinematics`]), [`mechanism`] (the
+//! calibration index), [`campaign`], [`loops`] (loop kinds behind [`loops::LoopKind`]),
+//! [`problem`], [`analysis`], [`estimate`] (estimators behind [`estimate::Estimator`]),
+//! [`calibrate`] (the staged pipeline), [`sim`]; and [`io`], which turns files into these
+//! types and results into files.
 
 pub mod analysis;
 pub mod calibrate;
+pub mod campaign;
 pub mod error;
 pub mod estimate;
+pub mod geometry;
 pub mod io;
 pub mod loops;
 pub mod mechanism;
 pub mod model;
 pub mod params;
 pub mod problem;
-pub mod register;
 pub mod sim;
-pub mod urdf;
 
-pub use error::{Error, Location, Result};
+pub use error::{Error, Location, Result, Source};

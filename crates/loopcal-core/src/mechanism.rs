@@ -23,7 +23,7 @@
 //! can change the true mobility, which only the rank of the identification Jacobian reveals
 //! (seed section 3.1).
 //!
-//! # Mechanism file (`loopcal index`, see `exchange-format.md`)
+//! # Mechanism file (`loopcal index`, see `exchange-format.md`; read by `io::mechanism`)
 //!
 //! ```toml
 //! [mechanism]
@@ -68,13 +68,11 @@
 //! instead, or to give `freedom = k`. An explicit `freedom` must lie in 0..=lambda.
 
 use std::fmt;
-use std::ops::Range;
-use std::path::Path;
 
-use serde::{Deserialize, Serialize};
-use toml::{Spanned, Value};
+use serde::Serialize;
 
 use crate::error::{Error, Location, Result};
+use crate::model::JointType as ReadingJoint;
 
 /// The space a mechanism moves in, which fixes lambda, the freedom of an unconstrained body
 /// (seed section 3.1: 6 in space, 3 for planar and spherical mechanisms).
@@ -317,22 +315,29 @@ pub struct Mechanism {
     parameters: Option<usize>,
 }
 
-/// Where in a mechanism a semantic check failed.
+/// Where in a mechanism a semantic check failed (so that a reader can name the line).
 #[derive(Debug, Clone, Copy)]
-enum Site {
+pub enum Site {
+    /// The number of links.
     Links,
+    /// A field of joint k.
     Joint(usize, JointField),
 }
 
+/// A field of a joint.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-enum JointField {
+pub enum JointField {
+    /// `type` or `freedom`.
     Kind,
+    /// `between`.
     Between,
+    /// `sensed`.
     Sensed,
 }
 
 impl Site {
-    fn field(self, joints: &[Joint]) -> String {
+    /// The field's key path in a mechanism file (`mechanism.joints[2].sensed`).
+    pub fn field(self, joints: &[Joint]) -> String {
         match self {
             Site::Links => "mechanism.links".into(),
             Site::Joint(k, f) => {
@@ -351,30 +356,60 @@ impl Site {
 }
 
 impl Mechanism {
-    /// Checks a mechanism built in code (the same checks as [`parse`]; errors name the field
-    /// as in a mechanism file, without a file or line).
+    /// Checks a mechanism built in code (the same checks as a mechanism file; errors name
+    /// the field as in a mechanism file, without a file or line).
     pub fn new(space: Space, links: usize, joints: Vec<Joint>) -> Result<Mechanism> {
-        let freedoms = check(space, links, &joints, &|site| Location::default().field(site.field(&joints)))?;
+        Mechanism::checked(None, space, links, joints, None, &|site, joints| {
+            Location::default().field(site.field(joints))
+        })
+    }
+
+    /// Checks a mechanism, naming each failed [`Site`] by `at` (a file reader gives the
+    /// file and line).
+    pub fn checked(
+        name: Option<String>,
+        space: Space,
+        links: usize,
+        joints: Vec<Joint>,
+        parameters: Option<usize>,
+        at: &dyn Fn(Site, &[Joint]) -> Location,
+    ) -> Result<Mechanism> {
+        let freedoms = check(space, links, &joints, &|site| at(site, &joints))?;
         Ok(Mechanism {
-            name: None,
+            name,
             space,
             links,
             joints,
             freedoms,
-            parameters: None,
+            parameters,
         })
+    }
+
+    /// The loop of a serial arm closed by an end joint (seed 000, section 4.1.1 and eq. 7):
+    /// ground, one link per robot joint, each joint sensed once, and the end joint between
+    /// the last link and ground with freedom `end_freedom`, `end_sensed` of them sensed
+    /// (an instrument: free and sensed in what it measures; a passive constraint: the
+    /// contact's freedom, unsensed). Its calibration index is C = S_J + D_J.
+    pub fn serial_loop(joints: &[ReadingJoint], end_freedom: usize, end_sensed: usize) -> Result<Mechanism> {
+        let n = joints.len();
+        let mut list: Vec<Joint> = joints
+            .iter()
+            .enumerate()
+            .map(|(i, t)| {
+                let kind = match t {
+                    ReadingJoint::Revolute => JointType::Revolute,
+                    ReadingJoint::Prismatic => JointType::Prismatic,
+                };
+                Joint::new(kind, [i, i + 1], 1)
+            })
+            .collect();
+        list.push(Joint::with_freedom(end_freedom, [n, 0], end_sensed).named("end"));
+        Mechanism::new(Space::Spatial, n + 1, list)
     }
 
     /// The same mechanism with a name.
     pub fn named(mut self, name: impl Into<String>) -> Mechanism {
         self.name = Some(name.into());
-        self
-    }
-
-    /// The same mechanism with a number of parameters to calibrate, so that its index reports
-    /// the least number of poses ([`CalibrationIndex::min_poses`]).
-    pub fn with_parameters(mut self, parameters: usize) -> Mechanism {
-        self.parameters = Some(parameters);
         self
     }
 
@@ -592,7 +627,7 @@ fn sum_text(terms: &[usize]) -> String {
     }
 }
 
-/// The semantic checks shared by [`parse`] and [`Mechanism::new`]; returns each joint's
+/// The semantic checks of every mechanism ([`Mechanism::checked`]); returns each joint's
 /// freedom.
 fn check(space: Space, links: usize, joints: &[Joint], at: &dyn Fn(Site) -> Location) -> Result<Vec<usize>> {
     let lambda = space.lambda();
@@ -717,373 +752,4 @@ fn check(space: Space, links: usize, joints: &[Joint], at: &dyn Fn(Site) -> Loca
         ));
     }
     Ok(freedoms)
-}
-
-// ---------------------------------------------------------------------------------------
-// Reading mechanism files.
-
-/// Reads and checks a mechanism file (format in the module docs and `exchange-format.md`).
-/// Errors name the file and the line and field at fault.
-pub fn load(path: &Path) -> Result<Mechanism> {
-    let text =
-        std::fs::read_to_string(path).map_err(|e| Error::input(Location::file(path), format!("cannot read the mechanism file: {e}")))?;
-    parse(&text, path)
-}
-
-#[derive(Deserialize)]
-struct RawFile {
-    mechanism: Option<Spanned<RawMechanism>>,
-}
-
-#[derive(Deserialize)]
-#[serde(deny_unknown_fields, expecting = "a [mechanism] table")]
-struct RawMechanism {
-    name: Option<Spanned<Value>>,
-    space: Option<Spanned<Value>>,
-    links: Option<Spanned<Value>>,
-    parameters: Option<Spanned<Value>>,
-    joints: Option<Spanned<Vec<Spanned<RawJoint>>>>,
-}
-
-#[derive(Deserialize)]
-#[serde(deny_unknown_fields, expecting = "a table of a joint")]
-struct RawJoint {
-    name: Option<Spanned<Value>>,
-    #[serde(rename = "type")]
-    kind: Option<Spanned<Value>>,
-    freedom: Option<Spanned<Value>>,
-    between: Option<Spanned<Value>>,
-    sensed: Option<Spanned<Value>>,
-}
-
-/// Lines of one joint's fields, for messages.
-struct JointLines {
-    kind: usize,
-    between: usize,
-    sensed: usize,
-}
-
-/// Parses and checks the text of a mechanism file; `path` is only used in messages.
-///
-/// Checks, each reported with the file, line and field: TOML syntax; a `[mechanism]` table
-/// with a known `space` and a positive integer `links`; per joint exactly one of a known
-/// `type` or a `freedom` in 0..=lambda, `between` two existing, different links, `sensed` a
-/// non-negative integer not above the joint's freedom (seed section 3.2); no unknown keys;
-/// every link reachable from link 0.
-pub fn parse(text: &str, path: &Path) -> Result<Mechanism> {
-    let raw: RawFile = toml::from_str(text).map_err(|e| toml_error(text, path, &e))?;
-    let line = |span: Range<usize>| line_of(text, span.start);
-    let at = |span: Range<usize>, field: &str| Location::file(path).line(line(span)).field(field);
-
-    let Some(mech) = raw.mechanism else {
-        return Err(Error::input(
-            Location::file(path).field("mechanism"),
-            "no [mechanism] table: a mechanism file gives `[mechanism]` with `space` and \
-             `links`, and one `[[mechanism.joints]]` table per joint",
-        ));
-    };
-    let mech_line = line(mech.span());
-    let mech = mech.into_inner();
-    let missing = |field: &str, what: &str| {
-        Error::input(
-            Location::file(path).line(mech_line).field(field),
-            format!("missing `{}` in [mechanism]: {what}", last_key(field)),
-        )
-    };
-
-    let name = match mech.name {
-        Some(v) => Some(string(&v, at(v.span(), "mechanism.name"))?),
-        None => None,
-    };
-    let space_value = mech.space.ok_or_else(|| {
-        missing(
-            "mechanism.space",
-            "give \"spatial\" (lambda = 6), \"planar\" or \"spherical\" (lambda = 3)",
-        )
-    })?;
-    let space_loc = at(space_value.span(), "mechanism.space");
-    let space_name = string(&space_value, space_loc.clone())?;
-    let space = Space::from_name(&space_name).ok_or_else(|| {
-        Error::input(
-            space_loc,
-            format!(
-                "unknown space {space_name:?}: expected \"spatial\" (lambda = 6), \"planar\" or \
-                 \"spherical\" (lambda = 3)"
-            ),
-        )
-    })?;
-    let links_value = mech
-        .links
-        .ok_or_else(|| missing("mechanism.links", "give the number of links, ground and measurement links included"))?;
-    let links_line = line(links_value.span());
-    let links = count(&links_value, at(links_value.span(), "mechanism.links"))?;
-    let parameters = match mech.parameters {
-        Some(v) => Some(count(&v, at(v.span(), "mechanism.parameters"))?),
-        None => None,
-    };
-
-    let raw_joints = match mech.joints {
-        Some(j) => j.into_inner(),
-        None => Vec::new(),
-    };
-    let mut joints = Vec::with_capacity(raw_joints.len());
-    let mut lines = Vec::with_capacity(raw_joints.len());
-    for (k, spanned) in raw_joints.into_iter().enumerate() {
-        let whole = line(spanned.span());
-        let j = spanned.into_inner();
-        let field = |f: &str| format!("mechanism.joints[{k}].{f}");
-        let here = |v: &Spanned<Value>, f: &str| at(v.span(), &field(f));
-
-        let name = match &j.name {
-            Some(v) => Some(string(v, here(v, "name"))?),
-            None => None,
-        };
-        let (kind, kind_line) = match (&j.kind, &j.freedom) {
-            (Some(t), Some(f)) => {
-                return Err(Error::input(
-                    here(f, "freedom"),
-                    format!(
-                        "joint {k} gives both `type` (line {}) and `freedom`: give one of them",
-                        line(t.span())
-                    ),
-                ))
-            }
-            (None, None) => {
-                return Err(Error::input(
-                    Location::file(path).line(whole).field(format!("mechanism.joints[{k}]")),
-                    format!(
-                        "joint {k} has neither `type` nor `freedom`: give `type` (one of {}) \
-                         or `freedom = k`",
-                        type_list()
-                    ),
-                ))
-            }
-            (Some(t), None) => {
-                let loc = here(t, "type");
-                let s = string(t, loc.clone())?;
-                let jt = JointType::from_name(&s).ok_or_else(|| {
-                    Error::input(
-                        loc,
-                        format!(
-                            "unknown joint type {s:?}: expected one of {} (or `freedom = k` \
-                             instead of `type`)",
-                            type_list()
-                        ),
-                    )
-                })?;
-                (JointKind::Type(jt), line(t.span()))
-            }
-            (None, Some(f)) => (JointKind::Freedom(count(f, here(f, "freedom"))?), line(f.span())),
-        };
-        let (between, between_line) = match &j.between {
-            Some(v) => (link_pair(v, here(v, "between"))?, line(v.span())),
-            None => {
-                return Err(Error::input(
-                    Location::file(path).line(whole).field(field("between")),
-                    format!("joint {k} has no `between`: give the two links it connects, e.g. between = [0, 1]"),
-                ))
-            }
-        };
-        let (sensed, sensed_line) = match &j.sensed {
-            Some(v) => (count(v, here(v, "sensed"))?, line(v.span())),
-            None => (0, whole),
-        };
-        joints.push(Joint {
-            name,
-            kind,
-            between,
-            sensed,
-        });
-        lines.push(JointLines {
-            kind: kind_line,
-            between: between_line,
-            sensed: sensed_line,
-        });
-    }
-
-    let freedoms = check(space, links, &joints, &|site| {
-        let line = match site {
-            Site::Links => links_line,
-            Site::Joint(k, f) => match f {
-                JointField::Kind => lines[k].kind,
-                JointField::Between => lines[k].between,
-                JointField::Sensed => lines[k].sensed,
-            },
-        };
-        Location::file(path).line(line).field(site.field(&joints))
-    })?;
-    Ok(Mechanism {
-        name,
-        space,
-        links,
-        joints,
-        freedoms,
-        parameters,
-    })
-}
-
-fn last_key(field: &str) -> &str {
-    field.rsplit('.').next().unwrap_or(field)
-}
-
-fn type_list() -> String {
-    let names: Vec<&str> = JointType::ALL.iter().map(|t| t.name()).collect();
-    names.join(", ")
-}
-
-/// 1-based line of a byte offset.
-fn line_of(text: &str, offset: usize) -> usize {
-    let end = offset.min(text.len());
-    text.as_bytes()[..end].iter().filter(|&&b| b == b'\n').count() + 1
-}
-
-/// 1-based column (in characters) of a byte offset.
-fn column_of(text: &str, offset: usize) -> usize {
-    let mut end = offset.min(text.len());
-    while !text.is_char_boundary(end) {
-        end -= 1;
-    }
-    let start = text[..end].rfind('\n').map_or(0, |i| i + 1);
-    text[start..end].chars().count() + 1
-}
-
-fn type_name(v: &Value) -> &'static str {
-    match v {
-        Value::String(_) => "a string",
-        Value::Integer(_) => "an integer",
-        Value::Float(_) => "a float",
-        Value::Boolean(_) => "a boolean",
-        Value::Datetime(_) => "a date",
-        Value::Array(_) => "an array",
-        Value::Table(_) => "a table",
-    }
-}
-
-fn string(v: &Spanned<Value>, loc: Location) -> Result<String> {
-    match v.get_ref() {
-        Value::String(s) => Ok(s.clone()),
-        other => Err(Error::input(loc, format!("expected a string, found {}", type_name(other)))),
-    }
-}
-
-fn non_negative(v: &Value, loc: Location) -> Result<usize> {
-    match v {
-        Value::Integer(i) if *i < 0 => Err(Error::input(loc, format!("must not be negative, found {i}"))),
-        Value::Integer(i) => usize::try_from(*i).map_err(|_| Error::input(loc, format!("{i} is too large"))),
-        other => Err(Error::input(
-            loc,
-            format!("expected a non-negative integer, found {}", type_name(other)),
-        )),
-    }
-}
-
-fn count(v: &Spanned<Value>, loc: Location) -> Result<usize> {
-    non_negative(v.get_ref(), loc)
-}
-
-fn link_pair(v: &Spanned<Value>, loc: Location) -> Result<[usize; 2]> {
-    match v.get_ref() {
-        Value::Array(items) if items.len() == 2 => {
-            let a = non_negative(&items[0], loc.clone()).map_err(|e| relabel(e, "the first link index"))?;
-            let b = non_negative(&items[1], loc.clone()).map_err(|e| relabel(e, "the second link index"))?;
-            Ok([a, b])
-        }
-        Value::Array(items) => Err(Error::input(
-            loc,
-            format!(
-                "expected two link indices, e.g. [0, 1], found {} value{}",
-                items.len(),
-                if items.len() == 1 { "" } else { "s" }
-            ),
-        )),
-        other => Err(Error::input(
-            loc,
-            format!("expected two link indices, e.g. [0, 1], found {}", type_name(other)),
-        )),
-    }
-}
-
-fn relabel(e: Error, what: &str) -> Error {
-    match e {
-        Error::Input { location, message } => Error::input(location, format!("{what} {message}")),
-        other => other,
-    }
-}
-
-/// A TOML or shape error of the file, with its line and, where it can be found, its field.
-fn toml_error(text: &str, path: &Path, e: &toml::de::Error) -> Error {
-    let mut loc = Location::file(path);
-    let Some(span) = e.span() else {
-        return Error::input(loc, format!("invalid TOML: {}", e.message()));
-    };
-    loc = loc.line(line_of(text, span.start));
-    // A syntax error leaves no document to locate fields in.
-    let Some(field) = field_at(text, span.start) else {
-        return Error::input(
-            loc,
-            format!("invalid TOML (column {}): {}", column_of(text, span.start), e.message()),
-        );
-    };
-    let message = e.message();
-    let message = if message.starts_with("invalid type") {
-        let found = message
-            .split(',')
-            .next()
-            .and_then(|s| s.strip_prefix("invalid type: "))
-            .unwrap_or("another type");
-        let expected = if field == "mechanism" {
-            "a [mechanism] table".to_string()
-        } else if field == "mechanism.joints" {
-            "an array of tables, one [[mechanism.joints]] per joint".to_string()
-        } else if field.starts_with("mechanism.joints[") {
-            "a table of a joint, with `type` or `freedom`, `between` and `sensed`".to_string()
-        } else {
-            message.to_string()
-        };
-        format!("expected {expected}, found {found}")
-    } else {
-        message.to_string()
-    };
-    Error::input(loc.field(field), message)
-}
-
-/// The dotted key path (`mechanism.joints[2].sensd`) of the key or value at byte `offset`,
-/// if the text is valid TOML and something is there.
-fn field_at(text: &str, offset: usize) -> Option<String> {
-    let doc = toml::de::DeTable::parse(text).ok()?;
-    find_in_table(doc.get_ref(), "", offset)
-}
-
-fn contains(span: &Range<usize>, offset: usize) -> bool {
-    span.start <= offset && (offset < span.end || (span.is_empty() && offset == span.start))
-}
-
-fn find_in_table(table: &toml::de::DeTable<'_>, path: &str, offset: usize) -> Option<String> {
-    for (key, value) in table.iter() {
-        let p = if path.is_empty() {
-            key.get_ref().to_string()
-        } else {
-            format!("{path}.{}", key.get_ref())
-        };
-        if contains(&key.span(), offset) {
-            return Some(p);
-        }
-        if let Some(found) = find_in_value(value, &p, offset) {
-            return Some(found);
-        }
-    }
-    None
-}
-
-fn find_in_value(value: &Spanned<toml::de::DeValue<'_>>, path: &str, offset: usize) -> Option<String> {
-    use toml::de::DeValue;
-    let inner = match value.get_ref() {
-        DeValue::Table(t) => find_in_table(t, path, offset),
-        DeValue::Array(items) => items
-            .iter()
-            .enumerate()
-            .find_map(|(i, item)| find_in_value(item, &format!("{path}[{i}]"), offset)),
-        _ => None,
-    };
-    inner.or_else(|| contains(&value.span(), offset).then(|| path.to_string()))
 }

@@ -12,6 +12,39 @@ pub enum Quantity {
     Ratio,
 }
 
+impl Quantity {
+    /// SI unit symbol of the quantity in output files: `m`, `rad` or `1`.
+    pub fn unit(self) -> &'static str {
+        match self {
+            Quantity::Length => "m",
+            Quantity::Angle => "rad",
+            Quantity::Ratio => "1",
+        }
+    }
+}
+
+/// One value per quantity (bounds, sigmas, scales).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PerQuantity {
+    /// For lengths.
+    pub length: f64,
+    /// For angles.
+    pub angle: f64,
+    /// For ratios.
+    pub ratio: f64,
+}
+
+impl PerQuantity {
+    /// The value for quantity `q`.
+    pub fn of(&self, q: Quantity) -> f64 {
+        match q {
+            Quantity::Length => self.length,
+            Quantity::Angle => self.angle,
+            Quantity::Ratio => self.ratio,
+        }
+    }
+}
+
 /// Which part of the loop a parameter belongs to; the order of this enum is the priority
 /// with which `auto` identifiability keeps parameters (earlier groups are kept, later ones
 /// are fixed when they cannot be separated).

@@ -1,21 +1,34 @@
 //! The stacked calibration problem: loop-closure blocks over all poses, as whitened
-//! residuals and Jacobians in the free parameters.
+//! residuals and Jacobians in the free parameters, with a priori pseudo-observations and
+//! optional per-pose input-noise weights. Per-pose structure stays visible (each pose's
+//! rows, df/dq, df/dx) for the estimators that need it.
 
 use nalgebra::{DMatrix, DVector};
 use rayon::prelude::*;
 
+use crate::campaign::PoseRecord;
 use crate::estimate::lm::LeastSquares;
-use crate::io::data::PoseRecord;
 use crate::loops::Loops;
-use crate::model::{Chain, Prepared, ToolDerivatives};
+use crate::model::{FrameDerivatives, Kinematics, Workspace};
 
 /// Poses per parallel work item; below two chunks the work stays on one thread.
 const CHUNK: usize = 128;
 
+/// An a priori pseudo-observation: residual (phi_k - centre) / sigma.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Prior {
+    /// Parameter index.
+    pub index: usize,
+    /// A priori value.
+    pub centre: f64,
+    /// A priori standard deviation.
+    pub sigma: f64,
+}
+
 /// Calibration as a least-squares problem in the free parameters.
 pub struct CalibrationProblem<'a> {
-    /// The kinematic chain.
-    pub chain: &'a Chain,
+    /// The kinematic model.
+    pub model: &'a dyn Kinematics,
     /// The loops (instrument or constraint blocks) the poses belong to.
     pub loops: &'a Loops,
     /// The poses.
@@ -24,9 +37,8 @@ pub struct CalibrationProblem<'a> {
     pub phi: Vec<f64>,
     /// Indices (into phi) of the free parameters.
     pub free: Vec<usize>,
-    /// A priori pseudo-observations (parameter, centre, sigma): residual rows
-    /// (phi_k - centre) / sigma after the poses' rows, for free parameters.
-    pub priors: Vec<(usize, f64, f64)>,
+    /// A priori pseudo-observations, rows after the poses' rows (free parameters only).
+    pub priors: Vec<Prior>,
     /// First residual row of each pose, and the total after the last.
     offsets: Vec<usize>,
     /// Input-noise weights: per pose, the inverse Cholesky factor L^-1 of the whitened
@@ -36,8 +48,8 @@ pub struct CalibrationProblem<'a> {
 }
 
 impl<'a> CalibrationProblem<'a> {
-    /// A problem without priors.
-    pub fn new(chain: &'a Chain, loops: &'a Loops, poses: &'a [PoseRecord], phi: Vec<f64>, free: Vec<usize>) -> Self {
+    /// A problem without priors or weights.
+    pub fn new(model: &'a dyn Kinematics, loops: &'a Loops, poses: &'a [PoseRecord], phi: Vec<f64>, free: Vec<usize>) -> Self {
         let mut offsets = Vec::with_capacity(poses.len() + 1);
         let mut row = 0;
         for p in poses {
@@ -46,7 +58,7 @@ impl<'a> CalibrationProblem<'a> {
         }
         offsets.push(row);
         CalibrationProblem {
-            chain,
+            model,
             loops,
             poses,
             phi,
@@ -57,23 +69,49 @@ impl<'a> CalibrationProblem<'a> {
         }
     }
 
+    /// The same problem at other values and free parameters (priors and weights kept).
+    pub fn with(&self, phi: Vec<f64>, free: Vec<usize>) -> Self {
+        CalibrationProblem {
+            model: self.model,
+            loops: self.loops,
+            poses: self.poses,
+            phi,
+            free,
+            priors: self.priors.clone(),
+            offsets: self.offsets.clone(),
+            weights: self.weights.clone(),
+        }
+    }
+
     /// Residual rows of the poses (before the priors' rows).
     pub fn pose_rows(&self) -> usize {
         self.offsets[self.poses.len()]
     }
 
+    /// Rows `range` of pose `i`.
+    pub fn rows_of(&self, i: usize) -> std::ops::Range<usize> {
+        self.offsets[i]..self.offsets[i + 1]
+    }
+
+    /// The priors' rows of the Jacobian (priors x free): 1 / sigma in the prior's column.
+    pub fn prior_jacobian(&self) -> DMatrix<f64> {
+        let mut jp = DMatrix::zeros(self.priors.len(), self.free.len());
+        for (i, p) in self.priors.iter().enumerate() {
+            if let Some(col) = self.free.iter().position(|&f| f == p.index) {
+                jp[(i, col)] = 1.0 / p.sigma;
+            }
+        }
+        jp
+    }
+
     /// Writes the prior rows (after the poses' rows).
     fn evaluate_priors(&self, phi: &[f64], r: &mut DVector<f64>, jac: Option<&mut DMatrix<f64>>) {
         let row0 = self.pose_rows();
-        for (i, &(k, c, s)) in self.priors.iter().enumerate() {
-            r[row0 + i] = (phi[k] - c) / s;
+        for (i, p) in self.priors.iter().enumerate() {
+            r[row0 + i] = (phi[p.index] - p.centre) / p.sigma;
         }
         if let Some(jac) = jac {
-            for (i, &(k, _, s)) in self.priors.iter().enumerate() {
-                for (col, &f) in self.free.iter().enumerate() {
-                    jac[(row0 + i, col)] = if f == k { 1.0 / s } else { 0.0 };
-                }
-            }
+            jac.rows_mut(row0, self.priors.len()).copy_from(&self.prior_jacobian());
         }
     }
 
@@ -97,16 +135,23 @@ impl<'a> CalibrationProblem<'a> {
         self.evaluate_poses(phi, r, jac);
     }
 
+    /// Whitened residuals at `phi` (poses, then priors).
+    pub fn residuals_at(&self, phi: &[f64]) -> DVector<f64> {
+        let mut r = DVector::zeros(self.num_residuals());
+        self.evaluate(phi, &mut r, None);
+        r
+    }
+
     /// Poses `range` into `r` (their rows, from 0) and `jac` (same rows).
-    fn evaluate_range(&self, models: &[Prepared], range: std::ops::Range<usize>, r: &mut [f64], mut jac: Option<&mut DMatrix<f64>>) {
-        let mut d = ToolDerivatives::new(self.chain);
+    fn evaluate_range(&self, ws: &dyn Workspace, range: std::ops::Range<usize>, r: &mut [f64], mut jac: Option<&mut DMatrix<f64>>) {
+        let mut d = FrameDerivatives::for_model(self.model);
         let base = self.offsets[range.start];
         for i in range {
             let (a, b) = (self.offsets[i] - base, self.offsets[i + 1] - base);
             let rows = jac.as_deref_mut().map(|j| (j, a, self.free.as_slice()));
             self.loops
                 .block(&self.poses[i])
-                .evaluate(models, &self.poses[i], &mut d, &mut r[a..b], rows);
+                .evaluate(ws, &self.poses[i], &mut d, &mut r[a..b], rows);
             if let Some(w) = &self.weights {
                 let w = &w[i];
                 let rr = w * DVector::from_column_slice(&r[a..b]);
@@ -122,10 +167,10 @@ impl<'a> CalibrationProblem<'a> {
     fn evaluate_poses(&self, phi: &[f64], r: &mut DVector<f64>, jac: Option<&mut DMatrix<f64>>) {
         let n = self.free.len();
         let np = self.poses.len();
-        let models: Vec<Prepared> = (0..self.chain.tools.len()).map(|t| Prepared::new(self.chain, phi, t)).collect();
+        let ws = self.model.workspace(phi);
         if np < 2 * CHUNK {
             let rows = self.pose_rows();
-            self.evaluate_range(&models, 0..np, &mut r.as_mut_slice()[..rows], jac);
+            self.evaluate_range(&*ws, 0..np, &mut r.as_mut_slice()[..rows], jac);
             return;
         }
         // Parallel: each chunk of poses fills local residuals and a local Jacobian block.
@@ -138,7 +183,7 @@ impl<'a> CalibrationProblem<'a> {
                 let mut rl = vec![0.0; rows];
                 let mut local = want_jac.then(|| DMatrix::zeros(rows, n));
                 let row0 = self.offsets[range.start];
-                self.evaluate_range(&models, range, &mut rl, local.as_mut());
+                self.evaluate_range(&*ws, range, &mut rl, local.as_mut());
                 (row0, rl, local)
             })
             .collect();
@@ -150,18 +195,48 @@ impl<'a> CalibrationProblem<'a> {
             }
         }
     }
+
+    /// J v (poses' rows only) at `phi`, evaluated block by block so that J is never formed.
+    pub fn jacobian_times(&self, phi: &[f64], v: &DVector<f64>) -> DVector<f64> {
+        let n = self.free.len();
+        let np = self.poses.len();
+        let ws = self.model.workspace(phi);
+        let parts: Vec<(usize, DVector<f64>)> = (0..np.div_ceil(QR_CHUNK))
+            .into_par_iter()
+            .map(|c| {
+                let range = c * QR_CHUNK..((c + 1) * QR_CHUNK).min(np);
+                let (r0, r1) = (self.offsets[range.start], self.offsets[range.end]);
+                let mut rl = vec![0.0; r1 - r0];
+                let mut jl = DMatrix::zeros(r1 - r0, n);
+                self.evaluate_range(&*ws, range, &mut rl, Some(&mut jl));
+                (r0, jl * v)
+            })
+            .collect();
+        let mut out = DVector::zeros(self.pose_rows());
+        for (r0, part) in parts {
+            out.rows_mut(r0, part.len()).copy_from(&part);
+        }
+        out
+    }
 }
 
 /// Input-noise weights (seed 000, weighted least squares with input noise): with the joint
 /// readings noisy, P = diag(joint_sigma^2), the whitened loop residual of a pose has
 /// covariance I + J_q P J_q^T (J_q its whitened Jacobian in the readings); returns, per
 /// pose, L^-1 with L L^T that covariance, evaluated at `phi`.
-pub fn input_noise_weights(chain: &Chain, loops: &Loops, poses: &[PoseRecord], phi: &[f64], joint_sigma: &[f64]) -> Vec<DMatrix<f64>> {
-    let mut d = ToolDerivatives::new(chain);
+pub fn input_noise_weights(
+    model: &dyn Kinematics,
+    loops: &Loops,
+    poses: &[PoseRecord],
+    phi: &[f64],
+    joint_sigma: &[f64],
+) -> Vec<DMatrix<f64>> {
+    let ws = model.workspace(phi);
+    let mut d = FrameDerivatives::for_model(model);
     poses
         .iter()
         .map(|p| {
-            chain.tool_derivatives(phi, &p.q, p.tool, &mut d);
+            ws.derivatives(&p.q, p.tool, &mut d);
             let jq = loops.joint_jacobian(phi, p, &d);
             let c = jq.nrows();
             let mut jp = jq.clone();
@@ -218,11 +293,22 @@ impl CalibrationProblem<'_> {
     /// `phi` and Q^T r for residuals `r`, accumulated block by block (a tall-skinny QR:
     /// each block of poses is stacked under the running R and re-triangularised, blocks
     /// reduced in parallel), so that J is never formed: memory O(n^2 + block), and the
-    /// same factor up to row signs as a QR of the whole J.
+    /// same factor up to row signs as a QR of the whole J. The priors' rows come last.
     pub fn factor_at(&self, phi: &[f64], r: &DVector<f64>) -> (DMatrix<f64>, DVector<f64>) {
+        let mut acc = self.data_factor_at(phi, r);
+        if !self.priors.is_empty() {
+            let row0 = self.pose_rows();
+            acc = stack_rows(Some(acc), self.prior_jacobian(), r.rows(row0, self.priors.len()).into_owned());
+        }
+        acc
+    }
+
+    /// As [`Self::factor_at`] for the poses' rows only (`r` may hold just those).
+    pub fn data_factor_at(&self, phi: &[f64], r: &DVector<f64>) -> (DMatrix<f64>, DVector<f64>) {
         let n = self.free.len();
         let np = self.poses.len();
-        let models: Vec<Prepared> = (0..self.chain.tools.len()).map(|t| Prepared::new(self.chain, phi, t)).collect();
+        let ws = self.model.workspace(phi);
+        let ws = &*ws;
         let leaves: Vec<usize> = (0..np.div_ceil(QR_CHUNK)).collect();
         let reduce = |a: Option<(DMatrix<f64>, DVector<f64>)>, b: Option<(DMatrix<f64>, DVector<f64>)>| match (a, b) {
             (Some(a), Some((rb, qb))) => Some(stack_rows(Some(a), rb, qb)),
@@ -234,7 +320,7 @@ impl CalibrationProblem<'_> {
             let (r0, r1) = (self.offsets[range.start], self.offsets[range.end]);
             let mut rl = vec![0.0; r1 - r0];
             let mut jl = DMatrix::zeros(r1 - r0, n);
-            self.evaluate_range(&models, range, &mut rl, Some(&mut jl));
+            self.evaluate_range(ws, range, &mut rl, Some(&mut jl));
             Some(stack_rows(None, jl, r.rows(r0, r1 - r0).into_owned()))
         };
         let acc = if np < 4 * QR_CHUNK {
@@ -242,18 +328,7 @@ impl CalibrationProblem<'_> {
         } else {
             leaves.into_par_iter().map(leaf).reduce(|| None, reduce)
         };
-        let mut acc = acc.unwrap_or_else(|| (DMatrix::zeros(n, n), DVector::zeros(n)));
-        if !self.priors.is_empty() {
-            let row0 = self.pose_rows();
-            let mut jp = DMatrix::zeros(self.priors.len(), n);
-            for (i, &(k, _, s)) in self.priors.iter().enumerate() {
-                if let Some(col) = self.free.iter().position(|&f| f == k) {
-                    jp[(i, col)] = 1.0 / s;
-                }
-            }
-            acc = stack_rows(Some(acc), jp, r.rows(row0, self.priors.len()).into_owned());
-        }
-        acc
+        acc.unwrap_or_else(|| (DMatrix::zeros(n, n), DVector::zeros(n)))
     }
 }
 
@@ -276,47 +351,5 @@ impl LeastSquares for CalibrationProblem<'_> {
         let phi = self.full(x);
         let mut r = DVector::zeros(self.num_residuals());
         self.evaluate(&phi, &mut r, Some(j));
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use crate::io::setup;
-    use crate::loops::Block;
-    use crate::sim::{simulate, SimOptions};
-
-    /// The streaming factor reproduces the normal-equation quantities of the full
-    /// Jacobian (R^T R = J^T J, R^T Q^T r = J^T r), with and without priors, serial and
-    /// parallel.
-    #[test]
-    fn streaming_factor_matches_the_full_jacobian() {
-        let text = include_str!("../../../examples/puma560/setup.toml");
-        let s = setup::parse(text, std::path::Path::new("examples/puma560/setup.toml")).unwrap();
-        for poses in [30, 700] {
-            let sim = simulate(
-                &s,
-                &SimOptions {
-                    poses,
-                    ..Default::default()
-                },
-            );
-            let (chain, layout) = s.robot.build();
-            let loops = Block::from_measurement(&s.measurement);
-            let free: Vec<usize> = (6..20).collect();
-            let mut p = CalibrationProblem::new(&chain, &loops, &sim.calibration, layout.nominal(), free.clone());
-            p.priors = vec![(free[2], 0.1, 0.01), (free[5], -0.2, 0.05)];
-            let x = p.start();
-            let mut r = DVector::zeros(p.num_residuals());
-            assert!(p.residuals(&x, &mut r));
-            let mut j = DMatrix::zeros(p.num_residuals(), free.len());
-            p.jacobian(&x, &mut j);
-            let (rf, qtr) = p.r_factor(&x, &r).unwrap();
-            let jtj = j.transpose() * &j;
-            let rtr = rf.transpose() * &rf;
-            assert!((&jtj - &rtr).norm() < 1e-9 * jtj.norm(), "{poses} poses");
-            let jtr = j.transpose() * &r;
-            assert!((jtr - rf.transpose() * qtr).norm() < 1e-9 * (j.norm() * r.norm()));
-        }
     }
 }

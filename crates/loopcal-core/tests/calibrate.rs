@@ -1,39 +1,25 @@
 //! End-to-end calibration on simulated campaigns: exact recovery without noise, the noise
 //! limit with noise, honest standard errors (Monte Carlo z-scores), identifiability, units.
 
-use std::path::{Path, PathBuf};
+mod support;
 
-use loopcal_core::calibrate::{calibrate, z_scores, Outcome};
-use loopcal_core::io::data::Campaign;
+use std::path::Path;
+
+use loopcal_core::calibrate::{calibrate, z_scores, Selection, Status};
+use loopcal_core::campaign::Campaign;
+use loopcal_core::io::campaign::csv_text;
+use loopcal_core::io::data;
 use loopcal_core::io::setup::{self, Setup};
-use loopcal_core::sim::{simulate, SimOptions, Simulated};
-
-fn setup_file(name: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/setups").join(name)
-}
-
-fn load(name: &str) -> Setup {
-    setup::load(&setup_file(name)).expect("test setup loads")
-}
-
-fn campaign(poses: Vec<loopcal_core::io::data::PoseRecord>) -> Campaign {
-    Campaign { poses, warnings: vec![] }
-}
-
-fn run(s: &Setup, sim: &Simulated) -> Outcome {
-    calibrate(s, &campaign(sim.calibration.clone()), Some(&campaign(sim.validation.clone()))).expect("calibrates")
-}
-
-fn names(o: &Outcome) -> Vec<String> {
-    o.unidentifiable.iter().map(|u| o.layout.params[u.index].name.clone()).collect()
-}
+use loopcal_core::model::serial::SerialArm;
+use loopcal_core::sim::{simulate, SimOptions};
+use support::{load_setup as load, mean, rms, run, setup_file, unidentifiable as names};
 
 #[test]
 fn noise_free_data_are_recovered_to_machine_precision() {
     for file in ["puma560_dh.toml", "panda_mdh_pose.toml", "ur5_mm_deg_gains.toml"] {
         let s = load(file);
         let sim = simulate(
-            &s,
+            &s.spec,
             &SimOptions {
                 poses: 60,
                 validation_poses: 40,
@@ -44,7 +30,7 @@ fn noise_free_data_are_recovered_to_machine_precision() {
         );
         let o = run(&s, &sim);
         let (vb, va) = o.validation.as_ref().unwrap();
-        assert!(o.lm.converged(), "{file}: {:?}", o.lm.termination);
+        assert!(o.solve.converged, "{file}: {:?}", o.solve.termination);
         assert!(vb.rms > 1e-4, "{file}: the perturbation is visible before calibration ({})", vb.rms);
         assert!(va.rms < 1e-9, "{file}: validation rms after {} m", va.rms);
         assert!(o.calibration.1.rms < 1e-9, "{file}: calibration rms after {}", o.calibration.1.rms);
@@ -57,9 +43,9 @@ fn noise_free_data_are_recovered_to_machine_precision() {
 #[test]
 fn noisy_data_reach_the_noise_limit() {
     let s = load("puma560_dh.toml");
-    let sigma = s.measurement.sigma;
+    let sigma = s.spec.blocks[0].noise.sigma;
     let sim = simulate(
-        &s,
+        &s.spec,
         &SimOptions {
             poses: 400,
             validation_poses: 100,
@@ -86,7 +72,7 @@ fn noisy_data_reach_the_noise_limit() {
 fn auto_identifiability_names_the_classic_dependencies() {
     let s = load("puma560_dh.toml");
     let sim = simulate(
-        &s,
+        &s.spec,
         &SimOptions {
             poses: 50,
             ..Default::default()
@@ -110,7 +96,7 @@ fn monte_carlo_z(s: &Setup, runs: u64, poses: usize) -> Vec<f64> {
     let probe = run(
         s,
         &simulate(
-            s,
+            &s.spec,
             &SimOptions {
                 poses,
                 ..Default::default()
@@ -121,7 +107,7 @@ fn monte_carlo_z(s: &Setup, runs: u64, poses: usize) -> Vec<f64> {
     let mut z = Vec::new();
     for seed in 0..runs {
         let sim = simulate(
-            s,
+            &s.spec,
             &SimOptions {
                 poses,
                 validation_poses: 1,
@@ -131,7 +117,7 @@ fn monte_carlo_z(s: &Setup, runs: u64, poses: usize) -> Vec<f64> {
             },
         );
         let o = run(s, &sim);
-        assert!(o.lm.converged());
+        assert!(o.solve.converged);
         z.extend(z_scores(&o, &sim.truth).into_iter().map(|(_, v)| v));
     }
     z
@@ -142,25 +128,49 @@ fn standard_errors_match_monte_carlo_scatter() {
     for file in ["puma560_dh.toml", "panda_mdh_pose.toml"] {
         let s = load(file);
         let z = monte_carlo_z(&s, 40, 80);
-        let rms = (z.iter().map(|v| v * v).sum::<f64>() / z.len() as f64).sqrt();
-        let mean = z.iter().sum::<f64>() / z.len() as f64;
+        let (rms, mean) = (rms(&z), mean(&z));
         // About 1000 z-scores: the RMS of unit normals is within a few percent of 1.
         assert!((rms - 1.0).abs() < 0.1, "{file}: z-score rms {rms} over {} scores", z.len());
         assert!(mean.abs() < 0.1, "{file}: z-score mean {mean} (bias)");
     }
 }
 
+/// The mm/deg test setup written in metres and radians.
+fn ur5_in_si() -> Setup {
+    let text = std::fs::read_to_string(setup_file("ur5_mm_deg_gains.toml")).unwrap();
+    let mm = |v: &str| (v.parse::<f64>().unwrap() / 1000.0).to_string();
+    let mut out = String::new();
+    for line in text.lines() {
+        let (key, value) = line.split_once(" = ").unwrap_or((line, ""));
+        let line = match key {
+            "length" | "angle" => String::new(),
+            "a" | "d" => format!("{key} = {}", mm(value)),
+            "alpha" => format!("{key} = {}", value.parse::<f64>().unwrap().to_radians()),
+            "sigma" => format!("sigma = {}", mm(value)),
+            "xyz" => {
+                let v: Vec<String> = value.trim_matches(['[', ']']).split(", ").map(mm).collect();
+                format!("xyz = [{}]", v.join(", "))
+            }
+            _ => line.to_string(),
+        };
+        out += &line;
+        out.push('\n');
+    }
+    assert!(!out.contains("[units]\nlength"), "{out}");
+    setup::parse(&out, &setup_file("ur5_si.toml")).unwrap()
+}
+
 #[test]
 fn units_in_mm_and_deg_give_the_same_answer_as_si() {
     let s = load("ur5_mm_deg_gains.toml");
-    let loopcal_core::model::robot::Robot::Serial(arm) = &s.robot else {
+    let Some(arm) = s.spec.robot.as_any().downcast_ref::<SerialArm>() else {
         panic!("a DH arm")
     };
     assert!((arm.joints[1].a + 0.425).abs() < 1e-15);
     assert!((arm.joints[0].alpha - std::f64::consts::FRAC_PI_2).abs() < 1e-15);
-    assert!((s.measurement.sigma - 2e-5).abs() < 1e-18);
+    assert!((s.spec.blocks[0].noise.sigma - 2e-5).abs() < 1e-18);
     let sim = simulate(
-        &s,
+        &s.spec,
         &SimOptions {
             poses: 80,
             seed: 3,
@@ -170,19 +180,39 @@ fn units_in_mm_and_deg_give_the_same_answer_as_si() {
     let o = run(&s, &sim);
     for g in ["gain2", "gain3"] {
         let k = o.layout.index_of(g).unwrap();
-        assert_eq!(o.status[k], loopcal_core::calibrate::Status::Identified, "{g}");
+        assert_eq!(o.status[k], Status::Identified, "{g}");
         let z = (o.estimate[k] - sim.truth[k]) / o.std[k];
         assert!(z.abs() < 4.0, "{g}: z = {z}");
     }
     // CSV round trip in the file units reproduces the same campaign.
-    let text = loopcal_core::sim::csv_text(&s, &sim.calibration);
-    let cols = loopcal_core::io::data::Columns::of(&s);
-    let back = loopcal_core::io::data::parse(&text, Path::new("c.csv"), &cols, &s.units).unwrap();
+    let text = csv_text(&s, &sim.calibration);
+    let back = data::parse(&text, Path::new("c.csv"), &s.columns(), &s.units).unwrap();
+    assert_eq!(back.poses.len(), sim.calibration.len());
     for (a, b) in back.poses.iter().zip(&sim.calibration) {
-        assert!((a.measured.position().unwrap() - b.measured.position().unwrap()).norm() < 1e-15);
+        assert_eq!(a.reading.values.len(), 3);
+        for (x, y) in a.reading.values.iter().zip(&b.reading.values) {
+            assert!((x - y).abs() < 1e-15);
+        }
         for (x, y) in a.q.iter().zip(&b.q) {
             assert!((x - y).abs() < 1e-14);
         }
+    }
+    // The same setup in metres and radians: the same campaign and the same estimates.
+    let si = ur5_in_si();
+    let sim_si = simulate(
+        &si.spec,
+        &SimOptions {
+            poses: 80,
+            seed: 3,
+            ..Default::default()
+        },
+    );
+    assert_eq!(sim_si.calibration.len(), sim.calibration.len());
+    let o_si = run(&si, &sim_si);
+    assert_eq!(o_si.free, o.free);
+    assert_eq!(o_si.estimate.len(), o.estimate.len());
+    for (k, (a, b)) in o.estimate.iter().zip(&o_si.estimate).enumerate() {
+        assert!((a - b).abs() < 1e-9 * (1.0 + a.abs()), "{}: {a} vs {b}", o.layout.params[k].name);
     }
 }
 
@@ -190,24 +220,26 @@ fn units_in_mm_and_deg_give_the_same_answer_as_si() {
 fn too_few_poses_and_unobservable_lists_are_refused() {
     let s = load("puma560_dh.toml");
     let sim = simulate(
-        &s,
+        &s.spec,
         &SimOptions {
             poses: 5,
             ..Default::default()
         },
     );
-    let e = calibrate(&s, &campaign(sim.calibration.clone()), None).unwrap_err().to_string();
+    let e = calibrate(&s.spec, &Campaign::of(sim.calibration.clone()), None)
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("too few poses"), "{e}");
     let mut s2 = s.clone();
-    s2.selection = setup::Selection::List(vec!["a2".into(), "d2".into(), "d3".into()]);
+    s2.spec.options.selection = Selection::List(vec!["a2".into(), "d2".into(), "d3".into()]);
     let sim = simulate(
-        &s2,
+        &s2.spec,
         &SimOptions {
             poses: 40,
             ..Default::default()
         },
     );
-    let e = calibrate(&s2, &campaign(sim.calibration), None).unwrap_err().to_string();
+    let e = calibrate(&s2.spec, &Campaign::of(sim.calibration), None).unwrap_err().to_string();
     assert!(e.contains("unobservable") && e.contains("d3 = 1.0000 d2"), "{e}");
 }
 
@@ -229,7 +261,7 @@ fn input_noise_weighting_gives_honest_errors_with_noisy_joints() {
     let probe = run(
         &ols,
         &simulate(
-            &ols,
+            &ols.spec,
             &SimOptions {
                 poses: 150,
                 ..Default::default()
@@ -240,7 +272,7 @@ fn input_noise_weighting_gives_honest_errors_with_noisy_joints() {
     let (mut z_ols, mut z_w, mut vf_ols, mut vf_w) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
     for seed in 0..15 {
         let sim = simulate(
-            &ols,
+            &ols.spec,
             &SimOptions {
                 poses: 150,
                 validation_poses: 1,
@@ -256,8 +288,6 @@ fn input_noise_weighting_gives_honest_errors_with_noisy_joints() {
         vf_ols.push(a.covariance.variance_factor);
         vf_w.push(b.covariance.variance_factor);
     }
-    let rms = |z: &[f64]| (z.iter().map(|v| v * v).sum::<f64>() / z.len() as f64).sqrt();
-    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
     eprintln!(
         "OLS: z rms {:.2}, variance factor {:.2}; weighted: z rms {:.2}, variance factor {:.3}",
         rms(&z_ols),

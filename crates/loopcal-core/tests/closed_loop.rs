@@ -4,18 +4,19 @@
 //! errors with noise, what `auto` cannot see, and the guards against the degenerate
 //! exact solutions of loops without a length reference.
 
-use std::path::Path;
+mod support;
 
-use loopcal_core::calibrate::{calibrate, z_scores, Outcome};
-use loopcal_core::io::data::Campaign;
-use loopcal_core::io::setup::{self, Kind, Setup};
-use loopcal_core::sim::{simulate, SimOptions};
+use loopcal_core::calibrate::z_scores;
+use loopcal_core::io::setup::{self, Setup};
+use loopcal_core::loops::{registry, LoopKind};
+use loopcal_core::sim::SimOptions;
+use support::{mean, rms, simulate_and_run as run, unidentifiable};
 
 /// The PUMA 560 test arm (or the 7-DOF Panda for a rigid fixture, which a 6-DOF arm could
 /// not move in), closed by `kind`, with a known base for the constraint kinds.
-fn setup_for(kind: Kind, guards: bool) -> Setup {
-    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/setups");
-    let (file, base) = if kind == Kind::Rigid {
+fn setup_for(kind: &dyn LoopKind, guards: bool) -> Setup {
+    let dir = support::data("setups");
+    let (file, base) = if kind.name() == "rigid" {
         ("panda_mdh_pose.toml", "")
     } else {
         ("puma560_dh.toml", "[robot.base]\nxyz = [1.2, 0.3, -0.2]\nrpy = [0.0, 0.0, 2.5]\n\n")
@@ -35,25 +36,16 @@ fn setup_for(kind: Kind, guards: bool) -> Setup {
     setup::parse(&text, &dir.join(format!("{}.toml", kind.name()))).unwrap()
 }
 
-fn run(s: &Setup, opts: &SimOptions) -> (Outcome, Vec<f64>) {
-    let sim = simulate(s, opts);
-    let c = Campaign {
-        poses: sim.calibration.clone(),
-        warnings: vec![],
-    };
-    let v = Campaign {
-        poses: sim.validation.clone(),
-        warnings: vec![],
-    };
-    (calibrate(s, &c, Some(&v)).expect("calibrates"), sim.truth)
+/// Every kind besides the position and pose measurements of the core.
+fn kinds() -> Vec<&'static dyn LoopKind> {
+    registry::all()
+        .into_iter()
+        .filter(|k| !matches!(k.name(), "position" | "pose"))
+        .collect()
 }
 
-/// Every kind besides the position and pose measurements of the core.
-fn kinds() -> Vec<Kind> {
-    Kind::ALL
-        .into_iter()
-        .filter(|k| !matches!(k, Kind::Position | Kind::Pose))
-        .collect()
+fn kind(name: &str) -> &'static dyn LoopKind {
+    registry::find(name).expect("a known kind")
 }
 
 #[test]
@@ -77,15 +69,17 @@ fn every_kind_recovers_noise_free_truth_and_measures_its_index() {
             "{:>16}: C = {} measured {}, {} identified, validation {:.3e} -> {:.3e} m",
             kind.name(),
             kind.equations(),
-            o.measured_equations[0],
+            o.measured_equations()[0],
             o.free.len(),
             vb.rms,
             va.rms
         );
-        assert!(o.lm.converged(), "{kind:?}: {:?}", o.lm.termination);
-        assert!(vb.rms > 1e-5, "{kind:?}: the perturbation shows before calibration");
-        assert!(va.rms < 1e-9, "{kind:?}: validation error {} m", va.rms);
-        assert_eq!(o.measured_equations[0], kind.equations(), "{kind:?}");
+        let name = kind.name();
+        assert!(o.solve.converged, "{name}: {:?}", o.solve.termination);
+        assert!(vb.rms > 1e-5, "{name}: the perturbation shows before calibration");
+        assert!(va.rms < 1e-9, "{name}: validation error {} m", va.rms);
+        assert_eq!(o.measured_equations()[0], kind.equations(), "{name}");
+        assert_eq!(o.equations[0].index, kind.equations(), "{name}: the mechanism's index");
     }
 }
 
@@ -105,7 +99,7 @@ fn every_kind_reaches_the_noise_limit_with_honest_standard_errors() {
                     ..Default::default()
                 },
             );
-            assert!(o.lm.converged(), "{kind:?}");
+            assert!(o.solve.converged, "{}", kind.name());
             // Robot and tool parameters only: block gauges (a point's slide along its
             // line, a normal's length) have no truth to compare with.
             z.extend(
@@ -120,20 +114,15 @@ fn every_kind_reaches_the_noise_limit_with_honest_standard_errors() {
             );
             vf.push(o.covariance.variance_factor);
         }
-        let rms = (z.iter().map(|v| v * v).sum::<f64>() / z.len() as f64).sqrt();
-        let mean_vf = vf.iter().sum::<f64>() / vf.len() as f64;
+        let (rms, mean_vf) = (rms(&z), mean(&vf));
         eprintln!(
             "{:>16}: z-score rms {rms:.3} over {} scores, variance factor {mean_vf:.3}",
             kind.name(),
             z.len()
         );
-        assert!((mean_vf - 1.0).abs() < 0.15, "{kind:?}: variance factor {mean_vf}");
-        assert!(rms > 0.7 && rms < 1.3, "{kind:?}: z-score rms {rms}");
+        assert!((mean_vf - 1.0).abs() < 0.15, "{}: variance factor {mean_vf}", kind.name());
+        assert!(rms > 0.7 && rms < 1.3, "{}: z-score rms {rms}", kind.name());
     }
-}
-
-fn unidentifiable(o: &Outcome) -> Vec<String> {
-    o.unidentifiable.iter().map(|u| o.layout.params[u.index].name.clone()).collect()
 }
 
 #[test]
@@ -145,31 +134,31 @@ fn auto_names_what_each_constraint_cannot_see() {
     };
     // A plane cannot see motion within itself, nor where the base is; the unit normal's
     // length is a gauge.
-    let (o, _) = run(&setup_for(Kind::Plane, true), &opts);
+    let (o, _) = run(&setup_for(kind("plane"), true), &opts);
     let n = unidentifiable(&o);
     for want in ["base.x", "base.yaw", "plane0.nz", "d1", "theta1"] {
         assert!(n.contains(&want.to_string()), "plane: {want} in {n:?}");
     }
     assert!(!o.scale_observable);
     // A point fixes the tool point: no base, and a point has no gauge.
-    let (o, _) = run(&setup_for(Kind::Point, true), &opts);
+    let (o, _) = run(&setup_for(kind("point"), true), &opts);
     let n = unidentifiable(&o);
     assert!(
         n.contains(&"base.z".to_string()) && !n.iter().any(|x| x.starts_with("point.")),
         "point: {n:?}"
     );
     // A line: the point's slide along it and the direction's length are gauges.
-    let (o, _) = run(&setup_for(Kind::Line, true), &opts);
+    let (o, _) = run(&setup_for(kind("line"), true), &opts);
     let n = unidentifiable(&o);
     assert_eq!(n.iter().filter(|x| x.starts_with("line.p")).count(), 1, "line: {n:?}");
     assert_eq!(n.iter().filter(|x| x.starts_with("line.u")).count(), 1, "line: {n:?}");
     // A distance measurement carries the length scale; a ball bar does not.
-    let (o, _) = run(&setup_for(Kind::Distance, true), &opts);
+    let (o, _) = run(&setup_for(kind("distance"), true), &opts);
     assert!(o.scale_observable);
-    let (o, _) = run(&setup_for(Kind::Ballbar, true), &opts);
+    let (o, _) = run(&setup_for(kind("ballbar"), true), &opts);
     assert!(!o.scale_observable);
     // Rotation of the tool about the peg's axis is invisible.
-    let (o, _) = run(&setup_for(Kind::LineOrientation, true), &opts);
+    let (o, _) = run(&setup_for(kind("line-orientation"), true), &opts);
     assert!(unidentifiable(&o).contains(&"tool.yaw".to_string()), "{:?}", unidentifiable(&o));
 }
 
@@ -180,14 +169,14 @@ fn a_plane_only_campaign_collapses_without_guards_and_not_with_them() {
         seed: 9,
         ..Default::default()
     };
-    let (bare, _) = run(&setup_for(Kind::Plane, false), &opts);
+    let (bare, _) = run(&setup_for(kind("plane"), false), &opts);
     let a2 = bare.layout.index_of("a2").unwrap();
     // Without guards every length shrinks toward zero and the residual vanishes.
     assert!(bare.estimate[a2].abs() < 0.01, "a2 = {}", bare.estimate[a2]);
     assert!(bare.covariance.variance_factor < 1e-6);
     assert!(bare.degenerate, "the collapse is flagged");
     assert!(bare.warnings.iter().any(|w| w.contains("far below the stated noise")));
-    let (guarded, truth) = run(&setup_for(Kind::Plane, true), &opts);
+    let (guarded, truth) = run(&setup_for(kind("plane"), true), &opts);
     assert!(
         (guarded.estimate[a2] - truth[a2]).abs() < 2e-3,
         "a2 = {} vs {}",
@@ -201,7 +190,7 @@ fn a_plane_only_campaign_collapses_without_guards_and_not_with_them() {
 /// A campaign mixing a laser tracker (which also registers the unknown base) with touches
 /// of two planes, which existing methods never combine (seed 000, section 4.1.1).
 fn mixed_setup() -> Setup {
-    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/setups");
+    let dir = support::data("setups");
     let text = std::fs::read_to_string(dir.join("puma560_dh.toml")).unwrap().replace(
         "[measurement]\nkind = \"position\"\nsigma = 2.0e-5\n",
         "[measurement]\nkind = \"mixed\"\n",
@@ -212,7 +201,7 @@ fn mixed_setup() -> Setup {
 #[test]
 fn a_mixed_campaign_recovers_its_truth_and_reports_each_block() {
     let s = mixed_setup();
-    assert_eq!(s.measurement.blocks.len(), 2);
+    assert_eq!(s.spec.blocks.len(), 2);
     let (o, _) = run(
         &s,
         &SimOptions {
@@ -224,7 +213,7 @@ fn a_mixed_campaign_recovers_its_truth_and_reports_each_block() {
         },
     );
     assert!(o.validation.as_ref().unwrap().1.rms < 1e-9);
-    assert_eq!(o.measured_equations, vec![3, 1]);
+    assert_eq!(o.measured_equations(), vec![3, 1]);
     assert!(o.scale_observable, "the tracker carries the length scale");
     assert!(o.layout.index_of("plane1.offset").is_some(), "two planes");
     let mut z = Vec::new();
@@ -244,6 +233,6 @@ fn a_mixed_campaign_recovers_its_truth_and_reports_each_block() {
                 .map(|(_, v)| v),
         );
     }
-    let rms = (z.iter().map(|v| v * v).sum::<f64>() / z.len() as f64).sqrt();
+    let rms = rms(&z);
     assert!(rms > 0.8 && rms < 1.2, "z-score rms {rms}");
 }

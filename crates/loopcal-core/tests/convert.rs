@@ -2,23 +2,19 @@
 //! `tests/data/models/`: URDF -> DH -> MDH -> URDF with equal forward kinematics, and the
 //! errors of impossible conversions.
 
-use std::f64::consts::PI;
-use std::path::{Path, PathBuf};
+mod support;
 
-use loopcal_core::model::convert::{change_convention, serial_to_chain, serial_to_urdf, urdf_to_serial};
-use loopcal_core::model::serial::{Convention, DhRow, Frame6, JointType, SerialArm};
-use loopcal_core::urdf::{load_chain, parse_chain, UrdfChain, UrdfJointKind};
-use nalgebra::Isometry3;
+use std::f64::consts::PI;
+use std::path::Path;
+
+use loopcal_core::io::urdf::{parse_chain, serial_to_urdf};
+use loopcal_core::model::convert::{change_convention, serial_to_chain, urdf_to_serial};
+use loopcal_core::model::serial::{Convention, DhRow, SerialArm};
+use loopcal_core::model::urdf_chain::{UrdfChain, UrdfJointKind};
+use loopcal_core::model::{Frame6, JointType, Kinematics};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-
-fn model(file: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/models").join(file)
-}
-
-fn load(file: &str, base: &str, tip: &str) -> UrdfChain {
-    load_chain(&model(file), base, tip).unwrap_or_else(|e| panic!("{file} {base} -> {tip}: {e}"))
-}
+use support::{fk, load_urdf as load, pose_diff_max as pose_diff};
 
 /// Serial chains of the models (every base/tip pair of `tests/urdf.rs`).
 const CHAINS: &[(&str, &str, &str)] = &[
@@ -44,18 +40,6 @@ const CHAINS: &[(&str, &str, &str)] = &[
     ("talos_full_v2.urdf", "base_link", "right_sole_link"),
     ("tx40_mdh_modified.urdf", "base_link", "tool0"),
 ];
-
-/// Position (m) or rotation (rad) difference, the larger.
-fn pose_diff(a: &Isometry3<f64>, b: &Isometry3<f64>) -> f64 {
-    (a.translation.vector - b.translation.vector)
-        .norm()
-        .max(a.rotation.angle_to(&b.rotation))
-}
-
-fn fk(arm: &SerialArm, q: &[f64]) -> Isometry3<f64> {
-    let (chain, layout) = arm.build();
-    chain.tool_frame(&layout.nominal(), q, 0)
-}
 
 /// q = 0 and 20 random readings: within the limits, ±pi for continuous joints.
 fn configurations(chain: &UrdfChain, rng: &mut ChaCha8Rng) -> Vec<Vec<f64>> {
@@ -247,9 +231,9 @@ fn degenerate_axes_gains_and_tools() {
             let c = change_convention(&b, conv).unwrap();
             assert_eq!(b.gains, a.gains);
             assert_eq!(b.tools.len(), 2);
-            let (ca, la) = a.build();
-            let (cb, lb) = b.build();
-            let (cc, lc) = c.build();
+            let (ca, la) = a.chain();
+            let (cb, lb) = b.chain();
+            let (cc, lc) = c.chain();
             for _ in 0..20 {
                 let q: Vec<f64> = (0..table.len()).map(|_| rng.random_range(-2.0..2.0)).collect();
                 for tool in 0..2 {

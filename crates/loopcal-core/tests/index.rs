@@ -6,7 +6,8 @@
 
 use std::path::{Path, PathBuf};
 
-use loopcal_core::mechanism::{self, CalibrationIndex, Joint, JointType, Mechanism, Space};
+use loopcal_core::io::mechanism as mechanism_file;
+use loopcal_core::mechanism::{CalibrationIndex, Joint, JointType, Mechanism, Space};
 use loopcal_core::Error;
 
 fn data(name: &str) -> PathBuf {
@@ -15,7 +16,7 @@ fn data(name: &str) -> PathBuf {
 
 fn index_of(name: &str) -> CalibrationIndex {
     let path = data(name);
-    match mechanism::load(&path) {
+    match mechanism_file::load(&path) {
         Ok(m) => m.index(),
         Err(e) => panic!("{}: {e}", path.display()),
     }
@@ -274,7 +275,7 @@ fn single_loop_calibration_index_is_sensors_plus_constraints_of_the_end_joint() 
             let f = t.freedom(Space::Spatial).unwrap();
             for s in 0..=f {
                 let text = serial_closed_by(n, &format!("type = \"{t}\""), s);
-                let ix = mechanism::parse(&text, Path::new("eq7.toml")).unwrap().index();
+                let ix = mechanism_file::parse(&text, Path::new("eq7.toml")).unwrap().index();
                 assert_eq!(ix.calibration_index, (s + 6 - f) as i64, "{n} joints, {t}");
                 assert_eq!(ix.loops, 1);
             }
@@ -284,8 +285,8 @@ fn single_loop_calibration_index_is_sensors_plus_constraints_of_the_end_joint() 
 
 #[test]
 fn freedom_may_replace_type() {
-    let a = mechanism::parse(&serial_closed_by(6, "type = \"point-plane\"", 0), Path::new("a.toml")).unwrap();
-    let b = mechanism::parse(&serial_closed_by(6, "freedom = 5", 0), Path::new("b.toml")).unwrap();
+    let a = mechanism_file::parse(&serial_closed_by(6, "type = \"point-plane\"", 0), Path::new("a.toml")).unwrap();
+    let b = mechanism_file::parse(&serial_closed_by(6, "freedom = 5", 0), Path::new("b.toml")).unwrap();
     assert_eq!(a.index(), b.index());
 }
 
@@ -311,10 +312,10 @@ sensed = 1
 type = "revolute"
 between = [3, 0]
 "#;
-    let ix = mechanism::parse(text, Path::new("fourbar.toml")).unwrap().index();
+    let ix = mechanism_file::parse(text, Path::new("fourbar.toml")).unwrap().index();
     assert_eq!((ix.lambda, ix.mobility, ix.sensors, ix.calibration_index), (3, 1, 2, 1));
     // The same linkage as a spherical four-bar has the same counts.
-    let sph = mechanism::parse(&text.replace("planar", "spherical"), Path::new("fourbar.toml"))
+    let sph = mechanism_file::parse(&text.replace("planar", "spherical"), Path::new("fourbar.toml"))
         .unwrap()
         .index();
     assert_eq!((sph.mobility, sph.calibration_index), (1, 1));
@@ -340,7 +341,7 @@ sensed = 1
 type = "point-line"
 between = [2, 0]
 "#;
-    let ix = mechanism::parse(text, Path::new("slot.toml")).unwrap().index();
+    let ix = mechanism_file::parse(text, Path::new("slot.toml")).unwrap().index();
     assert_eq!((ix.mobility, ix.sensors, ix.calibration_index), (1, 2, 1));
     assert_eq!(JointType::Free.freedom(Space::Planar), Some(3));
     assert_eq!(JointType::Spherical.freedom(Space::Planar), None);
@@ -377,7 +378,7 @@ fn min_poses_is_the_ceiling_of_parameters_over_c() {
 #[test]
 fn parameters_in_the_file_give_min_poses() {
     let text = serial_closed_by(6, "type = \"free\"", 6).replace("links = 7", "links = 7\nparameters = 42\nname = \"arm\"");
-    let m = mechanism::parse(&text, Path::new("p.toml")).unwrap();
+    let m = mechanism_file::parse(&text, Path::new("p.toml")).unwrap();
     assert_eq!(m.parameters(), Some(42));
     assert_eq!(m.name(), Some("arm"));
     let ix = m.index();
@@ -467,7 +468,7 @@ sensed = 1
 /// the file and, when given, the line and field.
 #[track_caller]
 fn bad(text: &str, line: Option<usize>, field: Option<&str>) -> String {
-    let err = match mechanism::parse(text, Path::new("bad.toml")) {
+    let err = match mechanism_file::parse(text, Path::new("bad.toml")) {
         Ok(m) => panic!("accepted: {m:?}"),
         Err(e) => e,
     };
@@ -484,7 +485,7 @@ fn bad(text: &str, line: Option<usize>, field: Option<&str>) -> String {
 
 #[test]
 fn good_text_is_accepted() {
-    let ix = mechanism::parse(GOOD, Path::new("good.toml")).unwrap().index();
+    let ix = mechanism_file::parse(GOOD, Path::new("good.toml")).unwrap().index();
     assert_eq!((ix.mobility, ix.sensors, ix.calibration_index), (2, 2, 0));
 }
 
@@ -758,7 +759,7 @@ fn wrong_value_types() {
 #[test]
 fn unreadable_file() {
     let path = data("does-not-exist.toml");
-    let err = mechanism::load(&path).unwrap_err();
+    let err = mechanism_file::load(&path).unwrap_err();
     let msg = err.to_string();
     assert!(msg.contains("does-not-exist.toml"), "{msg}");
     assert!(msg.contains("cannot read the mechanism file"), "{msg}");

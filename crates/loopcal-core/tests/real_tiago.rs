@@ -4,26 +4,22 @@
 //! training / validation): registration 3.37 / 4.87, joint offsets 2.88 / 4.23, full joint
 //! placements 1.64 / 3.07.
 
-use std::path::{Path, PathBuf};
+mod support;
+
+use std::path::Path;
 
 use loopcal_core::calibrate::{calibrate, Outcome};
-use loopcal_core::io::data::{self, Columns};
 use loopcal_core::io::setup;
-use loopcal_core::model::robot::Robot;
-
-fn dir() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/real/tiago-qualisys")
-}
+use loopcal_core::model::urdf_arm::UrdfArm;
 
 fn run(model: &str) -> (setup::Setup, Outcome) {
-    let s = setup::load(&dir().join(format!("setup_{model}.toml"))).expect("setup");
-    let cols = Columns::of(&s);
-    let train = data::load(&s.measurement.data, &cols, &s.units).expect("training data");
-    let valid = data::load(s.validation.as_ref().unwrap(), &cols, &s.units).expect("validation data");
+    let s = setup::load(&support::data("real/tiago-qualisys").join(format!("setup_{model}.toml"))).expect("setup");
+    let (train, valid) = s.load_data().expect("data");
+    let valid = valid.expect("validation data");
     assert_eq!(train.poses.len(), 37);
     assert_eq!(valid.poses.len(), 62);
-    let o = calibrate(&s, &train, Some(&valid)).expect("calibrates");
-    assert!(o.lm.converged(), "{model}: {:?}", o.lm.termination);
+    let o = calibrate(&s.spec, &train, Some(&valid)).expect("calibrates");
+    assert!(o.solve.converged, "{model}: {:?}", o.solve.termination);
     (s, o)
 }
 
@@ -65,15 +61,18 @@ fn auto_model_beats_the_published_full_placement_model_on_validation() {
     );
     // The calibrated URDF reproduces the calibrated model: same tool points everywhere.
     let text = loopcal_core::io::output::calibrated_urdf(&s, &o).unwrap().unwrap();
-    let Robot::Urdf(u) = &s.robot else { panic!("URDF robot") };
-    let chain = loopcal_core::urdf::parse_chain(&text, Path::new("calibrated.urdf"), "base_link", "wrist_ft_tool_link").unwrap();
-    let calibrated = s.robot.with_values(&o.layout, &o.estimate);
-    let Robot::Urdf(cu) = calibrated else { panic!() };
+    let Some(u) = s.spec.robot.as_any().downcast_ref::<UrdfArm>() else {
+        panic!("URDF robot")
+    };
+    let chain = loopcal_core::io::urdf::parse_chain(&text, Path::new("calibrated.urdf"), "base_link", "wrist_ft_tool_link").unwrap();
+    let Some(cu) = o.robot.as_any().downcast_ref::<UrdfArm>() else {
+        panic!()
+    };
     let q = vec![0.2, 0.3, -0.4, -1.0, 1.5, 0.2, 0.7, -0.3];
     let tool = cu.tools[0].isometry();
     let base = cu.base.isometry();
     let from_urdf = base * chain.forward_kinematics(&q) * tool;
-    let from_model = o.chain.tool_frame(&o.estimate, &q, 0);
+    let from_model = o.model.tool_frame(&o.estimate, &q, 0);
     assert!((from_urdf.translation.vector - from_model.translation.vector).norm() < 1e-9);
     assert_eq!(u.chain.joints.len(), chain.joints.len());
 }

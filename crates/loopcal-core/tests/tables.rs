@@ -25,17 +25,21 @@
 //!
 //! the leading Rx(pi) going into the base (joint 1) or the previous row's alpha.
 
+mod support;
+
 use std::collections::BTreeMap;
 use std::f64::consts::PI;
 use std::path::{Path, PathBuf};
 
-use loopcal_core::model::convert::{change_convention, serial_to_urdf, urdf_to_serial};
-use loopcal_core::model::serial::{Convention, DhRow, Frame6, JointType, SerialArm};
-use loopcal_core::urdf::parse_chain;
+use loopcal_core::io::urdf::{parse_chain, serial_to_urdf};
+use loopcal_core::model::convert::{change_convention, urdf_to_serial};
+use loopcal_core::model::serial::{Convention, DhRow, SerialArm};
+use loopcal_core::model::{Frame6, JointType};
 use nalgebra::{Isometry3, Matrix3, Matrix4, Rotation3, Translation3, UnitQuaternion, Vector3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::Deserialize;
+use support::fk;
 
 /// Toolbox link (`models` -> `links` in the JSON).
 #[derive(Debug, Deserialize)]
@@ -160,11 +164,6 @@ fn arm_with(m: &Model, flipped: &[(&str, usize)]) -> Result<SerialArm, String> {
         tool_ids: vec![1],
         gains: vec![],
     })
-}
-
-fn fk(arm: &SerialArm, q: &[f64]) -> Isometry3<f64> {
-    let (chain, layout) = arm.build();
-    chain.tool_frame(&layout.nominal(), q, 0)
 }
 
 /// Largest element-wise difference of two 4x4 transforms.

@@ -1,23 +1,17 @@
 //! URDF import: chains of real robot models, reference forward kinematics against an
 //! independent DH model, the byte-preserving origin rewrite, errors, and rpy extraction.
 
-use std::f64::consts::{FRAC_PI_2, PI};
-use std::path::{Path, PathBuf};
+mod support;
 
-use loopcal_core::urdf::{load_chain, parse_chain, rotation_from_rpy, rpy_from_rotation, write_calibrated, UrdfChain, UrdfJointKind};
+use std::f64::consts::{FRAC_PI_2, PI};
+use std::path::Path;
+
+use loopcal_core::geometry::rotation::{rotation_from_rpy, rpy_from_rotation};
+use loopcal_core::io::urdf::{load_chain, parse_chain, write_calibrated};
+use loopcal_core::model::urdf_chain::UrdfJointKind;
 use nalgebra::{Isometry3, Rotation3, Translation3, UnitQuaternion, Vector3};
 use proptest::prelude::*;
-
-fn model(file: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/models").join(file)
-}
-
-fn load(file: &str, base: &str, tip: &str) -> UrdfChain {
-    match load_chain(&model(file), base, tip) {
-        Ok(c) => c,
-        Err(e) => panic!("{file} {base} -> {tip}: {e}"),
-    }
-}
+use support::{load_urdf as load, model, pose_diff};
 
 /// The error message of a result that must be an error.
 fn error_text<T: std::fmt::Debug>(r: loopcal_core::Result<T>) -> String {
@@ -37,14 +31,6 @@ impl Lcg {
     fn vec(&mut self, n: usize, scale: f64) -> Vec<f64> {
         (0..n).map(|_| scale * self.next()).collect()
     }
-}
-
-/// Position difference (m) and rotation angle (rad) between two poses.
-fn pose_diff(a: &Isometry3<f64>, b: &Isometry3<f64>) -> (f64, f64) {
-    (
-        (a.translation.vector - b.translation.vector).norm(),
-        a.rotation.angle_to(&b.rotation),
-    )
 }
 
 /// Every model with a sensible base/tip pair, the expected number of movable joints and

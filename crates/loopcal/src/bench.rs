@@ -7,7 +7,7 @@ use std::time::Instant;
 
 use indicatif::{ProgressBar, ProgressStyle};
 use loopcal_core::calibrate::calibrate;
-use loopcal_core::io::data::Campaign;
+use loopcal_core::campaign::Campaign;
 use loopcal_core::io::setup;
 use loopcal_core::{sim, Error};
 
@@ -41,7 +41,7 @@ pub fn run(sizes: &[usize], repeat: usize, quiet: bool) -> Result<ExitCode, Erro
             seed: 42,
             ..Default::default()
         };
-        let c = sim::simulate(&s, &opts);
+        let c = sim::simulate(&s.spec, &opts);
         let campaign = Campaign {
             poses: c.calibration,
             warnings: vec![],
@@ -52,9 +52,9 @@ pub fn run(sizes: &[usize], repeat: usize, quiet: bool) -> Result<ExitCode, Erro
         for _ in 0..repeat {
             bar.set_message(format!("{n} poses"));
             let t0 = Instant::now();
-            let o = calibrate(&s, &campaign, None)?;
+            let o = calibrate(&s.spec, &campaign, None)?;
             times.push(t0.elapsed().as_secs_f64());
-            iters = o.lm.iterations;
+            iters = o.solve.iterations;
             params = o.free.len();
             bar.inc(1);
         }

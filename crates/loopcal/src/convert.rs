@@ -6,10 +6,11 @@ use std::process::ExitCode;
 
 use loopcal_core::io::output::write_file;
 use loopcal_core::io::setup;
-use loopcal_core::model::convert::{serial_to_urdf, urdf_to_serial};
-use loopcal_core::model::robot::Robot;
-use loopcal_core::model::serial::{Convention, JointType, SerialArm};
-use loopcal_core::{urdf, Error, Location};
+use loopcal_core::io::urdf::{load_chain, serial_to_urdf};
+use loopcal_core::model::convert::urdf_to_serial;
+use loopcal_core::model::serial::{Convention, SerialArm};
+use loopcal_core::model::JointType;
+use loopcal_core::{Error, Location};
 
 /// A DH/MDH table as the setup file's `[robot]` section (SI units).
 fn robot_toml(arm: &SerialArm, name: &str) -> String {
@@ -58,12 +59,12 @@ pub fn run(input: &Path, out: Option<&Path>, base_link: Option<&str>, tip_link: 
                 ))
             }
         };
-        let chain = urdf::load_chain(input, b, t)?;
+        let chain = load_chain(input, b, t)?;
         let arm = urdf_to_serial(&chain, conv)?;
         robot_toml(&arm, &chain.robot_name)
     } else {
         let s = setup::load(input)?;
-        let Robot::Serial(arm) = &s.robot else {
+        let Some(arm) = s.spec.robot.as_any().downcast_ref::<SerialArm>() else {
             return Err(Error::input(
                 Location::file(input).field("robot.urdf"),
                 "the setup's robot is already a URDF",

@@ -17,9 +17,10 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand};
 use loopcal_core::analysis::stats::ErrorStats;
 use loopcal_core::calibrate::{calibrate, Outcome};
-use loopcal_core::io::{data, output, setup};
+use loopcal_core::campaign::{Campaign, PoseRecord};
+use loopcal_core::io::{campaign, mechanism, output, setup};
 use loopcal_core::loops::PoseError;
-use loopcal_core::{mechanism, sim, Error, Location};
+use loopcal_core::{sim, Error, Location};
 
 /// Kinematic calibration of robots: every calibration is a closed loop.
 #[derive(Parser)]
@@ -196,21 +197,16 @@ fn make_dir(out: &Path) -> Result<(), Error> {
 
 fn run_calibrate(setup_path: &Path, out: &Path, json: bool, quiet: bool) -> Result<ExitCode, Error> {
     let s = setup::load(setup_path)?;
-    let cols = data::Columns::of(&s);
-    let calib = data::load(&s.measurement.data, &cols, &s.units)?;
-    let valid = match &s.validation {
-        Some(v) => Some(data::load(v, &cols, &s.units)?),
-        None => None,
-    };
+    let (calib, valid) = s.load_data()?;
     for w in calib.warnings.iter().chain(valid.iter().flat_map(|v| v.warnings.iter())) {
         eprintln!("warning: {w}");
     }
-    let o = calibrate(&s, &calib, valid.as_ref())?;
+    let o = calibrate(&s.spec, &calib, valid.as_ref()).map_err(|e| s.locate(e))?;
     for w in &o.warnings {
         eprintln!("warning: {w}");
     }
     make_dir(out)?;
-    let r = output::result_json(&s, &o);
+    let r = output::result_json(&o);
     output::write_result_json(out, &r)?;
     output::write_calibrated_toml(&s, &o, out)?;
     output::write_file(&out.join("errors.csv"), &errors_csv(&s, &o, &calib, valid.as_ref()))?;
@@ -257,10 +253,10 @@ fn run_calibrate(setup_path: &Path, out: &Path, json: bool, quiet: bool) -> Resu
 
 /// Per-pose errors (m, rad) before and after calibration, with the joint readings, for
 /// plots of error against each joint outside loopcal.
-fn errors_csv(s: &setup::Setup, o: &Outcome, calib: &data::Campaign, valid: Option<&data::Campaign>) -> String {
-    let cols = s.robot.joint_columns();
+fn errors_csv(s: &setup::Setup, o: &Outcome, calib: &Campaign, valid: Option<&Campaign>) -> String {
+    let cols = s.spec.robot.joint_columns();
     let mut t = format!("set,id,tool,{},error_before,error_after,angle_before,angle_after\n", cols.join(","));
-    let mut rows = |name: &str, poses: &[data::PoseRecord], stats: &(ErrorStats, ErrorStats)| {
+    let mut rows = |name: &str, poses: &[PoseRecord], stats: &(ErrorStats, ErrorStats)| {
         for ((p, b), a) in poses.iter().zip(&stats.0.errors).zip(&stats.1.errors) {
             let q: Vec<String> = p.q.iter().map(|v| v.to_string()).collect();
             let ang = |e: &PoseError| e.angle.map_or(String::new(), |v| v.to_string());
@@ -289,22 +285,29 @@ fn run_simulate(setup_path: &Path, opts: &sim::SimOptions, out: &Path, quiet: bo
         return Err(Error::input(Location::default().field("--poses"), "must be at least 1"));
     }
     let seed = opts.seed;
-    let campaign = sim::simulate(&s, opts);
+    let simulated = sim::simulate(&s.spec, opts);
     make_dir(out)?;
-    sim::write(&s, &campaign, out)?;
-    if campaign.calibration.len() < opts.poses * s.markers.len().max(1) && !s.measurement.kind.measures_positions() {
+    campaign::write(&s, &simulated, out)?;
+    let passive: Vec<&str> = s
+        .spec
+        .blocks
+        .iter()
+        .filter(|b| b.kind.end_joint().sensed == 0)
+        .map(|b| b.kind.name())
+        .collect();
+    if simulated.calibration.len() < opts.poses * s.markers.len().max(1) && !passive.is_empty() {
         eprintln!(
             "warning: only {} of {} poses could be placed on the `{}` constraint",
-            campaign.calibration.len(),
+            simulated.calibration.len(),
             opts.poses,
-            s.measurement.kind.name()
+            passive.join("+")
         );
     }
     if json {
         let summary = serde_json::json!({
             "setup": out.join("setup.toml"),
-            "calibration_poses": campaign.calibration.len() / s.markers.len().max(1),
-            "validation_poses": campaign.validation.len() / s.markers.len().max(1),
+            "calibration_poses": simulated.calibration.len() / s.markers.len().max(1),
+            "validation_poses": simulated.validation.len() / s.markers.len().max(1),
             "seed": seed,
             "truth": out.join("truth.json"),
         });

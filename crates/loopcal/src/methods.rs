@@ -7,34 +7,44 @@ use std::process::ExitCode;
 
 use indicatif::{ProgressBar, ProgressStyle};
 use loopcal_core::calibrate::calibrate;
-use loopcal_core::io::data::Campaign;
-use loopcal_core::io::setup::{self, Kind};
+use loopcal_core::campaign::Campaign;
+use loopcal_core::io::setup;
+use loopcal_core::loops::{registry, LoopKind};
 use loopcal_core::{sim, Error};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use crate::bench::EXAMPLE_SETUP;
 
-/// The methods compared (a rigid fixture needs a redundant arm, or several fixtures, and
-/// is left out for the 6-DOF PUMA).
-const KINDS: [Kind; 11] = [
-    Kind::Pose,
-    Kind::Pose5,
-    Kind::Position,
-    Kind::Point,
-    Kind::LineOrientation,
-    Kind::Hinge,
-    Kind::Line,
-    Kind::Theodolite,
-    Kind::Distance,
-    Kind::Ballbar,
-    Kind::Plane,
+/// The order of the table's rows, by loop kind; kinds registered beside these follow. A
+/// rigid fixture needs a redundant arm, or several fixtures, and is left out for the 6-DOF
+/// PUMA.
+const ORDER: [&str; 11] = [
+    "pose",
+    "pose5",
+    "position",
+    "point",
+    "line-orientation",
+    "hinge",
+    "line",
+    "theodolite",
+    "distance",
+    "ballbar",
+    "plane",
 ];
 
+/// The loop kinds compared, in table order.
+fn kinds() -> Vec<&'static dyn LoopKind> {
+    let all = registry::all();
+    let mut out: Vec<&'static dyn LoopKind> = ORDER.iter().filter_map(|n| registry::find(n)).collect();
+    out.extend(all.into_iter().filter(|k| !ORDER.contains(&k.name()) && k.name() != "rigid"));
+    out
+}
+
 /// The example setup closed by `kind` (with a known base where it cannot be registered).
-fn setup_text(kind: Kind) -> String {
+fn setup_text(kind: &dyn LoopKind) -> String {
     let mut t = EXAMPLE_SETUP.replace("kind = \"position\"", &format!("kind = \"{}\"\nsigma_angle = 1.0e-4", kind.name()));
-    if !kind.measures_positions() {
+    if !kind.flags().registers_base {
         t = t.replace(
             "[robot.tool]",
             "[robot.base]\nxyz = [1.2, 0.3, -0.2]\nrpy = [0.0, 0.0, 2.5]\n\n[robot.tool]",
@@ -45,20 +55,21 @@ fn setup_text(kind: Kind) -> String {
 
 /// Runs the comparison and prints a Markdown table.
 pub fn run(poses: usize, seeds: u64, quiet: bool) -> Result<ExitCode, Error> {
+    let kinds = kinds();
     let bar = if quiet {
         ProgressBar::hidden()
     } else {
-        ProgressBar::new(KINDS.len() as u64 * seeds)
+        ProgressBar::new(kinds.len() as u64 * seeds)
     };
     bar.set_style(ProgressStyle::with_template("{bar:40} {pos}/{len} {msg}").expect("template"));
     let mut rows = Vec::new();
-    for kind in KINDS {
+    for kind in kinds {
         let s = setup::parse(&setup_text(kind), std::path::Path::new("examples/puma560/setup.toml"))?;
         let (mut val, mut cal, mut acc, mut free) = (Vec::new(), Vec::new(), Vec::new(), 0);
         for seed in 0..seeds {
             bar.set_message(kind.name());
             let c = sim::simulate(
-                &s,
+                &s.spec,
                 &sim::SimOptions {
                     poses,
                     validation_poses: 50,
@@ -66,20 +77,16 @@ pub fn run(poses: usize, seeds: u64, quiet: bool) -> Result<ExitCode, Error> {
                     ..Default::default()
                 },
             );
-            let campaign = |p| Campaign {
-                poses: p,
-                warnings: vec![],
-            };
             let truth = c.truth.clone();
-            let o = calibrate(&s, &campaign(c.calibration), Some(&campaign(c.validation)))?;
+            let o = calibrate(&s.spec, &Campaign::of(c.calibration), Some(&Campaign::of(c.validation))).map_err(|e| s.locate(e))?;
             // Position accuracy of the calibrated model against the true robot, over
             // configurations spread through the joint limits.
             let mut rng = ChaCha8Rng::seed_from_u64(99 + seed);
             let sq: f64 = (0..200)
                 .map(|_| {
-                    let q: Vec<f64> = s.limits.iter().map(|&(lo, hi)| rng.random_range(lo..hi)).collect();
-                    let a = o.chain.tool_frame(&o.estimate, &q, 0).translation.vector;
-                    let b = o.chain.tool_frame(&truth, &q, 0).translation.vector;
+                    let q: Vec<f64> = s.spec.limits.iter().map(|&(lo, hi)| rng.random_range(lo..hi)).collect();
+                    let a = o.model.tool_frame(&o.estimate, &q, 0).translation.vector;
+                    let b = o.model.tool_frame(&truth, &q, 0).translation.vector;
                     (a - b).norm_squared()
                 })
                 .sum();
@@ -91,7 +98,7 @@ pub fn run(poses: usize, seeds: u64, quiet: bool) -> Result<ExitCode, Error> {
         }
         let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
         let c = kind.equations();
-        rows.push((kind, c, free, free.div_ceil(c) + 1, mean(&cal), mean(&val), mean(&acc)));
+        rows.push((kind.name(), c, free, free.div_ceil(c) + 1, mean(&cal), mean(&val), mean(&acc)));
     }
     bar.finish_and_clear();
     println!("PUMA 560, {poses} poses per campaign, sigma 20 um (lengths) and 0.1 mrad (angles), mean of {seeds} seeded campaigns; validation on 50 noise-free poses.\n");
@@ -100,7 +107,7 @@ pub fn run(poses: usize, seeds: u64, quiet: bool) -> Result<ExitCode, Error> {
     for (kind, c, free, least, cal, val, acc) in rows {
         println!(
             "| {} | {c} | {free} | {least} | {:.1} | {:.2} | {:.1} |",
-            kind.name(),
+            kind,
             cal * 1e6,
             val * 1e6,
             acc * 1e6

@@ -10,10 +10,11 @@ use std::fmt::Write;
 
 use loopcal_core::analysis::covariance::correlation;
 use loopcal_core::calibrate::{whitened_residuals, Outcome, Status};
-use loopcal_core::io::data::PoseRecord;
+use loopcal_core::campaign::PoseRecord;
 use loopcal_core::io::output::{ErrorSummary, ResultJson};
 use loopcal_core::io::setup::Setup;
-use loopcal_core::model::serial::JointType;
+pub use loopcal_core::io::text::escape_markup as esc;
+use loopcal_core::model::JointType;
 use loopcal_core::params::Quantity;
 
 use crate::plots;
@@ -23,22 +24,6 @@ pub const STRONG_CORRELATION: f64 = 0.9;
 
 /// Most strongly correlated pairs listed.
 const MAX_PAIRS: usize = 25;
-
-/// Escapes text for HTML and XML content and attribute values.
-pub fn esc(s: &str) -> String {
-    let mut o = String::with_capacity(s.len());
-    for c in s.chars() {
-        match c {
-            '&' => o.push_str("&amp;"),
-            '<' => o.push_str("&lt;"),
-            '>' => o.push_str("&gt;"),
-            '"' => o.push_str("&quot;"),
-            '\'' => o.push_str("&#39;"),
-            c => o.push(c),
-        }
-    }
-    o
-}
 
 /// Formats a value in display units for its quantity.
 fn show(v: f64, q: Quantity) -> String {
@@ -225,7 +210,7 @@ say little about accuracy elsewhere in the workspace.</p>\n";
         "<p>Expected calibration RMS for the stated noise (σ√3 per point): {}. A posteriori variance factor \
 s² = <span id=\"variance-factor\">{:.4}</span> on {} degrees of freedom (1 means the residuals match the \
 stated noise); standard errors are {}.</p>",
-        mm(setup.measurement.sigma * 3f64.sqrt()),
+        mm(setup.spec.blocks[0].noise.sigma * 3f64.sqrt()),
         r.variance_factor,
         r.degrees_of_freedom,
         if r.std_scaled_by_variance_factor {
@@ -290,8 +275,8 @@ fn joints(d: &mut Doc, setup: &Setup, o: &Outcome, poses: &[PoseRecord], valid: 
     let (f, unit) = plots::length_unit(max);
     let ytop = plots::upper(max * f);
     let mut body = String::from("<div class=\"grid\">");
-    let names = setup.robot.joint_columns();
-    for (i, jt) in setup.robot.joint_types().into_iter().enumerate() {
+    let names = setup.spec.robot.joint_columns();
+    for (i, jt) in setup.spec.robot.joint_types().into_iter().enumerate() {
         let (scale, ju) = match jt {
             JointType::Revolute => (180.0 / std::f64::consts::PI, "°"),
             JointType::Prismatic => (1e3, "mm"),
@@ -306,6 +291,7 @@ fn joints(d: &mut Doc, setup: &Setup, o: &Outcome, poses: &[PoseRecord], valid: 
         let val = valid.map(|v| pts(v, &val_err)).unwrap_or_default();
         // The x axis spans the joint limits, widened to the data if they go beyond.
         let (mut lo, mut hi) = setup
+            .spec
             .limits
             .get(i)
             .map(|&(a, b)| (a * scale, b * scale))
@@ -483,7 +469,7 @@ observability index O1 = <span id=\"o1\">{:.4e}</span>.</p>",
         &r.observability.singular_values,
         1,
     );
-    let conv = plots::log_line("Convergence", "accepted step", "residual sum of squares", &o.lm.history, 0);
+    let conv = plots::log_line("Convergence", "accepted step", "residual sum of squares", &o.solve.history, 0);
     let a = d.figure(
         "fig-singular-values",
         &sv,
@@ -500,7 +486,7 @@ poses hardly excite; their ratio is the condition number.",
 
 fn residuals(d: &mut Doc, o: &Outcome, r: &ResultJson, poses: &[PoseRecord]) {
     d.section("sec-residuals");
-    let res = whitened_residuals(&o.chain, &o.loops, &o.estimate, poses);
+    let res = whitened_residuals(&*o.model, &o.loops, &o.estimate, poses);
     let v: Vec<f64> = res.iter().cloned().collect();
     let outside = v.iter().filter(|x| x.abs() >= plots::HISTOGRAM_RANGE).count();
     let hist = d.figure(

@@ -8,7 +8,7 @@
 //! condition number is their ratio, and the observability index O1 of Borm & Menq is
 //! (sigma_1 ... sigma_n)^(1/n) / sqrt(m).
 
-use nalgebra::{DMatrix, DVector};
+use nalgebra::DMatrix;
 
 /// Covariance and observability of a solution.
 #[derive(Debug, Clone)]
@@ -29,12 +29,6 @@ pub struct Covariance {
     pub condition_number: f64,
     /// Observability index O1 (Borm & Menq).
     pub o1: f64,
-}
-
-/// Covariance and observability from the whitened Jacobian `jac` and residuals `r` at the
-/// solution. `scale` multiplies by the a posteriori variance factor.
-pub fn covariance(jac: &DMatrix<f64>, r: &DVector<f64>, scale: bool) -> Covariance {
-    covariance_parts(jac, jac.nrows(), r.norm_squared(), 0, scale)
 }
 
 /// The covariance from a compact form of the whitened Jacobian: `jac` holds, above its
@@ -113,6 +107,7 @@ pub fn correlation(cov: &DMatrix<f64>) -> DMatrix<f64> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use nalgebra::DVector;
 
     #[test]
     fn straight_line_covariance_matches_closed_form() {
@@ -120,7 +115,7 @@ mod tests {
         let t = [0.0, 1.0, 2.0, 3.0, 4.0];
         let jac = DMatrix::from_fn(5, 2, |i, j| if j == 0 { 1.0 } else { t[i] });
         let r = DVector::from_vec(vec![0.1, -0.2, 0.15, 0.05, -0.1]);
-        let c = covariance(&jac, &r, true);
+        let c = covariance_parts(&jac, 5, r.norm_squared(), 0, true);
         let s2 = r.norm_squared() / 3.0;
         let sxx = 10.0;
         assert!((c.std[1] - (s2 / sxx).sqrt()).abs() < 1e-14);

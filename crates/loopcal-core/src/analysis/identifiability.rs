@@ -17,15 +17,27 @@ use nalgebra::{DMatrix, DVector};
 /// kept columns is below this norm (the sine of its angle to that span) is unidentifiable.
 pub const DEFAULT_TOLERANCE: f64 = 1e-6;
 
+/// Why a candidate was dropped.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Why {
+    /// It has no effect at all on the measurements.
+    NoEffect,
+    /// Its column lies in the span of the kept ones (to the tolerance).
+    Dependent,
+    /// It is separable, but its standard error from the stated noise would be at least
+    /// this much, above its bound: it could only be estimated from noise.
+    Noise(f64),
+}
+
 /// A parameter that the data cannot separate from the kept ones.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Dropped {
-    /// Index of the candidate (in the order given to [`select`]).
+    /// Index of the candidate (in the order given to [`select_with_bounds`]).
     pub candidate: usize,
     /// Relative norm of its column's part outside the kept span (0 when it has no effect).
     pub residual: f64,
-    /// Whether the parameter has no effect at all on the measurements.
-    pub no_effect: bool,
+    /// Why it was dropped.
+    pub why: Why,
     /// Its column as a combination of kept candidates: (candidate, coefficient), in the
     /// parameters' own units, largest first.
     pub combination: Vec<(usize, f64)>,
@@ -41,15 +53,11 @@ pub struct Selection {
 }
 
 /// Splits the columns of `jac` (candidates in priority order) into identifiable and
-/// unidentifiable ones (module documentation).
-pub fn select(jac: &DMatrix<f64>, tolerance: f64) -> Selection {
-    select_with_bounds(jac, tolerance, &vec![f64::INFINITY; jac.ncols()])
-}
-
-/// As [`select`], and also drops a candidate whose standard error, were it added to the
-/// kept ones, would exceed `max_std[c]`: with whitened columns that error is at least
-/// 1 / (|J_c| r_c), r_c the relative norm of its part outside the kept span. Such a
-/// parameter could only be "estimated" from noise.
+/// unidentifiable ones (module documentation), and also drops a candidate whose standard
+/// error, were it added to the kept ones, would exceed `max_std[c]`: with whitened columns
+/// that error is at least 1 / (|J_c| r_c), r_c the relative norm of its part outside the
+/// kept span. Such a parameter could only be "estimated" from noise (pass infinite bounds
+/// for the rank test alone).
 pub fn select_with_bounds(jac: &DMatrix<f64>, tolerance: f64, max_std: &[f64]) -> Selection {
     let m = jac.nrows();
     let norms: Vec<f64> = (0..jac.ncols()).map(|c| jac.column(c).norm()).collect();
@@ -62,7 +70,7 @@ pub fn select_with_bounds(jac: &DMatrix<f64>, tolerance: f64, max_std: &[f64]) -
             dropped.push(Dropped {
                 candidate: c,
                 residual: 0.0,
-                no_effect: true,
+                why: Why::NoEffect,
                 combination: vec![],
             });
             continue;
@@ -80,14 +88,15 @@ pub fn select_with_bounds(jac: &DMatrix<f64>, tolerance: f64, max_std: &[f64]) -
             }
         }
         let res = v.norm();
-        if res > tolerance && 1.0 / (norms[c] * res) <= max_std[c] {
+        let std_bound = 1.0 / (norms[c] * res);
+        if res > tolerance && std_bound <= max_std[c] {
             basis.push(v / res);
             kept.push(c);
         } else {
             dropped.push(Dropped {
                 candidate: c,
                 residual: res,
-                no_effect: false,
+                why: if res > tolerance { Why::Noise(std_bound) } else { Why::Dependent },
                 combination: vec![],
             });
         }
@@ -99,7 +108,7 @@ pub fn select_with_bounds(jac: &DMatrix<f64>, tolerance: f64, max_std: &[f64]) -
             jk.set_column(i, &jac.column(c));
         }
         let qr = jk.qr();
-        for d in dropped.iter_mut().filter(|d| !d.no_effect) {
+        for d in dropped.iter_mut().filter(|d| d.why != Why::NoEffect) {
             let mut b = jac.column(d.candidate).into_owned();
             qr.q_tr_mul(&mut b);
             let mut x = b.rows(0, kept.len()).into_owned();
@@ -132,7 +141,7 @@ mod tests {
                 1.0, 0.0, 2.0, 0.0, 1.0, 0.0, 1.0, -1.0, 0.0, 2.0, 1.0, 1.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0,
             ],
         );
-        let s = select(&m, DEFAULT_TOLERANCE);
+        let s = select_with_bounds(&m, DEFAULT_TOLERANCE, &[f64::INFINITY; 5]);
         assert_eq!(s.kept, vec![0, 1, 4]);
         assert_eq!(s.dropped.len(), 2);
         let d = &s.dropped[0];
@@ -140,6 +149,14 @@ mod tests {
         assert_eq!(d.combination.len(), 2);
         let coef = |k| d.combination.iter().find(|t| t.0 == k).unwrap().1;
         assert!((coef(0) - 2.0).abs() < 1e-12 && (coef(1) + 1.0).abs() < 1e-12);
-        assert!(s.dropped[1].no_effect);
+        assert_eq!(s.dropped[0].why, Why::Dependent);
+        assert_eq!(s.dropped[1].why, Why::NoEffect);
+        // A separable column whose error bound exceeds its limit is dropped for noise.
+        let s = select_with_bounds(
+            &m,
+            DEFAULT_TOLERANCE,
+            &[f64::INFINITY, f64::INFINITY, f64::INFINITY, f64::INFINITY, 0.1],
+        );
+        assert!(matches!(s.dropped.last().unwrap().why, Why::Noise(b) if b > 0.1));
     }
 }

@@ -1,8 +1,8 @@
 //! Error statistics over a set of poses.
 
-use crate::io::data::PoseRecord;
+use crate::campaign::PoseRecord;
 use crate::loops::{Loops, PoseError};
-use crate::model::Chain;
+use crate::model::Kinematics;
 
 /// Per-pose errors and their summaries.
 #[derive(Debug, Clone, PartialEq)]
@@ -13,20 +13,19 @@ pub struct ErrorStats {
     pub rms: f64,
     /// Largest position error (m).
     pub max: f64,
-    /// sqrt(mean angle^2) (rad), pose measurements only.
+    /// sqrt(mean angle^2) (rad) over the poses that measure an orientation (pose, pose5);
+    /// `None` when none does.
     pub rms_angle: Option<f64>,
 }
 
 /// Errors of the model `phi` on `poses`.
-pub fn error_stats(chain: &Chain, loops: &Loops, phi: &[f64], poses: &[PoseRecord]) -> ErrorStats {
-    let errors: Vec<PoseError> = loops.pose_errors(chain, phi, poses);
+pub fn error_stats(model: &dyn Kinematics, loops: &Loops, phi: &[f64], poses: &[PoseRecord]) -> ErrorStats {
+    let errors: Vec<PoseError> = loops.pose_errors(model, phi, poses);
     let n = errors.len().max(1) as f64;
     let rms = (errors.iter().map(|e| e.position * e.position).sum::<f64>() / n).sqrt();
     let max = errors.iter().map(|e| e.position).fold(0.0, f64::max);
-    let rms_angle = errors
-        .first()
-        .and_then(|e| e.angle)
-        .map(|_| (errors.iter().map(|e| e.angle.unwrap_or(0.0).powi(2)).sum::<f64>() / n).sqrt());
+    let angles: Vec<f64> = errors.iter().filter_map(|e| e.angle).collect();
+    let rms_angle = (!angles.is_empty()).then(|| (angles.iter().map(|a| a * a).sum::<f64>() / angles.len() as f64).sqrt());
     ErrorStats {
         errors,
         rms,

@@ -1,3 +1,105 @@
-//! Estimators. [`lm`] is the Levenberg–Marquardt core every other estimator builds on.
+//! Estimators behind one interface: each gets the stacked problem at its start values
+//! ([`Input`]) and returns one estimator-neutral [`Report`] (estimates, whitened residuals,
+//! the triangular factor of the data rows for the covariance, iterations, termination and
+//! history), which the pipeline's covariance and diagnostics stages, the output files and
+//! the report read. An estimator is a file of its own found by name through the
+//! [`registry`]; [`lm`] is the Levenberg–Marquardt core they build on.
+//!
+//! - `lm` ([`ols`]): ordinary least squares on the whitened loop residuals;
+//! - `weighted` ([`weighted`]): weighted least squares with input noise (seed 000,
+//!   section 5): the joint readings' noise enters each pose's covariance.
 
 pub mod lm;
+pub mod ols;
+pub mod registry;
+pub mod weighted;
+
+use nalgebra::{DMatrix, DVector};
+
+use crate::problem::CalibrationProblem;
+use lm::{LmOptions, LmReport};
+
+/// What every estimator gets.
+pub struct Input<'a> {
+    /// The stacked problem at the start values: free parameters, priors.
+    pub problem: &'a CalibrationProblem<'a>,
+    /// Std dev of each joint reading (rad or m).
+    pub joint_sigma: &'a [f64],
+    /// Iteration limit.
+    pub max_iterations: usize,
+}
+
+/// What every estimator returns.
+#[derive(Debug, Clone)]
+pub struct Report {
+    /// Values of all parameters (fixed ones as given).
+    pub estimate: Vec<f64>,
+    /// Whitened (and weighted) residuals at the estimate: the poses' rows, then the priors'.
+    pub residuals: DVector<f64>,
+    /// Number of the poses' rows.
+    pub data_rows: usize,
+    /// Triangular factor R (free x free) of the whitened Jacobian of the poses' rows at the
+    /// estimate, with the weights the estimator used: the covariance is built from it.
+    pub data_factor: DMatrix<f64>,
+    /// Outer iterations (Jacobian evaluations).
+    pub iterations: usize,
+    /// Residual evaluations.
+    pub evaluations: usize,
+    /// Whether the estimator reached a minimum.
+    pub converged: bool,
+    /// Why it stopped.
+    pub termination: String,
+    /// Objective (sum of squared whitened residuals) at the start and after each step.
+    pub history: Vec<f64>,
+    /// Things the estimator wants the user to know.
+    pub warnings: Vec<String>,
+}
+
+impl Report {
+    /// The report of a Levenberg–Marquardt run on `problem` (whose weights are the ones
+    /// used): residuals from the run, the data factor evaluated at its solution.
+    pub fn from_lm(problem: &CalibrationProblem, lm: LmReport) -> Report {
+        let estimate = problem.full(&lm.x);
+        let data_rows = problem.pose_rows();
+        let (data_factor, _) = problem.data_factor_at(&estimate, &lm.residuals.rows(0, data_rows).into_owned());
+        Report {
+            estimate,
+            residuals: lm.residuals,
+            data_rows,
+            data_factor,
+            iterations: lm.iterations,
+            evaluations: lm.evaluations,
+            converged: lm.termination.converged(),
+            termination: lm.termination.describe().to_string(),
+            history: lm.history,
+            warnings: Vec::new(),
+        }
+    }
+    /// Sum of squares of the poses' whitened residuals.
+    pub fn data_cost(&self) -> f64 {
+        self.residuals.rows(0, self.data_rows).norm_squared()
+    }
+}
+
+/// An estimator (module documentation).
+pub trait Estimator: Send + Sync + std::fmt::Debug {
+    /// Name in the setup's `[method] estimator`.
+    fn name(&self) -> &'static str;
+    /// Whether the setup gives what this estimator needs (checked when the setup is read):
+    /// why not, otherwise.
+    fn requirements(&self, _joint_sigma: &[f64]) -> Result<(), String> {
+        Ok(())
+    }
+    /// Estimates the free parameters of `input.problem` from its start values.
+    fn estimate(&self, input: &Input) -> Report;
+}
+
+/// Levenberg–Marquardt options of a full solve.
+pub fn solve_options(max_iterations: usize) -> LmOptions {
+    LmOptions {
+        max_iterations,
+        ftol: 1e-12,
+        xtol: 1e-10,
+        ..LmOptions::default()
+    }
+}

@@ -1,102 +1,33 @@
 //! Measurement CSV files: a header row, then one row per pose, columns matched by name.
-//! Values are converted to SI with the setup's [`Units`].
+//! Which columns a reading has, and how its values become a reading, is the loop kind's
+//! ([`crate::loops::LoopKind::columns`], [`crate::loops::LoopKind::reading`]); values are
+//! converted to SI with the setup's [`Units`].
 
 use std::path::Path;
 
-use nalgebra::{Quaternion, UnitQuaternion, Vector3};
-
-use super::setup::{Kind, Units};
+use super::toml_errors::read_text;
+use super::units::Units;
+use crate::campaign::{Campaign, PoseRecord, Reading};
 use crate::error::{Error, Location, Result};
-use crate::model::serial::JointType;
-
-/// How far a pose quaternion's norm may stray from 1 before the row is rejected.
-pub const QUATERNION_NORM_TOLERANCE: f64 = 1e-3;
-
-/// What the instrument measured at one pose.
-#[derive(Debug, Clone, PartialEq)]
-pub enum Measured {
-    /// A tool point (m).
-    Position(Vector3<f64>),
-    /// A tool frame: position (m) and orientation.
-    Pose(Vector3<f64>, UnitQuaternion<f64>),
-    /// A tool point and the unit direction of the tool z axis.
-    Pose5(Vector3<f64>, Vector3<f64>),
-    /// A measured length (m).
-    Distance(f64),
-    /// A touch of plane `id`.
-    Plane(usize),
-    /// Pan and tilt angles (rad).
-    Angles(f64, f64),
-    /// A passive constraint: no reading.
-    Constraint,
-}
-
-impl Measured {
-    /// The measured position, for kinds that measure one.
-    pub fn position(&self) -> Option<Vector3<f64>> {
-        match self {
-            Measured::Position(p) | Measured::Pose(p, _) | Measured::Pose5(p, _) => Some(*p),
-            _ => None,
-        }
-    }
-}
-
-/// How far a measured unit direction's norm may stray from 1.
-pub const DIRECTION_NORM_TOLERANCE: f64 = 1e-3;
-
-/// One pose: joint readings and the measurement.
-#[derive(Debug, Clone, PartialEq)]
-pub struct PoseRecord {
-    /// Identifier (the `id` column, or the 1-based row number).
-    pub id: String,
-    /// 1-based line in the file.
-    pub line: usize,
-    /// Joint readings (SI).
-    pub q: Vec<f64>,
-    /// The measurement.
-    pub measured: Measured,
-    /// Which tool (marker point) was measured: index into the setup's markers.
-    pub tool: usize,
-    /// Which block of a mixed campaign the row belongs to (0 for a single-kind campaign).
-    pub block: usize,
-}
-
-/// A measurement file.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Campaign {
-    /// The poses in file order.
-    pub poses: Vec<PoseRecord>,
-    /// Warnings (unknown columns).
-    pub warnings: Vec<String>,
-}
+use crate::loops::{registry, ColumnUnit, LoopKind};
+use crate::model::JointType;
 
 /// What a measurement file must hold.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Clone)]
 pub struct Columns {
-    /// Measurement kind.
-    pub kind: Kind,
     /// Joint reading columns (`q1..qn` or URDF joint names).
     pub joints: Vec<String>,
     /// Joint types, for units.
     pub joint_types: Vec<JointType>,
-    /// Markers used (1-based); one record per marker per row.
+    /// Markers used (1-based); one record per marker per row for kinds that measure points.
     pub markers: Vec<usize>,
-    /// Blocks of a mixed campaign (name, kind), chosen per row by the `block` column;
-    /// empty for a single-kind campaign.
-    pub blocks: Vec<(String, Kind)>,
+    /// The blocks (name, kind); a row's block is its `block` column in a mixed campaign.
+    pub blocks: Vec<(String, &'static dyn LoopKind)>,
+    /// Whether the campaign mixes blocks (rows name theirs in a `block` column).
+    pub mixed: bool,
 }
 
 impl Columns {
-    /// The columns a setup's calibration and validation files must have.
-    pub fn of(setup: &super::setup::Setup) -> Self {
-        Columns {
-            kind: setup.measurement.kind,
-            joints: setup.robot.joint_columns(),
-            joint_types: setup.robot.joint_types(),
-            markers: setup.markers.clone(),
-            blocks: setup.measurement.blocks.iter().map(|b| (b.name.clone(), b.kind)).collect(),
-        }
-    }
     /// Position columns of marker `k`: plain `x, y, z` for marker 1 when present.
     fn marker_columns(k: usize, headers: &csv::StringRecord) -> [String; 3] {
         let plain = headers.iter().any(|h| h == "x");
@@ -110,15 +41,15 @@ impl Columns {
 
 /// Reads a measurement CSV with the given columns.
 pub fn load(path: &Path, cols: &Columns, units: &Units) -> Result<Campaign> {
-    let text = super::setup::read_text(path)?;
+    let text = read_text(path)?;
     parse(&text, path, cols, units)
 }
 
 /// Parses measurement CSV text (see [`load`]). In a mixed campaign every row names its
 /// block in the `block` column and carries that block's columns (others may be empty).
 pub fn parse(text: &str, path: &Path, cols: &Columns, units: &Units) -> Result<Campaign> {
-    if cols.blocks.is_empty() {
-        return parse_single(text, path, cols, units, 0);
+    if !cols.mixed {
+        return parse_block(text, path, cols, units, 0);
     }
     let mut rdr = csv::ReaderBuilder::new().trim(csv::Trim::All).from_reader(text.as_bytes());
     let headers = rdr
@@ -145,6 +76,15 @@ pub fn parse(text: &str, path: &Path, cols: &Columns, units: &Units) -> Result<C
         };
         rows[b].push((line, rec));
     }
+    // Other blocks' reading columns are not unknown.
+    let known: Vec<String> = std::iter::once("block".to_string())
+        .chain(["x", "y", "z"].map(String::from))
+        .chain(
+            registry::all()
+                .iter()
+                .flat_map(|k| k.columns().extra.iter().map(|c| c.name.to_string())),
+        )
+        .collect();
     let mut poses = Vec::new();
     let mut warnings = Vec::new();
     for (b, block_rows) in rows.iter().enumerate() {
@@ -158,13 +98,13 @@ pub fn parse(text: &str, path: &Path, cols: &Columns, units: &Units) -> Result<C
         }
         let sub_text = String::from_utf8(w.into_inner().expect("in-memory CSV")).expect("UTF-8 in, UTF-8 out");
         let sub_cols = Columns {
-            kind: cols.blocks[b].1,
-            blocks: vec![],
+            blocks: vec![cols.blocks[b].clone()],
+            mixed: false,
             ..cols.clone()
         };
         // Lines of the block's own text map back to the file's lines.
         let map = |l: usize| if l >= 2 { block_rows.get(l - 2).map_or(l, |r| r.0) } else { l };
-        let c = parse_single(&sub_text, path, &sub_cols, units, b).map_err(|e| match e {
+        let c = parse_block(&sub_text, path, &sub_cols, units, b).map_err(|e| match e {
             Error::Input { mut location, message } => {
                 location.line = location.line.map(map);
                 Error::input(location, format!("{message} (block `{}`)", names[b]))
@@ -175,10 +115,6 @@ pub fn parse(text: &str, path: &Path, cols: &Columns, units: &Units) -> Result<C
             p.line = map(p.line);
             p
         }));
-        // Other blocks' reading columns are not unknown.
-        let known = [
-            "block", "x", "y", "z", "qw", "qx", "qy", "qz", "ux", "uy", "uz", "distance", "plane", "pan", "tilt",
-        ];
         warnings.extend(
             c.warnings
                 .into_iter()
@@ -191,9 +127,15 @@ pub fn parse(text: &str, path: &Path, cols: &Columns, units: &Units) -> Result<C
     Ok(Campaign { poses, warnings })
 }
 
-/// Parses the rows of one block (`block`) of kind `cols.kind`.
-fn parse_single(text: &str, path: &Path, cols: &Columns, units: &Units, block: usize) -> Result<Campaign> {
-    let kind = cols.kind;
+/// Where one record's reading comes from: per value, the column (or its default).
+struct ReadingCells {
+    /// (column index or default value, unit, name) per value of the reading.
+    cells: Vec<(std::result::Result<usize, f64>, ColumnUnit, String)>,
+}
+
+/// Parses the rows of block `block` (the only block of `cols`).
+fn parse_block(text: &str, path: &Path, cols: &Columns, units: &Units, block: usize) -> Result<Campaign> {
+    let kind = cols.blocks[0].1;
     let joint_types = &cols.joint_types;
     if text.trim().is_empty() {
         return Err(Error::input(
@@ -241,50 +183,31 @@ fn parse_single(text: &str, path: &Path, cols: &Columns, units: &Units, block: u
             )
         })
     };
-    // Per marker: the three position columns (and, for poses, the quaternion); other kinds
-    // have their own reading columns, or none.
-    let mut m_cols: Vec<Vec<usize>> = Vec::new();
-    let markers: &[usize] = if kind.measures_positions() { &cols.markers } else { &[1] };
+    // Per marker (kinds that measure tool points) or once per row: the reading's cells.
+    let spec = kind.columns();
+    let markers: &[usize] = if spec.marker_point { &cols.markers } else { &[1] };
+    let mut records: Vec<ReadingCells> = Vec::new();
     for &k in markers {
-        if !kind.measures_positions() {
-            let mut v = Vec::new();
-            match kind {
-                Kind::Distance => v.push(need("distance")?),
-                Kind::Theodolite => {
-                    v.push(need("pan")?);
-                    v.push(need("tilt")?);
-                }
-                Kind::Plane => {
-                    if let Some(c) = col("plane") {
-                        v.push(c);
-                    }
-                }
-                _ => {}
-            }
-            m_cols.push(v);
-            continue;
-        }
-        let mut v = Vec::new();
-        for c in Columns::marker_columns(k, &headers) {
-            v.push(need(&c)?);
-        }
-        if kind == Kind::Pose {
-            for c in ["qw", "qx", "qy", "qz"] {
-                v.push(need(c)?);
+        let mut cells = Vec::new();
+        if spec.marker_point {
+            for c in Columns::marker_columns(k, &headers) {
+                cells.push((Ok(need(&c)?), ColumnUnit::Length, c));
             }
         }
-        if kind == Kind::Pose5 {
-            for c in ["ux", "uy", "uz"] {
-                v.push(need(c)?);
-            }
+        for c in spec.extra {
+            let at = match (col(c.name), c.default) {
+                (Some(i), _) => Ok(i),
+                (None, Some(d)) => Err(d),
+                (None, None) => Ok(need(c.name)?),
+            };
+            cells.push((at, c.unit, c.name.to_string()));
         }
-        m_cols.push(v);
+        records.push(ReadingCells { cells });
     }
     let id_col = col("id");
-    let used: Vec<usize> = m_cols.iter().flatten().cloned().collect();
+    let used: Vec<usize> = records.iter().flat_map(|r| r.cells.iter().filter_map(|c| c.0.ok())).collect();
     for (c, h) in headers.iter().enumerate() {
-        let other_marker = !markers_column(h).is_empty();
-        if !q_cols.contains(&c) && !used.contains(&c) && Some(c) != id_col && !other_marker {
+        if !q_cols.contains(&c) && !used.contains(&c) && Some(c) != id_col && !is_marker_column(h) {
             warnings.push(format!("{}: ignoring unknown column `{h}`", path.display()));
         }
     }
@@ -295,79 +218,46 @@ fn parse_single(text: &str, path: &Path, cols: &Columns, units: &Units, block: u
             Error::input(Location::file(path).line(line), format!("malformed CSV row: {e}"))
         })?;
         let line = rec.position().map(|p| p.line() as usize).unwrap_or(row + 2);
-        let cell = |c: usize| -> Result<f64> {
+        let at = |name: &str| Location::file(path).line(line).field(name);
+        let cell = |c: usize, unit: ColumnUnit| -> Result<f64> {
             let name = &headers[c];
             let s = rec.get(c).unwrap_or("");
-            let v: f64 = s
-                .parse()
-                .map_err(|_| Error::input(Location::file(path).line(line).field(name), format!("`{s}` is not a number")))?;
-            if !v.is_finite() {
-                return Err(Error::input(
-                    Location::file(path).line(line).field(name),
-                    format!("`{s}` is not a finite number"),
-                ));
+            if let ColumnUnit::Label(what) = unit {
+                return s
+                    .parse::<usize>()
+                    .map(|v| v as f64)
+                    .map_err(|_| Error::input(at(name), format!("`{s}` is not a {what} (0, 1, 2, ...)")));
             }
-            Ok(v)
+            let v: f64 = s.parse().map_err(|_| Error::input(at(name), format!("`{s}` is not a number")))?;
+            if !v.is_finite() {
+                return Err(Error::input(at(name), format!("`{s}` is not a finite number")));
+            }
+            Ok(v * units.column(unit))
         };
         let q = q_cols
             .iter()
             .zip(joint_types)
-            .map(|(&c, &t)| cell(c).map(|v| v * units.joint(t)))
+            .map(|(&c, &t)| cell(c, ColumnUnit::Ratio).map(|v| v * units.joint(t)))
             .collect::<Result<Vec<f64>>>()?;
         let id = id_col
             .and_then(|c| rec.get(c))
             .map(str::to_string)
             .unwrap_or_else(|| (row + 1).to_string());
-        for (tool, mc) in m_cols.iter().enumerate() {
-            let p = || -> Result<Vector3<f64>> { Ok(Vector3::new(cell(mc[0])?, cell(mc[1])?, cell(mc[2])?) * units.length) };
-            let measured = match kind {
-                Kind::Position => Measured::Position(p()?),
-                Kind::Pose5 => {
-                    let u = Vector3::new(cell(mc[3])?, cell(mc[4])?, cell(mc[5])?);
-                    let norm = u.norm();
-                    if (norm - 1.0).abs() > DIRECTION_NORM_TOLERANCE {
-                        return Err(Error::input(
-                            Location::file(path).line(line).field("ux"),
-                            format!("direction (ux, uy, uz) has norm {norm:.6}, not 1 (tolerance {DIRECTION_NORM_TOLERANCE})"),
-                        ));
-                    }
-                    Measured::Pose5(p()?, u / norm)
-                }
-                Kind::Distance => Measured::Distance(cell(mc[0])? * units.length),
-                Kind::Theodolite => Measured::Angles(cell(mc[0])? * units.angle, cell(mc[1])? * units.angle),
-                Kind::Plane => {
-                    let id = match mc.first() {
-                        Some(&c) => {
-                            let s = rec.get(c).unwrap_or("");
-                            s.parse::<usize>().map_err(|_| {
-                                Error::input(
-                                    Location::file(path).line(line).field("plane"),
-                                    format!("`{s}` is not a plane id (0, 1, 2, ...)"),
-                                )
-                            })?
-                        }
-                        None => 0,
-                    };
-                    Measured::Plane(id)
-                }
-                Kind::Ballbar | Kind::Line | Kind::Point | Kind::LineOrientation | Kind::Hinge | Kind::Rigid => Measured::Constraint,
-                Kind::Pose => {
-                    let quat = Quaternion::new(cell(mc[3])?, cell(mc[4])?, cell(mc[5])?, cell(mc[6])?);
-                    let norm = quat.norm();
-                    if (norm - 1.0).abs() > QUATERNION_NORM_TOLERANCE {
-                        return Err(Error::input(
-                            Location::file(path).line(line).field("qw"),
-                            format!("quaternion (qw, qx, qy, qz) has norm {norm:.6}, not 1 (tolerance {QUATERNION_NORM_TOLERANCE})"),
-                        ));
-                    }
-                    Measured::Pose(p()?, UnitQuaternion::from_quaternion(quat))
-                }
-            };
+        for (tool, r) in records.iter().enumerate() {
+            let values = r
+                .cells
+                .iter()
+                .map(|(c, unit, _)| match c {
+                    Ok(c) => cell(*c, *unit),
+                    Err(d) => Ok(*d),
+                })
+                .collect::<Result<Vec<f64>>>()?;
+            let reading: Reading = kind.reading(values).map_err(|e| Error::input(at(e.column), e.message))?;
             poses.push(PoseRecord {
                 id: id.clone(),
                 line,
                 q: q.clone(),
-                measured,
+                reading,
                 tool,
                 block,
             });
@@ -380,37 +270,35 @@ fn parse_single(text: &str, path: &Path, cols: &Columns, units: &Units, block: u
 }
 
 /// Marker-coordinate columns (`x3`, `y3`, `z3`, ...) are not "unknown": other markers.
-fn markers_column(h: &str) -> String {
+fn is_marker_column(h: &str) -> bool {
     let mut c = h.chars();
-    match c.next() {
-        Some('x' | 'y' | 'z') if !c.as_str().is_empty() && c.as_str().chars().all(|d| d.is_ascii_digit()) => h.to_string(),
-        _ => String::new(),
-    }
+    matches!(c.next(), Some('x' | 'y' | 'z')) && !c.as_str().is_empty() && c.as_str().chars().all(|d| d.is_ascii_digit())
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::loops::{pose::Pose, position::Position};
 
-    fn cols(kind: Kind, n: usize) -> Columns {
+    fn cols(kind: &'static dyn LoopKind, n: usize) -> Columns {
         Columns {
-            kind,
             joints: (1..=n).map(|j| format!("q{j}")).collect(),
             joint_types: vec![JointType::Revolute; n],
             markers: vec![1],
-            blocks: vec![],
+            blocks: vec![(kind.name().to_string(), kind)],
+            mixed: false,
         }
     }
 
     fn parse_pos(text: &str) -> Result<Campaign> {
-        parse(text, Path::new("d.csv"), &cols(Kind::Position, 2), &Units::default())
+        parse(text, Path::new("d.csv"), &cols(&Position, 2), &Units::default())
     }
 
     #[test]
     fn columns_match_by_name_in_any_order() {
         let c = parse_pos("z,q2,x,id,q1,y\n3,0.2,1,a,0.1,2\n").unwrap();
         assert_eq!(c.poses[0].q, vec![0.1, 0.2]);
-        assert_eq!(c.poses[0].measured.position(), Some(Vector3::new(1.0, 2.0, 3.0)));
+        assert_eq!(c.poses[0].reading.values, vec![1.0, 2.0, 3.0]);
         assert_eq!(c.poses[0].id, "a");
     }
 
@@ -430,7 +318,7 @@ mod tests {
 
     #[test]
     fn several_markers_give_one_record_each() {
-        let mut c = cols(Kind::Position, 1);
+        let mut c = cols(&Position, 1);
         c.markers = vec![1, 2];
         let campaign = parse(
             "q1,x1,y1,z1,x2,y2,z2,x3,y3,z3\n0.5,1,2,3,4,5,6,7,8,9\n",
@@ -441,13 +329,13 @@ mod tests {
         .unwrap();
         assert_eq!(campaign.poses.len(), 2);
         assert_eq!(campaign.poses[1].tool, 1);
-        assert_eq!(campaign.poses[1].measured.position(), Some(Vector3::new(4.0, 5.0, 6.0)));
+        assert_eq!(campaign.poses[1].reading.values, vec![4.0, 5.0, 6.0]);
         assert!(campaign.warnings.is_empty(), "{:?}", campaign.warnings);
     }
 
     #[test]
     fn quaternion_far_from_unit_is_rejected() {
-        let j = cols(Kind::Pose, 1);
+        let j = cols(&Pose, 1);
         let e = parse(
             "q1,x,y,z,qw,qx,qy,qz\n0,0,0,0,1.1,0,0,0\n",
             Path::new("p.csv"),

@@ -1,6 +1,14 @@
-//! Files: the setup TOML, measurement CSV, `result.json` and `calibrated.toml`
-//! (exchange format v1). Raw files become validated SI types here.
+//! Files: the setup TOML, measurement CSV, URDF, mechanism files, `result.json`,
+//! `calibrated.toml` and simulated campaigns (exchange format v1). Raw files become
+//! validated SI types here and results are written from the core's result types; the
+//! numerical layers never see a file.
 
+pub mod campaign;
 pub mod data;
+pub mod mechanism;
 pub mod output;
 pub mod setup;
+pub mod text;
+pub mod toml_errors;
+pub mod units;
+pub mod urdf;

@@ -4,13 +4,15 @@ use std::path::Path;
 
 use serde::Serialize;
 
+use super::setup::Setup;
+use super::toml_errors::read_text;
 use crate::analysis::stats::ErrorStats;
-use crate::calibrate::{estimated_robot, Outcome, Status};
+use crate::calibrate::{Outcome, Status};
 use crate::error::{Error, Location, Result};
-use crate::io::setup::Setup;
-use crate::model::robot::Robot;
-use crate::model::serial::Frame6;
-use crate::params::Quantity;
+use crate::model::serial::SerialArm;
+use crate::model::urdf_arm::UrdfArm;
+use crate::model::{Frame6, RobotModel};
+use crate::params::Group;
 
 /// One parameter row of `result.json`.
 #[derive(Debug, Clone, Serialize)]
@@ -157,7 +159,7 @@ pub struct ResultJson {
 }
 
 /// Builds `result.json` from an outcome.
-pub fn result_json(setup: &Setup, o: &Outcome) -> ResultJson {
+pub fn result_json(o: &Outcome) -> ResultJson {
     let parameters = o
         .layout
         .params
@@ -172,18 +174,14 @@ pub fn result_json(setup: &Setup, o: &Outcome) -> ResultJson {
                 Status::Identified => "identified",
                 Status::Fixed => "fixed",
             },
-            unit: match p.quantity {
-                Quantity::Length => "m",
-                Quantity::Angle => "rad",
-                Quantity::Ratio => "1",
-            },
+            unit: p.quantity.unit(),
         })
         .collect();
     ResultJson {
-        converged: o.lm.converged(),
-        iterations: o.lm.iterations,
-        estimator: setup.method.estimator.clone(),
-        termination: o.lm.termination.describe().to_string(),
+        converged: o.solve.converged,
+        iterations: o.solve.iterations,
+        estimator: o.estimator.to_string(),
+        termination: o.solve.termination.clone(),
         parameters,
         unidentifiable: o.unidentifiable.iter().map(|u| o.layout.params[u.index].name.clone()).collect(),
         unidentifiable_reasons: o
@@ -202,23 +200,22 @@ pub fn result_json(setup: &Setup, o: &Outcome) -> ResultJson {
         },
         variance_factor: o.covariance.variance_factor,
         degrees_of_freedom: o.covariance.dof,
-        std_scaled_by_variance_factor: setup.method.scale_covariance,
+        std_scaled_by_variance_factor: o.covariance_scaled,
         base_registered: o.base_registered,
         kind: o.loops.kind_names(),
         equations_per_pose: EquationsPerPose {
-            index: o.loops.blocks[0].equations(),
-            measured: o.measured_equations[0],
+            index: o.equations[0].index,
+            measured: o.equations[0].measured,
             blocks: o
                 .loops
                 .blocks
                 .iter()
-                .zip(&o.measured_equations)
-                .zip(setup.measurement.block_specs())
-                .map(|((b, &m), spec)| BlockEquations {
-                    name: spec.name,
+                .zip(&o.equations)
+                .map(|(b, e)| BlockEquations {
+                    name: b.name.clone(),
                     kind: b.kind.name().to_string(),
-                    index: b.equations(),
-                    measured: m,
+                    index: e.index,
+                    measured: e.measured,
                 })
                 .collect(),
         },
@@ -252,12 +249,55 @@ fn float_array(v: &[f64]) -> toml::Value {
     toml::Value::Array(v.iter().map(|&x| toml::Value::Float(x)).collect())
 }
 
+/// Writes `robot`'s values into the `[robot]` table `rt` in the setup's units (a DH
+/// table's rows; a URDF robot refers to `urdf_file`), with its base and tools.
+fn write_robot(rt: &mut toml::Table, robot: &dyn RobotModel, urdf_file: Option<String>, ls: f64, an: f64) {
+    let frame = |f: &Frame6| {
+        let mut tb = toml::Table::new();
+        tb.insert("xyz".into(), float_array(&f.xyz.map(|v| v / ls)));
+        tb.insert("rpy".into(), float_array(&f.rpy.map(|v| v / an)));
+        toml::Value::Table(tb)
+    };
+    let any = robot.as_any();
+    let (base, tools, ids) = if let Some(arm) = any.downcast_ref::<SerialArm>() {
+        if let Some(toml::Value::Array(joints)) = rt.get_mut("joints") {
+            for (row, j) in arm.joints.iter().zip(joints.iter_mut()) {
+                if let toml::Value::Table(j) = j {
+                    j.insert("a".into(), toml::Value::Float(row.a / ls));
+                    j.insert("alpha".into(), toml::Value::Float(row.alpha / an));
+                    j.insert("d".into(), toml::Value::Float(row.d / ls));
+                    j.insert("theta".into(), toml::Value::Float(row.theta / an));
+                    if row.gain != 0.0 || j.contains_key("gain") {
+                        j.insert("gain".into(), toml::Value::Float(row.gain));
+                    }
+                }
+            }
+        }
+        (arm.base, &arm.tools, &arm.tool_ids)
+    } else if let Some(u) = any.downcast_ref::<UrdfArm>() {
+        if let Some(f) = urdf_file {
+            rt.insert("urdf".into(), toml::Value::String(f));
+        }
+        (u.base, &u.tools, &u.tool_ids)
+    } else {
+        return;
+    };
+    rt.insert("base".into(), frame(&base));
+    if tools.len() == 1 {
+        rt.insert("tool".into(), frame(&tools[0]));
+    } else {
+        for (f, k) in tools.iter().zip(ids) {
+            rt.insert(format!("tool{k}"), frame(f));
+        }
+    }
+}
+
 /// The setup text with the robot replaced by `robot` (when given: in the setup's units,
 /// base and tools written out; a URDF robot refers to `urdf_file`) and the data paths
 /// replaced by `data` and `validation`.
 pub fn setup_toml(
     setup: &Setup,
-    robot: Option<(&Robot, Option<String>)>,
+    robot: Option<(&dyn RobotModel, Option<String>)>,
     data: String,
     validation: Option<String>,
     header: &str,
@@ -265,44 +305,7 @@ pub fn setup_toml(
     let (ls, an) = (setup.units.length, setup.units.angle);
     let mut t = setup.raw.clone();
     if let (Some((robot, urdf_file)), Some(toml::Value::Table(rt))) = (robot, t.get_mut("robot")) {
-        let frame = |f: &Frame6| {
-            let mut tb = toml::Table::new();
-            tb.insert("xyz".into(), float_array(&f.xyz.map(|v| v / ls)));
-            tb.insert("rpy".into(), float_array(&f.rpy.map(|v| v / an)));
-            toml::Value::Table(tb)
-        };
-        let (base, tools, ids) = match robot {
-            Robot::Serial(arm) => {
-                if let Some(toml::Value::Array(joints)) = rt.get_mut("joints") {
-                    for (row, j) in arm.joints.iter().zip(joints.iter_mut()) {
-                        if let toml::Value::Table(j) = j {
-                            j.insert("a".into(), toml::Value::Float(row.a / ls));
-                            j.insert("alpha".into(), toml::Value::Float(row.alpha / an));
-                            j.insert("d".into(), toml::Value::Float(row.d / ls));
-                            j.insert("theta".into(), toml::Value::Float(row.theta / an));
-                            if row.gain != 0.0 || j.contains_key("gain") {
-                                j.insert("gain".into(), toml::Value::Float(row.gain));
-                            }
-                        }
-                    }
-                }
-                (arm.base, &arm.tools, &arm.tool_ids)
-            }
-            Robot::Urdf(u) => {
-                if let Some(f) = urdf_file {
-                    rt.insert("urdf".into(), toml::Value::String(f));
-                }
-                (u.base, &u.tools, &u.tool_ids)
-            }
-        };
-        rt.insert("base".into(), frame(&base));
-        if tools.len() == 1 {
-            rt.insert("tool".into(), frame(&tools[0]));
-        } else {
-            for (f, k) in tools.iter().zip(ids) {
-                rt.insert(format!("tool{k}"), frame(f));
-            }
-        }
+        write_robot(rt, robot, urdf_file, ls, an);
     }
     if let Some(toml::Value::Table(m)) = t.get_mut("measurement") {
         m.insert("data".into(), toml::Value::String(data));
@@ -323,40 +326,34 @@ pub fn setup_toml(
 
 /// The setup with robot, base and tool replaced by the estimates, in the setup's units,
 /// data paths made relative to `out`, so that it can be fed back in. A URDF robot's
-/// calibrated model is `calibrated.urdf` beside it.
+/// calibrated model is `calibrated.urdf` beside it; the blocks' own geometry goes back as
+/// start values.
 pub fn calibrated_toml(setup: &Setup, o: &Outcome, out: &Path) -> String {
-    let robot = estimated_robot(setup, o);
     let header = format!(
         "# Calibrated by loopcal {} from {}.\n# Robot, base and tool hold the estimates; feed this file back to `loopcal calibrate`.\n",
         env!("CARGO_PKG_VERSION"),
         setup.path.display()
     );
-    let urdf = matches!(robot, Robot::Urdf(_)).then(|| "calibrated.urdf".to_string());
-    // The constraint's or instrument's own geometry goes back as start values.
+    let urdf = setup.urdf.is_some().then(|| "calibrated.urdf".to_string());
     let mut with_guesses = setup.clone();
     if let Some(toml::Value::Table(m)) = with_guesses.raw.get_mut("measurement") {
         for (k, p) in o.layout.params.iter().enumerate() {
-            let (crate::params::Group::Block, Some((prefix, key))) = (p.group, p.name.split_once('.')) else {
+            let (Group::Block, Some((prefix, key))) = (p.group, p.name.split_once('.')) else {
                 continue;
-            };
-            let scale = match p.quantity {
-                Quantity::Length => setup.units.length,
-                Quantity::Angle => setup.units.angle,
-                Quantity::Ratio => 1.0,
             };
             let entry = m
                 .entry(prefix.to_string())
                 .or_insert_with(|| toml::Value::Table(Default::default()));
             if let toml::Value::Table(t) = entry {
-                t.insert(key.to_string(), toml::Value::Float(o.estimate[k] / scale));
+                t.insert(key.to_string(), toml::Value::Float(o.estimate[k] / setup.units.scale(p.quantity)));
             }
         }
     }
     let setup = &with_guesses;
     setup_toml(
         setup,
-        Some((&robot, urdf)),
-        relative_to(&setup.measurement.data, out),
+        Some((&*o.robot, urdf)),
+        relative_to(&setup.data, out),
         setup.validation.as_ref().map(|v| relative_to(v, out)),
         &header,
     )
@@ -365,13 +362,15 @@ pub fn calibrated_toml(setup: &Setup, o: &Outcome, out: &Path) -> String {
 /// The calibrated URDF text (corrections and offsets folded into the joint origins;
 /// everything else byte for byte), for a URDF robot.
 pub fn calibrated_urdf(setup: &Setup, o: &Outcome) -> Result<Option<String>> {
-    let Robot::Urdf(u) = &setup.robot else { return Ok(None) };
+    let (Some(path), Some(u)) = (&setup.urdf, setup.spec.robot.as_any().downcast_ref::<UrdfArm>()) else {
+        return Ok(None);
+    };
     let origins = u.calibrated_origins(&o.layout, &o.estimate);
-    let source = crate::io::setup::read_text(&u.path)?;
-    crate::urdf::write_calibrated(&source, &u.path, &origins).map(Some)
+    let source = read_text(path)?;
+    super::urdf::write_calibrated(&source, path, &origins).map(Some)
 }
 
-/// Writes `calibrated.toml` into `out`.
+/// Writes `calibrated.toml` (and `calibrated.urdf` for a URDF robot) into `out`.
 pub fn write_calibrated_toml(setup: &Setup, o: &Outcome, out: &Path) -> Result<()> {
     if let Some(urdf) = calibrated_urdf(setup, o)? {
         write_file(&out.join("calibrated.urdf"), &urdf)?;

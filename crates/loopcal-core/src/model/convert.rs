@@ -16,15 +16,18 @@
 //!
 //! (for a prismatic joint `q` is added to `d_i` instead of `theta_i`), and the arm's forward
 //! kinematics `T(q) = B A_1(q_1) ... A_N(q_N) E` is a URDF chain
-//! `O_1 M_1(q_1) O_2 M_2(q_2) ... O_N M_N(q_N) O_E` with z joint axes ([`serial_to_urdf`]).
+//! `O_1 M_1(q_1) O_2 M_2(q_2) ... O_N M_N(q_N) O_E` with z joint axes ([`serial_to_chain`];
+//! its URDF text is `io::urdf::serial_to_urdf`).
 //! The other way ([`urdf_to_serial`]) places DH/MDH frames on the joint axes of the URDF
 //! at q = 0 by the classic line geometry (common normals of consecutive axes).
 
 use nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, UnitQuaternion, Vector3};
 
-use super::serial::{Convention, DhRow, Frame6, JointType, SerialArm};
+use super::serial::{Convention, DhRow, SerialArm};
+use super::urdf_chain::{UrdfChain, UrdfJoint, UrdfJointKind};
+use super::{Frame6, JointType, Kinematics};
 use crate::error::{Error, Location, Result};
-use crate::urdf::{rpy_from_rotation, UrdfChain, UrdfJoint, UrdfJointKind};
+use crate::geometry::rotation::rpy_from_rotation;
 
 /// Consecutive joint axes whose directions differ by less than this (sine of the angle)
 /// are treated as parallel; the approximation moves the chain by at most this angle times
@@ -157,112 +160,6 @@ pub fn serial_to_chain(arm: &SerialArm, robot_name: &str) -> UrdfChain {
         joints,
     }
 }
-
-/// A URDF document for a serial arm, such that the URDF forward kinematics
-/// `base_link -> tool0` equals the arm's chain forward kinematics [`SerialArm::build`]
-/// including base and tool (`tools[0]`; the identity when there is none; further tools are
-/// not written).
-///
-/// Links `base_link`, `link1` .. `linkN`, `tool0`; joints `joint1` .. `jointN` with axis z
-/// (`revolute` with limits ±pi, or `prismatic` with limits 0 .. 1 m; effort and velocity
-/// limits are written as 0, i.e. unknown), and the fixed joint `tool0_joint` from `linkN`
-/// to `tool0`. The joint origins (module documentation for `F_i`, `G_i`):
-///
-/// ```text
-///     DH:   O_1 = B,      O_{i+1} = F_i = Rz(theta_i) Tz(d_i) Tx(a_i) Rx(alpha_i),  O_E = F_N E
-///     MDH:  O_1 = B G_1,  O_i     = G_i = Rx(alpha_i) Tx(a_i) Rz(theta_i) Tz(d_i),  O_E = E
-/// ```
-///
-/// so the frame of `joint{i}` (= `link{i}`) at q = 0 is DH frame i-1 (the frame whose z is
-/// the axis of joint i), or MDH frame i (at every q). The joint offsets theta_i (and the
-/// d_i of prismatic joints) are folded into these origins: a URDF reading of 0 is the
-/// table's zero. URDF joints have no gain: with gains, the URDF reading of joint i is
-/// `(1 + gain_i) q_i`. Joint limits are not part of a [`SerialArm`]; the ones written are
-/// placeholders. Origins are written as xyz and rpy (`R = Rz(yaw) Ry(pitch) Rx(roll)`) in
-/// Rust's shortest round-trip form of each `f64`.
-pub fn serial_to_urdf(arm: &SerialArm, robot_name: &str) -> String {
-    write_chain(&serial_to_chain(arm, robot_name))
-}
-
-/// Escapes the XML special characters of an attribute value.
-fn xml_escape(s: &str) -> String {
-    let mut out = String::with_capacity(s.len());
-    for c in s.chars() {
-        match c {
-            '&' => out.push_str("&amp;"),
-            '<' => out.push_str("&lt;"),
-            '>' => out.push_str("&gt;"),
-            '"' => out.push_str("&quot;"),
-            '\'' => out.push_str("&apos;"),
-            _ => out.push(c),
-        }
-    }
-    out
-}
-
-/// A number in the shortest form that parses back to the same `f64` (`0` for ±0).
-fn num(x: f64) -> String {
-    if x == 0.0 {
-        "0".to_string()
-    } else {
-        format!("{x}")
-    }
-}
-
-/// The URDF text of a chain (links named by the joints' parents and children).
-fn write_chain(chain: &UrdfChain) -> String {
-    let mut s = String::new();
-    s.push_str("<?xml version=\"1.0\"?>\n");
-    s.push_str("<!-- Written by loopcal from a DH/MDH table (model::convert::serial_to_urdf). -->\n");
-    s.push_str(&format!("<robot name=\"{}\">\n", xml_escape(&chain.robot_name)));
-    s.push_str(&format!("  <link name=\"{}\"/>\n", xml_escape(&chain.base_link)));
-    for j in &chain.joints {
-        s.push_str(&format!("  <link name=\"{}\"/>\n", xml_escape(&j.child)));
-    }
-    for j in &chain.joints {
-        let kind = match (j.kind, j.limits) {
-            (UrdfJointKind::Revolute, None) => "continuous",
-            (UrdfJointKind::Revolute, Some(_)) => "revolute",
-            (UrdfJointKind::Prismatic, _) => "prismatic",
-            (UrdfJointKind::Fixed, _) => "fixed",
-        };
-        s.push_str(&format!("  <joint name=\"{}\" type=\"{kind}\">\n", xml_escape(&j.name)));
-        s.push_str(&format!(
-            "    <parent link=\"{}\"/>\n    <child link=\"{}\"/>\n",
-            xml_escape(&j.parent),
-            xml_escape(&j.child)
-        ));
-        s.push_str(&format!(
-            "    <origin xyz=\"{} {} {}\" rpy=\"{} {} {}\"/>\n",
-            num(j.xyz[0]),
-            num(j.xyz[1]),
-            num(j.xyz[2]),
-            num(j.rpy[0]),
-            num(j.rpy[1]),
-            num(j.rpy[2])
-        ));
-        if j.is_movable() {
-            s.push_str(&format!(
-                "    <axis xyz=\"{} {} {}\"/>\n",
-                num(j.axis[0]),
-                num(j.axis[1]),
-                num(j.axis[2])
-            ));
-            let (lo, hi) = j.limits.unwrap_or((0.0, 0.0));
-            if kind != "continuous" {
-                s.push_str(&format!(
-                    "    <limit lower=\"{}\" upper=\"{}\" effort=\"0\" velocity=\"0\"/>\n",
-                    num(lo),
-                    num(hi)
-                ));
-            }
-        }
-        s.push_str("  </joint>\n");
-    }
-    s.push_str("</robot>\n");
-    s
-}
-
 /// A joint axis at q = 0 in the base link frame: the line through `p` along unit `z`.
 struct Axis<'a> {
     joint: &'a UrdfJoint,
@@ -491,7 +388,7 @@ pub fn urdf_to_serial(chain: &UrdfChain, convention: Convention) -> Result<Seria
 /// Checks the arm's forward kinematics against the chain's at q = 0 and three other
 /// readings.
 fn check(arm: &SerialArm, chain: &UrdfChain, axes: &[Axis], size: f64) -> Result<()> {
-    let (model, layout) = arm.build();
+    let (model, layout) = arm.chain();
     let phi = layout.nominal();
     let n = axes.len();
     for k in 0..4 {

@@ -8,7 +8,10 @@
 //! T = Tx(x) Ty(y) Tz(z) Rz(yaw) Ry(pitch) Rx(roll). Joint gains enter as
 //! (1 + gain_i) q + theta_i.
 
-use super::{Chain, Element};
+use std::sync::Arc;
+
+use super::robot::frame_with_values;
+use super::{Chain, Element, Frame6, JointType, Kinematics, RobotModel};
 use crate::params::{Group, Layout, Quantity};
 
 /// DH convention.
@@ -18,15 +21,6 @@ pub enum Convention {
     Dh,
     /// Craig's modified (proximal) Denavit–Hartenberg.
     Mdh,
-}
-
-/// Joint type.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum JointType {
-    /// Rotation about the joint's z axis.
-    Revolute,
-    /// Translation along the joint's z axis.
-    Prismatic,
 }
 
 /// One row of a DH/MDH table (SI units).
@@ -44,33 +38,6 @@ pub struct DhRow {
     pub theta: f64,
     /// Joint gain (dimensionless); the reading enters as (1 + gain) q.
     pub gain: f64,
-}
-
-/// A frame given as xyz (m) and rpy (rad).
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct Frame6 {
-    /// Translation.
-    pub xyz: [f64; 3],
-    /// Roll, pitch, yaw: R = Rz(yaw) Ry(pitch) Rx(roll).
-    pub rpy: [f64; 3],
-}
-
-impl Frame6 {
-    /// The frame as an isometry.
-    pub fn isometry(&self) -> nalgebra::Isometry3<f64> {
-        nalgebra::Isometry3::from_parts(
-            nalgebra::Translation3::new(self.xyz[0], self.xyz[1], self.xyz[2]),
-            nalgebra::UnitQuaternion::from_euler_angles(self.rpy[0], self.rpy[1], self.rpy[2]),
-        )
-    }
-    /// The frame of an isometry.
-    pub fn from_isometry(t: &nalgebra::Isometry3<f64>) -> Self {
-        let (r, p, y) = t.rotation.euler_angles();
-        Frame6 {
-            xyz: [t.translation.x, t.translation.y, t.translation.z],
-            rpy: [r, p, y],
-        }
-    }
 }
 
 /// A serial arm: DH/MDH table, base frame and tool frames.
@@ -122,7 +89,7 @@ pub fn tool_prefix(k: usize, n: usize) -> String {
 impl SerialArm {
     /// The chain and its parameter layout: `base.*`, then `a{i}`, `alpha{i}`, `d{i}`,
     /// `theta{i}` per joint, then `tool.*` (or `tool{k}.*`), then `gain{i}`.
-    pub fn build(&self) -> (Chain, Layout) {
+    pub fn chain(&self) -> (Chain, Layout) {
         let mut layout = Layout::default();
         let mut body = frame_elements(&mut layout, "base", &self.base, Group::Base);
         let mut joint_params = Vec::new();
@@ -170,10 +137,56 @@ impl SerialArm {
     }
 }
 
+impl RobotModel for SerialArm {
+    fn build(&self) -> (Arc<dyn Kinematics>, Layout) {
+        let (chain, layout) = self.chain();
+        (Arc::new(chain), layout)
+    }
+    fn joint_types(&self) -> Vec<JointType> {
+        self.joints.iter().map(|j| j.joint_type).collect()
+    }
+    fn joint_columns(&self) -> Vec<String> {
+        (1..=self.joints.len()).map(|j| format!("q{j}")).collect()
+    }
+    fn offset_name(&self, i: usize) -> String {
+        match self.joints[i].joint_type {
+            JointType::Revolute => format!("theta{}", i + 1),
+            JointType::Prismatic => format!("d{}", i + 1),
+        }
+    }
+    fn extra_parameter_names(&self) -> Vec<String> {
+        (1..=self.joints.len()).map(|j| format!("gain{j}")).collect()
+    }
+    fn with_values(&self, layout: &Layout, values: &[f64]) -> Box<dyn RobotModel> {
+        let v = |name: String, old: f64| layout.index_of(&name).map_or(old, |k| values[k]);
+        let mut out = self.clone();
+        out.base = frame_with_values("base", &self.base, layout, values);
+        let n = out.tools.len();
+        for k in 0..n {
+            out.tools[k] = frame_with_values(&tool_prefix(self.tool_ids[k] - 1, n), &self.tools[k], layout, values);
+        }
+        for (i, row) in out.joints.iter_mut().enumerate() {
+            let n = i + 1;
+            row.a = v(format!("a{n}"), row.a);
+            row.alpha = v(format!("alpha{n}"), row.alpha);
+            row.d = v(format!("d{n}"), row.d);
+            row.theta = v(format!("theta{n}"), row.theta);
+            row.gain = v(format!("gain{n}"), row.gain);
+        }
+        Box::new(out)
+    }
+    fn clone_box(&self) -> Box<dyn RobotModel> {
+        Box::new(self.clone())
+    }
+    fn as_any(&self) -> &dyn std::any::Any {
+        self
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::model::ToolDerivatives;
+    use crate::model::FrameDerivatives;
     use rand::{Rng, SeedableRng};
     use rand_chacha::ChaCha8Rng;
 
@@ -219,11 +232,11 @@ mod tests {
                 tool_ids: vec![1, 2],
                 gains: (0..n).filter(|j| j % 2 == 0).collect(),
             };
-            let (chain, layout) = arm.build();
+            let (chain, layout) = arm.chain();
             let phi = layout.nominal();
             let q: Vec<f64> = (0..n).map(|_| rng.random_range(-2.0..2.0)).collect();
             for tool in 0..2 {
-                let mut d = ToolDerivatives::new(&chain);
+                let mut d = FrameDerivatives::for_model(&chain);
                 chain.tool_derivatives(&phi, &q, tool, &mut d);
                 let h = 1e-6;
                 let fd = |a: &[f64], b: &[f64], qa: &[f64], qb: &[f64]| {

@@ -17,20 +17,22 @@
 //! ones), so that drivers that ignore `<calibration>` tags still get the calibrated
 //! kinematics with the same joint readings.
 
+use std::sync::Arc;
+
 use nalgebra::{Isometry3, Unit, Vector3};
 
-use super::serial::{frame_elements, tool_prefix, Frame6, JointType};
-use super::{Chain, Element, Motion};
+use super::robot::frame_with_values;
+use super::serial::{frame_elements, tool_prefix};
+use super::urdf_chain::{UrdfChain, UrdfJointKind};
+use super::{Chain, Element, Frame6, JointType, Kinematics, Motion, RobotModel};
+use crate::geometry::rotation::{rotation_from_rpy, rpy_from_rotation};
 use crate::params::{Group, Layout, Quantity};
-use crate::urdf::{rotation_from_rpy, rpy_from_rotation, UrdfChain, UrdfJointKind};
 
 /// A URDF chain with base and tool frames.
 #[derive(Debug, Clone, PartialEq)]
 pub struct UrdfArm {
     /// The chain between the base and tip links.
     pub chain: UrdfChain,
-    /// The URDF file it was read from (for writing the calibrated copy).
-    pub path: std::path::PathBuf,
     /// Measurement frame to `base_link`.
     pub base: Frame6,
     /// Marker points (tool frames) in `tip_link`.
@@ -61,7 +63,7 @@ impl UrdfArm {
 
     /// The chain and its parameter layout: `base.*`, per movable joint `J.offset`, `J.x`,
     /// `J.y`, `J.z`, `J.roll`, `J.pitch`, `J.yaw` (nominal 0), then the tools.
-    pub fn build(&self) -> (Chain, Layout) {
+    pub fn chain(&self) -> (Chain, Layout) {
         let mut layout = Layout::default();
         let mut body = frame_elements(&mut layout, "base", &self.base, Group::Base);
         let mut qi = 0;
@@ -152,6 +154,48 @@ impl UrdfArm {
                 (n.clone(), xyz, rpy_from_rotation(&rot.to_rotation_matrix()))
             })
             .collect()
+    }
+}
+
+impl RobotModel for UrdfArm {
+    fn build(&self) -> (Arc<dyn Kinematics>, Layout) {
+        let (chain, layout) = self.chain();
+        (Arc::new(chain), layout)
+    }
+    fn joint_types(&self) -> Vec<JointType> {
+        UrdfArm::joint_types(self)
+    }
+    fn joint_columns(&self) -> Vec<String> {
+        self.joint_names()
+    }
+    fn offset_name(&self, i: usize) -> String {
+        format!("{}.offset", self.joint_names()[i])
+    }
+    fn extra_parameter_names(&self) -> Vec<String> {
+        Vec::new()
+    }
+    /// Corrections and offsets folded into the joint origins.
+    fn with_values(&self, layout: &Layout, values: &[f64]) -> Box<dyn RobotModel> {
+        let mut out = self.clone();
+        out.base = frame_with_values("base", &self.base, layout, values);
+        let n = out.tools.len();
+        for k in 0..n {
+            out.tools[k] = frame_with_values(&tool_prefix(self.tool_ids[k] - 1, n), &self.tools[k], layout, values);
+        }
+        let origins = self.calibrated_origins(layout, values);
+        for j in out.chain.joints.iter_mut() {
+            if let Some((_, xyz, rpy)) = origins.iter().find(|o| o.0 == j.name) {
+                j.xyz = *xyz;
+                j.rpy = *rpy;
+            }
+        }
+        Box::new(out)
+    }
+    fn clone_box(&self) -> Box<dyn RobotModel> {
+        Box::new(self.clone())
+    }
+    fn as_any(&self) -> &dyn std::any::Any {
+        self
     }
 }
 

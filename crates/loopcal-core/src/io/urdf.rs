@@ -1,5 +1,5 @@
-//! URDF robots: a serial chain between two links, its reference forward kinematics, and a
-//! text-level rewrite of joint origins for writing a calibrated URDF.
+//! URDF files: reading the serial chain between two links ([`UrdfChain`]), a text-level
+//! rewrite of joint origins for writing a calibrated URDF, and the URDF text of a DH/MDH arm.
 //!
 //! The chain from `base_link` to `tip_link` is found by walking from the tip up through
 //! parent joints. Joint conventions follow the URDF specification
@@ -23,129 +23,13 @@
 use std::collections::{HashMap, HashSet};
 use std::path::Path;
 
-use nalgebra::{Isometry3, Rotation3, Translation3, Unit, UnitQuaternion, Vector3};
+use nalgebra::Vector3;
 
+use super::text::{escape_markup, shortest};
 use crate::error::{Error, Location, Result};
-
-/// Kind of a URDF joint, as far as kinematics is concerned.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum UrdfJointKind {
-    /// Rotation about the axis (`revolute` and `continuous` joints).
-    Revolute,
-    /// Translation along the axis (`prismatic` joints).
-    Prismatic,
-    /// No motion (`fixed` joints).
-    Fixed,
-}
-
-/// One joint of a chain, with its URDF data.
-#[derive(Debug, Clone, PartialEq)]
-pub struct UrdfJoint {
-    /// Joint name (for movable joints, also the CSV column of its reading).
-    pub name: String,
-    /// Kinematic kind.
-    pub kind: UrdfJointKind,
-    /// Parent link.
-    pub parent: String,
-    /// Child link.
-    pub child: String,
-    /// Origin translation (m), in the parent link frame.
-    pub xyz: [f64; 3],
-    /// Origin rotation as roll, pitch, yaw (rad): `R = Rz(yaw) Ry(pitch) Rx(roll)`.
-    pub rpy: [f64; 3],
-    /// Unit joint axis in the joint frame (`(1, 0, 0)` when the URDF gives none, and for a
-    /// fixed joint whose axis is zero).
-    pub axis: [f64; 3],
-    /// `(lower, upper)` position limits (rad or m) of a revolute or prismatic joint.
-    /// `None` for fixed and continuous joints, and where the URDF gives no usable range
-    /// (missing, infinite, or `lower == upper`, which is what `urdf-rs` reports for an
-    /// omitted `<limit>`).
-    pub limits: Option<(f64, f64)>,
-}
-
-impl UrdfJoint {
-    /// The fixed transform from the parent link frame to the joint frame,
-    /// `Trans(xyz) * Rz(yaw) * Ry(pitch) * Rx(roll)`.
-    pub fn origin(&self) -> Isometry3<f64> {
-        Isometry3::from_parts(
-            Translation3::new(self.xyz[0], self.xyz[1], self.xyz[2]),
-            rotation_from_rpy(self.rpy),
-        )
-    }
-
-    /// The joint motion for reading `q`: rotation about the axis by `q` (revolute),
-    /// translation along the axis by `q` (prismatic), identity (fixed, `q` ignored).
-    pub fn motion(&self, q: f64) -> Isometry3<f64> {
-        let axis = Vector3::from(self.axis);
-        match self.kind {
-            UrdfJointKind::Revolute => Isometry3::from_parts(
-                Translation3::identity(),
-                UnitQuaternion::from_axis_angle(&Unit::new_normalize(axis), q),
-            ),
-            UrdfJointKind::Prismatic => Isometry3::from_parts(Translation3::from(axis * q), UnitQuaternion::identity()),
-            UrdfJointKind::Fixed => Isometry3::identity(),
-        }
-    }
-
-    /// Whether the joint moves (revolute or prismatic).
-    pub fn is_movable(&self) -> bool {
-        self.kind != UrdfJointKind::Fixed
-    }
-}
-
-/// The serial chain of a URDF robot between a base link and a tip link.
-#[derive(Debug, Clone, PartialEq)]
-pub struct UrdfChain {
-    /// `name` attribute of `<robot>`.
-    pub robot_name: String,
-    /// The link the chain starts from.
-    pub base_link: String,
-    /// The link the chain ends at.
-    pub tip_link: String,
-    /// Every joint (fixed ones included) from base to tip, in that order.
-    pub joints: Vec<UrdfJoint>,
-}
-
-impl UrdfChain {
-    /// The non-fixed joints, base to tip; their names are the joint columns of the CSV.
-    pub fn movable(&self) -> impl Iterator<Item = &UrdfJoint> {
-        self.joints.iter().filter(|j| j.is_movable())
-    }
-
-    /// Number of movable joints, i.e. the length of `q` in [`UrdfChain::forward_kinematics`].
-    pub fn num_movable(&self) -> usize {
-        self.movable().count()
-    }
-
-    /// Reference forward kinematics
-    /// `T_base_tip(q) = prod_j Origin_j * Motion_j(q_j)` over the joints base to tip, with
-    /// one entry of `q` per movable joint (in the order of [`UrdfChain::movable`]).
-    ///
-    /// # Panics
-    ///
-    /// If `q.len()` differs from the number of movable joints: that is a programming
-    /// error of the caller, which maps data columns to [`UrdfChain::movable`].
-    pub fn forward_kinematics(&self, q: &[f64]) -> Isometry3<f64> {
-        assert_eq!(
-            q.len(),
-            self.num_movable(),
-            "forward_kinematics of chain {} -> {}: one reading per movable joint expected",
-            self.base_link,
-            self.tip_link
-        );
-        let mut readings = q.iter();
-        let mut t = Isometry3::identity();
-        for j in &self.joints {
-            t *= j.origin();
-            if j.is_movable() {
-                // Cannot fail: the length was checked above.
-                let qj = readings.next().copied().unwrap_or(0.0);
-                t *= j.motion(qj);
-            }
-        }
-        t
-    }
-}
+use crate::model::convert::serial_to_chain;
+use crate::model::serial::SerialArm;
+use crate::model::urdf_chain::{UrdfChain, UrdfJoint, UrdfJointKind};
 
 /// Reads the URDF file at `path` and extracts the chain from `base_link` to `tip_link`
 /// (see [`parse_chain`]).
@@ -322,30 +206,6 @@ fn convert_joint(j: &urdf_rs::Joint, loc: Location) -> Result<UrdfJoint> {
     })
 }
 
-/// `Rz(yaw) * Ry(pitch) * Rx(roll)` for `rpy = [roll, pitch, yaw]`.
-pub fn rotation_from_rpy(rpy: [f64; 3]) -> UnitQuaternion<f64> {
-    let [r, p, y] = rpy;
-    UnitQuaternion::from_axis_angle(&Vector3::z_axis(), y)
-        * UnitQuaternion::from_axis_angle(&Vector3::y_axis(), p)
-        * UnitQuaternion::from_axis_angle(&Vector3::x_axis(), r)
-}
-
-/// Roll, pitch, yaw (URDF convention `R = Rz(yaw) Ry(pitch) Rx(roll)`) of a rotation matrix.
-///
-/// Pitch is in `[-pi/2, pi/2]`, roll and yaw in `[-pi, pi]`. Yaw is taken from the first
-/// column and pitch from `atan2`, never `asin`; roll is then solved from the rotation with
-/// the yaw removed, so that the three angles reproduce `r` to rounding even at and near
-/// pitch = ±pi/2, where only `yaw ∓ roll` is determined.
-pub fn rpy_from_rotation(r: &Rotation3<f64>) -> [f64; 3] {
-    let m = r.matrix();
-    let yaw = m[(1, 0)].atan2(m[(0, 0)]);
-    let pitch = (-m[(2, 0)]).atan2(m[(0, 0)].hypot(m[(1, 0)]));
-    let (sy, cy) = yaw.sin_cos();
-    // Rz(-yaw) * R = Ry(pitch) * Rx(roll), whose row 1 is (0, cos roll, -sin roll).
-    let roll = (sy * m[(0, 2)] - cy * m[(1, 2)]).atan2(cy * m[(1, 1)] - sy * m[(0, 1)]);
-    [roll, pitch, yaw]
-}
-
 /// Rewrites URDF text with new origins `(joint name, xyz, rpy)` for the named joints.
 ///
 /// Works on the text: for each named `<joint>` (a child of `<robot>`; the `<joint>`
@@ -447,14 +307,87 @@ pub fn write_calibrated(source_xml: &str, path: &Path, new_origins: &[(String, [
 
 /// Three numbers separated by spaces, each in the shortest form that parses back exactly.
 fn fmt3(v: &[f64; 3]) -> String {
-    let f = |x: f64| {
-        if x == 0.0 {
-            "0".to_string()
-        } else {
-            format!("{x}")
+    format!("{} {} {}", shortest(v[0]), shortest(v[1]), shortest(v[2]))
+}
+
+/// A URDF document for a serial arm, such that the URDF forward kinematics
+/// `base_link -> tool0` equals the arm's chain forward kinematics [`SerialArm::build`]
+/// including base and tool (`tools[0]`; the identity when there is none; further tools are
+/// not written).
+///
+/// Links `base_link`, `link1` .. `linkN`, `tool0`; joints `joint1` .. `jointN` with axis z
+/// (`revolute` with limits ±pi, or `prismatic` with limits 0 .. 1 m; effort and velocity
+/// limits are written as 0, i.e. unknown), and the fixed joint `tool0_joint` from `linkN`
+/// to `tool0`. The joint origins (module documentation for `F_i`, `G_i`):
+///
+/// ```text
+///     DH:   O_1 = B,      O_{i+1} = F_i = Rz(theta_i) Tz(d_i) Tx(a_i) Rx(alpha_i),  O_E = F_N E
+///     MDH:  O_1 = B G_1,  O_i     = G_i = Rx(alpha_i) Tx(a_i) Rz(theta_i) Tz(d_i),  O_E = E
+/// ```
+///
+/// so the frame of `joint{i}` (= `link{i}`) at q = 0 is DH frame i-1 (the frame whose z is
+/// the axis of joint i), or MDH frame i (at every q). The joint offsets theta_i (and the
+/// d_i of prismatic joints) are folded into these origins: a URDF reading of 0 is the
+/// table's zero. URDF joints have no gain: with gains, the URDF reading of joint i is
+/// `(1 + gain_i) q_i`. Joint limits are not part of a [`SerialArm`]; the ones written are
+/// placeholders. Origins are written as xyz and rpy (`R = Rz(yaw) Ry(pitch) Rx(roll)`) in
+/// Rust's shortest round-trip form of each `f64`.
+pub fn serial_to_urdf(arm: &SerialArm, robot_name: &str) -> String {
+    write_chain(&serial_to_chain(arm, robot_name))
+}
+
+/// The URDF text of a chain (links named by the joints' parents and children).
+fn write_chain(chain: &UrdfChain) -> String {
+    let mut s = String::new();
+    s.push_str("<?xml version=\"1.0\"?>\n");
+    s.push_str("<!-- Written by loopcal from a DH/MDH table (io::urdf::serial_to_urdf). -->\n");
+    s.push_str(&format!("<robot name=\"{}\">\n", escape_markup(&chain.robot_name)));
+    s.push_str(&format!("  <link name=\"{}\"/>\n", escape_markup(&chain.base_link)));
+    for j in &chain.joints {
+        s.push_str(&format!("  <link name=\"{}\"/>\n", escape_markup(&j.child)));
+    }
+    for j in &chain.joints {
+        let kind = match (j.kind, j.limits) {
+            (UrdfJointKind::Revolute, None) => "continuous",
+            (UrdfJointKind::Revolute, Some(_)) => "revolute",
+            (UrdfJointKind::Prismatic, _) => "prismatic",
+            (UrdfJointKind::Fixed, _) => "fixed",
+        };
+        s.push_str(&format!("  <joint name=\"{}\" type=\"{kind}\">\n", escape_markup(&j.name)));
+        s.push_str(&format!(
+            "    <parent link=\"{}\"/>\n    <child link=\"{}\"/>\n",
+            escape_markup(&j.parent),
+            escape_markup(&j.child)
+        ));
+        s.push_str(&format!(
+            "    <origin xyz=\"{} {} {}\" rpy=\"{} {} {}\"/>\n",
+            shortest(j.xyz[0]),
+            shortest(j.xyz[1]),
+            shortest(j.xyz[2]),
+            shortest(j.rpy[0]),
+            shortest(j.rpy[1]),
+            shortest(j.rpy[2])
+        ));
+        if j.is_movable() {
+            s.push_str(&format!(
+                "    <axis xyz=\"{} {} {}\"/>\n",
+                shortest(j.axis[0]),
+                shortest(j.axis[1]),
+                shortest(j.axis[2])
+            ));
+            let (lo, hi) = j.limits.unwrap_or((0.0, 0.0));
+            if kind != "continuous" {
+                s.push_str(&format!(
+                    "    <limit lower=\"{}\" upper=\"{}\" effort=\"0\" velocity=\"0\"/>\n",
+                    shortest(lo),
+                    shortest(hi)
+                ));
+            }
         }
-    };
-    format!("{} {} {}", f(v[0]), f(v[1]), f(v[2]))
+        s.push_str("  </joint>\n");
+    }
+    s.push_str("</robot>\n");
+    s
 }
 
 // ---------------------------------------------------------------------------------------

@@ -1,0 +1,264 @@
+//! The calibration pipeline, in stages: prepare (model, registration of an unknown
+//! instrument pose, the blocks' own geometry), pre-fit (instrument, constraint and tool
+//! frames with the robot at nominal), identify (which parameters the data separate),
+//! guards (scale reference and a priori sigmas for loops without a length reference),
+//! solve (the estimator named by the options, through [`crate::estimate::Estimator`]),
+//! covariance, and diagnostics. The result is an estimator-neutral [`Outcome`] that output
+//! files and reports read.
+
+pub mod diagnostics;
+pub mod guards;
+pub mod prepare;
+pub mod select;
+pub mod spec;
+
+use std::sync::Arc;
+
+use nalgebra::{DMatrix, DVector};
+
+use crate::analysis::covariance::{covariance_parts, Covariance};
+use crate::analysis::stats::{error_stats, ErrorStats};
+use crate::campaign::{Campaign, PoseRecord};
+use crate::error::{Error, Location, Result, Source};
+use crate::estimate::lm::{levenberg_marquardt, LmOptions};
+use crate::estimate::{solve_options, Input, Report};
+use crate::loops::Loops;
+use crate::model::{Kinematics, RobotModel};
+use crate::params::{Group, Layout};
+use crate::problem::CalibrationProblem;
+pub use diagnostics::Equations;
+pub use select::{candidates, identify, Unidentifiable};
+pub use spec::{BlockSpec, Options, Selection, Spec};
+
+/// Whether a parameter was estimated.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Status {
+    /// Estimated from the data.
+    Identified,
+    /// Kept at its nominal value (by the user, or because it is unidentifiable).
+    Fixed,
+}
+
+/// Everything a calibration produced.
+#[derive(Debug, Clone)]
+pub struct Outcome {
+    /// The kinematic model.
+    pub model: Arc<dyn Kinematics>,
+    /// The calibrated robot description (the setup's with the estimates).
+    pub robot: Box<dyn RobotModel>,
+    /// Parameter layout; `nominal` holds the start values (registered base when unknown).
+    pub layout: Layout,
+    /// The loops (measurement blocks).
+    pub loops: Loops,
+    /// Estimated values of all parameters.
+    pub estimate: Vec<f64>,
+    /// 1-sigma standard errors of all parameters (0 for fixed).
+    pub std: Vec<f64>,
+    /// Status of every parameter.
+    pub status: Vec<Status>,
+    /// Indices of the free (identified) parameters, in solve order.
+    pub free: Vec<usize>,
+    /// Unidentifiable candidates.
+    pub unidentifiable: Vec<Unidentifiable>,
+    /// Covariance and observability at the solution.
+    pub covariance: Covariance,
+    /// Whether the covariance is scaled by the a posteriori variance factor.
+    pub covariance_scaled: bool,
+    /// The estimator's name.
+    pub estimator: &'static str,
+    /// The estimator's report.
+    pub solve: Report,
+    /// Errors on the calibration data: nominal (before) and calibrated (after).
+    pub calibration: (ErrorStats, ErrorStats),
+    /// Errors on the validation data, if any.
+    pub validation: Option<(ErrorStats, ErrorStats)>,
+    /// Whether the base was registered from the data.
+    pub base_registered: bool,
+    /// Number of poses in the calibration data.
+    pub poses: usize,
+    /// Things a calibration engineer should look at (degenerate fits, no length reference,
+    /// index not reached).
+    pub warnings: Vec<String>,
+    /// Whether the data fix the overall scale of lengths.
+    pub scale_observable: bool,
+    /// Whether the solution looks like a degenerate exact fit of a loop without a length
+    /// reference (residuals far below the noise): flagged, and the command exits 1.
+    pub degenerate: bool,
+    /// Per block: loop equations per pose, from the index and measured.
+    pub equations: Vec<Equations>,
+}
+
+impl Outcome {
+    /// Per block: independent loop equations per pose measured from the Jacobian rank.
+    pub fn measured_equations(&self) -> Vec<usize> {
+        self.equations.iter().map(|e| e.measured).collect()
+    }
+}
+
+/// Stage "pre-fit": the instrument, constraint and tool frames alone, the robot held at
+/// nominal (a well-posed fit), so that the identifiability of the robot's own parameters is
+/// judged at a sensible tool point and constraint rather than at rough guesses (a tool
+/// guess on the last axis hides that joint's offset). Returns the start of the full fit.
+fn prefit(spec: &Spec, p: &prepare::Prepared, poses: &[PoseRecord], cand: &[usize], rows: usize) -> Result<Vec<f64>> {
+    let phi = p.layout.nominal();
+    let frames: Vec<usize> = cand
+        .iter()
+        .cloned()
+        .filter(|&k| matches!(p.layout.params[k].group, Group::Block | Group::Base | Group::Tool(_)))
+        .collect();
+    if frames.is_empty() || frames.len() >= cand.len() {
+        return Ok(phi);
+    }
+    let auto = Options {
+        selection: Selection::Auto,
+        ..spec.options.clone()
+    };
+    let (fr, _) = identify(&auto, &*p.model, &p.loops, &p.layout, poses, &phi, &frames)?;
+    if fr.is_empty() || fr.len() >= rows {
+        return Ok(phi);
+    }
+    let rigid = CalibrationProblem::new(&*p.model, &p.loops, poses, phi.clone(), fr);
+    // Only a start for the full fit: loose tolerances.
+    let opts = LmOptions {
+        max_iterations: 30,
+        ftol: 1e-8,
+        xtol: 1e-6,
+        ..solve_options(spec.options.max_iterations)
+    };
+    let pre = levenberg_marquardt(&rigid, &rigid.start(), &opts);
+    let moved_sanely = rigid.full(&pre.x).iter().zip(&phi).all(|(a, b)| (a - b).abs() < 10.0);
+    Ok(if pre.converged() && moved_sanely { rigid.full(&pre.x) } else { phi })
+}
+
+/// Stage "covariance": from the estimator's factor of the data rows with the priors' rows
+/// below it.
+fn covariance(problem: &CalibrationProblem, report: &Report, scale: bool) -> Covariance {
+    let n = problem.free.len();
+    let r_data = &report.data_factor;
+    let jp = problem.prior_jacobian();
+    let mut compact = DMatrix::zeros(r_data.nrows() + jp.nrows(), n);
+    compact.view_mut((0, 0), (r_data.nrows(), n)).copy_from(r_data);
+    compact.view_mut((r_data.nrows(), 0), (jp.nrows(), n)).copy_from(&jp);
+    covariance_parts(&compact, report.data_rows, report.data_cost(), jp.nrows(), scale)
+}
+
+/// Runs the whole calibration of `spec` on `calib` (and scores on `valid`).
+pub fn calibrate(spec: &Spec, calib: &Campaign, valid: Option<&Campaign>) -> Result<Outcome> {
+    let data_loc = Location::of(Source::Calibration);
+    let prepared = prepare::prepare(spec, calib, valid)?;
+    let (model, layout, loops) = (&*prepared.model, &prepared.layout, &prepared.loops);
+    let poses = &calib.poses[..];
+    let phi = layout.nominal();
+    let rows: usize = poses.iter().map(|p| loops.block(p).equations()).sum();
+    let cand = candidates(&spec.options, &*spec.robot, loops, layout)?;
+    let mut start = prefit(spec, &prepared, poses, &cand, rows)?;
+    let (free, unidentifiable) = identify(&spec.options, model, loops, layout, poses, &start, &cand)?;
+    // Unidentifiable parameters stay at their nominal values (their stage-1 moves are
+    // absorbed by the parameters they combine with, which the solve below re-fits).
+    for u in &unidentifiable {
+        start[u.index] = phi[u.index];
+    }
+    if free.is_empty() {
+        return Err(Error::unsolvable(data_loc, "no parameter is identifiable from these data"));
+    }
+    if rows <= free.len() {
+        return Err(Error::unsolvable(
+            data_loc,
+            format!(
+                "too few poses: {} poses give {rows} equations ({} per pose), not more than the {} parameters they would have to determine; add poses",
+                poses.len(),
+                loops.blocks.iter().map(|b| b.equations().to_string()).collect::<Vec<_>>().join(" or "),
+                free.len()
+            ),
+        ));
+    }
+    let scale_observable = guards::scale_is_observable(model, loops, layout, poses, &start);
+    let guarded = !loops.has_length_reference() && spec.options.guards;
+    let mut problem = CalibrationProblem::new(model, loops, poses, start, free.clone());
+    problem.priors = guards::priors(layout, &free, guards::prior_sigmas(&spec.options, guarded));
+    let estimator = spec.options.estimator;
+    let report = estimator.estimate(&Input {
+        problem: &problem,
+        joint_sigma: &spec.joint_sigma,
+        max_iterations: spec.options.max_iterations,
+    });
+    let cov = covariance(&problem, &report, spec.options.scale_covariance);
+    let estimate = report.estimate.clone();
+    let mut std = vec![0.0; layout.len()];
+    let mut status = vec![Status::Fixed; layout.len()];
+    for (c, &k) in free.iter().enumerate() {
+        std[k] = cov.std[c];
+        status[k] = Status::Identified;
+    }
+    let calibration = (error_stats(model, loops, &phi, poses), error_stats(model, loops, &estimate, poses));
+    let validation = valid.map(|v| {
+        (
+            error_stats(model, loops, &phi, &v.poses),
+            error_stats(model, loops, &estimate, &v.poses),
+        )
+    });
+    let joint_types = spec.robot.joint_types();
+    let equations: Vec<Equations> = loops
+        .blocks
+        .iter()
+        .enumerate()
+        .map(|(b, block)| Equations {
+            index: diagnostics::index_of(&joint_types, block),
+            measured: diagnostics::measured_equations_per_pose(model, block, &estimate, poses.iter().filter(|p| p.block == b)),
+        })
+        .collect();
+    let (mut warnings, degenerate) = diagnostics::warnings(&diagnostics::Findings {
+        loops,
+        equations: &equations,
+        scale_observable,
+        guarded,
+        covariance: &cov,
+        layout,
+        estimate: &estimate,
+        free: &free,
+    });
+    warnings.extend(report.warnings.iter().cloned());
+    let robot = spec.robot.with_values(layout, &estimate);
+    Ok(Outcome {
+        model: prepared.model.clone(),
+        robot,
+        layout: prepared.layout.clone(),
+        loops: prepared.loops.clone(),
+        estimate,
+        std,
+        status,
+        free,
+        unidentifiable,
+        covariance: cov,
+        covariance_scaled: spec.options.scale_covariance,
+        estimator: estimator.name(),
+        solve: report,
+        calibration,
+        validation,
+        base_registered: prepared.base_registered,
+        poses: poses.len(),
+        warnings,
+        scale_observable,
+        degenerate,
+        equations,
+    })
+}
+
+/// The identified parameters' z-scores (estimate - truth) / std against `truth` values.
+pub fn z_scores(outcome: &Outcome, truth: &[f64]) -> Vec<(String, f64)> {
+    outcome
+        .free
+        .iter()
+        .map(|&k| {
+            (
+                outcome.layout.params[k].name.clone(),
+                (outcome.estimate[k] - truth[k]) / outcome.std[k],
+            )
+        })
+        .collect()
+}
+
+/// Whitened residuals of `phi` on `poses`, for diagnostics.
+pub fn whitened_residuals(model: &dyn Kinematics, loops: &Loops, phi: &[f64], poses: &[PoseRecord]) -> DVector<f64> {
+    CalibrationProblem::new(model, loops, poses, phi.to_vec(), vec![]).residuals_at(phi)
+}

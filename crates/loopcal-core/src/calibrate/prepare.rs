@@ -1,0 +1,215 @@
+//! Stage "prepare": the model and its parameter layout, the registration of an unknown
+//! instrument pose (Kabsch, from the nominal predictions), and every block's own geometry
+//! with start values (user guesses, else fitted to the nominal predictions); the poses are
+//! checked against their blocks.
+
+use std::sync::Arc;
+
+use nalgebra::{Isometry3, Vector3};
+
+use super::spec::{BlockSpec, Spec};
+use crate::campaign::{Campaign, PoseRecord};
+use crate::error::{Error, Location, Result, Source};
+use crate::geometry::register::{register, RegistrationError};
+use crate::loops::{Block, Closure, Local, Loops, OwnSlot, Reading};
+use crate::model::{Frame6, Kinematics};
+use crate::params::{Group, Layout};
+
+/// The model, layout and loops of a campaign, with start values.
+pub struct Prepared {
+    /// The kinematic model.
+    pub model: Arc<dyn Kinematics>,
+    /// Parameter layout; `nominal` holds the start values (registered base when unknown).
+    pub layout: Layout,
+    /// The blocks with their own geometry.
+    pub loops: Loops,
+    /// Whether the base was registered from the data.
+    pub base_registered: bool,
+}
+
+/// A block without calibration poses: its geometry is unknown, and it is never evaluated
+/// (poses that would need it are refused).
+#[derive(Debug)]
+struct Unattached(usize);
+
+impl Closure for Unattached {
+    fn evaluate(&self, _phi: &[f64], _frame: &Isometry3<f64>, _r: &Reading, lever: f64) -> Local {
+        let mut l = Local::new(self.0, lever);
+        l.r[..self.0].fill(f64::NAN);
+        l
+    }
+}
+
+/// Registers the nominal model's tool points onto the measured ones and returns the base
+/// frame (measurement frame -> robot base).
+pub fn register_base(model: &dyn Kinematics, loops: &Loops, layout: &Layout, poses: &[PoseRecord]) -> Result<Frame6> {
+    // Model points with an identity base.
+    let mut phi0 = layout.nominal();
+    for (k, p) in layout.params.iter().enumerate() {
+        if p.group == Group::Base {
+            phi0[k] = 0.0;
+        }
+    }
+    let (mut a, mut b) = (Vec::new(), Vec::new());
+    for p in poses {
+        if let Some(m) = loops.block(p).kind.measured_point(&p.reading) {
+            a.push(model.tool_frame(&phi0, &p.q, p.tool).translation.vector);
+            b.push(m);
+        }
+    }
+    let data = Location::of(Source::Calibration);
+    match register(&a, &b) {
+        Ok(t) => Ok(Frame6::from_isometry(&t)),
+        Err(RegistrationError::TooFewPoints(n)) => Err(Error::unsolvable(
+            data,
+            format!("{n} poses are too few to register the unknown instrument pose (need at least 3)"),
+        )),
+        Err(RegistrationError::Collinear) => Err(Error::unsolvable(
+            data,
+            "degenerate data: the nominal tool points are collinear, so the unknown instrument pose cannot be registered",
+        )),
+    }
+}
+
+/// The blocks of `specs` without own geometry yet (closures that are never evaluated).
+fn unattached(specs: &[BlockSpec]) -> Loops {
+    Loops {
+        blocks: specs
+            .iter()
+            .map(|s| Block {
+                name: s.name.clone(),
+                kind: s.kind,
+                noise: s.noise,
+                own: Vec::new(),
+                tool_length: 0.1,
+                closure: Arc::new(Unattached(s.kind.equations())),
+            })
+            .collect(),
+    }
+}
+
+/// Appends a block's own parameters to the layout (guesses, else start values fitted to
+/// the predictions of `phi`) and builds its closure.
+fn attach(spec: &Spec, model: &dyn Kinematics, layout: &mut Layout, block: &mut Block, poses: &[&PoseRecord]) -> Result<()> {
+    let phi = layout.nominal();
+    let data: Vec<(Isometry3<f64>, &Reading)> = poses.iter().map(|p| (model.tool_frame(&phi, &p.q, p.tool), &p.reading)).collect();
+    let mut own = Vec::new();
+    for p in block.kind.start(&data) {
+        if layout.index_of(&p.name).is_some() {
+            return Err(Error::input(
+                Location::of(Source::Setup).field("measurement.blocks"),
+                format!(
+                    "two blocks define the parameter `{}`: give each kind of constraint one block",
+                    p.name
+                ),
+            ));
+        }
+        let v = spec.guesses.iter().find(|g| g.0 == p.name).map_or(p.value, |g| g.1);
+        let name = p.name.clone();
+        let index = layout.push(p.name, v, p.quantity, Group::Block);
+        own.push(OwnSlot { index, name });
+    }
+    block.closure = Arc::from(block.kind.closure(&own, &layout.nominal()));
+    block.own = own.into_iter().map(|s| s.index).collect();
+    Ok(())
+}
+
+/// Length of the first tool (from the flange, at q = 0), at least 5 cm: the lever of
+/// angular rows.
+pub fn tool_length(model: &dyn Kinematics, phi: &[f64]) -> f64 {
+    let q0 = vec![0.0; model.num_joints()];
+    let t: Vector3<f64> = model.tool_frame(phi, &q0, 0).translation.vector - model.flange_frame(phi, &q0).translation.vector;
+    t.norm().max(0.05)
+}
+
+/// Checks every pose of `poses` against the loops (`source` names the data at fault).
+pub fn check_poses(loops: &Loops, poses: &[PoseRecord], source: Source) -> Result<()> {
+    loops.check(poses).map_err(|(i, message, column)| {
+        let mut loc = Location::of(source);
+        if poses[i].line > 0 {
+            loc = loc.line(poses[i].line);
+        }
+        if let Some(c) = column {
+            loc = loc.field(c);
+        }
+        Error::input(loc, message)
+    })
+}
+
+/// Stage "prepare" (module documentation).
+pub fn prepare(spec: &Spec, calib: &Campaign, valid: Option<&Campaign>) -> Result<Prepared> {
+    let (model, mut layout) = spec.robot.build();
+    let mut loops = unattached(&spec.blocks);
+    let registers = loops.registers_base();
+    let base_registered = !spec.base_known && registers;
+    if let Some(b) = spec.blocks.iter().find(|b| b.kind.flags().needs_base) {
+        if !spec.base_known && !registers {
+            return Err(Error::input(
+                Location::of(Source::Setup).field("robot.base"),
+                format!(
+                    "a `{}` measurement needs the instrument's approximate pose in [robot.base] (it cannot be registered from its readings)",
+                    b.kind.name()
+                ),
+            ));
+        }
+    }
+    // Block indices first (the blocks have no geometry yet to check readings against).
+    for (set, source) in std::iter::once((calib, Source::Calibration)).chain(valid.map(|v| (v, Source::Validation))) {
+        check_poses(&loops, &set.poses, source)?;
+    }
+    if base_registered {
+        let f = register_base(&*model, &loops, &layout, &calib.poses)?;
+        for (name, v) in ["base.x", "base.y", "base.z", "base.roll", "base.pitch", "base.yaw"]
+            .iter()
+            .zip(f.xyz.iter().chain(f.rpy.iter()))
+        {
+            if let Some(k) = layout.index_of(name) {
+                layout.params[k].nominal = *v;
+            }
+        }
+    }
+    let lever = tool_length(&*model, &layout.nominal());
+    for (b, block) in loops.blocks.iter_mut().enumerate() {
+        block.tool_length = lever;
+        let own_poses: Vec<&PoseRecord> = calib.poses.iter().filter(|p| p.block == b).collect();
+        if !block.kind.flags().own_geometry {
+            block.closure = Arc::from(block.kind.closure(&[], &layout.nominal()));
+            continue;
+        }
+        if own_poses.is_empty() {
+            if valid.is_some_and(|v| v.poses.iter().any(|p| p.block == b)) {
+                return Err(Error::unsolvable(
+                    Location::of(Source::Validation),
+                    format!(
+                        "the `{}` block has validation poses but no calibration poses, so its own geometry cannot be estimated",
+                        block.name
+                    ),
+                ));
+            }
+            continue;
+        }
+        attach(spec, &*model, &mut layout, block, &own_poses)?;
+        let m = own_poses.len() * block.equations();
+        let own_count = block.own.len();
+        if own_count > 0 && m <= own_count {
+            return Err(Error::unsolvable(
+                Location::of(Source::Calibration),
+                format!(
+                    "too few poses for the `{}` block's own geometry: {} poses give {m} equations for its {own_count} parameters",
+                    block.kind.name(),
+                    own_poses.len()
+                ),
+            ));
+        }
+    }
+    check_poses(&loops, &calib.poses, Source::Calibration)?;
+    if let Some(v) = valid {
+        check_poses(&loops, &v.poses, Source::Validation)?;
+    }
+    Ok(Prepared {
+        model,
+        layout,
+        loops,
+        base_registered,
+    })
+}

@@ -1,0 +1,212 @@
+//! Stage "identify": the candidate parameters of the selection, and which of them the data
+//! can separate ([`crate::analysis::identifiability`]), each unidentifiable one named with
+//! its reason.
+
+use nalgebra::DVector;
+
+use super::spec::{Options, Selection};
+use crate::analysis::identifiability::{select_with_bounds, Dropped, Why};
+use crate::campaign::PoseRecord;
+use crate::error::{Error, Location, Result, Source};
+use crate::loops::Loops;
+use crate::model::{Kinematics, RobotModel};
+use crate::params::{Group, Layout, Quantity};
+use crate::problem::CalibrationProblem;
+
+/// An unidentifiable parameter with the reason, by name.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Unidentifiable {
+    /// Parameter index in the layout.
+    pub index: usize,
+    /// Human-readable reason, e.g. "d1 has no effect on the measurements" or
+    /// "d1 = +1.000 base.z".
+    pub reason: String,
+    /// The combination of kept parameters (index, coefficient).
+    pub combination: Vec<(usize, f64)>,
+}
+
+/// Candidate parameters (layout indices, priority order) for the options' selection.
+pub fn candidates(opts: &Options, robot: &dyn RobotModel, loops: &Loops, layout: &Layout) -> Result<Vec<usize>> {
+    let loc = Location::of(Source::Setup).field("identify.parameters");
+    let mut c: Vec<usize> = match &opts.selection {
+        Selection::Auto => (0..layout.len()).filter(|&k| layout.params[k].group != Group::Extra).collect(),
+        Selection::Offsets => (0..layout.len())
+            .filter(|&k| {
+                let p = &layout.params[k];
+                match p.group {
+                    Group::Block | Group::Base | Group::Tool(_) => true,
+                    Group::Joint(i) => p.name == robot.offset_name(i),
+                    Group::Extra => false,
+                }
+            })
+            .collect(),
+        Selection::List(names) => {
+            let mut v = Vec::new();
+            for n in names {
+                match layout.index_of(n) {
+                    Some(k) if !v.contains(&k) => v.push(k),
+                    Some(_) => {}
+                    None => {
+                        return Err(Error::input(
+                            loc.clone(),
+                            format!("unknown parameter `{n}` (known: {})", layout.names().join(", ")),
+                        ))
+                    }
+                }
+            }
+            v
+        }
+    };
+    for e in &opts.extra {
+        if let Some(k) = layout.index_of(e) {
+            if !c.contains(&k) {
+                c.push(k);
+            }
+        }
+    }
+    let orientation = loops.blocks.iter().any(|b| b.kind.flags().orientation);
+    if !orientation && !matches!(opts.selection, Selection::List(_)) {
+        // Tool orientation cannot move a point: not a candidate of point loops only, unless
+        // the user insists (then identifiability names it).
+        c.retain(|&k| !(matches!(layout.params[k].group, Group::Tool(_)) && layout.params[k].quantity == Quantity::Angle));
+    }
+    c.sort_by_key(|&k| layout.params[k].group);
+    Ok(c)
+}
+
+/// Formats "name = +1.000 other - 0.500 third".
+fn combination_text(layout: &Layout, name: &str, combo: &[(usize, f64)]) -> String {
+    let mut s = format!("{name} =");
+    for (i, (k, c)) in combo.iter().take(4).enumerate() {
+        let sign = if *c < 0.0 {
+            "-"
+        } else if i == 0 {
+            ""
+        } else {
+            "+"
+        };
+        s += &format!(" {sign}{:.4} {}", c.abs(), layout.params[*k].name);
+    }
+    if combo.len() > 4 {
+        s += &format!(" (+{} more)", combo.len() - 4);
+    }
+    s
+}
+
+/// Why a dropped candidate was dropped, in words.
+fn reason(layout: &Layout, opts: &Options, index: usize, d: &Dropped, combination: &[(usize, f64)]) -> String {
+    let p = &layout.params[index];
+    let name = &p.name;
+    match d.why {
+        Why::NoEffect => format!("{name} has no effect on the measurements"),
+        Why::Dependent if combination.is_empty() => format!("{name} is not separable from the other parameters"),
+        Why::Dependent => combination_text(layout, name, combination),
+        Why::Noise(bound) => {
+            let nearest = if combination.is_empty() {
+                String::new()
+            } else {
+                format!(
+                    "; nearest combination of kept parameters: {}",
+                    combination_text(layout, name, combination)
+                )
+            };
+            format!(
+                "{name} is dropped for noise, not for dependence: from the stated noise its standard error would be at least {bound:.3e} {}, above the limit {:.3e}{nearest}",
+                p.quantity.unit(),
+                opts.max_std.of(p.quantity)
+            )
+        }
+    }
+}
+
+/// Splits the candidates into free and unidentifiable parameters at values `phi`
+/// (see [`crate::analysis::identifiability`]); an explicit list with unidentifiable names
+/// is an error.
+pub fn identify(
+    opts: &Options,
+    model: &dyn Kinematics,
+    loops: &Loops,
+    layout: &Layout,
+    poses: &[PoseRecord],
+    phi: &[f64],
+    cand: &[usize],
+) -> Result<(Vec<usize>, Vec<Unidentifiable>)> {
+    // A constraint's own geometry (plane, line, pivot, fixture) is expressed in the robot
+    // base frame, so the instrument-to-base pose cannot be separated from it; the residual
+    // vector is not exactly invariant under the constraint's symmetries (only its norm is),
+    // so the rank test alone would not catch every such direction.
+    let base_inseparable = loops.has_own_geometry() && !loops.registers_base();
+    let mut unidentifiable = Vec::new();
+    let cand: Vec<usize> = cand
+        .iter()
+        .cloned()
+        .filter(|&k| {
+            let drop = base_inseparable && layout.params[k].group == Group::Base;
+            if drop {
+                unidentifiable.push(Unidentifiable {
+                    index: k,
+                    reason: format!(
+                        "{} is not separable from the `{}` constraint's own geometry, which is expressed in the robot base frame",
+                        layout.params[k].name,
+                        loops.kind_names()
+                    ),
+                    combination: vec![],
+                });
+            }
+            !drop
+        })
+        .collect();
+    let probe = CalibrationProblem::new(model, loops, poses, phi.to_vec(), cand.clone());
+    // Identifiability from the triangular factor R of J: same inner products (J^T J =
+    // R^T R), so the same decisions and combinations, at O(n^2) memory.
+    let mut r0 = DVector::zeros(probe.pose_rows());
+    probe.evaluate(phi, &mut r0, None);
+    let (j0, _) = probe.data_factor_at(phi, &r0);
+    let max_std: Vec<f64> = cand.iter().map(|&k| opts.max_std.of(layout.params[k].quantity)).collect();
+    let sel = select_with_bounds(&j0, opts.rank_tolerance, &max_std);
+    unidentifiable.extend(sel.dropped.iter().map(|d| {
+        let index = cand[d.candidate];
+        let combination: Vec<(usize, f64)> = d.combination.iter().map(|&(c, v)| (cand[c], v)).collect();
+        Unidentifiable {
+            index,
+            reason: reason(layout, opts, index, d, &combination),
+            combination,
+        }
+    }));
+    if let Selection::List(_) = opts.selection {
+        if !unidentifiable.is_empty() && (loops.has_length_reference() || !opts.guards) {
+            let why: Vec<String> = unidentifiable.iter().map(|u| u.reason.clone()).collect();
+            return Err(Error::unsolvable(
+                Location::of(Source::Setup).field("identify.parameters"),
+                format!(
+                    "unobservable parameters in these data: {}; remove them or use \"auto\"",
+                    why.join("; ")
+                ),
+            ));
+        }
+    }
+    let mut kept: Vec<usize> = sel.kept.iter().map(|&c| cand[c]).collect();
+    // Without a length reference the loop cannot see the overall scale: hold the longest
+    // identifiable robot length (the scale reference) at nominal, so that the fit cannot
+    // slide along the scale direction toward the zero-length solution.
+    if !loops.has_length_reference() && opts.guards {
+        let reference = kept
+            .iter()
+            .cloned()
+            .filter(|&k| matches!(layout.params[k].group, Group::Joint(_)) && layout.params[k].quantity == Quantity::Length)
+            .max_by(|&a, &b| layout.params[a].nominal.abs().total_cmp(&layout.params[b].nominal.abs()));
+        if let Some(k) = reference {
+            unidentifiable.push(Unidentifiable {
+                index: k,
+                reason: format!(
+                    "{} is held at nominal as the scale reference: the `{}` loop has no length reference, so every length is estimated relative to it",
+                    layout.params[k].name,
+                    loops.kind_names()
+                ),
+                combination: vec![],
+            });
+            kept.retain(|&c| c != k);
+        }
+    }
+    Ok((kept, unidentifiable))
+}

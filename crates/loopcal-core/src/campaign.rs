@@ -1,0 +1,55 @@
+//! A calibration campaign as the numerical layers see it: per pose, the joint readings and
+//! the instrument's reading, in SI units. What the reading's values mean is up to the loop
+//! kind of the pose's block (see [`crate::loops::LoopKind`]); `io` fills these from files.
+
+/// An instrument reading: the values of a loop kind's CSV columns, in SI units and in the
+/// kind's own order (empty for a passive constraint).
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Reading {
+    /// The values.
+    pub values: Vec<f64>,
+}
+
+impl Reading {
+    /// A reading of these values.
+    pub fn new(values: Vec<f64>) -> Self {
+        Reading { values }
+    }
+    /// No reading (a passive constraint).
+    pub fn none() -> Self {
+        Reading::default()
+    }
+}
+
+/// One pose: joint readings and the instrument's reading.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PoseRecord {
+    /// Identifier (the `id` column, or the 1-based row number).
+    pub id: String,
+    /// 1-based line in the file (0 for poses not read from a file).
+    pub line: usize,
+    /// Joint readings (SI).
+    pub q: Vec<f64>,
+    /// The instrument's reading.
+    pub reading: Reading,
+    /// Which tool (marker point) was measured: index into the setup's markers.
+    pub tool: usize,
+    /// Which block of a mixed campaign the pose belongs to (0 for a single-kind campaign).
+    pub block: usize,
+}
+
+/// A measurement file's poses.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Campaign {
+    /// The poses in file order.
+    pub poses: Vec<PoseRecord>,
+    /// Warnings (unknown columns).
+    pub warnings: Vec<String>,
+}
+
+impl Campaign {
+    /// A campaign of these poses, without warnings.
+    pub fn of(poses: Vec<PoseRecord>) -> Self {
+        Campaign { poses, warnings: vec![] }
+    }
+}

@@ -1,0 +1,71 @@
+//! `weighted`: weighted least squares with input noise (seed 000, section 5). With noisy
+//! joint readings, P = diag(joint_sigma^2), the whitened loop residual of a pose has
+//! covariance I + J_q P J_q^T (J_q its whitened Jacobian in the readings), so each pose is
+//! weighted by L^-1, L L^T that covariance ([`crate::problem::input_noise_weights`]). The
+//! weights are evaluated at the current estimate (starting from the ordinary least-squares
+//! one) and held for one solve, until the estimate stops moving (relative change below
+//! 1e-9, at most six re-weightings).
+
+use super::lm::{levenberg_marquardt, LmReport};
+use super::{solve_options, Estimator, Input, Report};
+use crate::problem::input_noise_weights;
+
+/// Most re-weightings.
+pub const MAX_REWEIGHTINGS: usize = 6;
+
+/// The `weighted` estimator.
+#[derive(Debug)]
+pub struct Weighted;
+
+impl Estimator for Weighted {
+    fn name(&self) -> &'static str {
+        "weighted"
+    }
+    fn requirements(&self, joint_sigma: &[f64]) -> Result<(), String> {
+        if joint_sigma.iter().any(|&s| s > 0.0) {
+            Ok(())
+        } else {
+            Err("weighted least squares with input noise needs the joint readings' noise: give `measurement.joint_sigma` > 0 (with noise-free joints use \"lm\")".into())
+        }
+    }
+    fn estimate(&self, input: &Input) -> Report {
+        let p = input.problem;
+        let opts = solve_options(input.max_iterations);
+        let mut lm = levenberg_marquardt(p, &p.start(), &opts);
+        let mut estimate = p.full(&lm.x);
+        let mut last = None;
+        let mut moved = f64::INFINITY;
+        for _ in 0..MAX_REWEIGHTINGS {
+            let mut wp = p.with(estimate.clone(), p.free.clone());
+            wp.weights = Some(input_noise_weights(p.model, p.loops, p.poses, &estimate, input.joint_sigma));
+            let next = levenberg_marquardt(&wp, &wp.start(), &opts);
+            let new_estimate = wp.full(&next.x);
+            moved = p
+                .free
+                .iter()
+                .map(|&k| (new_estimate[k] - estimate[k]).abs() / (estimate[k].abs() + 1e-3))
+                .fold(0.0, f64::max);
+            let mut history = lm.history.clone();
+            history.extend(next.history.iter().skip(1));
+            lm = LmReport {
+                iterations: lm.iterations + next.iterations,
+                evaluations: lm.evaluations + next.evaluations,
+                history,
+                ..next
+            };
+            estimate = new_estimate;
+            last = Some(wp);
+            if moved < 1e-9 {
+                break;
+            }
+        }
+        let solved = last.as_ref().unwrap_or(p);
+        let mut report = Report::from_lm(solved, lm);
+        if moved >= 1e-9 {
+            report.warnings.push(format!(
+                "the weighted fit did not settle after {MAX_REWEIGHTINGS} re-weightings (the last one still moved a parameter by {moved:.2e} relative): its weights, and so its standard errors, are approximate"
+            ));
+        }
+        report
+    }
+}

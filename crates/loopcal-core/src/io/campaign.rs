@@ -1,0 +1,138 @@
+//! Writing a campaign in the setup's units: the CSV of `loopcal simulate` (one row per
+//! configuration, the columns of every marker and every kind's reading columns; a mixed
+//! campaign adds the `block` column and leaves the cells a row's kind does not use empty),
+//! and the simulated campaign's folder.
+
+use std::path::Path;
+
+use super::output::{setup_toml, write_file};
+use super::setup::Setup;
+use super::toml_errors::read_text;
+use crate::campaign::PoseRecord;
+use crate::loops::{Column, ColumnUnit, LoopKind};
+use crate::model::urdf_arm::UrdfArm;
+use crate::sim::Simulated;
+
+/// A value of a column in the file's units.
+fn cell(setup: &Setup, c: &Column, v: f64) -> String {
+    match c.unit {
+        ColumnUnit::Label(_) => (v as usize).to_string(),
+        u => (v / setup.units.column(u)).to_string(),
+    }
+}
+
+/// CSV text of poses in the setup's units (module documentation).
+pub fn csv_text(setup: &Setup, poses: &[PoseRecord]) -> String {
+    let columns = setup.spec.robot.joint_columns();
+    let types = setup.spec.robot.joint_types();
+    let blocks = &setup.spec.blocks;
+    let kinds: Vec<&'static dyn LoopKind> = blocks.iter().map(|b| b.kind).collect();
+    let positions = kinds.iter().any(|k| k.columns().marker_point);
+    let markers: Vec<usize> = if positions { setup.markers.clone() } else { vec![1] };
+    // The reading columns of every kind present, once each, in registry order.
+    let mut extra: Vec<Column> = Vec::new();
+    for k in crate::loops::registry::all() {
+        if kinds.iter().any(|p| p.name() == k.name()) {
+            for c in k.columns().extra {
+                if !extra.iter().any(|e| e.name == c.name) {
+                    extra.push(*c);
+                }
+            }
+        }
+    }
+    let mut s = String::from("id");
+    if setup.mixed {
+        s += ",block";
+    }
+    for c in &columns {
+        s += &format!(",{c}");
+    }
+    if positions {
+        for &k in &markers {
+            if markers.len() == 1 && k == 1 {
+                s += ",x,y,z";
+            } else {
+                s += &format!(",x{k},y{k},z{k}");
+            }
+        }
+    }
+    for c in &extra {
+        s += &format!(",{}", c.name);
+    }
+    s.push('\n');
+    let tools = markers.len().max(1);
+    for row in poses.chunks(tools) {
+        let first = &row[0];
+        let kind = blocks[first.block].kind;
+        let spec = kind.columns();
+        s += &first.id;
+        if setup.mixed {
+            s += &format!(",{}", blocks[first.block].name);
+        }
+        for (q, t) in first.q.iter().zip(&types) {
+            s += &format!(",{}", q / setup.units.joint(*t));
+        }
+        if positions {
+            for k in 0..tools {
+                match row.get(k).filter(|_| spec.marker_point) {
+                    Some(p) => {
+                        let l = setup.units.length;
+                        let v = &p.reading.values;
+                        s += &format!(",{},{},{}", v[0] / l, v[1] / l, v[2] / l);
+                    }
+                    None => s += ",,,",
+                }
+            }
+        }
+        let skip = if spec.marker_point { 3 } else { 0 };
+        for c in &extra {
+            match spec.extra.iter().position(|e| e.name == c.name) {
+                Some(i) => s += &format!(",{}", cell(setup, c, first.reading.values[skip + i])),
+                None => s.push(','),
+            }
+        }
+        s.push('\n');
+    }
+    s
+}
+
+/// Writes the campaign into `out`: `calibration.csv`, `validation.csv`, `setup.toml` (the
+/// input setup pointing at them, which `calibrate` accepts), `truth.toml` (the true robot
+/// in the same format, and `truth.urdf` for a URDF robot) and `truth.json` (true value of
+/// every parameter, SI).
+pub fn write(setup: &Setup, sim: &Simulated, out: &Path) -> crate::Result<()> {
+    write_file(&out.join("calibration.csv"), &csv_text(setup, &sim.calibration))?;
+    write_file(&out.join("validation.csv"), &csv_text(setup, &sim.validation))?;
+    let header = format!(
+        "# Synthetic campaign written by `loopcal simulate` from {}.\n",
+        setup.path.display()
+    );
+    write_file(
+        &out.join("setup.toml"),
+        &setup_toml(setup, None, "calibration.csv".into(), Some("validation.csv".into()), &header),
+    )?;
+    let header = "# The true robot of this synthetic campaign (not for fitting).\n";
+    write_file(
+        &out.join("truth.toml"),
+        &setup_toml(
+            setup,
+            Some((&*sim.true_robot, Some("truth.urdf".into()))),
+            "calibration.csv".into(),
+            Some("validation.csv".into()),
+            header,
+        ),
+    )?;
+    if let (Some(path), Some(t)) = (&setup.urdf, sim.true_robot.as_any().downcast_ref::<UrdfArm>()) {
+        let origins: Vec<(String, [f64; 3], [f64; 3])> = t.chain.movable().map(|j| (j.name.clone(), j.xyz, j.rpy)).collect();
+        let source = read_text(path)?;
+        write_file(&out.join("truth.urdf"), &super::urdf::write_calibrated(&source, path, &origins)?)?;
+    }
+    let map: serde_json::Map<String, serde_json::Value> = sim
+        .layout
+        .params
+        .iter()
+        .zip(&sim.truth)
+        .map(|(p, v)| (p.name.clone(), serde_json::json!(v)))
+        .collect();
+    write_file(&out.join("truth.json"), &(serde_json::to_string_pretty(&map).expect("json") + "\n"))
+}

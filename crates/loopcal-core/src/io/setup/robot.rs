@@ -1,0 +1,269 @@
+//! The `[robot]` table: a DH/MDH table (`convention`, `[[robot.joints]]`) or a URDF chain
+//! (`urdf`, `base_link`, `tip_link`), with base and tool frames (`tool`, or `tool1`,
+//! `tool2`, ... per marker) and joint limits.
+
+use std::path::{Path, PathBuf};
+
+use serde::Deserialize;
+
+use super::{finite, Units};
+use crate::error::{Error, Location, Result};
+use crate::io::urdf::load_chain;
+use crate::model::serial::{Convention, DhRow, SerialArm};
+use crate::model::urdf_arm::UrdfArm;
+use crate::model::urdf_chain::UrdfJointKind;
+use crate::model::{Frame6, JointType, RobotModel};
+
+#[derive(Deserialize)]
+pub(super) struct RawRobot {
+    pub(super) name: Option<String>,
+    convention: Option<String>,
+    #[serde(default)]
+    joints: Vec<RawJoint>,
+    pub(super) base: Option<RawFrame>,
+    tool: Option<RawFrame>,
+    urdf: Option<String>,
+    base_link: Option<String>,
+    tip_link: Option<String>,
+    /// `tool1`, `tool2`, ... (checked by name after parsing).
+    #[serde(flatten)]
+    other: toml::Table,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawJoint {
+    #[serde(rename = "type")]
+    kind: String,
+    #[serde(default)]
+    a: f64,
+    #[serde(default)]
+    alpha: f64,
+    #[serde(default)]
+    d: f64,
+    #[serde(default)]
+    theta: f64,
+    #[serde(default)]
+    gain: f64,
+    limits: Option<[f64; 2]>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(super) struct RawFrame {
+    xyz: Option<[f64; 3]>,
+    rpy: Option<[f64; 3]>,
+}
+
+/// The robot of a setup.
+pub(super) struct Robot {
+    /// Its description.
+    pub(super) model: Box<dyn RobotModel>,
+    /// Joint limits (SI), per joint.
+    pub(super) limits: Vec<(f64, f64)>,
+    /// The URDF file, for a URDF robot.
+    pub(super) urdf: Option<PathBuf>,
+}
+
+/// Default limits of a joint without any: a full turn, or 0.3 m of travel.
+fn default_limits(t: JointType) -> (f64, f64) {
+    match t {
+        JointType::Revolute => (-std::f64::consts::PI, std::f64::consts::PI),
+        JointType::Prismatic => (0.0, 0.3),
+    }
+}
+
+fn frame(f: &Option<RawFrame>, name: &str, units: &Units, path: &Path) -> Result<Frame6> {
+    let mut out = Frame6::default();
+    if let Some(f) = f {
+        if let Some(xyz) = f.xyz {
+            for (o, x) in out.xyz.iter_mut().zip(xyz) {
+                *o = finite(path, &format!("robot.{name}.xyz"), x)? * units.length;
+            }
+        }
+        if let Some(rpy) = f.rpy {
+            for (o, x) in out.rpy.iter_mut().zip(rpy) {
+                *o = finite(path, &format!("robot.{name}.rpy"), x)? * units.angle;
+            }
+        }
+    }
+    Ok(out)
+}
+
+/// Checks the `[identify] extra` names against what the robot can add.
+fn check_extra(extra: &[String], allowed: &[String], path: &Path) -> Result<()> {
+    for (k, e) in extra.iter().enumerate() {
+        if !allowed.contains(e) {
+            let expected = match allowed {
+                [] => "this robot has no extra parameters".to_string(),
+                [one] => format!("expected {one}"),
+                [first, .., last] => format!("expected {first} ... {last}"),
+            };
+            return Err(Error::input(
+                Location::file(path).field(format!("identify.extra[{}]", k + 1)),
+                format!("unknown extra parameter `{e}` ({expected})"),
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// Parses `[robot]` (`extra`: the `[identify] extra` names, which add joint gains).
+pub(super) fn parse(raw: &RawRobot, units: &Units, markers: &[usize], extra: &[String], dir: &Path, path: &Path) -> Result<Robot> {
+    let loc = |field: &str| Location::file(path).field(field);
+    for key in raw.other.keys() {
+        let ok = key
+            .strip_prefix("tool")
+            .and_then(|k| k.parse::<usize>().ok())
+            .is_some_and(|k| k >= 1);
+        if !ok {
+            return Err(Error::input(
+                loc(&format!("robot.{key}")),
+                format!("unknown field `{key}` in [robot]"),
+            ));
+        }
+    }
+    let base = frame(&raw.base, "base", units, path)?;
+    let tool = frame(&raw.tool, "tool", units, path)?;
+    let mut tools = Vec::new();
+    for &k in markers {
+        let f = match raw.other.get(&format!("tool{k}")) {
+            Some(v) => {
+                let rf: RawFrame = v
+                    .clone()
+                    .try_into()
+                    .map_err(|e: toml::de::Error| Error::input(loc(&format!("robot.tool{k}")), e.message().to_string()))?;
+                frame(&Some(rf), &format!("tool{k}"), units, path)?
+            }
+            None => tool,
+        };
+        tools.push(f);
+    }
+    if let Some(u) = &raw.urdf {
+        if !raw.joints.is_empty() || raw.convention.is_some() {
+            return Err(Error::input(
+                loc("robot.urdf"),
+                "give either `urdf` or a DH table (`convention` and `joints`), not both",
+            ));
+        }
+        let base_link = raw
+            .base_link
+            .as_deref()
+            .ok_or_else(|| Error::input(loc("robot.base_link"), "missing: a URDF robot needs `base_link`"))?;
+        let tip_link = raw
+            .tip_link
+            .as_deref()
+            .ok_or_else(|| Error::input(loc("robot.tip_link"), "missing: a URDF robot needs `tip_link`"))?;
+        let file = dir.join(u);
+        let chain = load_chain(&file, base_link, tip_link)?;
+        if chain.num_movable() == 0 {
+            return Err(Error::input(
+                loc("robot.tip_link"),
+                "the chain from base_link to tip_link has no movable joint",
+            ));
+        }
+        let limits = chain
+            .movable()
+            .map(|j| {
+                j.limits.unwrap_or(default_limits(match j.kind {
+                    UrdfJointKind::Prismatic => JointType::Prismatic,
+                    _ => JointType::Revolute,
+                }))
+            })
+            .collect();
+        let arm = UrdfArm {
+            chain,
+            base,
+            tools,
+            tool_ids: markers.to_vec(),
+        };
+        check_extra(extra, &arm.extra_parameter_names(), path)?;
+        return Ok(Robot {
+            model: Box::new(arm),
+            limits,
+            urdf: Some(file),
+        });
+    }
+    let convention = match raw.convention.as_deref() {
+        Some("dh") => Convention::Dh,
+        Some("mdh") => Convention::Mdh,
+        Some(other) => {
+            return Err(Error::input(
+                loc("robot.convention"),
+                format!("unknown convention `{other}` (expected \"dh\" or \"mdh\")"),
+            ))
+        }
+        None => {
+            return Err(Error::input(
+                loc("robot.convention"),
+                "missing: give \"dh\" or \"mdh\" (or `urdf` with `base_link` and `tip_link`)",
+            ))
+        }
+    };
+    if raw.joints.is_empty() {
+        return Err(Error::input(loc("robot.joints"), "the robot has no joints"));
+    }
+    let (ls, an) = (units.length, units.angle);
+    let mut joints = Vec::new();
+    let mut limits = Vec::new();
+    let mut gains = Vec::new();
+    for (i, j) in raw.joints.iter().enumerate() {
+        let f = |name: &str| format!("robot.joints[{}].{name}", i + 1);
+        let joint_type = match j.kind.as_str() {
+            "revolute" => JointType::Revolute,
+            "prismatic" => JointType::Prismatic,
+            other => {
+                return Err(Error::input(
+                    loc(&f("type")),
+                    format!("unknown joint type `{other}` (expected \"revolute\" or \"prismatic\")"),
+                ))
+            }
+        };
+        let row = DhRow {
+            joint_type,
+            a: finite(path, &f("a"), j.a)? * ls,
+            alpha: finite(path, &f("alpha"), j.alpha)? * an,
+            d: finite(path, &f("d"), j.d)? * ls,
+            theta: finite(path, &f("theta"), j.theta)? * an,
+            gain: finite(path, &f("gain"), j.gain)?,
+        };
+        if row.gain != 0.0 {
+            gains.push(i);
+        }
+        let js = units.joint(joint_type);
+        let lim = match j.limits {
+            Some([lo, hi]) => {
+                if !(lo.is_finite() && hi.is_finite() && lo < hi) {
+                    return Err(Error::input(loc(&f("limits")), "must be [low, high] with low < high"));
+                }
+                (lo * js, hi * js)
+            }
+            None => default_limits(joint_type),
+        };
+        joints.push(row);
+        limits.push(lim);
+    }
+    let mut arm = SerialArm {
+        convention,
+        joints,
+        base,
+        tools,
+        tool_ids: markers.to_vec(),
+        gains: Vec::new(),
+    };
+    check_extra(extra, &arm.extra_parameter_names(), path)?;
+    for e in extra {
+        if let Some(j) = e.strip_prefix("gain").and_then(|s| s.parse::<usize>().ok()) {
+            if !gains.contains(&(j - 1)) {
+                gains.push(j - 1);
+            }
+        }
+    }
+    gains.sort_unstable();
+    arm.gains = gains;
+    Ok(Robot {
+        model: Box::new(arm),
+        limits,
+        urdf: None,
+    })
+}

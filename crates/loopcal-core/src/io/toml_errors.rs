@@ -1,0 +1,99 @@
+//! Errors of TOML files that name the file, the line and, where it can be found, the
+//! field; and the line of a key.
+
+use std::ops::Range;
+use std::path::Path;
+
+use toml::Spanned;
+
+use super::text::{column_of, line_of};
+use crate::error::{Error, Location, Result};
+
+/// Reads a file, naming it when it cannot be read.
+pub fn read_text(path: &Path) -> Result<String> {
+    std::fs::read_to_string(path).map_err(|e| Error::input(Location::file(path), format!("cannot read file: {e}")))
+}
+
+/// 1-based line of the first line of `text` that assigns `key` (`key = ...`).
+pub fn key_line(text: &str, key: &str) -> Option<usize> {
+    text.lines()
+        .position(|l| {
+            let t = l.trim_start();
+            t.strip_prefix(key).is_some_and(|rest| rest.trim_start().starts_with('='))
+        })
+        .map(|i| i + 1)
+}
+
+/// A TOML or shape error of a file, with its line and, where it can be found, its field.
+/// `expected` describes what a field should hold, for "invalid type" errors (`None`: the
+/// parser's own words).
+pub fn located_toml_error(text: &str, path: &Path, e: &toml::de::Error, expected: &dyn Fn(&str) -> Option<String>) -> Error {
+    let mut loc = Location::file(path);
+    let Some(span) = e.span() else {
+        return Error::input(loc, format!("invalid TOML: {}", e.message()));
+    };
+    loc = loc.line(line_of(text, span.start));
+    // A syntax error leaves no document to locate fields in.
+    let Some(field) = field_at(text, span.start) else {
+        return Error::input(
+            loc,
+            format!("invalid TOML (column {}): {}", column_of(text, span.start), e.message()),
+        );
+    };
+    let message = e.message();
+    let message = if message.starts_with("invalid type") {
+        let found = message
+            .split(',')
+            .next()
+            .and_then(|s| s.strip_prefix("invalid type: "))
+            .unwrap_or("another type");
+        match expected(&field) {
+            Some(what) => format!("expected {what}, found {found}"),
+            None => message.trim().replace('\n', " "),
+        }
+    } else {
+        message.trim().replace('\n', " ")
+    };
+    Error::input(loc.field(field), message)
+}
+
+/// The dotted key path (`mechanism.joints[2].sensd`) of the key or value at byte `offset`,
+/// if the text is valid TOML and something is there.
+fn field_at(text: &str, offset: usize) -> Option<String> {
+    let doc = toml::de::DeTable::parse(text).ok()?;
+    find_in_table(doc.get_ref(), "", offset)
+}
+
+fn contains(span: &Range<usize>, offset: usize) -> bool {
+    span.start <= offset && (offset < span.end || (span.is_empty() && offset == span.start))
+}
+
+fn find_in_table(table: &toml::de::DeTable<'_>, path: &str, offset: usize) -> Option<String> {
+    for (key, value) in table.iter() {
+        let p = if path.is_empty() {
+            key.get_ref().to_string()
+        } else {
+            format!("{path}.{}", key.get_ref())
+        };
+        if contains(&key.span(), offset) {
+            return Some(p);
+        }
+        if let Some(found) = find_in_value(value, &p, offset) {
+            return Some(found);
+        }
+    }
+    None
+}
+
+fn find_in_value(value: &Spanned<toml::de::DeValue<'_>>, path: &str, offset: usize) -> Option<String> {
+    use toml::de::DeValue;
+    let inner = match value.get_ref() {
+        DeValue::Table(t) => find_in_table(t, path, offset),
+        DeValue::Array(items) => items
+            .iter()
+            .enumerate()
+            .find_map(|(i, item)| find_in_value(item, &format!("{path}[{i}]"), offset)),
+        _ => None,
+    };
+    inner.or_else(|| contains(&value.span(), offset).then(|| path.to_string()))
+}

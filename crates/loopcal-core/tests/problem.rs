@@ -1,0 +1,144 @@
+//! The assembled calibration problem: the streaming triangular factor against the full
+//! Jacobian, and the whole stacked Jacobian (chain rule through the robot, the blocks' own
+//! parameters, input-noise weights, priors) against central differences of the residuals.
+
+mod support;
+
+use std::sync::Arc;
+
+use loopcal_core::calibrate::prepare::prepare;
+use loopcal_core::campaign::Campaign;
+use loopcal_core::estimate::lm::LeastSquares;
+use loopcal_core::io::setup;
+use loopcal_core::problem::{input_noise_weights, CalibrationProblem, Prior};
+use loopcal_core::sim::{simulate, SimOptions};
+use nalgebra::{DMatrix, DVector};
+
+/// A PUMA campaign mixing a tracker, two planes and a peg in a hole, with noisy joints.
+fn mixed() -> setup::Setup {
+    let text = std::fs::read_to_string(support::setup_file("puma560_dh.toml"))
+        .unwrap()
+        .replace("joint_sigma = 0.0", "joint_sigma = 5.0e-5")
+        .replace(
+            "[measurement]\nkind = \"position\"\nsigma = 2.0e-5\n",
+            "[measurement]\nkind = \"mixed\"\n",
+        )
+        + "\n[[measurement.blocks]]\nname = \"tracker\"\nkind = \"position\"\nsigma = 2.0e-5\n\n\
+           [[measurement.blocks]]\nname = \"table\"\nkind = \"plane\"\nsigma = 2.0e-5\n\n\
+           [[measurement.blocks]]\nname = \"peg\"\nkind = \"line-orientation\"\nsigma = 2.0e-5\nsigma_angle = 1.0e-4\n";
+    setup::parse(&text, &support::setup_file("mixed.toml")).unwrap()
+}
+
+#[test]
+fn assembled_jacobian_matches_central_differences() {
+    let s = mixed();
+    let sim = simulate(
+        &s.spec,
+        &SimOptions {
+            poses: 45,
+            planes: 2,
+            seed: 4,
+            ..Default::default()
+        },
+    );
+    let calib = Campaign::of(sim.calibration);
+    let p = prepare(&s.spec, &calib, None).unwrap();
+    let phi = p.layout.nominal();
+    // Every robot parameter and every block parameter free.
+    let free: Vec<usize> = (0..p.layout.len()).collect();
+    let model = Arc::clone(&p.model);
+    let mut problem = CalibrationProblem::new(&*model, &p.loops, &calib.poses, phi.clone(), free.clone());
+    problem.weights = Some(input_noise_weights(&*model, &p.loops, &calib.poses, &phi, &s.spec.joint_sigma));
+    problem.priors = vec![
+        Prior {
+            index: 8,
+            centre: 0.1,
+            sigma: 0.01,
+        },
+        Prior {
+            index: p.layout.len() - 1,
+            centre: 0.0,
+            sigma: 0.5,
+        },
+    ];
+    let x = problem.start();
+    let mut j = DMatrix::zeros(problem.num_residuals(), free.len());
+    problem.jacobian(&x, &mut j);
+    // Large enough that rounding of the (large, whitened) residuals does not dominate.
+    // Large enough that rounding of the (large, whitened) residuals does not dominate.
+    let h = 1e-5;
+    let mut worst: f64 = 0.0;
+    for c in 0..free.len() {
+        let (mut a, mut b) = (x.clone(), x.clone());
+        a[c] += h;
+        b[c] -= h;
+        let (mut ra, mut rb) = (DVector::zeros(problem.num_residuals()), DVector::zeros(problem.num_residuals()));
+        assert!(problem.residuals(&a, &mut ra) && problem.residuals(&b, &mut rb));
+        let fd = (ra - rb) / (2.0 * h);
+        let err = (&fd - j.column(c)).norm() / (1.0 + fd.norm());
+        worst = worst.max(err);
+        assert!(err < 1e-5, "{}: relative error {err}", p.layout.params[c].name);
+    }
+    eprintln!("{} parameters, worst relative column error {worst:.2e}", free.len());
+    // Each kind contributes rows with its own parameters.
+    for b in &p.loops.blocks[1..] {
+        assert!(!b.own.is_empty(), "{}", b.name);
+    }
+}
+
+/// The streaming factor reproduces the normal-equation quantities of the full Jacobian
+/// (R^T R = J^T J, R^T Q^T r = J^T r), with and without priors, serial and parallel.
+#[test]
+fn streaming_factor_matches_the_full_jacobian() {
+    let s = setup::parse(
+        include_str!("../../../examples/puma560/setup.toml"),
+        std::path::Path::new("examples/puma560/setup.toml"),
+    )
+    .unwrap();
+    for poses in [30, 700] {
+        let sim = simulate(
+            &s.spec,
+            &SimOptions {
+                poses,
+                ..Default::default()
+            },
+        );
+        let calib = Campaign::of(sim.calibration);
+        let prepared = prepare(&s.spec, &calib, None).unwrap();
+        let free: Vec<usize> = (6..20).collect();
+        let mut p = CalibrationProblem::new(
+            &*prepared.model,
+            &prepared.loops,
+            &calib.poses,
+            prepared.layout.nominal(),
+            free.clone(),
+        );
+        p.priors = vec![
+            Prior {
+                index: free[2],
+                centre: 0.1,
+                sigma: 0.01,
+            },
+            Prior {
+                index: free[5],
+                centre: -0.2,
+                sigma: 0.05,
+            },
+        ];
+        let x = p.start();
+        let mut r = DVector::zeros(p.num_residuals());
+        assert!(p.residuals(&x, &mut r));
+        let mut j = DMatrix::zeros(p.num_residuals(), free.len());
+        p.jacobian(&x, &mut j);
+        let (rf, qtr) = p.r_factor(&x, &r).unwrap();
+        let jtj = j.transpose() * &j;
+        let rtr = rf.transpose() * &rf;
+        assert!((&jtj - &rtr).norm() < 1e-9 * jtj.norm(), "{poses} poses");
+        let jtr = j.transpose() * &r;
+        assert!((jtr - rf.transpose() * qtr).norm() < 1e-9 * (j.norm() * r.norm()));
+        // J v formed block by block.
+        let v = DVector::from_fn(free.len(), |i, _| (i as f64).cos());
+        let jv = p.jacobian_times(&p.full(&x), &v);
+        assert!((jv - j.rows(0, p.pose_rows()) * &v).norm() < 1e-12 * (1.0 + j.norm()));
+    }
+}

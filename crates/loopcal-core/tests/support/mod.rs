@@ -1,0 +1,90 @@
+//! Helpers shared by the integration tests (each test file uses some of them).
+#![allow(dead_code)]
+
+use std::path::{Path, PathBuf};
+
+use loopcal_core::calibrate::{calibrate, Outcome};
+use loopcal_core::campaign::Campaign;
+use loopcal_core::io::setup::{self, Setup};
+use loopcal_core::io::urdf::load_chain;
+use loopcal_core::model::serial::SerialArm;
+use loopcal_core::model::urdf_chain::UrdfChain;
+use loopcal_core::model::Kinematics;
+use loopcal_core::sim::{simulate, SimOptions, Simulated};
+use nalgebra::Isometry3;
+
+/// A file of `tests/data/`.
+pub fn data(path: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data").join(path)
+}
+
+/// A test setup of `tests/data/setups/`.
+pub fn setup_file(name: &str) -> PathBuf {
+    data("setups").join(name)
+}
+
+/// Loads a test setup.
+pub fn load_setup(name: &str) -> Setup {
+    setup::load(&setup_file(name)).expect("test setup loads")
+}
+
+/// A URDF model of `tests/data/models/`.
+pub fn model(file: &str) -> PathBuf {
+    data("models").join(file)
+}
+
+/// The chain of a URDF model between two links.
+pub fn load_urdf(file: &str, base: &str, tip: &str) -> UrdfChain {
+    load_chain(&model(file), base, tip).unwrap_or_else(|e| panic!("{file} {base} -> {tip}: {e}"))
+}
+
+/// Position difference (m) and rotation angle (rad) between two poses.
+pub fn pose_diff(a: &Isometry3<f64>, b: &Isometry3<f64>) -> (f64, f64) {
+    (
+        (a.translation.vector - b.translation.vector).norm(),
+        a.rotation.angle_to(&b.rotation),
+    )
+}
+
+/// The larger of the position (m) and rotation (rad) differences.
+pub fn pose_diff_max(a: &Isometry3<f64>, b: &Isometry3<f64>) -> f64 {
+    let (p, r) = pose_diff(a, b);
+    p.max(r)
+}
+
+/// Forward kinematics of a serial arm's first tool at its nominal values.
+pub fn fk(arm: &SerialArm, q: &[f64]) -> Isometry3<f64> {
+    let (chain, layout) = arm.chain();
+    chain.tool_frame(&layout.nominal(), q, 0)
+}
+
+/// Root mean square.
+pub fn rms(v: &[f64]) -> f64 {
+    (v.iter().map(|x| x * x).sum::<f64>() / v.len() as f64).sqrt()
+}
+
+/// Mean.
+pub fn mean(v: &[f64]) -> f64 {
+    v.iter().sum::<f64>() / v.len() as f64
+}
+
+/// Calibrates a simulated campaign (scored on its validation poses).
+pub fn run(s: &Setup, sim: &Simulated) -> Outcome {
+    calibrate(
+        &s.spec,
+        &Campaign::of(sim.calibration.clone()),
+        Some(&Campaign::of(sim.validation.clone())),
+    )
+    .expect("calibrates")
+}
+
+/// Simulates a campaign and calibrates it; returns the outcome and the truth.
+pub fn simulate_and_run(s: &Setup, opts: &SimOptions) -> (Outcome, Vec<f64>) {
+    let sim = simulate(&s.spec, opts);
+    (run(s, &sim), sim.truth)
+}
+
+/// Names of the unidentifiable parameters.
+pub fn unidentifiable(o: &Outcome) -> Vec<String> {
+    o.unidentifiable.iter().map(|u| o.layout.params[u.index].name.clone()).collect()
+}
