@@ -6,6 +6,7 @@
 //! phi, stacked over poses and solved by iterative least squares.
 //!
 //! Layers, each depending only on those before it: [`error`], [`params`], [`geometry`],
+//! [`lm`] (Levenberg–Marquardt on QR, for any least-squares problem),
 //! [`model`] (kinematic models behind [`model::Kinematics`]), [`mechanism`] (the
 //! calibration index), [`campaign`], [`loops`] (loop kinds behind [`loops::LoopKind`]),
 //! [`problem`], [`analysis`], [`estimate`] (estimators behind [`estimate::Estimator`]),
@@ -19,6 +20,7 @@ pub mod error;
 pub mod estimate;
 pub mod geometry;
 pub mod io;
+pub mod lm;
 pub mod loops;
 pub mod mechanism;
 pub mod model;

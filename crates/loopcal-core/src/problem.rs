@@ -7,7 +7,7 @@ use nalgebra::{DMatrix, DVector};
 use rayon::prelude::*;
 
 use crate::campaign::PoseRecord;
-use crate::estimate::lm::LeastSquares;
+use crate::lm::LeastSquares;
 use crate::loops::Loops;
 use crate::model::{FrameDerivatives, Kinematics, Workspace};
 

@@ -36,7 +36,7 @@
 use std::f64::consts::PI;
 use std::path::PathBuf;
 
-use loopcal_core::estimate::lm::{levenberg_marquardt, LeastSquares, LmOptions, Termination};
+use loopcal_core::lm::{levenberg_marquardt, LeastSquares, LmOptions, Termination};
 use nalgebra::{DMatrix, DVector};
 
 // ---------------------------------------------------------------------------------------

@@ -8,8 +8,8 @@ use std::sync::Arc;
 
 use loopcal_core::calibrate::prepare::prepare;
 use loopcal_core::campaign::Campaign;
-use loopcal_core::estimate::lm::LeastSquares;
 use loopcal_core::io::setup;
+use loopcal_core::lm::LeastSquares;
 use loopcal_core::problem::{input_noise_weights, CalibrationProblem, Prior};
 use loopcal_core::sim::{simulate, SimOptions};
 use nalgebra::{DMatrix, DVector};

@@ -7,7 +7,7 @@ use nalgebra::DMatrix;
 use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;
 
-use crate::report::esc;
+use loopcal_core::io::text::escape_markup as esc;
 
 /// Most points a scatter series draws; longer series are thinned to evenly spaced samples
 /// so that the report stays small for large campaigns.
@@ -98,53 +98,87 @@ fn mesh(chart: &mut Chart, xdesc: &str, ydesc: &str, xfmt: &dyn Fn(&f64) -> Stri
         .ok();
 }
 
-/// Per-pose error before and after calibration, one point pair per pose (at most
-/// [`MAX_POINTS`] poses, evenly spaced).
-pub fn per_pose_errors(title: &str, before: &[f64], after: &[f64]) -> String {
+/// Size and margins of a chart: canvas (width, height), outer margin, width of the y label
+/// area.
+struct Frame {
+    size: (u32, u32),
+    margin: u32,
+    y_area: u32,
+}
+
+/// An SVG chart: the canvas, caption and axes ranges set up, then `body` draws on it and the
+/// series' legend box goes at `legend` (an empty string if plotters cannot build the axes).
+fn chart(
+    title: &str,
+    frame: Frame,
+    (x, y): (std::ops::Range<f64>, std::ops::Range<f64>),
+    legend: Option<SeriesLabelPosition>,
+    body: impl FnOnce(&mut Chart),
+) -> String {
     let mut s = String::new();
-    let max = before.iter().chain(after).cloned().fold(0.0, f64::max);
-    let (f, unit) = length_unit(max);
-    let keep = thin(before.len().max(after.len()), MAX_POINTS);
     {
-        let root = SVGBackend::with_string(&mut s, (760, 300)).into_drawing_area();
+        let root = SVGBackend::with_string(&mut s, frame.size).into_drawing_area();
         root.fill(&WHITE).ok();
-        let n = before.len().max(1) as f64;
-        // Head room above the largest error keeps the legend off the points.
-        let top = if max > 0.0 && max.is_finite() { max * f * 1.35 } else { 1.0 };
         let chart = ChartBuilder::on(&root)
             .caption(title, ("sans-serif", CAPTION))
-            .margin(10)
+            .margin(frame.margin)
             .margin_right(24)
             .x_label_area_size(40)
-            .y_label_area_size(60)
-            .build_cartesian_2d(0.0..n + 1.0, 0.0..top);
+            .y_label_area_size(frame.y_area)
+            .build_cartesian_2d(x, y);
         let Ok(mut chart) = chart else {
             return String::new();
         };
-        mesh(&mut chart, "pose", &format!("position error ({unit})"), &int_tick, (10, 6));
-        let series = [(before, RED, "before (nominal)"), (after, BLUE, "after (calibrated)")];
-        for (data, color, label) in series {
-            let pts = keep.iter().filter_map(|&i| data.get(i).map(|&v| ((i + 1) as f64, v * f)));
-            if let Ok(a) = chart.draw_series(pts.map(|p| Circle::new(p, 3, color.filled()))) {
-                a.label(label).legend(move |(x, y)| Circle::new((x + 8, y), 4, color.filled()));
-            }
+        body(&mut chart);
+        if let Some(position) = legend {
+            chart
+                .configure_series_labels()
+                .position(position)
+                .label_font(("sans-serif", LABEL))
+                .border_style(RGBColor(160, 160, 160))
+                .background_style(WHITE.mix(0.9))
+                .draw()
+                .ok();
         }
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::UpperRight)
-            .label_font(("sans-serif", LABEL))
-            .border_style(RGBColor(160, 160, 160))
-            .background_style(WHITE.mix(0.9))
-            .draw()
-            .ok();
     }
     s
+}
+
+/// Per-pose error before and after calibration, one point pair per pose (at most
+/// [`MAX_POINTS`] poses, evenly spaced).
+pub fn per_pose_errors(title: &str, before: &[f64], after: &[f64]) -> String {
+    let max = before.iter().chain(after).cloned().fold(0.0, f64::max);
+    let (f, unit) = length_unit(max);
+    let keep = thin(before.len().max(after.len()), MAX_POINTS);
+    let n = before.len().max(1) as f64;
+    // Head room above the largest error keeps the legend off the points.
+    let top = if max > 0.0 && max.is_finite() { max * f * 1.35 } else { 1.0 };
+    let frame = Frame {
+        size: (760, 300),
+        margin: 10,
+        y_area: 60,
+    };
+    chart(
+        title,
+        frame,
+        (0.0..n + 1.0, 0.0..top),
+        Some(SeriesLabelPosition::UpperRight),
+        |chart| {
+            mesh(chart, "pose", &format!("position error ({unit})"), &int_tick, (10, 6));
+            let series = [(before, RED, "before (nominal)"), (after, BLUE, "after (calibrated)")];
+            for (data, color, label) in series {
+                let pts = keep.iter().filter_map(|&i| data.get(i).map(|&v| ((i + 1) as f64, v * f)));
+                if let Ok(a) = chart.draw_series(pts.map(|p| Circle::new(p, 3, color.filled()))) {
+                    a.label(label).legend(move |(x, y)| Circle::new((x + 8, y), 4, color.filled()));
+                }
+            }
+        },
+    )
 }
 
 /// A line plot on a log-10 y axis (convergence, singular values). The x axis counts from
 /// `first` in steps of one.
 pub fn log_line(title: &str, xlabel: &str, ylabel: &str, values: &[f64], first: usize) -> String {
-    let mut s = String::new();
     let logs: Vec<f64> = values.iter().map(|v| v.max(1e-300).log10()).collect();
     let (lo, hi) = logs
         .iter()
@@ -159,26 +193,18 @@ pub fn log_line(title: &str, xlabel: &str, ylabel: &str, values: &[f64], first: 
     };
     let x0 = first as f64;
     let x1 = (first + values.len().max(2) - 1) as f64;
-    {
-        let root = SVGBackend::with_string(&mut s, (520, 300)).into_drawing_area();
-        root.fill(&WHITE).ok();
-        let chart = ChartBuilder::on(&root)
-            .caption(title, ("sans-serif", CAPTION))
-            .margin(12)
-            .margin_right(24)
-            .x_label_area_size(40)
-            .y_label_area_size(58)
-            .build_cartesian_2d(x0 - 0.3..x1 + 0.3, lo..hi);
-        let Ok(mut chart) = chart else {
-            return String::new();
-        };
+    let frame = Frame {
+        size: (520, 300),
+        margin: 12,
+        y_area: 58,
+    };
+    chart(title, frame, (x0 - 0.3..x1 + 0.3, lo..hi), None, |chart| {
         let nx = values.len().clamp(2, 10);
-        mesh(&mut chart, xlabel, &format!("log10 {ylabel}"), &int_tick, (nx, 6));
+        mesh(chart, xlabel, &format!("log10 {ylabel}"), &int_tick, (nx, 6));
         let pts: Vec<(f64, f64)> = logs.iter().enumerate().map(|(i, &v)| (x0 + i as f64, v)).collect();
         chart.draw_series(LineSeries::new(pts.iter().cloned(), BLUE.stroke_width(2))).ok();
         chart.draw_series(pts.iter().map(|&p| Circle::new(p, 3, BLUE.filled()))).ok();
-    }
-    s
+    })
 }
 
 /// Range of the residual histogram (whitened residuals outside are not drawn).
@@ -186,7 +212,6 @@ pub const HISTOGRAM_RANGE: f64 = 4.5;
 
 /// A histogram of values with the standard normal density overlaid (whitened residuals).
 pub fn residual_histogram(title: &str, values: &[f64]) -> String {
-    let mut s = String::new();
     let bins = 30;
     let (lo, hi) = (-HISTOGRAM_RANGE, HISTOGRAM_RANGE);
     let w = (hi - lo) / bins as f64;
@@ -200,20 +225,13 @@ pub fn residual_histogram(title: &str, values: &[f64]) -> String {
     let n = values.len().max(1) as f64;
     let dens: Vec<f64> = counts.iter().map(|&c| c as f64 / (n * w)).collect();
     let top = dens.iter().cloned().fold(0.4, f64::max) * 1.1;
-    {
-        let root = SVGBackend::with_string(&mut s, (520, 340)).into_drawing_area();
-        root.fill(&WHITE).ok();
-        let chart = ChartBuilder::on(&root)
-            .caption(title, ("sans-serif", CAPTION))
-            .margin(12)
-            .margin_right(24)
-            .x_label_area_size(40)
-            .y_label_area_size(55)
-            .build_cartesian_2d(lo..hi, 0.0..top);
-        let Ok(mut chart) = chart else {
-            return String::new();
-        };
-        mesh(&mut chart, "whitened residual", "density", &tick, (10, 6));
+    let frame = Frame {
+        size: (520, 340),
+        margin: 12,
+        y_area: 55,
+    };
+    chart(title, frame, (lo..hi, 0.0..top), None, |chart| {
+        mesh(chart, "whitened residual", "density", &tick, (10, 6));
         chart
             .draw_series(dens.iter().enumerate().map(|(i, &d)| {
                 let x0 = lo + i as f64 * w;
@@ -225,8 +243,7 @@ pub fn residual_histogram(title: &str, values: &[f64]) -> String {
             (x, (-0.5 * x * x).exp() / (2.0 * std::f64::consts::PI).sqrt())
         });
         chart.draw_series(LineSeries::new(normal, RED.stroke_width(2))).ok();
-    }
-    s
+    })
 }
 
 /// Quantile function of the standard normal distribution (Acklam's rational
@@ -288,38 +305,27 @@ pub fn normal_qq(title: &str, values: &[f64]) -> String {
         .map(|i| (normal_quantile((i as f64 + 0.625) / (n as f64 + 0.25)), v[i]))
         .collect();
     let lim = pts.iter().fold(3.5f64, |m, &(x, y)| m.max(x.abs()).max(y.abs())) * 1.05;
-    let mut s = String::new();
-    {
-        let root = SVGBackend::with_string(&mut s, (420, 340)).into_drawing_area();
-        root.fill(&WHITE).ok();
-        let chart = ChartBuilder::on(&root)
-            .caption(title, ("sans-serif", CAPTION))
-            .margin(12)
-            .margin_right(24)
-            .x_label_area_size(40)
-            .y_label_area_size(50)
-            .build_cartesian_2d(-lim..lim, -lim..lim);
-        let Ok(mut chart) = chart else {
-            return String::new();
-        };
-        mesh(&mut chart, "standard normal quantile", "whitened residual", &tick, (8, 8));
-        if let Ok(a) = chart.draw_series(LineSeries::new([(-lim, -lim), (lim, lim)], RED.stroke_width(2))) {
-            a.label("y = x")
-                .legend(|(x, y)| PathElement::new([(x, y), (x + 16, y)], RED.stroke_width(2)));
-        }
-        if let Ok(a) = chart.draw_series(pts.iter().map(|&p| Circle::new(p, 2, BLUE.filled()))) {
-            a.label("residuals").legend(|(x, y)| Circle::new((x + 8, y), 3, BLUE.filled()));
-        }
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::UpperLeft)
-            .label_font(("sans-serif", LABEL))
-            .border_style(RGBColor(160, 160, 160))
-            .background_style(WHITE.mix(0.9))
-            .draw()
-            .ok();
-    }
-    s
+    let frame = Frame {
+        size: (420, 340),
+        margin: 12,
+        y_area: 50,
+    };
+    chart(
+        title,
+        frame,
+        (-lim..lim, -lim..lim),
+        Some(SeriesLabelPosition::UpperLeft),
+        |chart| {
+            mesh(chart, "standard normal quantile", "whitened residual", &tick, (8, 8));
+            if let Ok(a) = chart.draw_series(LineSeries::new([(-lim, -lim), (lim, lim)], RED.stroke_width(2))) {
+                a.label("y = x")
+                    .legend(|(x, y)| PathElement::new([(x, y), (x + 16, y)], RED.stroke_width(2)));
+            }
+            if let Ok(a) = chart.draw_series(pts.iter().map(|&p| Circle::new(p, 2, BLUE.filled()))) {
+                a.label("residuals").legend(|(x, y)| Circle::new((x + 8, y), 3, BLUE.filled()));
+            }
+        },
+    )
 }
 
 /// One series of a scatter plot, in display units.
@@ -332,21 +338,13 @@ pub struct Series<'a> {
 
 /// A small scatter plot over the given ranges (the legend is the caller's, in HTML).
 pub fn scatter(title: &str, xdesc: &str, ydesc: &str, x: (f64, f64), y: (f64, f64), series: &[Series]) -> String {
-    let mut s = String::new();
-    {
-        let root = SVGBackend::with_string(&mut s, (360, 250)).into_drawing_area();
-        root.fill(&WHITE).ok();
-        let chart = ChartBuilder::on(&root)
-            .caption(title, ("sans-serif", CAPTION))
-            .margin(10)
-            .margin_right(24)
-            .x_label_area_size(40)
-            .y_label_area_size(55)
-            .build_cartesian_2d(x.0..x.1, y.0..y.1);
-        let Ok(mut chart) = chart else {
-            return String::new();
-        };
-        mesh(&mut chart, xdesc, ydesc, &tick, (6, 5));
+    let frame = Frame {
+        size: (360, 250),
+        margin: 10,
+        y_area: 55,
+    };
+    chart(title, frame, (x.0..x.1, y.0..y.1), None, |chart| {
+        mesh(chart, xdesc, ydesc, &tick, (6, 5));
         for se in series {
             let keep = thin(se.points.len(), MAX_POINTS);
             // Lighter markers where they crowd, so that their density shows.
@@ -355,8 +353,7 @@ pub fn scatter(title: &str, xdesc: &str, ydesc: &str, x: (f64, f64), y: (f64, f6
                 .draw_series(keep.iter().map(|&i| Circle::new(se.points[i], 2, c.filled())))
                 .ok();
         }
-    }
-    s
+    })
 }
 
 /// Colour of a correlation coefficient in -1..1 (diverging blue–white–red, ColorBrewer RdBu).

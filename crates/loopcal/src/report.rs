@@ -13,7 +13,7 @@ use loopcal_core::calibrate::{whitened_residuals, Outcome, Status};
 use loopcal_core::campaign::PoseRecord;
 use loopcal_core::io::output::{ErrorSummary, ResultJson};
 use loopcal_core::io::setup::Setup;
-pub use loopcal_core::io::text::escape_markup as esc;
+use loopcal_core::io::text::escape_markup as esc;
 use loopcal_core::model::JointType;
 use loopcal_core::params::Quantity;
 

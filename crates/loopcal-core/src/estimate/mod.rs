@@ -3,21 +3,20 @@
 //! the triangular factor of the data rows for the covariance, iterations, termination and
 //! history), which the pipeline's covariance and diagnostics stages, the output files and
 //! the report read. An estimator is a file of its own found by name through the
-//! [`registry`]; [`lm`] is the Levenberg–Marquardt core they build on.
+//! [`registry`]; [`crate::lm`] is the Levenberg–Marquardt core they build on.
 //!
 //! - `lm` ([`ols`]): ordinary least squares on the whitened loop residuals;
 //! - `weighted` ([`weighted`]): weighted least squares with input noise (seed 000,
 //!   section 5): the joint readings' noise enters each pose's covariance.
 
-pub mod lm;
 pub mod ols;
 pub mod registry;
 pub mod weighted;
 
 use nalgebra::{DMatrix, DVector};
 
+use crate::lm::{LmOptions, LmReport};
 use crate::problem::CalibrationProblem;
-use lm::{LmOptions, LmReport};
 
 /// What every estimator gets.
 pub struct Input<'a> {

@@ -1,8 +1,8 @@
 //! `lm`: ordinary least squares on the whitened loop residuals (and the priors' rows), by
 //! the trust-region Levenberg–Marquardt of [`super::lm`].
 
-use super::lm::levenberg_marquardt;
 use super::{solve_options, Estimator, Input, Report};
+use crate::lm::levenberg_marquardt;
 
 /// The `lm` estimator.
 #[derive(Debug)]

@@ -6,8 +6,8 @@
 //! one) and held for one solve, until the estimate stops moving (relative change below
 //! 1e-9, at most six re-weightings).
 
-use super::lm::{levenberg_marquardt, LmReport};
 use super::{solve_options, Estimator, Input, Report};
+use crate::lm::{levenberg_marquardt, LmReport};
 use crate::problem::input_noise_weights;
 
 /// Most re-weightings.
