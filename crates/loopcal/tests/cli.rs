@@ -3,8 +3,10 @@
 //! by editing a simulated campaign's text) must fail with exit status 2 and one clear
 //! `error:` line on stderr naming the file and the line or field at fault.
 
+use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
+use std::sync::{Mutex, OnceLock};
 
 use serde_json::Value;
 use tempfile::TempDir;
@@ -54,9 +56,44 @@ fn s(p: &Path) -> &str {
     p.to_str().expect("utf-8 path")
 }
 
-/// `loopcal simulate SETUP --poses N --seed S --out DIR/name`; returns the campaign folder.
+/// Simulated campaigns shared by the tests: each (setup text, poses, seed) is simulated
+/// once per test run, then copied into every test's own folder.
+fn fixtures() -> &'static Mutex<(TempDir, HashMap<String, PathBuf>)> {
+    static FIXTURES: OnceLock<Mutex<(TempDir, HashMap<String, PathBuf>)>> = OnceLock::new();
+    FIXTURES.get_or_init(|| {
+        let dir = TempDir::new_in(env!("CARGO_TARGET_TMPDIR")).expect("fixture folder");
+        Mutex::new((dir, HashMap::new()))
+    })
+}
+
+/// A simulated campaign of `setup` in `tmp/name` (from the shared fixtures).
 fn simulate(tmp: &TempDir, setup: &Path, poses: usize, seed: u64, name: &str) -> PathBuf {
+    let key = format!("{poses} {seed}\n{}", read(setup));
+    let source = {
+        let mut f = fixtures().lock().unwrap_or_else(|e| e.into_inner());
+        let next = f.1.len();
+        match f.1.get(&key) {
+            Some(p) => p.clone(),
+            None => {
+                // The setup's own folder holds what it refers to (a URDF): simulate from there.
+                let out = f.0.path().join(next.to_string());
+                simulate_into(setup, poses, seed, &out);
+                f.1.insert(key, out.clone());
+                out
+            }
+        }
+    };
     let out = tmp.path().join(name);
+    std::fs::create_dir_all(&out).unwrap();
+    for e in std::fs::read_dir(&source).unwrap() {
+        let e = e.unwrap();
+        std::fs::copy(e.path(), out.join(e.file_name())).unwrap();
+    }
+    out
+}
+
+/// `loopcal simulate SETUP --poses N --seed S --out OUT`.
+fn simulate_into(setup: &Path, poses: usize, seed: u64, out: &Path) {
     let o = run(&[
         "simulate",
         s(setup),
@@ -65,13 +102,12 @@ fn simulate(tmp: &TempDir, setup: &Path, poses: usize, seed: u64, name: &str) ->
         "--seed",
         &seed.to_string(),
         "--out",
-        s(&out),
+        s(out),
     ]);
     assert_eq!(o.status.code(), Some(0), "simulate failed: {}", describe(&o));
     for f in ["setup.toml", "calibration.csv", "validation.csv", "truth.json"] {
         assert!(out.join(f).is_file(), "simulate did not write {f}");
     }
-    out
 }
 
 /// A simulated PUMA 560 campaign (position measurements, unknown base).
@@ -901,7 +937,7 @@ fn top_level_help_has_example() {
 
 #[test]
 fn subcommand_help_has_examples() {
-    for sub in ["calibrate", "simulate", "index", "bench"] {
+    for sub in ["calibrate", "simulate", "index", "convert", "methods", "bench"] {
         assert_help_has_example(&[sub, "--help"]);
     }
 }
@@ -1074,4 +1110,37 @@ fn convert_dh_to_urdf_and_back() {
     assert_eq!(o.status.code(), Some(0), "{}", describe(&o));
     let o = run(&["convert", s(&urdf)]);
     assert_bad_input(&o, Path::new("--base-link"), &["--base-link"]);
+}
+
+#[test]
+fn weighted_estimator_without_joint_noise_names_the_field() {
+    let tmp = TempDir::new().unwrap();
+    let sim = puma_campaign(&tmp);
+    let setup = sim.join("setup.toml");
+    edit_setup(&setup, |t| format!("{t}\n[method]\nestimator = \"weighted\"\n"));
+    let o = calibrate(&setup, &tmp.path().join("out"), &[]);
+    assert_bad_input(&o, &setup, &["method.estimator", "joint_sigma"]);
+}
+
+#[test]
+fn block_in_validation_only_names_the_validation_file() {
+    let tmp = TempDir::new().unwrap();
+    let sim = mixed_campaign(&tmp);
+    let csv = sim.join("calibration.csv");
+    let (header, rows) = split_csv(&read(&csv));
+    let b = col(&header, "block");
+    let tracker: Vec<Vec<String>> = rows.into_iter().filter(|r| r[b] == "tracker").collect();
+    write(&csv, &join_csv(&header, &tracker));
+    let o = calibrate(&sim.join("setup.toml"), &tmp.path().join("out"), &[]);
+    assert_bad_input(&o, &sim.join("validation.csv"), &["`table` block", "no calibration poses"]);
+}
+
+#[test]
+fn one_sided_prior_is_accepted() {
+    let tmp = TempDir::new().unwrap();
+    let sim = closed_campaign(&tmp, "plane", 60, "plane");
+    let setup = sim.join("setup.toml");
+    edit_setup(&setup, |t| t.replace("[identify]\n", "[identify]\nprior_length = 0.002\n"));
+    let o = calibrate(&setup, &tmp.path().join("out"), &[]);
+    assert_eq!(o.status.code(), Some(0), "{}", describe(&o));
 }

@@ -5,7 +5,8 @@
 //!
 //! Chromium is looked for as `$LOOPCAL_CHROMIUM`, `/usr/bin/chromium`, or `chromium` /
 //! `chromium-browser` on PATH; without it the rendering test prints
-//! "SKIPPED: chromium not installed" and passes.
+//! "SKIPPED: chromium not installed" and passes, except under CI (`CI=true`), where
+//! `.ci/run` installs it and its absence fails the test.
 
 use std::collections::HashSet;
 use std::fs::File;
@@ -263,6 +264,10 @@ fn run_chromium(exe: &Path, work: &Path, extra: &[String], url: &str, stdout: &P
 #[test]
 fn report_renders_in_headless_chromium() {
     let Some(exe) = chromium() else {
+        assert!(
+            std::env::var("CI").as_deref() != Ok("true"),
+            "chromium is not installed, and under CI (CI=true) the report-render test must run: .ci/run installs it"
+        );
         // Straight to the process's stderr, so that it shows without --nocapture.
         let _ = writeln!(std::io::stderr(), "SKIPPED: chromium not installed");
         return;

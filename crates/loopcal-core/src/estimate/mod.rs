@@ -54,25 +54,52 @@ pub struct Report {
     pub warnings: Vec<String>,
 }
 
+/// How an estimator's run went, for [`Report::at`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct Run {
+    /// Outer iterations.
+    pub iterations: usize,
+    /// Residual evaluations.
+    pub evaluations: usize,
+    /// Whether it reached a minimum.
+    pub converged: bool,
+    /// Why it stopped.
+    pub termination: String,
+    /// Objective at the start and after each step.
+    pub history: Vec<f64>,
+}
+
 impl Report {
-    /// The report of a Levenberg–Marquardt run on `problem` (whose weights are the ones
-    /// used): residuals from the run, the data factor evaluated at its solution.
-    pub fn from_lm(problem: &CalibrationProblem, lm: LmReport) -> Report {
-        let estimate = problem.full(&lm.x);
+    /// The report of a solution `x` (free values) of `problem`, whose weights are the ones
+    /// the estimator used: `residuals` at `x` (all rows), the data factor evaluated there.
+    pub fn at(problem: &CalibrationProblem, x: &DVector<f64>, residuals: DVector<f64>, run: Run) -> Report {
+        let estimate = problem.full(x);
         let data_rows = problem.pose_rows();
-        let (data_factor, _) = problem.data_factor_at(&estimate, &lm.residuals.rows(0, data_rows).into_owned());
+        let (data_factor, _) = problem.data_factor_at(&estimate, &residuals.rows(0, data_rows).into_owned());
         Report {
             estimate,
-            residuals: lm.residuals,
+            residuals,
             data_rows,
             data_factor,
+            iterations: run.iterations,
+            evaluations: run.evaluations,
+            converged: run.converged,
+            termination: run.termination,
+            history: run.history,
+            warnings: Vec::new(),
+        }
+    }
+
+    /// The report of a Levenberg–Marquardt run on `problem` (see [`Report::at`]).
+    pub fn from_lm(problem: &CalibrationProblem, lm: LmReport) -> Report {
+        let run = Run {
             iterations: lm.iterations,
             evaluations: lm.evaluations,
             converged: lm.termination.converged(),
             termination: lm.termination.describe().to_string(),
             history: lm.history,
-            warnings: Vec::new(),
-        }
+        };
+        Report::at(problem, &lm.x, lm.residuals, run)
     }
     /// Sum of squares of the poses' whitened residuals.
     pub fn data_cost(&self) -> f64 {

@@ -55,13 +55,19 @@ impl Estimator for Weighted {
             };
             estimate = new_estimate;
             last = Some(wp);
-            if moved < 1e-9 {
+            if moved < 1e-9 || !lm.termination.converged() {
                 break;
             }
         }
         let solved = last.as_ref().unwrap_or(p);
+        let converged = lm.termination.converged();
         let mut report = Report::from_lm(solved, lm);
-        if moved >= 1e-9 {
+        if !converged {
+            report.warnings.push(format!(
+                "the weighted fit did not converge ({}): its weights, estimates and standard errors are not final",
+                report.termination
+            ));
+        } else if moved >= 1e-9 {
             report.warnings.push(format!(
                 "the weighted fit did not settle after {MAX_REWEIGHTINGS} re-weightings (the last one still moved a parameter by {moved:.2e} relative): its weights, and so its standard errors, are approximate"
             ));

@@ -1,0 +1,175 @@
+//! Edge cases of the pipeline, each once a defect: blocks without calibration poses,
+//! one-sided priors, mixed campaigns with orientation, the weighted estimator's needs and
+//! warnings, orientation errors in mixed campaigns, bad block indices and plane ids, and
+//! parameters dropped for noise rather than dependence.
+
+mod support;
+
+use loopcal_core::calibrate::{calibrate, Status};
+use loopcal_core::campaign::Campaign;
+use loopcal_core::io::setup::{self, Setup};
+use loopcal_core::sim::{simulate, SimOptions};
+use support::{run, setup_file};
+
+fn puma(edit: impl Fn(String) -> String) -> Setup {
+    let text = edit(std::fs::read_to_string(setup_file("puma560_dh.toml")).unwrap());
+    setup::parse(&text, &setup_file("edited.toml")).unwrap()
+}
+
+/// The PUMA with a tracker and one more block of `kind` (known base for constraints).
+fn puma_mixed(kind: &str) -> Setup {
+    puma(|t| {
+        t.replace(
+            "[measurement]\nkind = \"position\"\nsigma = 2.0e-5\n",
+            "[measurement]\nkind = \"mixed\"\n",
+        ) + &format!(
+            "\n[[measurement.blocks]]\nname = \"tracker\"\nkind = \"position\"\nsigma = 2.0e-5\n\n\
+                 [[measurement.blocks]]\nname = \"other\"\nkind = \"{kind}\"\nsigma = 2.0e-5\nsigma_angle = 1.0e-4\n"
+        )
+    })
+}
+
+fn opts(poses: usize, seed: u64) -> SimOptions {
+    SimOptions {
+        poses,
+        seed,
+        ..Default::default()
+    }
+}
+
+#[test]
+fn a_block_with_validation_but_no_calibration_poses_is_refused() {
+    for kind in ["line", "point", "ballbar", "plane"] {
+        let s = puma_mixed(kind);
+        let sim = simulate(&s.spec, &opts(60, 2));
+        let calib: Vec<_> = sim.calibration.iter().filter(|p| p.block == 0).cloned().collect();
+        let e = calibrate(&s.spec, &Campaign::of(calib.clone()), Some(&Campaign::of(sim.validation.clone())))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("validation data") && e.contains("no calibration poses") && e.contains("`other`"),
+            "{kind}: {e}"
+        );
+        // Without validation poses of that block it is simply unused.
+        let valid: Vec<_> = sim.validation.iter().filter(|p| p.block == 0).cloned().collect();
+        let o = calibrate(&s.spec, &Campaign::of(calib), Some(&Campaign::of(valid))).expect(kind);
+        assert!(o.solve.converged, "{kind}");
+    }
+}
+
+#[test]
+fn one_sided_priors_apply_to_their_class_only() {
+    for (line, class) in [("prior_length = 0.005", "length"), ("prior_angle = 0.02", "angle")] {
+        let s = puma(|t| t.replace("[identify]\n", &format!("[identify]\n{line}\n")));
+        match class {
+            "length" => assert!(s.spec.options.prior_length == Some(0.005) && s.spec.options.prior_angle.is_none()),
+            _ => assert!(s.spec.options.prior_angle == Some(0.02) && s.spec.options.prior_length.is_none()),
+        }
+        let sim = simulate(&s.spec, &opts(80, 3));
+        let o = run(&s, &sim);
+        assert!(o.solve.converged, "{class}");
+        // One prior row per free robot parameter of that class (tool and joints).
+        let priors = o.solve.residuals.len() - o.solve.data_rows;
+        let expected = o
+            .free
+            .iter()
+            .filter(|&&k| {
+                let p = &o.layout.params[k];
+                !p.name.starts_with("base") && format!("{:?}", p.quantity).to_lowercase() == class
+            })
+            .count();
+        assert!(
+            expected > 0 && priors == expected,
+            "{class}: {priors} prior rows, {expected} expected"
+        );
+    }
+}
+
+#[test]
+fn a_mixed_tracker_and_pose_campaign_keeps_the_tool_angles() {
+    let s = puma_mixed("pose");
+    let sim = simulate(&s.spec, &opts(80, 4));
+    let o = run(&s, &sim);
+    for name in ["tool.roll", "tool.pitch", "tool.yaw"] {
+        let k = o.layout.index_of(name).unwrap();
+        assert_eq!(o.status[k], Status::Identified, "{name}");
+    }
+    // Orientation errors are reported over the poses that measure one.
+    let (_, after) = &o.calibration;
+    let a = after.rms_angle.expect("the pose block's orientation errors");
+    assert!(a > 0.0 && a < 1e-3, "{a}");
+}
+
+#[test]
+fn the_weighted_estimator_needs_noisy_joints() {
+    let text = std::fs::read_to_string(setup_file("puma560_dh.toml")).unwrap() + "\n[method]\nestimator = \"weighted\"\n";
+    let e = setup::parse(&text, &setup_file("w.toml")).unwrap_err().to_string();
+    assert!(e.contains("method.estimator") && e.contains("joint_sigma"), "{e}");
+    let ok = setup::parse(&text.replace("joint_sigma = 0.0", "joint_sigma = 5.0e-5"), &setup_file("w.toml")).unwrap();
+    assert_eq!(ok.spec.options.estimator.name(), "weighted");
+}
+
+#[test]
+fn a_weighted_fit_that_does_not_converge_says_so() {
+    let text = std::fs::read_to_string(setup_file("puma560_dh.toml"))
+        .unwrap()
+        .replace("joint_sigma = 0.0", "joint_sigma = 5.0e-5")
+        + "\n[method]\nestimator = \"weighted\"\nmax_iterations = 1\n";
+    let s = setup::parse(&text, &setup_file("w.toml")).unwrap();
+    let sim = simulate(&s.spec, &opts(60, 5));
+    let o = run(&s, &sim);
+    assert!(!o.solve.converged);
+    assert!(
+        o.warnings.iter().any(|w| w.contains("weighted fit did not converge")),
+        "{:?}",
+        o.warnings
+    );
+    let s = setup::parse(&text.replace("max_iterations = 1\n", ""), &setup_file("w.toml")).unwrap();
+    let o = run(&s, &sim);
+    assert!(o.solve.converged);
+    assert!(!o.warnings.iter().any(|w| w.contains("weighted fit")), "{:?}", o.warnings);
+}
+
+#[test]
+fn bad_block_indices_and_unknown_planes_are_refused() {
+    let s = puma_mixed("plane");
+    let sim = simulate(&s.spec, &opts(60, 6));
+    let mut calib = sim.calibration.clone();
+    calib[3].block = 7;
+    let e = calibrate(&s.spec, &Campaign::of(calib), None).unwrap_err().to_string();
+    assert!(e.contains("calibration data") && e.contains("block 7"), "{e}");
+    let mut valid = sim.validation.clone();
+    let k = valid.iter().position(|p| p.block == 1).unwrap();
+    valid[k].reading.values[0] = 4.0;
+    let e = calibrate(&s.spec, &Campaign::of(sim.calibration.clone()), Some(&Campaign::of(valid)))
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("validation data") && e.contains("plane 4") && e.contains("`plane`"),
+        "{e}"
+    );
+}
+
+#[test]
+fn parameters_dropped_for_noise_say_so() {
+    // A noisy tracker: some separable parameters would have standard errors above 10 mm or
+    // 0.01 rad.
+    let s = puma(|t| t.replace("sigma = 2.0e-5", "sigma = 2.0e-2"));
+    let sim = simulate(&s.spec, &opts(12, 7));
+    let o = run(&s, &sim);
+    let noise: Vec<&str> = o
+        .unidentifiable
+        .iter()
+        .filter(|u| u.reason.contains("dropped for noise"))
+        .map(|u| u.reason.as_str())
+        .collect();
+    assert!(!noise.is_empty(), "{:?}", o.unidentifiable);
+    for r in noise {
+        // Named as a noise bound first, not as an exact combination ("d1 = 1.0 base.z").
+        let (head, _) = r.split_once(';').unwrap_or((r, ""));
+        assert!(
+            head.contains("standard error") && head.contains("above the limit") && !head.contains(" = "),
+            "{r}"
+        );
+    }
+}
