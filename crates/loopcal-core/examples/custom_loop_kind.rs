@@ -17,7 +17,7 @@ use loopcal_core::campaign::{Campaign, Reading};
 use loopcal_core::geometry::fit::sphere_fit;
 use loopcal_core::io::setup;
 use loopcal_core::loops::local::v3;
-use loopcal_core::loops::{registry, Closure, Columns, EndJoint, Flags, Local, LoopKind, OwnParameter, OwnSlot};
+use loopcal_core::loops::{registry, Closure, Columns, Description, EndJoint, Flags, Local, LoopKind, OwnParameter, OwnSlot};
 use loopcal_core::params::Quantity;
 use loopcal_core::sim::{simulate, SimOptions};
 use nalgebra::{Isometry3, Vector3};
@@ -38,28 +38,23 @@ fn own(values: [f64; 4]) -> Vec<OwnParameter> {
     NAMES.iter().zip(values).map(|((n, q), v)| OwnParameter::new(*n, *q, v)).collect()
 }
 
+/// One equation per pose; a point held on a surface is an end joint of five freedoms, none
+/// sensed; no CSV columns but the joints'.
+const DESCRIPTION: Description = Description {
+    name: "sphere",
+    equations: 1,
+    end_joint: EndJoint { freedom: 5, sensed: 0 },
+    flags: Flags {
+        own_geometry: true,
+        ..Flags::NONE
+    },
+    columns: Columns::NONE,
+    reading_noise: &[],
+};
+
 impl LoopKind for Sphere {
-    fn name(&self) -> &'static str {
-        "sphere"
-    }
-    fn equations(&self) -> usize {
-        1
-    }
-    /// A point held on a surface: five freedoms, none sensed.
-    fn end_joint(&self) -> EndJoint {
-        EndJoint { freedom: 5, sensed: 0 }
-    }
-    fn flags(&self) -> Flags {
-        Flags {
-            own_geometry: true,
-            ..Flags::default()
-        }
-    }
-    fn columns(&self) -> Columns {
-        Columns {
-            marker_point: false,
-            extra: &[],
-        }
+    fn describe(&self) -> &Description {
+        &DESCRIPTION
     }
     fn guess_quantity(&self, name: &str) -> Option<Quantity> {
         NAMES.iter().find(|(n, _)| *n == name).map(|(_, q)| *q)

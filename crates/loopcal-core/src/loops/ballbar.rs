@@ -7,7 +7,7 @@ use rand::RngCore;
 
 use super::distance::Pivot;
 use super::shared::{indices, named, quantity_in, random_dir, POINT};
-use super::{Closure, Columns, EndJoint, Flags, LoopKind, OwnParameter, OwnSlot, Reading};
+use super::{Closure, Columns, Description, EndJoint, Flags, LoopKind, OwnParameter, OwnSlot, Reading};
 use crate::geometry::fit::{centroid, sphere_fit};
 use crate::params::Quantity;
 
@@ -15,27 +15,22 @@ use crate::params::Quantity;
 #[derive(Debug)]
 pub struct Ballbar;
 
+/// What the `ballbar` kind is.
+const DESCRIPTION: Description = Description {
+    name: "ballbar",
+    equations: 1,
+    end_joint: EndJoint { freedom: 5, sensed: 0 },
+    flags: Flags {
+        own_geometry: true,
+        ..Flags::NONE
+    },
+    columns: Columns::NONE,
+    reading_noise: &[],
+};
+
 impl LoopKind for Ballbar {
-    fn name(&self) -> &'static str {
-        "ballbar"
-    }
-    fn equations(&self) -> usize {
-        1
-    }
-    fn end_joint(&self) -> EndJoint {
-        EndJoint { freedom: 5, sensed: 0 }
-    }
-    fn flags(&self) -> Flags {
-        Flags {
-            own_geometry: true,
-            ..Flags::default()
-        }
-    }
-    fn columns(&self) -> Columns {
-        Columns {
-            marker_point: false,
-            extra: &[],
-        }
+    fn describe(&self) -> &Description {
+        &DESCRIPTION
     }
     fn guess_quantity(&self, name: &str) -> Option<Quantity> {
         quantity_in("pivot", &POINT, name).or_else(|| (name == "ballbar.length").then_some(Quantity::Length))

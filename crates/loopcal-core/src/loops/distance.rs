@@ -7,7 +7,7 @@ use rand::RngCore;
 
 use super::local::v3;
 use super::shared::{indices, named, quantity_in, random_dir, POINT};
-use super::{Closure, Column, ColumnUnit, Columns, EndJoint, Flags, Local, LoopKind, OwnParameter, OwnSlot, Reading};
+use super::{Closure, Column, ColumnUnit, Columns, Description, EndJoint, Flags, Local, LoopKind, OwnParameter, OwnSlot, Reading};
 use crate::geometry::fit::{centroid, sphere_fit};
 use crate::params::Quantity;
 
@@ -15,32 +15,28 @@ use crate::params::Quantity;
 #[derive(Debug)]
 pub struct Distance;
 
+const D: [Column; 1] = [Column::required("distance", ColumnUnit::Length)];
+
+/// What the `distance` kind is.
+const DESCRIPTION: Description = Description {
+    name: "distance",
+    equations: 1,
+    end_joint: EndJoint { freedom: 6, sensed: 1 },
+    flags: Flags {
+        length_reference: true,
+        own_geometry: true,
+        ..Flags::NONE
+    },
+    columns: Columns {
+        marker_point: false,
+        extra: &D,
+    },
+    reading_noise: &[Quantity::Length],
+};
+
 impl LoopKind for Distance {
-    fn name(&self) -> &'static str {
-        "distance"
-    }
-    fn equations(&self) -> usize {
-        1
-    }
-    fn end_joint(&self) -> EndJoint {
-        EndJoint { freedom: 6, sensed: 1 }
-    }
-    fn flags(&self) -> Flags {
-        Flags {
-            length_reference: true,
-            own_geometry: true,
-            ..Flags::default()
-        }
-    }
-    fn columns(&self) -> Columns {
-        const D: [Column; 1] = [Column::required("distance", ColumnUnit::Length)];
-        Columns {
-            marker_point: false,
-            extra: &D,
-        }
-    }
-    fn reading_noise(&self) -> &'static [Quantity] {
-        &[Quantity::Length]
+    fn describe(&self) -> &Description {
+        &DESCRIPTION
     }
     fn perturb(&self, r: &Reading, dx: &[f64]) -> Reading {
         Reading::new(vec![r.values[0] + dx[0]])

@@ -7,7 +7,7 @@ use nalgebra::Isometry3;
 use rand::RngCore;
 
 use super::shared::{named, quantity_in, random_dir, LineGeometry, LINE};
-use super::{Closure, Columns, EndJoint, Flags, Local, LoopKind, OwnParameter, OwnSlot, Reading};
+use super::{Closure, Columns, Description, EndJoint, Flags, Local, LoopKind, OwnParameter, OwnSlot, Reading};
 use crate::geometry::fit::principal_axes;
 use crate::params::Quantity;
 
@@ -15,27 +15,22 @@ use crate::params::Quantity;
 #[derive(Debug)]
 pub struct Line;
 
+/// What the `line` kind is.
+const DESCRIPTION: Description = Description {
+    name: "line",
+    equations: 2,
+    end_joint: EndJoint { freedom: 4, sensed: 0 },
+    flags: Flags {
+        own_geometry: true,
+        ..Flags::NONE
+    },
+    columns: Columns::NONE,
+    reading_noise: &[],
+};
+
 impl LoopKind for Line {
-    fn name(&self) -> &'static str {
-        "line"
-    }
-    fn equations(&self) -> usize {
-        2
-    }
-    fn end_joint(&self) -> EndJoint {
-        EndJoint { freedom: 4, sensed: 0 }
-    }
-    fn flags(&self) -> Flags {
-        Flags {
-            own_geometry: true,
-            ..Flags::default()
-        }
-    }
-    fn columns(&self) -> Columns {
-        Columns {
-            marker_point: false,
-            extra: &[],
-        }
+    fn describe(&self) -> &Description {
+        &DESCRIPTION
     }
     fn guess_quantity(&self, name: &str) -> Option<Quantity> {
         quantity_in("line", &LINE, name)

@@ -6,53 +6,61 @@ use nalgebra::{Isometry3, Vector3};
 use rand::RngCore;
 
 use super::shared::{axis_line_start, named, quantity_in, LineGeometry, LINE};
-use super::{Closure, Columns, EndJoint, Flags, Local, LoopKind, OwnParameter, OwnSlot, Reading};
+use super::{Closure, Columns, Description, EndJoint, Flags, Local, LoopKind, OwnParameter, OwnSlot, Reading};
 use crate::params::Quantity;
 
-/// The `line-orientation` kind.
+/// A kind that holds the tool z axis along an unknown line: `line-orientation` (the axis
+/// may slide along and turn about the line) and, with the axial row, `hinge` (it may only
+/// turn). Own parameters `{prefix}.px` ... `{prefix}.uz`.
 #[derive(Debug)]
-pub struct LineOrientation;
+pub struct AxisLine {
+    /// Prefix of the line's parameter names.
+    pub prefix: &'static str,
+    /// Whether the tool is also stopped along the line (the axial row of a hinge).
+    pub axial: bool,
+    /// What the kind is.
+    pub description: Description,
+}
 
-impl LoopKind for LineOrientation {
-    fn name(&self) -> &'static str {
-        "line-orientation"
-    }
-    fn equations(&self) -> usize {
-        4
-    }
-    fn end_joint(&self) -> EndJoint {
-        EndJoint { freedom: 2, sensed: 0 }
-    }
-    fn flags(&self) -> Flags {
-        Flags {
+/// The `line-orientation` kind.
+pub static LINE_ORIENTATION: AxisLine = AxisLine {
+    prefix: "line",
+    axial: false,
+    description: Description {
+        name: "line-orientation",
+        equations: 4,
+        end_joint: EndJoint { freedom: 2, sensed: 0 },
+        flags: Flags {
             orientation: true,
             angular_rows: true,
             own_geometry: true,
-            ..Flags::default()
-        }
-    }
-    fn columns(&self) -> Columns {
-        Columns {
-            marker_point: false,
-            extra: &[],
-        }
+            ..Flags::NONE
+        },
+        columns: Columns::NONE,
+        reading_noise: &[],
+    },
+};
+
+impl LoopKind for AxisLine {
+    fn describe(&self) -> &Description {
+        &self.description
     }
     fn guess_quantity(&self, name: &str) -> Option<Quantity> {
-        quantity_in("line", &LINE, name)
+        quantity_in(self.prefix, &LINE, name)
     }
     /// Through the centroid of the predicted points along their mean tool axis.
     fn start(&self, data: &[(Isometry3<f64>, &Reading)]) -> Vec<OwnParameter> {
-        named("line", &LINE, &axis_line_start(data))
+        named(self.prefix, &LINE, &axis_line_start(data))
     }
     /// Along the tool axis at `f0`.
     fn simulated(&self, f0: &Isometry3<f64>, _instances: usize, _rng: &mut dyn RngCore) -> Vec<OwnParameter> {
         let (p0, z0) = (f0.translation.vector, f0.rotation * Vector3::z());
-        named("line", &LINE, &[p0.x, p0.y, p0.z, z0.x, z0.y, z0.z])
+        named(self.prefix, &LINE, &[p0.x, p0.y, p0.z, z0.x, z0.y, z0.z])
     }
     fn closure(&self, own: &[OwnSlot], phi: &[f64]) -> Box<dyn Closure> {
         Box::new(AxisClosure {
             line: LineGeometry::new(own, phi),
-            hinge: false,
+            hinge: self.axial,
         })
     }
 }

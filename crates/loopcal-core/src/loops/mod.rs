@@ -86,7 +86,7 @@ pub struct EndJoint {
 }
 
 /// Properties of a loop kind.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Flags {
     /// The loop carries a length reference; without one, scaling every length of arm and
     /// constraint together leaves every residual zero (seed 000, section 4.1.1).
@@ -104,6 +104,19 @@ pub struct Flags {
     pub one_marker: bool,
     /// The instrument's pose cannot be registered and must be given as a start.
     pub needs_base: bool,
+}
+
+impl Flags {
+    /// No property set (`..Flags::NONE` in a kind's description).
+    pub const NONE: Flags = Flags {
+        length_reference: false,
+        orientation: false,
+        registers_base: false,
+        angular_rows: false,
+        own_geometry: false,
+        one_marker: false,
+        needs_base: false,
+    };
 }
 
 /// How a CSV cell is read.
@@ -145,6 +158,34 @@ pub struct Columns {
     pub marker_point: bool,
     /// Further columns, once per row, after the point.
     pub extra: &'static [Column],
+}
+
+impl Columns {
+    /// No reading columns (a passive constraint).
+    pub const NONE: Columns = Columns {
+        marker_point: false,
+        extra: &[],
+    };
+}
+
+/// What a loop kind is: its name, equations per pose, the end joint that closes the loop,
+/// its flags, CSV columns and the noise of its reading's tangent coordinates.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Description {
+    /// Name in the exchange format (`position`).
+    pub name: &'static str,
+    /// Equations per pose: the calibration index C of the loop.
+    pub equations: usize,
+    /// The end joint that closes the loop (so that the calibration index follows from the
+    /// mechanism, [`crate::mechanism::Mechanism::serial_loop`]).
+    pub end_joint: EndJoint,
+    /// Its properties.
+    pub flags: Flags,
+    /// Its CSV columns.
+    pub columns: Columns,
+    /// Length or angle of each tangent coordinate of a reading (the coordinates of df/dx
+    /// and of instrument noise); empty for a passive constraint.
+    pub reading_noise: &'static [Quantity],
 }
 
 /// A reading that its kind refuses.
@@ -189,21 +230,31 @@ pub struct OwnSlot {
 
 /// A kind of loop closure: an instrument or a passive constraint (module documentation).
 pub trait LoopKind: Send + Sync {
+    /// What the kind is ([`Description`]).
+    fn describe(&self) -> &Description;
     /// Name in the exchange format (`position`).
-    fn name(&self) -> &'static str;
+    fn name(&self) -> &'static str {
+        self.describe().name
+    }
     /// Equations per pose: the calibration index C of the loop.
-    fn equations(&self) -> usize;
-    /// The end joint that closes the loop (so that the calibration index follows from the
-    /// mechanism, [`crate::mechanism::Mechanism::serial_loop`]).
-    fn end_joint(&self) -> EndJoint;
+    fn equations(&self) -> usize {
+        self.describe().equations
+    }
+    /// The end joint that closes the loop.
+    fn end_joint(&self) -> EndJoint {
+        self.describe().end_joint
+    }
     /// Its properties.
-    fn flags(&self) -> Flags;
+    fn flags(&self) -> Flags {
+        self.describe().flags
+    }
     /// Its CSV columns.
-    fn columns(&self) -> Columns;
-    /// Length or angle of each tangent coordinate of a reading (the coordinates of df/dx
-    /// and of instrument noise); empty for a passive constraint.
+    fn columns(&self) -> Columns {
+        self.describe().columns
+    }
+    /// Length or angle of each tangent coordinate of a reading.
     fn reading_noise(&self) -> &'static [Quantity] {
-        &[]
+        self.describe().reading_noise
     }
     /// The reading of one record from its column values (SI; the marker's point first when
     /// `marker_point`), checked.

@@ -9,7 +9,9 @@ use rand_distr::{Distribution, StandardNormal};
 
 use super::local::v3;
 use super::shared::random_dir;
-use super::{Closure, Column, ColumnError, ColumnUnit, Columns, EndJoint, Flags, Local, LoopKind, OwnParameter, OwnSlot, Reading};
+use super::{
+    Closure, Column, ColumnError, ColumnUnit, Columns, Description, EndJoint, Flags, Local, LoopKind, OwnParameter, OwnSlot, Reading,
+};
 use crate::geometry::fit::principal_axes;
 use crate::params::Quantity;
 
@@ -37,31 +39,29 @@ fn plane(id: usize, values: [f64; 4]) -> Vec<OwnParameter> {
         .collect()
 }
 
+/// What the `plane` kind is.
+const DESCRIPTION: Description = Description {
+    name: "plane",
+    equations: 1,
+    end_joint: EndJoint { freedom: 5, sensed: 0 },
+    flags: Flags {
+        own_geometry: true,
+        ..Flags::NONE
+    },
+    columns: Columns {
+        marker_point: false,
+        extra: &[Column {
+            name: "plane",
+            unit: ColumnUnit::Label("plane id"),
+            default: Some(0.0),
+        }],
+    },
+    reading_noise: &[],
+};
+
 impl LoopKind for Plane {
-    fn name(&self) -> &'static str {
-        "plane"
-    }
-    fn equations(&self) -> usize {
-        1
-    }
-    fn end_joint(&self) -> EndJoint {
-        EndJoint { freedom: 5, sensed: 0 }
-    }
-    fn flags(&self) -> Flags {
-        Flags {
-            own_geometry: true,
-            ..Flags::default()
-        }
-    }
-    fn columns(&self) -> Columns {
-        Columns {
-            marker_point: false,
-            extra: &[Column {
-                name: "plane",
-                unit: ColumnUnit::Label("plane id"),
-                default: Some(0.0),
-            }],
-        }
+    fn describe(&self) -> &Description {
+        &DESCRIPTION
     }
     fn guess_quantity(&self, name: &str) -> Option<Quantity> {
         let (id, short) = name.strip_prefix("plane")?.split_once('.')?;

@@ -6,7 +6,7 @@ use rand::RngCore;
 
 use super::local::v3;
 use super::shared::{indices, named, quantity_in, POINT};
-use super::{Closure, Columns, EndJoint, Flags, Local, LoopKind, OwnParameter, OwnSlot, Reading};
+use super::{Closure, Columns, Description, EndJoint, Flags, Local, LoopKind, OwnParameter, OwnSlot, Reading};
 use crate::geometry::fit::centroid;
 use crate::params::Quantity;
 
@@ -14,27 +14,22 @@ use crate::params::Quantity;
 #[derive(Debug)]
 pub struct Point;
 
+/// What the `point` kind is.
+const DESCRIPTION: Description = Description {
+    name: "point",
+    equations: 3,
+    end_joint: EndJoint { freedom: 3, sensed: 0 },
+    flags: Flags {
+        own_geometry: true,
+        ..Flags::NONE
+    },
+    columns: Columns::NONE,
+    reading_noise: &[],
+};
+
 impl LoopKind for Point {
-    fn name(&self) -> &'static str {
-        "point"
-    }
-    fn equations(&self) -> usize {
-        3
-    }
-    fn end_joint(&self) -> EndJoint {
-        EndJoint { freedom: 3, sensed: 0 }
-    }
-    fn flags(&self) -> Flags {
-        Flags {
-            own_geometry: true,
-            ..Flags::default()
-        }
-    }
-    fn columns(&self) -> Columns {
-        Columns {
-            marker_point: false,
-            extra: &[],
-        }
+    fn describe(&self) -> &Description {
+        &DESCRIPTION
     }
     fn guess_quantity(&self, name: &str) -> Option<Quantity> {
         quantity_in("point", &POINT, name)

@@ -7,7 +7,9 @@
 use nalgebra::{Isometry3, Quaternion, UnitQuaternion, Vector3};
 
 use super::shared::point;
-use super::{Closure, Column, ColumnError, ColumnUnit, Columns, EndJoint, Flags, Local, LoopKind, OwnSlot, PoseError, Reading};
+use super::{
+    Closure, Column, ColumnError, ColumnUnit, Columns, Description, EndJoint, Flags, Local, LoopKind, OwnSlot, PoseError, Reading,
+};
 use crate::geometry::rotation::{rotation_error, rotation_error_wrt_reference};
 use crate::params::Quantity;
 
@@ -29,41 +31,43 @@ fn reading_of(p: Vector3<f64>, q: UnitQuaternion<f64>) -> Reading {
     Reading::new(vec![p.x, p.y, p.z, q.w, q.i, q.j, q.k])
 }
 
+const Q: [Column; 4] = [
+    Column::required("qw", ColumnUnit::Ratio),
+    Column::required("qx", ColumnUnit::Ratio),
+    Column::required("qy", ColumnUnit::Ratio),
+    Column::required("qz", ColumnUnit::Ratio),
+];
+
+/// What the `pose` kind is.
+const DESCRIPTION: Description = Description {
+    name: "pose",
+    equations: 6,
+    end_joint: EndJoint { freedom: 6, sensed: 6 },
+    flags: Flags {
+        length_reference: true,
+        orientation: true,
+        registers_base: true,
+        angular_rows: true,
+        one_marker: true,
+        ..Flags::NONE
+    },
+    columns: Columns {
+        marker_point: true,
+        extra: &Q,
+    },
+    reading_noise: &[
+        Quantity::Length,
+        Quantity::Length,
+        Quantity::Length,
+        Quantity::Angle,
+        Quantity::Angle,
+        Quantity::Angle,
+    ],
+};
+
 impl LoopKind for Pose {
-    fn name(&self) -> &'static str {
-        "pose"
-    }
-    fn equations(&self) -> usize {
-        6
-    }
-    fn end_joint(&self) -> EndJoint {
-        EndJoint { freedom: 6, sensed: 6 }
-    }
-    fn flags(&self) -> Flags {
-        Flags {
-            length_reference: true,
-            orientation: true,
-            registers_base: true,
-            angular_rows: true,
-            one_marker: true,
-            ..Flags::default()
-        }
-    }
-    fn columns(&self) -> Columns {
-        const Q: [Column; 4] = [
-            Column::required("qw", ColumnUnit::Ratio),
-            Column::required("qx", ColumnUnit::Ratio),
-            Column::required("qy", ColumnUnit::Ratio),
-            Column::required("qz", ColumnUnit::Ratio),
-        ];
-        Columns {
-            marker_point: true,
-            extra: &Q,
-        }
-    }
-    fn reading_noise(&self) -> &'static [Quantity] {
-        use Quantity::*;
-        &[Length, Length, Length, Angle, Angle, Angle]
+    fn describe(&self) -> &Description {
+        &DESCRIPTION
     }
     fn reading(&self, v: Vec<f64>) -> Result<Reading, ColumnError> {
         let quat = Quaternion::new(v[3], v[4], v[5], v[6]);

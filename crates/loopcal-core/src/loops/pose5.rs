@@ -6,7 +6,9 @@
 use nalgebra::{Isometry3, Vector3};
 
 use super::shared::point;
-use super::{Closure, Column, ColumnError, ColumnUnit, Columns, EndJoint, Flags, Local, LoopKind, OwnSlot, PoseError, Reading};
+use super::{
+    Closure, Column, ColumnError, ColumnUnit, Columns, Description, EndJoint, Flags, Local, LoopKind, OwnSlot, PoseError, Reading,
+};
 use crate::geometry::rotation::{perpendicular_pair, perpendicular_pair_derivative};
 use crate::params::Quantity;
 
@@ -25,39 +27,40 @@ fn reading_of(p: Vector3<f64>, u: Vector3<f64>) -> Reading {
     Reading::new(vec![p.x, p.y, p.z, u.x, u.y, u.z])
 }
 
+const U: [Column; 3] = [
+    Column::required("ux", ColumnUnit::Ratio),
+    Column::required("uy", ColumnUnit::Ratio),
+    Column::required("uz", ColumnUnit::Ratio),
+];
+
+/// What the `pose5` kind is.
+const DESCRIPTION: Description = Description {
+    name: "pose5",
+    equations: 5,
+    end_joint: EndJoint { freedom: 6, sensed: 5 },
+    flags: Flags {
+        length_reference: true,
+        orientation: true,
+        registers_base: true,
+        angular_rows: true,
+        ..Flags::NONE
+    },
+    columns: Columns {
+        marker_point: true,
+        extra: &U,
+    },
+    reading_noise: &[
+        Quantity::Length,
+        Quantity::Length,
+        Quantity::Length,
+        Quantity::Angle,
+        Quantity::Angle,
+    ],
+};
+
 impl LoopKind for Pose5 {
-    fn name(&self) -> &'static str {
-        "pose5"
-    }
-    fn equations(&self) -> usize {
-        5
-    }
-    fn end_joint(&self) -> EndJoint {
-        EndJoint { freedom: 6, sensed: 5 }
-    }
-    fn flags(&self) -> Flags {
-        Flags {
-            length_reference: true,
-            orientation: true,
-            registers_base: true,
-            angular_rows: true,
-            ..Flags::default()
-        }
-    }
-    fn columns(&self) -> Columns {
-        const U: [Column; 3] = [
-            Column::required("ux", ColumnUnit::Ratio),
-            Column::required("uy", ColumnUnit::Ratio),
-            Column::required("uz", ColumnUnit::Ratio),
-        ];
-        Columns {
-            marker_point: true,
-            extra: &U,
-        }
-    }
-    fn reading_noise(&self) -> &'static [Quantity] {
-        use Quantity::*;
-        &[Length, Length, Length, Angle, Angle]
+    fn describe(&self) -> &Description {
+        &DESCRIPTION
     }
     fn reading(&self, v: Vec<f64>) -> Result<Reading, ColumnError> {
         let u = Vector3::new(v[3], v[4], v[5]);

@@ -4,38 +4,33 @@
 use nalgebra::Isometry3;
 
 use super::shared::point;
-use super::{Closure, Columns, EndJoint, Flags, Local, LoopKind, OwnSlot, PoseError, Reading};
+use super::{Closure, Columns, Description, EndJoint, Flags, Local, LoopKind, OwnSlot, PoseError, Reading};
 use crate::params::Quantity;
 
 /// The `position` kind.
 #[derive(Debug)]
 pub struct Position;
 
+/// What the `position` kind is.
+const DESCRIPTION: Description = Description {
+    name: "position",
+    equations: 3,
+    end_joint: EndJoint { freedom: 6, sensed: 3 },
+    flags: Flags {
+        length_reference: true,
+        registers_base: true,
+        ..Flags::NONE
+    },
+    columns: Columns {
+        marker_point: true,
+        extra: &[],
+    },
+    reading_noise: &[Quantity::Length; 3],
+};
+
 impl LoopKind for Position {
-    fn name(&self) -> &'static str {
-        "position"
-    }
-    fn equations(&self) -> usize {
-        3
-    }
-    fn end_joint(&self) -> EndJoint {
-        EndJoint { freedom: 6, sensed: 3 }
-    }
-    fn flags(&self) -> Flags {
-        Flags {
-            length_reference: true,
-            registers_base: true,
-            ..Flags::default()
-        }
-    }
-    fn columns(&self) -> Columns {
-        Columns {
-            marker_point: true,
-            extra: &[],
-        }
-    }
-    fn reading_noise(&self) -> &'static [Quantity] {
-        &[Quantity::Length; 3]
+    fn describe(&self) -> &Description {
+        &DESCRIPTION
     }
     fn perturb(&self, r: &Reading, dx: &[f64]) -> Reading {
         Reading::new((point(r) + nalgebra::Vector3::new(dx[0], dx[1], dx[2])).as_slice().to_vec())

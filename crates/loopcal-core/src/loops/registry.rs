@@ -17,8 +17,8 @@ fn builtin() -> Vec<&'static dyn LoopKind> {
         &super::plane::Plane,
         &super::line::Line,
         &super::point::Point,
-        &super::line_orientation::LineOrientation,
-        &super::hinge::Hinge,
+        &super::line_orientation::LINE_ORIENTATION,
+        &super::hinge::HINGE,
         &super::rigid::Rigid,
         &super::theodolite::Theodolite,
     ]

@@ -7,7 +7,7 @@ use rand::RngCore;
 
 use super::local::v3;
 use super::shared::{indices, named, quantity_in};
-use super::{Closure, Columns, EndJoint, Flags, Local, LoopKind, OwnParameter, OwnSlot, Reading};
+use super::{Closure, Columns, Description, EndJoint, Flags, Local, LoopKind, OwnParameter, OwnSlot, Reading};
 use crate::geometry::fit::centroid;
 use crate::geometry::rotation::{rotation_error, rotation_error_wrt_reference, rpy_of};
 use crate::params::Quantity;
@@ -30,29 +30,24 @@ fn fixture(p: &Vector3<f64>, r: &UnitQuaternion<f64>) -> Vec<OwnParameter> {
     named("fixture", &FIXTURE, &[p.x, p.y, p.z, roll, pitch, yaw])
 }
 
+/// What the `rigid` kind is.
+const DESCRIPTION: Description = Description {
+    name: "rigid",
+    equations: 6,
+    end_joint: EndJoint { freedom: 0, sensed: 0 },
+    flags: Flags {
+        orientation: true,
+        angular_rows: true,
+        own_geometry: true,
+        ..Flags::NONE
+    },
+    columns: Columns::NONE,
+    reading_noise: &[],
+};
+
 impl LoopKind for Rigid {
-    fn name(&self) -> &'static str {
-        "rigid"
-    }
-    fn equations(&self) -> usize {
-        6
-    }
-    fn end_joint(&self) -> EndJoint {
-        EndJoint { freedom: 0, sensed: 0 }
-    }
-    fn flags(&self) -> Flags {
-        Flags {
-            orientation: true,
-            angular_rows: true,
-            own_geometry: true,
-            ..Flags::default()
-        }
-    }
-    fn columns(&self) -> Columns {
-        Columns {
-            marker_point: false,
-            extra: &[],
-        }
+    fn describe(&self) -> &Description {
+        &DESCRIPTION
     }
     fn guess_quantity(&self, name: &str) -> Option<Quantity> {
         quantity_in("fixture", &FIXTURE, name)

@@ -6,42 +6,38 @@
 
 use nalgebra::{Isometry3, Vector3};
 
-use super::{local::MAX_ROWS, Closure, Column, ColumnUnit, Columns, EndJoint, Flags, Local, LoopKind, OwnSlot, Reading};
+use super::{local::MAX_ROWS, Closure, Column, ColumnUnit, Columns, Description, EndJoint, Flags, Local, LoopKind, OwnSlot, Reading};
 use crate::params::Quantity;
 
 /// The `theodolite` kind.
 #[derive(Debug)]
 pub struct Theodolite;
 
+const A: [Column; 2] = [
+    Column::required("pan", ColumnUnit::Angle),
+    Column::required("tilt", ColumnUnit::Angle),
+];
+
+/// What the `theodolite` kind is.
+const DESCRIPTION: Description = Description {
+    name: "theodolite",
+    equations: 2,
+    end_joint: EndJoint { freedom: 6, sensed: 2 },
+    flags: Flags {
+        angular_rows: true,
+        needs_base: true,
+        ..Flags::NONE
+    },
+    columns: Columns {
+        marker_point: false,
+        extra: &A,
+    },
+    reading_noise: &[Quantity::Angle, Quantity::Angle],
+};
+
 impl LoopKind for Theodolite {
-    fn name(&self) -> &'static str {
-        "theodolite"
-    }
-    fn equations(&self) -> usize {
-        2
-    }
-    fn end_joint(&self) -> EndJoint {
-        EndJoint { freedom: 6, sensed: 2 }
-    }
-    fn flags(&self) -> Flags {
-        Flags {
-            angular_rows: true,
-            needs_base: true,
-            ..Flags::default()
-        }
-    }
-    fn columns(&self) -> Columns {
-        const A: [Column; 2] = [
-            Column::required("pan", ColumnUnit::Angle),
-            Column::required("tilt", ColumnUnit::Angle),
-        ];
-        Columns {
-            marker_point: false,
-            extra: &A,
-        }
-    }
-    fn reading_noise(&self) -> &'static [Quantity] {
-        &[Quantity::Angle, Quantity::Angle]
+    fn describe(&self) -> &Description {
+        &DESCRIPTION
     }
     fn perturb(&self, r: &Reading, dx: &[f64]) -> Reading {
         Reading::new(vec![r.values[0] + dx[0], r.values[1] + dx[1]])
