@@ -423,22 +423,35 @@ mod tests {
 
     /// At a noise-free reading the instrument's noise, mapped through df/dx and whitened by
     /// the rows' sigmas, has unit covariance: the rows' whitening and the reading's noise
-    /// model agree.
+    /// model agree ([`Block::reading_jacobian`]).
     #[test]
     fn whitened_reading_noise_has_unit_covariance() {
         let mut rng = ChaCha8Rng::seed_from_u64(5);
         for kind in registry::all().into_iter().filter(|k| k.end_joint().sensed > 0) {
             let (c, phi, frame, _) = instance(kind, &mut rng);
-            let reading = c.reading(&phi, &frame);
-            let noise = Noise {
-                sigma: 2e-5,
-                sigma_angle: 1e-4,
+            let pose = crate::campaign::PoseRecord {
+                id: "1".into(),
+                line: 2,
+                q: vec![],
+                reading: c.reading(&phi, &frame),
+                tool: 0,
+                block: 0,
             };
-            let l = c.evaluate(&phi, &frame, &reading, 0.1);
-            let w = |i: usize| 1.0 / if l.angular[i] { noise.sigma_angle } else { noise.sigma };
-            let jx = DMatrix::from_fn(l.rows, l.nx, |i, j| l.dx[i][j] * noise.of(kind.reading_noise()[j]) * w(i));
+            let block = Block {
+                name: kind.name().into(),
+                kind,
+                noise: Noise {
+                    sigma: 2e-5,
+                    sigma_angle: 1e-4,
+                },
+                own: (0..phi.len()).collect(),
+                tool_length: 0.1,
+                closure: std::sync::Arc::from(c),
+            };
+            let jx = block.reading_jacobian(&phi, &frame, &pose);
+            assert_eq!(jx.shape(), (kind.equations(), kind.reading_noise().len()), "{}", kind.name());
             let cov = &jx * jx.transpose();
-            assert!((cov - DMatrix::identity(l.rows, l.rows)).norm() < 1e-9, "{}", kind.name());
+            assert!((cov - DMatrix::identity(jx.nrows(), jx.nrows())).norm() < 1e-9, "{}", kind.name());
         }
     }
 
