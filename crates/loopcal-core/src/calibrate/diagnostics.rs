@@ -8,7 +8,7 @@ use crate::campaign::PoseRecord;
 use crate::loops::{Block, Loops};
 use crate::mechanism::Mechanism;
 use crate::model::{FrameDerivatives, JointType, Kinematics};
-use crate::params::{Group, Layout, Quantity};
+use crate::params::{Group, Layout};
 
 /// A variance factor below this flags a solution whose residuals are far below the
 /// stated noise (a degenerate fit).
@@ -119,12 +119,7 @@ pub fn warnings(f: &Findings) -> (Vec<String>, bool) {
         // Tool points are often rough guesses; the robot's own geometry is not.
         if matches!(p.group, Group::Joint(_)) {
             let moved = (f.estimate[k] - p.nominal).abs();
-            let scale = match p.quantity {
-                Quantity::Length => PLAUSIBLE_MOVE.0,
-                Quantity::Angle => PLAUSIBLE_MOVE.1,
-                Quantity::Ratio => PLAUSIBLE_MOVE.2,
-            };
-            let limit = 5.0 * scale;
+            let limit = 5.0 * PLAUSIBLE_MOVE.of(p.quantity);
             if moved > limit {
                 warnings.push(format!(
                     "{} moved implausibly far from nominal ({moved:.4e}, more than {limit:.3e})",

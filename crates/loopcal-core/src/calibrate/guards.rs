@@ -10,13 +10,17 @@ use super::spec::Options;
 use crate::campaign::PoseRecord;
 use crate::loops::Loops;
 use crate::model::Kinematics;
-use crate::params::{Group, Layout, Quantity};
+use crate::params::{Group, Layout, PerQuantity, Quantity};
 use crate::problem::{CalibrationProblem, Prior};
 
 /// Scale of "implausibly far" moves of the robot's lengths, angles and ratios: a move of
 /// more than five of these from nominal is flagged; the first two are also the default a
 /// priori sigmas of a guarded loop.
-pub const PLAUSIBLE_MOVE: (f64, f64, f64) = (0.005, 0.02, 0.01);
+pub const PLAUSIBLE_MOVE: PerQuantity = PerQuantity {
+    length: 0.005,
+    angle: 0.02,
+    ratio: 0.01,
+};
 
 /// Whether the overall scale of lengths is observable. For a loop without a length
 /// reference the whitened residual is homogeneous of degree one in all lengths, so the
@@ -44,8 +48,8 @@ pub fn scale_is_observable(model: &dyn Kinematics, loops: &Loops, layout: &Layou
 pub fn prior_sigmas(opts: &Options, guarded: bool) -> (Option<f64>, Option<f64>) {
     let guard = |given: Option<f64>, default: f64| given.or(guarded.then_some(default));
     (
-        guard(opts.prior_length, PLAUSIBLE_MOVE.0),
-        guard(opts.prior_angle, PLAUSIBLE_MOVE.1),
+        guard(opts.prior_length, PLAUSIBLE_MOVE.length),
+        guard(opts.prior_angle, PLAUSIBLE_MOVE.angle),
     )
 }
 
