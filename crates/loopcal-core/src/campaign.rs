@@ -36,6 +36,9 @@ pub struct PoseRecord {
     pub tool: usize,
     /// Which block of a mixed campaign the pose belongs to (0 for a single-kind campaign).
     pub block: usize,
+    /// The commanded target this pose visits (the `target` column): poses sharing one are
+    /// repeated visits of the same command (ISO 9283 accuracy and repeatability).
+    pub target: Option<String>,
 }
 
 /// A measurement file's poses.

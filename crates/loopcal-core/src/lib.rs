@@ -16,6 +16,7 @@
 pub mod analysis;
 pub mod calibrate;
 pub mod campaign;
+pub mod control;
 pub mod error;
 pub mod estimate;
 pub mod geometry;
@@ -25,6 +26,7 @@ pub mod loops;
 pub mod mechanism;
 pub mod model;
 pub mod params;
+pub mod plan;
 pub mod problem;
 pub mod sim;
 

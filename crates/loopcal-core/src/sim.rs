@@ -10,6 +10,7 @@ use nalgebra::{DMatrix, DVector};
 use rand::{Rng, RngCore, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
+use rayon::prelude::*;
 
 use crate::calibrate::prepare::tool_length;
 use crate::calibrate::spec::{BlockSpec, Options, Selection, Spec};
@@ -43,6 +44,12 @@ pub struct SimOptions {
     pub noise_free: bool,
     /// Number of planes for a `plane` campaign (touches alternate between them).
     pub planes: usize,
+    /// The calibration poses' configurations (block, joint values), instead of random ones
+    /// (a plan); on a passive constraint each is the start of the move onto it.
+    pub configurations: Option<Vec<(usize, Vec<f64>)>>,
+    /// True values of blocks' own parameters (by name) instead of drawn ones (the geometry a
+    /// plan was made for).
+    pub geometry: Vec<(String, f64)>,
 }
 
 impl Default for SimOptions {
@@ -58,6 +65,8 @@ impl Default for SimOptions {
             validation_noise: false,
             noise_free: false,
             planes: 1,
+            configurations: None,
+            geometry: Vec::new(),
         }
     }
 }
@@ -124,8 +133,8 @@ fn random_q(limits: &[(f64, f64)], rng: &mut dyn RngCore) -> Vec<f64> {
 }
 
 /// The true geometry of a block, chosen by its kind around the tool frame of the robot
-/// `phi` at a random configuration near the middle of the limits, appended to `layout`
-/// and `phi`.
+/// `phi` at a random configuration near the middle of the limits (values named in `fixed`
+/// replace the drawn ones), appended to `layout` and `phi`.
 #[allow(clippy::too_many_arguments)]
 fn true_block(
     spec: &Spec,
@@ -133,7 +142,8 @@ fn true_block(
     model: &dyn Kinematics,
     layout: &mut Layout,
     phi: &mut Vec<f64>,
-    opts: &SimOptions,
+    planes: usize,
+    fixed: &[(String, f64)],
     rng: &mut dyn RngCore,
 ) -> Block {
     let q0: Vec<f64> = spec
@@ -143,12 +153,13 @@ fn true_block(
         .collect();
     let f0 = model.tool_frame(phi, &q0, 0);
     let mut own = Vec::new();
-    for p in block.kind.simulated(&f0, opts.planes, rng) {
+    for p in block.kind.simulated(&f0, planes, rng) {
+        let value = fixed.iter().find(|g| g.0 == p.name).map_or(p.value, |g| g.1);
         own.push(OwnSlot {
-            index: layout.push(p.name.clone(), p.value, p.quantity, Group::Block),
+            index: layout.push(p.name.clone(), value, p.quantity, Group::Block),
             name: p.name,
         });
-        phi.push(p.value);
+        phi.push(value);
     }
     Block {
         name: block.name.clone(),
@@ -168,8 +179,10 @@ fn noisy(block: &Block, reading: &Reading, rng: &mut dyn RngCore) -> Reading {
 }
 
 /// Moves configuration `q` onto a passive constraint: Gauss–Newton on the joint readings,
-/// q <- q - J_q^+ (f(q) - eps), to whitened loop residual `eps` (the constraint's noise).
-/// Returns `None` when it does not converge (the constraint is out of reach from q).
+/// q <- q - J_q^+ (f(q) - eps), to whitened loop residual `eps` (the constraint's noise),
+/// until |f - eps| < 1e-11 (for sigmas below 1e-5, below 1e-9 once the step is at rounding).
+/// Returns `None` when it does not
+/// converge (the constraint is out of reach from q).
 fn project(model: &dyn Kinematics, block: &Block, phi: &[f64], q: &[f64], reading: &Reading, eps: &[f64]) -> Option<Vec<f64>> {
     let mut q = q.to_vec();
     let mut d = FrameDerivatives::for_model(model);
@@ -180,10 +193,13 @@ fn project(model: &dyn Kinematics, block: &Block, phi: &[f64], q: &[f64], readin
         reading: reading.clone(),
         tool: 0,
         block: 0,
+        target: None,
     };
     let ws = model.workspace(phi);
     let c = block.equations();
     let mut r = vec![0.0; c];
+    // Below 1e-5 (m or rad), 1e-11 of sigma is under the resolution of f64 coordinates.
+    let tight = block.noise.sigma < 1e-5 || (block.kind.flags().angular_rows && block.noise.sigma_angle < 1e-5);
     for _ in 0..60 {
         let rec = pose(&q);
         let mut dummy = DMatrix::zeros(c, 0);
@@ -194,6 +210,11 @@ fn project(model: &dyn Kinematics, block: &Block, phi: &[f64], q: &[f64], readin
         }
         let jq = block.joint_jacobian(phi, &rec, &d);
         let step = jq.svd(true, true).solve(&f, 1e-12).ok()?;
+        if tight && step.norm() < 1e-14 && f.norm() < 1e-9 {
+            // Converged to rounding: a tight constraint (a micrometre ball bar) cannot be
+            // met to 1e-11 of its sigma in f64; 1e-9 of it is far below its noise.
+            return Some(q);
+        }
         let scale = (1.0f64).min(0.3 / step.norm().max(1e-300));
         for (qi, s) in q.iter_mut().zip(step.iter()) {
             *qi -= scale * s;
@@ -202,15 +223,41 @@ fn project(model: &dyn Kinematics, block: &Block, phi: &[f64], q: &[f64], readin
     None
 }
 
-/// Draws `n` configurations (with their noise-free readings, or projected onto the
-/// constraint with whitened noise `noisy`) of the true model `phi`, shared out between the
-/// blocks in turn.
-fn draw(spec: &Spec, model: &dyn Kinematics, loops: &Loops, phi: &[f64], n: usize, noisy: bool, rng: &mut dyn RngCore) -> Vec<PoseRecord> {
+/// Which configurations a campaign's poses start from.
+#[derive(Debug, Clone, Copy)]
+pub enum Configurations<'a> {
+    /// This many, drawn uniformly within the joint limits and shared out between the blocks
+    /// in turn.
+    Random(usize),
+    /// These (block, joint values).
+    Given(&'a [(usize, Vec<f64>)]),
+}
+
+/// Draws the poses of a campaign of the model `phi`: configurations (moved onto passive
+/// constraints, with whitened noise when `noisy`), their readings (with the instruments'
+/// and the joint readings' noise when `noisy`), several records per configuration for
+/// several tools.
+pub fn draw(
+    spec: &Spec,
+    model: &dyn Kinematics,
+    loops: &Loops,
+    phi: &[f64],
+    configs: Configurations,
+    noisy: bool,
+    rng: &mut dyn RngCore,
+) -> Vec<PoseRecord> {
     let nb = loops.blocks.len();
     let mut out = Vec::new();
     for (b, block) in loops.blocks.iter().enumerate() {
-        let share = n / nb + usize::from(b < n % nb);
-        let mut recs = draw_block(spec, model, block, phi, share, noisy, rng);
+        let given: Vec<Vec<f64>>;
+        let source = match configs {
+            Configurations::Random(n) => BlockConfigurations::Random(n / nb + usize::from(b < n % nb)),
+            Configurations::Given(list) => {
+                given = list.iter().filter(|c| c.0 == b).map(|c| c.1.clone()).collect();
+                BlockConfigurations::Given(&given)
+            }
+        };
+        let mut recs = draw_block(spec, model, block, phi, source, noisy, rng);
         for r in &mut recs {
             r.block = b;
         }
@@ -225,17 +272,28 @@ fn draw(spec: &Spec, model: &dyn Kinematics, loops: &Loops, phi: &[f64], n: usiz
     out
 }
 
-/// Draws `n` poses of one block (see [`draw`]).
+/// The configurations of one block's poses.
+enum BlockConfigurations<'a> {
+    Random(usize),
+    Given(&'a [Vec<f64>]),
+}
+
+/// Draws the poses of one block (see [`draw`]): a given configuration that cannot be moved
+/// onto its constraint is left out.
 fn draw_block(
     spec: &Spec,
     model: &dyn Kinematics,
     block: &Block,
     phi: &[f64],
-    n: usize,
+    configs: BlockConfigurations,
     noisy_data: bool,
     rng: &mut dyn RngCore,
 ) -> Vec<PoseRecord> {
     let passive = block.kind.end_joint().sensed == 0;
+    let (n, given) = match configs {
+        BlockConfigurations::Random(n) => (n, None),
+        BlockConfigurations::Given(list) => (list.len(), Some(list)),
+    };
     let mut out = Vec::new();
     let mut i = 0;
     let mut tries = 0;
@@ -243,7 +301,11 @@ fn draw_block(
     let mut seeds: Vec<Vec<f64>> = Vec::new();
     while i < n && tries < 200 * n.max(1) {
         tries += 1;
-        let mut q = random_q(&spec.limits, rng);
+        let mut q = match given {
+            Some(list) if tries > list.len() => break,
+            Some(list) => list[tries - 1].clone(),
+            None => random_q(&spec.limits, rng),
+        };
         let mut reading = Reading::none();
         if passive {
             reading = block.closure.constraint_reading(i);
@@ -252,7 +314,7 @@ fn draw_block(
             // Mostly from random configurations (poses spread over the constraint); from a
             // configuration already on it when random starts keep failing.
             let start = match seeds.last() {
-                Some(s) if tries % 4 == 0 => s.iter().zip(&q).map(|(a, b)| a + 0.3 * (b - a)).collect(),
+                Some(s) if tries % 4 == 0 && given.is_none() => s.iter().zip(&q).map(|(a, b)| a + 0.3 * (b - a)).collect(),
                 _ => q.clone(),
             };
             match project(model, block, phi, &start, &reading, &eps) {
@@ -290,11 +352,32 @@ fn draw_block(
                 reading: rec,
                 tool,
                 block: 0,
+                target: None,
             });
         }
         i += 1;
     }
     out
+}
+
+/// The blocks of `spec` with geometry placed as [`simulate`] places it around the nominal
+/// robot `phi` (or as the setup guesses it), appended to `layout` and `phi`: the
+/// constraints a plan's candidates are moved onto.
+pub fn nominal_loops(
+    spec: &Spec,
+    model: &dyn Kinematics,
+    layout: &mut Layout,
+    phi: &mut Vec<f64>,
+    planes: usize,
+    rng: &mut dyn RngCore,
+) -> Loops {
+    Loops {
+        blocks: spec
+            .blocks
+            .iter()
+            .map(|b| true_block(spec, b, model, layout, phi, planes, &spec.guesses, rng))
+            .collect(),
+    }
 }
 
 /// Simulates a campaign for `spec` (module documentation). Deterministic for a seed.
@@ -322,12 +405,20 @@ pub fn simulate(spec: &Spec, opts: &SimOptions) -> Simulated {
         blocks: spec
             .blocks
             .iter()
-            .map(|b| true_block(spec, b, model, &mut layout, &mut truth, opts, &mut rng))
+            .map(|b| true_block(spec, b, model, &mut layout, &mut truth, opts.planes, &opts.geometry, &mut rng))
             .collect(),
     };
     let mut chosen = opts.clone();
     if chosen.perturb_only.is_none() {
-        let probe = draw(spec, model, &loops, &truth, opts.poses.clamp(10, 300), false, &mut rng);
+        let probe = draw(
+            spec,
+            model,
+            &loops,
+            &truth,
+            Configurations::Random(opts.poses.clamp(10, 300)),
+            false,
+            &mut rng,
+        );
         chosen.perturb_only = identifiable_names(spec, model, &loops, &layout, &truth, &probe);
     }
     let robot_only = Layout {
@@ -339,8 +430,20 @@ pub fn simulate(spec: &Spec, opts: &SimOptions) -> Simulated {
             truth[k] = perturbed[k];
         }
     }
-    let calibration = draw(spec, model, &loops, &truth, opts.poses, !opts.noise_free, &mut rng);
-    let validation = draw(spec, model, &loops, &truth, opts.validation_poses, opts.validation_noise, &mut rng);
+    let configs = match &opts.configurations {
+        Some(list) => Configurations::Given(list),
+        None => Configurations::Random(opts.poses),
+    };
+    let calibration = draw(spec, model, &loops, &truth, configs, !opts.noise_free, &mut rng);
+    let validation = draw(
+        spec,
+        model,
+        &loops,
+        &truth,
+        Configurations::Random(opts.validation_poses),
+        opts.validation_noise,
+        &mut rng,
+    );
     let true_robot = spec.robot.with_values(&robot_only, &truth[..model.num_params()]);
     Simulated {
         layout,
@@ -367,4 +470,134 @@ fn identifiable_names(
     };
     let (free, _) = identify(&auto, model, loops, layout, poses, phi, &cand).ok()?;
     Some(free.iter().map(|&k| layout.params[k].name.clone()).collect())
+}
+
+/// Configurations over which a Monte Carlo measures the calibrated model's accuracy.
+pub const ACCURACY_CONFIGURATIONS: usize = 200;
+
+/// One parameter's scatter over a Monte Carlo.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Scatter {
+    /// Parameter name.
+    pub name: String,
+    /// RMS over runs of estimate - truth (SI).
+    pub observed: f64,
+    /// Mean over runs of the reported standard error (SI).
+    pub reported: f64,
+    /// Runs in which the parameter was identified.
+    pub runs: usize,
+}
+
+/// The result of [`monte_carlo`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct MonteCarlo {
+    /// Runs that calibrated.
+    pub runs: usize,
+    /// Runs whose calibration failed (bad data, not converged).
+    pub failed: usize,
+    /// Per identified parameter, in the first run's order.
+    pub parameters: Vec<Scatter>,
+    /// RMS over runs of the validation error after calibration (m).
+    pub validation_rms: f64,
+    /// RMS over runs and over [`ACCURACY_CONFIGURATIONS`] configurations within the joint
+    /// limits of the calibrated model's tool-point error against the true robot (m), in the
+    /// measurement frame where the loop sees the base, in the robot's frame where it does not.
+    pub position_rms: f64,
+    /// Mean over runs of the variance factor.
+    pub variance_factor: f64,
+}
+
+/// One Monte Carlo run: (name, estimate - truth, reported std) per identified parameter,
+/// the validation error, the variance factor and the mean squared tool-point error.
+struct Run {
+    errors: Vec<(String, f64, f64)>,
+    validation: f64,
+    variance_factor: f64,
+    position_sq: f64,
+}
+
+/// Repeats the campaign of `opts` `runs` times (seeds `opts.seed`, `opts.seed + 1`, ...,
+/// in parallel; the result does not depend on the number of threads) and calibrates each:
+/// the observed scatter of every identified parameter against its truth and reported
+/// standard error, and the validation error. `tick` is called after each run.
+pub fn monte_carlo(spec: &Spec, opts: &SimOptions, runs: usize, tick: &(dyn Fn() + Sync)) -> MonteCarlo {
+    use crate::calibrate::calibrate;
+    use crate::campaign::Campaign;
+    let mut rng = ChaCha8Rng::seed_from_u64(opts.seed ^ 0xacc);
+    let configs: Vec<Vec<f64>> = (0..ACCURACY_CONFIGURATIONS).map(|_| random_q(&spec.limits, &mut rng)).collect();
+    let outcomes: Vec<Option<Run>> = (0..runs)
+        .into_par_iter()
+        .map(|r| {
+            let o = SimOptions {
+                seed: opts.seed.wrapping_add(r as u64),
+                ..opts.clone()
+            };
+            let sim = simulate(spec, &o);
+            let out = calibrate(spec, &Campaign::of(sim.calibration), Some(&Campaign::of(sim.validation)))
+                .ok()
+                .filter(|c| c.solve.converged)
+                .map(|c| {
+                    let errs = c
+                        .free
+                        .iter()
+                        .map(|&k| (c.layout.params[k].name.clone(), c.estimate[k] - sim.truth[k], c.std[k]))
+                        .collect();
+                    let v = c.validation.as_ref().map_or(f64::NAN, |v| v.1.rms);
+                    let n = c.model.num_params();
+                    // A base the loop cannot see (a constraint's) is compared in the robot's frame.
+                    let mut est = c.estimate[..n].to_vec();
+                    for (k, p) in c.layout.params[..n].iter().enumerate() {
+                        if p.group == Group::Base && !c.free.contains(&k) {
+                            est[k] = sim.truth[k];
+                        }
+                    }
+                    let sq: f64 = configs
+                        .iter()
+                        .map(|q| {
+                            let a = c.model.tool_frame(&est, q, 0).translation.vector;
+                            let b = c.model.tool_frame(&sim.truth[..n], q, 0).translation.vector;
+                            (a - b).norm_squared()
+                        })
+                        .sum();
+                    Run {
+                        errors: errs,
+                        validation: v,
+                        variance_factor: c.covariance.variance_factor,
+                        position_sq: sq / configs.len().max(1) as f64,
+                    }
+                });
+            tick();
+            out
+        })
+        .collect();
+    let ok: Vec<&Run> = outcomes.iter().flatten().collect();
+    let names: Vec<String> = ok
+        .first()
+        .map(|o| o.errors.iter().map(|e| e.0.clone()).collect())
+        .unwrap_or_default();
+    let parameters = names
+        .iter()
+        .map(|n| {
+            let vals: Vec<(f64, f64)> = ok
+                .iter()
+                .filter_map(|o| o.errors.iter().find(|e| &e.0 == n).map(|e| (e.1, e.2)))
+                .collect();
+            let m = vals.len().max(1) as f64;
+            Scatter {
+                name: n.clone(),
+                observed: (vals.iter().map(|v| v.0 * v.0).sum::<f64>() / m).sqrt(),
+                reported: vals.iter().map(|v| v.1).sum::<f64>() / m,
+                runs: vals.len(),
+            }
+        })
+        .collect();
+    let m = ok.len().max(1) as f64;
+    MonteCarlo {
+        runs: ok.len(),
+        failed: runs - ok.len(),
+        parameters,
+        validation_rms: (ok.iter().map(|o| o.validation * o.validation).sum::<f64>() / m).sqrt(),
+        position_rms: (ok.iter().map(|o| o.position_sq).sum::<f64>() / m).sqrt(),
+        variance_factor: ok.iter().map(|o| o.variance_factor).sum::<f64>() / m,
+    }
 }

@@ -6,8 +6,11 @@
 //! results are still written).
 
 mod bench;
+mod compensate;
 mod convert;
 mod methods;
+mod montecarlo;
+mod plan;
 mod plots;
 mod report;
 
@@ -82,9 +85,13 @@ enum Command {
         /// Print a JSON summary on stdout.
         #[arg(long)]
         json: bool,
-        /// Output folder.
+        /// Repeat the campaign this many times (seeds S, S+1, ...; in parallel), calibrate
+        /// each, and report the observed scatter against the prediction.
         #[arg(long)]
-        out: PathBuf,
+        monte_carlo: Option<usize>,
+        /// Output folder (the campaign; with --monte-carlo, its summary).
+        #[arg(long)]
+        out: Option<PathBuf>,
     },
     /// Mobility and calibration index C = S - M of a mechanism (Hollerbach & Wampler).
     #[command(after_help = "Example:\n  loopcal index examples/mechanisms/serial_full_pose.toml --json")]
@@ -128,6 +135,60 @@ enum Command {
         #[arg(long, default_value_t = 5)]
         seeds: u64,
     },
+    /// Plan a campaign: choose the poses, predict the accuracy, compare instruments.
+    #[command(
+        after_help = "Examples:\n  loopcal plan examples/puma560/setup.toml --poses 30 --out plan.csv\n  loopcal plan examples/puma560/setup.toml --poses 30 --out plan.csv --how-many --compare-instruments --monte-carlo 50\n\nCriteria: d-optimal (default), o1, o3, o4, o5, workspace (least predicted tool-point error over the workspace)."
+    )]
+    Plan {
+        /// Setup file (its data files need not exist).
+        setup: PathBuf,
+        /// Poses to plan (K).
+        #[arg(long, default_value_t = 30)]
+        poses: usize,
+        /// Joint targets to write (CSV).
+        #[arg(long)]
+        out: PathBuf,
+        /// Random candidate configurations within the joint limits.
+        #[arg(long, default_value_t = 2000)]
+        candidates: usize,
+        /// A CSV of candidate configurations (the setup's joint columns) instead.
+        #[arg(long)]
+        candidates_file: Option<PathBuf>,
+        /// Criterion to maximise.
+        #[arg(long, default_value = "d-optimal")]
+        criterion: String,
+        /// Seed of every draw.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Print JSON.
+        #[arg(long)]
+        json: bool,
+        /// Also the predicted error against the number of poses (table and SVG).
+        #[arg(long)]
+        how_many: bool,
+        /// Also every instrument on this arm with the same pose budget (table and SVG).
+        #[arg(long)]
+        compare_instruments: bool,
+        /// Monte Carlo runs per instrument for --compare-instruments (0: prediction only).
+        #[arg(long, default_value_t = 0)]
+        monte_carlo: usize,
+        /// Planes of a `plane` campaign.
+        #[arg(long, default_value_t = 1)]
+        planes: usize,
+    },
+    /// Joint commands that reach target tool positions (or poses) by a calibrated model.
+    #[command(
+        after_help = "Example:\n  loopcal compensate out/puma560/calibrated.toml targets.csv --out commands.csv\n\nTARGETS.csv: x, y, z (and qw, qx, qy, qz for poses) in the measurement frame, in the setup's units; optional id and the setup's joint columns as the seed of each row (the branch the robot program uses). COMMANDS.csv: id, the joint columns, residual (m) and angle (rad, poses)."
+    )]
+    Compensate {
+        /// The calibrated setup (calibrated.toml).
+        calibrated: PathBuf,
+        /// Target tool positions or poses (CSV).
+        targets: PathBuf,
+        /// Joint commands to write (CSV).
+        #[arg(long)]
+        out: PathBuf,
+    },
     /// Time the calibration of a simulated 6-DOF arm for several campaign sizes.
     #[command(after_help = "Example:\n  loopcal bench --poses 100,1000,10000,100000")]
     Bench {
@@ -154,6 +215,7 @@ fn main() -> ExitCode {
             noise_free,
             planes,
             json,
+            monte_carlo,
             out,
         } => {
             let opts = sim::SimOptions {
@@ -165,7 +227,11 @@ fn main() -> ExitCode {
                 planes,
                 ..Default::default()
             };
-            run_simulate(&setup, &opts, &out, quiet, json)
+            match (monte_carlo, out) {
+                (Some(runs), out) => montecarlo::run(&setup, &opts, runs, out.as_deref(), json, quiet),
+                (None, Some(out)) => run_simulate(&setup, &opts, &out, quiet, json),
+                (None, None) => Err(Error::input(Location::default().field("--out"), "give the output folder")),
+            }
         }
         Command::Index {
             mechanism,
@@ -181,6 +247,37 @@ fn main() -> ExitCode {
             convention,
         } => convert::run(&input, out.as_deref(), base_link.as_deref(), tip_link.as_deref(), &convention),
         Command::Methods { poses, seeds } => methods::run(poses, seeds.max(1), quiet),
+        Command::Compensate { calibrated, targets, out } => compensate::run(&calibrated, &targets, &out, quiet),
+        Command::Plan {
+            setup,
+            poses,
+            out,
+            candidates,
+            candidates_file,
+            criterion,
+            seed,
+            json,
+            how_many,
+            compare_instruments,
+            monte_carlo,
+            planes,
+        } => plan::run(
+            &plan::Request {
+                setup,
+                poses,
+                out,
+                candidates,
+                candidates_file,
+                criterion,
+                seed,
+                json,
+                how_many,
+                compare_instruments,
+                monte_carlo,
+                planes,
+            },
+            quiet,
+        ),
     };
     match result {
         Ok(code) => code,
@@ -252,23 +349,30 @@ fn run_calibrate(setup_path: &Path, out: &Path, json: bool, quiet: bool) -> Resu
 }
 
 /// Per-pose errors (m, rad) before and after calibration, with the joint readings, for
-/// plots of error against each joint outside loopcal.
+/// plots of error against each joint outside loopcal; dx, dy, dz are the predicted minus
+/// the measured tool point for kinds that measure one.
 fn errors_csv(s: &setup::Setup, o: &Outcome, calib: &Campaign, valid: Option<&Campaign>) -> String {
     let cols = s.spec.robot.joint_columns();
-    let mut t = format!("set,id,tool,{},error_before,error_after,angle_before,angle_after\n", cols.join(","));
+    let mut t = format!(
+        "set,id,tool,{},error_before,error_after,angle_before,angle_after,dx_before,dy_before,dz_before,dx_after,dy_after,dz_after\n",
+        cols.join(",")
+    );
     let mut rows = |name: &str, poses: &[PoseRecord], stats: &(ErrorStats, ErrorStats)| {
         for ((p, b), a) in poses.iter().zip(&stats.0.errors).zip(&stats.1.errors) {
             let q: Vec<String> = p.q.iter().map(|v| v.to_string()).collect();
             let ang = |e: &PoseError| e.angle.map_or(String::new(), |v| v.to_string());
+            let axes = |e: &PoseError| e.delta.map_or(",,".to_string(), |d| format!("{},{},{}", d.x, d.y, d.z));
             t += &format!(
-                "{name},{},{},{},{},{},{},{}\n",
+                "{name},{},{},{},{},{},{},{},{},{}\n",
                 p.id,
                 p.tool + 1,
                 q.join(","),
                 b.position,
                 a.position,
                 ang(b),
-                ang(a)
+                ang(a),
+                axes(b),
+                axes(a)
             );
         }
     };

@@ -357,6 +357,74 @@ pub fn scatter(title: &str, xdesc: &str, ydesc: &str, x: (f64, f64), y: (f64, f6
 }
 
 /// Colour of a correlation coefficient in -1..1 (diverging blue–white–red, ColorBrewer RdBu).
+/// A line of values against integers (planned poses K against predicted error), with a
+/// dashed vertical line at `mark` (the least K the calibration index allows).
+pub fn line_with_mark(title: &str, xdesc: &str, ydesc: &str, points: &[(f64, f64)], mark: Option<f64>) -> String {
+    let (x0, x1) = points
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), p| (a.min(p.0), b.max(p.0)));
+    let x0 = mark.map_or(x0, |m| x0.min(m));
+    let (x0, x1) = if x1 > x0 { (x0, x1) } else { (x0 - 1.0, x0 + 1.0) };
+    let top = upper(points.iter().map(|p| p.1).fold(0.0, f64::max));
+    let frame = Frame {
+        size: (520, 300),
+        margin: 12,
+        y_area: 58,
+    };
+    chart(title, frame, (x0 - 0.5..x1 + 0.5, 0.0..top), None, |chart| {
+        mesh(chart, xdesc, ydesc, &int_tick, (10, 6));
+        chart
+            .draw_series(LineSeries::new(points.iter().cloned(), BLUE.stroke_width(2)))
+            .ok();
+        chart.draw_series(points.iter().map(|&p| Circle::new(p, 3, BLUE.filled()))).ok();
+        if let Some(m) = mark {
+            let dashes = (0..20).map(|i| {
+                let (a, b) = (top * i as f64 / 20.0, top * (i as f64 + 0.5) / 20.0);
+                PathElement::new([(m, a), (m, b)], RED.stroke_width(2))
+            });
+            chart.draw_series(dashes).ok();
+        }
+    })
+}
+
+/// Horizontal bars of non-negative values, one per label (values in display units).
+pub fn bars(title: &str, xdesc: &str, labels: &[String], values: &[f64]) -> String {
+    let n = labels.len().max(1) as f64;
+    let right = upper(values.iter().cloned().filter(|v| v.is_finite()).fold(0.0, f64::max));
+    let frame = Frame {
+        size: (620, 60 + 34 * labels.len().max(1) as u32),
+        margin: 10,
+        y_area: 150,
+    };
+    chart(title, frame, (0.0..right, 0.0..n), None, |chart| {
+        chart
+            .configure_mesh()
+            .x_desc(xdesc)
+            .y_labels(labels.len().max(1))
+            .y_label_formatter(&|y: &f64| {
+                let i = y.floor() as usize;
+                if (y - y.floor() - 0.5).abs() < 0.26 {
+                    labels.get(labels.len().saturating_sub(1 + i)).cloned().unwrap_or_default()
+                } else {
+                    String::new()
+                }
+            })
+            .x_label_formatter(&tick)
+            .label_style(("sans-serif", LABEL))
+            .axis_desc_style(("sans-serif", DESC))
+            .disable_y_mesh()
+            .bold_line_style(RGBColor(215, 215, 215))
+            .light_line_style(RGBColor(242, 242, 242))
+            .draw()
+            .ok();
+        let rects = values.iter().enumerate().filter(|(_, v)| v.is_finite()).map(|(i, &v)| {
+            let y = n - 1.0 - i as f64;
+            Rectangle::new([(0.0, y + 0.2), (v, y + 0.8)], BLUE.mix(0.8).filled())
+        });
+        chart.draw_series(rects).ok();
+    })
+}
+
 pub fn diverging(r: f64) -> (u8, u8, u8) {
     const STOPS: [(u8, u8, u8); 7] = [
         (33, 102, 172),

@@ -34,7 +34,8 @@ fn show(v: f64, q: Quantity) -> String {
     }
 }
 
-fn show_std(v: f64, q: Quantity) -> String {
+/// Formats a standard error in display units for its quantity.
+pub fn show_std(v: f64, q: Quantity) -> String {
     match q {
         Quantity::Length => format!("{:.3e} mm", v * 1e3),
         Quantity::Angle => format!("{:.3e} °", v.to_degrees()),
@@ -193,6 +194,19 @@ estimator <b>{}</b> {conv}. <span id=\"identified-count\">{n_id}</span> paramete
         row("validation", v);
     }
     d.h += "</table>\n";
+    if let Some(v) = &r.validation {
+        if let Some(p) = v.predicted_rms_after {
+            let _ = writeln!(
+                d.h,
+                "<p>Validation error after calibration: predicted <span id=\"validation-predicted\">{}</span> from \
+the parameters' covariance (the error their uncertainty leaves at the validation poses), achieved {}. \
+Noise in the validation data adds to the achieved figure; a much larger achieved error points to an \
+error the model lacks.</p>",
+                mm(p),
+                mm(v.rms_after)
+            );
+        }
+    }
     if r.validation.is_none() {
         d.h += "<p>No validation data: the errors above are on the data used for fitting and \
 say little about accuracy elsewhere in the workspace.</p>\n";
@@ -230,6 +244,37 @@ stated noise); standard errors are {}.</p>",
         esc(&eq.join("; ")),
         if r.scale_observable { "" } else { " The loop has no length reference: lengths are relative to the scale reference named below." }
     );
+    for (set, iso) in [("calibration", &r.iso9283.calibration), ("validation", &r.iso9283.validation)] {
+        let Some(iso) = iso else { continue };
+        let _ = writeln!(
+            d.h,
+            "<p>ISO 9283 on the {set} data ({} commanded poses visited repeatedly): pose accuracy AP {} before, \
+<span id=\"{set}-ap-after\">{}</span> after (largest {}); repeatability RP <span id=\"{set}-rp\">{}</span> (largest {}).</p>\n\
+<table><tr><th class=\"l\">target</th><th>visits</th><th>AP before</th><th>AP after</th><th>APx, APy, APz after</th><th>RP</th></tr>",
+            iso.targets.len(),
+            mm(iso.ap_before),
+            mm(iso.ap_after),
+            mm(iso.ap_after_max),
+            mm(iso.rp),
+            mm(iso.rp_max)
+        );
+        for tg in &iso.targets {
+            let [x, y, z] = tg.ap_axes_after;
+            let _ = writeln!(
+                d.h,
+                "<tr><td class=\"l\">{}</td><td>{}</td><td>{}</td><td>{}</td><td>{:.4}, {:.4}, {:.4} mm</td><td>{}</td></tr>",
+                esc(&tg.target),
+                tg.visits,
+                mm(tg.ap_before),
+                mm(tg.ap_after),
+                x * 1e3,
+                y * 1e3,
+                z * 1e3,
+                mm(tg.rp)
+            );
+        }
+        d.h += "</table>\n";
+    }
     if !r.warnings.is_empty() {
         d.h += "<div id=\"warnings\" class=\"bad\"><b>Warnings</b><ul>\n";
         for w in &r.warnings {
@@ -452,15 +497,26 @@ fn strong_pairs(list: &mut String, pairs: &[(usize, usize, f64)], names: &[Strin
 
 fn observability(d: &mut Doc, o: &Outcome, r: &ResultJson) {
     d.section("sec-observability");
+    let ob = &r.observability;
     let _ = writeln!(
         d.h,
         "<p>Column-scaled identification Jacobian of the {} identified parameters at the solution: \
 rank <span id=\"rank\">{}</span>, condition number <span id=\"condition-number\">{:.4e}</span>, \
 observability index O1 = <span id=\"o1\">{:.4e}</span>.</p>",
         o.free.len(),
-        r.observability.rank,
-        r.observability.condition_number,
-        r.observability.o1
+        ob.rank,
+        ob.condition_number,
+        ob.o1
+    );
+    let _ = writeln!(
+        d.h,
+        "<table id=\"observability-indices\"><tr><th class=\"l\">index</th><th>value</th><th class=\"l\">definition (σ: singular values, n parameters, m rows)</th></tr>\n\
+<tr><td class=\"l\">O1 (Borm and Menq)</td><td>{:.4e}</td><td class=\"l\">(σ<sub>1</sub> … σ<sub>n</sub>)<sup>1/n</sup> / √m</td></tr>\n\
+<tr><td class=\"l\">O3 (Nahvi et al.)</td><td id=\"o3\">{:.4e}</td><td class=\"l\">σ<sub>n</sub>, the smallest singular value</td></tr>\n\
+<tr><td class=\"l\">O4 (Nahvi and Hollerbach)</td><td id=\"o4\">{:.4e}</td><td class=\"l\">σ<sub>n</sub>² / σ<sub>1</sub>, noise amplification</td></tr>\n\
+<tr><td class=\"l\">O5 (Driels and Pathre)</td><td id=\"o5\">{:.4e}</td><td class=\"l\">σ<sub>n</sub> / σ<sub>1</sub>, inverse condition number</td></tr>\n\
+<tr><td class=\"l\">D-optimality</td><td id=\"d-optimality\">{:.4e}</td><td class=\"l\">det(JᵀJ)<sup>1/n</sup></td></tr></table>",
+        ob.o1, ob.o3, ob.o4, ob.o5, ob.d_optimality
     );
     let sv = plots::log_line(
         "Singular values of the scaled Jacobian",

@@ -1144,3 +1144,129 @@ fn one_sided_prior_is_accepted() {
     let o = calibrate(&setup, &tmp.path().join("out"), &[]);
     assert_eq!(o.status.code(), Some(0), "{}", describe(&o));
 }
+
+// ---- Planning and compensation ----
+
+#[test]
+fn plan_writes_joint_targets_and_predicts() {
+    let tmp = TempDir::new().unwrap();
+    let out = tmp.path().join("plan.csv");
+    let o = run(&[
+        "plan",
+        s(&puma_nominal()),
+        "--poses",
+        "20",
+        "--candidates",
+        "500",
+        "--out",
+        s(&out),
+        "--json",
+        "--how-many",
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", describe(&o));
+    let v: Value = serde_json::from_str(&stdout(&o)).unwrap_or_else(|e| panic!("plan --json is not JSON: {e}\n{}", describe(&o)));
+    assert_eq!(v["poses"], 20);
+    assert_eq!(v["criterion"], "d-optimal");
+    let rms = num(&v, "/predicted/position_rms");
+    assert!(rms > 0.0 && rms < 1e-3, "{rms}");
+    assert!(v["predicted"]["std"]["a2"].as_f64().unwrap() > 0.0);
+    let (header, rows) = split_csv(&read(&out));
+    assert_eq!(header, ["id", "q1", "q2", "q3", "q4", "q5", "q6"]);
+    assert_eq!(rows.len(), 20);
+    assert!(tmp.path().join("plan.how-many.svg").is_file());
+    assert!(v["how_many"].as_array().is_some_and(|rows| !rows.is_empty()), "{v}");
+    // The plan's targets read back as candidates.
+    let o = run(&[
+        "plan",
+        s(&puma_nominal()),
+        "--poses",
+        "12",
+        "--candidates-file",
+        s(&out),
+        "--out",
+        s(&tmp.path().join("p2.csv")),
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", describe(&o));
+}
+
+#[test]
+fn plan_bad_input() {
+    let tmp = TempDir::new().unwrap();
+    let out = tmp.path().join("plan.csv");
+    // Fewer poses than the calibration index allows: say how many are needed.
+    let o = run(&["plan", s(&puma_nominal()), "--poses", "5", "--candidates", "300", "--out", s(&out)]);
+    assert_eq!(o.status.code(), Some(2), "{}", describe(&o));
+    let e = stderr(&o);
+    assert!(
+        e.starts_with("error:") && e.contains("--poses") && e.contains("at least 9 poses"),
+        "{e}"
+    );
+    // An unknown criterion.
+    let o = run(&["plan", s(&puma_nominal()), "--criterion", "a-optimal", "--out", s(&out)]);
+    assert_eq!(o.status.code(), Some(2), "{}", describe(&o));
+    assert!(
+        stderr(&o).contains("--criterion") && stderr(&o).contains("a-optimal"),
+        "{}",
+        describe(&o)
+    );
+    // Candidates with the wrong joint columns.
+    let cand = tmp.path().join("cand.csv");
+    write(&cand, "q1,q2,q3,q4,q5\n0,0,0,0,0\n");
+    let o = run(&["plan", s(&puma_nominal()), "--candidates-file", s(&cand), "--out", s(&out)]);
+    assert_bad_input(&o, &cand, &["q6"]);
+    write(&cand, "q1,q2,q3,q4,q5,q6,q7\n0,0,0,0,0,0,0\n");
+    let o = run(&["plan", s(&puma_nominal()), "--candidates-file", s(&cand), "--out", s(&out)]);
+    assert_bad_input(&o, &cand, &["q7"]);
+    // Every candidate at the wrist singularity (q5 = 0 aligns joints 4 and 6).
+    let rows: String = (0..40)
+        .map(|i| format!("{},{},{},{},0,{}\n", 0.05 * i as f64, 0.5, -0.4, 0.3, 0.2))
+        .collect();
+    write(&cand, &format!("q1,q2,q3,q4,q5,q6\n{rows}"));
+    let o = run(&[
+        "plan",
+        s(&puma_nominal()),
+        "--poses",
+        "10",
+        "--candidates-file",
+        s(&cand),
+        "--out",
+        s(&out),
+    ]);
+    assert_eq!(o.status.code(), Some(2), "{}", describe(&o));
+    assert!(stderr(&o).contains("near-singular"), "{}", describe(&o));
+}
+
+#[test]
+fn compensated_commands_and_monte_carlo() {
+    let tmp = TempDir::new().unwrap();
+    let sim = puma_campaign(&tmp);
+    let res = tmp.path().join("res");
+    let o = calibrate(&sim.join("setup.toml"), &res, &[]);
+    assert_eq!(o.status.code(), Some(0), "{}", describe(&o));
+    // Targets: the measured validation points, with their joint readings as seeds.
+    let (header, rows) = split_csv(&read(&sim.join("validation.csv")));
+    let targets = tmp.path().join("targets.csv");
+    write(&targets, &join_csv(&header, &rows));
+    let commands = tmp.path().join("commands.csv");
+    let o = run(&["compensate", s(&res.join("calibrated.toml")), s(&targets), "--out", s(&commands)]);
+    assert_eq!(o.status.code(), Some(0), "{}", describe(&o));
+    let (h, c) = split_csv(&read(&commands));
+    assert_eq!(h, ["id", "q1", "q2", "q3", "q4", "q5", "q6", "residual"]);
+    assert_eq!(c.len(), rows.len());
+    for r in &c {
+        assert!(r[7].parse::<f64>().unwrap() < 1e-9, "{r:?}");
+    }
+    // A target file without z.
+    drop_column(&targets, "z");
+    let o = run(&["compensate", s(&res.join("calibrated.toml")), s(&targets), "--out", s(&commands)]);
+    assert_bad_input(&o, &targets, &["`z`"]);
+    // Monte Carlo of the campaign.
+    let o = run(&["simulate", s(&puma_nominal()), "--poses", "40", "--monte-carlo", "8", "--json"]);
+    assert_eq!(o.status.code(), Some(0), "{}", describe(&o));
+    let v: Value = serde_json::from_str(&stdout(&o)).unwrap();
+    assert_eq!(v["runs"], 8);
+    let (obs, pred) = (num(&v, "/position_rms/observed"), num(&v, "/position_rms/predicted"));
+    assert!(obs > 0.3 * pred && obs < 3.0 * pred, "{obs} vs {pred}");
+    let o = run(&["simulate", s(&puma_nominal()), "--monte-carlo", "0"]);
+    assert_eq!(o.status.code(), Some(2), "{}", describe(&o));
+}

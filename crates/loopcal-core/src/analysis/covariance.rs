@@ -10,6 +10,8 @@
 
 use nalgebra::DMatrix;
 
+use super::observability::{self, Indices};
+
 /// Covariance and observability of a solution.
 #[derive(Debug, Clone)]
 pub struct Covariance {
@@ -29,6 +31,8 @@ pub struct Covariance {
     pub condition_number: f64,
     /// Observability index O1 (Borm & Menq).
     pub o1: f64,
+    /// Every observability index of the scaled Jacobian (O1, O3, O4, O5, D-optimality).
+    pub indices: Indices,
 }
 
 /// The covariance from a compact form of the whitened Jacobian: `jac` holds, above its
@@ -58,6 +62,7 @@ pub fn covariance_parts(jac: &DMatrix<f64>, m_data: usize, data_cost: f64, prior
     } else {
         0.0
     };
+    let indices = observability::indices(&sv, m);
     // R^-1 by back substitution on the identity; C_s = R^-1 R^-T.
     let mut rinv = DMatrix::<f64>::identity(n, n);
     let ok = rfac.solve_upper_triangular_mut(&mut rinv);
@@ -95,6 +100,7 @@ pub fn covariance_parts(jac: &DMatrix<f64>, m_data: usize, data_cost: f64, prior
         rank,
         condition_number,
         o1,
+        indices,
     }
 }
 

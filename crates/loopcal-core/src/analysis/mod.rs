@@ -3,4 +3,7 @@
 
 pub mod covariance;
 pub mod identifiability;
+pub mod iso9283;
+pub mod observability;
+pub mod prediction;
 pub mod stats;

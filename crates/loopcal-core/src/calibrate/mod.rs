@@ -17,6 +17,8 @@ use std::sync::Arc;
 use nalgebra::{DMatrix, DVector};
 
 use crate::analysis::covariance::{covariance_parts, Covariance};
+use crate::analysis::iso9283::{iso9283, Iso9283};
+use crate::analysis::prediction;
 use crate::analysis::stats::{error_stats, ErrorStats};
 use crate::campaign::{Campaign, PoseRecord};
 use crate::error::{Error, Location, Result, Source};
@@ -72,6 +74,13 @@ pub struct Outcome {
     pub calibration: (ErrorStats, ErrorStats),
     /// Errors on the validation data, if any.
     pub validation: Option<(ErrorStats, ErrorStats)>,
+    /// The validation error after calibration that the covariance predicts: RMS over the
+    /// validation poses of the loop error the parameters' uncertainty leaves
+    /// ([`crate::analysis::prediction::pose_error`]); noisy validation data add their noise.
+    pub predicted_validation: Option<f64>,
+    /// ISO 9283 pose accuracy and repeatability of the poses with a `target` (calibration
+    /// data, validation data).
+    pub iso9283: (Option<Iso9283>, Option<Iso9283>),
     /// Whether the base was registered from the data.
     pub base_registered: bool,
     /// Number of poses in the calibration data.
@@ -174,15 +183,20 @@ pub fn calibrate(spec: &Spec, calib: &Campaign, valid: Option<&Campaign>) -> Res
     }
     let scale_observable = guards::scale_is_observable(model, loops, layout, poses, &start);
     let guarded = !loops.has_length_reference() && spec.options.guards;
+    let priors = |free: &[usize]| guards::priors(layout, free, guards::prior_sigmas(&spec.options, guarded));
     let mut problem = CalibrationProblem::new(model, loops, poses, start, free.clone());
-    problem.priors = guards::priors(layout, &free, guards::prior_sigmas(&spec.options, guarded));
+    problem.priors = priors(&free);
     let estimator = spec.options.estimator;
-    let report = estimator.estimate(&Input {
-        problem: &problem,
-        joint_sigma: &spec.joint_sigma,
-        max_iterations: spec.options.max_iterations,
-    });
-    let cov = covariance(&problem, &report, spec.options.scale_covariance);
+    let solve = |problem: &CalibrationProblem| {
+        let report = estimator.estimate(&Input {
+            problem,
+            joint_sigma: &spec.joint_sigma,
+            max_iterations: spec.options.max_iterations,
+        });
+        let cov = covariance(problem, &report, spec.options.scale_covariance);
+        (report, cov)
+    };
+    let (report, cov) = solve(&problem);
     let estimate = report.estimate.clone();
     let mut std = vec![0.0; layout.len()];
     let mut status = vec![Status::Fixed; layout.len()];
@@ -197,6 +211,14 @@ pub fn calibrate(spec: &Spec, calib: &Campaign, valid: Option<&Campaign>) -> Res
             error_stats(model, loops, &estimate, &v.poses),
         )
     });
+    let predicted_validation = valid.map(|v| {
+        let at = CalibrationProblem::new(model, loops, &v.poses, estimate.clone(), free.clone());
+        prediction::pose_error(&at, &estimate, &cov.covariance, &v.poses)
+    });
+    let iso = (
+        iso9283(model, loops, &phi, &estimate, poses),
+        valid.and_then(|v| iso9283(model, loops, &phi, &estimate, &v.poses)),
+    );
     let joint_types = spec.robot.joint_types();
     let equations: Vec<Equations> = loops
         .blocks
@@ -235,6 +257,8 @@ pub fn calibrate(spec: &Spec, calib: &Campaign, valid: Option<&Campaign>) -> Res
         solve: report,
         calibration,
         validation,
+        predicted_validation,
+        iso9283: iso,
         base_registered: prepared.base_registered,
         poses: poses.len(),
         warnings,

@@ -119,6 +119,53 @@ fn reason(layout: &Layout, opts: &Options, index: usize, d: &Dropped, combinatio
     }
 }
 
+/// The rank test alone (and, with `noise_bound`, the bound on standard errors from the
+/// stated noise) on candidates `cand` (priority order) at values `phi`: the kept ones and
+/// the dropped ones with their reasons.
+#[allow(clippy::too_many_arguments)]
+pub fn rank_select(
+    opts: &Options,
+    model: &dyn Kinematics,
+    loops: &Loops,
+    layout: &Layout,
+    poses: &[PoseRecord],
+    phi: &[f64],
+    cand: &[usize],
+    noise_bound: bool,
+) -> (Vec<usize>, Vec<Unidentifiable>) {
+    let probe = CalibrationProblem::new(model, loops, poses, phi.to_vec(), cand.to_vec());
+    // Identifiability from the triangular factor R of J: same inner products (J^T J =
+    // R^T R), so the same decisions and combinations, at O(n^2) memory.
+    let mut r0 = DVector::zeros(probe.pose_rows());
+    probe.evaluate(phi, &mut r0, None);
+    let (j0, _) = probe.data_factor_at(phi, &r0);
+    let max_std: Vec<f64> = cand
+        .iter()
+        .map(|&k| {
+            if noise_bound {
+                opts.max_std.of(layout.params[k].quantity)
+            } else {
+                f64::INFINITY
+            }
+        })
+        .collect();
+    let sel = select_with_bounds(&j0, opts.rank_tolerance, &max_std);
+    let dropped = sel
+        .dropped
+        .iter()
+        .map(|d| {
+            let index = cand[d.candidate];
+            let combination: Vec<(usize, f64)> = d.combination.iter().map(|&(c, v)| (cand[c], v)).collect();
+            Unidentifiable {
+                index,
+                reason: reason(layout, opts, index, d, &combination),
+                combination,
+            }
+        })
+        .collect();
+    (sel.kept.iter().map(|&c| cand[c]).collect(), dropped)
+}
+
 /// Splits the candidates into free and unidentifiable parameters at values `phi`
 /// (see [`crate::analysis::identifiability`]); an explicit list with unidentifiable names
 /// is an error.
@@ -156,23 +203,8 @@ pub fn identify(
             !drop
         })
         .collect();
-    let probe = CalibrationProblem::new(model, loops, poses, phi.to_vec(), cand.clone());
-    // Identifiability from the triangular factor R of J: same inner products (J^T J =
-    // R^T R), so the same decisions and combinations, at O(n^2) memory.
-    let mut r0 = DVector::zeros(probe.pose_rows());
-    probe.evaluate(phi, &mut r0, None);
-    let (j0, _) = probe.data_factor_at(phi, &r0);
-    let max_std: Vec<f64> = cand.iter().map(|&k| opts.max_std.of(layout.params[k].quantity)).collect();
-    let sel = select_with_bounds(&j0, opts.rank_tolerance, &max_std);
-    unidentifiable.extend(sel.dropped.iter().map(|d| {
-        let index = cand[d.candidate];
-        let combination: Vec<(usize, f64)> = d.combination.iter().map(|&(c, v)| (cand[c], v)).collect();
-        Unidentifiable {
-            index,
-            reason: reason(layout, opts, index, d, &combination),
-            combination,
-        }
-    }));
+    let (kept, dropped) = rank_select(opts, model, loops, layout, poses, phi, &cand, true);
+    unidentifiable.extend(dropped);
     if let Selection::List(_) = opts.selection {
         if !unidentifiable.is_empty() && (loops.has_length_reference() || !opts.guards) {
             let why: Vec<String> = unidentifiable.iter().map(|u| u.reason.clone()).collect();
@@ -185,7 +217,7 @@ pub fn identify(
             ));
         }
     }
-    let mut kept: Vec<usize> = sel.kept.iter().map(|&c| cand[c]).collect();
+    let mut kept = kept;
     // Without a length reference the loop cannot see the overall scale: hold the longest
     // identifiable robot length (the scale reference) at nominal, so that the fit cannot
     // slide along the scale direction toward the zero-length solution.

@@ -77,7 +77,9 @@ pub fn parse(text: &str, path: &Path, cols: &Columns, units: &Units) -> Result<C
         rows[b].push((line, rec));
     }
     // Other blocks' reading columns are not unknown.
-    let known: Vec<String> = std::iter::once("block".to_string())
+    let known: Vec<String> = ["block", "target"]
+        .map(String::from)
+        .into_iter()
         .chain(["x", "y", "z"].map(String::from))
         .chain(
             registry::all()
@@ -205,9 +207,10 @@ fn parse_block(text: &str, path: &Path, cols: &Columns, units: &Units, block: us
         records.push(ReadingCells { cells });
     }
     let id_col = col("id");
+    let target_col = col("target");
     let used: Vec<usize> = records.iter().flat_map(|r| r.cells.iter().filter_map(|c| c.0.ok())).collect();
     for (c, h) in headers.iter().enumerate() {
-        if !q_cols.contains(&c) && !used.contains(&c) && Some(c) != id_col && !is_marker_column(h) {
+        if !q_cols.contains(&c) && !used.contains(&c) && Some(c) != id_col && Some(c) != target_col && !is_marker_column(h) {
             warnings.push(format!("{}: ignoring unknown column `{h}`", path.display()));
         }
     }
@@ -243,6 +246,7 @@ fn parse_block(text: &str, path: &Path, cols: &Columns, units: &Units, block: us
             .and_then(|c| rec.get(c))
             .map(str::to_string)
             .unwrap_or_else(|| (row + 1).to_string());
+        let target = target_col.and_then(|c| rec.get(c)).filter(|s| !s.is_empty()).map(str::to_string);
         for (tool, r) in records.iter().enumerate() {
             let values = r
                 .cells
@@ -260,6 +264,7 @@ fn parse_block(text: &str, path: &Path, cols: &Columns, units: &Units, block: us
                 reading,
                 tool,
                 block,
+                target: target.clone(),
             });
         }
     }

@@ -51,6 +51,14 @@ pub struct Observability {
     pub singular_values: Vec<f64>,
     /// Observability index O1 of Borm & Menq (extension).
     pub o1: f64,
+    /// O3, the minimum singular value (Planning).
+    pub o3: f64,
+    /// O4, the noise amplification index (Planning).
+    pub o4: f64,
+    /// O5, the inverse condition number (Planning).
+    pub o5: f64,
+    /// D-optimality det(J^T J)^(1/n) (Planning).
+    pub d_optimality: f64,
 }
 
 /// Error summary of one data set.
@@ -72,6 +80,9 @@ pub struct ErrorSummary {
     /// RMS orientation error after (pose only), rad.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub rms_angle_after: Option<f64>,
+    /// The RMS after calibration that the covariance predicts (validation only, extension).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub predicted_rms_after: Option<f64>,
 }
 
 impl ErrorSummary {
@@ -84,6 +95,7 @@ impl ErrorSummary {
             max_after: after.max,
             rms_angle_before: before.rms_angle,
             rms_angle_after: after.rms_angle,
+            predicted_rms_after: None,
         }
     }
 }
@@ -156,6 +168,27 @@ pub struct ResultJson {
     /// Errors on the validation data.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub validation: Option<ErrorSummary>,
+    /// ISO 9283 pose accuracy and repeatability where poses share a `target` (extension):
+    /// `calibration` and `validation`.
+    #[serde(skip_serializing_if = "Iso::is_empty")]
+    pub iso9283: Iso,
+}
+
+/// ISO 9283 figures of the calibration and validation data (extension).
+#[derive(Debug, Clone, Serialize)]
+pub struct Iso {
+    /// Of the calibration data.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub calibration: Option<crate::analysis::iso9283::Iso9283>,
+    /// Of the validation data.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub validation: Option<crate::analysis::iso9283::Iso9283>,
+}
+
+impl Iso {
+    fn is_empty(&self) -> bool {
+        self.calibration.is_none() && self.validation.is_none()
+    }
 }
 
 /// Builds `result.json` from an outcome.
@@ -197,6 +230,10 @@ pub fn result_json(o: &Outcome) -> ResultJson {
             condition_number: o.covariance.condition_number,
             singular_values: o.covariance.singular_values.clone(),
             o1: o.covariance.o1,
+            o3: o.covariance.indices.o3,
+            o4: o.covariance.indices.o4,
+            o5: o.covariance.indices.o5,
+            d_optimality: o.covariance.indices.d_optimality,
         },
         variance_factor: o.covariance.variance_factor,
         degrees_of_freedom: o.covariance.dof,
@@ -223,7 +260,14 @@ pub fn result_json(o: &Outcome) -> ResultJson {
         degenerate: o.degenerate,
         warnings: o.warnings.clone(),
         calibration: ErrorSummary::new(&o.calibration.0, &o.calibration.1),
-        validation: o.validation.as_ref().map(|(b, a)| ErrorSummary::new(b, a)),
+        validation: o.validation.as_ref().map(|(b, a)| ErrorSummary {
+            predicted_rms_after: o.predicted_validation,
+            ..ErrorSummary::new(b, a)
+        }),
+        iso9283: Iso {
+            calibration: o.iso9283.0.clone(),
+            validation: o.iso9283.1.clone(),
+        },
     }
 }
 

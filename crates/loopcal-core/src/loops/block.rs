@@ -19,6 +19,8 @@ pub struct PoseError {
     pub position: f64,
     /// Rotation error angle (rad), pose and pose5 measurements only.
     pub angle: Option<f64>,
+    /// Predicted minus measured tool point (m), for kinds that measure one.
+    pub delta: Option<nalgebra::Vector3<f64>>,
 }
 
 /// A measurement block: a loop kind with its noise and its own geometry in place.
@@ -120,6 +122,28 @@ impl Block {
         let l = self.local(phi, frame, pose);
         let noise = self.kind.reading_noise();
         DMatrix::from_fn(l.rows, l.nx, |i, j| l.dx[i][j] * self.noise.of(noise[j]) * self.weight(&l, i))
+    }
+
+    /// The rows of df/dphi (for the parameters `free`) in metres that make up this pose's
+    /// [`PoseError::position`]: length rows, and angular rows at the lever for kinds that
+    /// fold angles into the position error (pose kinds report angles apart).
+    pub fn metres_jacobian(&self, ws: &dyn Workspace, pose: &PoseRecord, derivs: &mut FrameDerivatives, free: &[usize]) -> DMatrix<f64> {
+        let c = self.equations();
+        let mut j = DMatrix::zeros(c, free.len());
+        let mut r = vec![0.0; c];
+        self.evaluate(ws, pose, derivs, &mut r, Some((&mut j, 0, free)));
+        let phi = ws.phi();
+        let l = self.local(phi, &derivs.frame, pose);
+        let angles_apart = self.pose_error_at(phi, &derivs.frame, pose).angle.is_some();
+        for i in 0..l.rows {
+            let scale = match (l.angular[i], angles_apart) {
+                (false, _) => self.noise.sigma,
+                (true, false) => self.noise.sigma_angle * l.lever,
+                (true, true) => 0.0,
+            };
+            j.row_mut(i).scale_mut(scale);
+        }
+        j
     }
 
     /// Raw loop-closure error (see [`PoseError`]) of one pose whose tool frame is `frame`.

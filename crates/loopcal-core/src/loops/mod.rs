@@ -300,6 +300,7 @@ pub trait Closure: Send + Sync + std::fmt::Debug {
         PoseError {
             position: self.evaluate(phi, frame, reading, lever).metres(),
             angle: None,
+            delta: None,
         }
     }
     /// The noise-free reading of a sensed kind at tool frame `frame` (simulation).
@@ -436,6 +437,7 @@ mod tests {
                 reading: c.reading(&phi, &frame),
                 tool: 0,
                 block: 0,
+                target: None,
             };
             let block = Block {
                 name: kind.name().into(),

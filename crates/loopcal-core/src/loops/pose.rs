@@ -117,9 +117,11 @@ impl Closure for PoseClosure {
         l
     }
     fn pose_error(&self, _phi: &[f64], frame: &Isometry3<f64>, r: &Reading, _lever: f64) -> PoseError {
+        let delta = frame.translation.vector - point(r);
         PoseError {
-            position: (frame.translation.vector - point(r)).norm(),
+            position: delta.norm(),
             angle: Some(frame.rotation.angle_to(&orientation(r))),
+            delta: Some(delta),
         }
     }
     fn reading(&self, _phi: &[f64], frame: &Isometry3<f64>) -> Reading {

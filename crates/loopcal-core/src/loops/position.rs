@@ -54,9 +54,11 @@ impl Closure for PositionClosure {
         l
     }
     fn pose_error(&self, _phi: &[f64], frame: &Isometry3<f64>, r: &Reading, _lever: f64) -> PoseError {
+        let delta = frame.translation.vector - point(r);
         PoseError {
-            position: (frame.translation.vector - point(r)).norm(),
+            position: delta.norm(),
             angle: None,
+            delta: Some(delta),
         }
     }
     fn reading(&self, _phi: &[f64], frame: &Isometry3<f64>) -> Reading {

@@ -1,0 +1,100 @@
+//! Files of planning: a plan's joint targets for the robot controller, and a CSV of
+//! candidate configurations (joint columns of the setup, optional `block` of a mixed
+//! campaign), in the setup's units.
+
+use std::path::Path;
+
+use super::setup::Setup;
+use super::toml_errors::read_text;
+use crate::error::{Error, Location, Result};
+
+/// The joint targets `configs` (block, joint values, SI) as CSV: `id`, `block` for a mixed
+/// campaign, then the joint columns, in the setup's units.
+pub fn targets_csv(setup: &Setup, configs: &[(usize, Vec<f64>)]) -> String {
+    let types = setup.spec.robot.joint_types();
+    let mut s = String::from("id");
+    if setup.mixed {
+        s += ",block";
+    }
+    for c in setup.spec.robot.joint_columns() {
+        s += &format!(",{c}");
+    }
+    s.push('\n');
+    for (i, (b, q)) in configs.iter().enumerate() {
+        s += &(i + 1).to_string();
+        if setup.mixed {
+            s += &format!(",{}", setup.spec.blocks[*b].name);
+        }
+        for (v, t) in q.iter().zip(&types) {
+            s += &format!(",{}", v / setup.units.joint(*t));
+        }
+        s.push('\n');
+    }
+    s
+}
+
+/// Reads candidate configurations (block, joint values in SI) from a CSV with the setup's
+/// joint columns; other columns are ignored.
+pub fn read_candidates(path: &Path, setup: &Setup) -> Result<Vec<(usize, Vec<f64>)>> {
+    let text = read_text(path)?;
+    let mut rdr = csv::ReaderBuilder::new().trim(csv::Trim::All).from_reader(text.as_bytes());
+    let headers = rdr
+        .headers()
+        .map_err(|e| Error::input(Location::file(path).line(1), format!("cannot read the header row: {e}")))?
+        .clone();
+    let columns = setup.spec.robot.joint_columns();
+    let types = setup.spec.robot.joint_types();
+    let n = columns.len();
+    let mut idx = Vec::new();
+    for c in &columns {
+        let Some(i) = headers.iter().position(|h| h == c) else {
+            return Err(Error::input(
+                Location::file(path).line(1).field(c),
+                format!("missing joint column `{c}` (the setup has {n} joints)"),
+            ));
+        };
+        idx.push(i);
+    }
+    let q_style = columns.iter().enumerate().all(|(i, c)| *c == format!("q{}", i + 1));
+    if let Some(h) = headers.iter().find(|h| {
+        q_style
+            && h.strip_prefix('q')
+                .and_then(|s| s.parse::<usize>().ok())
+                .is_some_and(|k| k == 0 || k > n)
+    }) {
+        return Err(Error::input(
+            Location::file(path).line(1).field(h),
+            format!("joint column `{h}` does not match the setup, which has {n} joints"),
+        ));
+    }
+    let block_col = headers.iter().position(|h| h == "block");
+    let mut out = Vec::new();
+    for (row, rec) in rdr.records().enumerate() {
+        let rec = rec.map_err(|e| Error::input(Location::file(path).line(row + 2), format!("malformed CSV row: {e}")))?;
+        let line = rec.position().map_or(row + 2, |p| p.line() as usize);
+        let mut q = Vec::with_capacity(n);
+        for ((&i, c), t) in idx.iter().zip(&columns).zip(&types) {
+            let s = rec.get(i).unwrap_or("");
+            let v: f64 = s
+                .parse()
+                .ok()
+                .filter(|v: &f64| v.is_finite())
+                .ok_or_else(|| Error::input(Location::file(path).line(line).field(c), format!("`{s}` is not a finite number")))?;
+            q.push(v * setup.units.joint(*t));
+        }
+        let block = match block_col.map(|b| rec.get(b).unwrap_or("")) {
+            Some(name) => setup.spec.blocks.iter().position(|b| b.name == name).ok_or_else(|| {
+                Error::input(
+                    Location::file(path).line(line).field("block"),
+                    format!("`{name}` is not a block of the setup"),
+                )
+            })?,
+            None => out.len() % setup.spec.blocks.len(),
+        };
+        out.push((block, q));
+    }
+    if out.is_empty() {
+        return Err(Error::input(Location::file(path), "no candidate rows"));
+    }
+    Ok(out)
+}

@@ -1,0 +1,147 @@
+//! Files of `loopcal compensate`: target tool positions (`x, y, z`, and `qw, qx, qy, qz` for
+//! poses) in the measurement frame with optional seed joint values and `id`, and the joint
+//! commands that reach them (`id`, the joint columns, `residual` in m, and `angle` in rad
+//! for pose targets), in the setup's units.
+
+use std::path::Path;
+
+use nalgebra::{Quaternion, UnitQuaternion, Vector3};
+
+use super::setup::Setup;
+use super::toml_errors::read_text;
+use crate::control::{Command, Target};
+use crate::error::{Error, Location, Result};
+
+/// How far a target quaternion's norm may stray from 1.
+pub const QUATERNION_NORM_TOLERANCE: f64 = 1e-3;
+
+/// Reads targets (id, target, line) from a CSV.
+pub fn read_targets(path: &Path, setup: &Setup) -> Result<Vec<(String, Target)>> {
+    let text = read_text(path)?;
+    let mut rdr = csv::ReaderBuilder::new().trim(csv::Trim::All).from_reader(text.as_bytes());
+    let headers = rdr
+        .headers()
+        .map_err(|e| Error::input(Location::file(path).line(1), format!("cannot read the header row: {e}")))?
+        .clone();
+    let col = |n: &str| headers.iter().position(|h| h == n);
+    let mut xyz = Vec::new();
+    for c in ["x", "y", "z"] {
+        xyz.push(col(c).ok_or_else(|| {
+            Error::input(
+                Location::file(path).line(1).field(c),
+                format!("missing column `{c}` of the target tool point"),
+            )
+        })?);
+    }
+    let quat: Vec<Option<usize>> = ["qw", "qx", "qy", "qz"].iter().map(|c| col(c)).collect();
+    let pose = match quat.iter().filter(|c| c.is_some()).count() {
+        0 => false,
+        4 => true,
+        _ => {
+            return Err(Error::input(
+                Location::file(path).line(1).field("qw"),
+                "a pose target needs all of qw, qx, qy, qz",
+            ))
+        }
+    };
+    let joints = setup.spec.robot.joint_columns();
+    let types = setup.spec.robot.joint_types();
+    let seeds: Vec<Option<usize>> = joints.iter().map(|c| col(c)).collect();
+    let seeded = seeds.iter().all(|c| c.is_some());
+    if !seeded && seeds.iter().any(|c| c.is_some()) {
+        let missing = joints
+            .iter()
+            .zip(&seeds)
+            .find(|(_, c)| c.is_none())
+            .map(|(n, _)| n.clone())
+            .unwrap_or_default();
+        return Err(Error::input(
+            Location::file(path).line(1).field(&missing),
+            format!("seed joint column `{missing}` missing (give all of the setup's joint columns, or none)"),
+        ));
+    }
+    let id_col = col("id");
+    let mut out = Vec::new();
+    for (row, rec) in rdr.records().enumerate() {
+        let rec = rec.map_err(|e| Error::input(Location::file(path).line(row + 2), format!("malformed CSV row: {e}")))?;
+        let line = rec.position().map_or(row + 2, |p| p.line() as usize);
+        let cell = |c: usize| -> Result<f64> {
+            let s = rec.get(c).unwrap_or("");
+            s.parse::<f64>().ok().filter(|v| v.is_finite()).ok_or_else(|| {
+                Error::input(
+                    Location::file(path).line(line).field(&headers[c]),
+                    format!("`{s}` is not a finite number"),
+                )
+            })
+        };
+        let l = setup.units.length;
+        let position = Vector3::new(cell(xyz[0])? * l, cell(xyz[1])? * l, cell(xyz[2])? * l);
+        let orientation = if pose {
+            let q = Quaternion::new(
+                cell(quat[0].unwrap_or(0))?,
+                cell(quat[1].unwrap_or(0))?,
+                cell(quat[2].unwrap_or(0))?,
+                cell(quat[3].unwrap_or(0))?,
+            );
+            let norm = q.norm();
+            if (norm - 1.0).abs() > QUATERNION_NORM_TOLERANCE {
+                return Err(Error::input(
+                    Location::file(path).line(line).field("qw"),
+                    format!("quaternion (qw, qx, qy, qz) has norm {norm:.6}, not 1 (tolerance {QUATERNION_NORM_TOLERANCE})"),
+                ));
+            }
+            Some(UnitQuaternion::from_quaternion(q))
+        } else {
+            None
+        };
+        let seed = if seeded {
+            Some(
+                seeds
+                    .iter()
+                    .zip(&types)
+                    .map(|(c, t)| cell(c.unwrap_or(0)).map(|v| v * setup.units.joint(*t)))
+                    .collect::<Result<Vec<f64>>>()?,
+            )
+        } else {
+            None
+        };
+        let id = id_col
+            .and_then(|c| rec.get(c))
+            .map_or_else(|| (row + 1).to_string(), str::to_string);
+        out.push((
+            id,
+            Target {
+                position,
+                orientation,
+                seed,
+            },
+        ));
+    }
+    if out.is_empty() {
+        return Err(Error::input(Location::file(path), "no target rows"));
+    }
+    Ok(out)
+}
+
+/// The commands as CSV (module documentation).
+pub fn commands_csv(setup: &Setup, rows: &[(String, Command)]) -> String {
+    let types = setup.spec.robot.joint_types();
+    let pose = rows.iter().any(|r| r.1.angle.is_some());
+    let mut s = format!("id,{},residual", setup.spec.robot.joint_columns().join(","));
+    if pose {
+        s += ",angle";
+    }
+    s.push('\n');
+    for (id, c) in rows {
+        s += id;
+        for (v, t) in c.q.iter().zip(&types) {
+            s += &format!(",{}", v / setup.units.joint(*t));
+        }
+        s += &format!(",{}", c.residual);
+        if let Some(a) = c.angle {
+            s += &format!(",{a}");
+        }
+        s.push('\n');
+    }
+    s
+}

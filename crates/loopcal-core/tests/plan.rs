@@ -1,0 +1,131 @@
+//! Pose planning: planned sets beat random ones, the Cramér–Rao prediction matches the
+//! observed errors and scatter, and bad plans are refused.
+
+mod support;
+
+use loopcal_core::analysis::observability::Criterion;
+use loopcal_core::calibrate::calibrate;
+use loopcal_core::campaign::Campaign;
+use loopcal_core::plan::{pool, predict, select, PlanOptions, Pool};
+use loopcal_core::sim::{monte_carlo, simulate, SimOptions};
+use rand::seq::SliceRandom;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use support::{load_setup, mean};
+
+/// Mean over seeded true robots of the validation error (noise-free poses, so the model's
+/// own position error) of campaigns at the configurations of `set`.
+fn observed_error(s: &loopcal_core::io::setup::Setup, pool: &Pool, set: &[usize], truths: u64) -> f64 {
+    let configs: Vec<(usize, Vec<f64>)> = set.iter().map(|&i| pool.configs[i].clone()).collect();
+    let sq: Vec<f64> = (0..truths)
+        .map(|seed| {
+            let sim = simulate(
+                &s.spec,
+                &SimOptions {
+                    seed: 900 + seed,
+                    validation_poses: 200,
+                    configurations: Some(configs.clone()),
+                    ..Default::default()
+                },
+            );
+            let o = calibrate(&s.spec, &Campaign::of(sim.calibration), Some(&Campaign::of(sim.validation))).unwrap();
+            o.validation.unwrap().1.rms.powi(2)
+        })
+        .collect();
+    mean(&sq).sqrt()
+}
+
+/// Planned sets against random ones on the PUMA (26 parameters): at K = 30 and at 1.5 times
+/// the least K the calibration index allows. The predicted errors (Cramér–Rao, noise-free
+/// ranking) and the observed ones (the mean over seeded true robots of the validation
+/// error) both favour the plan; the prediction matches the observed error within 25%.
+#[test]
+fn planned_sets_beat_random_ones_and_the_prediction_holds() {
+    let s = load_setup("puma560_dh.toml");
+    let opts = PlanOptions {
+        candidates: 10_000,
+        ..Default::default()
+    };
+    let p = pool(&s.spec, &opts).unwrap();
+    eprintln!(
+        "{} parameters, {} candidates, at least {} poses",
+        p.free.len(),
+        p.jacobians.len(),
+        p.min_poses
+    );
+    let mut rng = ChaCha8Rng::seed_from_u64(3);
+    let predicted = |set: &[usize]| predict(&p, set, &s.spec.limits, 1).position_rms;
+    // (K, largest planned / random ratio: predicted, observed)
+    for (k, bound) in [(30, (0.9, 0.95)), ((p.min_poses * 3).div_ceil(2), (0.75, 0.85))] {
+        let planned = select(&p, k, Criterion::DOptimal).unwrap();
+        let (pred, got) = (predicted(&planned), observed_error(&s, &p, &planned, 24));
+        let sets: Vec<Vec<usize>> = (0..25)
+            .map(|_| {
+                let mut all: Vec<usize> = (0..p.jacobians.len()).collect();
+                all.shuffle(&mut rng);
+                all[..k].to_vec()
+            })
+            .collect();
+        let median = |mut v: Vec<f64>| {
+            v.sort_by(f64::total_cmp);
+            v[v.len() / 2]
+        };
+        let random_pred = median(sets.iter().map(|set| predicted(set)).collect());
+        let random_got = median(sets.iter().map(|set| observed_error(&s, &p, set, 24)).collect());
+        eprintln!(
+            "K = {k}: planned {:.2} um observed ({:.2} predicted), random median {:.2} um ({:.2}): ratio {:.2} observed, {:.2} predicted",
+            got * 1e6,
+            pred * 1e6,
+            random_got * 1e6,
+            random_pred * 1e6,
+            got / random_got,
+            pred / random_pred
+        );
+        assert!(pred <= bound.0 * random_pred, "K = {k}: predicted {pred} vs random {random_pred}");
+        assert!(got <= bound.1 * random_got, "K = {k}: observed {got} vs random {random_got}");
+        assert!((pred / got - 1.0).abs() < 0.25, "K = {k}: predicted {pred} vs observed {got}");
+    }
+}
+
+/// At fixed (planned) configurations, 200 seeded campaigns: each parameter's observed
+/// scatter against the Cramér–Rao bound of the plan.
+#[test]
+fn cramer_rao_bound_matches_monte_carlo_scatter() {
+    let s = load_setup("puma560_dh.toml");
+    let p = pool(&s.spec, &PlanOptions::default()).unwrap();
+    let set = select(&p, 30, Criterion::DOptimal).unwrap();
+    let bound = predict(&p, &set, &s.spec.limits, 1);
+    let mc = monte_carlo(
+        &s.spec,
+        &SimOptions {
+            seed: 4000,
+            validation_poses: 200,
+            configurations: Some(set.iter().map(|&i| p.configs[i].clone()).collect()),
+            ..Default::default()
+        },
+        200,
+        &|| {},
+    );
+    assert_eq!(mc.failed, 0);
+    let mut ratios = Vec::new();
+    for (k, &f) in p.free.iter().enumerate() {
+        let name = p.layout.params[f].name.as_str();
+        let sc = mc
+            .parameters
+            .iter()
+            .find(|x| x.name == name)
+            .unwrap_or_else(|| panic!("{name} identified in the runs"));
+        let r = sc.observed / bound.std[k];
+        assert!(r > 0.75 && r < 1.3, "{name}: observed {} vs bound {}", sc.observed, bound.std[k]);
+        ratios.push(r);
+    }
+    let rms = support::rms(&ratios);
+    eprintln!(
+        "{} parameters: observed / Cramér–Rao std, RMS {rms:.3}; validation {:.2} um vs predicted {:.2} um",
+        ratios.len(),
+        mc.validation_rms * 1e6,
+        bound.position_rms * 1e6
+    );
+    assert!((rms - 1.0).abs() < 0.1, "RMS ratio {rms}");
+    assert!((mc.validation_rms / bound.position_rms - 1.0).abs() < 0.1);
+}

@@ -1,0 +1,52 @@
+//! `loopcal compensate`: joint commands that reach target tool positions or poses by the
+//! calibrated model (`loopcal_core::control`).
+
+use std::path::Path;
+use std::process::ExitCode;
+
+use loopcal_core::control::command;
+use loopcal_core::io::output::write_file;
+use loopcal_core::io::setup;
+use loopcal_core::io::targets::{commands_csv, read_targets};
+use loopcal_core::Error;
+
+/// A command's miss above which the target counts as not reached.
+const REACHED: f64 = 1e-6;
+
+/// Runs `loopcal compensate`.
+pub fn run(calibrated: &Path, targets: &Path, out: &Path, quiet: bool) -> Result<ExitCode, Error> {
+    let s = setup::load(calibrated)?;
+    let list = read_targets(targets, &s)?;
+    let (model, layout) = s.spec.robot.build();
+    let phi = layout.nominal();
+    let rows: Vec<(String, loopcal_core::control::Command)> = list
+        .iter()
+        .enumerate()
+        .map(|(i, (id, t))| (id.clone(), command(&*model, &phi, 0, t, &s.spec.limits, i as u64)))
+        .collect();
+    write_file(out, &commands_csv(&s, &rows))?;
+    let missed: Vec<&str> = rows
+        .iter()
+        .filter(|r| r.1.residual > REACHED || !r.1.within_limits)
+        .map(|r| r.0.as_str())
+        .collect();
+    if !missed.is_empty() {
+        eprintln!(
+            "warning: {} of {} targets not reached within {REACHED} m inside the joint limits (ids {})",
+            missed.len(),
+            rows.len(),
+            missed.iter().take(10).cloned().collect::<Vec<_>>().join(", ")
+        );
+    }
+    if !quiet {
+        let worst = rows.iter().map(|r| r.1.residual).fold(0.0, f64::max);
+        println!(
+            "{}: {} joint commands by the calibrated model, largest miss {:.3e} m; wrote {}",
+            s.name,
+            rows.len(),
+            worst,
+            out.display()
+        );
+    }
+    Ok(ExitCode::SUCCESS)
+}
