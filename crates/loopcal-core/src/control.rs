@@ -135,6 +135,19 @@ pub fn command(model: &dyn Kinematics, phi: &[f64], tool: usize, target: &Target
             }
         }
     }
+    command_from(model, phi, tool, target, limits, starts)
+}
+
+/// The best command for `target` from each of `starts` in turn (within the limits first,
+/// then the smallest miss), stopping at the first exact solution; `target.seed` is not used.
+pub fn command_from(
+    model: &dyn Kinematics,
+    phi: &[f64],
+    tool: usize,
+    target: &Target,
+    limits: &[(f64, f64)],
+    starts: Vec<Vec<f64>>,
+) -> Command {
     let opts = LmOptions {
         max_iterations: 100,
         ..LmOptions::default()

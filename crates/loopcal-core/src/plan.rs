@@ -2,7 +2,8 @@
 //! of a pool of candidates make the best-conditioned identification, and what accuracy
 //! they promise (the Cramér–Rao bound, [`crate::analysis::prediction`]).
 //!
-//! Candidates are configurations drawn uniformly within the joint limits (or given), moved
+//! Candidates are configurations drawn uniformly within the joint limits (or given, or
+//! reaching random points of a workspace box by inverse kinematics, [`box_candidates`]), moved
 //! onto passive constraints by Gauss–Newton on the joints (the constraint's geometry from
 //! the setup's guesses, or, without them, placed as the simulator places it around the tool
 //! point at mid-range joints), and read by the nominal model. Candidates outside the joint
@@ -598,6 +599,59 @@ impl Pool {
             .collect()
     }
 }
+
+/// Candidates that reach `n` points drawn uniformly in the box `lo`..`hi` (tool 0, in the
+/// frame of the setup's nominal model: the measurement frame when the setup gives the base)
+/// by inverse kinematics of the nominal model ([`crate::control::command_from`]). The starts
+/// are the [`BOX_STARTS`] configurations of a bank of random ones within the limits whose
+/// tool points lie nearest the box point, so that orientations and branches vary from point
+/// to point; a point that no start reaches within the joint limits (within [`BOX_REACHED`] m)
+/// is left out. Returns the candidates (blocks in turn for a mixed campaign) and the number
+/// of points left out.
+pub fn box_candidates(spec: &Spec, lo: [f64; 3], hi: [f64; 3], n: usize, seed: u64) -> (Vec<(usize, Vec<f64>)>, usize) {
+    let (model, layout) = spec.robot.build();
+    let phi = layout.nominal();
+    let blocks = spec.blocks.len().max(1);
+    let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0xb0c5);
+    let bank: Vec<Vec<f64>> = (0..n.max(BOX_BANK))
+        .map(|_| spec.limits.iter().map(|&(a, b)| rng.random_range(a..b)).collect())
+        .collect();
+    let ws = model.workspace(&phi);
+    let reach: Vec<nalgebra::Vector3<f64>> = bank.iter().map(|q| ws.frame(q, 0).translation.vector).collect();
+    let points: Vec<nalgebra::Vector3<f64>> = (0..n)
+        .map(|_| nalgebra::Vector3::from_fn(|k, _| rng.random_range(lo[k]..hi[k])))
+        .collect();
+    let solved: Vec<Option<(usize, Vec<f64>)>> = points
+        .par_iter()
+        .enumerate()
+        .map(|(i, &position)| {
+            let mut near: Vec<(f64, usize)> = reach.iter().enumerate().map(|(k, p)| ((p - position).norm_squared(), k)).collect();
+            let last = BOX_STARTS.min(near.len()) - 1;
+            near.select_nth_unstable_by(last, |a, b| a.0.total_cmp(&b.0));
+            near.truncate(BOX_STARTS);
+            near.sort_by(|a, b| a.0.total_cmp(&b.0));
+            let starts = near.iter().map(|&(_, k)| bank[k].clone()).collect();
+            let target = crate::control::Target {
+                position,
+                orientation: None,
+                seed: None,
+            };
+            let c = crate::control::command_from(&*model, &phi, 0, &target, &spec.limits, starts);
+            (c.residual <= BOX_REACHED && c.within_limits).then_some((i % blocks, c.q))
+        })
+        .collect();
+    let missed = solved.iter().filter(|c| c.is_none()).count();
+    (solved.into_iter().flatten().collect(), missed)
+}
+
+/// Random configurations at least in the bank of starts of [`box_candidates`].
+pub const BOX_BANK: usize = 2000;
+
+/// How close inverse kinematics must bring the tool point to a box point (m).
+pub const BOX_REACHED: f64 = 1e-7;
+
+/// Random starts of the inverse kinematics per box point.
+pub const BOX_STARTS: usize = 4;
 
 /// Plans a campaign of `opts.poses` poses for `spec`.
 pub fn plan(spec: &Spec, opts: &PlanOptions) -> Result<Plan> {

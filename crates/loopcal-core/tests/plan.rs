@@ -129,3 +129,43 @@ fn cramer_rao_bound_matches_monte_carlo_scatter() {
     assert!((rms - 1.0).abs() < 0.1, "RMS ratio {rms}");
     assert!((mc.validation_rms / bound.position_rms - 1.0).abs() < 0.1);
 }
+
+/// Candidates from a workspace box: each reaches its box point inside the joint limits (the
+/// nominal forward kinematics puts the tool point inside the box), and a box beyond the arm's
+/// reach yields none.
+#[test]
+fn workspace_box_candidates_lie_in_the_box() {
+    use loopcal_core::plan::box_candidates;
+    let s = load_setup("puma560_dh.toml");
+    let (lo, hi) = ([-0.4, -0.5, 0.3], [0.5, 0.4, 0.9]);
+    let (list, missed) = box_candidates(&s.spec, lo, hi, 300, 5);
+    eprintln!("{} of 300 reached, {missed} missed", list.len());
+    assert_eq!(list.len() + missed, 300);
+    assert!(list.len() > 200, "{} reached", list.len());
+    let (model, layout) = s.spec.robot.build();
+    let phi = layout.nominal();
+    for (_, q) in &list {
+        let p = model.tool_frame(&phi, q, 0).translation.vector;
+        assert!((0..3).all(|k| p[k] >= lo[k] - 1e-7 && p[k] <= hi[k] + 1e-7), "{p:?}");
+        assert!(q.iter().zip(&s.spec.limits).all(|(v, (a, b))| v >= a && v <= b));
+    }
+    // The configurations differ (branches and orientations vary), not one start repeated.
+    let spread = (0..6)
+        .map(|j| {
+            let v: Vec<f64> = list.iter().map(|c| c.1[j]).collect();
+            let m = mean(&v);
+            (v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / v.len() as f64).sqrt()
+        })
+        .fold(f64::INFINITY, f64::min);
+    assert!(spread > 0.3, "smallest joint spread {spread} rad");
+    let (far, missed) = box_candidates(&s.spec, [3.0, 3.0, 3.0], [3.5, 3.5, 3.5], 50, 5);
+    assert!(far.is_empty() && missed == 50);
+    // The planner takes them as given candidates.
+    let opts = PlanOptions {
+        given: Some(list),
+        poses: 20,
+        ..Default::default()
+    };
+    let p = pool(&s.spec, &opts).unwrap();
+    assert_eq!(select(&p, 20, Criterion::DOptimal).unwrap().len(), 20);
+}

@@ -19,20 +19,21 @@ pub fn run(calibrated: &Path, targets: &Path, out: &Path, quiet: bool) -> Result
     let list = read_targets(targets, &s)?;
     let (model, layout) = s.spec.robot.build();
     let phi = layout.nominal();
-    let rows: Vec<(String, loopcal_core::control::Command)> = list
+    let rows: Vec<(Option<String>, loopcal_core::control::Command)> = list
         .iter()
         .enumerate()
         .map(|(i, (id, t))| (id.clone(), command(&*model, &phi, 0, t, &s.spec.limits, i as u64)))
         .collect();
     write_file(out, &commands_csv(&s, &rows))?;
-    let missed: Vec<&str> = rows
+    let missed: Vec<String> = rows
         .iter()
-        .filter(|r| r.1.residual > REACHED || !r.1.within_limits)
-        .map(|r| r.0.as_str())
+        .enumerate()
+        .filter(|(_, r)| r.1.residual > REACHED || !r.1.within_limits)
+        .map(|(i, r)| r.0.clone().unwrap_or_else(|| format!("row {}", i + 1)))
         .collect();
     if !missed.is_empty() {
         eprintln!(
-            "warning: {} of {} targets not reached within {REACHED} m inside the joint limits (ids {})",
+            "warning: {} of {} targets not reached within {REACHED} m inside the joint limits ({})",
             missed.len(),
             rows.len(),
             missed.iter().take(10).cloned().collect::<Vec<_>>().join(", ")

@@ -137,7 +137,7 @@ enum Command {
     },
     /// Plan a campaign: choose the poses, predict the accuracy, compare instruments.
     #[command(
-        after_help = "Examples:\n  loopcal plan examples/puma560/setup.toml --poses 30 --out plan.csv\n  loopcal plan examples/puma560/setup.toml --poses 30 --out plan.csv --how-many --compare-instruments --monte-carlo 50\n\nCriteria: d-optimal (default), o1, o3, o4, o5, workspace (least predicted tool-point error over the workspace)."
+        after_help = "Examples:\n  loopcal plan examples/puma560/setup.toml --poses 30 --out plan.csv\n  loopcal plan examples/puma560/setup.toml --poses 30 --out plan.csv --how-many --compare-instruments --monte-carlo 50\n  loopcal plan examples/puma560/setup.toml --poses 30 --out plan.csv --workspace-box=-0.6,-0.6,0.2,0.6,0.6,1.0\n\nCriteria: d-optimal (default), o1, o3, o4, o5, workspace (least predicted tool-point error over the workspace)."
     )]
     Plan {
         /// Setup file (its data files need not exist).
@@ -154,6 +154,10 @@ enum Command {
         /// A CSV of candidate configurations (the setup's joint columns) instead.
         #[arg(long)]
         candidates_file: Option<PathBuf>,
+        /// Candidates reaching random points of this box by inverse kinematics instead:
+        /// `xmin,ymin,zmin,xmax,ymax,zmax` in the setup's length unit.
+        #[arg(long, allow_hyphen_values = true)]
+        workspace_box: Option<String>,
         /// Criterion to maximise.
         #[arg(long, default_value = "d-optimal")]
         criterion: String,
@@ -254,6 +258,7 @@ fn main() -> ExitCode {
             out,
             candidates,
             candidates_file,
+            workspace_box,
             criterion,
             seed,
             json,
@@ -268,6 +273,7 @@ fn main() -> ExitCode {
                 out,
                 candidates,
                 candidates_file,
+                workspace_box,
                 criterion,
                 seed,
                 json,

@@ -12,7 +12,7 @@ use loopcal_core::io::output::write_file;
 use loopcal_core::io::plan::{read_candidates, targets_csv};
 use loopcal_core::io::setup::{self, Setup};
 use loopcal_core::loops::{registry, Noise};
-use loopcal_core::plan::{how_many, plan, pool, predict, select, PlanOptions};
+use loopcal_core::plan::{box_candidates, how_many, plan, pool, predict, select, PlanOptions};
 use loopcal_core::sim::{monte_carlo, SimOptions};
 use loopcal_core::{Error, Location};
 
@@ -30,6 +30,8 @@ pub struct Request {
     pub candidates: usize,
     /// A CSV of candidates instead.
     pub candidates_file: Option<PathBuf>,
+    /// A workspace box (`xmin,ymin,zmin,xmax,ymax,zmax`, setup length unit) instead.
+    pub workspace_box: Option<String>,
     /// Criterion name.
     pub criterion: String,
     /// Seed.
@@ -44,6 +46,28 @@ pub struct Request {
     pub monte_carlo: usize,
     /// Planes of a plane campaign.
     pub planes: usize,
+}
+
+/// The box `xmin,ymin,zmin,xmax,ymax,zmax` in `unit` metres, as SI corners.
+fn parse_box(text: &str, unit: f64) -> Result<([f64; 3], [f64; 3]), Error> {
+    let bad = |why: String| Error::input(Location::default().field("--workspace-box"), why);
+    let v: Vec<f64> = text
+        .split(',')
+        .map(|t| t.trim().parse::<f64>().ok().filter(|x| x.is_finite()))
+        .collect::<Option<Vec<f64>>>()
+        .ok_or_else(|| bad(format!("`{text}` is not six finite numbers xmin,ymin,zmin,xmax,ymax,zmax")))?;
+    if v.len() != 6 {
+        return Err(bad(format!(
+            "`{text}` has {} numbers, expected six: xmin,ymin,zmin,xmax,ymax,zmax",
+            v.len()
+        )));
+    }
+    for (k, axis) in ["x", "y", "z"].iter().enumerate() {
+        if v[k] >= v[k + 3] {
+            return Err(bad(format!("{axis}min {} is not below {axis}max {}", v[k], v[k + 3])));
+        }
+    }
+    Ok(([v[0] * unit, v[1] * unit, v[2] * unit], [v[3] * unit, v[4] * unit, v[5] * unit]))
 }
 
 /// A file beside `out` with `suffix` instead of its extension.
@@ -72,9 +96,35 @@ pub fn run(req: &Request, quiet: bool) -> Result<ExitCode, Error> {
     if req.candidates == 0 {
         return Err(Error::input(Location::default().field("--candidates"), "must be at least 1"));
     }
-    let given = match &req.candidates_file {
-        Some(f) => Some(read_candidates(f, &s)?),
-        None => None,
+    if req.candidates_file.is_some() && req.workspace_box.is_some() {
+        return Err(Error::input(
+            Location::default().field("--workspace-box"),
+            "give --candidates-file or --workspace-box, not both",
+        ));
+    }
+    let mut notes = Vec::new();
+    let given = match (&req.candidates_file, &req.workspace_box) {
+        (Some(f), _) => Some(read_candidates(f, &s)?),
+        (None, Some(b)) => {
+            let (lo, hi) = parse_box(b, s.units.length)?;
+            let (list, missed) = box_candidates(&s.spec, lo, hi, req.candidates, req.seed);
+            if list.is_empty() {
+                return Err(Error::input(
+                    Location::default().field("--workspace-box"),
+                    format!(
+                        "the arm reaches none of {} points drawn in the box within its joint limits",
+                        req.candidates
+                    ),
+                ));
+            }
+            notes.push(format!(
+                "{} of {} box points reached by inverse kinematics of the nominal model ({missed} out of reach)",
+                list.len(),
+                req.candidates
+            ));
+            Some(list)
+        }
+        (None, None) => None,
     };
     let opts = PlanOptions {
         poses: req.poses,
@@ -124,7 +174,7 @@ pub fn run(req: &Request, quiet: bool) -> Result<ExitCode, Error> {
             criterion.name(),
             p.pool.min_poses
         );
-        for n in &p.pool.notes {
+        for n in notes.iter().chain(&p.pool.notes) {
             println!("note: {n}");
         }
         println!(

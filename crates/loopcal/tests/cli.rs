@@ -1171,10 +1171,23 @@ fn plan_writes_joint_targets_and_predicts() {
     assert!(rms > 0.0 && rms < 1e-3, "{rms}");
     assert!(v["predicted"]["std"]["a2"].as_f64().unwrap() > 0.0);
     let (header, rows) = split_csv(&read(&out));
-    assert_eq!(header, ["id", "q1", "q2", "q3", "q4", "q5", "q6"]);
+    assert_eq!(header, ["q1", "q2", "q3", "q4", "q5", "q6"]);
     assert_eq!(rows.len(), 20);
     assert!(tmp.path().join("plan.how-many.svg").is_file());
     assert!(v["how_many"].as_array().is_some_and(|rows| !rows.is_empty()), "{v}");
+    // Candidates from a workspace box, by inverse kinematics.
+    let o = run(&[
+        "plan",
+        s(&puma_nominal()),
+        "--poses",
+        "15",
+        "--workspace-box=-0.5,-0.5,0.3,0.5,0.5,0.9",
+        "--out",
+        s(&out),
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", describe(&o));
+    assert!(stdout(&o).contains("box points reached"), "{}", describe(&o));
+    assert_eq!(split_csv(&read(&out)).1.len(), 15);
     // The plan's targets read back as candidates.
     let o = run(&[
         "plan",
@@ -1217,6 +1230,21 @@ fn plan_bad_input() {
     write(&cand, "q1,q2,q3,q4,q5,q6,q7\n0,0,0,0,0,0,0\n");
     let o = run(&["plan", s(&puma_nominal()), "--candidates-file", s(&cand), "--out", s(&out)]);
     assert_bad_input(&o, &cand, &["q7"]);
+    // A malformed, an inverted and an unreachable workspace box.
+    for (b, says) in [
+        ("0,0,0,1,1", "six"),
+        ("0,0,x,1,1,1", "six finite"),
+        ("0,0,1,1,1,0.5", "zmin"),
+        ("5,5,5,6,6,6", "reaches none"),
+    ] {
+        let o = run(&["plan", s(&puma_nominal()), &format!("--workspace-box={b}"), "--out", s(&out)]);
+        assert_eq!(o.status.code(), Some(2), "{}", describe(&o));
+        let e = stderr(&o);
+        assert!(
+            e.starts_with("error:") && e.contains("--workspace-box") && e.contains(says),
+            "{b}: {e}"
+        );
+    }
     // Every candidate at the wrist singularity (q5 = 0 aligns joints 4 and 6).
     let rows: String = (0..40)
         .map(|i| format!("{},{},{},{},0,{}\n", 0.05 * i as f64, 0.5, -0.4, 0.3, 0.2))
@@ -1256,6 +1284,11 @@ fn compensated_commands_and_monte_carlo() {
     for r in &c {
         assert!(r[7].parse::<f64>().unwrap() < 1e-9, "{r:?}");
     }
+    // Without an `id` column, the commands have none either (the exchange format's columns).
+    drop_column(&targets, "id");
+    let o = run(&["compensate", s(&res.join("calibrated.toml")), s(&targets), "--out", s(&commands)]);
+    assert_eq!(o.status.code(), Some(0), "{}", describe(&o));
+    assert_eq!(split_csv(&read(&commands)).0, ["q1", "q2", "q3", "q4", "q5", "q6", "residual"]);
     // A target file without z.
     drop_column(&targets, "z");
     let o = run(&["compensate", s(&res.join("calibrated.toml")), s(&targets), "--out", s(&commands)]);

@@ -8,27 +8,21 @@ use super::setup::Setup;
 use super::toml_errors::read_text;
 use crate::error::{Error, Location, Result};
 
-/// The joint targets `configs` (block, joint values, SI) as CSV: `id`, `block` for a mixed
-/// campaign, then the joint columns, in the setup's units.
+/// The joint targets `configs` (block, joint values, SI) as CSV: the joint columns in the
+/// setup's units, then `block` for a mixed campaign.
 pub fn targets_csv(setup: &Setup, configs: &[(usize, Vec<f64>)]) -> String {
     let types = setup.spec.robot.joint_types();
-    let mut s = String::from("id");
+    let mut header = setup.spec.robot.joint_columns();
     if setup.mixed {
-        s += ",block";
+        header.push("block".into());
     }
-    for c in setup.spec.robot.joint_columns() {
-        s += &format!(",{c}");
-    }
-    s.push('\n');
-    for (i, (b, q)) in configs.iter().enumerate() {
-        s += &(i + 1).to_string();
+    let mut s = header.join(",") + "\n";
+    for (b, q) in configs {
+        let mut cells: Vec<String> = q.iter().zip(&types).map(|(v, t)| (v / setup.units.joint(*t)).to_string()).collect();
         if setup.mixed {
-            s += &format!(",{}", setup.spec.blocks[*b].name);
+            cells.push(setup.spec.blocks[*b].name.clone());
         }
-        for (v, t) in q.iter().zip(&types) {
-            s += &format!(",{}", v / setup.units.joint(*t));
-        }
-        s.push('\n');
+        s += &(cells.join(",") + "\n");
     }
     s
 }

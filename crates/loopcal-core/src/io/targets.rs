@@ -1,7 +1,7 @@
 //! Files of `loopcal compensate`: target tool positions (`x, y, z`, and `qw, qx, qy, qz` for
 //! poses) in the measurement frame with optional seed joint values and `id`, and the joint
-//! commands that reach them (`id`, the joint columns, `residual` in m, and `angle` in rad
-//! for pose targets), in the setup's units.
+//! commands that reach them (the joint columns, `residual` in m, and `angle` in rad for pose
+//! targets, in the setup's units; `id` first when the targets have one).
 
 use std::path::Path;
 
@@ -15,8 +15,8 @@ use crate::error::{Error, Location, Result};
 /// How far a target quaternion's norm may stray from 1.
 pub const QUATERNION_NORM_TOLERANCE: f64 = 1e-3;
 
-/// Reads targets (id, target, line) from a CSV.
-pub fn read_targets(path: &Path, setup: &Setup) -> Result<Vec<(String, Target)>> {
+/// Reads targets from a CSV, each with its `id` when the file has that column.
+pub fn read_targets(path: &Path, setup: &Setup) -> Result<Vec<(Option<String>, Target)>> {
     let text = read_text(path)?;
     let mut rdr = csv::ReaderBuilder::new().trim(csv::Trim::All).from_reader(text.as_bytes());
     let headers = rdr
@@ -105,9 +105,7 @@ pub fn read_targets(path: &Path, setup: &Setup) -> Result<Vec<(String, Target)>>
         } else {
             None
         };
-        let id = id_col
-            .and_then(|c| rec.get(c))
-            .map_or_else(|| (row + 1).to_string(), str::to_string);
+        let id = id_col.map(|c| rec.get(c).unwrap_or("").to_string());
         out.push((
             id,
             Target {
@@ -124,20 +122,25 @@ pub fn read_targets(path: &Path, setup: &Setup) -> Result<Vec<(String, Target)>>
 }
 
 /// The commands as CSV (module documentation).
-pub fn commands_csv(setup: &Setup, rows: &[(String, Command)]) -> String {
+pub fn commands_csv(setup: &Setup, rows: &[(Option<String>, Command)]) -> String {
     let types = setup.spec.robot.joint_types();
     let pose = rows.iter().any(|r| r.1.angle.is_some());
-    let mut s = format!("id,{},residual", setup.spec.robot.joint_columns().join(","));
+    let ids = rows.iter().any(|r| r.0.is_some());
+    let joints = setup.spec.robot.joint_columns().join(",");
+    let mut s = if ids {
+        format!("id,{joints},residual")
+    } else {
+        format!("{joints},residual")
+    };
     if pose {
         s += ",angle";
     }
     s.push('\n');
     for (id, c) in rows {
-        s += id;
-        for (v, t) in c.q.iter().zip(&types) {
-            s += &format!(",{}", v / setup.units.joint(*t));
-        }
-        s += &format!(",{}", c.residual);
+        let mut cells: Vec<String> = id.iter().cloned().collect();
+        cells.extend(c.q.iter().zip(&types).map(|(v, t)| (v / setup.units.joint(*t)).to_string()));
+        cells.push(c.residual.to_string());
+        s += &cells.join(",");
         if let Some(a) = c.angle {
             s += &format!(",{a}");
         }
