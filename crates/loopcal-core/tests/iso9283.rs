@@ -58,7 +58,11 @@ fn accuracy_and_repeatability_of_constructed_visits() {
         assert!((t.ap_after - a.norm()).abs() < 1e-12, "{t:?}");
         assert!((t.ap_axes_after[0] - a.x).abs() < 1e-12 && (t.ap_axes_after[1] - a.y).abs() < 1e-12);
         assert!((t.rp - rp).abs() < 1e-12, "{} vs {rp}", t.rp);
+        // x: +-1 mm twice and 0 twice, S_x = sqrt(2/3) mm; y: +-2 mm, S_y = sqrt(8/3) mm.
+        let expect = [3.0 * (2.0f64 / 3.0).sqrt() * 1e-3, 3.0 * (8.0f64 / 3.0).sqrt() * 1e-3, 0.0];
+        assert!(t.rp_axes.iter().zip(&expect).all(|(a, b)| (a - b).abs() < 1e-12), "{:?}", t.rp_axes);
     }
+    assert!((iso.ap_axes_after[1] - a.y.abs()).abs() < 1e-12 && (iso.rp_axes[1] - 3.0 * (8.0f64 / 3.0).sqrt() * 1e-3).abs() < 1e-12);
     assert!((iso.rp - rp).abs() < 1e-12 && (iso.ap_after - a.norm()).abs() < 1e-12);
     // Poses without targets give none.
     let untargeted: Vec<PoseRecord> = poses.into_iter().map(|p| PoseRecord { target: None, ..p }).collect();

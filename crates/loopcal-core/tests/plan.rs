@@ -35,28 +35,27 @@ fn observed_error(s: &loopcal_core::io::setup::Setup, pool: &Pool, set: &[usize]
     mean(&sq).sqrt()
 }
 
-/// Planned sets against random ones on the PUMA (26 parameters): at K = 30 and at 1.5 times
-/// the least K the calibration index allows. The predicted errors (Cramér–Rao, noise-free
-/// ranking) and the observed ones (the mean over seeded true robots of the validation
-/// error) both favour the plan; the prediction matches the observed error within 25%.
-#[test]
-fn planned_sets_beat_random_ones_and_the_prediction_holds() {
-    let s = load_setup("puma560_dh.toml");
+/// Planned (D-optimal) sets against random ones on `setup`: at K = 30 and at 1.5 times the
+/// least K the calibration index allows, each with the largest planned / random ratio
+/// (predicted, observed). The predicted errors (Cramér–Rao) and the observed ones (the mean
+/// over seeded true robots of the validation error) both favour the plan; the prediction
+/// matches the observed error within 25%.
+fn planned_beats_random(setup: &str, bounds: [(f64, f64); 2]) {
+    let s = load_setup(setup);
     let opts = PlanOptions {
         candidates: 10_000,
         ..Default::default()
     };
     let p = pool(&s.spec, &opts).unwrap();
     eprintln!(
-        "{} parameters, {} candidates, at least {} poses",
+        "{setup}: {} parameters, {} candidates, at least {} poses",
         p.free.len(),
         p.jacobians.len(),
         p.min_poses
     );
     let mut rng = ChaCha8Rng::seed_from_u64(3);
     let predicted = |set: &[usize]| predict(&p, set, &s.spec.limits, 1).position_rms;
-    // (K, largest planned / random ratio: predicted, observed)
-    for (k, bound) in [(30, (0.9, 0.95)), ((p.min_poses * 3).div_ceil(2), (0.75, 0.85))] {
+    for (k, bound) in [30, (p.min_poses * 3).div_ceil(2)].into_iter().zip(bounds) {
         let planned = select(&p, k, Criterion::DOptimal).unwrap();
         let (pred, got) = (predicted(&planned), observed_error(&s, &p, &planned, 24));
         let sets: Vec<Vec<usize>> = (0..25)
@@ -73,7 +72,7 @@ fn planned_sets_beat_random_ones_and_the_prediction_holds() {
         let random_pred = median(sets.iter().map(|set| predicted(set)).collect());
         let random_got = median(sets.iter().map(|set| observed_error(&s, &p, set, 24)).collect());
         eprintln!(
-            "K = {k}: planned {:.2} um observed ({:.2} predicted), random median {:.2} um ({:.2}): ratio {:.2} observed, {:.2} predicted",
+            "{setup} K = {k}: planned {:.2} um observed ({:.2} predicted), random median {:.2} um ({:.2}): ratio {:.2} observed, {:.2} predicted",
             got * 1e6,
             pred * 1e6,
             random_got * 1e6,
@@ -85,6 +84,24 @@ fn planned_sets_beat_random_ones_and_the_prediction_holds() {
         assert!(got <= bound.1 * random_got, "K = {k}: observed {got} vs random {random_got}");
         assert!((pred / got - 1.0).abs() < 0.25, "K = {k}: predicted {pred} vs observed {got}");
     }
+}
+
+/// The PUMA 560 with a laser tracker (position, 26 parameters).
+#[test]
+fn planned_sets_beat_random_ones_on_the_puma() {
+    planned_beats_random("puma560_dh.toml", [(0.9, 0.93), (0.75, 0.8)]);
+}
+
+/// The UR5 in mm and degrees with joint gains (position).
+#[test]
+fn planned_sets_beat_random_ones_on_the_ur5() {
+    planned_beats_random("ur5_mm_deg_gains.toml", [(0.9, 0.93), (0.75, 0.8)]);
+}
+
+/// The Panda, 7 joints, full pose measurements (MDH).
+#[test]
+fn planned_sets_beat_random_ones_on_the_panda() {
+    planned_beats_random("panda_mdh_pose.toml", [(0.9, 0.93), (0.75, 0.8)]);
 }
 
 /// At fixed (planned) configurations, 200 seeded campaigns: each parameter's observed

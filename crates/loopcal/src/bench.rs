@@ -1,6 +1,8 @@
 //! `loopcal bench`: time the whole calibration (registration, identifiability, solve,
 //! covariance; no file I/O) of a simulated 6-DOF arm with position measurements and an
-//! unknown base, for several campaign sizes, and the process's peak memory.
+//! unknown base, for several campaign sizes, and the process's peak memory; with
+//! `--monte-carlo R`, an R-run Monte Carlo of one campaign size on one thread and on every
+//! core, and the speed-up.
 
 use std::process::ExitCode;
 use std::time::Instant;
@@ -20,6 +22,52 @@ fn peak_memory_mib() -> Option<f64> {
     let line = s.lines().find(|l| l.starts_with("VmHWM:"))?;
     let kb: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
     Some(kb / 1024.0)
+}
+
+/// Times an R-run Monte Carlo of a `poses`-pose campaign on one thread and on every core.
+pub fn monte_carlo(poses: usize, runs: usize, quiet: bool) -> Result<ExitCode, Error> {
+    let s = setup::parse(EXAMPLE_SETUP, std::path::Path::new("examples/puma560/setup.toml"))?;
+    let opts = sim::SimOptions {
+        poses,
+        validation_poses: 50,
+        seed: 42,
+        ..Default::default()
+    };
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let mut rows = Vec::new();
+    for threads in [1, cores] {
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().map_err(|e| {
+            Error::input(
+                loopcal_core::Location::default().field("--monte-carlo"),
+                format!("no thread pool: {e}"),
+            )
+        })?;
+        let bar = if quiet {
+            ProgressBar::hidden()
+        } else {
+            ProgressBar::new(runs as u64)
+        };
+        bar.set_style(ProgressStyle::with_template("{bar:40} {pos}/{len} runs {msg}").expect("template"));
+        bar.set_message(format!("{threads} thread(s)"));
+        let t0 = Instant::now();
+        let mc = pool.install(|| sim::monte_carlo(&s.spec, &opts, runs, &|| bar.inc(1)));
+        bar.finish_and_clear();
+        rows.push((threads, t0.elapsed().as_secs_f64(), mc.position_rms, mc.failed));
+        if cores == 1 {
+            break;
+        }
+    }
+    println!("| runs | poses | threads | seconds | speed-up | accuracy RMS (um) | failed runs |");
+    println!("|---:|---:|---:|---:|---:|---:|---:|");
+    let one = rows[0].1;
+    for (threads, t, acc, failed) in rows {
+        println!(
+            "| {runs} | {poses} | {threads} | {t:.2} | {:.2} | {:.3} | {failed} |",
+            one / t,
+            acc * 1e6
+        );
+    }
+    Ok(ExitCode::SUCCESS)
 }
 
 /// Runs the benchmark and prints a table.

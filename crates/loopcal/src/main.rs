@@ -194,7 +194,7 @@ enum Command {
         out: PathBuf,
     },
     /// Time the calibration of a simulated 6-DOF arm for several campaign sizes.
-    #[command(after_help = "Example:\n  loopcal bench --poses 100,1000,10000,100000")]
+    #[command(after_help = "Examples:\n  loopcal bench --poses 100,1000,10000,100000\n  loopcal bench --poses 1000 --monte-carlo 1000")]
     Bench {
         /// Campaign sizes (poses), comma separated.
         #[arg(long, value_delimiter = ',', default_value = "100,1000,10000,100000")]
@@ -202,6 +202,10 @@ enum Command {
         /// Repetitions per size (the median is reported).
         #[arg(long, default_value_t = 5)]
         repeat: usize,
+        /// Instead, time an R-run Monte Carlo of the first size on one thread and on every
+        /// core (the speed-up).
+        #[arg(long)]
+        monte_carlo: Option<usize>,
     },
 }
 
@@ -242,7 +246,12 @@ fn main() -> ExitCode {
             json,
             parameters,
         } => run_index(&mechanism, json, parameters),
-        Command::Bench { poses, repeat } => bench::run(&poses, repeat.max(1), quiet),
+        Command::Bench {
+            poses,
+            repeat: _,
+            monte_carlo: Some(runs),
+        } => bench::monte_carlo(poses.first().copied().unwrap_or(1000).max(1), runs.max(1), quiet),
+        Command::Bench { poses, repeat, .. } => bench::run(&poses, repeat.max(1), quiet),
         Command::Convert {
             input,
             out,

@@ -48,6 +48,11 @@ pub fn mm(v: f64) -> String {
     format!("{:.4} mm", v * 1e3)
 }
 
+/// Three lengths (m) in millimetres: x, y, z.
+fn triple(v: [f64; 3]) -> String {
+    format!("{:.4}, {:.4}, {:.4} mm", v[0] * 1e3, v[1] * 1e3, v[2] * 1e3)
+}
+
 const STYLE: &str = "\
 body{font-family:sans-serif;max-width:1120px;margin:2em auto;padding:0 1em;color:#222;line-height:1.4}\
 h1{font-size:1.6em}h2{margin-top:1.8em;border-bottom:1px solid #ddd;padding-bottom:.2em}\
@@ -249,28 +254,28 @@ stated noise); standard errors are {}.</p>",
         let _ = writeln!(
             d.h,
             "<p>ISO 9283 on the {set} data ({} commanded poses visited repeatedly): pose accuracy AP {} before, \
-<span id=\"{set}-ap-after\">{}</span> after (largest {}); repeatability RP <span id=\"{set}-rp\">{}</span> (largest {}).</p>\n\
-<table><tr><th class=\"l\">target</th><th>visits</th><th>AP before</th><th>AP after</th><th>APx, APy, APz after</th><th>RP</th></tr>",
+<span id=\"{set}-ap-after\">{}</span> after (largest {}; mean |APx|, |APy|, |APz| {}); repeatability RP <span id=\"{set}-rp\">{}</span> (largest {}; RPx, RPy, RPz {}).</p>\n\
+<table><tr><th class=\"l\">target</th><th>visits</th><th>AP before</th><th>AP after</th><th>APx, APy, APz after</th><th>RP</th><th>RPx, RPy, RPz</th></tr>",
             iso.targets.len(),
             mm(iso.ap_before),
             mm(iso.ap_after),
             mm(iso.ap_after_max),
+            triple(iso.ap_axes_after),
             mm(iso.rp),
-            mm(iso.rp_max)
+            mm(iso.rp_max),
+            triple(iso.rp_axes)
         );
         for tg in &iso.targets {
-            let [x, y, z] = tg.ap_axes_after;
             let _ = writeln!(
                 d.h,
-                "<tr><td class=\"l\">{}</td><td>{}</td><td>{}</td><td>{}</td><td>{:.4}, {:.4}, {:.4} mm</td><td>{}</td></tr>",
+                "<tr><td class=\"l\">{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>",
                 esc(&tg.target),
                 tg.visits,
                 mm(tg.ap_before),
                 mm(tg.ap_after),
-                x * 1e3,
-                y * 1e3,
-                z * 1e3,
-                mm(tg.rp)
+                triple(tg.ap_axes_after),
+                mm(tg.rp),
+                triple(tg.rp_axes)
             );
         }
         d.h += "</table>\n";

@@ -6,6 +6,8 @@
 //! ```text
 //!     AP = |x̄ - x_c|  (APx, APy, APz its components)
 //!     RP = l̄ + 3 S_l,  l_j = |x_j - x̄|,  S_l = sqrt(sum (l_j - l̄)² / (n - 1))
+//!     RPx = 3 S_x,  S_x = sqrt(sum (x_j - x̄)² / (n - 1))  (likewise y, z; the form
+//!                   ISO 9283 gives the orientation components, applied to each axis)
 //! ```
 //!
 //! AP is computed for the nominal and the calibrated model; RP depends on the attained
@@ -35,6 +37,8 @@ pub struct TargetAccuracy {
     pub ap_axes_after: [f64; 3],
     /// RP (m).
     pub rp: f64,
+    /// RPx, RPy, RPz (m).
+    pub rp_axes: [f64; 3],
 }
 
 /// ISO 9283 figures of a data set.
@@ -52,6 +56,10 @@ pub struct Iso9283 {
     pub rp: f64,
     /// Largest RP (m).
     pub rp_max: f64,
+    /// Mean over the targets of |APx|, |APy|, |APz|, calibrated model (m).
+    pub ap_axes_after: [f64; 3],
+    /// Mean over the targets of RPx, RPy, RPz (m).
+    pub rp_axes: [f64; 3],
 }
 
 /// The ISO 9283 figures of `poses` (those of kinds that measure a tool point, grouped by
@@ -81,6 +89,7 @@ pub fn iso9283(model: &dyn Kinematics, loops: &Loops, before: &[f64], after: &[f
             let l: Vec<f64> = attained.iter().map(|x| (x - bary).norm()).collect();
             let lbar = l.iter().sum::<f64>() / n;
             let sl = (l.iter().map(|v| (v - lbar).powi(2)).sum::<f64>() / (n - 1.0)).sqrt();
+            let axis = |k: usize| 3.0 * (attained.iter().map(|x| (x[k] - bary[k]).powi(2)).sum::<f64>() / (n - 1.0)).sqrt();
             TargetAccuracy {
                 target,
                 visits: g.len(),
@@ -88,6 +97,7 @@ pub fn iso9283(model: &dyn Kinematics, loops: &Loops, before: &[f64], after: &[f
                 ap_after: ap.norm(),
                 ap_axes_after: [ap.x, ap.y, ap.z],
                 rp: lbar + 3.0 * sl,
+                rp_axes: [axis(0), axis(1), axis(2)],
             }
         })
         .collect();
@@ -103,6 +113,8 @@ pub fn iso9283(model: &dyn Kinematics, loops: &Loops, before: &[f64], after: &[f
         ap_after_max: max(&|t| t.ap_after),
         rp: mean(&|t| t.rp),
         rp_max: max(&|t| t.rp),
+        ap_axes_after: [0, 1, 2].map(|k| mean(&|t| t.ap_axes_after[k].abs())),
+        rp_axes: [0, 1, 2].map(|k| mean(&|t| t.rp_axes[k])),
         targets,
     })
 }
