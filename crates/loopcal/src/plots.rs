@@ -387,41 +387,73 @@ pub fn line_with_mark(title: &str, xdesc: &str, ydesc: &str, points: &[(f64, f64
     })
 }
 
-/// Horizontal bars of non-negative values, one per label (values in display units).
+/// Horizontal bars of positive values, one per label (values in display units, written at
+/// each bar's end), on a logarithmic axis (decades) when they span more than `LOG_SPAN`.
 pub fn bars(title: &str, xdesc: &str, labels: &[String], values: &[f64]) -> String {
-    let n = labels.len().max(1) as f64;
-    let right = upper(values.iter().cloned().filter(|v| v.is_finite()).fold(0.0, f64::max));
-    let frame = Frame {
-        size: (620, 60 + 34 * labels.len().max(1) as u32),
-        margin: 10,
-        y_area: 150,
+    const LOG_SPAN: f64 = 30.0;
+    let n = labels.len().max(1);
+    let finite: Vec<f64> = values.iter().cloned().filter(|v| v.is_finite() && *v > 0.0).collect();
+    let (lo, hi) = (
+        finite.iter().cloned().fold(f64::INFINITY, f64::min),
+        finite.iter().cloned().fold(0.0, f64::max),
+    );
+    let log = !finite.is_empty() && hi / lo > LOG_SPAN;
+    // Axis coordinate of a value: the value, or its decade exponent.
+    let at = |v: f64| if log { v.log10() } else { v };
+    let (left, right) = if log {
+        (lo.log10().floor(), hi.log10().ceil() + 0.35)
+    } else {
+        (0.0, upper(hi) * 1.15)
     };
-    chart(title, frame, (0.0..right, 0.0..n), None, |chart| {
-        chart
-            .configure_mesh()
-            .x_desc(xdesc)
-            .y_labels(labels.len().max(1))
-            .y_label_formatter(&|y: &f64| {
-                let i = y.floor() as usize;
-                if (y - y.floor() - 0.5).abs() < 0.26 {
-                    labels.get(labels.len().saturating_sub(1 + i)).cloned().unwrap_or_default()
-                } else {
-                    String::new()
-                }
-            })
-            .x_label_formatter(&tick)
+    let frame = Frame {
+        size: (660, 60 + 38 * n as u32),
+        margin: 10,
+        y_area: 130,
+    };
+    let top = n as f64 - 0.5;
+    chart(title, frame, (left..right, -0.5..top), None, |chart| {
+        let decade = |x: &f64| {
+            if (x - x.round()).abs() < 1e-9 {
+                tick(&10f64.powi(x.round() as i32))
+            } else {
+                String::new()
+            }
+        };
+        let label = |y: &f64| {
+            let k = y.round();
+            if (y - k).abs() < 1e-9 && k >= 0.0 && (k as usize) < n {
+                labels.get(n - 1 - k as usize).cloned().unwrap_or_default()
+            } else {
+                String::new()
+            }
+        };
+        let mut mesh = chart.configure_mesh();
+        mesh.x_desc(xdesc)
+            .y_labels(n * 2 + 1)
+            .y_label_formatter(&label)
             .label_style(("sans-serif", LABEL))
             .axis_desc_style(("sans-serif", DESC))
             .disable_y_mesh()
             .bold_line_style(RGBColor(215, 215, 215))
-            .light_line_style(RGBColor(242, 242, 242))
-            .draw()
-            .ok();
-        let rects = values.iter().enumerate().filter(|(_, v)| v.is_finite()).map(|(i, &v)| {
-            let y = n - 1.0 - i as f64;
-            Rectangle::new([(0.0, y + 0.2), (v, y + 0.8)], BLUE.mix(0.8).filled())
-        });
-        chart.draw_series(rects).ok();
+            .light_line_style(RGBColor(242, 242, 242));
+        if log {
+            mesh.x_labels(((right - left).ceil() as usize + 1) * 4).x_label_formatter(&decade);
+        } else {
+            mesh.x_label_formatter(&tick);
+        }
+        mesh.draw().ok();
+        for (i, &v) in values.iter().enumerate().filter(|(_, v)| v.is_finite() && **v > 0.0) {
+            let y = (n - 1 - i) as f64;
+            chart
+                .draw_series([Rectangle::new([(left, y - 0.3), (at(v), y + 0.3)], BLUE.mix(0.8).filled())])
+                .ok();
+            let text = Text::new(
+                format!(" {}", tick(&((v * 100.0).round() / 100.0))),
+                (at(v), y + 0.15),
+                ("sans-serif", LABEL),
+            );
+            chart.draw_series([text]).ok();
+        }
     })
 }
 

@@ -1202,6 +1202,45 @@ fn plan_writes_joint_targets_and_predicts() {
     assert_eq!(o.status.code(), Some(0), "{}", describe(&o));
 }
 
+/// The instrument comparison: every instrument gets a row; two position trackers on the same
+/// poses differ in predicted accuracy by exactly their noise ratio (the bound scales with
+/// sigma), and the Monte Carlo agrees with the prediction for the laser tracker.
+#[test]
+fn plan_compares_instruments() {
+    let tmp = TempDir::new().unwrap();
+    let out = tmp.path().join("plan.csv");
+    let o = run(&[
+        "plan",
+        s(&puma_nominal()),
+        "--poses",
+        "20",
+        "--candidates",
+        "400",
+        "--out",
+        s(&out),
+        "--json",
+        "--compare-instruments",
+        "--monte-carlo",
+        "4",
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", describe(&o));
+    let v: Value = serde_json::from_str(&stdout(&o)).unwrap();
+    let rows = v["instruments"].as_array().unwrap();
+    let names: Vec<&str> = rows.iter().map(|r| r["instrument"].as_str().unwrap()).collect();
+    assert_eq!(
+        names,
+        ["laser tracker", "optical tracker", "magnetic tracker", "ball bar", "plane probe"]
+    );
+    let pred = |i: usize| rows[i]["predicted_position_rms"].as_f64().unwrap_or_else(|| panic!("{}", rows[i]));
+    let ratio = pred(1) / pred(0);
+    assert!((ratio - 125.0 / 20.0).abs() < 0.01 * ratio, "optical / laser {ratio}");
+    assert!(pred(2) > pred(1));
+    let observed = rows[0]["observed_position_rms"].as_f64().unwrap();
+    assert!(observed > 0.5 * pred(0) && observed < 2.0 * pred(0), "{observed} vs {}", pred(0));
+    let svg = read(&tmp.path().join("plan.instruments.svg"));
+    assert!(svg.contains("<svg") && svg.contains("magnetic tracker"), "{svg}");
+}
+
 #[test]
 fn plan_bad_input() {
     let tmp = TempDir::new().unwrap();

@@ -273,7 +273,11 @@ pub fn result_json(o: &Outcome) -> ResultJson {
 
 /// Writes `text` to `path`, naming the file on failure.
 pub fn write_file(path: &Path, text: &str) -> Result<()> {
-    std::fs::write(path, text).map_err(|e| Error::input(Location::file(path), format!("cannot write file: {e}")))
+    let fail = |e: std::io::Error| Error::input(Location::file(path), format!("cannot write file: {e}"));
+    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).map_err(fail)?;
+    }
+    std::fs::write(path, text).map_err(fail)
 }
 
 /// Writes `result.json` into `out`.
