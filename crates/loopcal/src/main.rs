@@ -139,47 +139,7 @@ enum Command {
     #[command(
         after_help = "Examples:\n  loopcal plan examples/puma560/setup.toml --poses 30 --out plan.csv\n  loopcal plan examples/puma560/setup.toml --poses 30 --out plan.csv --how-many --compare-instruments --monte-carlo 50\n  loopcal plan examples/puma560/setup.toml --poses 30 --out plan.csv --workspace-box=-0.6,-0.6,0.2,0.6,0.6,1.0\n\nCriteria: d-optimal (default), o1, o3, o4, o5, workspace (least predicted tool-point error over the workspace)."
     )]
-    Plan {
-        /// Setup file (its data files need not exist).
-        setup: PathBuf,
-        /// Poses to plan (K).
-        #[arg(long, default_value_t = 30)]
-        poses: usize,
-        /// Joint targets to write (CSV).
-        #[arg(long)]
-        out: PathBuf,
-        /// Random candidate configurations within the joint limits.
-        #[arg(long, default_value_t = 2000)]
-        candidates: usize,
-        /// A CSV of candidate configurations (the setup's joint columns) instead.
-        #[arg(long)]
-        candidates_file: Option<PathBuf>,
-        /// Candidates reaching random points of this box by inverse kinematics instead:
-        /// `xmin,ymin,zmin,xmax,ymax,zmax` in the setup's length unit.
-        #[arg(long, allow_hyphen_values = true)]
-        workspace_box: Option<String>,
-        /// Criterion to maximise.
-        #[arg(long, default_value = "d-optimal")]
-        criterion: String,
-        /// Seed of every draw.
-        #[arg(long, default_value_t = 1)]
-        seed: u64,
-        /// Print JSON.
-        #[arg(long)]
-        json: bool,
-        /// Also the predicted error against the number of poses (table and SVG).
-        #[arg(long)]
-        how_many: bool,
-        /// Also every instrument on this arm with the same pose budget (table and SVG).
-        #[arg(long)]
-        compare_instruments: bool,
-        /// Monte Carlo runs per instrument for --compare-instruments (0: prediction only).
-        #[arg(long, default_value_t = 0)]
-        monte_carlo: usize,
-        /// Planes of a `plane` campaign.
-        #[arg(long, default_value_t = 1)]
-        planes: usize,
-    },
+    Plan(plan::Request),
     /// Joint commands that reach target tool positions (or poses) by a calibrated model.
     #[command(
         after_help = "Example:\n  loopcal compensate out/puma560/calibrated.toml targets.csv --out commands.csv\n\nTARGETS.csv: x, y, z (and qw, qx, qy, qz for poses) in the measurement frame, in the setup's units; optional id and the setup's joint columns as the seed of each row (the branch the robot program uses). COMMANDS.csv: id, the joint columns, residual (m) and angle (rad, poses)."
@@ -261,38 +221,7 @@ fn main() -> ExitCode {
         } => convert::run(&input, out.as_deref(), base_link.as_deref(), tip_link.as_deref(), &convention),
         Command::Methods { poses, seeds } => methods::run(poses, seeds.max(1), quiet),
         Command::Compensate { calibrated, targets, out } => compensate::run(&calibrated, &targets, &out, quiet),
-        Command::Plan {
-            setup,
-            poses,
-            out,
-            candidates,
-            candidates_file,
-            workspace_box,
-            criterion,
-            seed,
-            json,
-            how_many,
-            compare_instruments,
-            monte_carlo,
-            planes,
-        } => plan::run(
-            &plan::Request {
-                setup,
-                poses,
-                out,
-                candidates,
-                candidates_file,
-                workspace_box,
-                criterion,
-                seed,
-                json,
-                how_many,
-                compare_instruments,
-                monte_carlo,
-                planes,
-            },
-            quiet,
-        ),
+        Command::Plan(req) => plan::run(&req, quiet),
     };
     match result {
         Ok(code) => code,

@@ -18,33 +18,47 @@ use loopcal_core::{Error, Location};
 
 use crate::plots;
 
-/// What `loopcal plan` was asked.
+/// What `loopcal plan` was asked (its command-line arguments).
+#[derive(Debug, clap::Args)]
 pub struct Request {
-    /// The setup.
+    /// Setup file (its data files need not exist).
     pub setup: PathBuf,
-    /// Poses to plan.
+    /// Poses to plan (K).
+    #[arg(long, default_value_t = 30)]
     pub poses: usize,
-    /// The joint targets' CSV.
+    /// Joint targets to write (CSV).
+    #[arg(long)]
     pub out: PathBuf,
-    /// Random candidates.
+    /// Random candidate configurations within the joint limits.
+    #[arg(long, default_value_t = 2000)]
     pub candidates: usize,
-    /// A CSV of candidates instead.
+    /// A CSV of candidate configurations (the setup's joint columns) instead.
+    #[arg(long)]
     pub candidates_file: Option<PathBuf>,
-    /// A workspace box (`xmin,ymin,zmin,xmax,ymax,zmax`, setup length unit) instead.
+    /// Candidates reaching random points of this box by inverse kinematics instead:
+    /// `xmin,ymin,zmin,xmax,ymax,zmax` in the setup's length unit.
+    #[arg(long, allow_hyphen_values = true)]
     pub workspace_box: Option<String>,
-    /// Criterion name.
+    /// Criterion to maximise.
+    #[arg(long, default_value = "d-optimal")]
     pub criterion: String,
-    /// Seed.
+    /// Seed of every draw.
+    #[arg(long, default_value_t = 1)]
     pub seed: u64,
     /// Print JSON.
+    #[arg(long)]
     pub json: bool,
-    /// Print and plot the predicted error against the number of poses.
+    /// Also the predicted error against the number of poses (table and SVG).
+    #[arg(long)]
     pub how_many: bool,
-    /// Compare instruments on the same arm and pose budget.
+    /// Also every instrument on this arm with the same pose budget (table and SVG).
+    #[arg(long)]
     pub compare_instruments: bool,
-    /// Monte Carlo runs per instrument (with `compare_instruments`).
+    /// Monte Carlo runs per instrument for --compare-instruments (0: prediction only).
+    #[arg(long, default_value_t = 0)]
     pub monte_carlo: usize,
-    /// Planes of a plane campaign.
+    /// Planes of a `plane` campaign.
+    #[arg(long, default_value_t = 1)]
     pub planes: usize,
 }
 
