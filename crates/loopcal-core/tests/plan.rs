@@ -186,3 +186,53 @@ fn workspace_box_candidates_lie_in_the_box() {
     let p = pool(&s.spec, &opts).unwrap();
     assert_eq!(select(&p, 20, Criterion::DOptimal).unwrap().len(), 20);
 }
+
+/// Every registered loop kind plans: candidates on its constraint, a set of 1.5 times the
+/// least K, and a prediction that improves on random sets of the same size.
+#[test]
+fn every_loop_kind_plans() {
+    use loopcal_core::calibrate::BlockSpec;
+    use loopcal_core::loops::{registry, Noise};
+    let s = load_setup("puma560_dh.toml");
+    for kind in registry::all() {
+        let mut spec = s.spec.clone();
+        spec.blocks = vec![BlockSpec {
+            name: kind.name().into(),
+            kind,
+            noise: Noise {
+                sigma: 2e-5,
+                sigma_angle: 1e-4,
+            },
+        }];
+        spec.guesses.clear();
+        // An instrument that cannot be registered (theodolite) stands where the base says.
+        spec.base_known |= kind.flags().needs_base;
+        let opts = PlanOptions {
+            candidates: 600,
+            planes: 2,
+            ..Default::default()
+        };
+        let p = pool(&spec, &opts).unwrap_or_else(|e| panic!("{}: {e}", kind.name()));
+        let k = (p.min_poses * 3).div_ceil(2);
+        let set = select(&p, k, Criterion::DOptimal).unwrap_or_else(|e| panic!("{}: {e}", kind.name()));
+        let planned = predict(&p, &set, &spec.limits, 1).position_rms;
+        let mut rng = ChaCha8Rng::seed_from_u64(8);
+        let mut random: Vec<f64> = (0..9)
+            .map(|_| {
+                let mut all: Vec<usize> = (0..p.jacobians.len()).collect();
+                all.shuffle(&mut rng);
+                predict(&p, &all[..k], &spec.limits, 1).position_rms
+            })
+            .collect();
+        random.sort_by(f64::total_cmp);
+        eprintln!(
+            "{}: {} parameters, K = {k}: predicted {:.2} um planned, {:.2} um random median",
+            kind.name(),
+            p.free.len(),
+            planned * 1e6,
+            random[4] * 1e6
+        );
+        assert_eq!(set.len(), k, "{}", kind.name());
+        assert!(planned.is_finite() && planned > 0.0 && planned < random[4], "{}", kind.name());
+    }
+}
