@@ -39,6 +39,9 @@ pub struct PoseRecord {
     /// The commanded target this pose visits (the `target` column): poses sharing one are
     /// repeated visits of the same command (ISO 9283 accuracy and repeatability).
     pub target: Option<String>,
+    /// The joint (0-based) that moves alone in this pose's sweep (the `joint` column, 1-based
+    /// in the file), for circle point analysis.
+    pub joint: Option<usize>,
 }
 
 /// A measurement file's poses.

@@ -194,6 +194,7 @@ fn project(model: &dyn Kinematics, block: &Block, phi: &[f64], q: &[f64], readin
         tool: 0,
         block: 0,
         target: None,
+        joint: None,
     };
     let ws = model.workspace(phi);
     let c = block.equations();
@@ -353,6 +354,7 @@ fn draw_block(
                 tool,
                 block: 0,
                 target: None,
+                joint: None,
             });
         }
         i += 1;
@@ -430,11 +432,18 @@ pub fn simulate(spec: &Spec, opts: &SimOptions) -> Simulated {
             truth[k] = perturbed[k];
         }
     }
-    let configs = match &opts.configurations {
-        Some(list) => Configurations::Given(list),
-        None => Configurations::Random(opts.poses),
+    let swept = (opts.configurations.is_none() && spec.options.estimator.sweeps()).then(|| sweep_configurations(&spec.limits, opts.poses));
+    let configs = match (&opts.configurations, &swept) {
+        (Some(list), _) => Configurations::Given(list),
+        (None, Some((list, _))) => Configurations::Given(list),
+        (None, None) => Configurations::Random(opts.poses),
     };
-    let calibration = draw(spec, model, &loops, &truth, configs, !opts.noise_free, &mut rng);
+    let mut calibration = draw(spec, model, &loops, &truth, configs, !opts.noise_free, &mut rng);
+    if let Some((_, joints)) = &swept {
+        for p in &mut calibration {
+            p.joint = p.id.parse::<usize>().ok().and_then(|i| joints.get(i.wrapping_sub(1)).copied());
+        }
+    }
     let validation = draw(
         spec,
         model,
@@ -452,6 +461,29 @@ pub fn simulate(spec: &Spec, opts: &SimOptions) -> Simulated {
         calibration,
         validation,
     }
+}
+
+/// Share of each joint's range that a simulated sweep covers (centred in the range).
+pub const SWEEP_RANGE: f64 = 0.8;
+
+/// Configurations of a circle point analysis: each joint in turn sweeps [`SWEEP_RANGE`] of
+/// its range in `total / n` steps (at least 5) while the others stay at mid-range. Returns
+/// the configurations (block 0) and each one's moving joint.
+pub fn sweep_configurations(limits: &[(f64, f64)], total: usize) -> (Vec<(usize, Vec<f64>)>, Vec<usize>) {
+    let n = limits.len();
+    let per = (total / n.max(1)).max(5);
+    let home: Vec<f64> = limits.iter().map(|&(lo, hi)| 0.5 * (lo + hi)).collect();
+    let (mut configs, mut joints) = (Vec::new(), Vec::new());
+    for (j, &(lo, hi)) in limits.iter().enumerate() {
+        let half = 0.5 * SWEEP_RANGE * (hi - lo);
+        for k in 0..per {
+            let mut q = home.clone();
+            q[j] = home[j] - half + 2.0 * half * k as f64 / (per - 1) as f64;
+            configs.push((0, q));
+            joints.push(j);
+        }
+    }
+    (configs, joints)
 }
 
 /// Names of the parameters `auto` keeps at `phi` for the poses' joint readings.

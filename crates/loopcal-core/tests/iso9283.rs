@@ -42,6 +42,7 @@ fn accuracy_and_repeatability_of_constructed_visits() {
                 tool: 0,
                 block: 0,
                 target: Some(format!("P{}", t + 1)),
+                joint: None,
             });
         }
     }

@@ -22,7 +22,7 @@ use crate::analysis::prediction;
 use crate::analysis::stats::{error_stats, ErrorStats};
 use crate::campaign::{Campaign, PoseRecord};
 use crate::error::{Error, Location, Result, Source};
-use crate::estimate::{solve_options, Input, Report};
+use crate::estimate::{solve_options, AxisEstimate, DeriveInput, Derived, Input, JacobianEstimate, Report, Run};
 use crate::lm::{levenberg_marquardt, LmOptions};
 use crate::loops::Loops;
 use crate::model::{Kinematics, RobotModel};
@@ -95,6 +95,12 @@ pub struct Outcome {
     pub degenerate: bool,
     /// Per block: loop equations per pose, from the index and measured.
     pub equations: Vec<Equations>,
+    /// The screw axes a screw-axis method measured (empty for the others).
+    pub axes: Vec<AxisEstimate>,
+    /// The Jacobians the Jacobian measurement method measured.
+    pub jacobians: Vec<JacobianEstimate>,
+    /// What a derived estimator chose or found (conventions, degenerate geometry).
+    pub notes: Vec<String>,
 }
 
 impl Outcome {
@@ -151,16 +157,66 @@ fn covariance(problem: &CalibrationProblem, report: &Report, scale: bool) -> Cov
     covariance_parts(&compact, report.data_rows, report.data_cost(), jp.nrows(), scale)
 }
 
-/// Runs the whole calibration of `spec` on `calib` (and scores on `valid`).
-pub fn calibrate(spec: &Spec, calib: &Campaign, valid: Option<&Campaign>) -> Result<Outcome> {
+/// What a solve produced, before the scoring common to every estimator.
+struct Solved {
+    free: Vec<usize>,
+    unidentifiable: Vec<Unidentifiable>,
+    report: Report,
+    cov: Covariance,
+    covariance_scaled: bool,
+    scale_observable: bool,
+    guarded: bool,
+    derived: Option<Derived>,
+}
+
+/// The closed-form answer of a derived estimator (`cpa`, `jacobian`): the derived values
+/// and their covariance; the data rows at those values give the residuals and the
+/// observability figures.
+fn take_derived(spec: &Spec, prepared: &prepare::Prepared, poses: &[PoseRecord], d: Derived) -> Result<Solved> {
+    let (model, loops) = (&*prepared.model, &prepared.loops);
+    if d.params.is_empty() {
+        return Err(Error::unsolvable(
+            Location::of(Source::Calibration),
+            "the method derived no parameter from these data",
+        ));
+    }
+    let problem = CalibrationProblem::new(model, loops, poses, d.values.clone(), d.params.clone());
+    let residuals = problem.residuals_at(&d.values);
+    let run = Run {
+        iterations: 0,
+        evaluations: 1,
+        converged: true,
+        termination: format!("derived in closed form ({})", spec.options.estimator.name()),
+        history: vec![residuals.norm_squared()],
+    };
+    let report = Report::at(&problem, &problem.start(), residuals, run);
+    let mut cov = covariance(&problem, &report, false);
+    cov.std = (0..d.params.len()).map(|c| d.covariance[(c, c)].max(0.0).sqrt()).collect();
+    cov.covariance = d.covariance.clone();
+    let scale_observable = guards::scale_is_observable(model, loops, &prepared.layout, poses, &d.values);
+    Ok(Solved {
+        free: d.params.clone(),
+        unidentifiable: Vec::new(),
+        report,
+        cov,
+        covariance_scaled: false,
+        scale_observable,
+        guarded: false,
+        derived: Some(d),
+    })
+}
+
+/// Pre-fit (or derived start), identify, guards and the iterative solve.
+fn solve_iteratively(spec: &Spec, prepared: &prepare::Prepared, poses: &[PoseRecord], derived: Option<Derived>) -> Result<Solved> {
     let data_loc = Location::of(Source::Calibration);
-    let prepared = prepare::prepare(spec, calib, valid)?;
     let (model, layout, loops) = (&*prepared.model, &prepared.layout, &prepared.loops);
-    let poses = &calib.poses[..];
     let phi = layout.nominal();
     let rows: usize = poses.iter().map(|p| loops.block(p).equations()).sum();
     let cand = candidates(&spec.options, &*spec.robot, loops, layout)?;
-    let mut start = prefit(spec, &prepared, poses, &cand, rows)?;
+    let mut start = match &derived {
+        Some(d) => d.values.clone(),
+        None => prefit(spec, prepared, poses, &cand, rows)?,
+    };
     let (free, unidentifiable) = identify(&spec.options, model, loops, layout, poses, &start, &cand)?;
     // Unidentifiable parameters stay at their nominal values (their stage-1 moves are
     // absorbed by the parameters they combine with, which the solve below re-fits).
@@ -183,20 +239,55 @@ pub fn calibrate(spec: &Spec, calib: &Campaign, valid: Option<&Campaign>) -> Res
     }
     let scale_observable = guards::scale_is_observable(model, loops, layout, poses, &start);
     let guarded = !loops.has_length_reference() && spec.options.guards;
-    let priors = |free: &[usize]| guards::priors(layout, free, guards::prior_sigmas(&spec.options, guarded));
     let mut problem = CalibrationProblem::new(model, loops, poses, start, free.clone());
-    problem.priors = priors(&free);
+    problem.priors = guards::priors(layout, &free, guards::prior_sigmas(&spec.options, guarded));
+    let report = spec.options.estimator.estimate(&Input {
+        problem: &problem,
+        joint_sigma: &spec.joint_sigma,
+        max_iterations: spec.options.max_iterations,
+    });
+    let cov = covariance(&problem, &report, spec.options.scale_covariance);
+    Ok(Solved {
+        free,
+        unidentifiable,
+        report,
+        cov,
+        covariance_scaled: spec.options.scale_covariance,
+        scale_observable,
+        guarded,
+        derived,
+    })
+}
+
+/// Runs the whole calibration of `spec` on `calib` (and scores on `valid`).
+pub fn calibrate(spec: &Spec, calib: &Campaign, valid: Option<&Campaign>) -> Result<Outcome> {
+    let prepared = prepare::prepare(spec, calib, valid)?;
+    let (model, layout, loops) = (&*prepared.model, &prepared.layout, &prepared.loops);
+    let poses = &calib.poses[..];
+    let phi = layout.nominal();
     let estimator = spec.options.estimator;
-    let solve = |problem: &CalibrationProblem| {
-        let report = estimator.estimate(&Input {
-            problem,
-            joint_sigma: &spec.joint_sigma,
-            max_iterations: spec.options.max_iterations,
-        });
-        let cov = covariance(problem, &report, spec.options.scale_covariance);
-        (report, cov)
+    let derived = estimator.derive(&DeriveInput {
+        model,
+        robot: &*spec.robot,
+        layout,
+        loops,
+        poses,
+        joint_sigma: &spec.joint_sigma,
+    })?;
+    let solved = match derived {
+        Some(d) if !estimator.refines() => take_derived(spec, &prepared, poses, d)?,
+        d => solve_iteratively(spec, &prepared, poses, d)?,
     };
-    let (report, cov) = solve(&problem);
+    let Solved {
+        free,
+        unidentifiable,
+        report,
+        cov,
+        covariance_scaled,
+        scale_observable,
+        guarded,
+        derived,
+    } = solved;
     let estimate = report.estimate.clone();
     let mut std = vec![0.0; layout.len()];
     let mut status = vec![Status::Fixed; layout.len()];
@@ -241,6 +332,7 @@ pub fn calibrate(spec: &Spec, calib: &Campaign, valid: Option<&Campaign>) -> Res
     });
     warnings.extend(report.warnings.iter().cloned());
     let robot = spec.robot.with_values(layout, &estimate);
+    let (axes, jacobians, notes) = derived.map_or_else(Default::default, |d| (d.axes, d.jacobians, d.notes));
     Ok(Outcome {
         model: prepared.model.clone(),
         robot,
@@ -252,7 +344,7 @@ pub fn calibrate(spec: &Spec, calib: &Campaign, valid: Option<&Campaign>) -> Res
         free,
         unidentifiable,
         covariance: cov,
-        covariance_scaled: spec.options.scale_covariance,
+        covariance_scaled,
         estimator: estimator.name(),
         solve: report,
         calibration,
@@ -265,6 +357,9 @@ pub fn calibrate(spec: &Spec, calib: &Campaign, valid: Option<&Campaign>) -> Res
         scale_observable,
         degenerate,
         equations,
+        axes,
+        jacobians,
+        notes,
     })
 }
 

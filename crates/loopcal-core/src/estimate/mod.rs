@@ -7,16 +7,96 @@
 //!
 //! - `lm` ([`ols`]): ordinary least squares on the whitened loop residuals;
 //! - `weighted` ([`weighted`]): weighted least squares with input noise (seed 000,
-//!   section 5): the joint readings' noise enters each pose's covariance.
+//!   section 5): the joint readings' noise enters each pose's covariance;
+//! - `cpa` and `cpa+lm` ([`cpa`]): circle point analysis (seed 003): screw axes from
+//!   single-joint sweeps, then the parameters from the axes.
+//!
+//! An estimator may instead (or first) derive every parameter from the data in closed form
+//! ([`Estimator::derive`], the screw-axis methods of seed 003): the pipeline then skips the
+//! pre-fit, and either takes the derived values and their covariance as the answer or, when
+//! the estimator [`refines`](Estimator::refines), starts its iterative solve from them.
 
+pub mod cpa;
 pub mod ols;
 pub mod registry;
+pub mod sweeps;
 pub mod weighted;
 
 use nalgebra::{DMatrix, DVector};
 
+use crate::campaign::PoseRecord;
+use crate::error::Result as LoopcalResult;
 use crate::lm::{LmOptions, LmReport};
+use crate::loops::Loops;
+use crate::model::{Kinematics, RobotModel};
+use crate::params::Layout;
 use crate::problem::CalibrationProblem;
+
+/// What [`Estimator::derive`] gets: the data and the robot's topology.
+pub struct DeriveInput<'a> {
+    /// The kinematic model (nominal values only choose among equivalent parameter sets).
+    pub model: &'a dyn Kinematics,
+    /// The robot description (convention, joint types).
+    pub robot: &'a dyn RobotModel,
+    /// Parameter layout, nominal values included.
+    pub layout: &'a Layout,
+    /// The loops.
+    pub loops: &'a Loops,
+    /// The calibration poses.
+    pub poses: &'a [PoseRecord],
+    /// Std dev of each joint reading (rad or m).
+    pub joint_sigma: &'a [f64],
+}
+
+/// A joint's screw axis measured by a screw-axis method, in the measurement frame
+/// (exchange format "Screw-axis measurement").
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct AxisEstimate {
+    /// Joint number (1-based).
+    pub joint: usize,
+    /// Unit vector along positive joint motion.
+    pub direction: [f64; 3],
+    /// The fitted circle's centre (revolute) or the sweep's centroid (prismatic), m.
+    pub point: [f64; 3],
+    /// Circle radius (m; 0 for prismatic joints).
+    pub radius: f64,
+    /// RMS distance of the points from the fitted circle or line (m).
+    pub rms: f64,
+    /// Points fitted.
+    pub poses: usize,
+    /// 1-sigma uncertainty of the direction (rad).
+    pub std_direction: f64,
+    /// 1-sigma uncertainty of the point, perpendicular to the axis (m).
+    pub std_point: f64,
+}
+
+/// A Jacobian measured at one configuration (exchange format "Jacobian measurement").
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct JacobianEstimate {
+    /// The configuration's `config` value.
+    pub config: i64,
+    /// J (6 x n): rows vx, vy, vz, wx, wy, wz.
+    pub matrix: Vec<Vec<f64>>,
+    /// 1-sigma standard error of each element.
+    pub std: Vec<Vec<f64>>,
+}
+
+/// Parameters derived from the data in closed form (module documentation).
+#[derive(Debug, Clone)]
+pub struct Derived {
+    /// Values of every parameter (layout order).
+    pub values: Vec<f64>,
+    /// The parameters the data determined (layout indices); the others keep their nominal.
+    pub params: Vec<usize>,
+    /// Covariance of `params` (same order).
+    pub covariance: DMatrix<f64>,
+    /// The measured screw axes.
+    pub axes: Vec<AxisEstimate>,
+    /// The measured Jacobians.
+    pub jacobians: Vec<JacobianEstimate>,
+    /// What the derivation chose or found (conventions, degenerate geometry).
+    pub notes: Vec<String>,
+}
 
 /// What every estimator gets.
 pub struct Input<'a> {
@@ -118,6 +198,21 @@ pub trait Estimator: Send + Sync + std::fmt::Debug {
     }
     /// Estimates the free parameters of `input.problem` from its start values.
     fn estimate(&self, input: &Input) -> Report;
+    /// Every parameter from the data in closed form, before the rank test (`None`: this
+    /// estimator only iterates from the start values).
+    fn derive(&self, _input: &DeriveInput) -> LoopcalResult<Option<Derived>> {
+        Ok(None)
+    }
+    /// With derived values: whether [`Estimator::estimate`] refines them (`cpa+lm`) or they
+    /// are the answer (`cpa`, `jacobian`).
+    fn refines(&self) -> bool {
+        true
+    }
+    /// Whether its data are sweeps of one joint at a time (circle point analysis): the
+    /// simulator then sweeps each joint alone.
+    fn sweeps(&self) -> bool {
+        false
+    }
 }
 
 /// Levenberg–Marquardt options of a full solve.

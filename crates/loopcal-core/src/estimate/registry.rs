@@ -6,7 +6,12 @@ use std::sync::{LazyLock, RwLock};
 use super::Estimator;
 
 fn builtin() -> Vec<&'static dyn Estimator> {
-    vec![&super::ols::OrdinaryLeastSquares, &super::weighted::Weighted]
+    vec![
+        &super::ols::OrdinaryLeastSquares,
+        &super::weighted::Weighted,
+        &super::cpa::CirclePointAnalysis,
+        &super::cpa::CirclePointAnalysisThenLm,
+    ]
 }
 
 static ESTIMATORS: LazyLock<RwLock<Vec<&'static dyn Estimator>>> = LazyLock::new(|| RwLock::new(builtin()));

@@ -1,6 +1,8 @@
 //! Small geometry shared by every layer: rotations and their parameterisations, fits of
-//! points to planes, lines and spheres, and rigid point-set registration.
+//! points to planes, lines and spheres, circle (and line) fits of joint axes for circle
+//! point analysis, and rigid point-set registration.
 
+pub mod circle;
 pub mod fit;
 pub mod register;
 pub mod rotation;

@@ -40,9 +40,13 @@ pub fn csv_text(setup: &Setup, poses: &[PoseRecord]) -> String {
             }
         }
     }
+    let joints = poses.iter().any(|p| p.joint.is_some());
     let mut s = String::from("id");
     if setup.mixed {
         s += ",block";
+    }
+    if joints {
+        s += ",joint";
     }
     for c in &columns {
         s += &format!(",{c}");
@@ -68,6 +72,9 @@ pub fn csv_text(setup: &Setup, poses: &[PoseRecord]) -> String {
         s += &first.id;
         if setup.mixed {
             s += &format!(",{}", blocks[first.block].name);
+        }
+        if joints {
+            s += &first.joint.map_or(",".to_string(), |j| format!(",{}", j + 1));
         }
         for (q, t) in first.q.iter().zip(&types) {
             s += &format!(",{}", q / setup.units.joint(*t));

@@ -208,9 +208,16 @@ fn parse_block(text: &str, path: &Path, cols: &Columns, units: &Units, block: us
     }
     let id_col = col("id");
     let target_col = col("target");
+    let joint_col = col("joint");
     let used: Vec<usize> = records.iter().flat_map(|r| r.cells.iter().filter_map(|c| c.0.ok())).collect();
     for (c, h) in headers.iter().enumerate() {
-        if !q_cols.contains(&c) && !used.contains(&c) && Some(c) != id_col && Some(c) != target_col && !is_marker_column(h) {
+        if !q_cols.contains(&c)
+            && !used.contains(&c)
+            && Some(c) != id_col
+            && Some(c) != target_col
+            && Some(c) != joint_col
+            && !is_marker_column(h)
+        {
             warnings.push(format!("{}: ignoring unknown column `{h}`", path.display()));
         }
     }
@@ -247,6 +254,13 @@ fn parse_block(text: &str, path: &Path, cols: &Columns, units: &Units, block: us
             .map(str::to_string)
             .unwrap_or_else(|| (row + 1).to_string());
         let target = target_col.and_then(|c| rec.get(c)).filter(|s| !s.is_empty()).map(str::to_string);
+        let joint = match joint_col.and_then(|c| rec.get(c)).filter(|s| !s.is_empty()) {
+            None => None,
+            Some(s) => match s.parse::<usize>() {
+                Ok(j) if (1..=q.len()).contains(&j) => Some(j - 1),
+                _ => return Err(Error::input(at("joint"), format!("`{s}` is not a joint number (1 to {})", q.len()))),
+            },
+        };
         for (tool, r) in records.iter().enumerate() {
             let values = r
                 .cells
@@ -265,6 +279,7 @@ fn parse_block(text: &str, path: &Path, cols: &Columns, units: &Units, block: us
                 tool,
                 block,
                 target: target.clone(),
+                joint,
             });
         }
     }

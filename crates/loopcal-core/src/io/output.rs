@@ -172,6 +172,15 @@ pub struct ResultJson {
     /// `calibration` and `validation`.
     #[serde(skip_serializing_if = "Iso::is_empty")]
     pub iso9283: Iso,
+    /// The screw axes of a screw-axis method (exchange format "Screw-axis measurement").
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub axes: Vec<crate::estimate::AxisEstimate>,
+    /// The measured Jacobians of the Jacobian measurement method.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub jacobians: Vec<crate::estimate::JacobianEstimate>,
+    /// What a derived estimator chose or found (extension).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub notes: Vec<String>,
 }
 
 /// ISO 9283 figures of the calibration and validation data (extension).
@@ -268,6 +277,9 @@ pub fn result_json(o: &Outcome) -> ResultJson {
             calibration: o.iso9283.0.clone(),
             validation: o.iso9283.1.clone(),
         },
+        axes: o.axes.clone(),
+        jacobians: o.jacobians.clone(),
+        notes: o.notes.clone(),
     }
 }
 

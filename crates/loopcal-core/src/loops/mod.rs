@@ -270,6 +270,11 @@ pub trait LoopKind: Send + Sync {
     fn measured_point(&self, _reading: &Reading) -> Option<Vector3<f64>> {
         None
     }
+    /// The measured tool orientation in the instrument frame, for kinds that measure one
+    /// in full.
+    fn measured_orientation(&self, _reading: &Reading) -> Option<nalgebra::UnitQuaternion<f64>> {
+        None
+    }
     /// The quantity of `name` if it is one of this kind's own parameters (user guesses).
     fn guess_quantity(&self, _name: &str) -> Option<Quantity> {
         None
@@ -438,6 +443,7 @@ mod tests {
                 tool: 0,
                 block: 0,
                 target: None,
+                joint: None,
             };
             let block = Block {
                 name: kind.name().into(),

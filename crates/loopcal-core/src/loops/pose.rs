@@ -90,6 +90,9 @@ impl LoopKind for Pose {
     fn measured_point(&self, r: &Reading) -> Option<Vector3<f64>> {
         Some(point(r))
     }
+    fn measured_orientation(&self, r: &Reading) -> Option<UnitQuaternion<f64>> {
+        Some(orientation(r))
+    }
     fn closure(&self, _own: &[OwnSlot], _phi: &[f64]) -> Box<dyn Closure> {
         Box::new(PoseClosure)
     }

@@ -15,6 +15,7 @@
 //! dp and the tool orientation by the rotation vector dω per unit change
 //! ([`FrameDerivatives`]). Every implementation is checked against central differences.
 
+pub mod axes;
 pub mod chain;
 pub mod convert;
 pub mod frame;

@@ -1,0 +1,188 @@
+//! Sweeps of a circle point analysis: runs of poses in which one joint moves alone
+//! (exchange format "Screw-axis measurement"). With a `joint` column, consecutive rows
+//! naming the same joint form its sweep; without one, a step between consecutive rows moves
+//! joint j when |Δq_j| exceeds [`MOVE_MIN`] and [`DOMINANCE`] times every other joint's
+//! change, and consecutive steps moving the same joint form a sweep (both end rows
+//! included). The other joints of a sweep must stay at one configuration: a joint that
+//! drifts by more than [`drift_limit`] is an error naming the rows.
+
+use crate::campaign::PoseRecord;
+use crate::error::{Error, Location, Result, Source};
+
+/// Least change of the moving joint between consecutive poses of a sweep (rad or m).
+pub const MOVE_MIN: f64 = 1e-6;
+
+/// How many times the moving joint's change must exceed every other joint's.
+pub const DOMINANCE: f64 = 20.0;
+
+/// Least drift allowed of a still joint (rad or m), whatever its stated noise.
+pub const DRIFT_MIN: f64 = 1e-5;
+
+/// The drift a still joint of noise `sigma` may show within a sweep: 5 sigma, at least
+/// [`DRIFT_MIN`].
+pub fn drift_limit(sigma: f64) -> f64 {
+    (5.0 * sigma).max(DRIFT_MIN)
+}
+
+/// One configuration of the campaign: a row's joint readings and its markers' records.
+#[derive(Debug, Clone)]
+pub struct Row<'a> {
+    /// The records of this row (one per marker).
+    pub records: Vec<&'a PoseRecord>,
+}
+
+impl Row<'_> {
+    /// Joint readings.
+    pub fn q(&self) -> &[f64] {
+        &self.records[0].q
+    }
+    /// File line.
+    pub fn line(&self) -> usize {
+        self.records[0].line
+    }
+}
+
+/// A sweep: the moving joint (0-based) and the indices of its rows.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Sweep {
+    /// The joint that moves.
+    pub joint: usize,
+    /// Rows (indices into the campaign's rows), in order.
+    pub rows: Vec<usize>,
+}
+
+/// The campaign's rows: consecutive records of one file line (several markers) form one.
+pub fn rows(poses: &[PoseRecord]) -> Vec<Row<'_>> {
+    let mut out: Vec<Row> = Vec::new();
+    for p in poses {
+        match out.last_mut() {
+            Some(r) if r.records[0].line == p.line && r.records[0].id == p.id && r.records[0].q == p.q => r.records.push(p),
+            _ => out.push(Row { records: vec![p] }),
+        }
+    }
+    out
+}
+
+/// The joint a step from `a` to `b` moves, if one joint moves alone.
+fn moving_joint(a: &[f64], b: &[f64]) -> Option<usize> {
+    let d: Vec<f64> = a.iter().zip(b).map(|(x, y)| (y - x).abs()).collect();
+    let (j, &big) = d.iter().enumerate().max_by(|x, y| x.1.total_cmp(y.1))?;
+    let others = d.iter().enumerate().filter(|(k, _)| *k != j).map(|(_, v)| *v).fold(0.0, f64::max);
+    (big > MOVE_MIN && big > DOMINANCE * others).then_some(j)
+}
+
+/// The sweeps of `rows` (module documentation), checked for drift of the still joints
+/// (`joint_sigma` per joint).
+pub fn sweeps(rows: &[Row], joint_sigma: &[f64]) -> Result<Vec<Sweep>> {
+    let labelled = rows.iter().any(|r| r.records[0].joint.is_some());
+    let mut out: Vec<Sweep> = Vec::new();
+    if labelled {
+        for (i, r) in rows.iter().enumerate() {
+            let Some(j) = r.records[0].joint else { continue };
+            match out.last_mut() {
+                Some(s) if s.joint == j && s.rows.last() == Some(&(i - 1)) => s.rows.push(i),
+                _ => out.push(Sweep { joint: j, rows: vec![i] }),
+            }
+        }
+    } else {
+        for i in 1..rows.len() {
+            let Some(j) = moving_joint(rows[i - 1].q(), rows[i].q()) else {
+                continue;
+            };
+            match out.last_mut() {
+                Some(s) if s.joint == j && s.rows.last() == Some(&(i - 1)) => s.rows.push(i),
+                _ => out.push(Sweep {
+                    joint: j,
+                    rows: vec![i - 1, i],
+                }),
+            }
+        }
+    }
+    for s in &out {
+        check_drift(rows, s, joint_sigma)?;
+    }
+    Ok(out)
+}
+
+/// An error when a still joint of sweep `s` moved more than its drift limit.
+fn check_drift(rows: &[Row], s: &Sweep, joint_sigma: &[f64]) -> Result<()> {
+    let n = rows[s.rows[0]].q().len();
+    for k in (0..n).filter(|&k| k != s.joint) {
+        let values: Vec<f64> = s.rows.iter().map(|&i| rows[i].q()[k]).collect();
+        let (lo, hi) = values
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| (a.min(v), b.max(v)));
+        let limit = drift_limit(joint_sigma.get(k).copied().unwrap_or(0.0));
+        if hi - lo > limit {
+            let (first, last) = (rows[s.rows[0]].line(), rows[*s.rows.last().unwrap_or(&s.rows[0])].line());
+            return Err(Error::input(
+                Location::of(Source::Calibration).line(first).field(format!("q{}", k + 1)),
+                format!(
+                    "in the sweep of joint {} (lines {first}-{last}) joint {} drifted by {:.3e} (more than {limit:.1e}): the other joints must stay still while one joint sweeps",
+                    s.joint + 1,
+                    k + 1,
+                    hi - lo
+                ),
+            ));
+        }
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::campaign::Reading;
+
+    fn pose(line: usize, q: Vec<f64>, joint: Option<usize>) -> PoseRecord {
+        PoseRecord {
+            id: line.to_string(),
+            line,
+            q,
+            reading: Reading::new(vec![0.0; 3]),
+            tool: 0,
+            block: 0,
+            target: None,
+            joint,
+        }
+    }
+
+    /// Sweeps of joints 1 and 3 (0-based 0 and 2) from a home configuration are found with and
+    /// without the `joint` column; a drifting joint is named.
+    #[test]
+    fn sweeps_are_found_and_drift_is_refused() {
+        let home = [0.1, 0.2, 0.3];
+        let mut poses = Vec::new();
+        for (j, steps) in [(0, 6), (2, 5)] {
+            for s in 0..steps {
+                let mut q = home.to_vec();
+                q[j] += 0.2 * s as f64;
+                poses.push(pose(poses.len() + 2, q, None));
+            }
+        }
+        let r = rows(&poses);
+        let found = sweeps(&r, &[0.0; 3]).unwrap();
+        assert_eq!(found.len(), 2, "{found:?}");
+        // The step back to home moves joint 1 alone too: home is on its circle.
+        assert_eq!((found[0].joint, found[0].rows.clone()), (0, (0..7).collect::<Vec<_>>()));
+        assert_eq!((found[1].joint, found[1].rows.clone()), (2, (6..11).collect::<Vec<_>>()));
+        let labelled: Vec<PoseRecord> = poses
+            .iter()
+            .enumerate()
+            .map(|(i, p)| PoseRecord {
+                joint: Some(if i < 6 { 0 } else { 2 }),
+                ..p.clone()
+            })
+            .collect();
+        let by_label = sweeps(&rows(&labelled), &[0.0; 3]).unwrap();
+        assert_eq!(by_label[0].rows, (0..6).collect::<Vec<_>>());
+        assert_eq!(by_label[1], found[1]);
+        // Joint 2 drifts by 1 mrad during joint 1's labelled sweep.
+        let mut drifting = labelled.clone();
+        drifting[3].q[1] += 1e-3;
+        let e = sweeps(&rows(&drifting), &[0.0; 3]).unwrap_err().to_string();
+        assert!(e.contains("joint 2 drifted") && e.contains("sweep of joint 1"), "{e}");
+        // ... which a stated joint noise of 1 mrad allows.
+        assert!(sweeps(&rows(&drifting), &[1e-3; 3]).is_ok());
+    }
+}
