@@ -90,3 +90,132 @@ fn reported_standard_errors_match_the_scatter() {
     eprintln!("{} parameters: overall z RMS {overall:.3}", names.len());
     assert!((overall - 1.0).abs() < 0.1, "overall z RMS {overall}");
 }
+
+/// The setup's DH table moved far off (lengths +5 cm, angles +0.3 rad): the nominal only
+/// chooses among equivalent parameter sets, so circle point analysis gives the same arm.
+#[test]
+fn a_wrong_nominal_does_no_harm() {
+    use loopcal_core::model::serial::SerialArm;
+    let s = with_estimator("puma560_dh.toml", "cpa");
+    for noise_free in [true, false] {
+        let sim = simulate(
+            &s.spec,
+            &SimOptions {
+                poses: 150,
+                noise_free,
+                seed: 8,
+                ..Default::default()
+            },
+        );
+        let (calib, valid) = (Campaign::of(sim.calibration), Campaign::of(sim.validation));
+        let right = calibrate(&s.spec, &calib, Some(&valid)).unwrap();
+        let mut wrong = s.spec.clone();
+        let mut arm = s.spec.robot.as_any().downcast_ref::<SerialArm>().unwrap().clone();
+        for row in &mut arm.joints {
+            row.a += 0.05;
+            row.d += 0.05;
+            row.alpha += 0.3;
+            row.theta += 0.3;
+        }
+        wrong.robot = Box::new(arm);
+        let o = calibrate(&wrong, &calib, Some(&valid)).unwrap();
+        let (r, w) = (right.validation.unwrap(), o.validation.unwrap());
+        eprintln!(
+            "noise-free {noise_free}: before {:.1} mm (wrong nominal) vs {:.2} mm; after {:.3e} vs {:.3e} m",
+            w.0.rms * 1e3,
+            r.0.rms * 1e3,
+            w.1.rms,
+            r.1.rms
+        );
+        assert!(w.0.rms > 50.0 * r.0.rms.max(1e-3), "the nominal is far off");
+        assert!((w.1.rms - r.1.rms).abs() <= 1e-9 + 1e-6 * r.1.rms, "{} vs {}", w.1.rms, r.1.rms);
+        if noise_free {
+            assert!(w.1.rms < 1e-9);
+        }
+    }
+}
+
+/// Sweeps that cannot give an axis are named: a joint never moved alone, an arc too short,
+/// a still joint that drifted, points off their plane; and the setups CPA cannot serve.
+#[test]
+fn degenerate_sweeps_are_named() {
+    let s = with_estimator("puma560_dh.toml", "cpa");
+    let opts = SimOptions {
+        poses: 120,
+        seed: 9,
+        ..Default::default()
+    };
+    let sim = simulate(&s.spec, &opts);
+    let err = |spec: &loopcal_core::calibrate::Spec, poses: Vec<loopcal_core::campaign::PoseRecord>| match calibrate(
+        spec,
+        &Campaign::of(poses),
+        None,
+    ) {
+        Ok(o) => panic!("expected an error, got a calibration with notes {:?}", o.notes),
+        Err(e) => e.to_string(),
+    };
+    // Joint 3 never sweeps.
+    let without: Vec<_> = sim.calibration.iter().filter(|p| p.joint != Some(2)).cloned().collect();
+    let e = err(&s.spec, without);
+    assert!(e.contains("joint 3 never moves alone"), "{e}");
+    // Joint 2 swept over about 5 degrees only.
+    let mut narrow = s.spec.clone();
+    let lo = narrow.limits[1].0;
+    narrow.limits[1] = (lo, lo + 0.11);
+    let e = err(&narrow, simulate(&narrow, &opts).calibration);
+    assert!(e.contains("joint 2") && e.contains("degrees") && e.contains("10.00"), "{e}");
+    // Joint 2 drifts during joint 1's sweep.
+    let mut drift = sim.calibration.clone();
+    let k = drift.iter().position(|p| p.joint == Some(0)).unwrap() + 3;
+    drift[k].q[1] += 2e-3;
+    let e = err(&s.spec, drift);
+    assert!(e.contains("sweep of joint 1") && e.contains("joint 2 drifted"), "{e}");
+    // Joint 5's points about 1 mm off their plane (the marker slipped), with noise-free
+    // joints: offsets along (1, 1, 1), which is far from the sweep's plane.
+    let mut bent = sim.calibration.clone();
+    for (i, p) in bent.iter_mut().filter(|p| p.joint == Some(4)).enumerate() {
+        let o = if i % 2 == 0 { 1e-3 } else { -1e-3 };
+        for c in 0..3 {
+            p.reading.values[c] += o;
+        }
+    }
+    let e = err(&s.spec, bent);
+    assert!(e.contains("joint 5") && e.contains("off their plane"), "{e}");
+    // Not a tool point measurement.
+    let mut distance = s.spec.clone();
+    distance.blocks[0].kind = loopcal_core::loops::registry::find("distance").unwrap();
+    let e = err(&distance, sim.calibration.clone());
+    assert!(e.contains("measurement.kind") || e.contains("position"), "{e}");
+}
+
+/// `cpa+lm` starts least squares from the circle point analysis: on noisy sweeps it ends
+/// where `lm` from the nominal ends, and no worse than `cpa` alone on validation.
+#[test]
+fn cpa_then_lm_refines_to_the_least_squares_solution() {
+    let s = with_estimator("puma560_dh.toml", "cpa+lm");
+    let sim = simulate(
+        &s.spec,
+        &SimOptions {
+            poses: 150,
+            seed: 10,
+            ..Default::default()
+        },
+    );
+    let (calib, valid) = (Campaign::of(sim.calibration), Campaign::of(sim.validation));
+    let refined = calibrate(&s.spec, &calib, Some(&valid)).unwrap();
+    let lm = calibrate(&with_estimator("puma560_dh.toml", "lm").spec, &calib, Some(&valid)).unwrap();
+    let cpa = calibrate(&with_estimator("puma560_dh.toml", "cpa").spec, &calib, Some(&valid)).unwrap();
+    let v = |o: &loopcal_core::calibrate::Outcome| o.validation.as_ref().unwrap().1.rms;
+    eprintln!(
+        "validation: cpa {:.2} um, cpa+lm {:.2} um ({} iterations), lm {:.2} um ({} iterations)",
+        v(&cpa) * 1e6,
+        v(&refined) * 1e6,
+        refined.solve.iterations,
+        v(&lm) * 1e6,
+        lm.solve.iterations
+    );
+    assert!(refined.solve.converged && !refined.axes.is_empty());
+    assert!((v(&refined) - v(&lm)).abs() < 0.02 * v(&lm), "{} vs {}", v(&refined), v(&lm));
+    assert!(v(&refined) <= v(&cpa) * 1.001);
+    assert!((refined.solve.data_cost() - lm.solve.data_cost()).abs() < 1e-6 * lm.solve.data_cost());
+}

@@ -412,6 +412,42 @@ fn parameters(d: &mut Doc, o: &Outcome) {
         );
     }
     d.h += "</table>\n";
+    screw_axes(d, o);
+}
+
+/// The measured screw axes of a screw-axis method, and what its derivation chose.
+fn screw_axes(d: &mut Doc, o: &Outcome) {
+    if !o.axes.is_empty() {
+        d.h += "<p>The joints' screw axes measured by the method, in the measurement frame (point: the fitted \
+circle's centre, or the sweep's centroid for a prismatic joint), from which the parameters above are derived.</p>\n\
+<table id=\"axes\"><tr><th>joint</th><th>direction</th><th>point (mm)</th><th>radius</th><th>fit RMS</th>\
+<th>points</th><th>std direction</th><th>std point</th></tr>\n";
+        for a in &o.axes {
+            let [ux, uy, uz] = a.direction;
+            let [px, py, pz] = a.point;
+            let _ = writeln!(
+                d.h,
+                "<tr><td>{}</td><td>{ux:.6}, {uy:.6}, {uz:.6}</td><td>{:.3}, {:.3}, {:.3}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>",
+                a.joint,
+                px * 1e3,
+                py * 1e3,
+                pz * 1e3,
+                mm(a.radius),
+                mm(a.rms),
+                a.poses,
+                show_std(a.std_direction, Quantity::Angle),
+                mm(a.std_point)
+            );
+        }
+        d.h += "</table>\n";
+    }
+    if !o.notes.is_empty() {
+        d.h += "<p>How the parameters were derived:</p>\n<ul id=\"notes\">\n";
+        for n in &o.notes {
+            let _ = writeln!(d.h, "<li>{}</li>", esc(n));
+        }
+        d.h += "</ul>\n";
+    }
 }
 
 fn unidentifiable(d: &mut Doc, o: &Outcome) {

@@ -1342,3 +1342,48 @@ fn compensated_commands_and_monte_carlo() {
     let o = run(&["simulate", s(&puma_nominal()), "--monte-carlo", "0"]);
     assert_eq!(o.status.code(), Some(2), "{}", describe(&o));
 }
+
+/// Circle point analysis through the command line: `simulate` sweeps each joint alone for a
+/// `cpa` setup (a `joint` column), `calibrate` writes the axes of the exchange format, and
+/// data CPA cannot use are refused with the file, line and joint.
+#[test]
+fn circle_point_analysis_end_to_end() {
+    let tmp = TempDir::new().unwrap();
+    let setup = tmp.path().join("cpa.toml");
+    let text = read(&puma_nominal()).replace("[identify]", "[method]\nestimator = \"cpa\"\n\n[identify]");
+    write(&setup, &text);
+    let sim = simulate(&tmp, &setup, 120, 4, "sim");
+    let (header, rows) = split_csv(&read(&sim.join("calibration.csv")));
+    assert_eq!(header[1], "joint", "{header:?}");
+    let res = tmp.path().join("res");
+    let o = calibrate(&sim.join("setup.toml"), &res, &[]);
+    assert_eq!(o.status.code(), Some(0), "{}", describe(&o));
+    let r = read_json(&res.join("result.json"));
+    assert_eq!(r["estimator"], "cpa");
+    let axes = r["axes"].as_array().unwrap();
+    assert_eq!(axes.len(), 6);
+    for (j, a) in axes.iter().enumerate() {
+        assert_eq!(a["joint"], j + 1);
+        let d: Vec<f64> = a["direction"].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect();
+        assert!((d.iter().map(|v| v * v).sum::<f64>() - 1.0).abs() < 1e-12);
+        for key in ["point", "radius", "rms", "poses", "std_direction", "std_point"] {
+            assert!(!a[key].is_null(), "axis {j}: {key}");
+        }
+        assert!(a["std_direction"].as_f64().unwrap() > 0.0 && a["rms"].as_f64().unwrap() < 1e-4);
+    }
+    assert!(num(&r, "/validation/rms_after") < 5e-4, "{}", r["validation"]);
+    assert!(read(&res.join("report.html")).contains("id=\"axes\""));
+    // Without joint 3's sweep: refused, naming the joint.
+    let jcol = col(&header, "joint");
+    let kept: Vec<Vec<String>> = rows.iter().filter(|r| r[jcol] != "3").cloned().collect();
+    let data = sim.join("calibration.csv");
+    write(&data, &join_csv(&header, &kept));
+    let o = calibrate(&sim.join("setup.toml"), &res, &[]);
+    assert_bad_input(&o, &data, &["joint 3 never moves alone"]);
+    // A joint number out of range in the `joint` column.
+    let mut bad = rows.clone();
+    bad[4][jcol] = "9".into();
+    write(&data, &join_csv(&header, &bad));
+    let o = calibrate(&sim.join("setup.toml"), &res, &[]);
+    assert_bad_input(&o, &data, &["line 6", "joint", "1 to 6"]);
+}

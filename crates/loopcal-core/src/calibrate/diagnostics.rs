@@ -121,8 +121,16 @@ pub fn warnings(f: &Findings) -> (Vec<String>, bool) {
             let moved = (f.estimate[k] - p.nominal).abs();
             let limit = 5.0 * PLAUSIBLE_MOVE.of(p.quantity);
             if moved > limit {
+                // Standard error of this parameter, when it is as large as the move: the
+                // parameterisation is ill-conditioned there (nearly parallel DH axes).
+                let std = f.free.iter().position(|&x| x == k).map_or(0.0, |c| f.covariance.std[c]);
+                let why = if std > 0.3 * moved {
+                    format!(" with a standard error of {std:.3e}: ill-conditioned there (nearly parallel axes?)")
+                } else {
+                    String::new()
+                };
                 warnings.push(format!(
-                    "{} moved implausibly far from nominal ({moved:.4e}, more than {limit:.3e})",
+                    "{} moved implausibly far from nominal ({moved:.4e}, more than {limit:.3e}){why}",
                     p.name
                 ));
             }
