@@ -50,6 +50,9 @@ pub struct SimOptions {
     /// True values of blocks' own parameters (by name) instead of drawn ones (the geometry a
     /// plan was made for).
     pub geometry: Vec<(String, f64)>,
+    /// Samples per calibration pose (rows sharing an id, each with its own instrument and
+    /// joint-reading noise; averaged by the calibration).
+    pub samples: usize,
 }
 
 impl Default for SimOptions {
@@ -67,6 +70,7 @@ impl Default for SimOptions {
             planes: 1,
             configurations: None,
             geometry: Vec::new(),
+            samples: 1,
         }
     }
 }
@@ -438,7 +442,12 @@ pub fn simulate(spec: &Spec, opts: &SimOptions) -> Simulated {
         (None, Some((list, _))) => Configurations::Given(list),
         (None, None) => Configurations::Random(opts.poses),
     };
-    let mut calibration = draw(spec, model, &loops, &truth, configs, !opts.noise_free, &mut rng);
+    // Repeated samples of instrument readings (constraints have none to repeat).
+    let repeat = opts.samples > 1 && !opts.noise_free && loops.blocks.iter().all(|b| b.kind.end_joint().sensed > 0);
+    let mut calibration = draw(spec, model, &loops, &truth, configs, !opts.noise_free && !repeat, &mut rng);
+    if repeat {
+        calibration = repeated_samples(spec, &loops, &calibration, opts.samples, &mut rng);
+    }
     if let Some((_, joints)) = &swept {
         for p in &mut calibration {
             p.joint = p.id.parse::<usize>().ok().and_then(|i| joints.get(i.wrapping_sub(1)).copied());
@@ -461,6 +470,34 @@ pub fn simulate(spec: &Spec, opts: &SimOptions) -> Simulated {
         calibration,
         validation,
     }
+}
+
+/// `k` noisy samples of each noise-free pose of `records` (instrument readings and joint
+/// readings), sharing its id, in order.
+fn repeated_samples(spec: &Spec, loops: &Loops, records: &[PoseRecord], k: usize, rng: &mut dyn RngCore) -> Vec<PoseRecord> {
+    let mut out = Vec::with_capacity(records.len() * k);
+    let mut start = 0;
+    while start < records.len() {
+        let end = (start..records.len())
+            .find(|&i| records[i].id != records[start].id)
+            .unwrap_or(records.len());
+        let group = &records[start..end];
+        let block = &loops.blocks[group[0].block];
+        for _ in 0..k {
+            let q: Vec<f64> = group[0].q.iter().zip(&spec.joint_sigma).map(|(v, s)| v + s * unit(rng)).collect();
+            let line = out.len() / group.len() + 2;
+            for r in group {
+                out.push(PoseRecord {
+                    q: q.clone(),
+                    reading: noisy(block, &r.reading, rng),
+                    line,
+                    ..r.clone()
+                });
+            }
+        }
+        start = end;
+    }
+    out
 }
 
 /// Share of each joint's range that a simulated sweep covers (centred in the range).

@@ -219,3 +219,39 @@ fn cpa_then_lm_refines_to_the_least_squares_solution() {
     assert!(v(&refined) <= v(&cpa) * 1.001);
     assert!((refined.solve.data_cost() - lm.solve.data_cost()).abs() < 1e-6 * lm.solve.data_cost());
 }
+
+/// 25 samples per pose (rows sharing an id): averaged before the analysis, their pooled
+/// scatter recovers the instrument's sigma, and the averaged campaign calibrates better
+/// than one sample per pose.
+#[test]
+fn repeated_samples_are_averaged() {
+    let s = with_estimator("sarcos5_dh_cpa.toml", "cpa");
+    let run = |samples: usize| {
+        let sim = simulate(
+            &s.spec,
+            &SimOptions {
+                poses: 100,
+                samples,
+                seed: 12,
+                ..Default::default()
+            },
+        );
+        let rows = sim.calibration.len();
+        let o = calibrate(&s.spec, &Campaign::of(sim.calibration), Some(&Campaign::of(sim.validation))).unwrap();
+        (rows, o)
+    };
+    let (rows, many) = run(25);
+    let (_, one) = run(1);
+    let r = many.repeated.as_ref().expect("repeated samples found");
+    assert_eq!((r.rows, r.poses, many.poses), (rows, rows / 25, rows / 25));
+    let sigma = r.sigma.unwrap();
+    eprintln!(
+        "pooled sigma {sigma:.3e} m (stated 1e-4); validation {:.1} um with 25 samples, {:.1} um with one",
+        many.validation.as_ref().unwrap().1.rms * 1e6,
+        one.validation.as_ref().unwrap().1.rms * 1e6
+    );
+    assert!((sigma / 1e-4 - 1.0).abs() < 0.1, "{sigma}");
+    assert!(one.repeated.is_none());
+    assert!(many.validation.unwrap().1.rms < 0.5 * one.validation.unwrap().1.rms);
+    assert!(many.notes.iter().any(|n| n.contains("per-sample sigma")));
+}

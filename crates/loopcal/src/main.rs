@@ -19,6 +19,7 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 use loopcal_core::analysis::stats::ErrorStats;
+use loopcal_core::calibrate::samples::average;
 use loopcal_core::calibrate::{calibrate, Outcome};
 use loopcal_core::campaign::{Campaign, PoseRecord};
 use loopcal_core::io::{campaign, mechanism, output, setup};
@@ -82,6 +83,10 @@ enum Command {
         /// Planes of a `plane` campaign (touches alternate between them).
         #[arg(long, default_value_t = 1)]
         planes: usize,
+        /// Samples per calibration pose (rows sharing an id, each with its own noise; the
+        /// calibration averages them).
+        #[arg(long, default_value_t = 1)]
+        samples: usize,
         /// Print a JSON summary on stdout.
         #[arg(long)]
         json: bool,
@@ -182,6 +187,7 @@ fn main() -> ExitCode {
             validation_noise,
             noise_free,
             planes,
+            samples,
             json,
             monte_carlo,
             out,
@@ -193,6 +199,7 @@ fn main() -> ExitCode {
                 validation_noise,
                 noise_free,
                 planes,
+                samples: samples.max(1),
                 ..Default::default()
             };
             match (monte_carlo, out) {
@@ -247,6 +254,10 @@ fn run_calibrate(setup_path: &Path, out: &Path, json: bool, quiet: bool) -> Resu
         eprintln!("warning: {w}");
     }
     make_dir(out)?;
+    // The poses as the calibration saw them: repeated samples averaged.
+    let kinds: Vec<_> = s.spec.blocks.iter().map(|b| b.kind).collect();
+    let calib = Campaign::of(average(&kinds, &calib.poses).0);
+    let valid = valid.map(|v| Campaign::of(average(&kinds, &v.poses).0));
     let r = output::result_json(&o);
     output::write_result_json(out, &r)?;
     output::write_calibrated_toml(&s, &o, out)?;

@@ -9,6 +9,7 @@
 pub mod diagnostics;
 pub mod guards;
 pub mod prepare;
+pub mod samples;
 pub mod select;
 pub mod spec;
 
@@ -99,8 +100,11 @@ pub struct Outcome {
     pub axes: Vec<AxisEstimate>,
     /// The Jacobians the Jacobian measurement method measured.
     pub jacobians: Vec<JacobianEstimate>,
-    /// What a derived estimator chose or found (conventions, degenerate geometry).
+    /// What a derived estimator chose or found (conventions, degenerate geometry), and
+    /// what the repeated samples say of the noise.
     pub notes: Vec<String>,
+    /// The repeated samples averaged (rows sharing an id), if any.
+    pub repeated: Option<samples::RepeatedSamples>,
 }
 
 impl Outcome {
@@ -261,6 +265,12 @@ fn solve_iteratively(spec: &Spec, prepared: &prepare::Prepared, poses: &[PoseRec
 
 /// Runs the whole calibration of `spec` on `calib` (and scores on `valid`).
 pub fn calibrate(spec: &Spec, calib: &Campaign, valid: Option<&Campaign>) -> Result<Outcome> {
+    // Repeated samples of a pose (rows sharing an id) are averaged first.
+    let kinds: Vec<&'static dyn crate::loops::LoopKind> = spec.blocks.iter().map(|b| b.kind).collect();
+    let (calib_poses, repeated) = samples::average(&kinds, &calib.poses);
+    let calib = &Campaign::of(calib_poses);
+    let valid_owned = valid.map(|v| Campaign::of(samples::average(&kinds, &v.poses).0));
+    let valid = valid_owned.as_ref();
     let prepared = prepare::prepare(spec, calib, valid)?;
     let (model, layout, loops) = (&*prepared.model, &prepared.layout, &prepared.loops);
     let poses = &calib.poses[..];
@@ -332,7 +342,10 @@ pub fn calibrate(spec: &Spec, calib: &Campaign, valid: Option<&Campaign>) -> Res
     });
     warnings.extend(report.warnings.iter().cloned());
     let robot = spec.robot.with_values(layout, &estimate);
-    let (axes, jacobians, notes) = derived.map_or_else(Default::default, |d| (d.axes, d.jacobians, d.notes));
+    let (axes, jacobians, mut notes) = derived.map_or_else(Default::default, |d| (d.axes, d.jacobians, d.notes));
+    if let Some(r) = &repeated {
+        notes.push(samples::describe(r, &spec.blocks));
+    }
     Ok(Outcome {
         model: prepared.model.clone(),
         robot,
@@ -360,6 +373,7 @@ pub fn calibrate(spec: &Spec, calib: &Campaign, valid: Option<&Campaign>) -> Res
         axes,
         jacobians,
         notes,
+        repeated,
     })
 }
 

@@ -181,6 +181,9 @@ pub struct ResultJson {
     /// What a derived estimator chose or found (extension).
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub notes: Vec<String>,
+    /// Repeated samples averaged (rows sharing an id), with their scatter (extension).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub repeated_samples: Option<crate::calibrate::samples::RepeatedSamples>,
 }
 
 /// ISO 9283 figures of the calibration and validation data (extension).
@@ -280,6 +283,7 @@ pub fn result_json(o: &Outcome) -> ResultJson {
         axes: o.axes.clone(),
         jacobians: o.jacobians.clone(),
         notes: o.notes.clone(),
+        repeated_samples: o.repeated.clone(),
     }
 }
 

@@ -270,6 +270,13 @@ pub trait LoopKind: Send + Sync {
     fn measured_point(&self, _reading: &Reading) -> Option<Vector3<f64>> {
         None
     }
+    /// The mean of repeated readings of one pose (component-wise; kinds with unit
+    /// quaternions or directions renormalise them).
+    fn average(&self, readings: &[&Reading]) -> Reading {
+        let n = readings.first().map_or(0, |r| r.values.len());
+        let k = readings.len().max(1) as f64;
+        Reading::new((0..n).map(|i| readings.iter().map(|r| r.values[i]).sum::<f64>() / k).collect())
+    }
     /// The measured tool orientation in the instrument frame, for kinds that measure one
     /// in full.
     fn measured_orientation(&self, _reading: &Reading) -> Option<nalgebra::UnitQuaternion<f64>> {

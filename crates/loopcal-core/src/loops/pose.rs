@@ -93,6 +93,17 @@ impl LoopKind for Pose {
     fn measured_orientation(&self, r: &Reading) -> Option<UnitQuaternion<f64>> {
         Some(orientation(r))
     }
+    /// Mean point, and the normalised sum of the quaternions turned into one hemisphere.
+    fn average(&self, readings: &[&Reading]) -> Reading {
+        let k = readings.len().max(1) as f64;
+        let p = readings.iter().map(|r| point(r)).sum::<Vector3<f64>>() / k;
+        let first = readings.first().map_or(UnitQuaternion::identity(), |r| orientation(r));
+        let sum = readings.iter().fold(Quaternion::new(0.0, 0.0, 0.0, 0.0), |acc, r| {
+            let q = orientation(r).into_inner();
+            acc + if q.coords.dot(&first.coords) < 0.0 { -q } else { q }
+        });
+        reading_of(p, UnitQuaternion::from_quaternion(sum))
+    }
     fn closure(&self, _own: &[OwnSlot], _phi: &[f64]) -> Box<dyn Closure> {
         Box::new(PoseClosure)
     }

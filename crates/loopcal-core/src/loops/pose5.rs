@@ -82,6 +82,13 @@ impl LoopKind for Pose5 {
     fn measured_point(&self, r: &Reading) -> Option<Vector3<f64>> {
         Some(point(r))
     }
+    /// Mean point and normalised mean direction.
+    fn average(&self, readings: &[&Reading]) -> Reading {
+        let k = readings.len().max(1) as f64;
+        let p = readings.iter().map(|r| point(r)).sum::<Vector3<f64>>() / k;
+        let u = readings.iter().map(|r| direction(r)).sum::<Vector3<f64>>();
+        reading_of(p, u.try_normalize(0.0).unwrap_or_else(Vector3::z))
+    }
     fn closure(&self, _own: &[OwnSlot], _phi: &[f64]) -> Box<dyn Closure> {
         Box::new(Pose5Closure)
     }
