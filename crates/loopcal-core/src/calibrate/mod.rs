@@ -266,11 +266,25 @@ fn solve_iteratively(spec: &Spec, prepared: &prepare::Prepared, poses: &[PoseRec
 /// Runs the whole calibration of `spec` on `calib` (and scores on `valid`).
 pub fn calibrate(spec: &Spec, calib: &Campaign, valid: Option<&Campaign>) -> Result<Outcome> {
     // Repeated samples of a pose (rows sharing an id) are averaged first.
+    let calib_blocks = spec.blocks.clone();
     let kinds: Vec<&'static dyn crate::loops::LoopKind> = spec.blocks.iter().map(|b| b.kind).collect();
     let (calib_poses, repeated) = samples::average(&kinds, &calib.poses);
     let calib = &Campaign::of(calib_poses);
     let valid_owned = valid.map(|v| Campaign::of(samples::average(&kinds, &v.poses).0));
     let valid = valid_owned.as_ref();
+    let averaged_spec;
+    let spec = match &repeated {
+        Some(r) => {
+            let mut s = spec.clone();
+            for (b, k) in s.blocks.iter_mut().zip(&r.samples_per_pose) {
+                b.noise.sigma /= k.sqrt();
+                b.noise.sigma_angle /= k.sqrt();
+            }
+            averaged_spec = s;
+            &averaged_spec
+        }
+        None => spec,
+    };
     let prepared = prepare::prepare(spec, calib, valid)?;
     let (model, layout, loops) = (&*prepared.model, &prepared.layout, &prepared.loops);
     let poses = &calib.poses[..];
@@ -344,7 +358,7 @@ pub fn calibrate(spec: &Spec, calib: &Campaign, valid: Option<&Campaign>) -> Res
     let robot = spec.robot.with_values(layout, &estimate);
     let (axes, jacobians, mut notes) = derived.map_or_else(Default::default, |d| (d.axes, d.jacobians, d.notes));
     if let Some(r) = &repeated {
-        notes.push(samples::describe(r, &spec.blocks));
+        notes.push(samples::describe(r, &calib_blocks));
     }
     Ok(Outcome {
         model: prepared.model.clone(),

@@ -5,7 +5,8 @@
 //! the per-sample standard deviation of a point coordinate,
 //! s = sqrt(sum_poses sum_samples |x - x̄|² / (3 sum_poses (k - 1))), likewise for the
 //! orientation (rotation vector to the mean orientation) where the kind measures one.
-//! The mean of k samples then has s / sqrt(k).
+//! The mean of k samples then has s / sqrt(k); the stated sigma is per sample, so the
+//! calibration weighs the averaged poses with sigma / sqrt(k) (k the block's mean).
 
 use serde::Serialize;
 
@@ -38,6 +39,9 @@ pub struct RepeatedSamples {
     pub sigma_angle: Option<f64>,
     /// Per repeated pose.
     pub per_pose: Vec<PoseScatter>,
+    /// Mean samples per pose, by block: the stated sigma is per sample, so the averaged
+    /// poses are weighted with sigma / sqrt(this).
+    pub samples_per_pose: Vec<f64>,
 }
 
 /// Averages the samples of each pose (records sharing id, marker and block; in the order of
@@ -102,6 +106,16 @@ pub fn average(kinds: &[&'static dyn LoopKind], poses: &[PoseRecord]) -> (Vec<Po
         });
     }
     let pooled = |ss: f64, dof: usize| (dof > 0).then(|| (ss / dof as f64).sqrt());
+    let samples_per_pose: Vec<f64> = (0..kinds.len())
+        .map(|b| {
+            let sizes: Vec<usize> = groups.iter().filter(|g| g[0].block == b).map(|g| g.len()).collect();
+            if sizes.is_empty() {
+                1.0
+            } else {
+                sizes.iter().sum::<usize>() as f64 / sizes.len() as f64
+            }
+        })
+        .collect();
     let stats = RepeatedSamples {
         rows: poses.len(),
         poses: out.len(),
@@ -109,6 +123,7 @@ pub fn average(kinds: &[&'static dyn LoopKind], poses: &[PoseRecord]) -> (Vec<Po
         sigma: pooled(point_ss, point_dof),
         sigma_angle: pooled(angle_ss, angle_dof),
         per_pose,
+        samples_per_pose,
     };
     (out, Some(stats))
 }
@@ -127,6 +142,7 @@ pub fn describe(r: &RepeatedSamples, blocks: &[super::BlockSpec]) -> String {
             sigma / k.sqrt()
         );
     }
+    s += "; the stated sigma is taken per sample, so the averaged poses are weighted with sigma / sqrt(samples)";
     if let Some(a) = r.sigma_angle {
         s += &format!(", and {a:.3e} rad per sample in orientation");
     }
