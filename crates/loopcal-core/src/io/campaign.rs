@@ -63,6 +63,13 @@ pub fn csv_text(setup: &Setup, poses: &[PoseRecord]) -> String {
     for c in &extra {
         s += &format!(",{}", c.name);
     }
+    // Per-joint columns (one block: the kinds that have them are not mixed).
+    let per_joint = kinds.first().map_or(&[][..], |k| k.columns().per_joint);
+    for c in per_joint {
+        for j in 1..=columns.len() {
+            s += &format!(",{}{j}", c.name);
+        }
+    }
     s.push('\n');
     let tools = markers.len().max(1);
     for row in poses.chunks(tools) {
@@ -96,6 +103,17 @@ pub fn csv_text(setup: &Setup, poses: &[PoseRecord]) -> String {
             match spec.extra.iter().position(|e| e.name == c.name) {
                 Some(i) => s += &format!(",{}", cell(setup, c, first.reading.values[skip + i])),
                 None => s.push(','),
+            }
+        }
+        let n = types.len();
+        for (p, c) in spec.per_joint.iter().enumerate() {
+            for (j, t) in types.iter().enumerate() {
+                let v = first.reading.values[skip + spec.extra.len() + p * n + j];
+                let unit = match c.unit {
+                    ColumnUnit::Joint => setup.units.joint(*t),
+                    u => setup.units.column(u),
+                };
+                s += &format!(",{}", v / unit);
             }
         }
         s.push('\n');

@@ -204,6 +204,17 @@ fn parse_block(text: &str, path: &Path, cols: &Columns, units: &Units, block: us
             };
             cells.push((at, c.unit, c.name.to_string()));
         }
+        for c in spec.per_joint {
+            for (j, t) in joint_types.iter().enumerate() {
+                let name = format!("{}{}", c.name, j + 1);
+                let unit = match (c.unit, t) {
+                    (ColumnUnit::Joint, JointType::Revolute) => ColumnUnit::Angle,
+                    (ColumnUnit::Joint, JointType::Prismatic) => ColumnUnit::Length,
+                    (u, _) => u,
+                };
+                cells.push((Ok(need(&name)?), unit, name));
+            }
+        }
         records.push(ReadingCells { cells });
     }
     let id_col = col("id");

@@ -55,7 +55,7 @@ impl Units {
         match unit {
             ColumnUnit::Length => self.length,
             ColumnUnit::Angle => self.angle,
-            ColumnUnit::Ratio | ColumnUnit::Label(_) => 1.0,
+            ColumnUnit::Ratio | ColumnUnit::Label(_) | ColumnUnit::Joint => 1.0,
         }
     }
 }

@@ -30,6 +30,7 @@ const DESCRIPTION: Description = Description {
     columns: Columns {
         marker_point: false,
         extra: &D,
+        per_joint: &[],
     },
     reading_noise: &[Quantity::Length],
 };

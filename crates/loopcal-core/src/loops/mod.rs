@@ -44,6 +44,7 @@ pub mod position;
 pub mod registry;
 pub mod rigid;
 mod shared;
+pub mod statics;
 pub mod theodolite;
 
 use nalgebra::{Isometry3, Vector3};
@@ -130,6 +131,9 @@ pub enum ColumnUnit {
     Ratio,
     /// A non-negative integer label; the text says what it labels ("plane id").
     Label(&'static str),
+    /// The joint's own unit (the angle unit for revolute joints, the length unit for
+    /// prismatic ones), for per-joint columns such as joint rates.
+    Joint,
 }
 
 /// One CSV column of a reading.
@@ -158,6 +162,9 @@ pub struct Columns {
     pub marker_point: bool,
     /// Further columns, once per row, after the point.
     pub extra: &'static [Column],
+    /// Columns once per joint, named by a prefix and the joint number (`tau1 ... taun`),
+    /// after the extra ones, joint by joint within each prefix.
+    pub per_joint: &'static [Column],
 }
 
 impl Columns {
@@ -165,6 +172,7 @@ impl Columns {
     pub const NONE: Columns = Columns {
         marker_point: false,
         extra: &[],
+        per_joint: &[],
     };
 }
 
@@ -299,6 +307,16 @@ pub trait LoopKind: Send + Sync {
     /// The closure of a block whose own parameters sit at `own` (in [`Self::start`] order)
     /// with values in `phi`.
     fn closure(&self, own: &[OwnSlot], phi: &[f64]) -> Box<dyn Closure>;
+    /// Noise keys of `[measurement]` this kind needs beyond `sigma` (all required), with
+    /// their file units ([`ColumnUnit::Joint`]: the joints' own units).
+    fn extra_sigmas(&self) -> &'static [(&'static str, ColumnUnit)] {
+        &[]
+    }
+    /// The kind of the `[validation]` data when it is not this one (the data of the
+    /// Jacobian measurement method are scored on measured tool points).
+    fn validation_kind(&self) -> Option<&'static str> {
+        None
+    }
 }
 
 /// A loop kind with its own geometry in place: evaluates one pose.

@@ -55,6 +55,7 @@ const DESCRIPTION: Description = Description {
             unit: ColumnUnit::Label("plane id"),
             default: Some(0.0),
         }],
+        per_joint: &[],
     },
     reading_noise: &[],
 };

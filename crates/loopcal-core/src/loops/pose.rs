@@ -54,6 +54,7 @@ const DESCRIPTION: Description = Description {
     columns: Columns {
         marker_point: true,
         extra: &Q,
+        per_joint: &[],
     },
     reading_noise: &[
         Quantity::Length,

@@ -48,6 +48,7 @@ const DESCRIPTION: Description = Description {
     columns: Columns {
         marker_point: true,
         extra: &U,
+        per_joint: &[],
     },
     reading_noise: &[
         Quantity::Length,

@@ -24,6 +24,7 @@ const DESCRIPTION: Description = Description {
     columns: Columns {
         marker_point: true,
         extra: &[],
+        per_joint: &[],
     },
     reading_noise: &[Quantity::Length; 3],
 };

@@ -31,6 +31,7 @@ const DESCRIPTION: Description = Description {
     columns: Columns {
         marker_point: false,
         extra: &A,
+        per_joint: &[],
     },
     reading_noise: &[Quantity::Angle, Quantity::Angle],
 };
