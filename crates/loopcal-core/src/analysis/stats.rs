@@ -19,11 +19,26 @@ pub struct ErrorStats {
 }
 
 /// Errors of the model `phi` on `poses`.
+/// Poses of blocks that close no loop equation (the Jacobian method's data) have no error:
+/// without other poses, the RMS and largest errors are NaN.
 pub fn error_stats(model: &dyn Kinematics, loops: &Loops, phi: &[f64], poses: &[PoseRecord]) -> ErrorStats {
+    let closing: Vec<PoseRecord>;
+    let poses = if poses.iter().any(|p| loops.block(p).equations() == 0) {
+        closing = poses.iter().filter(|p| loops.block(p).equations() > 0).cloned().collect();
+        &closing[..]
+    } else {
+        poses
+    };
     let errors: Vec<PoseError> = loops.pose_errors(model, phi, poses);
     let n = errors.len().max(1) as f64;
-    let rms = (errors.iter().map(|e| e.position * e.position).sum::<f64>() / n).sqrt();
-    let max = errors.iter().map(|e| e.position).fold(0.0, f64::max);
+    let (rms, max) = if errors.is_empty() {
+        (f64::NAN, f64::NAN)
+    } else {
+        (
+            (errors.iter().map(|e| e.position * e.position).sum::<f64>() / n).sqrt(),
+            errors.iter().map(|e| e.position).fold(0.0, f64::max),
+        )
+    };
     let angles: Vec<f64> = errors.iter().filter_map(|e| e.angle).collect();
     let rms_angle = (!angles.is_empty()).then(|| (angles.iter().map(|a| a * a).sum::<f64>() / angles.len() as f64).sqrt());
     ErrorStats {

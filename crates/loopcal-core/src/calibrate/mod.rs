@@ -194,8 +194,31 @@ fn take_derived(spec: &Spec, prepared: &prepare::Prepared, poses: &[PoseRecord],
         history: vec![residuals.norm_squared()],
     };
     let report = Report::at(&problem, &problem.start(), residuals, run);
-    let mut cov = covariance(&problem, &report, false);
-    cov.std = (0..d.params.len()).map(|c| d.covariance[(c, c)].max(0.0).sqrt()).collect();
+    let std: Vec<f64> = (0..d.params.len()).map(|c| d.covariance[(c, c)].max(0.0).sqrt()).collect();
+    let mut cov = if problem.pose_rows() > 0 {
+        covariance(&problem, &report, false)
+    } else {
+        // Data that close no loop equation (the Jacobian method): no residual figures.
+        let nan = f64::NAN;
+        Covariance {
+            covariance: d.covariance.clone(),
+            std: std.clone(),
+            variance_factor: nan,
+            dof: 0,
+            singular_values: Vec::new(),
+            rank: d.params.len(),
+            condition_number: nan,
+            o1: nan,
+            indices: crate::analysis::observability::Indices {
+                o1: nan,
+                o3: nan,
+                o4: nan,
+                o5: nan,
+                d_optimality: nan,
+            },
+        }
+    };
+    cov.std = std;
     cov.covariance = d.covariance.clone();
     let scale_observable = guards::scale_is_observable(model, loops, &prepared.layout, poses, &d.values);
     Ok(Solved {
@@ -285,19 +308,34 @@ pub fn calibrate(spec: &Spec, calib: &Campaign, valid: Option<&Campaign>) -> Res
         }
         None => spec,
     };
-    let prepared = prepare::prepare(spec, calib, valid)?;
-    let (model, layout, loops) = (&*prepared.model, &prepared.layout, &prepared.loops);
     let poses = &calib.poses[..];
-    let phi = layout.nominal();
     let estimator = spec.options.estimator;
-    let derived = estimator.derive(&DeriveInput {
-        model,
-        robot: &*spec.robot,
-        layout,
-        loops,
-        poses,
-        joint_sigma: &spec.joint_sigma,
-    })?;
+    // A derived estimator works from the data and the robot's topology alone.
+    let derived = {
+        let (model, layout) = spec.robot.build();
+        let loops = prepare::unattached(&spec.blocks);
+        estimator.derive(&DeriveInput {
+            model: &*model,
+            robot: &*spec.robot,
+            layout: &layout,
+            loops: &loops,
+            poses,
+            joint_sigma: &spec.joint_sigma,
+            instrument_sigmas: &spec.instrument_sigmas,
+        })?
+    };
+    // The nominal model's errors (before) need the instrument registered where the data
+    // measure tool points; the Jacobian method's data do not, and derive the base.
+    let measures_points = calib.poses.iter().any(|p| {
+        spec.blocks
+            .get(p.block)
+            .is_some_and(|b| b.kind.measured_point(&p.reading).is_some())
+    });
+    let prepared = prepare::prepare_with(spec, calib, valid, measures_points || derived.is_none())?;
+    let (model, layout, loops) = (&*prepared.model, &prepared.layout, &prepared.loops);
+    let phi = layout.nominal();
+    // Derived values by name into the prepared layout (which adds the blocks' geometry).
+    let derived = derived.map(|d| d.into_layout(&spec.robot.build().1, layout));
     let solved = match derived {
         Some(d) if !estimator.refines() => take_derived(spec, &prepared, poses, d)?,
         d => solve_iteratively(spec, &prepared, poses, d)?,

@@ -72,7 +72,7 @@ pub fn register_base(model: &dyn Kinematics, loops: &Loops, layout: &Layout, pos
 }
 
 /// The blocks of `specs` without own geometry yet (closures that are never evaluated).
-fn unattached(specs: &[BlockSpec]) -> Loops {
+pub fn unattached(specs: &[BlockSpec]) -> Loops {
     Loops {
         blocks: specs
             .iter()
@@ -138,9 +138,15 @@ pub fn check_poses(loops: &Loops, poses: &[PoseRecord], source: Source) -> Resul
 
 /// Stage "prepare" (module documentation).
 pub fn prepare(spec: &Spec, calib: &Campaign, valid: Option<&Campaign>) -> Result<Prepared> {
+    prepare_with(spec, calib, valid, true)
+}
+
+/// [`prepare`], registering an unknown instrument pose only when `register` (an estimator
+/// that derives the base itself does not need it).
+pub fn prepare_with(spec: &Spec, calib: &Campaign, valid: Option<&Campaign>, register: bool) -> Result<Prepared> {
     let (model, mut layout) = spec.robot.build();
     let mut loops = unattached(&spec.blocks);
-    let registers = loops.registers_base();
+    let registers = loops.registers_base() && register;
     let base_registered = !spec.base_known && registers;
     if let Some(b) = spec.blocks.iter().find(|b| b.kind.flags().needs_base) {
         if !spec.base_known && !registers {

@@ -108,4 +108,7 @@ pub struct Spec {
     pub limits: Vec<(f64, f64)>,
     /// Options.
     pub options: Options,
+    /// Further noise of the instrument by `[measurement]` key (SI), for kinds that need it
+    /// (`sigma_torque`, ...).
+    pub instrument_sigmas: Vec<(String, f64)>,
 }

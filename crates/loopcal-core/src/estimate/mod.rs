@@ -47,6 +47,8 @@ pub struct DeriveInput<'a> {
     pub poses: &'a [PoseRecord],
     /// Std dev of each joint reading (rad or m).
     pub joint_sigma: &'a [f64],
+    /// The instrument's further noise by key (SI), e.g. `sigma_torque`.
+    pub instrument_sigmas: &'a [(String, f64)],
 }
 
 /// A joint's screw axis measured by a screw-axis method, in the measurement frame
@@ -80,6 +82,21 @@ pub struct JacobianEstimate {
     pub matrix: Vec<Vec<f64>>,
     /// 1-sigma standard error of each element.
     pub std: Vec<Vec<f64>>,
+}
+
+impl Derived {
+    /// The same with `values` and `params` moved from layout `from` to layout `to` by name
+    /// (parameters `to` adds keep their nominal values).
+    pub fn into_layout(self, from: &Layout, to: &Layout) -> Derived {
+        let mut values = to.nominal();
+        for (k, p) in from.params.iter().enumerate() {
+            if let Some(at) = to.index_of(&p.name) {
+                values[at] = self.values[k];
+            }
+        }
+        let params = self.params.iter().filter_map(|&k| to.index_of(&from.params[k].name)).collect();
+        Derived { values, params, ..self }
+    }
 }
 
 /// Parameters derived from the data in closed form (module documentation).

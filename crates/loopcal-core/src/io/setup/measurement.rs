@@ -10,7 +10,7 @@ use super::{finite, positive, Units};
 use crate::calibrate::BlockSpec;
 use crate::error::{Error, Location, Result};
 use crate::io::toml_errors::key_line;
-use crate::loops::{registry, LoopKind, Noise};
+use crate::loops::{registry, ColumnUnit, LoopKind, Noise};
 use crate::model::JointType;
 
 #[derive(Deserialize)]
@@ -47,7 +47,13 @@ pub(super) struct Measurement {
     pub(super) guesses: Vec<(String, f64)>,
     /// Std dev of each joint reading (SI), per joint.
     pub(super) joint_sigma: Vec<f64>,
+    /// The kind's further noise keys (SI; joint-unit keys also as `{key}_prismatic`).
+    pub(super) instrument_sigmas: Vec<(String, f64)>,
 }
+
+/// Default sigma of the measured tool points of a kind whose own data are not points (its
+/// validation data), when `sigma` is not given (m).
+pub const VALIDATION_SIGMA: f64 = 1e-4;
 
 /// `[measurement] markers` (default: marker 1).
 pub(super) fn markers(m: &RawMeasurement, path: &Path) -> Result<Vec<usize>> {
@@ -117,6 +123,9 @@ fn guesses(m: &RawMeasurement, text: &str, kinds: &[&'static dyn LoopKind], unit
     let loc = |field: &str| Location::file(path).field(field);
     let mut out = Vec::new();
     for (prefix, v) in &m.guesses {
+        if kinds.iter().any(|k| k.extra_sigmas().iter().any(|(n, _)| n == prefix)) {
+            continue;
+        }
         let toml::Value::Table(t) = v else {
             let mut l = loc(&format!("measurement.{prefix}"));
             if let Some(n) = key_line(text, prefix) {
@@ -173,9 +182,34 @@ pub(super) fn parse(
         vec![kind]
     };
     let guesses = guesses(m, text, &kinds, units, path)?;
+    let mut instrument_sigmas = Vec::new();
+    for k in &kinds {
+        for &(name, unit) in k.extra_sigmas() {
+            let field = format!("measurement.{name}");
+            let v = m
+                .guesses
+                .get(name)
+                .and_then(|v| v.as_float().or_else(|| v.as_integer().map(|i| i as f64)))
+                .ok_or_else(|| {
+                    Error::input(
+                        loc(&field),
+                        format!("missing: a `{}` measurement needs `{name}` (a positive number)", k.name()),
+                    )
+                })?;
+            let v = positive(path, &field, v)?;
+            match unit {
+                ColumnUnit::Joint => {
+                    instrument_sigmas.push((name.to_string(), v * units.angle));
+                    instrument_sigmas.push((format!("{name}_prismatic"), v * units.length));
+                }
+                u => instrument_sigmas.push((name.to_string(), v * units.column(u))),
+            }
+        }
+    }
     if !mixed {
         let sigma = match m.sigma {
             Some(v) => positive(path, "measurement.sigma", v)? * units.length,
+            None if kind.validation_kind().is_some() => VALIDATION_SIGMA,
             None => {
                 return Err(Error::input(
                     loc("measurement.sigma"),
@@ -201,6 +235,14 @@ pub(super) fn parse(
             kind,
             noise: Noise { sigma, sigma_angle },
         });
+        // The validation data of a kind that measures no tool point: their own block.
+        if let Some(v) = kind.validation_kind() {
+            blocks.push(BlockSpec {
+                name: "validation".into(),
+                kind: kind_of(v, "measurement.kind", path)?,
+                noise: Noise { sigma, sigma_angle: 0.0 },
+            });
+        }
     } else {
         for (name, v) in [("sigma", m.sigma), ("sigma_angle", m.sigma_angle)] {
             if let Some(v) = v {
@@ -228,5 +270,6 @@ pub(super) fn parse(
         mixed,
         guesses,
         joint_sigma: joint_types.iter().map(|&t| js * units.joint(t)).collect(),
+        instrument_sigmas,
     })
 }

@@ -68,10 +68,25 @@ impl Setup {
         let cols = self.columns();
         let calib = data::load(&self.data, &cols, &self.units)?;
         let valid = match &self.validation {
-            Some(v) => Some(data::load(v, &cols, &self.units)?),
+            Some(v) => Some(match self.validation_block() {
+                // Validation data of their own kind (the Jacobian method's tool points).
+                Some(b) => {
+                    let mut vc = cols.clone();
+                    vc.blocks = vec![vc.blocks[b].clone()];
+                    let mut c = data::load(v, &vc, &self.units)?;
+                    c.poses.iter_mut().for_each(|p| p.block = b);
+                    c
+                }
+                None => data::load(v, &cols, &self.units)?,
+            }),
             None => None,
         };
         Ok((calib, valid))
+    }
+    /// The block of the validation data when their kind differs from the calibration's.
+    pub fn validation_block(&self) -> Option<usize> {
+        let blocks = &self.spec.blocks;
+        (!self.mixed && blocks.len() == 2 && blocks[0].kind.validation_kind().is_some()).then_some(1)
     }
 }
 
@@ -233,6 +248,7 @@ pub fn parse(text: &str, path: &Path) -> Result<Setup> {
             joint_sigma: meas.joint_sigma,
             limits: robot.limits,
             options: opts,
+            instrument_sigmas: meas.instrument_sigmas,
         },
         raw: raw_table,
     })
