@@ -180,6 +180,15 @@ fn smallest_singular_values(model: &dyn Kinematics, phi: &[f64], configs: &[Vec<
 
 /// The candidate pool of `spec` (module documentation).
 pub fn pool(spec: &Spec, opts: &PlanOptions) -> Result<Pool> {
+    if let Some(b) = spec.blocks.iter().find(|b| b.kind.equations() == 0) {
+        return Err(Error::input(
+            Location::of(Source::Setup).field("measurement.kind"),
+            format!(
+                "`{}` data close no loop equation (the Jacobian measurement method): planning chooses poses of loop-closure measurements",
+                b.kind.name()
+            ),
+        ));
+    }
     let mut rng = ChaCha8Rng::seed_from_u64(opts.seed);
     let (model, mut layout) = spec.robot.build();
     let mut phi = layout.nominal();

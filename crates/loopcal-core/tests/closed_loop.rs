@@ -36,11 +36,12 @@ fn setup_for(kind: &dyn LoopKind, guards: bool) -> Setup {
     setup::parse(&text, &dir.join(format!("{}.toml", kind.name()))).unwrap()
 }
 
-/// Every kind besides the position and pose measurements of the core.
+/// Every kind that closes a loop, besides the position and pose measurements of the core
+/// (`wrench` and `twist`, the Jacobian method's data, close none: `--test jacobian`).
 fn kinds() -> Vec<&'static dyn LoopKind> {
     registry::all()
         .into_iter()
-        .filter(|k| !matches!(k.name(), "position" | "pose"))
+        .filter(|k| !matches!(k.name(), "position" | "pose") && k.equations() > 0)
         .collect()
 }
 

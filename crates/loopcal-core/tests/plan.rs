@@ -187,7 +187,7 @@ fn workspace_box_candidates_lie_in_the_box() {
     assert_eq!(select(&p, 20, Criterion::DOptimal).unwrap().len(), 20);
 }
 
-/// Every registered loop kind plans: candidates on its constraint, a set of 1.5 times the
+/// Every registered loop kind that closes a loop plans (the others are refused): candidates on its constraint, a set of 1.5 times the
 /// least K, and a prediction that improves on random sets of the same size.
 #[test]
 fn every_loop_kind_plans() {
@@ -212,6 +212,12 @@ fn every_loop_kind_plans() {
             planes: 2,
             ..Default::default()
         };
+        if kind.equations() == 0 {
+            // The Jacobian method's data: refused by name.
+            let e = pool(&spec, &opts).err().map(|e| e.to_string()).unwrap_or_default();
+            assert!(e.contains(kind.name()) && e.contains("Jacobian"), "{e}");
+            continue;
+        }
         let p = pool(&spec, &opts).unwrap_or_else(|e| panic!("{}: {e}", kind.name()));
         let k = (p.min_poses * 3).div_ceil(2);
         let set = select(&p, k, Criterion::DOptimal).unwrap_or_else(|e| panic!("{}: {e}", kind.name()));

@@ -278,13 +278,21 @@ fn run_calibrate(setup_path: &Path, out: &Path, json: bool, quiet: bool) -> Resu
             o.free.len(),
             r.unidentifiable.len()
         );
-        println!(
-            "calibration: {} poses, rms {:.4} mm -> {:.4} mm (max {:.4} mm)",
-            r.calibration.poses,
-            r.calibration.rms_before * 1e3,
-            r.calibration.rms_after * 1e3,
-            r.calibration.max_after * 1e3
-        );
+        if r.calibration.rms_after.is_nan() {
+            println!(
+                "calibration: {} rows of {} data (no tool-point errors: see the notes in result.json)",
+                calib.poses.len(),
+                s.spec.blocks[0].kind.name()
+            );
+        } else {
+            println!(
+                "calibration: {} poses, rms {:.4} mm -> {:.4} mm (max {:.4} mm)",
+                r.calibration.poses,
+                r.calibration.rms_before * 1e3,
+                r.calibration.rms_after * 1e3,
+                r.calibration.max_after * 1e3
+            );
+        }
         if let Some(v) = &r.validation {
             println!(
                 "validation:  {} poses, rms {:.4} mm -> {:.4} mm (max {:.4} mm)",

@@ -1387,3 +1387,48 @@ fn circle_point_analysis_end_to_end() {
     let o = calibrate(&sim.join("setup.toml"), &res, &[]);
     assert_bad_input(&o, &data, &["line 6", "joint", "1 to 6"]);
 }
+
+/// The Jacobian measurement method through the command line: `simulate` writes torques and
+/// wrenches per configuration and validation tool points, `calibrate` writes `jacobians`
+/// and `axes`, and a missing torque column is named.
+#[test]
+fn jacobian_measurement_end_to_end() {
+    let tmp = TempDir::new().unwrap();
+    let setup = tmp.path().join("wrench.toml");
+    let text = read(&puma_nominal());
+    let start = text.find("[measurement]").unwrap();
+    let end = text.find("[validation]").unwrap();
+    let text = format!(
+        "{}[measurement]\nkind = \"wrench\"\nsigma_torque = 0.05\nsigma_force = 0.5\nsigma_moment = 0.05\ndata = \"calibration.csv\"\n\n[method]\nestimator = \"jacobian\"\n\n{}",
+        &text[..start],
+        &text[end..]
+    );
+    write(&setup, &text);
+    let sim = simulate(&tmp, &setup, 36, 5, "sim");
+    let (header, rows) = split_csv(&read(&sim.join("calibration.csv")));
+    for c in ["config", "fx", "mz", "tau1", "tau6"] {
+        assert!(header.iter().any(|h| h == c), "{c} in {header:?}");
+    }
+    assert!(!header.iter().any(|h| h == "x"), "{header:?}");
+    let res = tmp.path().join("res");
+    let o = calibrate(&sim.join("setup.toml"), &res, &[]);
+    assert_eq!(o.status.code(), Some(0), "{}", describe(&o));
+    let r = read_json(&res.join("result.json"));
+    assert_eq!(r["estimator"], "jacobian");
+    let jac = r["jacobians"].as_array().unwrap();
+    assert_eq!(jac.len(), 3);
+    assert_eq!(jac[0]["matrix"].as_array().unwrap().len(), 6);
+    assert_eq!(jac[0]["matrix"][0].as_array().unwrap().len(), 6);
+    assert!(jac[0]["std"][5][5].as_f64().unwrap() > 0.0);
+    assert_eq!(r["axes"].as_array().unwrap().len(), 6);
+    assert!(num(&r, "/validation/rms_after") < num(&r, "/validation/rms_before"));
+    // A torque column missing.
+    drop_column(&sim.join("calibration.csv"), "tau3");
+    let o = calibrate(&sim.join("setup.toml"), &res, &[]);
+    assert_bad_input(&o, &sim.join("calibration.csv"), &["`tau3`"]);
+    let _ = rows;
+    // A setup without the torque noise.
+    write(&setup, &text.replace("sigma_torque = 0.05\n", ""));
+    let o = calibrate(&setup, &res, &[]);
+    assert_bad_input(&o, &setup, &["sigma_torque"]);
+}

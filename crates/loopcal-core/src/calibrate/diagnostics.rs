@@ -125,7 +125,9 @@ pub fn warnings(f: &Findings) -> (Vec<String>, bool) {
                 // parameterisation is ill-conditioned there (nearly parallel DH axes).
                 let std = f.free.iter().position(|&x| x == k).map_or(0.0, |c| f.covariance.std[c]);
                 let why = if std > 0.3 * moved {
-                    format!(" with a standard error of {std:.3e}: ill-conditioned there (nearly parallel axes?)")
+                    format!(
+                        " with a standard error of {std:.3e}: the data determine it poorly (nearly parallel axes, or a noisy instrument)"
+                    )
                 } else {
                     String::new()
                 };

@@ -89,7 +89,7 @@ impl Estimator for CirclePointAnalysisThenLm {
 }
 
 /// Screw motion about (revolute) or along (prismatic) `axis` by `value`.
-fn screw(axis: &JointAxis, value: f64) -> Isometry3<f64> {
+pub(super) fn motion_about(axis: &JointAxis, value: f64) -> Isometry3<f64> {
     match axis.joint_type {
         JointType::Revolute => {
             let r = UnitQuaternion::from_axis_angle(&Unit::new_normalize(axis.direction), value);
@@ -101,7 +101,7 @@ fn screw(axis: &JointAxis, value: f64) -> Isometry3<f64> {
 
 /// exp(ξ_1 (q_1 - q*_1)) ⋯ exp(ξ_m (q_m - q*_m)) over the first `m` axes at q*.
 fn motion(axes: &[JointAxis], q: &[f64], qstar: &[f64], m: usize) -> Isometry3<f64> {
-    (0..m).fold(Isometry3::identity(), |t, k| t * screw(&axes[k], q[k] - qstar[k]))
+    (0..m).fold(Isometry3::identity(), |t, k| t * motion_about(&axes[k], q[k] - qstar[k]))
 }
 
 /// An axis moved by `t`.
@@ -135,14 +135,14 @@ struct Fitted {
 /// A joint axis with the covariance of its line coordinates in the basis
 /// [`perpendicular_pair`] of its direction, at its point (as [`AxisFit::covariance`]).
 #[derive(Debug, Clone)]
-struct Line {
-    axis: JointAxis,
-    covariance: Matrix4<f64>,
+pub(super) struct Line {
+    pub(super) axis: JointAxis,
+    pub(super) covariance: Matrix4<f64>,
 }
 
 impl Line {
     /// The line moved by a rigid motion, its covariance turned into the new basis.
-    fn moved(&self, t: &Isometry3<f64>) -> Line {
+    pub(super) fn moved(&self, t: &Isometry3<f64>) -> Line {
         let axis = moved(&self.axis, t);
         let from = perpendicular_pair(&self.axis.direction).map(|e| t.rotation * e);
         let to = perpendicular_pair(&axis.direction);
@@ -234,7 +234,7 @@ impl Assembly<'_> {
 }
 
 /// Parameter values of an arm (layout of [`SerialArm::chain`]).
-fn values_of(arm: &SerialArm) -> Vec<f64> {
+pub(super) fn values_of(arm: &SerialArm) -> Vec<f64> {
     arm.chain().1.nominal()
 }
 
@@ -514,7 +514,7 @@ fn fit_one(points: &[Vector3<f64>], joint_type: JointType, sigma: f64, quiet_joi
 /// relative to the first (the direction's tilt, and the shift where it crosses the plane
 /// through the first line's point perpendicular to it, with its covariance carried there),
 /// averaged with weights C_i^-1; the result has covariance (sum C_i^-1)^-1.
-fn combine(lines: &[Line]) -> Line {
+pub(super) fn combine(lines: &[Line]) -> Line {
     if lines.len() == 1 {
         return lines[0].clone();
     }

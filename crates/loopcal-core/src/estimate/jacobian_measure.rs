@@ -21,11 +21,11 @@
 //! from the normal equations, (A^T A - m Σ_a)^-1 A^T y (Fuller, "Measurement error models",
 //! 1987, section 2.2), unbiased to first order.
 //!
-//! Uncertainty, errors in variables to first order: the effective variance of joint k's
-//! torque rows is s_k² = sigma_tau² + J_k^T Σ_w J_k, so cov(c_k, g_k) = s_k² (A^T A)^-1
-//! with A = [B^T w_i, 1]; likewise for twist rows with sigma_twist² + J_l Σ_qd J_l^T. The
-//! basis B's own uncertainty and the correlation between columns through shared wrench
-//! noise are neglected.
+//! Uncertainty: every input value's stated noise (each torque, wrench component, rate and
+//! twist component of every row) propagated to first order through the whole estimate by
+//! central differences ([`Measured::inputs`]), so that the wrench subspace's own
+//! uncertainty (5 or fewer joints, where it dominates) and the correlation of the columns
+//! through shared wrench noise are included.
 //!
 //! Axes: for a revolute joint the column is [w_k × (o - p_k); w_k] at the sensor origin o
 //! = 0, so the direction is w_k / |w_k| and the axis point nearest the origin is
@@ -57,6 +57,60 @@ pub struct Measured {
     pub condition: f64,
     /// For redundant arms (statics): the unit null direction of the torques, per joint.
     pub dependent: Option<DVector<f64>>,
+    /// Per noisy input value: dJ/dx and the value's standard deviation (first-order
+    /// propagation: cov(vec J) = sum dJ dJ^T sigma²).
+    pub inputs: Vec<(DMatrix<f64>, f64)>,
+}
+
+/// Rows of one configuration: per-joint values (torques or rates) and six components
+/// (wrench or twist).
+pub type Rows = [(DVector<f64>, Vector6<f64>)];
+
+/// `estimate` on `rows` with each input value's derivative dJ/dx by central differences
+/// (steps of 1e-3 sigma), and the column covariances from them.
+fn with_inputs(
+    rows: &Rows,
+    sigma_joint: &[f64],
+    sigma_six: &Vector6<f64>,
+    estimate: impl Fn(&Rows) -> Result<Measured, MeasureError>,
+) -> Result<Measured, MeasureError> {
+    let mut out = estimate(rows)?;
+    let n = out.j.ncols();
+    let mut inputs = Vec::new();
+    for i in 0..rows.len() {
+        for c in 0..n + 6 {
+            let sigma = if c < n {
+                sigma_joint.get(c).copied().unwrap_or(0.0)
+            } else {
+                sigma_six[c - n]
+            };
+            if sigma <= 0.0 {
+                continue;
+            }
+            let h = 1e-3 * sigma;
+            let shifted = |by: f64| {
+                let mut r = rows.to_vec();
+                if c < n {
+                    r[i].0[c] += by;
+                } else {
+                    r[i].1[c - n] += by;
+                }
+                estimate(&r).map(|m| m.j)
+            };
+            let (plus, minus) = (shifted(h)?, shifted(-h)?);
+            inputs.push(((plus - minus) / (2.0 * h), sigma));
+        }
+    }
+    out.column_covariance = (0..n)
+        .map(|k| {
+            inputs.iter().fold(Matrix6::zeros(), |acc, (d, s)| {
+                let v = Vector6::from_column_slice(d.column(k).as_slice());
+                acc + v * v.transpose() * (s * s)
+            })
+        })
+        .collect();
+    out.inputs = inputs;
+    Ok(out)
 }
 
 /// Why a configuration's Jacobian cannot be measured.
@@ -114,7 +168,14 @@ fn leading(m: &DMatrix<f64>, r: usize) -> Result<(DMatrix<f64>, Vec<f64>), Measu
 
 /// The Jacobian from rows (torques tau_i, wrench w_i) at one configuration (module
 /// documentation); `sigma_w` per wrench component (N, N, N, N m, N m, N m).
-pub fn from_wrenches(rows: &[(DVector<f64>, Vector6<f64>)], sigma_tau: f64, sigma_w: &Vector6<f64>) -> Result<Measured, MeasureError> {
+pub fn from_wrenches(rows: &Rows, sigma_tau: f64, sigma_w: &Vector6<f64>) -> Result<Measured, MeasureError> {
+    let n = rows.first().map_or(0, |r| r.0.len());
+    with_inputs(rows, &vec![sigma_tau; n], sigma_w, |r| estimate_wrenches(r, sigma_tau, sigma_w))
+}
+
+/// The estimate of [`from_wrenches`], with the analytic column covariance of fixed
+/// regressors.
+fn estimate_wrenches(rows: &Rows, sigma_tau: f64, sigma_w: &Vector6<f64>) -> Result<Measured, MeasureError> {
     let m = rows.len();
     let n = rows.first().map_or(0, |r| r.0.len());
     let r = n.min(6);
@@ -184,12 +245,18 @@ pub fn from_wrenches(rows: &[(DVector<f64>, Vector6<f64>)], sigma_tau: f64, sigm
         rank: r,
         condition: sv[0] / sv[r - 1],
         dependent,
+        inputs: Vec::new(),
     })
 }
 
 /// The Jacobian from rows (joint rates qd_i, twist t_i) at one configuration (module
 /// documentation); `sigma_t` per twist component, `sigma_qd` per joint.
-pub fn from_twists(rows: &[(DVector<f64>, Vector6<f64>)], sigma_qd: &[f64], sigma_t: &Vector6<f64>) -> Result<Measured, MeasureError> {
+pub fn from_twists(rows: &Rows, sigma_qd: &[f64], sigma_t: &Vector6<f64>) -> Result<Measured, MeasureError> {
+    with_inputs(rows, sigma_qd, sigma_t, |r| estimate_twists(r, sigma_qd, sigma_t))
+}
+
+/// The estimate of [`from_twists`].
+fn estimate_twists(rows: &Rows, sigma_qd: &[f64], sigma_t: &Vector6<f64>) -> Result<Measured, MeasureError> {
     let m = rows.len();
     let n = rows.first().map_or(0, |r| r.0.len());
     if m < n {
@@ -237,6 +304,7 @@ pub fn from_twists(rows: &[(DVector<f64>, Vector6<f64>)], sigma_qd: &[f64], sigm
         rank: n,
         condition: sv[0] / sv[n - 1],
         dependent: None,
+        inputs: Vec::new(),
     })
 }
 
@@ -378,17 +446,23 @@ mod tests {
     /// biased beyond the Monte Carlo error.
     #[test]
     fn reported_standard_errors_match_the_scatter() {
+        for n in [6, 5] {
+            scatter_matches(n);
+        }
+    }
+
+    fn scatter_matches(n: usize) {
         let mut rng = ChaCha8Rng::seed_from_u64(3);
-        let j = random_jacobian(6, &mut rng);
-        let g = DVector::from_fn(6, |k, _| k as f64);
+        let j = random_jacobian(n, &mut rng);
+        let g = DVector::from_fn(n, |k, _| k as f64);
         let (st, sf, sm) = (0.05, 0.5, 0.05);
         let runs = 400;
-        let mut z = vec![Vec::new(); 36];
+        let mut z = vec![Vec::new(); 6 * n];
         for _ in 0..runs {
             let mut rows = wrench_rows(&j, &g, (st, sf, sm), &mut rng);
             rows.extend(wrench_rows(&j, &g, (st, sf, sm), &mut rng));
             let m = from_wrenches(&rows, st, &Vector6::new(sf, sf, sf, sm, sm, sm)).unwrap();
-            for k in 0..6 {
+            for k in 0..n {
                 for i in 0..6 {
                     z[6 * k + i].push((m.j[(i, k)] - j[(i, k)]) / m.column_covariance[k][(i, i)].sqrt());
                 }
@@ -397,7 +471,7 @@ mod tests {
         for (e, zs) in z.iter().enumerate() {
             let rms = (zs.iter().map(|v| v * v).sum::<f64>() / zs.len() as f64).sqrt();
             let mean = zs.iter().sum::<f64>() / zs.len() as f64;
-            eprintln!("element {e}: z RMS {rms:.3}, mean {mean:+.3}");
+            eprintln!("{n} joints, element {e}: z RMS {rms:.3}, mean {mean:+.3}");
             assert!(rms > 0.85 && rms < 1.2, "element {e}: z RMS {rms}");
             assert!(mean.abs() < 4.0 / (runs as f64).sqrt() + 0.05 * rms, "element {e}: bias {mean}");
         }

@@ -17,6 +17,7 @@
 //! the estimator [`refines`](Estimator::refines), starts its iterative solve from them.
 
 pub mod cpa;
+pub mod jacobian;
 pub mod jacobian_measure;
 pub mod ols;
 pub mod registry;

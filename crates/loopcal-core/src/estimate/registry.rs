@@ -11,6 +11,7 @@ fn builtin() -> Vec<&'static dyn Estimator> {
         &super::weighted::Weighted,
         &super::cpa::CirclePointAnalysis,
         &super::cpa::CirclePointAnalysisThenLm,
+        &super::jacobian::JacobianMeasurement,
     ]
 }
 

@@ -26,7 +26,14 @@ pub fn csv_text(setup: &Setup, poses: &[PoseRecord]) -> String {
     let columns = setup.spec.robot.joint_columns();
     let types = setup.spec.robot.joint_types();
     let blocks = &setup.spec.blocks;
-    let kinds: Vec<&'static dyn LoopKind> = blocks.iter().map(|b| b.kind).collect();
+    // The kinds of the blocks these poses belong to (a kind's validation data may be of
+    // another kind than its calibration data).
+    let kinds: Vec<&'static dyn LoopKind> = blocks
+        .iter()
+        .enumerate()
+        .filter(|(b, _)| poses.iter().any(|p| p.block == *b))
+        .map(|(_, b)| b.kind)
+        .collect();
     let positions = kinds.iter().any(|k| k.columns().marker_point);
     let markers: Vec<usize> = if positions { setup.markers.clone() } else { vec![1] };
     // The reading columns of every kind present, once each, in registry order.

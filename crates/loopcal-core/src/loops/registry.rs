@@ -21,6 +21,8 @@ fn builtin() -> Vec<&'static dyn LoopKind> {
         &super::hinge::HINGE,
         &super::rigid::Rigid,
         &super::theodolite::Theodolite,
+        &super::statics::Wrench,
+        &super::statics::Twist,
     ]
 }
 

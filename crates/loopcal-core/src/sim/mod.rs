@@ -4,6 +4,8 @@
 //! Every loop kind supplies its own true geometry, readings and admissible poses; writing
 //! a campaign to files is `io::campaign`.
 
+pub mod statics;
+
 use std::sync::Arc;
 
 use nalgebra::{DMatrix, DVector};
@@ -398,6 +400,27 @@ pub fn simulate(spec: &Spec, opts: &SimOptions) -> Simulated {
     let mut rng = ChaCha8Rng::seed_from_u64(opts.seed);
     let (model, mut layout) = spec.robot.build();
     let model = &*model;
+    if spec.blocks.first().is_some_and(|b| b.kind.equations() == 0) {
+        // The Jacobian method's data: every robot parameter perturbed (the method derives
+        // them all), the tool's orientation aside.
+        let names = layout
+            .params
+            .iter()
+            .filter(|p| !matches!(p.group, Group::Tool(_)) || p.quantity == Quantity::Length)
+            .filter(|p| p.group != Group::Extra)
+            .map(|p| p.name.clone())
+            .collect();
+        let truth = perturbed_truth(
+            spec,
+            &layout,
+            &SimOptions {
+                perturb_only: Some(names),
+                ..opts.clone()
+            },
+            &mut rng,
+        );
+        return statics::campaign(spec, opts, layout, truth, &mut rng);
+    }
     let mut truth = perturbed_truth(
         spec,
         &layout,

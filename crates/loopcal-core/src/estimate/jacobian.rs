@@ -1,0 +1,375 @@
+//! `jacobian`: the Jacobian measurement method (seed 003, section 2; exchange format
+//! "Jacobian measurement"). At each configuration (rows sharing `config`) the arm's
+//! Jacobian at the sensor origin, in the sensor frame, is measured from joint torques and
+//! endpoint wrenches, or joint rates and endpoint twists ([`super::jacobian_measure`]); its
+//! columns are the joints' screw axes, which give the DH/MDH parameters
+//! ([`crate::model::axes`]). The sensor frame at the first configuration is the measurement
+//! frame: the base is derived in it and the tool point is the sensor origin, both at the
+//! first configuration's readings q1.
+//!
+//! Further configurations: the sensor frame at configuration c is the endpoint moved by
+//! g_c = exp(ξ_1 Δ_1) ⋯ exp(ξ_n Δ_n) (twists at q1, Δ = q_c - q1), so an axis j measured
+//! there in its sensor frame is, at q1, exp(ξ_j Δ_j) ⋯ exp(ξ_n Δ_n) applied to it; the
+//! configurations' axes are combined with information weights.
+//!
+//! Uncertainty: every noisy input value's effect on J ([`Measured::inputs`]) carried to the
+//! parameters by central differences of the whole derivation, so the covariance holds the
+//! columns' correlations and, with several configurations, their combination.
+
+use nalgebra::{DMatrix, DVector, Isometry3, Matrix4, Matrix6, Vector3, Vector4, Vector6};
+
+use super::cpa::{combine, motion_about, values_of, Line};
+use super::jacobian_measure::{axis_of_column, from_twists, from_wrenches, Measured};
+use super::sweeps::drift_limit;
+use super::{AxisEstimate, DeriveInput, Derived, Estimator, Input, JacobianEstimate, Report, Run};
+use crate::error::{Error, Location, Result, Source};
+use crate::geometry::rotation::perpendicular_pair;
+use crate::loops::statics::{CONFIG, PER_JOINT, SIX};
+use crate::model::axes::{arm_from_axes, JointAxis, DIFFERENCE_STEP};
+use crate::model::serial::SerialArm;
+use crate::model::JointType;
+use crate::params::Quantity;
+
+/// The `jacobian` estimator.
+#[derive(Debug)]
+pub struct JacobianMeasurement;
+
+impl Estimator for JacobianMeasurement {
+    fn name(&self) -> &'static str {
+        "jacobian"
+    }
+    /// Not called by the pipeline (the derived values are the answer): the start values.
+    fn estimate(&self, input: &Input) -> Report {
+        let p = input.problem;
+        let r = p.residuals_at(&p.phi);
+        let run = Run {
+            iterations: 0,
+            evaluations: 1,
+            converged: true,
+            termination: "start values".into(),
+            history: vec![r.norm_squared()],
+        };
+        Report::at(p, &p.start(), r, run)
+    }
+    fn derive(&self, input: &DeriveInput) -> Result<Option<Derived>> {
+        derive(input).map(Some)
+    }
+    fn refines(&self) -> bool {
+        false
+    }
+}
+
+/// One configuration's rows.
+struct Config {
+    label: i64,
+    q: Vec<f64>,
+    first_line: usize,
+    measured: Measured,
+}
+
+/// A noise key of the setup.
+fn sigma(input: &DeriveInput, key: &str) -> Result<f64> {
+    input
+        .instrument_sigmas
+        .iter()
+        .find(|(k, _)| k == key)
+        .map(|(_, v)| *v)
+        .ok_or_else(|| Error::input(Location::of(Source::Setup).field(format!("measurement.{key}")), "missing"))
+}
+
+/// The configurations of the data, each measured.
+fn configurations(input: &DeriveInput, types: &[JointType]) -> Result<Vec<Config>> {
+    let data = Location::of(Source::Calibration);
+    let kind = input.loops.blocks[0].kind.name();
+    let n = types.len();
+    let mut order: Vec<i64> = Vec::new();
+    let mut groups: std::collections::HashMap<i64, Vec<&crate::campaign::PoseRecord>> = std::collections::HashMap::new();
+    for p in input.poses {
+        let label = p.reading.values[CONFIG] as i64;
+        if !groups.contains_key(&label) {
+            order.push(label);
+        }
+        groups.entry(label).or_default().push(p);
+    }
+    let mut out = Vec::with_capacity(order.len());
+    for label in order {
+        let rows = &groups[&label];
+        let first = rows[0];
+        for r in rows.iter().skip(1) {
+            for k in 0..n {
+                let limit = drift_limit(input.joint_sigma.get(k).copied().unwrap_or(0.0));
+                if (r.q[k] - first.q[k]).abs() > limit {
+                    return Err(Error::input(
+                        data.clone().line(r.line).field(format!("q{}", k + 1)),
+                        format!(
+                            "configuration {label}: joint {} reads {} here but {} on line {} (rows of one configuration must share the joint readings, within {limit:.1e})",
+                            k + 1,
+                            r.q[k],
+                            first.q[k],
+                            first.line
+                        ),
+                    ));
+                }
+            }
+        }
+        let q: Vec<f64> = (0..n)
+            .map(|k| rows.iter().map(|r| r.q[k]).sum::<f64>() / rows.len() as f64)
+            .collect();
+        let pairs: Vec<(DVector<f64>, Vector6<f64>)> = rows
+            .iter()
+            .map(|r| {
+                let v = &r.reading.values;
+                (DVector::from_fn(n, |k, _| v[PER_JOINT + k]), Vector6::from_fn(|i, _| v[SIX + i]))
+            })
+            .collect();
+        let measured = if kind == "wrench" {
+            let (f, m) = (sigma(input, "sigma_force")?, sigma(input, "sigma_moment")?);
+            from_wrenches(&pairs, sigma(input, "sigma_torque")?, &Vector6::new(f, f, f, m, m, m))
+        } else {
+            let (rev, pri) = (sigma(input, "sigma_rate")?, sigma(input, "sigma_rate_prismatic")?);
+            let sq: Vec<f64> = types.iter().map(|t| if *t == JointType::Revolute { rev } else { pri }).collect();
+            let (v, w) = (sigma(input, "sigma_velocity")?, sigma(input, "sigma_angular_velocity")?);
+            // Rows are (rates, twist): the rates are the regressors.
+            from_twists(&pairs, &sq, &Vector6::new(v, v, v, w, w, w))
+        }
+        .map_err(|e| Error::input(data.clone().line(first.line).field("config"), format!("configuration {label}: {e}")))?;
+        out.push(Config {
+            label,
+            q,
+            first_line: first.line,
+            measured,
+        });
+    }
+    Ok(out)
+}
+
+/// The axes at q1 from every configuration's Jacobian (module documentation).
+fn axes_at_first(js: &[DMatrix<f64>], configs: &[Config], types: &[JointType]) -> Result<Vec<Line>> {
+    let q1 = &configs[0].q;
+    let column_axis = |j: &DMatrix<f64>, k: usize, c: &Config| {
+        axis_of_column(&Vector6::from_column_slice(j.column(k).as_slice()), types[k]).ok_or_else(|| {
+            Error::input(
+                Location::of(Source::Calibration).line(c.first_line).field("config"),
+                format!(
+                    "configuration {}: joint {}'s column of the measured Jacobian is zero",
+                    c.label,
+                    k + 1
+                ),
+            )
+        })
+    };
+    let first: Vec<JointAxis> = (0..types.len())
+        .map(|k| column_axis(&js[0], k, &configs[0]))
+        .collect::<Result<_>>()?;
+    let mut lines = Vec::with_capacity(types.len());
+    for k in 0..types.len() {
+        let mut per_config = Vec::with_capacity(configs.len());
+        for (c, j) in configs.iter().zip(js) {
+            let axis = column_axis(j, k, c)?;
+            let line = Line {
+                axis,
+                covariance: line_covariance(
+                    &Vector6::from_column_slice(j.column(k).as_slice()),
+                    &c.measured.column_covariance[k],
+                    types[k],
+                ),
+            };
+            // exp(ξ_k Δ_k) ⋯ exp(ξ_n Δ_n) with the twists at q1.
+            let t = (k..types.len()).fold(Isometry3::identity(), |t, i| t * motion_about(&first[i], c.q[i] - q1[i]));
+            per_config.push(line.moved(&t));
+        }
+        lines.push(combine(&per_config));
+    }
+    Ok(lines)
+}
+
+/// Covariance of the line coordinates of a column's axis (as [`Line`]) from the column's
+/// covariance, by central differences.
+fn line_covariance(column: &Vector6<f64>, cov: &Matrix6<f64>, joint_type: JointType) -> Matrix4<f64> {
+    let Some(centre) = axis_of_column(column, joint_type) else {
+        return Matrix4::from_diagonal_element(f64::INFINITY);
+    };
+    let [e1, e2] = perpendicular_pair(&centre.direction);
+    let coords = |a: &JointAxis| {
+        let d = if a.direction.dot(&centre.direction) < 0.0 {
+            -a.direction
+        } else {
+            a.direction
+        };
+        // Where the line crosses the plane through the centre's point perpendicular to it.
+        let along = (centre.point - a.point).dot(&centre.direction) / d.dot(&centre.direction);
+        let x = a.point + d * along - centre.point;
+        Vector4::new(d.dot(&e1), d.dot(&e2), x.dot(&e1), x.dot(&e2))
+    };
+    let h = 1e-7;
+    let mut g = nalgebra::Matrix4x6::zeros();
+    for i in 0..6 {
+        let step = h * column.norm().max(1e-3);
+        let (mut a, mut b) = (*column, *column);
+        a[i] += step;
+        b[i] -= step;
+        let (Some(pa), Some(pb)) = (axis_of_column(&a, joint_type), axis_of_column(&b, joint_type)) else {
+            continue;
+        };
+        g.set_column(i, &((coords(&pa) - coords(&pb)) / (2.0 * step)));
+    }
+    g * cov * g.transpose()
+}
+
+/// The arm whose axes at q1 come from the Jacobians `js`, with its tool point at the sensor
+/// origin.
+fn arm_of(
+    js: &[DMatrix<f64>],
+    configs: &[Config],
+    types: &[JointType],
+    nominal: &SerialArm,
+) -> Result<(SerialArm, Vec<Line>, Vec<String>)> {
+    let lines = axes_at_first(js, configs, types)?;
+    let axes: Vec<JointAxis> = lines.iter().map(|l| l.axis).collect();
+    let from = arm_from_axes(&axes, &configs[0].q, &[Vector3::zeros()], nominal)
+        .map_err(|e| Error::unsolvable(Location::of(Source::Calibration), format!("the measured axes give no arm: {e}")))?;
+    Ok((from.arm, lines, from.notes))
+}
+
+/// The Jacobian measurement method on `input` (module documentation).
+pub fn derive(input: &DeriveInput) -> Result<Derived> {
+    let setup = Location::of(Source::Setup);
+    let Some(nominal) = input.robot.as_any().downcast_ref::<SerialArm>() else {
+        return Err(Error::input(
+            setup.field("method.estimator"),
+            "the Jacobian measurement method derives a DH or MDH table: give the robot as `[[robot.joints]]`",
+        ));
+    };
+    let kind = input.loops.blocks[0].kind.name();
+    if kind != "wrench" && kind != "twist" {
+        return Err(Error::input(
+            setup.field("measurement.kind"),
+            "the Jacobian measurement method needs `wrench` or `twist` data",
+        ));
+    }
+    if nominal.tools.len() != 1 {
+        return Err(Error::input(
+            setup.field("measurement.markers"),
+            "the Jacobian measurement method has one endpoint (the sensor origin): give one tool",
+        ));
+    }
+    let types: Vec<JointType> = nominal.joints.iter().map(|j| j.joint_type).collect();
+    let poses: Vec<crate::campaign::PoseRecord> = input.poses.iter().filter(|p| p.block == 0).cloned().collect();
+    let input = &DeriveInput { poses: &poses, ..*input };
+    let configs = configurations(input, &types)?;
+    let js: Vec<DMatrix<f64>> = configs.iter().map(|c| c.measured.j.clone()).collect();
+    let (arm, lines, mut notes) = arm_of(&js, &configs, &types, nominal)?;
+    let centre = values_of(&arm);
+    let (_, arm_layout) = arm.chain();
+    // Central differences along each column's principal directions.
+    let h = DIFFERENCE_STEP;
+    let wrap = |k: usize, d: f64| {
+        if arm_layout.params[k].quantity == Quantity::Angle {
+            (d + std::f64::consts::PI).rem_euclid(2.0 * std::f64::consts::PI) - std::f64::consts::PI
+        } else {
+            d
+        }
+    };
+    let mut columns: Vec<(Vec<f64>, f64)> = Vec::new();
+    for (c, config) in configs.iter().enumerate() {
+        // Each noisy input value moves J by dJ per unit: its effect on the parameters.
+        for (dj, sigma) in &config.measured.inputs {
+            let size = dj.amax();
+            if size == 0.0 {
+                continue;
+            }
+            let step = h / size;
+            let (mut plus, mut minus) = (js.clone(), js.clone());
+            plus[c] += dj * step;
+            minus[c] -= dj * step;
+            let vp = values_of(&arm_of(&plus, &configs, &types, nominal)?.0);
+            let vm = values_of(&arm_of(&minus, &configs, &types, nominal)?.0);
+            let col: Vec<f64> = (0..vp.len()).map(|p| wrap(p, vp[p] - vm[p]) / (2.0 * step)).collect();
+            columns.push((col, sigma * sigma));
+        }
+    }
+    let mut values = input.layout.nominal();
+    let mut params = Vec::new();
+    let mut rows_of = Vec::new();
+    for (k, p) in arm_layout.params.iter().enumerate() {
+        let Some(at) = input.layout.index_of(&p.name) else { continue };
+        values[at] = centre[k];
+        if columns.iter().any(|(col, _)| col[k] != 0.0) {
+            params.push(at);
+            rows_of.push(k);
+        }
+    }
+    let m = params.len();
+    let covariance = DMatrix::from_fn(m, m, |a, b| {
+        columns
+            .iter()
+            .map(|(col, var)| col[rows_of[a]] * col[rows_of[b]] * var)
+            .sum::<f64>()
+    });
+    let axes = lines
+        .iter()
+        .enumerate()
+        .map(|(k, l)| {
+            let c = &l.covariance;
+            AxisEstimate {
+                joint: k + 1,
+                direction: l.axis.direction.into(),
+                point: l.axis.point.into(),
+                radius: (l.axis.point - l.axis.direction * l.axis.direction.dot(&l.axis.point)).norm(),
+                rms: 0.0,
+                poses: configs.len(),
+                std_direction: (c[(0, 0)] + c[(1, 1)]).max(0.0).sqrt(),
+                std_point: (c[(2, 2)] + c[(3, 3)]).max(0.0).sqrt(),
+            }
+        })
+        .collect();
+    let jacobians = configs
+        .iter()
+        .map(|c| JacobianEstimate {
+            config: c.label,
+            matrix: (0..6).map(|i| c.measured.j.row(i).iter().cloned().collect()).collect(),
+            std: (0..6)
+                .map(|i| {
+                    (0..types.len())
+                        .map(|k| c.measured.column_covariance[k][(i, i)].max(0.0).sqrt())
+                        .collect()
+                })
+                .collect(),
+        })
+        .collect();
+    for c in &configs {
+        let mut s = format!(
+            "configuration {}: Jacobian from {} independent directions (condition {:.1}), residual RMS {:.3e}",
+            c.label, c.measured.rank, c.measured.condition, c.measured.rms
+        );
+        if let Some(g) = &c.measured.gravity {
+            s += &format!(
+                "; gravity torques [{}]",
+                g.iter().map(|v| format!("{v:.4}")).collect::<Vec<_>>().join(", ")
+            );
+        }
+        if let Some(d) = &c.measured.dependent {
+            let top = d.iter().cloned().fold(0.0, |a: f64, b| a.max(b.abs()));
+            let can: Vec<String> = d
+                .iter()
+                .enumerate()
+                .filter(|(_, v)| v.abs() > 0.05 * top)
+                .map(|(k, _)| (k + 1).to_string())
+                .collect();
+            s += &format!(
+                "; redundant arm: the torques' null direction involves joints {} (any of them can be the dependent torque, section 2.3)",
+                can.join(", ")
+            );
+        }
+        notes.push(s);
+    }
+    notes.push("the measurement frame is the sensor frame at the first configuration; the tool point is the sensor origin".into());
+    Ok(Derived {
+        values,
+        params,
+        covariance,
+        axes,
+        jacobians,
+        notes,
+    })
+}
