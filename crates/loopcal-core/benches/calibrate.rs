@@ -24,6 +24,7 @@ fn bench(c: &mut Criterion) {
     let campaign = Campaign {
         poses: sim.calibration,
         warnings: vec![],
+        marker_fit: None,
     };
     let mut g = c.benchmark_group("calibrate");
     g.sample_size(30);

@@ -44,6 +44,23 @@ pub struct PoseRecord {
     pub joint: Option<usize>,
 }
 
+/// How well the calibration frame's markers fit each row's measured points, when pose data
+/// are given as marker points (rigid registration residuals, m).
+#[derive(Debug, Clone, PartialEq, Default, serde::Serialize)]
+pub struct MarkerFit {
+    /// Rows registered.
+    pub rows: usize,
+    /// Markers per row.
+    pub markers: usize,
+    /// RMS over every marker of every row of the 3-D distance between the measured and the
+    /// registered marker.
+    pub rms: f64,
+    /// The largest row RMS, and its line.
+    pub max: f64,
+    /// Line of the largest.
+    pub max_line: usize,
+}
+
 /// A measurement file's poses.
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct Campaign {
@@ -51,11 +68,17 @@ pub struct Campaign {
     pub poses: Vec<PoseRecord>,
     /// Warnings (unknown columns).
     pub warnings: Vec<String>,
+    /// The marker registration's residuals, for pose data given as marker points.
+    pub marker_fit: Option<MarkerFit>,
 }
 
 impl Campaign {
     /// A campaign of these poses, without warnings.
     pub fn of(poses: Vec<PoseRecord>) -> Self {
-        Campaign { poses, warnings: vec![] }
+        Campaign {
+            poses,
+            warnings: vec![],
+            marker_fit: None,
+        }
     }
 }

@@ -93,6 +93,7 @@ pub fn run(sizes: &[usize], repeat: usize, quiet: bool) -> Result<ExitCode, Erro
         let campaign = Campaign {
             poses: c.calibration,
             warnings: vec![],
+            marker_fit: None,
         };
         let mut times = Vec::new();
         let mut iters = 0;

@@ -105,6 +105,8 @@ pub struct Outcome {
     pub notes: Vec<String>,
     /// The repeated samples averaged (rows sharing an id), if any.
     pub repeated: Option<samples::RepeatedSamples>,
+    /// How the calibration frame's markers fit, for pose data given as marker points.
+    pub marker_fit: Option<crate::campaign::MarkerFit>,
 }
 
 impl Outcome {
@@ -290,6 +292,7 @@ fn solve_iteratively(spec: &Spec, prepared: &prepare::Prepared, poses: &[PoseRec
 pub fn calibrate(spec: &Spec, calib: &Campaign, valid: Option<&Campaign>) -> Result<Outcome> {
     // Repeated samples of a pose (rows sharing an id) are averaged first.
     let calib_blocks = spec.blocks.clone();
+    let marker_fit = calib.marker_fit.clone();
     let kinds: Vec<&'static dyn crate::loops::LoopKind> = spec.blocks.iter().map(|b| b.kind).collect();
     let (calib_poses, repeated) = samples::average(&kinds, &calib.poses);
     let calib = &Campaign::of(calib_poses);
@@ -426,6 +429,7 @@ pub fn calibrate(spec: &Spec, calib: &Campaign, valid: Option<&Campaign>) -> Res
         jacobians,
         notes,
         repeated,
+        marker_fit,
     })
 }
 

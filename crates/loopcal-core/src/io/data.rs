@@ -126,7 +126,11 @@ pub fn parse(text: &str, path: &Path, cols: &Columns, units: &Units) -> Result<C
     poses.sort_by_key(|p| (p.line, p.tool));
     warnings.sort();
     warnings.dedup();
-    Ok(Campaign { poses, warnings })
+    Ok(Campaign {
+        poses,
+        warnings,
+        marker_fit: None,
+    })
 }
 
 /// Where one record's reading comes from: per value, the column (or its default).
@@ -297,7 +301,11 @@ fn parse_block(text: &str, path: &Path, cols: &Columns, units: &Units, block: us
     if poses.is_empty() {
         return Err(Error::input(Location::file(path), "no data rows"));
     }
-    Ok(Campaign { poses, warnings })
+    Ok(Campaign {
+        poses,
+        warnings,
+        marker_fit: None,
+    })
 }
 
 /// Marker-coordinate columns (`x3`, `y3`, `z3`, ...) are not "unknown": other markers.

@@ -5,6 +5,7 @@
 
 pub mod campaign;
 pub mod data;
+pub mod frames;
 pub mod mechanism;
 pub mod output;
 pub mod plan;

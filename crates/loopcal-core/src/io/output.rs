@@ -184,6 +184,9 @@ pub struct ResultJson {
     /// Repeated samples averaged (rows sharing an id), with their scatter (extension).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub repeated_samples: Option<crate::calibrate::samples::RepeatedSamples>,
+    /// Registration residuals of the calibration frame's markers (extension).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub marker_frames: Option<crate::campaign::MarkerFit>,
 }
 
 /// ISO 9283 figures of the calibration and validation data (extension).
@@ -284,6 +287,7 @@ pub fn result_json(o: &Outcome) -> ResultJson {
         jacobians: o.jacobians.clone(),
         notes: o.notes.clone(),
         repeated_samples: o.repeated.clone(),
+        marker_frames: o.marker_fit.clone(),
     }
 }
 

@@ -23,6 +23,9 @@ pub(super) struct RawMeasurement {
     joint_sigma: Option<f64>,
     pub(super) data: String,
     markers: Option<Vec<usize>>,
+    /// Marker coordinates on a calibration frame (file length unit), for `pose` data given
+    /// as marker points.
+    frame_markers: Option<Vec<Vec<f64>>>,
     /// Initial guesses of the block's own geometry (`pivot.x = ...`), checked by name.
     #[serde(flatten)]
     guesses: toml::Table,
@@ -49,6 +52,8 @@ pub(super) struct Measurement {
     pub(super) joint_sigma: Vec<f64>,
     /// The kind's further noise keys (SI; joint-unit keys also as `{key}_prismatic`).
     pub(super) instrument_sigmas: Vec<(String, f64)>,
+    /// Marker coordinates on the calibration frame (SI), if the pose data are marker points.
+    pub(super) frame_markers: Option<Vec<nalgebra::Vector3<f64>>>,
 }
 
 /// Default sigma of the measured tool points of a kind whose own data are not points (its
@@ -265,7 +270,40 @@ pub(super) fn parse(
             ));
         }
     }
+    let frame_markers = match &m.frame_markers {
+        None => None,
+        Some(list) => {
+            let field = "measurement.frame_markers";
+            if mixed || kind.name() != "pose" {
+                return Err(Error::input(
+                    loc(field),
+                    "frame markers give `pose` data: use them with `kind = \"pose\"`",
+                ));
+            }
+            let mut pts = Vec::with_capacity(list.len());
+            for (i, p) in list.iter().enumerate() {
+                if p.len() != 3 || p.iter().any(|v| !v.is_finite()) {
+                    return Err(Error::input(
+                        loc(&format!("{field}[{}]", i + 1)),
+                        "give each marker as three finite numbers [x, y, z] in the calibration frame",
+                    ));
+                }
+                pts.push(nalgebra::Vector3::new(p[0], p[1], p[2]) * units.length);
+            }
+            if crate::geometry::register::register(&pts, &pts).is_err() {
+                return Err(Error::input(
+                    loc(field),
+                    format!(
+                        "{} markers do not fix a frame: give at least three that are not on one line",
+                        pts.len()
+                    ),
+                ));
+            }
+            Some(pts)
+        }
+    };
     Ok(Measurement {
+        frame_markers,
         blocks,
         mixed,
         guesses,

@@ -38,6 +38,9 @@ pub struct Setup {
     pub data: PathBuf,
     /// Validation data file, if any.
     pub validation: Option<PathBuf>,
+    /// Marker coordinates on the calibration frame (SI) when the pose data are given as
+    /// marker points (`[measurement] frame_markers`).
+    pub frame_markers: Option<Vec<nalgebra::Vector3<f64>>>,
     /// What the numerical layers need.
     pub spec: Spec,
     /// The file as parsed, for writing `calibrated.toml`.
@@ -65,6 +68,23 @@ impl Setup {
     }
     /// Reads the calibration data and, when the setup has it, the validation data.
     pub fn load_data(&self) -> Result<(Campaign, Option<Campaign>)> {
+        if let Some(frame) = &self.frame_markers {
+            // Pose data given as the calibration frame's marker points.
+            let position = crate::loops::registry::find("position").expect("a built-in kind");
+            let cols = Columns {
+                markers: (1..=frame.len()).collect(),
+                blocks: vec![("position".into(), position)],
+                ..self.columns()
+            };
+            let pose = self.spec.blocks[0].kind;
+            let read =
+                |f: &std::path::Path| -> Result<Campaign> { super::frames::poses_of(data::load(f, &cols, &self.units)?, frame, pose, f) };
+            let valid = match &self.validation {
+                Some(v) => Some(read(v)?),
+                None => None,
+            };
+            return Ok((read(&self.data)?, valid));
+        }
         let cols = self.columns();
         let calib = data::load(&self.data, &cols, &self.units)?;
         let valid = match &self.validation {
@@ -145,7 +165,7 @@ pub(crate) fn positive(path: &Path, field: &str, v: f64) -> Result<f64> {
 pub fn load(path: &Path) -> Result<Setup> {
     let text = read_text(path)?;
     let mut s = parse(&text, path)?;
-    if !explicit_markers(&s.raw) {
+    if !explicit_markers(&s.raw) && s.frame_markers.is_none() {
         if let Ok(data) = std::fs::read_to_string(&s.data) {
             let header: Vec<String> = data.lines().next().unwrap_or("").split(',').map(|h| h.trim().to_string()).collect();
             let found = markers_in_header(&header);
@@ -240,6 +260,7 @@ pub fn parse(text: &str, path: &Path) -> Result<Setup> {
         mixed: meas.mixed,
         data: dir.join(&raw.measurement.data),
         validation: raw.validation.as_ref().map(|v| dir.join(&v.data)),
+        frame_markers: meas.frame_markers,
         spec: Spec {
             robot: robot.model,
             base_known: raw.robot.base.is_some(),
