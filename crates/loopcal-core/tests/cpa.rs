@@ -255,3 +255,52 @@ fn repeated_samples_are_averaged() {
     assert!(many.validation.unwrap().1.rms < 0.5 * one.validation.unwrap().1.rms);
     assert!(many.notes.iter().any(|n| n.contains("per-sample sigma")));
 }
+
+/// Named truth overrides make one true robot for several campaigns: two campaigns of
+/// different seeds given the first one's robot parameters share its true robot exactly,
+/// and the encoder puts every calibration reading on its converter's grid.
+#[test]
+fn truth_overrides_share_one_robot_across_campaigns() {
+    use loopcal_core::sim::Encoder;
+    let s = with_estimator("sarcos5_dh_cpa.toml", "cpa");
+    let first = simulate(
+        &s.spec,
+        &SimOptions {
+            poses: 60,
+            seed: 1,
+            ..Default::default()
+        },
+    );
+    let n = first.true_robot.build().1.params.len();
+    let truth: Vec<(String, f64)> = (0..n).map(|k| (first.layout.params[k].name.clone(), first.truth[k])).collect();
+    let encoder = Encoder { bits: 12, linearity: 0.02 };
+    let second = simulate(
+        &s.spec,
+        &SimOptions {
+            poses: 60,
+            seed: 2,
+            truth: truth.clone(),
+            encoder: Some(encoder),
+            ..Default::default()
+        },
+    );
+    for (name, v) in &truth {
+        let k = second.layout.index_of(name).expect("same layout");
+        assert_eq!(second.truth[k], *v, "{name}");
+    }
+    let unshared = simulate(
+        &s.spec,
+        &SimOptions {
+            poses: 60,
+            seed: 2,
+            ..Default::default()
+        },
+    );
+    assert!((0..n).any(|k| unshared.truth[k] != first.truth[k]), "seeds draw different robots");
+    for p in &second.calibration {
+        for (q, &(lo, hi)) in p.q.iter().zip(&s.spec.limits) {
+            let k = (q - lo) / ((hi - lo) / 4096.0);
+            assert!((k - k.round()).abs() < 1e-6, "line {}: {q} is off the grid", p.line);
+        }
+    }
+}

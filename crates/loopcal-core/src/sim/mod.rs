@@ -55,6 +55,34 @@ pub struct SimOptions {
     /// Samples per calibration pose (rows sharing an id, each with its own instrument and
     /// joint-reading noise; averaged by the calibration).
     pub samples: usize,
+    /// True values by name that replace the drawn ones (one true robot for several
+    /// campaigns).
+    pub truth: Vec<(String, f64)>,
+    /// Joint encoders of the calibration readings (quantisation and nonlinearity), beyond
+    /// the setup's random joint noise.
+    pub encoder: Option<Encoder>,
+}
+
+/// Joint encoders (seed 003, section 3.1: 12-bit converters, 2 % linearity): a reading q
+/// over a joint range [lo, hi] of width R reads q + A sin(2π (q - lo) / R) (the deviation
+/// from the best straight line, amplitude A = `linearity` R / 2), rounded to steps of
+/// R / 2^`bits`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Encoder {
+    /// Converter bits.
+    pub bits: u32,
+    /// Peak-to-peak deviation from linear, as a fraction of the range.
+    pub linearity: f64,
+}
+
+impl Encoder {
+    /// The reading of true value `q` over the range `(lo, hi)`.
+    pub fn read(&self, q: f64, (lo, hi): (f64, f64)) -> f64 {
+        let range = hi - lo;
+        let bent = q + 0.5 * self.linearity * range * (2.0 * std::f64::consts::PI * (q - lo) / range).sin();
+        let step = range / 2f64.powi(self.bits as i32);
+        lo + ((bent - lo) / step).round() * step
+    }
 }
 
 impl Default for SimOptions {
@@ -73,6 +101,8 @@ impl Default for SimOptions {
             configurations: None,
             geometry: Vec::new(),
             samples: 1,
+            truth: Vec::new(),
+            encoder: None,
         }
     }
 }
@@ -419,6 +449,7 @@ pub fn simulate(spec: &Spec, opts: &SimOptions) -> Simulated {
             },
             &mut rng,
         );
+        let truth = with_overrides(&layout, truth, &opts.truth);
         return statics::campaign(spec, opts, layout, truth, &mut rng);
     }
     let mut truth = perturbed_truth(
@@ -459,6 +490,7 @@ pub fn simulate(spec: &Spec, opts: &SimOptions) -> Simulated {
             truth[k] = perturbed[k];
         }
     }
+    let truth = with_overrides(&layout, truth, &opts.truth);
     let swept = (opts.configurations.is_none() && spec.options.estimator.sweeps()).then(|| sweep_configurations(&spec.limits, opts.poses));
     let configs = match (&opts.configurations, &swept) {
         (Some(list), _) => Configurations::Given(list),
@@ -470,6 +502,9 @@ pub fn simulate(spec: &Spec, opts: &SimOptions) -> Simulated {
     let mut calibration = draw(spec, model, &loops, &truth, configs, !opts.noise_free && !repeat, &mut rng);
     if repeat {
         calibration = repeated_samples(spec, &loops, &calibration, opts.samples, &mut rng);
+    }
+    if let Some(e) = &opts.encoder {
+        encode(&mut calibration, e, &spec.limits);
     }
     if let Some((_, joints)) = &swept {
         for p in &mut calibration {
@@ -521,6 +556,25 @@ fn repeated_samples(spec: &Spec, loops: &Loops, records: &[PoseRecord], k: usize
         start = end;
     }
     out
+}
+
+/// `truth` with the named values of `overrides` in place.
+fn with_overrides(layout: &Layout, mut truth: Vec<f64>, overrides: &[(String, f64)]) -> Vec<f64> {
+    for (name, v) in overrides {
+        if let Some(k) = layout.index_of(name) {
+            truth[k] = *v;
+        }
+    }
+    truth
+}
+
+/// The calibration readings through `encoder`.
+pub(super) fn encode(records: &mut [PoseRecord], encoder: &Encoder, limits: &[(f64, f64)]) {
+    for r in records {
+        for (q, &l) in r.q.iter_mut().zip(limits) {
+            *q = encoder.read(*q, l);
+        }
+    }
 }
 
 /// Share of each joint's range that a simulated sweep covers (centred in the range).
@@ -691,5 +745,31 @@ pub fn monte_carlo(spec: &Spec, opts: &SimOptions, runs: usize, tick: &(dyn Fn()
         validation_rms: (ok.iter().map(|o| o.validation * o.validation).sum::<f64>() / m).sqrt(),
         position_rms: (ok.iter().map(|o| o.position_sq).sum::<f64>() / m).sqrt(),
         variance_factor: ok.iter().map(|o| o.variance_factor).sum::<f64>() / m,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A 12-bit encoder with 2 % linearity over [-1.5, 1.5]: readings lie on the converter's
+    /// grid, within the nonlinearity's amplitude plus half a step of the truth, and follow
+    /// the sine exactly at its quarter points.
+    #[test]
+    fn encoder_readings_are_bent_and_quantised() {
+        let e = Encoder { bits: 12, linearity: 0.02 };
+        let (lo, hi) = (-1.5, 1.5);
+        let step = 3.0 / 4096.0;
+        let amplitude = 0.01 * 3.0;
+        for i in 0..=300 {
+            let q = lo + 3.0 * i as f64 / 300.0;
+            let r = e.read(q, (lo, hi));
+            let k = (r - lo) / step;
+            assert!((k - k.round()).abs() < 1e-9, "{q}: {r} off the grid");
+            assert!((r - q).abs() <= amplitude + 0.5 * step + 1e-12, "{q}: {r}");
+        }
+        // A quarter of the range in: the full amplitude.
+        let q = lo + 0.75;
+        assert!((e.read(q, (lo, hi)) - (q + amplitude)).abs() <= 0.5 * step + 1e-12);
     }
 }
