@@ -13,6 +13,7 @@ mod montecarlo;
 mod plan;
 mod plots;
 mod report;
+mod study;
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -158,6 +159,9 @@ enum Command {
         #[arg(long)]
         out: PathBuf,
     },
+    /// Simulated studies that reproduce a paper's comparison.
+    #[command(subcommand)]
+    Study(study::Study),
     /// Time the calibration of a simulated 6-DOF arm for several campaign sizes.
     #[command(after_help = "Examples:\n  loopcal bench --poses 100,1000,10000,100000\n  loopcal bench --poses 1000 --monte-carlo 1000")]
     Bench {
@@ -229,6 +233,7 @@ fn main() -> ExitCode {
         Command::Methods { poses, seeds } => methods::run(poses, seeds.max(1), quiet),
         Command::Compensate { calibrated, targets, out } => compensate::run(&calibrated, &targets, &out, quiet),
         Command::Plan(req) => plan::run(&req, quiet),
+        Command::Study(which) => study::run(&which, quiet),
     };
     match result {
         Ok(code) => code,

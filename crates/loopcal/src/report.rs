@@ -53,7 +53,7 @@ fn triple(v: [f64; 3]) -> String {
     format!("{:.4}, {:.4}, {:.4} mm", v[0] * 1e3, v[1] * 1e3, v[2] * 1e3)
 }
 
-const STYLE: &str = "\
+pub const STYLE: &str = "\
 body{font-family:sans-serif;max-width:1120px;margin:2em auto;padding:0 1em;color:#222;line-height:1.4}\
 h1{font-size:1.6em}h2{margin-top:1.8em;border-bottom:1px solid #ddd;padding-bottom:.2em}\
 table{border-collapse:collapse;margin:1em 0}td,th{border:1px solid #ccc;padding:3px 8px;text-align:right}\

@@ -1432,3 +1432,59 @@ fn jacobian_measurement_end_to_end() {
     let o = calibrate(&setup, &res, &[]);
     assert_bad_input(&o, &setup, &["sigma_torque"]);
 }
+
+/// `loopcal study screw-axis`: every (arm, sensors, method) row runs, the report and the
+/// JSON are written, calibration helps where the sensors allow it (with every sensor at
+/// 1 part in 10^4 each method beats the nominal table on the 7-DOF arm), and the methods'
+/// own ordering shows: open loop, which fits every reading, is the most accurate.
+#[test]
+fn screw_axis_study_end_to_end() {
+    let tmp = TempDir::new().unwrap();
+    let out = tmp.path().join("study");
+    let o = run(&["study", "screw-axis", "--runs", "3", "--seed", "2", "--out", s(&out)]);
+    assert_eq!(o.status.code(), Some(0), "{}", describe(&o));
+    let text = stdout(&o);
+    assert!(text.contains("| Sarcos-like 7-DOF | CPA |"), "{text}");
+    assert!(read(&out.join("report.html")).contains("<svg"));
+    let j = read_json(&out.join("study.json"));
+    let rows = j["rows"].as_array().unwrap();
+    assert_eq!(rows.len(), 2 * 2 * 3);
+    let get = |arm: &str, sensors: &str, method: &str, key: &str| -> f64 {
+        let r = rows
+            .iter()
+            .find(|r| r["arm"].as_str().unwrap().contains(arm) && r["sensors"].as_str().unwrap().contains(sensors) && r["method"] == method)
+            .unwrap_or_else(|| panic!("{arm} {sensors} {method}"));
+        assert_eq!(r["failures"].as_array().unwrap().len(), 0, "{r}");
+        r[key].as_f64().unwrap()
+    };
+    for arm in ["5-DOF", "7-DOF"] {
+        for method in ["open loop", "CPA", "Jacobian"] {
+            for sensors in ["paper", "equally"] {
+                let v = get(arm, sensors, method, "length_rms_m");
+                assert!(v.is_finite() && v > 0.0, "{arm} {method} {sensors}: {v}");
+            }
+            // Better sensors, better parameters.
+            assert!(
+                get(arm, "equally", method, "length_rms_m") < get(arm, "paper", method, "length_rms_m"),
+                "{arm} {method}"
+            );
+        }
+        let open = get(arm, "equally", "open loop", "length_rms_m");
+        assert!(open < get(arm, "equally", "CPA", "length_rms_m") && open < get(arm, "equally", "Jacobian", "length_rms_m"));
+        assert!(open < 1e-4, "{arm}: open loop with 0.1 mm sensors {open}");
+    }
+    let nominal = j["nominal"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|n| n["arm"].as_str().unwrap().contains("7-DOF"))
+        .unwrap()["length_rms_m"]
+        .as_f64()
+        .unwrap();
+    for method in ["open loop", "CPA", "Jacobian"] {
+        assert!(
+            get("7-DOF", "equally", method, "length_rms_m") < nominal,
+            "{method} against nominal {nominal}"
+        );
+    }
+}

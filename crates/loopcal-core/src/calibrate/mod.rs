@@ -306,6 +306,11 @@ pub fn calibrate(spec: &Spec, calib: &Campaign, valid: Option<&Campaign>) -> Res
                 b.noise.sigma /= k.sqrt();
                 b.noise.sigma_angle /= k.sqrt();
             }
+            // The joint readings are averaged too.
+            let k = r.rows as f64 / r.poses.max(1) as f64;
+            for j in &mut s.joint_sigma {
+                *j /= k.sqrt();
+            }
             averaged_spec = s;
             &averaged_spec
         }

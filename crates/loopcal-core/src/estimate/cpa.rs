@@ -156,7 +156,7 @@ impl Line {
         }
     }
     /// The axis perturbed by line coordinates `x` (module [`AxisFit::covariance`] order).
-    fn perturbed(axis: &JointAxis, x: &Vector4<f64>) -> JointAxis {
+    pub(super) fn perturbed(axis: &JointAxis, x: &Vector4<f64>) -> JointAxis {
         let [e1, e2] = perpendicular_pair(&axis.direction);
         JointAxis {
             direction: (axis.direction + e1 * x[0] + e2 * x[1]).normalize(),

@@ -13,8 +13,10 @@
 //! configurations' axes are combined with information weights.
 //!
 //! Uncertainty: every noisy input value's effect on J ([`Measured::inputs`]) carried to the
-//! parameters by central differences of the whole derivation, so the covariance holds the
-//! columns' correlations and, with several configurations, their combination.
+//! parameters through the chain J -> lines at q1 -> parameters (each link by central
+//! differences: the axes' combination with its weights held, then the axes-to-parameters
+//! assembly), so the covariance holds the columns' correlations and, with several
+//! configurations, their combination.
 
 use nalgebra::{DMatrix, DVector, Isometry3, Matrix4, Matrix6, Vector3, Vector4, Vector6};
 
@@ -97,7 +99,7 @@ fn configurations(input: &DeriveInput, types: &[JointType]) -> Result<Vec<Config
         let first = rows[0];
         for r in rows.iter().skip(1) {
             for k in 0..n {
-                let limit = drift_limit(input.joint_sigma.get(k).copied().unwrap_or(0.0));
+                let limit = drift_limit(input.joint_sigma.get(k).copied().unwrap_or(0.0), rows.len());
                 if (r.q[k] - first.q[k]).abs() > limit {
                     return Err(Error::input(
                         data.clone().line(r.line).field(format!("q{}", k + 1)),
@@ -143,44 +145,88 @@ fn configurations(input: &DeriveInput, types: &[JointType]) -> Result<Vec<Config
     Ok(out)
 }
 
-/// The axes at q1 from every configuration's Jacobian (module documentation).
-fn axes_at_first(js: &[DMatrix<f64>], configs: &[Config], types: &[JointType]) -> Result<Vec<Line>> {
-    let q1 = &configs[0].q;
-    let column_axis = |j: &DMatrix<f64>, k: usize, c: &Config| {
-        axis_of_column(&Vector6::from_column_slice(j.column(k).as_slice()), types[k]).ok_or_else(|| {
-            Error::input(
-                Location::of(Source::Calibration).line(c.first_line).field("config"),
-                format!(
-                    "configuration {}: joint {}'s column of the measured Jacobian is zero",
-                    c.label,
-                    k + 1
-                ),
-            )
-        })
-    };
-    let first: Vec<JointAxis> = (0..types.len())
-        .map(|k| column_axis(&js[0], k, &configs[0]))
-        .collect::<Result<_>>()?;
+/// Covariances of each joint's line per configuration (before the move to q1), the
+/// combination's information weights.
+type LineWeights = Vec<Vec<Matrix4<f64>>>;
+
+/// The axes at q1 from every configuration's Jacobian (module documentation), and the
+/// covariance of each (joint, configuration) line before its move to q1.
+fn axes_at_first(js: &[DMatrix<f64>], configs: &[Config], types: &[JointType]) -> Result<(Vec<Line>, LineWeights)> {
+    let first = first_axes(js, configs, types)?;
     let mut lines = Vec::with_capacity(types.len());
+    let mut covariances = Vec::with_capacity(types.len());
     for k in 0..types.len() {
-        let mut per_config = Vec::with_capacity(configs.len());
-        for (c, j) in configs.iter().zip(js) {
-            let axis = column_axis(j, k, c)?;
-            let line = Line {
-                axis,
-                covariance: line_covariance(
-                    &Vector6::from_column_slice(j.column(k).as_slice()),
-                    &c.measured.column_covariance[k],
-                    types[k],
-                ),
-            };
-            // exp(ξ_k Δ_k) ⋯ exp(ξ_n Δ_n) with the twists at q1.
-            let t = (k..types.len()).fold(Isometry3::identity(), |t, i| t * motion_about(&first[i], c.q[i] - q1[i]));
-            per_config.push(line.moved(&t));
-        }
-        lines.push(combine(&per_config));
+        let (line, used) = joint_line(k, js, configs, types, &first, None)?;
+        lines.push(line);
+        covariances.push(used);
     }
-    Ok(lines)
+    Ok((lines, covariances))
+}
+
+/// The axis in column `k` of `j`, measured at `config`.
+fn column_axis(j: &DMatrix<f64>, k: usize, config: &Config, types: &[JointType]) -> Result<JointAxis> {
+    axis_of_column(&Vector6::from_column_slice(j.column(k).as_slice()), types[k]).ok_or_else(|| {
+        Error::input(
+            Location::of(Source::Calibration).line(config.first_line).field("config"),
+            format!(
+                "configuration {}: joint {}'s column of the measured Jacobian is zero",
+                config.label,
+                k + 1
+            ),
+        )
+    })
+}
+
+/// The axes of the first configuration (the twists that move the others to q1).
+fn first_axes(js: &[DMatrix<f64>], configs: &[Config], types: &[JointType]) -> Result<Vec<JointAxis>> {
+    (0..types.len()).map(|k| column_axis(&js[0], k, &configs[0], types)).collect()
+}
+
+/// Joint `k`'s line at q1: its axis in each configuration moved there and combined with
+/// information weights, and the covariances used. `weights` gives those covariances instead
+/// of computing them (held at the centre's values for the differences).
+fn joint_line(
+    k: usize,
+    js: &[DMatrix<f64>],
+    configs: &[Config],
+    types: &[JointType],
+    first: &[JointAxis],
+    weights: Option<&[Matrix4<f64>]>,
+) -> Result<(Line, Vec<Matrix4<f64>>)> {
+    let q1 = &configs[0].q;
+    let mut per_config = Vec::with_capacity(configs.len());
+    let mut used = Vec::with_capacity(configs.len());
+    for (c, (config, j)) in configs.iter().zip(js).enumerate() {
+        let axis = column_axis(j, k, config, types)?;
+        let covariance = match weights {
+            Some(w) => w[c],
+            None => line_covariance(
+                &Vector6::from_column_slice(j.column(k).as_slice()),
+                &config.measured.column_covariance[k],
+                types[k],
+            ),
+        };
+        used.push(covariance);
+        // exp(ξ_k Δ_k) ⋯ exp(ξ_n Δ_n) with the twists at q1.
+        let t = (k..types.len()).fold(Isometry3::identity(), |t, i| t * motion_about(&first[i], config.q[i] - q1[i]));
+        per_config.push(Line { axis, covariance }.moved(&t));
+    }
+    Ok((combine(&per_config), used))
+}
+
+/// Line coordinates of `a` about `centre` (as [`Line::perturbed`] takes them, to first
+/// order): the direction's tilt along `centre`'s perpendicular pair, and where `a` crosses
+/// the plane through `centre`'s point perpendicular to it.
+fn line_coords(centre: &JointAxis, a: &JointAxis) -> Vector4<f64> {
+    let [e1, e2] = perpendicular_pair(&centre.direction);
+    let d = if a.direction.dot(&centre.direction) < 0.0 {
+        -a.direction
+    } else {
+        a.direction
+    };
+    let along = (centre.point - a.point).dot(&centre.direction) / d.dot(&centre.direction);
+    let x = a.point + d * along - centre.point;
+    Vector4::new(d.dot(&e1), d.dot(&e2), x.dot(&e1), x.dot(&e2))
 }
 
 /// Covariance of the line coordinates of a column's axis (as [`Line`]) from the column's
@@ -188,18 +234,6 @@ fn axes_at_first(js: &[DMatrix<f64>], configs: &[Config], types: &[JointType]) -
 fn line_covariance(column: &Vector6<f64>, cov: &Matrix6<f64>, joint_type: JointType) -> Matrix4<f64> {
     let Some(centre) = axis_of_column(column, joint_type) else {
         return Matrix4::from_diagonal_element(f64::INFINITY);
-    };
-    let [e1, e2] = perpendicular_pair(&centre.direction);
-    let coords = |a: &JointAxis| {
-        let d = if a.direction.dot(&centre.direction) < 0.0 {
-            -a.direction
-        } else {
-            a.direction
-        };
-        // Where the line crosses the plane through the centre's point perpendicular to it.
-        let along = (centre.point - a.point).dot(&centre.direction) / d.dot(&centre.direction);
-        let x = a.point + d * along - centre.point;
-        Vector4::new(d.dot(&e1), d.dot(&e2), x.dot(&e1), x.dot(&e2))
     };
     let h = 1e-7;
     let mut g = nalgebra::Matrix4x6::zeros();
@@ -211,7 +245,7 @@ fn line_covariance(column: &Vector6<f64>, cov: &Matrix6<f64>, joint_type: JointT
         let (Some(pa), Some(pb)) = (axis_of_column(&a, joint_type), axis_of_column(&b, joint_type)) else {
             continue;
         };
-        g.set_column(i, &((coords(&pa) - coords(&pb)) / (2.0 * step)));
+        g.set_column(i, &((line_coords(&centre, &pa) - line_coords(&centre, &pb)) / (2.0 * step)));
     }
     g * cov * g.transpose()
 }
@@ -223,12 +257,18 @@ fn arm_of(
     configs: &[Config],
     types: &[JointType],
     nominal: &SerialArm,
-) -> Result<(SerialArm, Vec<Line>, Vec<String>)> {
-    let lines = axes_at_first(js, configs, types)?;
+) -> Result<(SerialArm, Vec<Line>, LineWeights, Vec<String>)> {
+    let (lines, weights) = axes_at_first(js, configs, types)?;
     let axes: Vec<JointAxis> = lines.iter().map(|l| l.axis).collect();
-    let from = arm_from_axes(&axes, &configs[0].q, &[Vector3::zeros()], nominal)
+    let from = arm_at(&axes, configs, nominal)?;
+    Ok((from.0, lines, weights, from.1))
+}
+
+/// The arm with `axes` at q1 and its tool point at the sensor origin, and the notes.
+fn arm_at(axes: &[JointAxis], configs: &[Config], nominal: &SerialArm) -> Result<(SerialArm, Vec<String>)> {
+    let from = arm_from_axes(axes, &configs[0].q, &[Vector3::zeros()], nominal)
         .map_err(|e| Error::unsolvable(Location::of(Source::Calibration), format!("the measured axes give no arm: {e}")))?;
-    Ok((from.arm, lines, from.notes))
+    Ok((from.arm, from.notes))
 }
 
 /// The Jacobian measurement method on `input` (module documentation).
@@ -258,10 +298,13 @@ pub fn derive(input: &DeriveInput) -> Result<Derived> {
     let input = &DeriveInput { poses: &poses, ..*input };
     let configs = configurations(input, &types)?;
     let js: Vec<DMatrix<f64>> = configs.iter().map(|c| c.measured.j.clone()).collect();
-    let (arm, lines, mut notes) = arm_of(&js, &configs, &types, nominal)?;
+    let (arm, lines, weights, mut notes) = arm_of(&js, &configs, &types, nominal)?;
     let centre = values_of(&arm);
     let (_, arm_layout) = arm.chain();
-    // Central differences along each column's principal directions.
+    let axes: Vec<JointAxis> = lines.iter().map(|l| l.axis).collect();
+    let n = types.len();
+    // First-order propagation by the chain J -> lines at q1 -> parameters, each link by
+    // central differences.
     let h = DIFFERENCE_STEP;
     let wrap = |k: usize, d: f64| {
         if arm_layout.params[k].quantity == Quantity::Angle {
@@ -270,22 +313,61 @@ pub fn derive(input: &DeriveInput) -> Result<Derived> {
             d
         }
     };
+    // d parameters / d line coordinates (4 per joint).
+    let mut by_line = DMatrix::zeros(centre.len(), 4 * n);
+    for j in 0..n {
+        for i in 0..4 {
+            let (mut plus, mut minus) = (axes.clone(), axes.clone());
+            plus[j] = Line::perturbed(&axes[j], &(Vector4::ith(i, h)));
+            minus[j] = Line::perturbed(&axes[j], &(Vector4::ith(i, -h)));
+            let vp = values_of(&arm_at(&plus, &configs, nominal)?.0);
+            let vm = values_of(&arm_at(&minus, &configs, nominal)?.0);
+            for p in 0..centre.len() {
+                by_line[(p, 4 * j + i)] = wrap(p, vp[p] - vm[p]) / (2.0 * h);
+            }
+        }
+    }
+    // d line coordinates / d entries of each configuration's J (column-major, 6 n). An
+    // entry of column k moves joint k's line, and in the first configuration also the
+    // twists that carry joints 1..k's axes to q1.
+    let first = first_axes(&js, &configs, &types)?;
+    let mut by_entry = Vec::with_capacity(configs.len());
+    let mut moved = js.clone();
+    for c in 0..configs.len() {
+        let mut g = DMatrix::zeros(4 * n, 6 * n);
+        for e in 0..6 * n {
+            let (row, col) = (e % 6, e / 6);
+            let step = h * js[c].column(col).norm().max(1e-3);
+            let touched = if c == 0 { 0..col + 1 } else { col..col + 1 };
+            let mut side = |by: f64| -> Result<Vec<Vector4<f64>>> {
+                moved[c][(row, col)] = js[c][(row, col)] + by;
+                let mut first_moved = first.clone();
+                if c == 0 {
+                    first_moved[col] = column_axis(&moved[0], col, &configs[0], &types)?;
+                }
+                let out = touched
+                    .clone()
+                    .map(|k| {
+                        let (line, _) = joint_line(k, &moved, &configs, &types, &first_moved, Some(&weights[k]))?;
+                        Ok(line_coords(&axes[k], &line.axis))
+                    })
+                    .collect();
+                moved[c][(row, col)] = js[c][(row, col)];
+                out
+            };
+            let (plus, minus) = (side(step)?, side(-step)?);
+            for (k, (p, m)) in touched.clone().zip(plus.iter().zip(&minus)) {
+                g.fixed_view_mut::<4, 1>(4 * k, e).copy_from(&((p - m) / (2.0 * step)));
+            }
+        }
+        by_entry.push(&by_line * g);
+    }
+    // Each noisy input value moves J by dJ per unit: its effect on the parameters.
     let mut columns: Vec<(Vec<f64>, f64)> = Vec::new();
     for (c, config) in configs.iter().enumerate() {
-        // Each noisy input value moves J by dJ per unit: its effect on the parameters.
         for (dj, sigma) in &config.measured.inputs {
-            let size = dj.amax();
-            if size == 0.0 {
-                continue;
-            }
-            let step = h / size;
-            let (mut plus, mut minus) = (js.clone(), js.clone());
-            plus[c] += dj * step;
-            minus[c] -= dj * step;
-            let vp = values_of(&arm_of(&plus, &configs, &types, nominal)?.0);
-            let vm = values_of(&arm_of(&minus, &configs, &types, nominal)?.0);
-            let col: Vec<f64> = (0..vp.len()).map(|p| wrap(p, vp[p] - vm[p]) / (2.0 * step)).collect();
-            columns.push((col, sigma * sigma));
+            let col = &by_entry[c] * DVector::from_column_slice(dj.as_slice());
+            columns.push((col.iter().cloned().collect(), sigma * sigma));
         }
     }
     let mut values = input.layout.nominal();

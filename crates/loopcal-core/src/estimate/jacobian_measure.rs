@@ -22,10 +22,11 @@
 //! 1987, section 2.2), unbiased to first order.
 //!
 //! Uncertainty: every input value's stated noise (each torque, wrench component, rate and
-//! twist component of every row) propagated to first order through the whole estimate by
-//! central differences ([`Measured::inputs`]), so that the wrench subspace's own
-//! uncertainty (5 or fewer joints, where it dominates) and the correlation of the columns
-//! through shared wrench noise are included.
+//! twist component of every row) propagated to first order through the whole estimate
+//! ([`Measured::inputs`]): in closed form where the estimate is a corrected least squares
+//! on fixed regressors, by central differences for the wrenches of 5 or fewer joints (their
+//! subspace moves with them, and its uncertainty dominates there); the correlation of the
+//! columns through shared wrench noise is included either way.
 //!
 //! Axes: for a revolute joint the column is [w_k × (o - p_k); w_k] at the sensor origin o
 //! = 0, so the direction is w_k / |w_k| and the axis point nearest the origin is
@@ -66,15 +67,108 @@ pub struct Measured {
 /// (wrench or twist).
 pub type Rows = [(DVector<f64>, Vector6<f64>)];
 
-/// `estimate` on `rows` with each input value's derivative dJ/dx by central differences
-/// (steps of 1e-3 sigma), and the column covariances from them.
-fn with_inputs(
-    rows: &Rows,
-    sigma_joint: &[f64],
-    sigma_six: &Vector6<f64>,
-    estimate: impl Fn(&Rows) -> Result<Measured, MeasureError>,
-) -> Result<Measured, MeasureError> {
-    let mut out = estimate(rows)?;
+/// How the estimate moves with its inputs where that is closed-form: the corrected least
+/// squares x = G^-1 A^T y (G = A^T A - m Σ_a) has dx/dy_i = G^-1 a_i and, for a regressor
+/// entry A_il, dx = G^-1 (e_l r_i - a_i x_l) (r = y - A x).
+struct Sensitivity {
+    /// G^-1 A^T ((p x m), p unknowns per least-squares problem).
+    solve: DMatrix<f64>,
+    /// G^-1 (p x p).
+    ginv: DMatrix<f64>,
+    /// A (m x p).
+    a: DMatrix<f64>,
+    /// Solutions x (p) and residuals r (m), one per least-squares problem.
+    solutions: Vec<(DVector<f64>, DVector<f64>)>,
+    /// Statics: the map B (6 x r) from coefficients to J's columns, when the regressors are
+    /// a fixed linear image of the wrenches (r = 6: J does not depend on the basis of S);
+    /// velocities: `None`.
+    map: Option<DMatrix<f64>>,
+    /// Statics with fewer than 6 joints: the wrench subspace moves with the wrenches, so
+    /// their derivatives are taken by differences.
+    wrench_by_differences: bool,
+}
+
+impl Sensitivity {
+    /// dx for a unit change of regressor A_il, for every problem.
+    fn regressor(&self, i: usize, by: &DVector<f64>) -> Vec<DVector<f64>> {
+        // dA = e_i by^T: dx = G^-1 (by r_i - a_i (by . x)).
+        let a_i = self.a.row(i).transpose();
+        self.solutions
+            .iter()
+            .map(|(x, r)| &self.ginv * (by * r[i] - &a_i * by.dot(x)))
+            .collect()
+    }
+
+    /// dJ / d(input c of row i) in closed form, or `None` where it is taken by differences:
+    /// statics inputs are the n torques then the 6 wrench components, velocities the n rates
+    /// then the 6 twist components.
+    fn derivative(&self, i: usize, c: usize, n: usize) -> Option<DMatrix<f64>> {
+        let mut dj = DMatrix::zeros(6, n);
+        match &self.map {
+            Some(map) => {
+                let r = map.ncols();
+                if c < n {
+                    // Torque tau_ic: the right-hand side of joint c's problem.
+                    let dx = self.solve.column(i).rows(0, r).into_owned();
+                    dj.set_column(c, &(map * dx));
+                } else {
+                    if self.wrench_by_differences {
+                        return None;
+                    }
+                    // Wrench component l: z_i = B^T w_i moves by B[l, :].
+                    let mut by = DVector::zeros(r + 1);
+                    by.rows_mut(0, r).copy_from(&map.row(c - n).transpose());
+                    for (k, dx) in self.regressor(i, &by).iter().enumerate() {
+                        dj.set_column(k, &(map * dx.rows(0, r)));
+                    }
+                }
+            }
+            None => {
+                if c < n {
+                    // Rate qd_ic: regressor A_ic of every twist component's row.
+                    let by = DVector::from_fn(n, |k, _| if k == c { 1.0 } else { 0.0 });
+                    for (l, dx) in self.regressor(i, &by).iter().enumerate() {
+                        dj.set_row(l, &dx.transpose());
+                    }
+                } else {
+                    // Twist component l: the right-hand side of row l.
+                    dj.set_row(c - n, &self.solve.column(i).transpose());
+                }
+            }
+        }
+        Some(dj)
+    }
+}
+
+/// An estimate with its closed-form sensitivity.
+type Estimate = Result<(Measured, Sensitivity), MeasureError>;
+
+/// dJ/dx of input `c` of row `i` by central differences of `estimate` (step `h`).
+fn difference<F>(rows: &Rows, i: usize, c: usize, h: f64, estimate: &F) -> Result<DMatrix<f64>, MeasureError>
+where
+    F: Fn(&Rows) -> Estimate,
+{
+    let n = rows[i].0.len();
+    let shifted = |by: f64| {
+        let mut r = rows.to_vec();
+        if c < n {
+            r[i].0[c] += by;
+        } else {
+            r[i].1[c - n] += by;
+        }
+        estimate(&r).map(|m| m.0.j)
+    };
+    Ok((shifted(h)? - shifted(-h)?) / (2.0 * h))
+}
+
+/// `estimate` on `rows` with each input value's derivative dJ/dx (closed-form where
+/// [`Sensitivity`] has it, else central differences with steps of 1e-3 sigma), and the
+/// column covariances from them.
+fn with_inputs<F>(rows: &Rows, sigma_joint: &[f64], sigma_six: &Vector6<f64>, estimate: F) -> Result<Measured, MeasureError>
+where
+    F: Fn(&Rows) -> Estimate,
+{
+    let (mut out, sensitivity) = estimate(rows)?;
     let n = out.j.ncols();
     let mut inputs = Vec::new();
     for i in 0..rows.len() {
@@ -87,18 +181,11 @@ fn with_inputs(
             if sigma <= 0.0 {
                 continue;
             }
-            let h = 1e-3 * sigma;
-            let shifted = |by: f64| {
-                let mut r = rows.to_vec();
-                if c < n {
-                    r[i].0[c] += by;
-                } else {
-                    r[i].1[c - n] += by;
-                }
-                estimate(&r).map(|m| m.j)
+            let d = match sensitivity.derivative(i, c, n) {
+                Some(d) => d,
+                None => difference(rows, i, c, 1e-3 * sigma, &estimate)?,
             };
-            let (plus, minus) = (shifted(h)?, shifted(-h)?);
-            inputs.push(((plus - minus) / (2.0 * h), sigma));
+            inputs.push((d, sigma));
         }
     }
     out.column_covariance = (0..n)
@@ -175,7 +262,7 @@ pub fn from_wrenches(rows: &Rows, sigma_tau: f64, sigma_w: &Vector6<f64>) -> Res
 
 /// The estimate of [`from_wrenches`], with the analytic column covariance of fixed
 /// regressors.
-fn estimate_wrenches(rows: &Rows, sigma_tau: f64, sigma_w: &Vector6<f64>) -> Result<Measured, MeasureError> {
+fn estimate_wrenches(rows: &Rows, sigma_tau: f64, sigma_w: &Vector6<f64>) -> Estimate {
     let m = rows.len();
     let n = rows.first().map_or(0, |r| r.0.len());
     let r = n.min(6);
@@ -205,13 +292,15 @@ fn estimate_wrenches(rows: &Rows, sigma_tau: f64, sigma_w: &Vector6<f64>) -> Res
         need: r,
         singular_values: sv.clone(),
     })?;
+    let solve = &ata_inv * a.transpose();
     let mut j = DMatrix::zeros(6, n);
     let mut gravity = DVector::zeros(n);
     let mut column_covariance = Vec::with_capacity(n);
+    let mut solutions = Vec::with_capacity(n);
     let mut ss = 0.0;
     for k in 0..n {
         let y = DVector::from_fn(m, |i, _| rows[i].0[k]);
-        let x = &ata_inv * a.transpose() * &y;
+        let x = &solve * &y;
         let c = x.rows(0, r).into_owned();
         let jk = &map * &c;
         let res = &y - &a * &x;
@@ -223,6 +312,7 @@ fn estimate_wrenches(rows: &Rows, sigma_tau: f64, sigma_w: &Vector6<f64>) -> Res
         column_covariance.push(Matrix6::from_fn(|i, l| cov[(i, l)]));
         j.set_column(k, &jk);
         gravity[k] = x[r];
+        solutions.push((x, res));
     }
     // A redundant arm's torques: their null direction (minus gravity).
     let dependent = (n > 6).then(|| {
@@ -237,7 +327,7 @@ fn estimate_wrenches(rows: &Rows, sigma_tau: f64, sigma_w: &Vector6<f64>) -> Res
             .fold((0, f64::INFINITY), |acc, (i, &s)| if s < acc.1 { (i, s) } else { acc });
         u.column(imin).into_owned()
     });
-    Ok(Measured {
+    let measured = Measured {
         j,
         column_covariance,
         gravity: Some(gravity),
@@ -246,7 +336,16 @@ fn estimate_wrenches(rows: &Rows, sigma_tau: f64, sigma_w: &Vector6<f64>) -> Res
         condition: sv[0] / sv[r - 1],
         dependent,
         inputs: Vec::new(),
-    })
+    };
+    let sensitivity = Sensitivity {
+        solve,
+        ginv: ata_inv,
+        a,
+        solutions,
+        map: Some(map),
+        wrench_by_differences: r < 6,
+    };
+    Ok((measured, sensitivity))
 }
 
 /// The Jacobian from rows (joint rates qd_i, twist t_i) at one configuration (module
@@ -256,7 +355,7 @@ pub fn from_twists(rows: &Rows, sigma_qd: &[f64], sigma_t: &Vector6<f64>) -> Res
 }
 
 /// The estimate of [`from_twists`].
-fn estimate_twists(rows: &Rows, sigma_qd: &[f64], sigma_t: &Vector6<f64>) -> Result<Measured, MeasureError> {
+fn estimate_twists(rows: &Rows, sigma_qd: &[f64], sigma_t: &Vector6<f64>) -> Estimate {
     let m = rows.len();
     let n = rows.first().map_or(0, |r| r.0.len());
     if m < n {
@@ -277,13 +376,16 @@ fn estimate_twists(rows: &Rows, sigma_qd: &[f64], sigma_t: &Vector6<f64>) -> Res
         need: n,
         singular_values: sv.clone(),
     })?;
+    let solve = &ata_inv * a.transpose();
     let mut j = DMatrix::zeros(6, n);
     let mut var = DMatrix::zeros(6, n);
+    let mut solutions = Vec::with_capacity(6);
     let mut ss = 0.0;
     for l in 0..6 {
         let y = DVector::from_fn(m, |i, _| rows[i].1[l]);
-        let x = &ata_inv * a.transpose() * &y;
-        ss += (&y - &a * &x).norm_squared();
+        let x = &solve * &y;
+        let res = &y - &a * &x;
+        ss += res.norm_squared();
         let s2 = sigma_t[l] * sigma_t[l]
             + (0..n)
                 .map(|k| (x[k] * sigma_qd.get(k).copied().unwrap_or(0.0)).powi(2))
@@ -292,11 +394,12 @@ fn estimate_twists(rows: &Rows, sigma_qd: &[f64], sigma_t: &Vector6<f64>) -> Res
             j[(l, k)] = x[k];
             var[(l, k)] = s2 * ata_inv[(k, k)];
         }
+        solutions.push((x, res));
     }
     let column_covariance = (0..n)
         .map(|k| Matrix6::from_diagonal(&Vector6::from_fn(|l, _| var[(l, k)])))
         .collect();
-    Ok(Measured {
+    let measured = Measured {
         j,
         column_covariance,
         gravity: None,
@@ -305,7 +408,16 @@ fn estimate_twists(rows: &Rows, sigma_qd: &[f64], sigma_t: &Vector6<f64>) -> Res
         condition: sv[0] / sv[n - 1],
         dependent: None,
         inputs: Vec::new(),
-    })
+    };
+    let sensitivity = Sensitivity {
+        solve,
+        ginv: ata_inv,
+        a,
+        solutions,
+        map: None,
+        wrench_by_differences: false,
+    };
+    Ok((measured, sensitivity))
 }
 
 /// The joint axis in column `c` of a Jacobian at the sensor origin (module documentation),
@@ -423,6 +535,52 @@ mod tests {
                 assert!((&j * &d).norm() < 1e-6, "{}", (&j * &d).norm());
             }
         }
+    }
+
+    /// The closed-form input derivatives equal central differences of the whole estimate
+    /// (torques and wrenches for 6 and 7 joints, rates and twists), to 1e-6 relative (steps
+    /// of 0.01 in torques and wrenches of about 1 to 50, 1e-4 in rates below 1: the
+    /// differences' own error is below 1e-7).
+    #[test]
+    fn closed_form_input_derivatives_match_differences() {
+        let mut rng = ChaCha8Rng::seed_from_u64(9);
+        let sw = Vector6::new(0.5, 0.5, 0.5, 0.05, 0.05, 0.05);
+        let check = |rows: &Rows, estimate: &dyn Fn(&Rows) -> Estimate, h: f64, what: &str| {
+            let (_, sens) = estimate(rows).unwrap();
+            let n = rows[0].0.len();
+            let mut compared = 0;
+            for i in 0..rows.len() {
+                for c in 0..n + 6 {
+                    let Some(closed) = sens.derivative(i, c, n) else { continue };
+                    let fd = difference(rows, i, c, h, &estimate).unwrap();
+                    let scale = fd.norm().max(1e-3);
+                    assert!((&closed - &fd).norm() < 1e-6 * scale, "{what} row {i} input {c}: {closed} vs {fd}");
+                    compared += 1;
+                }
+            }
+            assert_eq!(compared, rows.len() * (n + 6), "{what}: every input in closed form");
+        };
+        for n in [6, 7] {
+            let j = random_jacobian(n, &mut rng);
+            let g = DVector::from_fn(n, |k, _| k as f64 - 2.0);
+            let rows = wrench_rows(&j, &g, (0.05, 0.5, 0.05), &mut rng);
+            check(&rows, &|r| estimate_wrenches(r, 0.05, &sw), 1e-2, &format!("wrenches, {n} joints"));
+        }
+        let j = random_jacobian(6, &mut rng);
+        let rows: Vec<(DVector<f64>, Vector6<f64>)> = (0..14)
+            .map(|_| {
+                let qd = DVector::from_fn(6, |_, _| rng.random_range(-1.0..1.0));
+                let t = &j * &qd;
+                (qd, Vector6::from_fn(|i, _| t[i] + 1e-3 * rng.random_range(-1.0..1.0)))
+            })
+            .collect();
+        let sq = [1e-3; 6];
+        check(&rows, &|r| estimate_twists(r, &sq, &Vector6::repeat(1e-4)), 1e-4, "twists");
+        // 5 joints: the wrenches move their subspace, taken by differences.
+        let j = random_jacobian(5, &mut rng);
+        let rows = wrench_rows(&j, &DVector::zeros(5), (0.05, 0.5, 0.05), &mut rng);
+        let (_, sens) = estimate_wrenches(&rows, 0.05, &sw).unwrap();
+        assert!(sens.derivative(0, 5, 5).is_none() && sens.derivative(0, 0, 5).is_some());
     }
 
     /// Velocities: noise-free twists give the exact Jacobian.

@@ -18,10 +18,16 @@ pub const DOMINANCE: f64 = 20.0;
 /// Least drift allowed of a still joint (rad or m), whatever its stated noise.
 pub const DRIFT_MIN: f64 = 1e-5;
 
-/// The drift a still joint of noise `sigma` may show within a sweep: 5 sigma, at least
-/// [`DRIFT_MIN`].
-pub fn drift_limit(sigma: f64) -> f64 {
-    (5.0 * sigma).max(DRIFT_MIN)
+/// Chance that still readings of the stated noise are refused as drift (per joint and sweep).
+pub const DRIFT_FALSE_ALARM: f64 = 1e-4;
+
+/// The spread (max - min) that `readings` readings of one still joint of noise `sigma` may
+/// show: 2 sigma sqrt(2 ln(readings / DRIFT_FALSE_ALARM)), which every reading's deviation
+/// stays within with probability at least 1 - [`DRIFT_FALSE_ALARM`] (the Gaussian tail
+/// bound P(|x| > z sigma) <= exp(-z^2/2), summed over the readings); at least [`DRIFT_MIN`].
+pub fn drift_limit(sigma: f64, readings: usize) -> f64 {
+    let z = (2.0 * (readings.max(1) as f64 / DRIFT_FALSE_ALARM).ln()).sqrt();
+    (2.0 * z * sigma).max(DRIFT_MIN)
 }
 
 /// One configuration of the campaign: a row's joint readings and its markers' records.
@@ -112,7 +118,7 @@ fn check_drift(rows: &[Row], s: &Sweep, joint_sigma: &[f64]) -> Result<()> {
         let (lo, hi) = values
             .iter()
             .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| (a.min(v), b.max(v)));
-        let limit = drift_limit(joint_sigma.get(k).copied().unwrap_or(0.0));
+        let limit = drift_limit(joint_sigma.get(k).copied().unwrap_or(0.0), values.len());
         if hi - lo > limit {
             let (first, last) = (rows[s.rows[0]].line(), rows[*s.rows.last().unwrap_or(&s.rows[0])].line());
             return Err(Error::input(
@@ -184,5 +190,28 @@ mod tests {
         assert!(e.contains("joint 2 drifted") && e.contains("sweep of joint 1"), "{e}");
         // ... which a stated joint noise of 1 mrad allows.
         assert!(sweeps(&rows(&drifting), &[1e-3; 3]).is_ok());
+    }
+
+    /// Still readings of the stated noise pass: in 20,000 seeded sweeps of 25 readings the
+    /// spread passes the limit at most a few times (the bound allows 2), and the limit stays
+    /// near 10 sigma, well below a 1-degree deflection of a still joint at 1 mrad noise.
+    #[test]
+    fn drift_limit_passes_still_noise() {
+        use rand::SeedableRng;
+        use rand_distr::{Distribution, StandardNormal};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        let (sigma, n) = (1e-3, 25);
+        let limit = drift_limit(sigma, n);
+        let mut alarms = 0;
+        for _ in 0..20_000 {
+            let v: Vec<f64> = (0..n)
+                .map(|_| sigma * Distribution::<f64>::sample(&StandardNormal, &mut rng))
+                .collect();
+            let spread = v.iter().cloned().fold(f64::NEG_INFINITY, f64::max) - v.iter().cloned().fold(f64::INFINITY, f64::min);
+            alarms += usize::from(spread > limit);
+        }
+        assert!(alarms <= 8, "{alarms} false alarms");
+        assert!(limit > 9.0 * sigma && limit < 11.0 * sigma, "{limit}");
+        assert_eq!(drift_limit(0.0, n), DRIFT_MIN);
     }
 }

@@ -907,6 +907,28 @@ pub fn parameter_std(
         .collect())
 }
 
+/// The parameters the axes and tool points determine (module documentation), those the
+/// paper's Table 5 compares (seed 003, equation 16, leaving out the n/a terms that depend
+/// on the base and end-effector fixtures): DH a_i, alpha_i (i < n), d_i, theta_i
+/// (1 < i < n); MDH a_i, alpha_i (i > 1), d_i, theta_i (1 < i < n). Fixed by convention:
+/// DH theta1, d1 and row n; MDH row 1, theta_n, d_n.
+pub fn determined_by_axes(convention: Convention, n: usize) -> Vec<String> {
+    let (lo, hi) = match convention {
+        Convention::Dh => (1, n.saturating_sub(1)),
+        Convention::Mdh => (2, n),
+    };
+    let mut names = Vec::new();
+    for i in lo..=hi {
+        names.push(format!("a{i}"));
+        names.push(format!("alpha{i}"));
+    }
+    for i in 2..n {
+        names.push(format!("d{i}"));
+        names.push(format!("theta{i}"));
+    }
+    names
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -1106,25 +1128,8 @@ mod tests {
         }
     }
 
-    /// The parameters the axes and tool points determine (module documentation): DH a_i,
-    /// alpha_i (i < n), d_i, theta_i (1 < i < n); MDH a_i, alpha_i (i > 1), d_i, theta_i
-    /// (1 < i < n). Fixed by convention (not compared to the truth): DH theta1, d1 and the
-    /// base's rotation about / shift along axis 1, row n; MDH row 1 and the base, theta_n,
-    /// d_n; the tool xyz (they follow row n) and tool rpy (kept nominal).
     fn determinable(conv: Convention, n: usize, except: &[&str]) -> Vec<String> {
-        let (lo, hi) = match conv {
-            Convention::Dh => (1, n - 1),
-            Convention::Mdh => (2, n),
-        };
-        let mut names = Vec::new();
-        for i in lo..=hi {
-            names.push(format!("a{i}"));
-            names.push(format!("alpha{i}"));
-        }
-        for i in 2..n {
-            names.push(format!("d{i}"));
-            names.push(format!("theta{i}"));
-        }
+        let mut names = determined_by_axes(conv, n);
         names.retain(|s| !except.contains(&s.as_str()));
         names
     }

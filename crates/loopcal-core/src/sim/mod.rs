@@ -18,7 +18,7 @@ use crate::calibrate::prepare::tool_length;
 use crate::calibrate::spec::{BlockSpec, Options, Selection, Spec};
 use crate::calibrate::{candidates, identify};
 use crate::campaign::{PoseRecord, Reading};
-use crate::loops::{Block, Loops, OwnSlot};
+use crate::loops::{Block, Loops, Noise, OwnSlot};
 use crate::model::{FrameDerivatives, Kinematics, RobotModel};
 use crate::params::{Group, Layout, Quantity};
 
@@ -58,9 +58,44 @@ pub struct SimOptions {
     /// True values by name that replace the drawn ones (one true robot for several
     /// campaigns).
     pub truth: Vec<(String, f64)>,
-    /// Joint encoders of the calibration readings (quantisation and nonlinearity), beyond
-    /// the setup's random joint noise.
+    /// Joint encoders of the joint readings (quantisation and nonlinearity), beyond the
+    /// setup's random joint noise: calibration and validation poses read through them.
     pub encoder: Option<Encoder>,
+    /// The instrument's accuracy: an error drawn once per calibration pose and shared by
+    /// all its samples (averaging does not remove it), beside the setup's per-sample noise.
+    pub accuracy: Option<Noise>,
+    /// Loads and wrist-sensor errors of a Jacobian-measurement campaign.
+    pub statics: StaticsLoad,
+}
+
+/// Loads of a simulated Jacobian-measurement campaign, and the wrist force/torque sensor's
+/// systematic error (seed 003, section 5: 1 % accuracy, from nonlinear coupling between
+/// force directions).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StaticsLoad {
+    /// Magnitude of an applied joint torque (N m, or N for a prismatic joint).
+    pub torque: f64,
+    /// Magnitude of an applied force (N) and moment (N m) for redundant arms.
+    pub force: f64,
+    /// See `force`.
+    pub moment: f64,
+    /// The sensor's full scales (N, N m), the unit of its coupling errors.
+    pub full_scale: (f64, f64),
+    /// Std dev of each entry of the coupling matrix E (in full-scale units): the sensor
+    /// reads w + S E S^-1 w, S = diag(full scales), one E per campaign. 0: none.
+    pub coupling: f64,
+}
+
+impl Default for StaticsLoad {
+    fn default() -> Self {
+        StaticsLoad {
+            torque: 20.0,
+            force: 50.0,
+            moment: 10.0,
+            full_scale: (1000.0, 100.0),
+            coupling: 0.0,
+        }
+    }
 }
 
 /// Joint encoders (seed 003, section 3.1: 12-bit converters, 2 % linearity): a reading q
@@ -103,6 +138,8 @@ impl Default for SimOptions {
             samples: 1,
             truth: Vec::new(),
             encoder: None,
+            accuracy: None,
+            statics: StaticsLoad::default(),
         }
     }
 }
@@ -500,6 +537,9 @@ pub fn simulate(spec: &Spec, opts: &SimOptions) -> Simulated {
     // Repeated samples of instrument readings (constraints have none to repeat).
     let repeat = opts.samples > 1 && !opts.noise_free && loops.blocks.iter().all(|b| b.kind.end_joint().sensed > 0);
     let mut calibration = draw(spec, model, &loops, &truth, configs, !opts.noise_free && !repeat, &mut rng);
+    if let (Some(a), false) = (&opts.accuracy, opts.noise_free) {
+        with_accuracy(&loops, &mut calibration, a, &mut rng);
+    }
     if repeat {
         calibration = repeated_samples(spec, &loops, &calibration, opts.samples, &mut rng);
     }
@@ -511,7 +551,7 @@ pub fn simulate(spec: &Spec, opts: &SimOptions) -> Simulated {
             p.joint = p.id.parse::<usize>().ok().and_then(|i| joints.get(i.wrapping_sub(1)).copied());
         }
     }
-    let validation = draw(
+    let mut validation = draw(
         spec,
         model,
         &loops,
@@ -520,6 +560,10 @@ pub fn simulate(spec: &Spec, opts: &SimOptions) -> Simulated {
         opts.validation_noise,
         &mut rng,
     );
+    // The same arm reads its validation poses through the same encoders.
+    if let Some(e) = &opts.encoder {
+        encode(&mut validation, e, &spec.limits);
+    }
     let true_robot = spec.robot.with_values(&robot_only, &truth[..model.num_params()]);
     Simulated {
         layout,
@@ -556,6 +600,18 @@ fn repeated_samples(spec: &Spec, loops: &Loops, records: &[PoseRecord], k: usize
         start = end;
     }
     out
+}
+
+/// Each record's reading moved by one draw of the instrument's accuracy `noise`.
+fn with_accuracy(loops: &Loops, records: &mut [PoseRecord], noise: &Noise, rng: &mut dyn RngCore) {
+    for r in records {
+        let block = &loops.blocks[r.block];
+        if block.kind.end_joint().sensed == 0 {
+            continue;
+        }
+        let dx: Vec<f64> = block.kind.reading_noise().iter().map(|&q| noise.of(q) * unit(rng)).collect();
+        r.reading = block.kind.perturb(&r.reading, &dx);
+    }
 }
 
 /// `truth` with the named values of `overrides` in place.

@@ -18,19 +18,14 @@ use crate::params::Layout;
 /// Rows per independent direction and sign at each configuration: ± applications.
 pub const SIGNS: usize = 2;
 
-/// Magnitude of an applied joint torque (N m) and of an applied wrench (N, N m) for
-/// redundant arms.
-const TORQUE: f64 = 20.0;
-const FORCE: f64 = 50.0;
-const MOMENT: f64 = 10.0;
-
 /// A noise key of the setup (0 when absent).
 fn sigma(spec: &Spec, key: &str) -> f64 {
     spec.instrument_sigmas.iter().find(|(k, _)| k == key).map_or(0.0, |(_, v)| *v)
 }
 
-/// J at the sensor origin in the sensor frame (rows v, w) of `model` at `phi`, `q`.
-fn sensor_jacobian(model: &dyn Kinematics, phi: &[f64], q: &[f64]) -> (DMatrix<f64>, nalgebra::Isometry3<f64>) {
+/// J at the sensor origin in the sensor frame (rows v, w) of `model` at `phi`, `q`, and
+/// the sensor's frame.
+pub fn sensor_jacobian(model: &dyn Kinematics, phi: &[f64], q: &[f64]) -> (DMatrix<f64>, nalgebra::Isometry3<f64>) {
     let ws = model.workspace(phi);
     let mut d = FrameDerivatives::for_model(model);
     ws.derivatives(q, 0, &mut d);
@@ -47,8 +42,9 @@ fn sensor_jacobian(model: &dyn Kinematics, phi: &[f64], q: &[f64]) -> (DMatrix<f
     (j, d.frame)
 }
 
-/// The campaign (module documentation): `opts.poses` rows over configurations of
-/// 2 min(n, 6) rows each (at least one), and `opts.validation_poses` tool points.
+/// The campaign (module documentation): rows over `opts.configurations` (their joint
+/// values) or over `opts.poses` / (2 min(n, 6)) random configurations (at least one),
+/// 2 min(n, 6) rows each, and `opts.validation_poses` tool points.
 pub fn campaign(spec: &Spec, opts: &SimOptions, layout: Layout, mut truth: Vec<f64>, rng: &mut dyn RngCore) -> Simulated {
     let (model, _) = spec.robot.build();
     let model = &*model;
@@ -58,18 +54,22 @@ pub fn campaign(spec: &Spec, opts: &SimOptions, layout: Layout, mut truth: Vec<f
     let per = SIGNS * r;
     let configs = (opts.poses / per).max(1);
     let nrobot = model.num_params();
-    // Configurations away from the limits, then the sensor frame at the first one.
-    let qs: Vec<Vec<f64>> = (0..configs)
-        .map(|_| {
-            spec.limits
-                .iter()
-                .map(|&(lo, hi)| {
-                    let m = 0.5 * (lo + hi);
-                    m + 0.6 * (rng.random_range(lo..hi) - m)
-                })
-                .collect()
-        })
-        .collect();
+    // The given configurations, or random ones away from the limits; then the sensor frame
+    // at the first one.
+    let qs: Vec<Vec<f64>> = match &opts.configurations {
+        Some(list) if !list.is_empty() => list.iter().map(|(_, q)| q.clone()).collect(),
+        _ => (0..configs)
+            .map(|_| {
+                spec.limits
+                    .iter()
+                    .map(|&(lo, hi)| {
+                        let m = 0.5 * (lo + hi);
+                        m + 0.6 * (rng.random_range(lo..hi) - m)
+                    })
+                    .collect()
+            })
+            .collect(),
+    };
     // Express the truth's base in the sensor frame at the first configuration.
     let s1 = model.tool_frame(&truth[..nrobot], &qs[0], 0);
     let base_names = ["base.x", "base.y", "base.z", "base.roll", "base.pitch", "base.yaw"];
@@ -106,6 +106,14 @@ pub fn campaign(spec: &Spec, opts: &SimOptions, layout: Layout, mut truth: Vec<f
         })
         .collect();
     let noisy = !opts.noise_free;
+    let load = &opts.statics;
+    // The wrist sensor's coupling, S E S^-1 (one per campaign).
+    let scale = Vector6::from_fn(|i, _| if i < 3 { load.full_scale.0 } else { load.full_scale.1 });
+    let coupling = if load.coupling > 0.0 {
+        nalgebra::Matrix6::from_fn(|i, k| load.coupling * unit(rng) * scale[i] / scale[k])
+    } else {
+        nalgebra::Matrix6::zeros()
+    };
     let mut calibration = Vec::new();
     for (c, q) in qs.iter().enumerate() {
         let (j, _) = sensor_jacobian(model, phi, q);
@@ -133,16 +141,17 @@ pub fn campaign(spec: &Spec, opts: &SimOptions, layout: Layout, mut truth: Vec<f
             } else {
                 let w = if n <= 6 {
                     let mut tau = DVector::zeros(n);
-                    tau[dir % n] = sign * TORQUE;
+                    tau[dir % n] = sign * load.torque;
                     Vector6::from_column_slice((&pinv * tau).as_slice())
                 } else {
                     let mut w = Vector6::zeros();
-                    w[dir % 6] = sign * if dir % 6 < 3 { FORCE } else { MOMENT };
+                    w[dir % 6] = sign * if dir % 6 < 3 { load.force } else { load.moment };
                     w
                 };
                 let tau = &jt * DVector::from_column_slice(w.as_slice()) + &gravity;
                 let tau = tau.map(|v| v + if noisy { st * unit(rng) } else { 0.0 });
-                let w = Vector6::from_fn(|i, _| w[i] + if noisy { (if i < 3 { sf } else { sm }) * unit(rng) } else { 0.0 });
+                let read = if noisy { w + coupling * w } else { w };
+                let w = Vector6::from_fn(|i, _| read[i] + if noisy { (if i < 3 { sf } else { sm }) * unit(rng) } else { 0.0 });
                 (w, tau)
             };
             let mut values = vec![c as f64 + 1.0];
@@ -183,6 +192,10 @@ pub fn campaign(spec: &Spec, opts: &SimOptions, layout: Layout, mut truth: Vec<f
             }
         })
         .collect();
+    let mut validation: Vec<PoseRecord> = validation;
+    if let Some(e) = &opts.encoder {
+        super::encode(&mut validation, e, &spec.limits);
+    }
     let robot_only = Layout {
         params: layout.params[..nrobot].to_vec(),
     };
