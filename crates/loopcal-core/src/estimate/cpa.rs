@@ -32,10 +32,10 @@ use crate::error::{Error, Location, Result, Source};
 use crate::geometry::circle::{fit_circle, fit_line, AxisFit, PLANARITY_FACTOR};
 use crate::geometry::rotation::perpendicular_pair;
 use crate::geometry::rotation::rpy_of;
-use crate::model::axes::{arm_from_axes, JointAxis, DIFFERENCE_STEP};
+use crate::model::axes::{arm_from_axes, arm_from_axes_unverified, JointAxis, DIFFERENCE_STEP};
 use crate::model::serial::{tool_prefix, SerialArm};
 use crate::model::JointType;
-use crate::params::Quantity;
+use crate::params::{Layout, Quantity};
 
 /// The `cpa` estimator: the parameters derived from the axes are the answer.
 #[derive(Debug)]
@@ -184,15 +184,63 @@ fn median(mut v: Vec<f64>) -> f64 {
     }
 }
 
-/// What the arm is assembled from: the data, q* and the nominal arm.
+/// What the arm is assembled from: the data, q* and the nominal arm; once the centre's
+/// axes are known, every row's motion from q* by them, kept as prefix and suffix products
+/// so that a difference in one axis recomputes one factor.
 struct Assembly<'a> {
     input: &'a DeriveInput<'a>,
     all: &'a [Row<'a>],
     qstar: &'a [f64],
     nominal: &'a SerialArm,
+    carry: Option<Carry>,
+}
+
+/// The centre's axes and, per row, the products M_1 ⋯ M_j (`prefix[j]`, j = 0..=n) and
+/// M_j ⋯ M_n (`suffix[j]`) of its motions M_k = exp(ξ_k (q_k - q*_k)).
+struct Carry {
+    axes: Vec<JointAxis>,
+    prefix: Vec<Vec<Isometry3<f64>>>,
+    suffix: Vec<Vec<Isometry3<f64>>>,
+}
+
+impl Carry {
+    fn new(axes: &[JointAxis], all: &[Row], qstar: &[f64]) -> Carry {
+        let n = axes.len();
+        let (mut prefix, mut suffix) = (Vec::with_capacity(all.len()), Vec::with_capacity(all.len()));
+        for r in all {
+            let m: Vec<Isometry3<f64>> = (0..n).map(|k| motion_about(&axes[k], r.q()[k] - qstar[k])).collect();
+            let mut p = vec![Isometry3::identity(); n + 1];
+            let mut s = vec![Isometry3::identity(); n + 1];
+            for k in 0..n {
+                p[k + 1] = p[k] * m[k];
+                s[n - 1 - k] = m[n - 1 - k] * s[n - k];
+            }
+            prefix.push(p);
+            suffix.push(s);
+        }
+        Carry {
+            axes: axes.to_vec(),
+            prefix,
+            suffix,
+        }
+    }
 }
 
 impl Assembly<'_> {
+    /// The motion of row `ri` (readings `q`) from q* by `axes`: from the carried products
+    /// when `axes` differ from the centre's in at most one axis.
+    fn motion(&self, ri: usize, axes: &[JointAxis], q: &[f64]) -> Isometry3<f64> {
+        if let Some(c) = &self.carry {
+            let mut changed = (0..axes.len()).filter(|&k| axes[k] != c.axes[k]);
+            match (changed.next(), changed.next()) {
+                (None, _) => return c.prefix[ri][axes.len()],
+                (Some(j), None) => return c.prefix[ri][j] * motion_about(&axes[j], q[j] - self.qstar[j]) * c.suffix[ri][j + 1],
+                _ => {}
+            }
+        }
+        motion(axes, q, self.qstar, axes.len())
+    }
+
     /// Per tool, the measured points moved back to q* by the axes: their mean and the
     /// standard error of each coordinate of the mean.
     fn tool_points(&self, axes: &[JointAxis]) -> Vec<(Vector3<f64>, f64)> {
@@ -201,9 +249,10 @@ impl Assembly<'_> {
                 let at: Vec<Vector3<f64>> = self
                     .all
                     .iter()
-                    .filter_map(|r| r.records.iter().find(|x| x.tool == t))
-                    .filter_map(|r| point_of(self.input, r).map(|p| (r, p)))
-                    .map(|(r, p)| (motion(axes, &r.q, self.qstar, axes.len()).inverse() * nalgebra::Point3::from(p)).coords)
+                    .enumerate()
+                    .filter_map(|(ri, r)| r.records.iter().find(|x| x.tool == t).map(|x| (ri, x)))
+                    .filter_map(|(ri, r)| point_of(self.input, r).map(|p| (ri, r, p)))
+                    .map(|(ri, r, p)| (self.motion(ri, axes, &r.q).inverse() * nalgebra::Point3::from(p)).coords)
                     .collect();
                 let count = at.len().max(1) as f64;
                 let mean = at.iter().sum::<Vector3<f64>>() / count;
@@ -214,14 +263,16 @@ impl Assembly<'_> {
     }
 
     /// The arm of axes `axes` at q*, with the tool points moved back by them and shifted by
-    /// `shift` (per tool), and the tool orientations where the kind measures them.
-    fn arm(&self, axes: &[JointAxis], shift: &[Vector3<f64>]) -> Result<(SerialArm, Vec<String>)> {
+    /// `shift` (per tool), and the tool orientations where the kind measures them; `verify`
+    /// checks that it reproduces them (the centre; not its differences).
+    fn arm(&self, axes: &[JointAxis], shift: &[Vector3<f64>], verify: bool) -> Result<(SerialArm, Vec<String>)> {
         let points: Vec<Vector3<f64>> = self.tool_points(axes).iter().zip(shift).map(|(p, s)| p.0 + s).collect();
-        let from = arm_from_axes(axes, self.qstar, &points, self.nominal)
+        let assemble = if verify { arm_from_axes } else { arm_from_axes_unverified };
+        let from = assemble(axes, self.qstar, &points, self.nominal)
             .map_err(|e| Error::unsolvable(Location::of(Source::Calibration), format!("the measured axes give no arm: {e}")))?;
         let mut arm = from.arm;
         let mut notes = from.notes;
-        if let Some(orientations) = tool_orientations(self.input, self.all, axes, self.qstar, arm.tools.len()) {
+        if let Some(orientations) = tool_orientations(self.input, self.all, &|ri, q| self.motion(ri, axes, q), arm.tools.len()) {
             let (chain, layout) = arm.chain();
             let flange = crate::model::Kinematics::flange_frame(&chain, &layout.nominal(), self.qstar);
             for (t, (mean, _)) in orientations.into_iter().enumerate() {
@@ -233,9 +284,36 @@ impl Assembly<'_> {
     }
 }
 
+/// The derived values in `layout` (nominal where the arm has no such parameter), the
+/// parameters the inputs move, and their covariance sum_c col_c col_c^T var_c from the
+/// first-order `columns` (d arm values / d input, the input's variance) over `arm_layout`.
+pub(super) fn propagated(
+    layout: &Layout,
+    arm_layout: &Layout,
+    centre: &[f64],
+    columns: &[(Vec<f64>, f64)],
+) -> (Vec<f64>, Vec<usize>, DMatrix<f64>) {
+    let mut values = layout.nominal();
+    let mut params = Vec::new();
+    let mut rows_of = Vec::new();
+    for (k, p) in arm_layout.params.iter().enumerate() {
+        let Some(at) = layout.index_of(&p.name) else { continue };
+        values[at] = centre[k];
+        if columns.iter().any(|(col, _)| col[k] != 0.0) {
+            params.push(at);
+            rows_of.push(k);
+        }
+    }
+    let g = DMatrix::from_fn(rows_of.len(), columns.len(), |a, c| {
+        columns[c].0[rows_of[a]] * columns[c].1.max(0.0).sqrt()
+    });
+    let covariance = &g * g.transpose();
+    (values, params, covariance)
+}
+
 /// Parameter values of an arm (layout of [`SerialArm::chain`]).
 pub(super) fn values_of(arm: &SerialArm) -> Vec<f64> {
-    arm.chain().1.nominal()
+    arm.values()
 }
 
 /// The circle point analysis of `input` (module documentation).
@@ -351,9 +429,14 @@ pub fn derive(input: &DeriveInput) -> Result<Derived> {
         all: &all,
         qstar: &qstar,
         nominal,
+        carry: None,
     };
     let zero = vec![Vector3::zeros(); tools];
-    let (arm, mut notes) = assembly.arm(&axes, &zero)?;
+    let (arm, mut notes) = assembly.arm(&axes, &zero, true)?;
+    let assembly = Assembly {
+        carry: Some(Carry::new(&axes, &all, &qstar)),
+        ..assembly
+    };
     let centre = values_of(&arm);
     let (_, arm_layout) = arm.chain();
     // Linear propagation (module documentation): central differences of the whole
@@ -381,8 +464,8 @@ pub fn derive(input: &DeriveInput) -> Result<Derived> {
             let (mut plus, mut minus) = (axes.clone(), axes.clone());
             plus[j] = Line::perturbed(&axes[j], &(v * h));
             minus[j] = Line::perturbed(&axes[j], &(-v * h));
-            let dp = values_of(&assembly.arm(&plus, &zero)?.0);
-            let dm = values_of(&assembly.arm(&minus, &zero)?.0);
+            let dp = values_of(&assembly.arm(&plus, &zero, false)?.0);
+            let dm = values_of(&assembly.arm(&minus, &zero, false)?.0);
             columns.push((difference(&dp, &dm), var));
         }
     }
@@ -391,31 +474,15 @@ pub fn derive(input: &DeriveInput) -> Result<Derived> {
             let (mut plus, mut minus) = (zero.clone(), zero.clone());
             plus[t][c] = h;
             minus[t][c] = -h;
-            let dp = values_of(&assembly.arm(&axes, &plus)?.0);
-            let dm = values_of(&assembly.arm(&axes, &minus)?.0);
+            let dp = values_of(&assembly.arm(&axes, &plus, false)?.0);
+            let dm = values_of(&assembly.arm(&axes, &minus, false)?.0);
             columns.push((difference(&dp, &dm), std * std));
         }
     }
-    let mut values = input.layout.nominal();
-    let mut params = Vec::new();
-    let mut rows_of = Vec::new();
-    for (k, p) in arm_layout.params.iter().enumerate() {
-        let Some(at) = input.layout.index_of(&p.name) else { continue };
-        values[at] = centre[k];
-        if columns.iter().any(|(col, _)| col[k] != 0.0) {
-            params.push(at);
-            rows_of.push(k);
-        }
-    }
+    let (values, mut params, mut covariance) = propagated(input.layout, &arm_layout, &centre, &columns);
     let m = params.len();
-    let mut covariance = DMatrix::from_fn(m, m, |a, b| {
-        columns
-            .iter()
-            .map(|(col, var)| col[rows_of[a]] * col[rows_of[b]] * var)
-            .sum::<f64>()
-    });
     // Tool orientations: their own scatter (independent of the axes to first order).
-    if let Some(orientations) = tool_orientations(input, &all, &axes, &qstar, tools) {
+    if let Some(orientations) = tool_orientations(input, &all, &|ri, q| assembly.motion(ri, &axes, q), tools) {
         let mut extra = Vec::new();
         for (t, (_, std)) in orientations.iter().enumerate() {
             let prefix = tool_prefix(arm.tool_ids[t] - 1, tools);
@@ -459,8 +526,7 @@ pub fn derive(input: &DeriveInput) -> Result<Derived> {
 fn tool_orientations(
     input: &DeriveInput,
     all: &[Row],
-    axes: &[JointAxis],
-    qstar: &[f64],
+    motion_of: &dyn Fn(usize, &[f64]) -> Isometry3<f64>,
     tools: usize,
 ) -> Option<Vec<(UnitQuaternion<f64>, f64)>> {
     let kind = input.loops.blocks[0].kind;
@@ -468,10 +534,11 @@ fn tool_orientations(
     for t in 0..tools {
         let at: Vec<UnitQuaternion<f64>> = all
             .iter()
-            .filter_map(|r| r.records.iter().find(|x| x.tool == t))
-            .map(|r| {
+            .enumerate()
+            .filter_map(|(ri, r)| r.records.iter().find(|x| x.tool == t).map(|x| (ri, x)))
+            .map(|(ri, r)| {
                 kind.measured_orientation(&r.reading)
-                    .map(|m| motion(axes, &r.q, qstar, axes.len()).inverse().rotation * m)
+                    .map(|m| motion_of(ri, &r.q).inverse().rotation * m)
             })
             .collect::<Option<Vec<_>>>()?;
         let first = *at.first()?;

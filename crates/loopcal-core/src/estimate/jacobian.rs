@@ -20,14 +20,14 @@
 
 use nalgebra::{DMatrix, DVector, Isometry3, Matrix4, Matrix6, Vector3, Vector4, Vector6};
 
-use super::cpa::{combine, motion_about, values_of, Line};
+use super::cpa::{combine, motion_about, propagated, values_of, Line};
 use super::jacobian_measure::{axis_of_column, from_twists, from_wrenches, Measured};
 use super::sweeps::drift_limit;
 use super::{AxisEstimate, DeriveInput, Derived, Estimator, Input, JacobianEstimate, Report, Run};
 use crate::error::{Error, Location, Result, Source};
 use crate::geometry::rotation::perpendicular_pair;
 use crate::loops::statics::{CONFIG, PER_JOINT, SIX};
-use crate::model::axes::{arm_from_axes, JointAxis, DIFFERENCE_STEP};
+use crate::model::axes::{arm_from_axes, arm_from_axes_unverified, JointAxis, DIFFERENCE_STEP};
 use crate::model::serial::SerialArm;
 use crate::model::JointType;
 use crate::params::Quantity;
@@ -193,9 +193,27 @@ fn joint_line(
     first: &[JointAxis],
     weights: Option<&[Matrix4<f64>]>,
 ) -> Result<(Line, Vec<Matrix4<f64>>)> {
+    let carried = carried_lines(k, js, configs, types, first, weights)?;
+    let used = carried.iter().map(|(_, w, _)| *w).collect();
+    let lines: Vec<Line> = carried.into_iter().map(|(l, _, _)| l).collect();
+    Ok((combine(&lines), used))
+}
+
+/// A joint's line carried to q1, its weight (covariance before the move) and the motion.
+type Carried = (Line, Matrix4<f64>, Isometry3<f64>);
+
+/// Joint `k`'s axis in each configuration carried to q1 (module documentation), with the
+/// covariance used as its weight and the motion that carried it.
+fn carried_lines(
+    k: usize,
+    js: &[DMatrix<f64>],
+    configs: &[Config],
+    types: &[JointType],
+    first: &[JointAxis],
+    weights: Option<&[Matrix4<f64>]>,
+) -> Result<Vec<Carried>> {
     let q1 = &configs[0].q;
-    let mut per_config = Vec::with_capacity(configs.len());
-    let mut used = Vec::with_capacity(configs.len());
+    let mut out = Vec::with_capacity(configs.len());
     for (c, (config, j)) in configs.iter().zip(js).enumerate() {
         let axis = column_axis(j, k, config, types)?;
         let covariance = match weights {
@@ -206,12 +224,11 @@ fn joint_line(
                 types[k],
             ),
         };
-        used.push(covariance);
         // exp(ξ_k Δ_k) ⋯ exp(ξ_n Δ_n) with the twists at q1.
         let t = (k..types.len()).fold(Isometry3::identity(), |t, i| t * motion_about(&first[i], config.q[i] - q1[i]));
-        per_config.push(Line { axis, covariance }.moved(&t));
+        out.push((Line { axis, covariance }.moved(&t), covariance, t));
     }
-    Ok((combine(&per_config), used))
+    Ok(out)
 }
 
 /// Line coordinates of `a` about `centre` (as [`Line::perturbed`] takes them, to first
@@ -260,13 +277,15 @@ fn arm_of(
 ) -> Result<(SerialArm, Vec<Line>, LineWeights, Vec<String>)> {
     let (lines, weights) = axes_at_first(js, configs, types)?;
     let axes: Vec<JointAxis> = lines.iter().map(|l| l.axis).collect();
-    let from = arm_at(&axes, configs, nominal)?;
+    let from = arm_at(&axes, configs, nominal, true)?;
     Ok((from.0, lines, weights, from.1))
 }
 
-/// The arm with `axes` at q1 and its tool point at the sensor origin, and the notes.
-fn arm_at(axes: &[JointAxis], configs: &[Config], nominal: &SerialArm) -> Result<(SerialArm, Vec<String>)> {
-    let from = arm_from_axes(axes, &configs[0].q, &[Vector3::zeros()], nominal)
+/// The arm with `axes` at q1 and its tool point at the sensor origin, and the notes;
+/// `verify` checks that it reproduces them (the centre; not its differences).
+fn arm_at(axes: &[JointAxis], configs: &[Config], nominal: &SerialArm, verify: bool) -> Result<(SerialArm, Vec<String>)> {
+    let assemble = if verify { arm_from_axes } else { arm_from_axes_unverified };
+    let from = assemble(axes, &configs[0].q, &[Vector3::zeros()], nominal)
         .map_err(|e| Error::unsolvable(Location::of(Source::Calibration), format!("the measured axes give no arm: {e}")))?;
     Ok((from.arm, from.notes))
 }
@@ -320,8 +339,8 @@ pub fn derive(input: &DeriveInput) -> Result<Derived> {
             let (mut plus, mut minus) = (axes.clone(), axes.clone());
             plus[j] = Line::perturbed(&axes[j], &(Vector4::ith(i, h)));
             minus[j] = Line::perturbed(&axes[j], &(Vector4::ith(i, -h)));
-            let vp = values_of(&arm_at(&plus, &configs, nominal)?.0);
-            let vm = values_of(&arm_at(&minus, &configs, nominal)?.0);
+            let vp = values_of(&arm_at(&plus, &configs, nominal, false)?.0);
+            let vm = values_of(&arm_at(&minus, &configs, nominal, false)?.0);
             for p in 0..centre.len() {
                 by_line[(p, 4 * j + i)] = wrap(p, vp[p] - vm[p]) / (2.0 * h);
             }
@@ -331,6 +350,9 @@ pub fn derive(input: &DeriveInput) -> Result<Derived> {
     // entry of column k moves joint k's line, and in the first configuration also the
     // twists that carry joints 1..k's axes to q1.
     let first = first_axes(&js, &configs, &types)?;
+    let carried: Vec<Vec<Carried>> = (0..n)
+        .map(|k| carried_lines(k, &js, &configs, &types, &first, Some(&weights[k])))
+        .collect::<Result<_>>()?;
     let mut by_entry = Vec::with_capacity(configs.len());
     let mut moved = js.clone();
     for c in 0..configs.len() {
@@ -341,17 +363,24 @@ pub fn derive(input: &DeriveInput) -> Result<Derived> {
             let touched = if c == 0 { 0..col + 1 } else { col..col + 1 };
             let mut side = |by: f64| -> Result<Vec<Vector4<f64>>> {
                 moved[c][(row, col)] = js[c][(row, col)] + by;
-                let mut first_moved = first.clone();
-                if c == 0 {
+                let out = if c == 0 {
+                    let mut first_moved = first.clone();
                     first_moved[col] = column_axis(&moved[0], col, &configs[0], &types)?;
-                }
-                let out = touched
-                    .clone()
-                    .map(|k| {
-                        let (line, _) = joint_line(k, &moved, &configs, &types, &first_moved, Some(&weights[k]))?;
-                        Ok(line_coords(&axes[k], &line.axis))
-                    })
-                    .collect();
+                    touched
+                        .clone()
+                        .map(|k| {
+                            let (line, _) = joint_line(k, &moved, &configs, &types, &first_moved, Some(&weights[k]))?;
+                            Ok(line_coords(&axes[k], &line.axis))
+                        })
+                        .collect()
+                } else {
+                    // Only this configuration's axis of joint `col` moves; the motions stay.
+                    let (_, weight, t) = &carried[col][c];
+                    let axis = column_axis(&moved[c], col, &configs[c], &types)?;
+                    let mut lines: Vec<Line> = carried[col].iter().map(|(l, _, _)| l.clone()).collect();
+                    lines[c] = Line { axis, covariance: *weight }.moved(t);
+                    Ok(vec![line_coords(&axes[col], &combine(&lines).axis)])
+                };
                 moved[c][(row, col)] = js[c][(row, col)];
                 out
             };
@@ -370,24 +399,7 @@ pub fn derive(input: &DeriveInput) -> Result<Derived> {
             columns.push((col.iter().cloned().collect(), sigma * sigma));
         }
     }
-    let mut values = input.layout.nominal();
-    let mut params = Vec::new();
-    let mut rows_of = Vec::new();
-    for (k, p) in arm_layout.params.iter().enumerate() {
-        let Some(at) = input.layout.index_of(&p.name) else { continue };
-        values[at] = centre[k];
-        if columns.iter().any(|(col, _)| col[k] != 0.0) {
-            params.push(at);
-            rows_of.push(k);
-        }
-    }
-    let m = params.len();
-    let covariance = DMatrix::from_fn(m, m, |a, b| {
-        columns
-            .iter()
-            .map(|(col, var)| col[rows_of[a]] * col[rows_of[b]] * var)
-            .sum::<f64>()
-    });
+    let (values, params, covariance) = propagated(input.layout, &arm_layout, &centre, &columns);
     let axes = lines
         .iter()
         .enumerate()

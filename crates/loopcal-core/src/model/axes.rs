@@ -542,6 +542,17 @@ fn validate(axes: &[JointAxis], q: &[f64], tools: &[Vector3<f64>], nominal: &Ser
 /// [`AxesError::Degenerate`] for a zero direction, a joint type differing from nominal's or
 /// an inconsistent nominal arm, [`AxesError::NonFinite`] for NaN or infinite inputs.
 pub fn arm_from_axes(axes: &[JointAxis], q: &[f64], tools: &[Vector3<f64>], nominal: &SerialArm) -> Result<FromAxes, AxesError> {
+    assemble(axes, q, tools, nominal, true)
+}
+
+/// [`arm_from_axes`] without its final check that the arm reproduces the axes and tool
+/// points (and that check's note): for the central differences about an arm that passed it.
+pub fn arm_from_axes_unverified(axes: &[JointAxis], q: &[f64], tools: &[Vector3<f64>], nominal: &SerialArm) -> Result<FromAxes, AxesError> {
+    assemble(axes, q, tools, nominal, false)
+}
+
+/// [`arm_from_axes`], its reproduction check when `verify`.
+fn assemble(axes: &[JointAxis], q: &[f64], tools: &[Vector3<f64>], nominal: &SerialArm, verify: bool) -> Result<FromAxes, AxesError> {
     let z = validate(axes, q, tools, nominal)?;
     let conv = nominal.convention;
     let rows = &nominal.joints;
@@ -797,6 +808,9 @@ pub fn arm_from_axes(axes: &[JointAxis], q: &[f64], tools: &[Vector3<f64>], nomi
         return Err(AxesError::NonFinite);
     }
 
+    if !verify {
+        return Ok(FromAxes { arm, notes });
+    }
     // How well the result reproduces the inputs.
     let back = axes_of(&arm, q);
     let mut worst: f64 = 0.0;
@@ -837,7 +851,7 @@ pub fn parameter_jacobian(axes: &[JointAxis], q: &[f64], tools: &[Vector3<f64>],
     let cols = 4 * axes.len() + 3 * tools.len();
     let mut jac = DMatrix::zeros(layout.len(), cols);
     let values = |axes: &[JointAxis], tools: &[Vector3<f64>]| -> Result<Vec<f64>, AxesError> {
-        Ok(arm_from_axes(axes, q, tools, nominal)?.arm.chain().1.nominal())
+        Ok(arm_from_axes_unverified(axes, q, tools, nominal)?.arm.values())
     };
     let mut set = |col: usize, plus: Vec<f64>, minus: Vec<f64>| {
         for k in 0..plus.len() {

@@ -87,6 +87,21 @@ pub fn tool_prefix(k: usize, n: usize) -> String {
 }
 
 impl SerialArm {
+    /// The values of [`SerialArm::chain`]'s layout in its order (base, each row's a, alpha,
+    /// d, theta, the tools, the gains), without building the chain.
+    pub fn values(&self) -> Vec<f64> {
+        let frame = |f: &Frame6| f.xyz.into_iter().chain(f.rpy);
+        let mut v: Vec<f64> = frame(&self.base).collect();
+        for row in &self.joints {
+            v.extend([row.a, row.alpha, row.d, row.theta]);
+        }
+        for t in &self.tools {
+            v.extend(frame(t));
+        }
+        v.extend(self.gains.iter().map(|&j| self.joints[j].gain));
+        v
+    }
+
     /// The chain and its parameter layout: `base.*`, then `a{i}`, `alpha{i}`, `d{i}`,
     /// `theta{i}` per joint, then `tool.*` (or `tool{k}.*`), then `gain{i}`.
     pub fn chain(&self) -> (Chain, Layout) {
@@ -189,6 +204,46 @@ mod tests {
     use crate::model::FrameDerivatives;
     use rand::{Rng, SeedableRng};
     use rand_chacha::ChaCha8Rng;
+
+    /// `values` lists the chain's layout values in order, for DH and MDH arms with gains and
+    /// several tools.
+    #[test]
+    fn values_follow_the_chain_layout() {
+        let mut rng = ChaCha8Rng::seed_from_u64(8);
+        for convention in [Convention::Dh, Convention::Mdh] {
+            let joints: Vec<DhRow> = (0..5)
+                .map(|k| DhRow {
+                    joint_type: if k == 2 { JointType::Prismatic } else { JointType::Revolute },
+                    a: rng.random_range(-0.5..0.5),
+                    alpha: rng.random_range(-3.0..3.0),
+                    d: rng.random_range(-0.5..0.5),
+                    theta: rng.random_range(-3.0..3.0),
+                    gain: rng.random_range(-0.01..0.01),
+                })
+                .collect();
+            let frame = |rng: &mut ChaCha8Rng| Frame6 {
+                xyz: [
+                    rng.random_range(-1.0..1.0),
+                    rng.random_range(-1.0..1.0),
+                    rng.random_range(-1.0..1.0),
+                ],
+                rpy: [
+                    rng.random_range(-1.0..1.0),
+                    rng.random_range(-1.0..1.0),
+                    rng.random_range(-1.0..1.0),
+                ],
+            };
+            let arm = SerialArm {
+                convention,
+                joints,
+                base: frame(&mut rng),
+                tools: vec![frame(&mut rng), frame(&mut rng)],
+                tool_ids: vec![1, 2],
+                gains: vec![1, 3],
+            };
+            assert_eq!(arm.values(), arm.chain().1.nominal());
+        }
+    }
 
     /// Random DH and MDH arms with revolute and prismatic joints, gains, base and two tools:
     /// the analytic Jacobian in the parameters and in the readings against central
