@@ -156,7 +156,9 @@ fn axes_at_first(js: &[DMatrix<f64>], configs: &[Config], types: &[JointType]) -
     let mut lines = Vec::with_capacity(types.len());
     let mut covariances = Vec::with_capacity(types.len());
     for k in 0..types.len() {
-        let (line, used) = joint_line(k, js, configs, types, &first, None)?;
+        let carried = carried_lines(k, js, configs, types, &first, None)?;
+        let used = carried.iter().map(|(_, w, _)| *w).collect();
+        let line = combine(&carried.into_iter().map(|(l, _, _)| l).collect::<Vec<_>>());
         lines.push(line);
         covariances.push(used);
     }
@@ -182,28 +184,13 @@ fn first_axes(js: &[DMatrix<f64>], configs: &[Config], types: &[JointType]) -> R
     (0..types.len()).map(|k| column_axis(&js[0], k, &configs[0], types)).collect()
 }
 
-/// Joint `k`'s line at q1: its axis in each configuration moved there and combined with
-/// information weights, and the covariances used. `weights` gives those covariances instead
-/// of computing them (held at the centre's values for the differences).
-fn joint_line(
-    k: usize,
-    js: &[DMatrix<f64>],
-    configs: &[Config],
-    types: &[JointType],
-    first: &[JointAxis],
-    weights: Option<&[Matrix4<f64>]>,
-) -> Result<(Line, Vec<Matrix4<f64>>)> {
-    let carried = carried_lines(k, js, configs, types, first, weights)?;
-    let used = carried.iter().map(|(_, w, _)| *w).collect();
-    let lines: Vec<Line> = carried.into_iter().map(|(l, _, _)| l).collect();
-    Ok((combine(&lines), used))
-}
-
 /// A joint's line carried to q1, its weight (covariance before the move) and the motion.
 type Carried = (Line, Matrix4<f64>, Isometry3<f64>);
 
-/// Joint `k`'s axis in each configuration carried to q1 (module documentation), with the
-/// covariance used as its weight and the motion that carried it.
+/// Joint `k`'s axis in each configuration carried to q1 (module documentation; combined,
+/// its line at q1), with the covariance used as its weight and the motion that carried it.
+/// `weights` gives those covariances instead of computing them (held at the centre's
+/// values for the differences).
 fn carried_lines(
     k: usize,
     js: &[DMatrix<f64>],
@@ -369,8 +356,9 @@ pub fn derive(input: &DeriveInput) -> Result<Derived> {
                     touched
                         .clone()
                         .map(|k| {
-                            let (line, _) = joint_line(k, &moved, &configs, &types, &first_moved, Some(&weights[k]))?;
-                            Ok(line_coords(&axes[k], &line.axis))
+                            let carried = carried_lines(k, &moved, &configs, &types, &first_moved, Some(&weights[k]))?;
+                            let lines: Vec<Line> = carried.into_iter().map(|(l, _, _)| l).collect();
+                            Ok(line_coords(&axes[k], &combine(&lines).axis))
                         })
                         .collect()
                 } else {

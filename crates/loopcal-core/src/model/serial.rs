@@ -205,49 +205,9 @@ mod tests {
     use rand::{Rng, SeedableRng};
     use rand_chacha::ChaCha8Rng;
 
-    /// `values` lists the chain's layout values in order, for DH and MDH arms with gains and
-    /// several tools.
-    #[test]
-    fn values_follow_the_chain_layout() {
-        let mut rng = ChaCha8Rng::seed_from_u64(8);
-        for convention in [Convention::Dh, Convention::Mdh] {
-            let joints: Vec<DhRow> = (0..5)
-                .map(|k| DhRow {
-                    joint_type: if k == 2 { JointType::Prismatic } else { JointType::Revolute },
-                    a: rng.random_range(-0.5..0.5),
-                    alpha: rng.random_range(-3.0..3.0),
-                    d: rng.random_range(-0.5..0.5),
-                    theta: rng.random_range(-3.0..3.0),
-                    gain: rng.random_range(-0.01..0.01),
-                })
-                .collect();
-            let frame = |rng: &mut ChaCha8Rng| Frame6 {
-                xyz: [
-                    rng.random_range(-1.0..1.0),
-                    rng.random_range(-1.0..1.0),
-                    rng.random_range(-1.0..1.0),
-                ],
-                rpy: [
-                    rng.random_range(-1.0..1.0),
-                    rng.random_range(-1.0..1.0),
-                    rng.random_range(-1.0..1.0),
-                ],
-            };
-            let arm = SerialArm {
-                convention,
-                joints,
-                base: frame(&mut rng),
-                tools: vec![frame(&mut rng), frame(&mut rng)],
-                tool_ids: vec![1, 2],
-                gains: vec![1, 3],
-            };
-            assert_eq!(arm.values(), arm.chain().1.nominal());
-        }
-    }
-
     /// Random DH and MDH arms with revolute and prismatic joints, gains, base and two tools:
     /// the analytic Jacobian in the parameters and in the readings against central
-    /// differences.
+    /// differences; `values` lists the chain's layout values in order.
     #[test]
     fn dh_and_mdh_jacobians_match_central_differences() {
         let mut rng = ChaCha8Rng::seed_from_u64(31);
@@ -289,6 +249,7 @@ mod tests {
             };
             let (chain, layout) = arm.chain();
             let phi = layout.nominal();
+            assert_eq!(arm.values(), phi);
             let q: Vec<f64> = (0..n).map(|_| rng.random_range(-2.0..2.0)).collect();
             for tool in 0..2 {
                 let mut d = FrameDerivatives::for_model(&chain);
