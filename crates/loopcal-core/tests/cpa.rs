@@ -304,3 +304,87 @@ fn truth_overrides_share_one_robot_across_campaigns() {
         }
     }
 }
+
+/// URDF chains get their joint origins: noise-free sweeps of the UR5 (position tracker,
+/// unknown pose) by circle point analysis, and noise-free wrenches of the 7-joint Panda by
+/// the Jacobian method, give arms whose tool points match the true arms' on random
+/// validation poses to 1e-9 m.
+#[test]
+fn urdf_arms_get_their_joint_origins() {
+    let path = support::setup_file("urdf.toml");
+    let setups = [
+        (
+            "ur5 cpa",
+            "[robot]\nurdf = \"../models/ur5_robot.urdf\"\nbase_link = \"base_link\"\ntip_link = \"tool0\"\n\n[robot.tool]\nxyz = [0.05, 0.02, 0.08]\n\n\
+             [method]\nestimator = \"cpa\"\n\n[measurement]\nkind = \"position\"\nsigma = 1.0e-5\ndata = \"unused.csv\"\n",
+        ),
+        (
+            "panda jacobian",
+            "[robot]\nurdf = \"../models/panda.urdf\"\nbase_link = \"panda_link0\"\ntip_link = \"panda_link8\"\n\n[robot.tool]\nxyz = [0.0, 0.0, 0.05]\n\n\
+             [method]\nestimator = \"jacobian\"\n\n[measurement]\nkind = \"wrench\"\nsigma_torque = 1e-9\nsigma_force = 1e-9\nsigma_moment = 1e-9\nsigma = 1.0e-5\ndata = \"unused.csv\"\n",
+        ),
+    ];
+    for (what, text) in setups {
+        let s = loopcal_core::io::setup::parse(text, &path).unwrap_or_else(|e| panic!("{what}: {e}"));
+        let sim = simulate(
+            &s.spec,
+            &SimOptions {
+                poses: if what.contains("cpa") { 150 } else { 36 },
+                validation_poses: 40,
+                noise_free: true,
+                seed: 8,
+                ..Default::default()
+            },
+        );
+        let o = calibrate(&s.spec, &Campaign::of(sim.calibration), Some(&Campaign::of(sim.validation))).unwrap();
+        let v = o.validation.as_ref().unwrap().1.rms;
+        eprintln!(
+            "{what}: validation {v:.2e} m; {}",
+            o.notes.iter().find(|n| n.contains("URDF")).map_or("", |s| s.as_str())
+        );
+        assert!(v < 1e-9, "{what}: {v}");
+        assert!(o.notes.iter().any(|n| n.contains("URDF origins")), "{what}: {:?}", o.notes);
+    }
+}
+
+/// Noisy sweeps of the UR5 URDF (σ = 0.1 mm): over 200 seeded campaigns the joint-origin
+/// corrections, base and tool scatter about their noise-free values as their reported
+/// standard errors say (z-score RMS within 0.75-1.33 each, 0.9-1.1 overall). Components
+/// that the construction's choices fix to first order (standard error below 1e-3 of the
+/// largest in some run: they move only at second order, by nanometres) are left out.
+#[test]
+fn urdf_origin_standard_errors_match_the_scatter() {
+    let path = support::setup_file("urdf.toml");
+    let text = "[robot]\nurdf = \"../models/ur5_robot.urdf\"\nbase_link = \"base_link\"\ntip_link = \"tool0\"\n\n[robot.tool]\nxyz = [0.05, 0.02, 0.08]\n\n\
+                [method]\nestimator = \"cpa\"\n\n[measurement]\nkind = \"position\"\nsigma = 1.0e-4\ndata = \"unused.csv\"\n";
+    let s = loopcal_core::io::setup::parse(text, &path).unwrap();
+    let mut z: std::collections::BTreeMap<String, Vec<f64>> = Default::default();
+    for r in 0..200 {
+        let opts = SimOptions {
+            poses: 150,
+            validation_poses: 0,
+            seed: 300 + r,
+            ..Default::default()
+        };
+        let noisy = simulate(&s.spec, &opts);
+        let clean = simulate(&s.spec, &SimOptions { noise_free: true, ..opts });
+        let o = calibrate(&s.spec, &Campaign::of(noisy.calibration), None).unwrap();
+        let c = calibrate(&s.spec, &Campaign::of(clean.calibration), None).unwrap();
+        let largest = o.free.iter().map(|&k| o.std[k]).fold(0.0, f64::max);
+        for &k in o.free.iter().filter(|&&k| o.std[k] > 1e-3 * largest) {
+            z.entry(o.layout.params[k].name.clone())
+                .or_default()
+                .push((o.estimate[k] - c.estimate[k]) / o.std[k]);
+        }
+    }
+    let mut all = Vec::new();
+    z.retain(|_, zs| zs.len() == 200);
+    for (name, zs) in &z {
+        let rms = support::rms(zs);
+        assert!((0.75..1.33).contains(&rms), "{name}: z RMS {rms:.3}");
+        all.extend(zs.iter().cloned());
+    }
+    let overall = support::rms(&all);
+    eprintln!("{} URDF parameters: overall z RMS {overall:.3}", z.len());
+    assert!(z.len() >= 25 && (0.9..1.1).contains(&overall), "{} {overall}", z.len());
+}

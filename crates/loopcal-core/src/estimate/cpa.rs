@@ -32,8 +32,8 @@ use crate::error::{Error, Location, Result, Source};
 use crate::geometry::circle::{fit_circle, fit_line, AxisFit, PLANARITY_FACTOR};
 use crate::geometry::rotation::perpendicular_pair;
 use crate::geometry::rotation::rpy_of;
-use crate::model::axes::{arm_from_axes, arm_from_axes_unverified, JointAxis, DIFFERENCE_STEP};
-use crate::model::serial::{tool_prefix, SerialArm};
+use crate::model::axes::{JointAxis, DIFFERENCE_STEP};
+use crate::model::rebuild::Rebuildable;
 use crate::model::JointType;
 use crate::params::{Layout, Quantity};
 
@@ -191,7 +191,9 @@ struct Assembly<'a> {
     input: &'a DeriveInput<'a>,
     all: &'a [Row<'a>],
     qstar: &'a [f64],
-    nominal: &'a SerialArm,
+    nominal: Rebuildable<'a>,
+    /// The layout of the rebuilt values.
+    layout: Layout,
     carry: Option<Carry>,
 }
 
@@ -244,7 +246,7 @@ impl Assembly<'_> {
     /// Per tool, the measured points moved back to q* by the axes: their mean and the
     /// standard error of each coordinate of the mean.
     fn tool_points(&self, axes: &[JointAxis]) -> Vec<(Vector3<f64>, f64)> {
-        (0..self.nominal.tools.len())
+        (0..self.nominal.tools())
             .map(|t| {
                 let at: Vec<Vector3<f64>> = self
                     .all
@@ -262,30 +264,34 @@ impl Assembly<'_> {
             .collect()
     }
 
-    /// The arm of axes `axes` at q*, with the tool points moved back by them and shifted by
-    /// `shift` (per tool), and the tool orientations where the kind measures them; `verify`
-    /// checks that it reproduces them (the centre; not its differences).
-    fn arm(&self, axes: &[JointAxis], shift: &[Vector3<f64>], verify: bool) -> Result<(SerialArm, Vec<String>)> {
+    /// The values of the arm of axes `axes` at q*, with the tool points moved back by them
+    /// and shifted by `shift` (per tool), and the tool orientations where the kind measures
+    /// them; `verify` checks that it reproduces them (the centre; not its differences).
+    fn arm(&self, axes: &[JointAxis], shift: &[Vector3<f64>], verify: bool) -> Result<(Vec<f64>, Vec<String>)> {
         let points: Vec<Vector3<f64>> = self.tool_points(axes).iter().zip(shift).map(|(p, s)| p.0 + s).collect();
-        let assemble = if verify { arm_from_axes } else { arm_from_axes_unverified };
-        let from = assemble(axes, self.qstar, &points, self.nominal)
+        let (mut values, mut notes) = self
+            .nominal
+            .rebuild(axes, self.qstar, &points, verify)
             .map_err(|e| Error::unsolvable(Location::of(Source::Calibration), format!("the measured axes give no arm: {e}")))?;
-        let mut arm = from.arm;
-        let mut notes = from.notes;
-        if let Some(orientations) = tool_orientations(self.input, self.all, &|ri, q| self.motion(ri, axes, q), arm.tools.len()) {
-            let (chain, layout) = arm.chain();
-            let flange = crate::model::Kinematics::flange_frame(&chain, &layout.nominal(), self.qstar);
+        if let Some(orientations) = tool_orientations(self.input, self.all, &|ri, q| self.motion(ri, axes, q), self.nominal.tools()) {
+            let flange = self.nominal.flange(&values, self.qstar);
             for (t, (mean, _)) in orientations.into_iter().enumerate() {
-                arm.tools[t].rpy = rpy_of(&(flange.rotation.inverse() * mean));
+                let rpy = rpy_of(&(flange.rotation.inverse() * mean));
+                let prefix = self.nominal.tool_prefix(t);
+                for (a, v) in ["roll", "pitch", "yaw"].iter().zip(rpy) {
+                    if let Some(k) = self.layout.index_of(&format!("{prefix}.{a}")) {
+                        values[k] = v;
+                    }
+                }
             }
             notes.push("tool orientation: the measured orientations moved back to q* and averaged".into());
         }
-        Ok((arm, notes))
+        Ok((values, notes))
     }
 }
 
 /// The derived values in `layout` (nominal where the arm has no such parameter), the
-/// parameters the inputs move, and their covariance sum_c col_c col_c^T var_c from the
+/// parameters the inputs move (beyond rounding), and their covariance sum_c col_c col_c^T var_c from the
 /// first-order `columns` (d arm values / d input, the input's variance) over `arm_layout`.
 pub(super) fn propagated(
     layout: &Layout,
@@ -296,10 +302,16 @@ pub(super) fn propagated(
     let mut values = layout.nominal();
     let mut params = Vec::new();
     let mut rows_of = Vec::new();
+    // A parameter fixed by the construction moves only by rounding in the differences:
+    // propagated standard deviations below 1e-8 of the largest are taken as fixed.
+    let std: Vec<f64> = (0..arm_layout.len())
+        .map(|k| columns.iter().map(|(col, var)| col[k] * col[k] * var.max(0.0)).sum::<f64>().sqrt())
+        .collect();
+    let floor = 1e-8 * std.iter().cloned().fold(0.0, f64::max);
     for (k, p) in arm_layout.params.iter().enumerate() {
         let Some(at) = layout.index_of(&p.name) else { continue };
         values[at] = centre[k];
-        if columns.iter().any(|(col, _)| col[k] != 0.0) {
+        if std[k] > floor {
             params.push(at);
             rows_of.push(k);
         }
@@ -311,19 +323,14 @@ pub(super) fn propagated(
     (values, params, covariance)
 }
 
-/// Parameter values of an arm (layout of [`SerialArm::chain`]).
-pub(super) fn values_of(arm: &SerialArm) -> Vec<f64> {
-    arm.values()
-}
-
 /// The circle point analysis of `input` (module documentation).
 pub fn derive(input: &DeriveInput) -> Result<Derived> {
     let setup = Location::of(Source::Setup);
     let data = Location::of(Source::Calibration);
-    let Some(nominal) = input.robot.as_any().downcast_ref::<SerialArm>() else {
+    let Some(nominal) = Rebuildable::of(input.robot) else {
         return Err(Error::input(
             setup.field("method.estimator"),
-            "circle point analysis derives a DH or MDH table: give the robot as `[[robot.joints]]` (URDF robots are not supported by `cpa`)",
+            "circle point analysis derives a DH or MDH table or a URDF chain's joint origins: give the robot as `[[robot.joints]]` or `urdf = ...`",
         ));
     };
     if input.loops.blocks.len() != 1 || input.poses.iter().any(|p| point_of(input, p).is_none()) {
@@ -332,9 +339,9 @@ pub fn derive(input: &DeriveInput) -> Result<Derived> {
             "circle point analysis needs one `position` or `pose` measurement (a measured tool point per pose)",
         ));
     }
-    let n = nominal.joints.len();
-    let types: Vec<JointType> = nominal.joints.iter().map(|j| j.joint_type).collect();
-    let tools = nominal.tools.len();
+    let types: Vec<JointType> = nominal.joint_types();
+    let n = types.len();
+    let tools = nominal.tools();
     let all = rows(input.poses);
     let found = sweeps(&all, input.joint_sigma)?;
     let sigma = input.loops.blocks[0].noise.sigma;
@@ -429,16 +436,16 @@ pub fn derive(input: &DeriveInput) -> Result<Derived> {
         all: &all,
         qstar: &qstar,
         nominal,
+        layout: nominal.chain().1,
         carry: None,
     };
     let zero = vec![Vector3::zeros(); tools];
-    let (arm, mut notes) = assembly.arm(&axes, &zero, true)?;
+    let (centre, mut notes) = assembly.arm(&axes, &zero, true)?;
     let assembly = Assembly {
         carry: Some(Carry::new(&axes, &all, &qstar)),
         ..assembly
     };
-    let centre = values_of(&arm);
-    let (_, arm_layout) = arm.chain();
+    let arm_layout = assembly.layout.clone();
     // Linear propagation (module documentation): central differences of the whole
     // assembly in each axis's line coordinates and each tool point's coordinates.
     let h = DIFFERENCE_STEP;
@@ -464,8 +471,8 @@ pub fn derive(input: &DeriveInput) -> Result<Derived> {
             let (mut plus, mut minus) = (axes.clone(), axes.clone());
             plus[j] = Line::perturbed(&axes[j], &(v * h));
             minus[j] = Line::perturbed(&axes[j], &(-v * h));
-            let dp = values_of(&assembly.arm(&plus, &zero, false)?.0);
-            let dm = values_of(&assembly.arm(&minus, &zero, false)?.0);
+            let dp = assembly.arm(&plus, &zero, false)?.0;
+            let dm = assembly.arm(&minus, &zero, false)?.0;
             columns.push((difference(&dp, &dm), var));
         }
     }
@@ -474,8 +481,8 @@ pub fn derive(input: &DeriveInput) -> Result<Derived> {
             let (mut plus, mut minus) = (zero.clone(), zero.clone());
             plus[t][c] = h;
             minus[t][c] = -h;
-            let dp = values_of(&assembly.arm(&axes, &plus, false)?.0);
-            let dm = values_of(&assembly.arm(&axes, &minus, false)?.0);
+            let dp = assembly.arm(&axes, &plus, false)?.0;
+            let dm = assembly.arm(&axes, &minus, false)?.0;
             columns.push((difference(&dp, &dm), std * std));
         }
     }
@@ -485,7 +492,7 @@ pub fn derive(input: &DeriveInput) -> Result<Derived> {
     if let Some(orientations) = tool_orientations(input, &all, &|ri, q| assembly.motion(ri, &axes, q), tools) {
         let mut extra = Vec::new();
         for (t, (_, std)) in orientations.iter().enumerate() {
-            let prefix = tool_prefix(arm.tool_ids[t] - 1, tools);
+            let prefix = nominal.tool_prefix(t);
             for a in ["roll", "pitch", "yaw"] {
                 if let Some(at) = input.layout.index_of(&format!("{prefix}.{a}")) {
                     if !params.contains(&at) {
@@ -508,7 +515,7 @@ pub fn derive(input: &DeriveInput) -> Result<Derived> {
         found.len(),
         qstar.iter().map(|v| format!("{v:.6}")).collect::<Vec<_>>().join(", ")
     ));
-    if !nominal.gains.is_empty() {
+    if nominal.has_gains() {
         notes.push("circle point analysis does not measure joint gains: they are set to 0".into());
     }
     Ok(Derived {

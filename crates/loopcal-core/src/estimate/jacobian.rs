@@ -20,15 +20,15 @@
 
 use nalgebra::{DMatrix, DVector, Isometry3, Matrix4, Matrix6, Vector3, Vector4, Vector6};
 
-use super::cpa::{combine, motion_about, propagated, values_of, Line};
+use super::cpa::{combine, motion_about, propagated, Line};
 use super::jacobian_measure::{axis_of_column, from_twists, from_wrenches, Measured};
 use super::sweeps::drift_limit;
 use super::{AxisEstimate, DeriveInput, Derived, Estimator, Input, JacobianEstimate, Report, Run};
 use crate::error::{Error, Location, Result, Source};
 use crate::geometry::rotation::perpendicular_pair;
 use crate::loops::statics::{CONFIG, PER_JOINT, SIX};
-use crate::model::axes::{arm_from_axes, arm_from_axes_unverified, JointAxis, DIFFERENCE_STEP};
-use crate::model::serial::SerialArm;
+use crate::model::axes::{JointAxis, DIFFERENCE_STEP};
+use crate::model::rebuild::Rebuildable;
 use crate::model::JointType;
 use crate::params::Quantity;
 
@@ -254,36 +254,21 @@ fn line_covariance(column: &Vector6<f64>, cov: &Matrix6<f64>, joint_type: JointT
     g * cov * g.transpose()
 }
 
-/// The arm whose axes at q1 come from the Jacobians `js`, with its tool point at the sensor
-/// origin.
-fn arm_of(
-    js: &[DMatrix<f64>],
-    configs: &[Config],
-    types: &[JointType],
-    nominal: &SerialArm,
-) -> Result<(SerialArm, Vec<Line>, LineWeights, Vec<String>)> {
-    let (lines, weights) = axes_at_first(js, configs, types)?;
-    let axes: Vec<JointAxis> = lines.iter().map(|l| l.axis).collect();
-    let from = arm_at(&axes, configs, nominal, true)?;
-    Ok((from.0, lines, weights, from.1))
-}
-
-/// The arm with `axes` at q1 and its tool point at the sensor origin, and the notes;
-/// `verify` checks that it reproduces them (the centre; not its differences).
-fn arm_at(axes: &[JointAxis], configs: &[Config], nominal: &SerialArm, verify: bool) -> Result<(SerialArm, Vec<String>)> {
-    let assemble = if verify { arm_from_axes } else { arm_from_axes_unverified };
-    let from = assemble(axes, &configs[0].q, &[Vector3::zeros()], nominal)
-        .map_err(|e| Error::unsolvable(Location::of(Source::Calibration), format!("the measured axes give no arm: {e}")))?;
-    Ok((from.arm, from.notes))
+/// The values of the arm with `axes` at q1 and its tool point at the sensor origin, and
+/// the notes; `verify` checks that it reproduces them (the centre; not its differences).
+fn arm_at(axes: &[JointAxis], configs: &[Config], nominal: Rebuildable, verify: bool) -> Result<(Vec<f64>, Vec<String>)> {
+    nominal
+        .rebuild(axes, &configs[0].q, &[Vector3::zeros()], verify)
+        .map_err(|e| Error::unsolvable(Location::of(Source::Calibration), format!("the measured axes give no arm: {e}")))
 }
 
 /// The Jacobian measurement method on `input` (module documentation).
 pub fn derive(input: &DeriveInput) -> Result<Derived> {
     let setup = Location::of(Source::Setup);
-    let Some(nominal) = input.robot.as_any().downcast_ref::<SerialArm>() else {
+    let Some(nominal) = Rebuildable::of(input.robot) else {
         return Err(Error::input(
             setup.field("method.estimator"),
-            "the Jacobian measurement method derives a DH or MDH table: give the robot as `[[robot.joints]]`",
+            "the Jacobian measurement method derives a DH or MDH table or a URDF chain's joint origins: give the robot as `[[robot.joints]]` or `urdf = ...`",
         ));
     };
     let kind = input.loops.blocks[0].kind.name();
@@ -293,20 +278,20 @@ pub fn derive(input: &DeriveInput) -> Result<Derived> {
             "the Jacobian measurement method needs `wrench` or `twist` data",
         ));
     }
-    if nominal.tools.len() != 1 {
+    if nominal.tools() != 1 {
         return Err(Error::input(
             setup.field("measurement.markers"),
             "the Jacobian measurement method has one endpoint (the sensor origin): give one tool",
         ));
     }
-    let types: Vec<JointType> = nominal.joints.iter().map(|j| j.joint_type).collect();
+    let types: Vec<JointType> = nominal.joint_types();
     let poses: Vec<crate::campaign::PoseRecord> = input.poses.iter().filter(|p| p.block == 0).cloned().collect();
     let input = &DeriveInput { poses: &poses, ..*input };
     let configs = configurations(input, &types)?;
     let js: Vec<DMatrix<f64>> = configs.iter().map(|c| c.measured.j.clone()).collect();
-    let (arm, lines, weights, mut notes) = arm_of(&js, &configs, &types, nominal)?;
-    let centre = values_of(&arm);
-    let (_, arm_layout) = arm.chain();
+    let (lines, weights) = axes_at_first(&js, &configs, &types)?;
+    let (centre, mut notes) = arm_at(&lines.iter().map(|l| l.axis).collect::<Vec<_>>(), &configs, nominal, true)?;
+    let (_, arm_layout) = nominal.chain();
     let axes: Vec<JointAxis> = lines.iter().map(|l| l.axis).collect();
     let n = types.len();
     // First-order propagation by the chain J -> lines at q1 -> parameters, each link by
@@ -326,8 +311,8 @@ pub fn derive(input: &DeriveInput) -> Result<Derived> {
             let (mut plus, mut minus) = (axes.clone(), axes.clone());
             plus[j] = Line::perturbed(&axes[j], &(Vector4::ith(i, h)));
             minus[j] = Line::perturbed(&axes[j], &(Vector4::ith(i, -h)));
-            let vp = values_of(&arm_at(&plus, &configs, nominal, false)?.0);
-            let vm = values_of(&arm_at(&minus, &configs, nominal, false)?.0);
+            let vp = arm_at(&plus, &configs, nominal, false)?.0;
+            let vm = arm_at(&minus, &configs, nominal, false)?.0;
             for p in 0..centre.len() {
                 by_line[(p, 4 * j + i)] = wrap(p, vp[p] - vm[p]) / (2.0 * h);
             }

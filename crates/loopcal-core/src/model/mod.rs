@@ -16,9 +16,11 @@
 //! ([`FrameDerivatives`]). Every implementation is checked against central differences.
 
 pub mod axes;
+pub mod axes_urdf;
 pub mod chain;
 pub mod convert;
 pub mod frame;
+pub mod rebuild;
 pub mod robot;
 pub mod serial;
 pub mod urdf_arm;
