@@ -326,11 +326,16 @@ mod tests {
     }
 
     /// Noise-free campaigns with the paper's protocol: every method recovers the shared
-    /// true 5-DOF arm (equation 16 below 1e-7), so what the study reports is the sensors'
-    /// and the methods' error, not the set-up's.
+    /// true 5-DOF and 7-DOF arms (equation 16 below 1e-7), so what the study reports is the
+    /// sensors' and the methods' error, not the set-up's.
     #[test]
     fn noise_free_campaigns_recover_the_shared_truth() {
-        let arm = ARMS[0].1;
+        for (name, arm) in ARMS {
+            recovers(name, arm);
+        }
+    }
+
+    fn recovers(name: &str, arm: &str) {
         let truth = truth_for(arm, 3).unwrap();
         let exact = Sensors {
             label: "exact",
@@ -343,8 +348,8 @@ mod tests {
         };
         for method in Method::ALL {
             let s = run(arm, method, &exact, &truth, 11).unwrap();
-            assert!(s.length < 1e-7 && s.angle < 1e-7, "{}: {s:?}", method.name());
-            assert!(s.validation < 1e-7, "{}: {s:?}", method.name());
+            assert!(s.length < 1e-7 && s.angle < 1e-7, "{name} {}: {s:?}", method.name());
+            assert!(s.validation < 1e-7, "{name} {}: {s:?}", method.name());
         }
     }
 }
