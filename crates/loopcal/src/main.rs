@@ -5,26 +5,12 @@
 //! estimator did not converge or the solution is a suspected degenerate exact fit (the
 //! results are still written).
 
-mod bench;
-mod compensate;
-mod convert;
-mod methods;
-mod montecarlo;
-mod plan;
-mod plots;
-mod report;
-mod study;
-
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
-use loopcal_core::analysis::stats::ErrorStats;
-use loopcal_core::calibrate::samples::average;
-use loopcal_core::calibrate::{calibrate, Outcome};
-use loopcal_core::campaign::{Campaign, PoseRecord};
-use loopcal_core::io::{campaign, mechanism, output, setup};
-use loopcal_core::loops::PoseError;
+use loopcal::{bench, commands, compensate, convert, methods, montecarlo, plan, study};
+use loopcal_core::io::setup;
 use loopcal_core::{sim, Error, Location};
 
 /// Kinematic calibration of robots: every calibration is a closed loop.
@@ -244,35 +230,16 @@ fn main() -> ExitCode {
     }
 }
 
-fn make_dir(out: &Path) -> Result<(), Error> {
-    std::fs::create_dir_all(out).map_err(|e| Error::input(Location::file(out), format!("cannot create output folder: {e}")))
-}
-
 fn run_calibrate(setup_path: &Path, out: &Path, json: bool, quiet: bool) -> Result<ExitCode, Error> {
     let s = setup::load(setup_path)?;
     let (calib, valid) = s.load_data()?;
-    for w in calib.warnings.iter().chain(valid.iter().flat_map(|v| v.warnings.iter())) {
+    let c = commands::calibrate_campaign(&s, &calib, valid.as_ref(), Some(out))?;
+    for w in &c.warnings {
         eprintln!("warning: {w}");
     }
-    let o = calibrate(&s.spec, &calib, valid.as_ref()).map_err(|e| s.locate(e))?;
-    for w in &o.warnings {
-        eprintln!("warning: {w}");
-    }
-    make_dir(out)?;
-    // The poses as the calibration saw them: repeated samples averaged.
-    let kinds: Vec<_> = s.spec.blocks.iter().map(|b| b.kind).collect();
-    let calib = Campaign::of(average(&kinds, &calib.poses).0);
-    let valid = valid.map(|v| Campaign::of(average(&kinds, &v.poses).0));
-    let r = output::result_json(&o);
-    output::write_result_json(out, &r)?;
-    output::write_calibrated_toml(&s, &o, out)?;
-    output::write_file(&out.join("errors.csv"), &errors_csv(&s, &o, &calib, valid.as_ref()))?;
-    output::write_file(
-        &out.join("report.html"),
-        &report::html(&s, &o, &r, &calib.poses, valid.as_ref().map(|c| &c.poses[..])),
-    )?;
+    let (o, r) = (&c.outcome, &c.result);
     if json {
-        println!("{}", serde_json::to_string_pretty(&r).expect("json"));
+        println!("{}", serde_json::to_string_pretty(r).expect("json"));
     } else if !quiet {
         println!(
             "{}: {} after {} iterations ({}); {} identified, {} unidentifiable",
@@ -316,103 +283,32 @@ fn run_calibrate(setup_path: &Path, out: &Path, json: bool, quiet: bool) -> Resu
     })
 }
 
-/// Per-pose errors (m, rad) before and after calibration, with the joint readings, for
-/// plots of error against each joint outside loopcal; dx, dy, dz are the predicted minus
-/// the measured tool point for kinds that measure one.
-fn errors_csv(s: &setup::Setup, o: &Outcome, calib: &Campaign, valid: Option<&Campaign>) -> String {
-    let cols = s.spec.robot.joint_columns();
-    let mut t = format!(
-        "set,id,tool,{},error_before,error_after,angle_before,angle_after,dx_before,dy_before,dz_before,dx_after,dy_after,dz_after\n",
-        cols.join(",")
-    );
-    let mut rows = |name: &str, poses: &[PoseRecord], stats: &(ErrorStats, ErrorStats)| {
-        for ((p, b), a) in poses.iter().zip(&stats.0.errors).zip(&stats.1.errors) {
-            let q: Vec<String> = p.q.iter().map(|v| v.to_string()).collect();
-            let ang = |e: &PoseError| e.angle.map_or(String::new(), |v| v.to_string());
-            let axes = |e: &PoseError| e.delta.map_or(",,".to_string(), |d| format!("{},{},{}", d.x, d.y, d.z));
-            t += &format!(
-                "{name},{},{},{},{},{},{},{},{},{}\n",
-                p.id,
-                p.tool + 1,
-                q.join(","),
-                b.position,
-                a.position,
-                ang(b),
-                ang(a),
-                axes(b),
-                axes(a)
-            );
-        }
-    };
-    rows("calibration", &calib.poses, &o.calibration);
-    if let (Some(v), Some(st)) = (valid, &o.validation) {
-        rows("validation", &v.poses, st);
-    }
-    t
-}
-
 fn run_simulate(setup_path: &Path, opts: &sim::SimOptions, out: &Path, quiet: bool, json: bool) -> Result<ExitCode, Error> {
     let s = setup::load(setup_path)?;
-    if opts.poses == 0 {
-        return Err(Error::input(Location::default().field("--poses"), "must be at least 1"));
-    }
-    let seed = opts.seed;
-    let simulated = sim::simulate(&s.spec, opts);
-    make_dir(out)?;
-    campaign::write(&s, &simulated, out)?;
-    let passive: Vec<&str> = s
-        .spec
-        .blocks
-        .iter()
-        .filter(|b| b.kind.end_joint().sensed == 0)
-        .map(|b| b.kind.name())
-        .collect();
-    if simulated.calibration.len() < opts.poses * s.markers.len().max(1) && !passive.is_empty() {
-        eprintln!(
-            "warning: only {} of {} poses could be placed on the `{}` constraint",
-            simulated.calibration.len(),
-            opts.poses,
-            passive.join("+")
-        );
+    let (summary, warning) = commands::simulate_into(&s, opts, out)?;
+    if let Some(w) = warning {
+        eprintln!("warning: {w}");
     }
     if json {
-        let summary = serde_json::json!({
-            "setup": out.join("setup.toml"),
-            "calibration_poses": simulated.calibration.len() / s.markers.len().max(1),
-            "validation_poses": simulated.validation.len() / s.markers.len().max(1),
-            "seed": seed,
-            "truth": out.join("truth.json"),
-        });
         println!("{}", serde_json::to_string_pretty(&summary).expect("json"));
     } else if !quiet {
         println!(
-            "wrote {}/setup.toml with {} calibration and {} validation poses (seed {seed}); the truth is in truth.toml and truth.json",
+            "wrote {}/setup.toml with {} calibration and {} validation poses (seed {}); the truth is in truth.toml and truth.json",
             out.display(),
             opts.poses,
-            opts.validation_poses
+            opts.validation_poses,
+            opts.seed
         );
     }
     Ok(ExitCode::SUCCESS)
 }
 
 fn run_index(path: &Path, json: bool, parameters: Option<usize>) -> Result<ExitCode, Error> {
-    let m = mechanism::load(path)?;
-    let idx = m.index();
+    let (v, text) = commands::index_of(path, parameters)?;
     if json {
-        let mut v = serde_json::to_value(&idx).expect("json");
-        if let (Some(n), Some(obj)) = (parameters, v.as_object_mut()) {
-            obj.insert("parameters".into(), serde_json::json!(n));
-            obj.insert("min_poses".into(), serde_json::json!(idx.min_poses(n)));
-        }
         println!("{}", serde_json::to_string_pretty(&v).expect("json"));
     } else {
-        println!("{}", idx.describe());
-        if let Some(n) = parameters {
-            match idx.min_poses(n) {
-                Some(p) => println!("{n} parameters need at least {p} poses"),
-                None => println!("C <= 0: no number of poses identifies {n} parameters"),
-            }
-        }
+        println!("{text}");
     }
     Ok(ExitCode::SUCCESS)
 }

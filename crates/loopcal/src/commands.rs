@@ -1,0 +1,153 @@
+//! The commands' work without their printing, for the command line and the Python
+//! package: calibrate a setup and write its files, simulate a campaign, compute a
+//! mechanism's calibration index.
+
+use std::path::Path;
+
+use loopcal_core::analysis::stats::ErrorStats;
+use loopcal_core::calibrate::samples::average;
+use loopcal_core::calibrate::{calibrate, Outcome};
+use loopcal_core::campaign::{Campaign, PoseRecord};
+use loopcal_core::io::output::ResultJson;
+use loopcal_core::io::{campaign, mechanism, output, setup};
+use loopcal_core::loops::PoseError;
+use loopcal_core::{sim, Error, Location};
+
+use crate::report;
+
+/// A calibration and what it wrote.
+pub struct Calibrated {
+    /// The outcome.
+    pub outcome: Outcome,
+    /// `result.json`'s contents.
+    pub result: ResultJson,
+    /// Warnings of the data and the calibration, in order.
+    pub warnings: Vec<String>,
+}
+
+/// Creates the output folder.
+pub fn make_dir(out: &Path) -> Result<(), Error> {
+    std::fs::create_dir_all(out).map_err(|e| Error::input(Location::file(out), format!("cannot create output folder: {e}")))
+}
+
+/// Calibrates `s` on `calib` (validated on `valid`) and, when `out` is given, writes
+/// `result.json`, `calibrated.toml`, `errors.csv` and `report.html` there.
+pub fn calibrate_campaign(s: &setup::Setup, calib: &Campaign, valid: Option<&Campaign>, out: Option<&Path>) -> Result<Calibrated, Error> {
+    let mut warnings: Vec<String> = calib
+        .warnings
+        .iter()
+        .chain(valid.iter().flat_map(|v| v.warnings.iter()))
+        .cloned()
+        .collect();
+    let o = calibrate(&s.spec, calib, valid).map_err(|e| s.locate(e))?;
+    warnings.extend(o.warnings.iter().cloned());
+    let r = output::result_json(&o);
+    if let Some(out) = out {
+        make_dir(out)?;
+        // The poses as the calibration saw them: repeated samples averaged.
+        let kinds: Vec<_> = s.spec.blocks.iter().map(|b| b.kind).collect();
+        let calib = Campaign::of(average(&kinds, &calib.poses).0);
+        let valid = valid.map(|v| Campaign::of(average(&kinds, &v.poses).0));
+        output::write_result_json(out, &r)?;
+        output::write_calibrated_toml(s, &o, out)?;
+        output::write_file(&out.join("errors.csv"), &errors_csv(s, &o, &calib, valid.as_ref()))?;
+        output::write_file(
+            &out.join("report.html"),
+            &report::html(s, &o, &r, &calib.poses, valid.as_ref().map(|c| &c.poses[..])),
+        )?;
+    }
+    Ok(Calibrated {
+        outcome: o,
+        result: r,
+        warnings,
+    })
+}
+
+/// Simulates a campaign of `s` into `out` (the command's files) and returns the summary
+/// `simulate --json` prints, with a warning when a constraint took fewer poses.
+pub fn simulate_into(s: &setup::Setup, opts: &sim::SimOptions, out: &Path) -> Result<(serde_json::Value, Option<String>), Error> {
+    if opts.poses == 0 {
+        return Err(Error::input(Location::default().field("--poses"), "must be at least 1"));
+    }
+    let simulated = sim::simulate(&s.spec, opts);
+    make_dir(out)?;
+    campaign::write(s, &simulated, out)?;
+    let passive: Vec<&str> = s
+        .spec
+        .blocks
+        .iter()
+        .filter(|b| b.kind.end_joint().sensed == 0)
+        .map(|b| b.kind.name())
+        .collect();
+    let warning = (simulated.calibration.len() < opts.poses * s.markers.len().max(1) && !passive.is_empty()).then(|| {
+        format!(
+            "only {} of {} poses could be placed on the `{}` constraint",
+            simulated.calibration.len(),
+            opts.poses,
+            passive.join("+")
+        )
+    });
+    let summary = serde_json::json!({
+        "setup": out.join("setup.toml"),
+        "calibration_poses": simulated.calibration.len() / s.markers.len().max(1),
+        "validation_poses": simulated.validation.len() / s.markers.len().max(1),
+        "seed": opts.seed,
+        "truth": out.join("truth.json"),
+    });
+    Ok((summary, warning))
+}
+
+/// The calibration index of the mechanism file `path`, as `index --json` prints it (with
+/// `parameters` and `min_poses` when `parameters` is given), and its description.
+pub fn index_of(path: &Path, parameters: Option<usize>) -> Result<(serde_json::Value, String), Error> {
+    let m = mechanism::load(path)?;
+    let idx = m.index();
+    let mut v = serde_json::to_value(&idx).expect("json");
+    let mut text = idx.describe();
+    if let Some(n) = parameters {
+        if let Some(obj) = v.as_object_mut() {
+            obj.insert("parameters".into(), serde_json::json!(n));
+            obj.insert("min_poses".into(), serde_json::json!(idx.min_poses(n)));
+        }
+        text += &match idx.min_poses(n) {
+            Some(p) => format!("\n{n} parameters need at least {p} poses"),
+            None => format!("\nC <= 0: no number of poses identifies {n} parameters"),
+        };
+    }
+    Ok((v, text))
+}
+
+/// Per-pose errors (m, rad) before and after calibration, with the joint readings, for
+/// plots of error against each joint outside loopcal; dx, dy, dz are the predicted minus
+/// the measured tool point for kinds that measure one.
+fn errors_csv(s: &setup::Setup, o: &Outcome, calib: &Campaign, valid: Option<&Campaign>) -> String {
+    let cols = s.spec.robot.joint_columns();
+    let mut t = format!(
+        "set,id,tool,{},error_before,error_after,angle_before,angle_after,dx_before,dy_before,dz_before,dx_after,dy_after,dz_after\n",
+        cols.join(",")
+    );
+    let mut rows = |name: &str, poses: &[PoseRecord], stats: &(ErrorStats, ErrorStats)| {
+        for ((p, b), a) in poses.iter().zip(&stats.0.errors).zip(&stats.1.errors) {
+            let q: Vec<String> = p.q.iter().map(|v| v.to_string()).collect();
+            let ang = |e: &PoseError| e.angle.map_or(String::new(), |v| v.to_string());
+            let axes = |e: &PoseError| e.delta.map_or(",,".to_string(), |d| format!("{},{},{}", d.x, d.y, d.z));
+            t += &format!(
+                "{name},{},{},{},{},{},{},{},{},{}\n",
+                p.id,
+                p.tool + 1,
+                q.join(","),
+                b.position,
+                a.position,
+                ang(b),
+                ang(a),
+                axes(b),
+                axes(a)
+            );
+        }
+    };
+    rows("calibration", &calib.poses, &o.calibration);
+    if let (Some(v), Some(st)) = (valid, &o.validation) {
+        rows("validation", &v.poses, st);
+    }
+    t
+}

@@ -1,0 +1,14 @@
+//! The `loopcal` command's library: the commands' work (`commands`), the HTML report and
+//! its plots, planning, the studies, the benchmarks. The binary (`main.rs`) parses the
+//! command line and prints; the Python package calls [`commands`].
+
+pub mod bench;
+pub mod commands;
+pub mod compensate;
+pub mod convert;
+pub mod methods;
+pub mod montecarlo;
+pub mod plan;
+pub mod plots;
+pub mod report;
+pub mod study;
