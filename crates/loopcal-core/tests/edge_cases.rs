@@ -1,7 +1,7 @@
 //! Edge cases of the pipeline, each once a defect: blocks without calibration poses,
 //! one-sided priors, mixed campaigns with orientation, the weighted estimator's needs and
-//! warnings, orientation errors in mixed campaigns, bad block indices and plane ids, and
-//! parameters dropped for noise rather than dependence.
+//! warnings, orientation errors in mixed campaigns, bad block indices and plane ids,
+//! parameters dropped for noise rather than dependence, and huge numbers.
 
 mod support;
 
@@ -172,4 +172,24 @@ fn parameters_dropped_for_noise_say_so() {
             "{r}"
         );
     }
+}
+
+/// Finite but huge numbers (a2 = 1e200, a coordinate 1e300, limits of 1e307) are refused as
+/// input naming the field or line (they used to end in NaN results or a hang in the plots).
+#[test]
+fn huge_numbers_are_refused_as_input() {
+    let text = std::fs::read_to_string(setup_file("puma560_dh.toml")).unwrap();
+    let parse = |t: String| setup::parse(&t, &setup_file("huge.toml")).err().map(|e| e.to_string());
+    let e = parse(text.replacen("a = 0.4318", "a = 1.0e200", 1)).expect("refused");
+    assert!(e.contains("robot.joints[2].a") && e.contains("too large"), "{e}");
+    let e = parse(text.replacen("limits = [-2.792526803, 2.792526803]", "limits = [-1.0e307, 1.0e307]", 1)).expect("refused");
+    assert!(e.contains("limits") && e.contains("1e9"), "{e}");
+    let s = setup::parse(&text, &setup_file("huge.toml")).unwrap();
+    let dir = std::env::temp_dir().join(format!("loopcal-huge-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let csv = dir.join("calibration.csv");
+    std::fs::write(&csv, "id,q1,q2,q3,q4,q5,q6,x,y,z\n1,0,0,0,0,0,0,1e300,0,0\n").unwrap();
+    let e = loopcal_core::io::data::load(&csv, &s.columns(), &s.units).unwrap_err().to_string();
+    assert!(e.contains("line 2") && e.contains("`x`") && e.contains("too large"), "{e}");
+    let _ = std::fs::remove_dir_all(&dir);
 }

@@ -1488,3 +1488,28 @@ fn screw_axis_study_end_to_end() {
         );
     }
 }
+
+/// `simulate` on a URDF setup whose `urdf` path is relative to the setup: the written
+/// setup.toml refers to the same URDF from the output folder, so the try-it flow
+/// (simulate, then calibrate the written setup) works for URDF robots (issue 12's finding).
+#[test]
+fn simulated_urdf_setups_find_their_urdf() {
+    let tmp = TempDir::new().unwrap();
+    let urdf = repo_root().join("crates/loopcal-core/tests/data/models/ur5_robot.urdf");
+    std::fs::copy(&urdf, tmp.path().join("ur5_robot.urdf")).unwrap();
+    let setup = tmp.path().join("setup.toml");
+    write(
+        &setup,
+        "[robot]\nurdf = \"ur5_robot.urdf\"\nbase_link = \"base_link\"\ntip_link = \"tool0\"\n\n[robot.tool]\nxyz = [0.05, 0.02, 0.08]\n\n\
+         [measurement]\nkind = \"position\"\nsigma = 2.0e-5\ndata = \"calibration.csv\"\n",
+    );
+    let sim = tmp.path().join("nested/sim");
+    simulate_into(&setup, 60, 3, &sim);
+    assert!(
+        read(&sim.join("setup.toml")).contains("urdf = \"../../ur5_robot.urdf\""),
+        "{}",
+        read(&sim.join("setup.toml"))
+    );
+    let o = calibrate(&sim.join("setup.toml"), &tmp.path().join("res"), &[]);
+    assert_eq!(o.status.code(), Some(0), "{}", describe(&o));
+}

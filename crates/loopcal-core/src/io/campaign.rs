@@ -139,9 +139,14 @@ pub fn write(setup: &Setup, sim: &Simulated, out: &Path) -> crate::Result<()> {
         "# Synthetic campaign written by `loopcal simulate` from {}.\n",
         setup.path.display()
     );
+    // A URDF robot's file, as seen from the output folder.
+    let mut nominal = setup.clone();
+    if let (Some(path), Some(toml::Value::Table(rt))) = (&setup.urdf, nominal.raw.get_mut("robot")) {
+        rt.insert("urdf".into(), toml::Value::String(super::output::relative_to(path, out)));
+    }
     write_file(
         &out.join("setup.toml"),
-        &setup_toml(setup, None, "calibration.csv".into(), Some("validation.csv".into()), &header),
+        &setup_toml(&nominal, None, "calibration.csv".into(), Some("validation.csv".into()), &header),
     )?;
     let header = "# The true robot of this synthetic campaign (not for fitting).\n";
     write_file(

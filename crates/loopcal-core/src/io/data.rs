@@ -257,6 +257,12 @@ fn parse_block(text: &str, path: &Path, cols: &Columns, units: &Units, block: us
             if !v.is_finite() {
                 return Err(Error::input(at(name), format!("`{s}` is not a finite number")));
             }
+            if v.abs() > super::MAX_MAGNITUDE {
+                return Err(Error::input(
+                    at(name),
+                    format!("`{s}` is too large (at most {:e} in the file's units)", super::MAX_MAGNITUDE),
+                ));
+            }
             Ok(v * units.column(unit))
         };
         let q = q_cols

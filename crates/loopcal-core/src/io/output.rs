@@ -307,7 +307,7 @@ pub fn write_result_json(out: &Path, r: &ResultJson) -> Result<()> {
 }
 
 /// `path` relative to folder `from` where both can be made absolute, else absolute.
-fn relative_to(path: &Path, from: &Path) -> String {
+pub(crate) fn relative_to(path: &Path, from: &Path) -> String {
     let abs = |p: &Path| std::fs::canonicalize(p).unwrap_or_else(|_| p.to_path_buf());
     let (p, f) = (abs(path), abs(from));
     pathdiff::diff_paths(&p, &f).unwrap_or(p).to_string_lossy().into_owned()

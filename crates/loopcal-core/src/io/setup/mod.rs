@@ -134,16 +134,21 @@ struct RawValidation {
     data: String,
 }
 
-/// Checks that `v` is finite.
+/// Checks that `v` is finite and at most [`super::MAX_MAGNITUDE`] in magnitude.
 pub(crate) fn finite(path: &Path, field: &str, v: f64) -> Result<f64> {
-    if v.is_finite() {
-        Ok(v)
-    } else {
-        Err(Error::input(
+    if !v.is_finite() {
+        return Err(Error::input(
             Location::file(path).field(field),
             format!("must be a finite number, got {v}"),
-        ))
+        ));
     }
+    if v.abs() > super::MAX_MAGNITUDE {
+        return Err(Error::input(
+            Location::file(path).field(field),
+            format!("{v:e} is too large (at most {:e} in the file's units)", super::MAX_MAGNITUDE),
+        ));
+    }
+    Ok(v)
 }
 
 /// Checks that `v` is a positive number.

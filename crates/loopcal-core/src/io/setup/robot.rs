@@ -233,8 +233,11 @@ pub(super) fn parse(raw: &RawRobot, units: &Units, markers: &[usize], extra: &[S
         let js = units.joint(joint_type);
         let lim = match j.limits {
             Some([lo, hi]) => {
-                if !(lo.is_finite() && hi.is_finite() && lo < hi) {
-                    return Err(Error::input(loc(&f("limits")), "must be [low, high] with low < high"));
+                if !(lo.is_finite() && hi.is_finite() && lo < hi && lo.abs().max(hi.abs()) <= crate::io::MAX_MAGNITUDE) {
+                    return Err(Error::input(
+                        loc(&f("limits")),
+                        "must be [low, high] with low < high, both finite and at most 1e9 in magnitude",
+                    ));
                 }
                 (lo * js, hi * js)
             }
