@@ -203,6 +203,10 @@ fn main() -> ExitCode {
             json,
             parameters,
         } => run_index(&mechanism, json, parameters),
+        Command::Bench { poses, .. } if poses.contains(&0) => Err(Error::input(
+            Location::default().field("--poses"),
+            "each campaign size must be at least 1 pose",
+        )),
         Command::Bench {
             poses,
             repeat: _,
@@ -275,6 +279,18 @@ fn run_calibrate(setup_path: &Path, out: &Path, json: bool, quiet: bool) -> Resu
             );
         }
         println!("wrote {}/result.json, calibrated.toml, errors.csv, report.html", out.display());
+    }
+    if !r.converged {
+        eprintln!(
+            "error: the estimator did not converge ({}); the results are written to {} but are not a solution",
+            r.termination,
+            out.display()
+        );
+    } else if r.degenerate {
+        eprintln!(
+            "error: the fit is a suspected degenerate exact solution (see the warnings); the results are written to {}",
+            out.display()
+        );
     }
     Ok(if r.converged && !r.degenerate {
         ExitCode::SUCCESS

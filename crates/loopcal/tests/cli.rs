@@ -461,7 +461,7 @@ fn missing_data_file() {
     let setup = sim.join("setup.toml");
     edit_setup(&setup, |t| replace_once(t, "data = \"calibration.csv\"", "data = \"missing.csv\""));
     let o = calibrate(&setup, &tmp.path().join("out"), &[]);
-    assert_bad_input(&o, &sim.join("missing.csv"), &[]);
+    assert_bad_input(&o, &sim.join("missing.csv"), &["measurement.data", "setup.toml"]);
 }
 
 #[test]
@@ -1512,4 +1512,62 @@ fn simulated_urdf_setups_find_their_urdf() {
     );
     let o = calibrate(&sim.join("setup.toml"), &tmp.path().join("res"), &[]);
     assert_eq!(o.status.code(), Some(0), "{}", describe(&o));
+}
+
+/// Data files that cannot be what loopcal reads (issue 12's findings): a column named
+/// twice, another separator, a comment line, bytes that are not UTF-8, a device instead
+/// of a file. One line each, naming the file (and line and field where there is one).
+#[test]
+fn unreadable_data_files_are_named() {
+    let tmp = TempDir::new().unwrap();
+    let sim = puma_campaign(&tmp);
+    let data = sim.join("calibration.csv");
+    let good = read(&data);
+    let header = good.lines().next().unwrap().to_string();
+    let body: Vec<&str> = good.lines().skip(1).collect();
+    let mut latin1 = format!("{header}\n{}", body[0]).into_bytes();
+    latin1.extend_from_slice(b"\xff\n");
+    let duplicate = format!(
+        "{header},x\n{}\n",
+        body.iter().map(|r| format!("{r},0")).collect::<Vec<_>>().join("\n")
+    );
+    let cases: Vec<(Vec<u8>, Vec<&str>)> = vec![
+        (duplicate.into_bytes(), vec!["line 1", "`x` appears twice"]),
+        (good.replace(',', ";").into_bytes(), vec!["line 1", "`;`"]),
+        (format!("# exported by hand\n{good}").into_bytes(), vec!["line 1", "comment"]),
+        (latin1, vec!["line 2", "UTF-8"]),
+    ];
+    for (bytes, needles) in cases {
+        std::fs::write(&data, &bytes).unwrap();
+        let o = calibrate(&sim.join("setup.toml"), &tmp.path().join("out"), &[]);
+        assert_bad_input(&o, &data, &needles);
+    }
+    std::fs::write(&data, &good).unwrap();
+    edit_setup(&sim.join("setup.toml"), |t| {
+        replace_once(t, "data = \"calibration.csv\"", "data = \"/dev/zero\"")
+    });
+    let o = calibrate(&sim.join("setup.toml"), &tmp.path().join("out"), &[]);
+    assert_bad_input(&o, Path::new("/dev/zero"), &["not a regular file"]);
+}
+
+/// A fit that does not converge exits 1 and says so on stderr in an `error:` line, with
+/// the results written; `bench --poses 0` names the option.
+#[test]
+fn exit_one_says_why_and_bench_sizes_are_checked() {
+    let tmp = TempDir::new().unwrap();
+    let sim = puma_campaign(&tmp);
+    let setup = sim.join("setup.toml");
+    edit_setup(&setup, |t| format!("{t}\n[method]\nmax_iterations = 1\n"));
+    let out = tmp.path().join("out");
+    let o = calibrate(&setup, &out, &[]);
+    assert_eq!(o.status.code(), Some(1), "{}", describe(&o));
+    assert!(
+        stderr(&o).lines().any(|l| l.starts_with("error: the estimator did not converge")),
+        "{}",
+        describe(&o)
+    );
+    assert!(out.join("result.json").is_file());
+    let o = run(&["bench", "--poses", "0"]);
+    assert_eq!(o.status.code(), Some(2), "{}", describe(&o));
+    assert!(stderr(&o).contains("field `--poses`"), "{}", describe(&o));
 }

@@ -154,6 +154,7 @@ fn parse_block(text: &str, path: &Path, cols: &Columns, units: &Units, block: us
         .headers()
         .map_err(|e| Error::input(Location::file(path).line(1), format!("cannot read the header row: {e}")))?
         .clone();
+    check_header(&headers, path)?;
     let col = |name: &str| headers.iter().position(|h| h == name);
     let n = joint_types.len();
     // Joint columns must all be present; for q1..qn tables, no q{k} with k > n.
@@ -315,6 +316,44 @@ fn parse_block(text: &str, path: &Path, cols: &Columns, units: &Units, block: us
 }
 
 /// Marker-coordinate columns (`x3`, `y3`, `z3`, ...) are not "unknown": other markers.
+/// A header row that cannot be the one loopcal reads: a comment, another separator, a
+/// column named twice.
+fn check_header(headers: &csv::StringRecord, path: &Path) -> Result<()> {
+    let at = |field: &str| Location::file(path).line(1).field(field);
+    let first = headers.get(0).unwrap_or("");
+    if first.starts_with('#') {
+        return Err(Error::input(
+            Location::file(path).line(1),
+            "the first line must be the header row (`id, q1, ...`): comment lines are not read",
+        ));
+    }
+    if headers.len() == 1 {
+        if let Some(sep) = [';', '\t', ' '].into_iter().find(|c| first.contains(*c)) {
+            let name = match sep {
+                ';' => "`;`",
+                '\t' => "tabs",
+                _ => "spaces",
+            };
+            return Err(Error::input(
+                Location::file(path).line(1),
+                format!("the header row has one column: loopcal reads comma-separated values, and this file seems to use {name}"),
+            ));
+        }
+    }
+    for (i, h) in headers.iter().enumerate() {
+        if h.is_empty() {
+            continue;
+        }
+        if let Some(j) = headers.iter().skip(i + 1).position(|g| g == h) {
+            return Err(Error::input(
+                at(h),
+                format!("column `{h}` appears twice (columns {} and {})", i + 1, i + j + 2),
+            ));
+        }
+    }
+    Ok(())
+}
+
 fn is_marker_column(h: &str) -> bool {
     let mut c = h.chars();
     matches!(c.next(), Some('x' | 'y' | 'z')) && !c.as_str().is_empty() && c.as_str().chars().all(|d| d.is_ascii_digit())

@@ -11,8 +11,34 @@ use crate::error::{Error, Location, Result};
 
 /// Reads a file, naming it when it cannot be read.
 pub fn read_text(path: &Path) -> Result<String> {
-    std::fs::read_to_string(path).map_err(|e| Error::input(Location::file(path), format!("cannot read file: {e}")))
+    let fail = |why: String| Error::input(Location::file(path), why);
+    let meta = std::fs::metadata(path).map_err(|e| fail(format!("cannot read file: {e}")))?;
+    if !meta.is_file() {
+        return Err(fail("not a regular file (a folder, a device or a pipe): give a text file".into()));
+    }
+    if meta.len() > MAX_FILE_BYTES {
+        return Err(fail(format!(
+            "{} bytes: larger than the {} GiB loopcal reads",
+            meta.len(),
+            MAX_FILE_BYTES >> 30
+        )));
+    }
+    let bytes = std::fs::read(path).map_err(|e| fail(format!("cannot read file: {e}")))?;
+    String::from_utf8(bytes).map_err(|e| {
+        let at = e.utf8_error().valid_up_to();
+        let bytes = e.as_bytes();
+        let line = bytes[..at].iter().filter(|&&b| b == b'\n').count() + 1;
+        let column = at - bytes[..at].iter().rposition(|&b| b == b'\n').map_or(0, |i| i + 1) + 1;
+        Error::input(
+            Location::file(path).line(line),
+            format!("not UTF-8 text: an invalid byte at column {column} (save the file as UTF-8)"),
+        )
+    })
 }
+
+/// Largest file read (bytes): far beyond any campaign (10^7 poses of CSV), small enough
+/// that a wrong path (a disk image, `/dev/zero` behind a link) fails at once.
+pub const MAX_FILE_BYTES: u64 = 8 << 30;
 
 /// 1-based line of the first line of `text` that assigns `key` (`key = ...`).
 pub fn key_line(text: &str, key: &str) -> Option<usize> {

@@ -68,6 +68,16 @@ impl Setup {
     }
     /// Reads the calibration data and, when the setup has it, the validation data.
     pub fn load_data(&self) -> Result<(Campaign, Option<Campaign>)> {
+        // A data file that is not there: name the setup's field as well as the resolved path.
+        for (file, field) in std::iter::once((&self.data, "measurement.data")).chain(self.validation.iter().map(|v| (v, "validation.data")))
+        {
+            if let Err(e) = std::fs::metadata(file) {
+                return Err(Error::input(
+                    Location::file(file).field(field),
+                    format!("cannot read the data file that `{field}` of {} names: {e}", self.path.display()),
+                ));
+            }
+        }
         if let Some(frame) = &self.frame_markers {
             // Pose data given as the calibration frame's marker points.
             let position = crate::loops::registry::find("position").expect("a built-in kind");
@@ -171,8 +181,8 @@ pub fn load(path: &Path) -> Result<Setup> {
     let text = read_text(path)?;
     let mut s = parse(&text, path)?;
     if !explicit_markers(&s.raw) && s.frame_markers.is_none() {
-        if let Ok(data) = std::fs::read_to_string(&s.data) {
-            let header: Vec<String> = data.lines().next().unwrap_or("").split(',').map(|h| h.trim().to_string()).collect();
+        if let Some(first) = first_line(&s.data) {
+            let header: Vec<String> = first.split(',').map(|h| h.trim().to_string()).collect();
             let found = markers_in_header(&header);
             if !found.is_empty() && found != s.markers {
                 s.markers = found;
@@ -181,6 +191,18 @@ pub fn load(path: &Path) -> Result<Setup> {
         }
     }
     Ok(s)
+}
+
+/// The first line of a regular file (at most 64 KiB of it), if it can be read.
+fn first_line(path: &Path) -> Option<String> {
+    use std::io::{BufRead, Read};
+    if !std::fs::metadata(path).ok()?.is_file() {
+        return None;
+    }
+    let file = std::fs::File::open(path).ok()?;
+    let mut line = String::new();
+    std::io::BufReader::new(file.take(64 << 10)).read_line(&mut line).ok()?;
+    Some(line)
 }
 
 fn explicit_markers(raw: &toml::Table) -> bool {
