@@ -193,3 +193,35 @@ fn huge_numbers_are_refused_as_input() {
     assert!(e.contains("line 2") && e.contains("`x`") && e.contains("too large"), "{e}");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// A stated sigma far below the residuals (the signature of data in other units) and joint
+/// readings far outside the limits (degrees read as radians) are warned about.
+#[test]
+fn implausible_noise_and_readings_are_warned_about() {
+    // Noise of 20 um stated as 0.1 um.
+    let clean = puma(|t| t);
+    let s = puma(|t| t.replace("sigma = 2.0e-5", "sigma = 1.0e-7"));
+    let sim = simulate(&clean.spec, &opts(60, 4));
+    let o = calibrate(&s.spec, &Campaign::of(sim.calibration.clone()), None).unwrap();
+    assert!(
+        o.warnings
+            .iter()
+            .any(|w| w.contains("times the stated noise") && w.contains("units")),
+        "{:?}",
+        o.warnings
+    );
+    let o = calibrate(&clean.spec, &Campaign::of(sim.calibration.clone()), None).unwrap();
+    assert!(!o.warnings.iter().any(|w| w.contains("times the stated noise")), "{:?}", o.warnings);
+    let mut calib = sim.calibration;
+    calib[5].q[2] = 200.0;
+    let o = calibrate(&clean.spec, &Campaign::of(calib), None).unwrap();
+    let w = o
+        .warnings
+        .iter()
+        .find(|w| w.contains("far outside the joint limits"))
+        .expect("a limits warning");
+    assert!(
+        w.starts_with("1 poses") && w.contains("q3") && w.contains(&format!("line {}", 7)),
+        "{w}"
+    );
+}

@@ -63,11 +63,34 @@ pub fn calibrate_campaign(s: &setup::Setup, calib: &Campaign, valid: Option<&Cam
     })
 }
 
+/// Most rows (poses x samples x markers) and planes `simulate` writes: far beyond any
+/// campaign, and what the machine's memory allows.
+pub const MAX_SIMULATED_ROWS: usize = 20_000_000;
+/// See [`MAX_SIMULATED_ROWS`].
+pub const MAX_PLANES: usize = 1000;
+
 /// Simulates a campaign of `s` into `out` (the command's files) and returns the summary
 /// `simulate --json` prints, with a warning when a constraint took fewer poses.
 pub fn simulate_into(s: &setup::Setup, opts: &sim::SimOptions, out: &Path) -> Result<(serde_json::Value, Option<String>), Error> {
     if opts.poses == 0 {
         return Err(Error::input(Location::default().field("--poses"), "must be at least 1"));
+    }
+    // Sizes checked before anything is drawn or allocated.
+    let rows = opts
+        .poses
+        .saturating_mul(opts.samples.max(1))
+        .saturating_mul(s.markers.len().max(1));
+    for (field, value, most, what) in [
+        ("--poses", rows, MAX_SIMULATED_ROWS, " rows (poses x samples x markers)"),
+        ("--validation-poses", opts.validation_poses, MAX_SIMULATED_ROWS, ""),
+        ("--planes", opts.planes, MAX_PLANES, ""),
+    ] {
+        if value > most {
+            return Err(Error::input(
+                Location::default().field(field),
+                format!("{value}{what} is more than loopcal simulates (at most {most})"),
+            ));
+        }
     }
     let simulated = sim::simulate(&s.spec, opts);
     make_dir(out)?;

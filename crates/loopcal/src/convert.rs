@@ -42,22 +42,22 @@ fn robot_toml(arm: &SerialArm, name: &str) -> String {
 /// printed or written to `out`.
 pub fn run(input: &Path, out: Option<&Path>, base_link: Option<&str>, tip_link: Option<&str>, convention: &str) -> Result<ExitCode, Error> {
     let is_urdf = input.extension().is_some_and(|e| e == "urdf" || e == "xml");
+    let conv = match convention {
+        "dh" => Convention::Dh,
+        "mdh" => Convention::Mdh,
+        other => {
+            return Err(Error::input(
+                Location::default().field("--convention"),
+                format!("`{other}` is not dh or mdh"),
+            ))
+        }
+    };
     let text = if is_urdf {
         let (Some(b), Some(t)) = (base_link, tip_link) else {
             return Err(Error::input(
                 Location::default().field("--base-link"),
                 "a URDF input needs --base-link and --tip-link",
             ));
-        };
-        let conv = match convention {
-            "dh" => Convention::Dh,
-            "mdh" => Convention::Mdh,
-            other => {
-                return Err(Error::input(
-                    Location::default().field("--convention"),
-                    format!("`{other}` is not dh or mdh"),
-                ))
-            }
         };
         let chain = load_chain(input, b, t)?;
         let arm = urdf_to_serial(&chain, conv)?;

@@ -1571,3 +1571,32 @@ fn exit_one_says_why_and_bench_sizes_are_checked() {
     assert_eq!(o.status.code(), Some(2), "{}", describe(&o));
     assert!(stderr(&o).contains("field `--poses`"), "{}", describe(&o));
 }
+
+/// Sizes are checked before anything is allocated (a billion poses, a million planes used to
+/// abort), and `convert --convention` is checked for every input.
+#[test]
+fn oversized_simulations_and_unknown_conventions_are_refused() {
+    let tmp = TempDir::new().unwrap();
+    let nominal = puma_nominal();
+    let out = tmp.path().join("sim");
+    for (args, field) in [
+        (vec!["--poses", "1000000000"], "--poses"),
+        (vec!["--poses", "10", "--planes", "1000000"], "--planes"),
+        (vec!["--poses", "100000", "--samples", "1000"], "--poses"),
+    ] {
+        let mut all = vec!["simulate", s(&nominal), "--out", s(&out)];
+        all.extend(args);
+        let o = run(&all);
+        assert_eq!(o.status.code(), Some(2), "{}", describe(&o));
+        assert!(stderr(&o).contains(&format!("field `{field}`")), "{}", describe(&o));
+    }
+    assert!(!out.exists(), "nothing is written for a refused simulation");
+    let o = run(&[
+        "convert",
+        s(&repo_root().join("examples/puma560/setup.toml")),
+        "--convention",
+        "xyz",
+    ]);
+    assert_eq!(o.status.code(), Some(2), "{}", describe(&o));
+    assert!(stderr(&o).contains("field `--convention`"), "{}", describe(&o));
+}

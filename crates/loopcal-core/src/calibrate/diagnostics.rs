@@ -14,6 +14,10 @@ use crate::params::{Group, Layout};
 /// stated noise (a degenerate fit).
 pub const SUSPICIOUS_VARIANCE_FACTOR: f64 = 0.05;
 
+/// A variance factor above this says the residuals are more than 10 times the stated
+/// noise: a sigma far too small, a model that does not fit, or data in other units.
+pub const LARGE_VARIANCE_FACTOR: f64 = 100.0;
+
 /// Equations per pose of one block.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Equations {
@@ -114,6 +118,14 @@ pub fn warnings(f: &Findings) -> (Vec<String>, bool) {
             "the residuals are far below the stated noise (variance factor {vf:.3e}): the solution may be degenerate (lengths collapsing toward zero, a constraint fitted exactly) or the stated sigma too large"
         ));
     }
+    if vf.is_finite() && vf > LARGE_VARIANCE_FACTOR {
+        warnings.push(format!(
+            "the residuals are {:.0} times the stated noise (variance factor {vf:.3e}): the stated sigma is too small, \
+             some poses are outliers, the model does not fit, or the data are in other units than the setup's `[units]` \
+             (millimetres read as metres?)",
+            vf.sqrt()
+        ));
+    }
     for &k in f.free {
         let p = &f.layout.params[k];
         // Tool points are often rough guesses; the robot's own geometry is not.
@@ -140,4 +152,28 @@ pub fn warnings(f: &Findings) -> (Vec<String>, bool) {
     }
     let degenerate = !f.scale_observable && vf.is_finite() && vf < SUSPICIOUS_VARIANCE_FACTOR;
     (warnings, degenerate)
+}
+
+/// A warning when joint readings lie outside the joint limits by more than the limits'
+/// own range (degrees read as radians, a wrong column): how many, and the first.
+pub fn readings_outside_limits(poses: &[PoseRecord], limits: &[(f64, f64)], columns: &[String]) -> Option<String> {
+    let far = |(j, &q): (usize, &f64)| {
+        let (lo, hi) = limits.get(j).copied().unwrap_or((f64::NEG_INFINITY, f64::INFINITY));
+        let range = hi - lo;
+        q < lo - range || q > hi + range
+    };
+    let bad: Vec<(&PoseRecord, usize)> = poses
+        .iter()
+        .filter_map(|p| p.q.iter().enumerate().find(|x| far(*x)).map(|(j, _)| (p, j)))
+        .collect();
+    let (p, j) = bad.first()?;
+    let (lo, hi) = limits[*j];
+    Some(format!(
+        "{} poses have joint readings far outside the joint limits (first: line {}, {} = {:.6} against [{lo:.4}, {hi:.4}], SI): \
+         check the `[units]` of the joint columns (degrees read as radians?) and the column order",
+        bad.len(),
+        p.line,
+        columns.get(*j).map_or("?", |s| s.as_str()),
+        p.q[*j]
+    ))
 }

@@ -401,6 +401,11 @@ pub fn calibrate(spec: &Spec, calib: &Campaign, valid: Option<&Campaign>) -> Res
         free: &free,
     });
     warnings.extend(report.warnings.iter().cloned());
+    warnings.extend(diagnostics::readings_outside_limits(
+        poses,
+        &spec.limits,
+        &spec.robot.joint_columns(),
+    ));
     let robot = spec.robot.with_values(layout, &estimate);
     let (axes, jacobians, mut notes) = derived.map_or_else(Default::default, |d| (d.axes, d.jacobians, d.notes));
     if let Some(r) = &repeated {
