@@ -73,6 +73,9 @@ pub struct Parameter {
     pub quantity: Quantity,
     /// Part of the loop.
     pub group: Group,
+    /// For a length that corrects a constant of the model (a URDF joint origin's x, y, z),
+    /// that constant: the length the model has is `value + length_offset`. 0 otherwise.
+    pub length_offset: f64,
 }
 
 /// An ordered set of named parameters.
@@ -90,6 +93,7 @@ impl Layout {
             nominal,
             quantity,
             group,
+            length_offset: 0.0,
         });
         self.params.len() - 1
     }

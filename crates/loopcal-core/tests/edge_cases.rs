@@ -225,3 +225,50 @@ fn implausible_noise_and_readings_are_warned_about() {
         "{w}"
     );
 }
+
+/// A plane campaign on a URDF arm (KR16): the scale reference is a real length (the joint
+/// origin coordinate with the largest constant, not a correction of nominal 0), so the
+/// calibrated model is right over the workspace, not only on the planes (it used to drift
+/// to 6.8 mm RMS while reporting 4 um).
+#[test]
+fn urdf_plane_campaigns_hold_a_real_length_as_scale_reference() {
+    use rand::{Rng, SeedableRng};
+    let text = "[robot]\nurdf = \"../models/kr16_2.urdf\"\nbase_link = \"base_link\"\ntip_link = \"tool0\"\n\n[robot.base]\nxyz = [0.0, 0.0, 0.0]\n\n\
+                [robot.tool]\nxyz = [0.05, 0.02, 0.08]\n\n[measurement]\nkind = \"plane\"\nsigma = 2.0e-5\ndata = \"unused.csv\"\n";
+    let s = setup::parse(text, &setup_file("urdf.toml")).unwrap();
+    let sim = simulate(
+        &s.spec,
+        &SimOptions {
+            poses: 200,
+            planes: 3,
+            seed: 3,
+            ..Default::default()
+        },
+    );
+    let o = calibrate(&s.spec, &Campaign::of(sim.calibration.clone()), None).unwrap();
+    let reference = o
+        .unidentifiable
+        .iter()
+        .find(|u| u.reason.contains("scale reference"))
+        .expect("a scale reference");
+    let p = &o.layout.params[reference.index];
+    assert!(p.length_offset.abs() > 0.1, "{} carries {} m", p.name, p.length_offset);
+    let (tm, tl) = sim.true_robot.build();
+    let (nm, nl) = s.spec.robot.build();
+    let (tphi, nphi) = (tl.nominal(), nl.nominal());
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
+    let (mut calibrated, mut nominal) = (0.0, 0.0);
+    for _ in 0..200 {
+        let q: Vec<f64> = s.spec.limits.iter().map(|&(lo, hi)| rng.random_range(lo..hi)).collect();
+        let t = tm.tool_frame(&tphi, &q, 0).translation.vector;
+        calibrated += (o.model.tool_frame(&o.estimate, &q, 0).translation.vector - t).norm_squared();
+        nominal += (nm.tool_frame(&nphi, &q, 0).translation.vector - t).norm_squared();
+    }
+    let (calibrated, nominal) = ((calibrated / 200.0f64).sqrt(), (nominal / 200.0f64).sqrt());
+    eprintln!(
+        "KR16 plane: calibrated {:.3} mm, nominal {:.3} mm over the workspace",
+        calibrated * 1e3,
+        nominal * 1e3
+    );
+    assert!(calibrated < 0.1 * nominal, "{calibrated} vs {nominal}");
+}

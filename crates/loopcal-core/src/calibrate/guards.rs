@@ -24,8 +24,9 @@ pub const PLAUSIBLE_MOVE: PerQuantity = PerQuantity {
 
 /// Whether the overall scale of lengths is observable. For a loop without a length
 /// reference the whitened residual is homogeneous of degree one in all lengths, so the
-/// Jacobian along the scale direction v_s (the current value of every length parameter,
-/// zero elsewhere) reproduces the residual: J v_s = r. That identity, tested to 1e-6, is
+/// Jacobian along the scale direction v_s (the length every length parameter carries: its
+/// value, plus the constant it corrects for a URDF joint origin; zero elsewhere) reproduces
+/// the residual: J v_s = r. That identity, tested to 1e-6, is
 /// the scale's null direction at any exact solution. J v_s is formed block by block.
 pub fn scale_is_observable(model: &dyn Kinematics, loops: &Loops, layout: &Layout, poses: &[PoseRecord], phi: &[f64]) -> bool {
     if loops.has_length_reference() {
@@ -35,7 +36,7 @@ pub fn scale_is_observable(model: &dyn Kinematics, loops: &Loops, layout: &Layou
     let lengths: Vec<usize> = (0..layout.len())
         .filter(|&k| layout.params[k].quantity == Quantity::Length)
         .collect();
-    let vs = DVector::from_iterator(lengths.len(), lengths.iter().map(|&k| phi[k]));
+    let vs = DVector::from_iterator(lengths.len(), lengths.iter().map(|&k| phi[k] + layout.params[k].length_offset));
     let probe = CalibrationProblem::new(model, loops, poses, phi.to_vec(), lengths);
     let r = probe.residuals_at(phi);
     let jv = probe.jacobian_times(phi, &vs);

@@ -219,14 +219,18 @@ pub fn identify(
     }
     let mut kept = kept;
     // Without a length reference the loop cannot see the overall scale: hold the longest
-    // identifiable robot length (the scale reference) at nominal, so that the fit cannot
+    // identifiable robot length (the scale reference; for a URDF origin correction, the
+    // longest origin coordinate it corrects) at nominal, so that the fit cannot
     // slide along the scale direction toward the zero-length solution.
     if !loops.has_length_reference() && opts.guards {
         let reference = kept
             .iter()
             .cloned()
             .filter(|&k| matches!(layout.params[k].group, Group::Joint(_)) && layout.params[k].quantity == Quantity::Length)
-            .max_by(|&a, &b| layout.params[a].nominal.abs().total_cmp(&layout.params[b].nominal.abs()));
+            .max_by(|&a, &b| {
+                let carried = |k: usize| (layout.params[k].nominal + layout.params[k].length_offset).abs();
+                carried(a).total_cmp(&carried(b))
+            });
         if let Some(k) = reference {
             unidentifiable.push(Unidentifiable {
                 index: k,

@@ -84,6 +84,7 @@ impl UrdfArm {
             for a in 0..3 {
                 let mut e = Element::trans(a, vec![idx[1 + a]]);
                 e.constant = j.xyz[a];
+                layout.params[idx[1 + a]].length_offset = j.xyz[a];
                 body.push(e);
             }
             body.push(Element::rot(2, vec![idx[6]]));
