@@ -1600,3 +1600,24 @@ fn oversized_simulations_and_unknown_conventions_are_refused() {
     assert_eq!(o.status.code(), Some(2), "{}", describe(&o));
     assert!(stderr(&o).contains("field `--convention`"), "{}", describe(&o));
 }
+
+/// `convert` keeps the joint limits both ways (the setup's limits into the URDF, the URDF's
+/// into the table) and writes round-off as 0, not as 9.9e-40.
+#[test]
+fn convert_keeps_limits_and_writes_no_round_off() {
+    let o = run(&["convert", s(&repo_root().join("examples/puma560/setup.toml"))]);
+    assert_eq!(o.status.code(), Some(0), "{}", describe(&o));
+    let urdf = stdout(&o);
+    assert!(urdf.contains("<limit lower=\"-0.7853981634\" upper=\"3.926990817\""), "{urdf}");
+    let ur5 = repo_root().join("crates/loopcal-core/tests/data/models/ur5_robot.urdf");
+    let o = run(&["convert", s(&ur5), "--base-link", "base_link", "--tip-link", "tool0"]);
+    assert_eq!(o.status.code(), Some(0), "{}", describe(&o));
+    let table = stdout(&o);
+    // The UR5 URDF: the elbow within ±pi, the others within ±2 pi.
+    assert_eq!(table.matches("limits = [-6.28318530718, 6.28318530718]").count(), 5, "{table}");
+    assert_eq!(table.matches("limits = [-3.14159265359, 3.14159265359]").count(), 1, "{table}");
+    assert!(
+        !table.contains("e-1") && !table.contains("e-2") && !table.contains("e-3"),
+        "round-off written: {table}"
+    );
+}

@@ -336,6 +336,18 @@ pub fn serial_to_urdf(arm: &SerialArm, robot_name: &str) -> String {
     write_chain(&serial_to_chain(arm, robot_name))
 }
 
+/// [`serial_to_urdf`] with the table's joint limits (SI, one per joint, in table readings)
+/// written as the URDF joints' limits (scaled by 1 + gain, as the readings are).
+pub fn serial_to_urdf_with_limits(arm: &SerialArm, robot_name: &str, limits: &[(f64, f64)]) -> String {
+    let mut chain = serial_to_chain(arm, robot_name);
+    for (k, (j, &(lo, hi))) in chain.joints.iter_mut().filter(|j| j.is_movable()).zip(limits).enumerate() {
+        let g = 1.0 + arm.joints.get(k).map_or(0.0, |r| r.gain);
+        let (a, b) = (lo * g, hi * g);
+        j.limits = Some((a.min(b), a.max(b)));
+    }
+    write_chain(&chain)
+}
+
 /// The URDF text of a chain (links named by the joints' parents and children).
 fn write_chain(chain: &UrdfChain) -> String {
     let mut s = String::new();
