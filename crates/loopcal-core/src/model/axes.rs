@@ -88,7 +88,7 @@ use std::fmt;
 
 use nalgebra::{DMatrix, Isometry3, Matrix3, Point3, Rotation3, Translation3, Unit, UnitQuaternion, Vector3};
 
-use super::serial::{Convention, DhRow, SerialArm};
+use super::serial::{read_row, Convention, DhRow, SerialArm};
 use super::{Frame6, JointType};
 use crate::geometry::rotation::{perpendicular_pair, rpy_of};
 use crate::params::Quantity;
@@ -407,24 +407,6 @@ fn common_normal(za: &Vector3<f64>, zb: &Vector3<f64>, pb: &Vector3<f64>, r: &Ve
         pair,
         sin,
         margin,
-    }
-}
-
-/// (a, alpha, d, theta) of the relative transform of consecutive frames (readings included).
-fn read_row(t: &Isometry3<f64>, convention: Convention) -> (f64, f64, f64, f64) {
-    let r = t.rotation.to_rotation_matrix().into_inner();
-    let p = t.translation.vector;
-    match convention {
-        Convention::Dh => {
-            let theta = r[(1, 0)].atan2(r[(0, 0)]);
-            let alpha = r[(2, 1)].atan2(r[(2, 2)]);
-            (p.x * theta.cos() + p.y * theta.sin(), alpha, p.z, theta)
-        }
-        Convention::Mdh => {
-            let alpha = (-r[(1, 2)]).atan2(r[(2, 2)]);
-            let theta = (-r[(0, 1)]).atan2(r[(0, 0)]);
-            (p.x, alpha, p.z * alpha.cos() - p.y * alpha.sin(), theta)
-        }
     }
 }
 

@@ -23,7 +23,7 @@
 
 use nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, UnitQuaternion, Vector3};
 
-use super::serial::{Convention, DhRow, SerialArm};
+use super::serial::{read_row, Convention, DhRow, SerialArm};
 use super::urdf_chain::{UrdfChain, UrdfJoint, UrdfJointKind};
 use super::{Frame6, JointType, Kinematics};
 use crate::error::{Error, Location, Result};
@@ -348,21 +348,7 @@ pub fn urdf_to_serial(chain: &UrdfChain, convention: Convention) -> Result<Seria
         .collect();
     let joints = (1..=n)
         .map(|i| {
-            let t = frames[i - 1].inverse() * frames[i];
-            let r = t.rotation.to_rotation_matrix().into_inner();
-            let p = t.translation.vector;
-            let (a, alpha, d, theta) = match convention {
-                Convention::Dh => {
-                    let theta = r[(1, 0)].atan2(r[(0, 0)]);
-                    let alpha = r[(2, 1)].atan2(r[(2, 2)]);
-                    (p.x * theta.cos() + p.y * theta.sin(), alpha, p.z, theta)
-                }
-                Convention::Mdh => {
-                    let alpha = (-r[(1, 2)]).atan2(r[(2, 2)]);
-                    let theta = (-r[(0, 1)]).atan2(r[(0, 0)]);
-                    (p.x, alpha, p.z * alpha.cos() - p.y * alpha.sin(), theta)
-                }
-            };
+            let (a, alpha, d, theta) = read_row(&(frames[i - 1].inverse() * frames[i]), convention);
             DhRow {
                 joint_type: axes[i - 1].kind,
                 a,

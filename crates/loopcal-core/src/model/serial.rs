@@ -10,6 +10,8 @@
 
 use std::sync::Arc;
 
+use nalgebra::Isometry3;
+
 use super::robot::frame_with_values;
 use super::{Chain, Element, Frame6, JointType, Kinematics, RobotModel};
 use crate::params::{Group, Layout, Quantity};
@@ -83,6 +85,25 @@ pub fn tool_prefix(k: usize, n: usize) -> String {
         "tool".to_string()
     } else {
         format!("tool{}", k + 1)
+    }
+}
+
+/// (a, alpha, d, theta) of the relative transform `t` of consecutive DH or MDH frames (the
+/// joint reading included in theta, or d for a prismatic joint).
+pub fn read_row(t: &Isometry3<f64>, convention: Convention) -> (f64, f64, f64, f64) {
+    let r = t.rotation.to_rotation_matrix().into_inner();
+    let p = t.translation.vector;
+    match convention {
+        Convention::Dh => {
+            let theta = r[(1, 0)].atan2(r[(0, 0)]);
+            let alpha = r[(2, 1)].atan2(r[(2, 2)]);
+            (p.x * theta.cos() + p.y * theta.sin(), alpha, p.z, theta)
+        }
+        Convention::Mdh => {
+            let alpha = (-r[(1, 2)]).atan2(r[(2, 2)]);
+            let theta = (-r[(0, 1)]).atan2(r[(0, 0)]);
+            (p.x, alpha, p.z * alpha.cos() - p.y * alpha.sin(), theta)
+        }
     }
 }
 
