@@ -27,7 +27,7 @@ use nalgebra::{DMatrix, Isometry3, Matrix2, Matrix4, Translation3, Unit, UnitQua
 
 use super::ols::OrdinaryLeastSquares;
 use super::sweeps::{rows, sweeps, Row};
-use super::{AxisEstimate, DeriveInput, Derived, Estimator, Input, Report, Run};
+use super::{AxisEstimate, DeriveInput, Derived, Estimator, Input, Report};
 use crate::error::{Error, Location, Result, Source};
 use crate::geometry::circle::{fit_circle, fit_line, AxisFit, PLANARITY_FACTOR};
 use crate::geometry::rotation::perpendicular_pair;
@@ -51,16 +51,7 @@ impl Estimator for CirclePointAnalysis {
     }
     /// Not called by the pipeline (the derived values are the answer): the start values.
     fn estimate(&self, input: &Input) -> Report {
-        let p = input.problem;
-        let r = p.residuals_at(&p.phi);
-        let run = Run {
-            iterations: 0,
-            evaluations: 1,
-            converged: true,
-            termination: "start values".into(),
-            history: vec![r.norm_squared()],
-        };
-        Report::at(p, &p.start(), r, run)
+        Report::at_start(input.problem)
     }
     fn derive(&self, input: &DeriveInput) -> Result<Option<Derived>> {
         derive(input).map(Some)

@@ -23,7 +23,7 @@ use nalgebra::{DMatrix, DVector, Isometry3, Matrix4, Matrix6, Vector3, Vector4, 
 use super::cpa::{combine, motion_about, propagated, Line};
 use super::jacobian_measure::{axis_of_column, from_twists, from_wrenches, Measured};
 use super::sweeps::drift_limit;
-use super::{AxisEstimate, DeriveInput, Derived, Estimator, Input, JacobianEstimate, Report, Run};
+use super::{AxisEstimate, DeriveInput, Derived, Estimator, Input, JacobianEstimate, Report};
 use crate::error::{Error, Location, Result, Source};
 use crate::geometry::rotation::perpendicular_pair;
 use crate::loops::statics::{CONFIG, PER_JOINT, SIX};
@@ -42,16 +42,7 @@ impl Estimator for JacobianMeasurement {
     }
     /// Not called by the pipeline (the derived values are the answer): the start values.
     fn estimate(&self, input: &Input) -> Report {
-        let p = input.problem;
-        let r = p.residuals_at(&p.phi);
-        let run = Run {
-            iterations: 0,
-            evaluations: 1,
-            converged: true,
-            termination: "start values".into(),
-            history: vec![r.norm_squared()],
-        };
-        Report::at(p, &p.start(), r, run)
+        Report::at_start(input.problem)
     }
     fn derive(&self, input: &DeriveInput) -> Result<Option<Derived>> {
         derive(input).map(Some)

@@ -189,6 +189,20 @@ impl Report {
         }
     }
 
+    /// The report at `problem`'s start values, no step taken: what a derived estimator
+    /// (whose derived values are the answer) returns if asked to solve.
+    pub fn at_start(problem: &CalibrationProblem) -> Report {
+        let r = problem.residuals_at(&problem.phi);
+        let run = Run {
+            iterations: 0,
+            evaluations: 1,
+            converged: true,
+            termination: "start values".into(),
+            history: vec![r.norm_squared()],
+        };
+        Report::at(problem, &problem.start(), r, run)
+    }
+
     /// The report of a Levenberg–Marquardt run on `problem` (see [`Report::at`]).
     pub fn from_lm(problem: &CalibrationProblem, lm: LmReport) -> Report {
         let run = Run {
