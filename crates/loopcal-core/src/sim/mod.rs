@@ -462,8 +462,19 @@ pub fn nominal_loops(
 /// one the calibrated model can represent exactly (a perturbation of d3 beside d2 on
 /// parallel axes would be invisible to first order, yet leave a second-order model error).
 /// Passive constraints are met by moving random configurations onto them (Gauss–Newton on
-/// the joint readings), with the constraint's noise (sigma) as the residual left.
+/// the joint readings), with the constraint's noise (sigma) as the residual left. With
+/// `opts.encoder`, every joint reading (calibration and validation) goes through it.
 pub fn simulate(spec: &Spec, opts: &SimOptions) -> Simulated {
+    let mut sim = true_readings(spec, opts);
+    if let Some(e) = &opts.encoder {
+        encode(&mut sim.calibration, e, &spec.limits);
+        encode(&mut sim.validation, e, &spec.limits);
+    }
+    sim
+}
+
+/// [`simulate`] before the encoders.
+fn true_readings(spec: &Spec, opts: &SimOptions) -> Simulated {
     let mut rng = ChaCha8Rng::seed_from_u64(opts.seed);
     let (model, mut layout) = spec.robot.build();
     let model = &*model;
@@ -543,15 +554,12 @@ pub fn simulate(spec: &Spec, opts: &SimOptions) -> Simulated {
     if repeat {
         calibration = repeated_samples(spec, &loops, &calibration, opts.samples, &mut rng);
     }
-    if let Some(e) = &opts.encoder {
-        encode(&mut calibration, e, &spec.limits);
-    }
     if let Some((_, joints)) = &swept {
         for p in &mut calibration {
             p.joint = p.id.parse::<usize>().ok().and_then(|i| joints.get(i.wrapping_sub(1)).copied());
         }
     }
-    let mut validation = draw(
+    let validation = draw(
         spec,
         model,
         &loops,
@@ -560,10 +568,6 @@ pub fn simulate(spec: &Spec, opts: &SimOptions) -> Simulated {
         opts.validation_noise,
         &mut rng,
     );
-    // The same arm reads its validation poses through the same encoders.
-    if let Some(e) = &opts.encoder {
-        encode(&mut validation, e, &spec.limits);
-    }
     let true_robot = spec.robot.with_values(&robot_only, &truth[..model.num_params()]);
     Simulated {
         layout,
@@ -624,8 +628,8 @@ fn with_overrides(layout: &Layout, mut truth: Vec<f64>, overrides: &[(String, f6
     truth
 }
 
-/// The calibration readings through `encoder`.
-pub(super) fn encode(records: &mut [PoseRecord], encoder: &Encoder, limits: &[(f64, f64)]) {
+/// The joint readings of `records` through `encoder`.
+fn encode(records: &mut [PoseRecord], encoder: &Encoder, limits: &[(f64, f64)]) {
     for r in records {
         for (q, &l) in r.q.iter_mut().zip(limits) {
             *q = encoder.read(*q, l);

@@ -170,9 +170,6 @@ pub fn campaign(spec: &Spec, opts: &SimOptions, layout: Layout, mut truth: Vec<f
             });
         }
     }
-    if let Some(e) = &opts.encoder {
-        super::encode(&mut calibration, e, &spec.limits);
-    }
     // Validation: the sensor origin at random configurations, in the measurement frame.
     let sigma_p = spec.blocks.get(1).map_or(0.0, |b| b.noise.sigma);
     let validation = (0..opts.validation_poses)
@@ -192,10 +189,6 @@ pub fn campaign(spec: &Spec, opts: &SimOptions, layout: Layout, mut truth: Vec<f
             }
         })
         .collect();
-    let mut validation: Vec<PoseRecord> = validation;
-    if let Some(e) = &opts.encoder {
-        super::encode(&mut validation, e, &spec.limits);
-    }
     let robot_only = Layout {
         params: layout.params[..nrobot].to_vec(),
     };
