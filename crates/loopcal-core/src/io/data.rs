@@ -51,11 +51,7 @@ pub fn parse(text: &str, path: &Path, cols: &Columns, units: &Units) -> Result<C
     if !cols.mixed {
         return parse_block(text, path, cols, units, 0);
     }
-    let mut rdr = csv::ReaderBuilder::new().trim(csv::Trim::All).from_reader(text.as_bytes());
-    let headers = rdr
-        .headers()
-        .map_err(|e| Error::input(Location::file(path).line(1), format!("cannot read the header row: {e}")))?
-        .clone();
+    let (mut rdr, headers) = open_csv(text, path)?;
     let Some(bcol) = headers.iter().position(|h| h == "block") else {
         return Err(Error::input(
             Location::file(path).line(1).field("block"),
@@ -149,11 +145,7 @@ fn parse_block(text: &str, path: &Path, cols: &Columns, units: &Units, block: us
             "the file is empty (expected a header row and one row per pose)",
         ));
     }
-    let mut rdr = csv::ReaderBuilder::new().trim(csv::Trim::All).from_reader(text.as_bytes());
-    let headers = rdr
-        .headers()
-        .map_err(|e| Error::input(Location::file(path).line(1), format!("cannot read the header row: {e}")))?
-        .clone();
+    let (mut rdr, headers) = open_csv(text, path)?;
     check_header(&headers, path)?;
     let col = |name: &str| headers.iter().position(|h| h == name);
     let n = joint_types.len();
@@ -315,7 +307,17 @@ fn parse_block(text: &str, path: &Path, cols: &Columns, units: &Units, block: us
     })
 }
 
-/// Marker-coordinate columns (`x3`, `y3`, `z3`, ...) are not "unknown": other markers.
+/// A CSV reader over `text` (cells trimmed) and its header row; `path` names the file in
+/// the error when the header cannot be read.
+pub(crate) fn open_csv<'a>(text: &'a str, path: &Path) -> Result<(csv::Reader<&'a [u8]>, csv::StringRecord)> {
+    let mut rdr = csv::ReaderBuilder::new().trim(csv::Trim::All).from_reader(text.as_bytes());
+    let headers = rdr
+        .headers()
+        .map_err(|e| Error::input(Location::file(path).line(1), format!("cannot read the header row: {e}")))?
+        .clone();
+    Ok((rdr, headers))
+}
+
 /// A header row that cannot be the one loopcal reads: a comment, another separator, a
 /// column named twice.
 fn check_header(headers: &csv::StringRecord, path: &Path) -> Result<()> {
@@ -354,6 +356,7 @@ fn check_header(headers: &csv::StringRecord, path: &Path) -> Result<()> {
     Ok(())
 }
 
+/// Marker-coordinate columns (`x3`, `y3`, `z3`, ...) are not "unknown": other markers.
 fn is_marker_column(h: &str) -> bool {
     let mut c = h.chars();
     matches!(c.next(), Some('x' | 'y' | 'z')) && !c.as_str().is_empty() && c.as_str().chars().all(|d| d.is_ascii_digit())

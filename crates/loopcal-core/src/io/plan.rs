@@ -4,6 +4,7 @@
 
 use std::path::Path;
 
+use super::data::open_csv;
 use super::setup::Setup;
 use super::toml_errors::read_text;
 use crate::error::{Error, Location, Result};
@@ -31,11 +32,7 @@ pub fn targets_csv(setup: &Setup, configs: &[(usize, Vec<f64>)]) -> String {
 /// joint columns; other columns are ignored.
 pub fn read_candidates(path: &Path, setup: &Setup) -> Result<Vec<(usize, Vec<f64>)>> {
     let text = read_text(path)?;
-    let mut rdr = csv::ReaderBuilder::new().trim(csv::Trim::All).from_reader(text.as_bytes());
-    let headers = rdr
-        .headers()
-        .map_err(|e| Error::input(Location::file(path).line(1), format!("cannot read the header row: {e}")))?
-        .clone();
+    let (mut rdr, headers) = open_csv(&text, path)?;
     let columns = setup.spec.robot.joint_columns();
     let types = setup.spec.robot.joint_types();
     let n = columns.len();

@@ -7,6 +7,7 @@ use std::path::Path;
 
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 
+use super::data::open_csv;
 use super::setup::Setup;
 use super::toml_errors::read_text;
 use crate::control::{Command, Target};
@@ -18,11 +19,7 @@ pub const QUATERNION_NORM_TOLERANCE: f64 = 1e-3;
 /// Reads targets from a CSV, each with its `id` when the file has that column.
 pub fn read_targets(path: &Path, setup: &Setup) -> Result<Vec<(Option<String>, Target)>> {
     let text = read_text(path)?;
-    let mut rdr = csv::ReaderBuilder::new().trim(csv::Trim::All).from_reader(text.as_bytes());
-    let headers = rdr
-        .headers()
-        .map_err(|e| Error::input(Location::file(path).line(1), format!("cannot read the header row: {e}")))?
-        .clone();
+    let (mut rdr, headers) = open_csv(&text, path)?;
     let col = |n: &str| headers.iter().position(|h| h == n);
     let mut xyz = Vec::new();
     for c in ["x", "y", "z"] {
