@@ -51,10 +51,7 @@ fn noise_free_sweeps_give_the_exact_arm() {
 #[test]
 fn reported_standard_errors_match_the_scatter() {
     let s = with_estimator("sarcos5_dh_cpa.toml", "cpa");
-    let runs = 200;
-    let mut z: Vec<Vec<f64>> = Vec::new();
-    let mut names = Vec::new();
-    for r in 0..runs {
+    let z = support::z_scores(200, |r| {
         let opts = SimOptions {
             poses: 150,
             validation_poses: 0,
@@ -63,31 +60,13 @@ fn reported_standard_errors_match_the_scatter() {
         };
         let noisy = simulate(&s.spec, &opts);
         let clean = simulate(&s.spec, &SimOptions { noise_free: true, ..opts });
-        let o = calibrate(&s.spec, &Campaign::of(noisy.calibration), None).unwrap();
-        let c = calibrate(&s.spec, &Campaign::of(clean.calibration), None).unwrap();
-        assert_eq!(o.free, c.free);
-        if names.is_empty() {
-            names = o.free.iter().map(|&k| o.layout.params[k].name.clone()).collect();
-            z = vec![Vec::new(); names.len()];
-        }
-        for (i, &k) in o.free.iter().enumerate() {
-            z[i].push((o.estimate[k] - c.estimate[k]) / o.std[k]);
-        }
-    }
-    let mut all = Vec::new();
-    let mut bad = Vec::new();
-    for (name, zs) in names.iter().zip(&z) {
-        let rms = support::rms(zs);
-        let mean = support::mean(zs);
-        eprintln!("{name}: z RMS {rms:.3}, mean {mean:+.3}");
-        if !(rms > 0.8 && rms < 1.25) || mean.abs() > 4.0 / (runs as f64).sqrt() {
-            bad.push(format!("{name}: z RMS {rms:.3}, mean {mean:+.3}"));
-        }
-        all.extend(zs.iter().cloned());
-    }
+        (
+            calibrate(&s.spec, &Campaign::of(noisy.calibration), None).unwrap(),
+            calibrate(&s.spec, &Campaign::of(clean.calibration), None).unwrap(),
+        )
+    });
+    let (bad, overall) = support::z_check(&z);
     assert!(bad.is_empty(), "{bad:?}");
-    let overall = support::rms(&all);
-    eprintln!("{} parameters: overall z RMS {overall:.3}", names.len());
     assert!((overall - 1.0).abs() < 0.1, "overall z RMS {overall}");
 }
 

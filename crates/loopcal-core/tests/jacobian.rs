@@ -90,9 +90,7 @@ fn noise_free_data_give_the_exact_arm() {
 fn reported_standard_errors_match_the_scatter() {
     let noisy_setup = statics_setup("sarcos5_dh_cpa.toml", "wrench", 1.0);
     let exact_setup = statics_setup("sarcos5_dh_cpa.toml", "wrench", 1e-9);
-    let runs = 200;
-    let (mut names, mut z): (Vec<String>, Vec<Vec<f64>>) = (Vec::new(), Vec::new());
-    for r in 0..runs {
+    let z = support::z_scores(200, |r| {
         let opts = SimOptions {
             poses: 30,
             validation_poses: 0,
@@ -101,28 +99,12 @@ fn reported_standard_errors_match_the_scatter() {
         };
         let noisy = simulate(&noisy_setup.spec, &opts);
         let clean = simulate(&noisy_setup.spec, &SimOptions { noise_free: true, ..opts });
-        let o = calibrate(&noisy_setup.spec, &Campaign::of(noisy.calibration), None).unwrap();
-        let c = calibrate(&exact_setup.spec, &Campaign::of(clean.calibration), None).unwrap();
-        assert_eq!(o.free, c.free);
-        if names.is_empty() {
-            names = o.free.iter().map(|&k| o.layout.params[k].name.clone()).collect();
-            z = vec![Vec::new(); names.len()];
-        }
-        for (i, &k) in o.free.iter().enumerate() {
-            z[i].push((o.estimate[k] - c.estimate[k]) / o.std[k]);
-        }
-    }
-    let (mut all, mut bad) = (Vec::new(), Vec::new());
-    for (name, zs) in names.iter().zip(&z) {
-        let (rms, mean) = (support::rms(zs), support::mean(zs));
-        eprintln!("{name}: z RMS {rms:.3}, mean {mean:+.3}");
-        if !(rms > 0.8 && rms < 1.25) || mean.abs() > 4.0 / (runs as f64).sqrt() {
-            bad.push(format!("{name}: z RMS {rms:.3}, mean {mean:+.3}"));
-        }
-        all.extend(zs.iter().cloned());
-    }
-    let overall = support::rms(&all);
-    eprintln!("{} parameters: overall z RMS {overall:.3}", names.len());
+        (
+            calibrate(&noisy_setup.spec, &Campaign::of(noisy.calibration), None).unwrap(),
+            calibrate(&exact_setup.spec, &Campaign::of(clean.calibration), None).unwrap(),
+        )
+    });
+    let (bad, overall) = support::z_check(&z);
     assert!(bad.is_empty(), "{bad:?}");
     assert!((overall - 1.0).abs() < 0.1, "{overall}");
 }

@@ -88,3 +88,38 @@ pub fn simulate_and_run(s: &Setup, opts: &SimOptions) -> (Outcome, Vec<f64>) {
 pub fn unidentifiable(o: &Outcome) -> Vec<String> {
     o.unidentifiable.iter().map(|u| o.layout.params[u.index].name.clone()).collect()
 }
+
+/// Per identified parameter (by name, in the first run's order), the z-scores
+/// (noisy - noise-free) / reported std over `runs` campaigns; `pair(r)` calibrates run r's
+/// noisy and noise-free campaigns, which must identify the same parameters.
+pub fn z_scores(runs: u64, pair: impl Fn(u64) -> (Outcome, Outcome)) -> Vec<(String, Vec<f64>)> {
+    let mut z: Vec<(String, Vec<f64>)> = Vec::new();
+    for r in 0..runs {
+        let (o, c) = pair(r);
+        assert_eq!(o.free, c.free);
+        if z.is_empty() {
+            z = o.free.iter().map(|&k| (o.layout.params[k].name.clone(), Vec::new())).collect();
+        }
+        for (i, &k) in o.free.iter().enumerate() {
+            z[i].1.push((o.estimate[k] - c.estimate[k]) / o.std[k]);
+        }
+    }
+    z
+}
+
+/// The parameters whose z-scores have RMS outside 0.8-1.25 or a mean beyond 4 of its
+/// standard errors (printing every parameter's), and the overall RMS.
+pub fn z_check(z: &[(String, Vec<f64>)]) -> (Vec<String>, f64) {
+    let (mut all, mut bad) = (Vec::new(), Vec::new());
+    for (name, zs) in z {
+        let (rms, mean) = (rms(zs), mean(zs));
+        eprintln!("{name}: z RMS {rms:.3}, mean {mean:+.3}");
+        if !(rms > 0.8 && rms < 1.25) || mean.abs() > 4.0 / (zs.len() as f64).sqrt() {
+            bad.push(format!("{name}: z RMS {rms:.3}, mean {mean:+.3}"));
+        }
+        all.extend(zs.iter().cloned());
+    }
+    let overall = rms(&all);
+    eprintln!("{} parameters: overall z RMS {overall:.3}", z.len());
+    (bad, overall)
+}
