@@ -45,6 +45,10 @@ pub struct CalibrationProblem<'a> {
     /// residual's covariance I + J_q P J_q^T (see [`input_noise_weights`]), applied to
     /// its rows; `None` for ordinary least squares.
     pub weights: Option<Vec<DMatrix<f64>>>,
+    /// Robust-loss weights: per pose, sqrt(w_i) of iteratively reweighted least squares
+    /// ([`crate::estimate::robust`]), multiplying its rows after `weights`; `None` for a
+    /// plain (linear) loss.
+    pub robust: Option<Vec<f64>>,
 }
 
 impl<'a> CalibrationProblem<'a> {
@@ -66,6 +70,7 @@ impl<'a> CalibrationProblem<'a> {
             priors: vec![],
             offsets,
             weights: None,
+            robust: None,
         }
     }
 
@@ -80,6 +85,7 @@ impl<'a> CalibrationProblem<'a> {
             priors: self.priors.clone(),
             offsets: self.offsets.clone(),
             weights: self.weights.clone(),
+            robust: self.robust.clone(),
         }
     }
 
@@ -159,6 +165,13 @@ impl<'a> CalibrationProblem<'a> {
                 if let Some(j) = jac.as_deref_mut() {
                     let rows = j.rows(a, b - a).into_owned();
                     j.rows_mut(a, b - a).copy_from(&(w * rows));
+                }
+            }
+            if let Some(w) = &self.robust {
+                let w = w[i];
+                r[a..b].iter_mut().for_each(|v| *v *= w);
+                if let Some(j) = jac.as_deref_mut() {
+                    j.rows_mut(a, b - a).scale_mut(w);
                 }
             }
         }

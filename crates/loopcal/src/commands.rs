@@ -69,6 +69,31 @@ pub const MAX_SIMULATED_ROWS: usize = 20_000_000;
 /// See [`MAX_SIMULATED_ROWS`].
 pub const MAX_PLANES: usize = 1000;
 
+/// Default size of a planted gross error (m).
+pub const DEFAULT_OUTLIER_SIZE: f64 = 5e-3;
+
+/// `simulate --outliers F --outlier-size S`: the share `fraction` (0..1) of calibration poses
+/// given a gross error of `size` (the setup's length unit; default 5 mm), checked.
+pub fn gross_errors(fraction: f64, size: Option<f64>, units: &loopcal_core::io::units::Units) -> Result<sim::GrossErrors, Error> {
+    if !(0.0..=1.0).contains(&fraction) {
+        return Err(Error::input(
+            Location::default().field("--outliers"),
+            format!("is a share of the poses, between 0 and 1; got {fraction}"),
+        ));
+    }
+    let size = match size {
+        None => DEFAULT_OUTLIER_SIZE,
+        Some(v) if v.is_finite() && v > 0.0 && v < 1e6 => v * units.length,
+        Some(v) => {
+            return Err(Error::input(
+                Location::default().field("--outlier-size"),
+                format!("must be a positive length in {}; got {v}", units.length_name),
+            ))
+        }
+    };
+    Ok(sim::GrossErrors { fraction, size })
+}
+
 /// Simulates a campaign of `s` into `out` (the command's files) and returns the summary
 /// `simulate --json` prints, with a warning when a constraint took fewer poses.
 pub fn simulate_into(s: &setup::Setup, opts: &sim::SimOptions, out: &Path) -> Result<(serde_json::Value, Option<String>), Error> {
@@ -110,7 +135,19 @@ pub fn simulate_into(s: &setup::Setup, opts: &sim::SimOptions, out: &Path) -> Re
             passive.join("+")
         )
     });
+    if opts.outliers.is_some() {
+        let planted = serde_json::json!({
+            "ids": simulated.planted_outliers,
+            "size": opts.outliers.map(|g| g.size / s.units.length),
+            "unit": s.units.length_name,
+        });
+        output::write_file(
+            &out.join("outliers.json"),
+            &(serde_json::to_string_pretty(&planted).expect("json") + "\n"),
+        )?;
+    }
     let summary = serde_json::json!({
+        "planted_outliers": simulated.planted_outliers.len(),
         "setup": out.join("setup.toml"),
         "calibration_poses": simulated.calibration.len() / s.markers.len().max(1),
         "validation_poses": simulated.validation.len() / s.markers.len().max(1),

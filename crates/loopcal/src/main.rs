@@ -74,6 +74,13 @@ enum Command {
         /// calibration averages them).
         #[arg(long, default_value_t = 1)]
         samples: usize,
+        /// Share of the calibration poses given a gross error (planted outliers, 0 to 1);
+        /// their ids go to outliers.json.
+        #[arg(long)]
+        outliers: Option<f64>,
+        /// Size of each gross error, in the setup's length unit (default 5 mm).
+        #[arg(long)]
+        outlier_size: Option<f64>,
         /// Print a JSON summary on stdout.
         #[arg(long)]
         json: bool,
@@ -178,6 +185,8 @@ fn main() -> ExitCode {
             noise_free,
             planes,
             samples,
+            outliers,
+            outlier_size,
             json,
             monte_carlo,
             out,
@@ -192,9 +201,14 @@ fn main() -> ExitCode {
                 samples: samples.max(1),
                 ..Default::default()
             };
+            let planted = outliers.map(|f| (f, outlier_size));
             match (monte_carlo, out) {
+                (Some(_), _) if planted.is_some() => Err(Error::input(
+                    Location::default().field("--outliers"),
+                    "planted outliers are for a single campaign, not with --monte-carlo",
+                )),
                 (Some(runs), out) => montecarlo::run(&setup, &opts, runs, out.as_deref(), json, quiet),
-                (None, Some(out)) => run_simulate(&setup, &opts, &out, quiet, json),
+                (None, Some(out)) => run_simulate(&setup, &opts, planted, &out, quiet, json),
                 (None, None) => Err(Error::input(Location::default().field("--out"), "give the output folder")),
             }
         }
@@ -299,8 +313,19 @@ fn run_calibrate(setup_path: &Path, out: &Path, json: bool, quiet: bool) -> Resu
     })
 }
 
-fn run_simulate(setup_path: &Path, opts: &sim::SimOptions, out: &Path, quiet: bool, json: bool) -> Result<ExitCode, Error> {
+fn run_simulate(
+    setup_path: &Path,
+    opts: &sim::SimOptions,
+    planted: Option<(f64, Option<f64>)>,
+    out: &Path,
+    quiet: bool,
+    json: bool,
+) -> Result<ExitCode, Error> {
     let s = setup::load(setup_path)?;
+    let opts = &sim::SimOptions {
+        outliers: planted.map(|(f, size)| commands::gross_errors(f, size, &s.units)).transpose()?,
+        ..opts.clone()
+    };
     let (summary, warning) = commands::simulate_into(&s, opts, out)?;
     if let Some(w) = warning {
         eprintln!("warning: {w}");

@@ -8,6 +8,7 @@
 
 pub mod diagnostics;
 pub mod guards;
+pub mod outliers;
 pub mod prepare;
 pub mod samples;
 pub mod select;
@@ -23,7 +24,7 @@ use crate::analysis::prediction;
 use crate::analysis::stats::{error_stats, ErrorStats};
 use crate::campaign::{Campaign, PoseRecord};
 use crate::error::{Error, Location, Result, Source};
-use crate::estimate::{solve_options, AxisEstimate, DeriveInput, Derived, Input, JacobianEstimate, Report, Run};
+use crate::estimate::{robust, solve_options, AxisEstimate, DeriveInput, Derived, Input, JacobianEstimate, Report, Run};
 use crate::lm::{levenberg_marquardt, LmOptions};
 use crate::loops::Loops;
 use crate::model::{Kinematics, RobotModel};
@@ -107,6 +108,10 @@ pub struct Outcome {
     pub repeated: Option<samples::RepeatedSamples>,
     /// How the calibration frame's markers fit, for pose data given as marker points.
     pub marker_fit: Option<crate::campaign::MarkerFit>,
+    /// The outlier diagnostics of the fit on every calibration pose.
+    pub outliers: outliers::Outliers,
+    /// The refit without the flagged poses, when asked for and some were flagged.
+    pub refit: Option<outliers::Refit>,
 }
 
 impl Outcome {
@@ -152,15 +157,21 @@ fn prefit(spec: &Spec, p: &prepare::Prepared, poses: &[PoseRecord], cand: &[usiz
 }
 
 /// Stage "covariance": from the estimator's factor of the data rows with the priors' rows
-/// below it.
-fn covariance(problem: &CalibrationProblem, report: &Report, scale: bool) -> Covariance {
+/// below it; the variance factor from the sum of squares and rows `fit` (all the data's,
+/// or a robust fit's inliers': [`crate::estimate::robust`]).
+fn covariance_of(problem: &CalibrationProblem, report: &Report, scale: bool, fit: (f64, usize)) -> Covariance {
     let n = problem.free.len();
     let r_data = &report.data_factor;
     let jp = problem.prior_jacobian();
     let mut compact = DMatrix::zeros(r_data.nrows() + jp.nrows(), n);
     compact.view_mut((0, 0), (r_data.nrows(), n)).copy_from(r_data);
     compact.view_mut((r_data.nrows(), 0), (jp.nrows(), n)).copy_from(&jp);
-    covariance_parts(&compact, report.data_rows, report.data_cost(), jp.nrows(), scale)
+    covariance_parts(&compact, fit.1, fit.0, jp.nrows(), scale)
+}
+
+/// [`covariance_of`] with the variance factor from every data row.
+fn covariance(problem: &CalibrationProblem, report: &Report, scale: bool) -> Covariance {
+    covariance_of(problem, report, scale, (report.data_cost(), report.data_rows))
 }
 
 /// What a solve produced, before the scoring common to every estimator.
@@ -173,6 +184,7 @@ struct Solved {
     scale_observable: bool,
     guarded: bool,
     derived: Option<Derived>,
+    outliers: outliers::Outliers,
 }
 
 /// The closed-form answer of a derived estimator (`cpa`, `jacobian`): the derived values
@@ -196,6 +208,7 @@ fn take_derived(spec: &Spec, prepared: &prepare::Prepared, poses: &[PoseRecord],
         history: vec![residuals.norm_squared()],
     };
     let report = Report::at(&problem, &problem.start(), residuals, run);
+    let outliers = outliers::find(&problem, &report, d.params.len());
     let std: Vec<f64> = (0..d.params.len()).map(|c| d.covariance[(c, c)].max(0.0).sqrt()).collect();
     let mut cov = if problem.pose_rows() > 0 {
         covariance(&problem, &report, false)
@@ -232,6 +245,7 @@ fn take_derived(spec: &Spec, prepared: &prepare::Prepared, poses: &[PoseRecord],
         scale_observable,
         guarded: false,
         derived: Some(d),
+        outliers,
     })
 }
 
@@ -270,12 +284,23 @@ fn solve_iteratively(spec: &Spec, prepared: &prepare::Prepared, poses: &[PoseRec
     let guarded = !loops.has_length_reference() && spec.options.guards;
     let mut problem = CalibrationProblem::new(model, loops, poses, start, free.clone());
     problem.priors = guards::priors(layout, &free, guards::prior_sigmas(&spec.options, guarded));
-    let report = spec.options.estimator.estimate(&Input {
+    let input = Input {
         problem: &problem,
         joint_sigma: &spec.joint_sigma,
         max_iterations: spec.options.max_iterations,
-    });
-    let cov = covariance(&problem, &report, spec.options.scale_covariance);
+    };
+    let report = robust::solve(spec.options.estimator, &input, spec.options.loss);
+    let outliers = outliers::find(&problem, &report, free.len());
+    let cov = if report.robust.is_some() {
+        covariance_of(
+            &problem,
+            &report,
+            spec.options.scale_covariance,
+            outliers::inlier_cost(&problem, &report, &outliers),
+        )
+    } else {
+        covariance(&problem, &report, spec.options.scale_covariance)
+    };
     Ok(Solved {
         free,
         unidentifiable,
@@ -285,6 +310,7 @@ fn solve_iteratively(spec: &Spec, prepared: &prepare::Prepared, poses: &[PoseRec
         scale_observable,
         guarded,
         derived,
+        outliers,
     })
 }
 
@@ -344,9 +370,34 @@ pub fn calibrate(spec: &Spec, calib: &Campaign, valid: Option<&Campaign>) -> Res
     let phi = layout.nominal();
     // Derived values by name into the prepared layout (which adds the blocks' geometry).
     let derived = derived.map(|d| d.into_layout(&spec.robot.build().1, layout));
-    let solved = match derived {
+    let first = match derived.clone() {
         Some(d) if !estimator.refines() => take_derived(spec, &prepared, poses, d)?,
         d => solve_iteratively(spec, &prepared, poses, d)?,
+    };
+    // The optional refit without the flagged poses (reported in the outcome, never silent).
+    let (solved, refit) = if spec.options.refit && estimator.refines() && !first.outliers.flagged.is_empty() {
+        let dropped = &first.outliers.flagged_index;
+        let kept: Vec<PoseRecord> = poses
+            .iter()
+            .enumerate()
+            .filter(|(i, _)| !dropped.contains(i))
+            .map(|(_, p)| p.clone())
+            .collect();
+        let second = solve_iteratively(spec, &prepared, &kept, derived)?;
+        let refit = outliers::Refit {
+            dropped: first.outliers.flagged.clone(),
+            poses: kept.len(),
+            flagged_after: second.outliers.flagged.clone(),
+        };
+        (
+            Solved {
+                outliers: first.outliers,
+                ..second
+            },
+            Some(refit),
+        )
+    } else {
+        (first, None)
     };
     let Solved {
         free,
@@ -357,6 +408,7 @@ pub fn calibrate(spec: &Spec, calib: &Campaign, valid: Option<&Campaign>) -> Res
         scale_observable,
         guarded,
         derived,
+        outliers,
     } = solved;
     let estimate = report.estimate.clone();
     let mut std = vec![0.0; layout.len()];
@@ -406,6 +458,7 @@ pub fn calibrate(spec: &Spec, calib: &Campaign, valid: Option<&Campaign>) -> Res
         &spec.limits,
         &spec.robot.joint_columns(),
     ));
+    warnings.extend(outliers::describe(&outliers, refit.as_ref(), spec.options.loss.loss));
     let robot = spec.robot.with_values(layout, &estimate);
     let (axes, jacobians, mut notes) = derived.map_or_else(Default::default, |d| (d.axes, d.jacobians, d.notes));
     if let Some(r) = &repeated {
@@ -440,6 +493,8 @@ pub fn calibrate(spec: &Spec, calib: &Campaign, valid: Option<&Campaign>) -> Res
         notes,
         repeated,
         marker_fit,
+        outliers,
+        refit,
     })
 }
 

@@ -3,6 +3,7 @@
 //! from a setup file; code can build it directly.
 
 use crate::analysis::identifiability::DEFAULT_TOLERANCE;
+use crate::estimate::robust::RobustLoss;
 use crate::estimate::{registry, Estimator};
 use crate::loops::{LoopKind, Noise};
 use crate::model::RobotModel;
@@ -71,6 +72,10 @@ pub struct Options {
     pub max_iterations: usize,
     /// Scale the covariance by the a posteriori variance factor.
     pub scale_covariance: bool,
+    /// The loss on each pose's residual (linear: plain least squares).
+    pub loss: RobustLoss,
+    /// Refit without the poses flagged as outliers (reported, never silent).
+    pub refit: bool,
 }
 
 impl Default for Options {
@@ -86,6 +91,8 @@ impl Default for Options {
             estimator: registry::default_estimator(),
             max_iterations: 200,
             scale_covariance: true,
+            loss: RobustLoss::default(),
+            refit: false,
         }
     }
 }

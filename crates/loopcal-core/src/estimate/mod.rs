@@ -11,6 +11,9 @@
 //! - `cpa` and `cpa+lm` ([`cpa`]): circle point analysis (seed 003): screw axes from
 //!   single-joint sweeps, then the parameters from the axes.
 //!
+//! Any of the iterative ones runs under a robust loss ([`robust`]: Huber, Cauchy) by
+//! iteratively reweighted least squares around it.
+//!
 //! An estimator may instead (or first) derive every parameter from the data in closed form
 //! ([`Estimator::derive`], the screw-axis methods of seed 003): the pipeline then skips the
 //! pre-fit, and either takes the derived values and their covariance as the answer or, when
@@ -21,6 +24,7 @@ pub mod jacobian;
 pub mod jacobian_measure;
 pub mod ols;
 pub mod registry;
+pub mod robust;
 pub mod sweeps;
 pub mod weighted;
 
@@ -151,6 +155,8 @@ pub struct Report {
     pub history: Vec<f64>,
     /// Things the estimator wants the user to know.
     pub warnings: Vec<String>,
+    /// The robust loss's final weights, when a robust loss was used ([`robust`]).
+    pub robust: Option<robust::RobustFit>,
 }
 
 /// How an estimator's run went, for [`Report::at`].
@@ -186,6 +192,7 @@ impl Report {
             termination: run.termination,
             history: run.history,
             warnings: Vec::new(),
+            robust: None,
         }
     }
 

@@ -187,6 +187,31 @@ pub struct ResultJson {
     /// Registration residuals of the calibration frame's markers (extension).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub marker_frames: Option<crate::campaign::MarkerFit>,
+    /// The calibration poses whose standardised residual exceeds `outlier_threshold`
+    /// ([`crate::calibrate::outliers`]), flagged whatever the loss.
+    pub outliers: Vec<crate::calibrate::outliers::Outlier>,
+    /// The standardised residual above which a pose is flagged (extension).
+    pub outlier_threshold: f64,
+    /// The residuals' robust scale in units of the stated noise (extension).
+    pub residual_scale: f64,
+    /// The loss the fit used and its scale (extension).
+    pub loss: LossRow,
+    /// The refit without the flagged poses, when one was made (extension).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub refit: Option<crate::calibrate::outliers::Refit>,
+}
+
+/// The loss of `result.json` (extension).
+#[derive(Debug, Clone, Serialize)]
+pub struct LossRow {
+    /// `linear`, `huber` or `cauchy`.
+    pub name: &'static str,
+    /// Its scale, in units of the stated noise.
+    pub scale: f64,
+    /// Reweighting rounds (0 for the linear loss).
+    pub rounds: usize,
+    /// Poses the loss down-weighted below half weight.
+    pub downweighted: usize,
 }
 
 /// ISO 9283 figures of the calibration and validation data (extension).
@@ -288,6 +313,20 @@ pub fn result_json(o: &Outcome) -> ResultJson {
         notes: o.notes.clone(),
         repeated_samples: o.repeated.clone(),
         marker_frames: o.marker_fit.clone(),
+        outliers: o.outliers.flagged.clone(),
+        outlier_threshold: o.outliers.threshold,
+        residual_scale: o.outliers.scale,
+        loss: LossRow {
+            name: o.solve.robust.as_ref().map_or("linear", |r| r.loss.loss.name()),
+            scale: o.solve.robust.as_ref().map_or(0.0, |r| r.loss.scale),
+            rounds: o.solve.robust.as_ref().map_or(0, |r| r.rounds),
+            downweighted: o
+                .solve
+                .robust
+                .as_ref()
+                .map_or(0, |r| r.weights.iter().filter(|&&w| w < 0.5).count()),
+        },
+        refit: o.refit.clone(),
     }
 }
 

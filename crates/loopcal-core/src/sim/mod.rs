@@ -66,6 +66,17 @@ pub struct SimOptions {
     pub accuracy: Option<Noise>,
     /// Loads and wrist-sensor errors of a Jacobian-measurement campaign.
     pub statics: StaticsLoad,
+    /// Gross errors planted in the calibration poses (outliers), if any.
+    pub outliers: Option<GrossErrors>,
+}
+
+/// Gross errors planted in a share of the calibration poses ([`plant_outliers`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GrossErrors {
+    /// Share of the calibration poses spoiled (0..1).
+    pub fraction: f64,
+    /// Size of each error (m): the measured point moved this far in a random direction.
+    pub size: f64,
 }
 
 /// Loads of a simulated Jacobian-measurement campaign, and the wrist force/torque sensor's
@@ -140,6 +151,7 @@ impl Default for SimOptions {
             encoder: None,
             accuracy: None,
             statics: StaticsLoad::default(),
+            outliers: None,
         }
     }
 }
@@ -157,6 +169,8 @@ pub struct Simulated {
     pub calibration: Vec<PoseRecord>,
     /// Validation poses.
     pub validation: Vec<PoseRecord>,
+    /// Ids of the calibration poses given gross errors ([`SimOptions::outliers`]).
+    pub planted_outliers: Vec<String>,
 }
 
 fn unit(rng: &mut dyn RngCore) -> f64 {
@@ -470,7 +484,60 @@ pub fn simulate(spec: &Spec, opts: &SimOptions) -> Simulated {
         encode(&mut sim.calibration, e, &spec.limits);
         encode(&mut sim.validation, e, &spec.limits);
     }
+    if let Some(g) = &opts.outliers {
+        let mut rng = ChaCha8Rng::seed_from_u64(opts.seed ^ 0x6f75_746c_6965_7273);
+        sim.planted_outliers = plant_outliers(spec, &mut sim.calibration, g, &mut rng);
+    }
     sim
+}
+
+/// Gives `round(fraction x poses)` calibration poses, drawn at random, a gross error (a
+/// broken beam, a marker swap, a pose recorded before the robot settled): where the
+/// instrument reads lengths, those readings move by `size` in a random direction; on a
+/// passive constraint (no reading), one joint reading moves by `size` / 1 m (rad or m).
+/// Every row of a pose (its markers, its samples) gets the same error. Returns their ids.
+pub fn plant_outliers(spec: &Spec, poses: &mut [PoseRecord], g: &GrossErrors, rng: &mut dyn RngCore) -> Vec<String> {
+    let (mut ids, mut blocks): (Vec<String>, Vec<usize>) = (Vec::new(), Vec::new());
+    let mut seen = std::collections::HashSet::new();
+    for p in poses.iter() {
+        if seen.insert(p.id.clone()) {
+            ids.push(p.id.clone());
+            blocks.push(p.block);
+        }
+    }
+    let count = ((g.fraction.clamp(0.0, 1.0) * ids.len() as f64).round() as usize).min(ids.len());
+    let mut chosen: Vec<usize> = rand::seq::index::sample(rng, ids.len(), count).into_vec();
+    chosen.sort_unstable();
+    let joints = poses.first().map_or(1, |p| p.q.len().max(1));
+    // One error per chosen pose: reading moves (length components) or one joint's move.
+    let mut errors = std::collections::HashMap::new();
+    for &i in &chosen {
+        let block = &spec.blocks[blocks[i]];
+        let kinds = block.kind.reading_noise();
+        let lengths: Vec<usize> = (0..kinds.len()).filter(|&j| kinds[j] == Quantity::Length).collect();
+        let error = if lengths.is_empty() {
+            let sign = if rng.next_u32() % 2 == 0 { 1.0 } else { -1.0 };
+            (Vec::new(), Some(((rng.next_u32() as usize) % joints, sign * g.size)))
+        } else {
+            let dir: Vec<f64> = lengths.iter().map(|_| unit(rng)).collect();
+            let norm = dir.iter().map(|v| v * v).sum::<f64>().sqrt().max(1e-12);
+            let mut dx = vec![0.0; kinds.len()];
+            for (&j, d) in lengths.iter().zip(&dir) {
+                dx[j] = g.size * d / norm;
+            }
+            (dx, None)
+        };
+        errors.insert(ids[i].clone(), error);
+    }
+    for p in poses.iter_mut() {
+        if let Some((dx, joint)) = errors.get(&p.id) {
+            match joint {
+                Some((j, v)) => p.q[*j] += v,
+                None => p.reading = spec.blocks[p.block].kind.perturb(&p.reading, dx),
+            }
+        }
+    }
+    chosen.into_iter().map(|i| ids[i].clone()).collect()
 }
 
 /// [`simulate`] before the encoders.
@@ -575,6 +642,7 @@ fn true_readings(spec: &Spec, opts: &SimOptions) -> Simulated {
         true_robot,
         calibration,
         validation,
+        planted_outliers: Vec::new(),
     }
 }
 

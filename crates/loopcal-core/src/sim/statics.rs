@@ -199,5 +199,6 @@ pub fn campaign(spec: &Spec, opts: &SimOptions, layout: Layout, mut truth: Vec<f
         true_robot,
         calibration,
         validation,
+        planted_outliers: Vec::new(),
     }
 }

@@ -9,6 +9,7 @@ use crate::calibrate::spec::DEFAULT_MAX_STD;
 use crate::calibrate::{Options, Selection};
 use crate::error::{Error, Location, Result};
 use crate::estimate::registry;
+use crate::estimate::robust::Loss;
 use crate::params::PerQuantity;
 
 #[derive(Deserialize)]
@@ -38,6 +39,9 @@ pub(super) struct RawMethod {
     estimator: Option<String>,
     max_iterations: Option<usize>,
     covariance: Option<String>,
+    loss: Option<String>,
+    loss_scale: Option<f64>,
+    refit: Option<bool>,
 }
 
 /// `[identify] extra`.
@@ -110,6 +114,36 @@ pub(super) fn parse(
     };
     if let Some(n) = method.and_then(|m| m.max_iterations) {
         o.max_iterations = n;
+    }
+    if let Some(name) = method.and_then(|m| m.loss.as_deref()) {
+        o.loss.loss = Loss::from_name(name).ok_or_else(|| {
+            Error::input(
+                loc("method.loss"),
+                format!("unknown loss `{name}` (expected \"linear\", \"huber\" or \"cauchy\")"),
+            )
+        })?;
+    }
+    if let Some(k) = method.and_then(|m| m.loss_scale) {
+        o.loss.scale = positive(path, "method.loss_scale", k)?;
+    }
+    if o.loss.loss != Loss::Linear && !o.estimator.refines() {
+        return Err(Error::input(
+            loc("method.loss"),
+            format!(
+                "a robust loss needs a least-squares estimator; `{}` derives its answer in closed form (use \"lm\", \"weighted\" or \"cpa+lm\")",
+                o.estimator.name()
+            ),
+        ));
+    }
+    o.refit = method.and_then(|m| m.refit).unwrap_or(false);
+    if o.refit && !o.estimator.refines() {
+        return Err(Error::input(
+            loc("method.refit"),
+            format!(
+                "a refit needs a least-squares estimator; `{}` derives its answer in closed form (use \"cpa+lm\" to refine it)",
+                o.estimator.name()
+            ),
+        ));
     }
     Ok(o)
 }
