@@ -237,3 +237,43 @@ fn a_mixed_campaign_recovers_its_truth_and_reports_each_block() {
     let rms = rms(&z);
     assert!(rms > 0.8 && rms < 1.2, "z-score rms {rms}");
 }
+
+#[test]
+fn plane_normals_are_reported_as_unit_vectors_in_the_truths_frame() {
+    // An unknown base on planes alone is unobservable: the simulator's true base is then
+    // the robot's own, so that the planes of the truth and of the result share a frame; the
+    // fitted normal's length (a gauge) and sign are normalised like the truth's.
+    let dir = support::data("setups");
+    let text = std::fs::read_to_string(dir.join("puma560_dh.toml"))
+        .unwrap()
+        .replace("kind = \"position\"", "kind = \"plane\"");
+    let s = setup::parse(&text, &dir.join("plane.toml")).unwrap();
+    let (o, truth) = run(
+        &s,
+        &SimOptions {
+            poses: 150,
+            planes: 3,
+            seed: 2,
+            ..Default::default()
+        },
+    );
+    for k in 0..3 {
+        let at = |c: &str| o.layout.index_of(&format!("plane{k}.{c}")).unwrap();
+        let n: Vec<f64> = ["nx", "ny", "nz"].iter().map(|c| o.estimate[at(c)]).collect();
+        let len = (n.iter().map(|v| v * v).sum::<f64>()).sqrt();
+        assert!((len - 1.0).abs() < 1e-12, "plane{k} normal length {len}");
+        assert!(o.estimate[at("offset")] >= 0.0);
+        for c in ["nx", "ny", "nz", "offset"] {
+            let i = at(c);
+            let err = o.estimate[i] - truth[i];
+            let bound = if o.std[i] > 0.0 { 5.0 * o.std[i] } else { 1e-4 };
+            assert!(
+                err.abs() < bound,
+                "plane{k}.{c}: {} vs truth {} (std {})",
+                o.estimate[i],
+                truth[i],
+                o.std[i]
+            );
+        }
+    }
+}

@@ -7,6 +7,7 @@
 //! files and reports read.
 
 pub mod diagnostics;
+pub mod gauge;
 pub mod guards;
 pub mod outliers;
 pub mod prepare;
@@ -410,12 +411,18 @@ pub fn calibrate(spec: &Spec, calib: &Campaign, valid: Option<&Campaign>) -> Res
         derived,
         outliers,
     } = solved;
-    let estimate = report.estimate.clone();
+    let mut estimate = report.estimate.clone();
     let mut std = vec![0.0; layout.len()];
     let mut status = vec![Status::Fixed; layout.len()];
     for (c, &k) in free.iter().enumerate() {
         std[k] = cov.std[c];
         status[k] = Status::Identified;
+    }
+    // Unit vectors up to a gauge (plane normals) reported normalised.
+    let mut cov = cov;
+    gauge::normalise_unit_vectors(loops, layout, &free, &mut estimate, &mut std, &mut cov.covariance);
+    for (c, &k) in free.iter().enumerate() {
+        cov.std[c] = std[k];
     }
     let calibration = (error_stats(model, loops, &phi, poses), error_stats(model, loops, &estimate, poses));
     let validation = valid.map(|v| {

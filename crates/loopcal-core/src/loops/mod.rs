@@ -236,6 +236,16 @@ pub struct OwnSlot {
     pub name: String,
 }
 
+/// Own parameters of a kind that form a unit vector up to a gauge ([`LoopKind::unit_vectors`]).
+#[derive(Debug, Clone, Copy)]
+pub struct UnitVector {
+    /// Short names of its three components (after the instance's `prefix.`).
+    pub components: [&'static str; 3],
+    /// A parameter whose sign flips with the vector's (the vector and it together are the
+    /// gauge); the report makes it non-negative.
+    pub sign_from: Option<&'static str>,
+}
+
 /// A kind of loop closure: an instrument or a passive constraint (module documentation).
 pub trait LoopKind: Send + Sync {
     /// What the kind is ([`Description`]).
@@ -259,6 +269,11 @@ pub trait LoopKind: Send + Sync {
     /// Its CSV columns.
     fn columns(&self) -> Columns {
         self.describe().columns
+    }
+    /// Its own parameters that are unit vectors up to a length (and a sign) the data cannot
+    /// fix (a gauge): reported normalised after the fit ([`crate::calibrate::gauge`]).
+    fn unit_vectors(&self) -> &'static [UnitVector] {
+        &[]
     }
     /// Length or angle of each tangent coordinate of a reading.
     fn reading_noise(&self) -> &'static [Quantity] {

@@ -11,6 +11,7 @@ use super::local::v3;
 use super::shared::random_dir;
 use super::{
     Closure, Column, ColumnError, ColumnUnit, Columns, Description, EndJoint, Flags, Local, LoopKind, OwnParameter, OwnSlot, Reading,
+    UnitVector,
 };
 use crate::geometry::fit::principal_axes;
 use crate::params::Quantity;
@@ -64,6 +65,12 @@ impl LoopKind for Plane {
     fn describe(&self) -> &Description {
         &DESCRIPTION
     }
+    fn unit_vectors(&self) -> &'static [UnitVector] {
+        &[UnitVector {
+            components: ["nx", "ny", "nz"],
+            sign_from: Some("offset"),
+        }]
+    }
     fn guess_quantity(&self, name: &str) -> Option<Quantity> {
         let (id, short) = name.strip_prefix("plane")?.split_once('.')?;
         id.parse::<usize>().ok()?;
@@ -91,7 +98,9 @@ impl LoopKind for Plane {
         for k in 0..instances.max(1) {
             let n = random_dir(rng);
             let c = p0 + Vector3::from_fn(|_, _| 0.05 * <StandardNormal as Distribution<f64>>::sample(&StandardNormal, rng));
-            out.extend(plane(k, [n.x, n.y, n.z, n.dot(&c)]));
+            // The sign of the report: offset >= 0 (the normal points away from the origin).
+            let s = if n.dot(&c) < 0.0 { -1.0 } else { 1.0 };
+            out.extend(plane(k, [s * n.x, s * n.y, s * n.z, s * n.dot(&c)]));
         }
         out
     }

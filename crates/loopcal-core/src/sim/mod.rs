@@ -179,7 +179,15 @@ fn unit(rng: &mut dyn RngCore) -> f64 {
 
 fn perturbed_truth(spec: &Spec, layout: &Layout, opts: &SimOptions, rng: &mut dyn RngCore) -> Vec<f64> {
     let mut truth = layout.nominal();
-    let unknown_base = !spec.base_known;
+    // An unknown instrument pose is drawn where the data can register it; on passive
+    // constraints alone (no reading registers it) the base is unobservable, and the true
+    // base is the robot's own: the constraint geometry of truth.json and result.json is
+    // then in the same frame, the robot's base frame.
+    let unknown_base = !spec.base_known
+        && spec
+            .blocks
+            .iter()
+            .any(|b| b.kind.equations() == 0 || b.kind.flags().registers_base || b.kind.flags().needs_base);
     let orientation = spec.blocks.iter().any(|b| b.kind.flags().orientation);
     for (k, p) in layout.params.iter().enumerate() {
         let wanted = match &opts.perturb_only {
