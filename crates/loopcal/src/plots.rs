@@ -9,9 +9,12 @@ use plotters::prelude::*;
 
 use loopcal_core::io::text::escape_markup as esc;
 
-/// Most points a scatter series draws; longer series are thinned to evenly spaced samples
-/// so that the report stays small for large campaigns.
-pub const MAX_POINTS: usize = 2000;
+/// Most poses a per-pose error plot draws (each as a before and an after point).
+pub const MAX_POSES: usize = 1200;
+/// Most points each series of a small scatter plot (error against a joint) draws.
+pub const MAX_SCATTER: usize = 300;
+/// Most order statistics a normal probability plot draws.
+pub const MAX_QUANTILES: usize = 1500;
 
 /// Colour of calibrated / calibration-data series.
 pub const BLUE: RGBColor = RGBColor(31, 119, 180);
@@ -49,13 +52,54 @@ pub fn upper(v: f64) -> f64 {
     }
 }
 
-/// Indices of at most `cap` evenly spaced elements of `0..n`, first and last included.
-pub fn thin(n: usize, cap: usize) -> Vec<usize> {
-    if n <= cap || cap < 2 {
-        (0..n).collect()
-    } else {
-        (0..cap).map(|k| k * (n - 1) / (cap - 1)).collect()
+/// Which elements of a long series a plot draws, so that the report stays small for large
+/// campaigns: every `step`-th element (the first and the last included) and, for each key,
+/// the `largest` elements with the largest key (the worst errors stay visible).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Decimation {
+    /// The elements drawn, ascending.
+    pub indices: Vec<usize>,
+    /// Length of the series.
+    pub n: usize,
+    /// Spacing of the evenly spaced elements (1: all are drawn).
+    pub step: usize,
+    /// Elements with the largest key added per key (0 when all are drawn).
+    pub largest: usize,
+}
+
+impl Decimation {
+    /// Whether some elements are left out.
+    pub fn thinned(&self) -> bool {
+        self.indices.len() < self.n
     }
+}
+
+/// At most `cap` of the `n` elements of a series, deterministic: a tenth of `cap` shared by
+/// the keys' largest values (NaN counts as smallest), the rest evenly spaced.
+pub fn decimate(n: usize, cap: usize, keys: &[&[f64]]) -> Decimation {
+    if n <= cap || cap < 20 {
+        return Decimation {
+            indices: (0..n).collect(),
+            n,
+            step: 1,
+            largest: 0,
+        };
+    }
+    let largest = cap / 10 / keys.len().max(1);
+    // Evenly spaced, then the last element: at most cap - 10 % of cap.
+    let step = n.div_ceil(cap - cap / 10 - 1);
+    let mut indices: Vec<usize> = (0..n).step_by(step).chain([n - 1]).collect();
+    for key in keys {
+        let value = |i: usize| key.get(i).copied().filter(|v| !v.is_nan()).unwrap_or(f64::NEG_INFINITY);
+        let mut order: Vec<usize> = (0..n).collect();
+        if largest > 0 && largest < n {
+            order.select_nth_unstable_by(largest - 1, |&a, &b| value(b).total_cmp(&value(a)).then(a.cmp(&b)));
+        }
+        indices.extend(order.into_iter().take(largest));
+    }
+    indices.sort_unstable();
+    indices.dedup();
+    Decimation { indices, n, step, largest }
 }
 
 /// Tick label: the shortest decimal form (up to 6 decimals), no "-0".
@@ -145,11 +189,13 @@ fn chart(
 }
 
 /// Per-pose error before and after calibration, one point pair per pose (at most
-/// [`MAX_POINTS`] poses, evenly spaced).
-pub fn per_pose_errors(title: &str, before: &[f64], after: &[f64]) -> String {
+/// [`MAX_POSES`] poses: see [`decimate`]; points on one pixel drawn once), and which poses
+/// it draws.
+pub fn per_pose_errors(title: &str, before: &[f64], after: &[f64]) -> (String, Decimation) {
     let max = before.iter().chain(after).cloned().fold(0.0, f64::max);
     let (f, unit) = length_unit(max);
-    let keep = thin(before.len().max(after.len()), MAX_POINTS);
+    let drawn = decimate(before.len().max(after.len()), MAX_POSES, &[before, after]);
+    let keep = &drawn.indices;
     let n = before.len().max(1) as f64;
     // Head room above the largest error keeps the legend off the points.
     let top = if max > 0.0 && max.is_finite() { max * f * 1.35 } else { 1.0 };
@@ -158,7 +204,7 @@ pub fn per_pose_errors(title: &str, before: &[f64], after: &[f64]) -> String {
         margin: 10,
         y_area: 60,
     };
-    chart(
+    let svg = chart(
         title,
         frame,
         (0.0..n + 1.0, 0.0..top),
@@ -167,13 +213,22 @@ pub fn per_pose_errors(title: &str, before: &[f64], after: &[f64]) -> String {
             mesh(chart, "pose", &format!("position error ({unit})"), &int_tick, (10, 6));
             let series = [(before, RED, "before (nominal)"), (after, BLUE, "after (calibrated)")];
             for (data, color, label) in series {
-                let pts = keep.iter().filter_map(|&i| data.get(i).map(|&v| ((i + 1) as f64, v * f)));
-                if let Ok(a) = chart.draw_series(pts.map(|p| Circle::new(p, 3, color.filled()))) {
+                let pts: Vec<(f64, f64)> = keep.iter().filter_map(|&i| data.get(i).map(|&v| ((i + 1) as f64, v * f))).collect();
+                let pts = one_per_pixel(chart, pts);
+                if let Ok(a) = chart.draw_series(pts.into_iter().map(|p| Circle::new(p, 3, color.filled()))) {
                     a.label(label).legend(move |(x, y)| Circle::new((x + 8, y), 4, color.filled()));
                 }
             }
         },
-    )
+    );
+    (svg, drawn)
+}
+
+/// The points of one opaque series that land on distinct pixels (the first of each):
+/// drawing the others would not change the picture.
+fn one_per_pixel(chart: &Chart, pts: Vec<(f64, f64)>) -> Vec<(f64, f64)> {
+    let mut seen = std::collections::HashSet::new();
+    pts.into_iter().filter(|p| seen.insert(chart.backend_coord(p))).collect()
 }
 
 /// A line plot on a log-10 y axis (convergence, singular values). The x axis counts from
@@ -295,14 +350,19 @@ pub fn normal_quantile(p: f64) -> f64 {
 }
 
 /// Normal probability (Q–Q) plot: sorted values against standard normal quantiles at Blom's
-/// plotting positions (i - 3/8) / (n + 1/4), with the line y = x.
-pub fn normal_qq(title: &str, values: &[f64]) -> String {
+/// plotting positions (i - 3/8) / (n + 1/4), with the line y = x; at most
+/// [`MAX_QUANTILES`] order statistics (the largest in magnitude among them, see
+/// [`decimate`]; points on one pixel drawn once), and which it draws.
+pub fn normal_qq(title: &str, values: &[f64]) -> (String, Decimation) {
     let mut v: Vec<f64> = values.iter().cloned().filter(|x| x.is_finite()).collect();
     v.sort_by(f64::total_cmp);
     let n = v.len();
-    let pts: Vec<(f64, f64)> = thin(n, MAX_POINTS)
-        .into_iter()
-        .map(|i| (normal_quantile((i as f64 + 0.625) / (n as f64 + 0.25)), v[i]))
+    let size: Vec<f64> = v.iter().map(|x| x.abs()).collect();
+    let drawn = decimate(n, MAX_QUANTILES, &[&size]);
+    let pts: Vec<(f64, f64)> = drawn
+        .indices
+        .iter()
+        .map(|&i| (normal_quantile((i as f64 + 0.625) / (n as f64 + 0.25)), v[i]))
         .collect();
     let lim = pts.iter().fold(3.5f64, |m, &(x, y)| m.max(x.abs()).max(y.abs())) * 1.05;
     let frame = Frame {
@@ -310,7 +370,7 @@ pub fn normal_qq(title: &str, values: &[f64]) -> String {
         margin: 12,
         y_area: 50,
     };
-    chart(
+    let svg = chart(
         title,
         frame,
         (-lim..lim, -lim..lim),
@@ -321,14 +381,16 @@ pub fn normal_qq(title: &str, values: &[f64]) -> String {
                 a.label("y = x")
                     .legend(|(x, y)| PathElement::new([(x, y), (x + 16, y)], RED.stroke_width(2)));
             }
-            if let Ok(a) = chart.draw_series(pts.iter().map(|&p| Circle::new(p, 2, BLUE.filled()))) {
+            let pts = one_per_pixel(chart, pts);
+            if let Ok(a) = chart.draw_series(pts.into_iter().map(|p| Circle::new(p, 2, BLUE.filled()))) {
                 a.label("residuals").legend(|(x, y)| Circle::new((x + 8, y), 3, BLUE.filled()));
             }
         },
-    )
+    );
+    (svg, drawn)
 }
 
-/// One series of a scatter plot, in display units.
+/// One series of a scatter plot, in display units (already decimated: every point is drawn).
 pub struct Series<'a> {
     /// Points (x, y).
     pub points: &'a [(f64, f64)],
@@ -346,12 +408,9 @@ pub fn scatter(title: &str, xdesc: &str, ydesc: &str, x: (f64, f64), y: (f64, f6
     chart(title, frame, (x.0..x.1, y.0..y.1), None, |chart| {
         mesh(chart, xdesc, ydesc, &tick, (6, 5));
         for se in series {
-            let keep = thin(se.points.len(), MAX_POINTS);
             // Lighter markers where they crowd, so that their density shows.
-            let c = se.color.mix(if keep.len() > 500 { 0.55 } else { 0.85 });
-            chart
-                .draw_series(keep.iter().map(|&i| Circle::new(se.points[i], 2, c.filled())))
-                .ok();
+            let c = se.color.mix(if se.points.len() > 300 { 0.55 } else { 0.85 });
+            chart.draw_series(se.points.iter().map(|&p| Circle::new(p, 2, c.filled()))).ok();
         }
     })
 }
@@ -602,12 +661,23 @@ mod tests {
     }
 
     #[test]
-    fn thinning_keeps_ends_and_cap() {
-        assert_eq!(thin(5, 10), vec![0, 1, 2, 3, 4]);
-        let t = thin(100_000, MAX_POINTS);
-        assert_eq!(t.len(), MAX_POINTS);
-        assert_eq!((t[0], *t.last().unwrap()), (0, 99_999));
-        assert!(t.windows(2).all(|w| w[0] < w[1]));
+    fn decimation_keeps_ends_largest_and_cap() {
+        let short = decimate(5, 100, &[]);
+        assert_eq!((short.thinned(), short.step, short.indices), (false, 1, vec![0, 1, 2, 3, 4]));
+        // Errors growing with the index except two spikes off the even grid.
+        let mut e: Vec<f64> = (0..100_000).map(|i| i as f64 * 1e-9).collect();
+        e[12_345] = 1.0;
+        e[54_321] = f64::NAN;
+        e[67_891] = 0.5;
+        let d = decimate(e.len(), MAX_POSES, &[&e]);
+        assert!(d.thinned() && d.indices.len() <= MAX_POSES, "{} drawn", d.indices.len());
+        assert_eq!((d.indices[0], *d.indices.last().unwrap()), (0, 99_999));
+        assert!(d.indices.windows(2).all(|w| w[0] < w[1]));
+        assert!(d.indices.contains(&12_345) && d.indices.contains(&67_891));
+        assert!(!d.indices.contains(&54_321), "NaN is not among the largest");
+        // Every step-th element is there.
+        assert!((0..e.len()).step_by(d.step).all(|i| d.indices.binary_search(&i).is_ok()));
+        assert_eq!(d, decimate(e.len(), MAX_POSES, &[&e]), "deterministic");
     }
 
     #[test]

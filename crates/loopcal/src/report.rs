@@ -100,14 +100,35 @@ impl Doc {
     }
 }
 
-/// Caption note when a series was thinned for plotting.
-fn thinned(n: usize) -> String {
-    if n > plots::MAX_POINTS {
-        format!(" For size, {} of the {n} poses are drawn, evenly spaced.", plots::MAX_POINTS)
-    } else {
-        String::new()
-    }
+/// "1st", "2nd", "75th".
+fn ordinal(k: usize) -> String {
+    let suffix = match (k % 10, k % 100) {
+        (_, 11..=13) => "th",
+        (1, _) => "st",
+        (2, _) => "nd",
+        (3, _) => "rd",
+        _ => "th",
+    };
+    format!("{k}{suffix}")
 }
+
+/// Caption note of a decimated series: "every k-th of the N `what` is drawn, with the M
+/// `largest`" (empty when every element is drawn).
+fn drawn(d: &plots::Decimation, what: &str, largest: &str) -> String {
+    if !d.thinned() {
+        return String::new();
+    }
+    format!(
+        " For size, every {} of the {} {what} is drawn, with the {} {largest} ({} in all).",
+        ordinal(d.step),
+        d.n,
+        d.largest,
+        d.indices.len()
+    )
+}
+
+/// Caption note of a plot that draws points on one pixel once.
+const ONE_PER_PIXEL: &str = " Points that fall on one pixel are drawn once.";
 
 /// The report for a calibration on the calibration data `poses`.
 pub fn html(setup: &Setup, o: &Outcome, r: &ResultJson, poses: &[PoseRecord], valid: Option<&[PoseRecord]>) -> String {
@@ -293,20 +314,20 @@ fn per_pose(d: &mut Doc, o: &Outcome) {
     d.section("sec-errors");
     let before: Vec<f64> = o.calibration.0.errors.iter().map(|e| e.position).collect();
     let after: Vec<f64> = o.calibration.1.errors.iter().map(|e| e.position).collect();
-    let svg = plots::per_pose_errors("Calibration data: position error per pose", &before, &after);
+    let (svg, kept) = plots::per_pose_errors("Calibration data: position error per pose", &before, &after);
     let cap = format!(
-        "Position error of each calibration pose with the nominal model (red) and the calibrated model (blue).{}",
-        thinned(before.len())
+        "Position error of each calibration pose with the nominal model (red) and the calibrated model (blue).{}{ONE_PER_PIXEL}",
+        drawn(&kept, "poses", "largest errors before and after calibration each")
     );
     let fig = d.figure("fig-errors-calibration", &svg, &cap);
     d.h += &fig;
     if let Some((b, a)) = &o.validation {
         let before: Vec<f64> = b.errors.iter().map(|e| e.position).collect();
         let after: Vec<f64> = a.errors.iter().map(|e| e.position).collect();
-        let svg = plots::per_pose_errors("Validation data (not used for fitting): position error per pose", &before, &after);
+        let (svg, kept) = plots::per_pose_errors("Validation data (not used for fitting): position error per pose", &before, &after);
         let cap = format!(
-            "Position error of each validation pose, which the fit did not see: the honest measure of accuracy.{}",
-            thinned(before.len())
+            "Position error of each validation pose, which the fit did not see: the honest measure of accuracy.{}{ONE_PER_PIXEL}",
+            drawn(&kept, "poses", "largest errors before and after calibration each")
         );
         let fig = d.figure("fig-errors-validation", &svg, &cap);
         d.h += &fig;
@@ -323,6 +344,9 @@ fn joints(d: &mut Doc, setup: &Setup, o: &Outcome, poses: &[PoseRecord], valid: 
     };
     let max = cal_err.iter().chain(&val_err).cloned().fold(0.0, f64::max);
     let (f, unit) = plots::length_unit(max);
+    // The same poses in every joint's plot: evenly spaced and the largest errors.
+    let cal_kept = plots::decimate(cal_err.len(), plots::MAX_SCATTER, &[&cal_err]);
+    let val_kept = plots::decimate(val_err.len(), plots::MAX_SCATTER, &[&val_err]);
     let ytop = plots::upper(max * f);
     let mut body = String::from("<div class=\"grid\">");
     let names = setup.spec.robot.joint_columns();
@@ -331,14 +355,14 @@ fn joints(d: &mut Doc, setup: &Setup, o: &Outcome, poses: &[PoseRecord], valid: 
             JointType::Revolute => (180.0 / std::f64::consts::PI, "°"),
             JointType::Prismatic => (1e3, "mm"),
         };
-        let pts = |ps: &[PoseRecord], err: &[f64]| -> Vec<(f64, f64)> {
-            ps.iter()
-                .zip(err)
-                .filter_map(|(p, &e)| p.q.get(i).map(|&q| (q * scale, e * f)))
+        let pts = |ps: &[PoseRecord], err: &[f64], kept: &plots::Decimation| -> Vec<(f64, f64)> {
+            kept.indices
+                .iter()
+                .filter_map(|&k| Some((ps.get(k)?.q.get(i)? * scale, err.get(k)? * f)))
                 .collect()
         };
-        let cal = pts(poses, &cal_err);
-        let val = valid.map(|v| pts(v, &val_err)).unwrap_or_default();
+        let cal = pts(poses, &cal_err, &cal_kept);
+        let val = valid.map(|v| pts(v, &val_err, &val_kept)).unwrap_or_default();
         // The x axis spans the joint limits, widened to the data if they go beyond.
         let (mut lo, mut hi) = setup
             .spec
@@ -387,7 +411,8 @@ the x axis spans the joint limits of the setup. With a complete model the errors
 joint's range; a trend, a step or a periodic pattern along one joint points to an error the model lacks there \
 (joint compliance under gravity, gear or encoder eccentricity, backlash, a wrong joint offset or scale).{}",
         if valid.is_some() { ", validation data orange" } else { "" },
-        thinned(cal_err.len().max(val_err.len()))
+        drawn(&cal_kept, "calibration poses", "largest errors after calibration")
+            + &drawn(&val_kept, "validation poses", "largest errors after calibration")
     );
     let fig = d.figure("fig-joint-errors", &body, &cap);
     d.h += &fig;
@@ -600,23 +625,16 @@ normal density (red).{}",
             }
         ),
     );
+    let (qq_svg, kept) = plots::normal_qq("Normal probability plot", &v);
     let qq = d.figure(
         "fig-residual-qq",
-        &plots::normal_qq("Normal probability plot", &v),
+        &qq_svg,
         &format!(
             "Sorted whitened residuals against standard normal quantiles. On the line y = x they are Gaussian \
 with the stated σ; a straight line of another slope means σ is off by that factor (here √s² = {:.3}); \
-bent tails mean outliers or unmodelled errors.{}",
+bent tails mean outliers or unmodelled errors.{}{ONE_PER_PIXEL}",
             r.variance_factor.sqrt(),
-            if v.len() > plots::MAX_POINTS {
-                format!(
-                    " {} of the {} order statistics are drawn, evenly spaced.",
-                    plots::MAX_POINTS,
-                    v.len()
-                )
-            } else {
-                String::new()
-            }
+            drawn(&kept, "order statistics", "largest in magnitude")
         ),
     );
     let _ = writeln!(d.h, "<div class=\"row\">{hist}{qq}</div>");

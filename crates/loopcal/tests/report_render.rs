@@ -649,3 +649,50 @@ mod png {
         }
     }
 }
+
+/// At 20,000 poses the plots draw a bounded, deterministic selection of the poses (every
+/// k-th and the largest errors) and say so in their captions; errors.csv keeps every pose.
+#[test]
+fn large_campaign_report_is_decimated_and_says_so() {
+    let tmp = TempDir::new().unwrap();
+    let sim = tmp.path().join("sim");
+    let o = Command::new(env!("CARGO_BIN_EXE_loopcal"))
+        .args(["simulate", "--poses", "20000", "--seed", "5", "--out"])
+        .arg(&sim)
+        .arg(repo_root().join("examples/puma560/nominal.toml"))
+        .output()
+        .expect("run loopcal");
+    assert_eq!(o.status.code(), Some(0), "simulate: {}", String::from_utf8_lossy(&o.stderr));
+    let (html, _, path) = calibrate(&sim.join("setup.toml"), tmp.path());
+    // Undecimated, this report was 3.5 MB.
+    let size = std::fs::metadata(&path).unwrap().len();
+    assert!(size < 1_500_000, "report.html is {size} bytes");
+    let figure = |id: &str| {
+        let at = html.find(&format!("<figure id=\"{id}\">")).unwrap_or_else(|| panic!("figure {id}"));
+        let f = &html[at..];
+        f[..f.find("</figure>").unwrap()].to_string()
+    };
+    for (id, note, most) in [
+        ("fig-errors-calibration", "of the 20000 poses is drawn, with the", 2 * 1200),
+        ("fig-errors-validation", "of the 10000 poses is drawn, with the", 2 * 1200),
+        ("fig-joint-errors", "of the 20000 calibration poses is drawn", 6 * 2 * 300),
+        ("fig-residual-qq", "of the 60000 order statistics is drawn", 1500),
+    ] {
+        let f = figure(id);
+        let caption = &f[f.find("<figcaption>").unwrap()..];
+        assert!(caption.contains("For size, every ") && caption.contains(note), "{id}: {caption}");
+        // Legend markers aside.
+        let circles = f.matches("<circle").count();
+        assert!(circles <= most + 2, "{id} draws {circles} points");
+    }
+    let errors = std::fs::read_to_string(tmp.path().join("out/errors.csv")).unwrap();
+    assert_eq!(errors.lines().count(), 1 + 20000 + 10000, "errors.csv keeps every pose");
+}
+
+/// The bundled example is small enough to be drawn whole.
+#[test]
+fn small_campaign_report_draws_every_pose() {
+    let tmp = TempDir::new().unwrap();
+    let (html, _, _) = puma(&tmp);
+    assert!(!html.contains("For size"), "the example's plots were decimated");
+}
