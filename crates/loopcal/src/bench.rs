@@ -7,11 +7,12 @@
 use std::process::ExitCode;
 use std::time::Instant;
 
-use indicatif::{ProgressBar, ProgressStyle};
 use loopcal_core::calibrate::calibrate;
 use loopcal_core::campaign::Campaign;
 use loopcal_core::io::setup;
 use loopcal_core::{sim, Error};
+
+use crate::progress;
 
 /// The bundled example's setup (a PUMA 560 with a laser tracker).
 pub const EXAMPLE_SETUP: &str = include_str!("../../../examples/puma560/setup.toml");
@@ -42,12 +43,7 @@ pub fn monte_carlo(poses: usize, runs: usize, quiet: bool) -> Result<ExitCode, E
                 format!("no thread pool: {e}"),
             )
         })?;
-        let bar = if quiet {
-            ProgressBar::hidden()
-        } else {
-            ProgressBar::new(runs as u64)
-        };
-        bar.set_style(ProgressStyle::with_template("{bar:40} {pos}/{len} runs {msg}").expect("template"));
+        let bar = progress::bar(runs as u64, "{bar:40} {pos}/{len} runs {msg}", quiet);
         bar.set_message(format!("{threads} thread(s)"));
         let t0 = Instant::now();
         let mc = pool.install(|| sim::monte_carlo(&s.spec, &opts, runs, &|| bar.inc(1)));
@@ -75,12 +71,7 @@ pub fn run(sizes: &[usize], repeat: usize, quiet: bool) -> Result<ExitCode, Erro
     let s = setup::parse(EXAMPLE_SETUP, std::path::Path::new("examples/puma560/setup.toml"))?;
     let mut sorted = sizes.to_vec();
     sorted.sort_unstable();
-    let bar = if quiet {
-        ProgressBar::hidden()
-    } else {
-        ProgressBar::new((sorted.len() * repeat) as u64)
-    };
-    bar.set_style(ProgressStyle::with_template("{bar:40} {pos}/{len} {msg}").expect("template"));
+    let bar = progress::bar((sorted.len() * repeat) as u64, "{bar:40} {pos}/{len} {msg}", quiet);
     let mut rows = Vec::new();
     for &n in &sorted {
         let opts = sim::SimOptions {

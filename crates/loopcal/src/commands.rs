@@ -30,9 +30,47 @@ pub fn make_dir(out: &Path) -> Result<(), Error> {
     std::fs::create_dir_all(out).map_err(|e| Error::input(Location::file(out), format!("cannot create output folder: {e}")))
 }
 
+/// Creates folder `dir` and writes and removes a probe file in it.
+fn probe(dir: &Path) -> std::io::Result<()> {
+    if dir.exists() && !dir.is_dir() {
+        return Err(std::io::Error::other("it is a file, not a folder"));
+    }
+    if let Some(file) = dir.ancestors().skip(1).find(|a| a.exists()).filter(|a| !a.is_dir()) {
+        return Err(std::io::Error::other(format!("{} is a file, not a folder", file.display())));
+    }
+    std::fs::create_dir_all(dir)?;
+    // Unique per process and call: batches probe folders from several threads.
+    static CALLS: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
+    let k = CALLS.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    let probe = dir.join(format!(".loopcal-write-check-{}-{k}", std::process::id()));
+    std::fs::write(&probe, b"")?;
+    std::fs::remove_file(&probe)
+}
+
+/// Creates the output folder `out` and checks that files can be written into it, so that
+/// a command fails before it computes anything rather than after.
+pub fn writable_dir(out: &Path) -> Result<(), Error> {
+    probe(out).map_err(|e| Error::input(Location::file(out), format!("cannot write into this output folder: {e}")))
+}
+
+/// Checks, before any work, that the output file `path` can be written: it is not a folder
+/// and its folder (created if missing) takes files.
+pub fn writable_file(path: &Path) -> Result<(), Error> {
+    let fail = |why: String| Error::input(Location::file(path), format!("cannot write this output file: {why}"));
+    if path.is_dir() {
+        return Err(fail("it is a folder".into()));
+    }
+    let dir = path.parent().filter(|d| !d.as_os_str().is_empty()).unwrap_or(Path::new("."));
+    probe(dir).map_err(|e| fail(format!("folder {}: {e}", dir.display())))
+}
+
 /// Calibrates `s` on `calib` (validated on `valid`) and, when `out` is given, writes
-/// `result.json`, `calibrated.toml`, `errors.csv` and `report.html` there.
+/// `result.json`, `calibrated.toml`, `errors.csv` and `report.html` there (`out` is checked
+/// first, before the calibration). The stages go to `s.spec.options.progress`.
 pub fn calibrate_campaign(s: &setup::Setup, calib: &Campaign, valid: Option<&Campaign>, out: Option<&Path>) -> Result<Calibrated, Error> {
+    if let Some(out) = out {
+        writable_dir(out)?;
+    }
     let mut warnings: Vec<String> = calib
         .warnings
         .iter()
@@ -43,7 +81,8 @@ pub fn calibrate_campaign(s: &setup::Setup, calib: &Campaign, valid: Option<&Cam
     warnings.extend(o.warnings.iter().cloned());
     let r = output::result_json(&o);
     if let Some(out) = out {
-        make_dir(out)?;
+        let progress = &s.spec.options.progress;
+        progress.stage("writing result.json, calibrated.toml, errors.csv");
         // The poses as the calibration saw them: repeated samples averaged.
         let kinds: Vec<_> = s.spec.blocks.iter().map(|b| b.kind).collect();
         let calib = Campaign::of(average(&kinds, &calib.poses).0);
@@ -51,6 +90,7 @@ pub fn calibrate_campaign(s: &setup::Setup, calib: &Campaign, valid: Option<&Cam
         output::write_result_json(out, &r)?;
         output::write_calibrated_toml(s, &o, out)?;
         output::write_file(&out.join("errors.csv"), &errors_csv(s, &o, &calib, valid.as_ref()))?;
+        progress.stage("writing report.html");
         output::write_file(
             &out.join("report.html"),
             &report::html(s, &o, &r, &calib.poses, valid.as_ref().map(|c| &c.poses[..])),
@@ -92,8 +132,8 @@ pub fn simulate_into(s: &setup::Setup, opts: &sim::SimOptions, out: &Path) -> Re
             ));
         }
     }
+    writable_dir(out)?;
     let simulated = sim::simulate(&s.spec, opts);
-    make_dir(out)?;
     campaign::write(s, &simulated, out)?;
     let passive: Vec<&str> = s
         .spec

@@ -15,6 +15,7 @@ const REACHED: f64 = 1e-6;
 
 /// Runs `loopcal compensate`.
 pub fn run(calibrated: &Path, targets: &Path, out: &Path, quiet: bool) -> Result<ExitCode, Error> {
+    crate::commands::writable_file(out)?;
     let s = setup::load(calibrated)?;
     let list = read_targets(targets, &s)?;
     let (model, layout) = s.spec.robot.build();

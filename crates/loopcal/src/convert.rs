@@ -59,6 +59,9 @@ fn robot_toml(arm: &SerialArm, name: &str, limits: &[Option<(f64, f64)>]) -> Str
 /// file (with `base_link` and `tip_link`) becomes a `[robot]` table in `convention`,
 /// printed or written to `out`.
 pub fn run(input: &Path, out: Option<&Path>, base_link: Option<&str>, tip_link: Option<&str>, convention: &str) -> Result<ExitCode, Error> {
+    if let Some(p) = out {
+        crate::commands::writable_file(p)?;
+    }
     let is_urdf = input.extension().is_some_and(|e| e == "urdf" || e == "xml");
     let conv = match convention {
         "dh" => Convention::Dh,

@@ -1,7 +1,9 @@
-//! The `loopcal` command's library: the commands' work (`commands`), the HTML report and
-//! its plots, planning, the studies, the benchmarks. The binary (`main.rs`) parses the
-//! command line and prints; the Python package calls [`commands`].
+//! The `loopcal` command's library: the commands' work (`commands`), batches of setups, the
+//! HTML report and its plots, progress display, planning, the studies, the benchmarks. The
+//! binary (`main.rs`) parses the command line and prints; the Python package calls
+//! [`commands`].
 
+pub mod batch;
 pub mod bench;
 pub mod commands;
 pub mod compensate;
@@ -10,5 +12,6 @@ pub mod methods;
 pub mod montecarlo;
 pub mod plan;
 pub mod plots;
+pub mod progress;
 pub mod report;
 pub mod study;

@@ -9,7 +9,7 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
-use loopcal::{bench, commands, compensate, convert, methods, montecarlo, plan, study};
+use loopcal::{batch, bench, commands, compensate, convert, methods, montecarlo, plan, progress, study};
 use loopcal_core::io::setup;
 use loopcal_core::{sim, Error, Location};
 
@@ -32,15 +32,19 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
-    /// Calibrate a robot: writes result.json, calibrated.toml, errors.csv and report.html into --out.
-    #[command(after_help = "Example:\n  loopcal calibrate examples/puma560/setup.toml --out out/puma560")]
+    /// Calibrate a robot: writes result.json, calibrated.toml, errors.csv and report.html into
+    /// --out; given a folder, calibrates every *.toml setup in it (in parallel) into
+    /// --out/<setup name>/ and writes --out/summary.csv.
+    #[command(
+        after_help = "Examples:\n  loopcal calibrate examples/puma560/setup.toml --out out/puma560\n  loopcal calibrate setups/ --out out/batch\n\nA batch's exit status is the worst of its setups'."
+    )]
     Calibrate {
-        /// Setup file (TOML, exchange format v1).
+        /// Setup file (TOML, exchange format v1), or a folder of them (a batch).
         setup: PathBuf,
         /// Output folder (created if missing).
         #[arg(long, default_value = "loopcal-out")]
         out: PathBuf,
-        /// Print result.json on stdout.
+        /// Print result.json on stdout (a batch: its summary rows).
         #[arg(long)]
         json: bool,
     },
@@ -168,6 +172,7 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     let quiet = cli.quiet;
     let result = match cli.command {
+        Command::Calibrate { setup, out, json } if setup.is_dir() => batch::run(&setup, &out, json, quiet),
         Command::Calibrate { setup, out, json } => run_calibrate(&setup, &out, json, quiet),
         Command::Simulate {
             setup,
@@ -235,9 +240,19 @@ fn main() -> ExitCode {
 }
 
 fn run_calibrate(setup_path: &Path, out: &Path, json: bool, quiet: bool) -> Result<ExitCode, Error> {
-    let s = setup::load(setup_path)?;
-    let (calib, valid) = s.load_data()?;
-    let c = commands::calibrate_campaign(&s, &calib, valid.as_ref(), Some(out))?;
+    // The output folder first: nothing is read or computed for results that cannot be kept.
+    commands::writable_dir(out)?;
+    let stages = progress::spinner(quiet);
+    let done = (|| {
+        stages.set_message(format!("reading {}", setup_path.display()));
+        let mut s = setup::load(setup_path)?;
+        let (calib, valid) = s.load_data()?;
+        s.spec.options.progress = progress::stages(&stages);
+        let c = commands::calibrate_campaign(&s, &calib, valid.as_ref(), Some(out))?;
+        Ok::<_, Error>((s, calib, c))
+    })();
+    stages.finish_and_clear();
+    let (s, calib, c) = done?;
     for w in &c.warnings {
         eprintln!("warning: {w}");
     }

@@ -5,7 +5,6 @@
 
 use std::process::ExitCode;
 
-use indicatif::{ProgressBar, ProgressStyle};
 use loopcal_core::calibrate::calibrate;
 use loopcal_core::campaign::Campaign;
 use loopcal_core::io::setup;
@@ -15,6 +14,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use crate::bench::EXAMPLE_SETUP;
+use crate::progress;
 
 /// The order of the table's rows, by loop kind; kinds registered beside these follow. A
 /// rigid fixture needs a redundant arm, or several fixtures, and is left out for the 6-DOF
@@ -56,12 +56,7 @@ fn setup_text(kind: &dyn LoopKind) -> String {
 /// Runs the comparison and prints a Markdown table.
 pub fn run(poses: usize, seeds: u64, quiet: bool) -> Result<ExitCode, Error> {
     let kinds = kinds();
-    let bar = if quiet {
-        ProgressBar::hidden()
-    } else {
-        ProgressBar::new(kinds.len() as u64 * seeds)
-    };
-    bar.set_style(ProgressStyle::with_template("{bar:40} {pos}/{len} {msg}").expect("template"));
+    let bar = progress::bar(kinds.len() as u64 * seeds, "{bar:40} {pos}/{len} {msg}", quiet);
     let mut rows = Vec::new();
     for kind in kinds {
         let s = setup::parse(&setup_text(kind), std::path::Path::new("examples/puma560/setup.toml"))?;

@@ -5,17 +5,20 @@
 use std::path::Path;
 use std::process::ExitCode;
 
-use indicatif::{ProgressBar, ProgressStyle};
 use loopcal_core::io::output::write_file;
 use loopcal_core::io::setup;
 use loopcal_core::plan::{pool, predict, PlanOptions};
 use loopcal_core::sim::{monte_carlo, SimOptions};
 use loopcal_core::{Error, Location};
 
+use crate::progress;
 use crate::report::show_std;
 
 /// Runs the Monte Carlo and prints (or writes) its table.
 pub fn run(setup_path: &Path, opts: &SimOptions, runs: usize, out: Option<&Path>, json: bool, quiet: bool) -> Result<ExitCode, Error> {
+    if let Some(dir) = out {
+        crate::commands::writable_dir(dir)?;
+    }
     let s = setup::load(setup_path)?;
     if runs == 0 || opts.poses == 0 {
         let field = if runs == 0 { "--monte-carlo" } else { "--poses" };
@@ -34,12 +37,7 @@ pub fn run(setup_path: &Path, opts: &SimOptions, runs: usize, out: Option<&Path>
     .map_err(|e| s.locate(e))?;
     let all: Vec<usize> = (0..p.jacobians.len()).collect();
     let bound = predict(&p, &all, &s.spec.limits, opts.seed);
-    let bar = if quiet {
-        ProgressBar::hidden()
-    } else {
-        ProgressBar::new(runs as u64)
-    };
-    bar.set_style(ProgressStyle::with_template("{bar:40} {pos}/{len} runs {eta}").expect("template"));
+    let bar = progress::bar(runs as u64, "{bar:40} {pos}/{len} runs {eta}", quiet);
     let t0 = std::time::Instant::now();
     let mc = monte_carlo(&s.spec, opts, runs, &|| bar.inc(1));
     let seconds = t0.elapsed().as_secs_f64();
@@ -68,7 +66,6 @@ pub fn run(setup_path: &Path, opts: &SimOptions, runs: usize, out: Option<&Path>
     });
     let text = serde_json::to_string_pretty(&summary).expect("json");
     if let Some(dir) = out {
-        std::fs::create_dir_all(dir).map_err(|e| Error::input(Location::file(dir), format!("cannot create output folder: {e}")))?;
         write_file(&dir.join("monte-carlo.json"), &(text.clone() + "\n"))?;
     }
     if json {

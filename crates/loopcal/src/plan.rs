@@ -5,7 +5,6 @@
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
-use indicatif::{ProgressBar, ProgressStyle};
 use loopcal_core::analysis::observability::Criterion;
 use loopcal_core::calibrate::BlockSpec;
 use loopcal_core::io::output::write_file;
@@ -16,7 +15,7 @@ use loopcal_core::plan::{box_candidates, how_many, plan, pool, predict, select, 
 use loopcal_core::sim::{monte_carlo, SimOptions};
 use loopcal_core::{Error, Location};
 
-use crate::plots;
+use crate::{plots, progress};
 
 /// What `loopcal plan` was asked (its command-line arguments).
 #[derive(Debug, clap::Args)]
@@ -99,6 +98,7 @@ fn um(v: f64) -> String {
 
 /// Runs `loopcal plan`.
 pub fn run(req: &Request, quiet: bool) -> Result<ExitCode, Error> {
+    crate::commands::writable_file(&req.out)?;
     let s = setup::load(&req.setup)?;
     let criterion = Criterion::from_name(&req.criterion).ok_or_else(|| {
         let names: Vec<&str> = Criterion::ALL.iter().map(|c| c.name()).collect();
@@ -154,7 +154,7 @@ pub fn run(req: &Request, quiet: bool) -> Result<ExitCode, Error> {
     let names: Vec<String> = p.pool.free.iter().map(|&k| p.pool.layout.params[k].name.clone()).collect();
     let pr = &p.prediction;
     let (curve, curve_text) = if req.how_many {
-        how_many_table(&s, &opts, &p.pool, req)?
+        how_many_table(&s, &opts, &p.pool, req, quiet)?
     } else {
         (Vec::new(), String::new())
     };
@@ -219,12 +219,16 @@ fn how_many_table(
     opts: &PlanOptions,
     pool: &loopcal_core::plan::Pool,
     req: &Request,
+    quiet: bool,
 ) -> Result<(Vec<(usize, f64)>, String), Error> {
     let min = pool.min_poses;
     let top = (3 * min).max(opts.poses).max(min + 4);
     let step = ((top - min) / 12).max(1);
     let ks: Vec<usize> = (min..=top).filter(|k| *k == opts.poses || (k - min) % step == 0).collect();
+    let spinner = progress::spinner(quiet);
+    spinner.set_message(format!("planning and predicting {} campaign sizes", ks.len()));
     let curve = how_many(pool, &ks, opts.criterion, &s.spec.limits, opts.seed);
+    spinner.finish_and_clear();
     let mut text = String::from("\n| poses K | predicted tool-point error (RMS) | |\n|---:|---:|---|\n");
     for (k, e) in &curve {
         let mark = match (*k == min, *k == opts.poses) {
@@ -261,12 +265,11 @@ const INSTRUMENTS: [(&str, &str, f64, f64); 5] = [
 /// `--monte-carlo`, observed) tool-point accuracy, as JSON rows, a table and
 /// `<out>.instruments.svg`.
 fn compare(s: &Setup, opts: &PlanOptions, req: &Request, quiet: bool) -> Result<(Vec<serde_json::Value>, String), Error> {
-    let bar = if quiet || req.monte_carlo == 0 {
-        ProgressBar::hidden()
-    } else {
-        ProgressBar::new((INSTRUMENTS.len() * req.monte_carlo) as u64)
-    };
-    bar.set_style(ProgressStyle::with_template("{bar:40} {pos}/{len} {msg}").expect("template"));
+    let bar = progress::bar(
+        (INSTRUMENTS.len() * req.monte_carlo) as u64,
+        "{bar:40} {pos}/{len} {msg}",
+        quiet || req.monte_carlo == 0,
+    );
     let mut rows = Vec::new();
     for (name, kind, sigma, sigma_angle) in INSTRUMENTS {
         let mut spec = s.spec.clone();

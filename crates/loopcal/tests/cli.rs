@@ -1621,3 +1621,213 @@ fn convert_keeps_limits_and_writes_no_round_off() {
         "round-off written: {table}"
     );
 }
+
+// ---------------------------------------------------------------------------------------
+// Batches (`calibrate FOLDER`), output folders checked before computing, progress output
+// ---------------------------------------------------------------------------------------
+
+/// A folder of setups: `good` names copies of the simulated PUMA campaign's setup (beside
+/// its CSV files), `broken` names setups whose `[measurement]` data file is missing.
+fn batch_folder(tmp: &TempDir, good: &[&str], broken: &[&str]) -> PathBuf {
+    let sim = puma_campaign(tmp);
+    let dir = tmp.path().join("setups");
+    std::fs::create_dir_all(&dir).unwrap();
+    for f in ["calibration.csv", "validation.csv"] {
+        std::fs::copy(sim.join(f), dir.join(f)).unwrap();
+    }
+    let text = read(&sim.join("setup.toml"));
+    for name in good {
+        write(&dir.join(format!("{name}.toml")), &text);
+    }
+    for name in broken {
+        write(
+            &dir.join(format!("{name}.toml")),
+            &replace_once(&text, "calibration.csv", "missing.csv"),
+        );
+    }
+    dir
+}
+
+/// summary.csv's rows by name.
+fn summary_rows(out: &Path) -> (Vec<String>, Vec<Vec<String>>) {
+    split_csv(&read(&out.join("summary.csv")))
+}
+
+#[test]
+fn batch_with_a_broken_setup_fails_its_row_only() {
+    let tmp = TempDir::new().unwrap();
+    let dir = batch_folder(&tmp, &["arm_a", "arm_c"], &["arm_b"]);
+    let out = tmp.path().join("out");
+    let o = calibrate(&dir, &out, &[]);
+    assert_ne!(o.status.code(), Some(101), "panicked: {}", describe(&o));
+    assert_eq!(o.status.code(), Some(2), "the worst row is an input error: {}", describe(&o));
+    for name in ["arm_a", "arm_c"] {
+        let r = read_json(&out.join(name).join("result.json"));
+        check_result_json(&r, 40, 20);
+        for f in ["calibrated.toml", "errors.csv", "report.html"] {
+            assert!(out.join(name).join(f).is_file(), "{name}/{f} missing: {}", describe(&o));
+        }
+    }
+    assert!(!out.join("arm_b").exists(), "a setup that could not be read leaves no folder");
+    let (header, rows) = summary_rows(&out);
+    assert_eq!(
+        header.join(","),
+        "name,status,poses,rms_before,rms_after,validation_rms,seconds,message"
+    );
+    let names: Vec<&str> = rows.iter().map(|r| r[0].as_str()).collect();
+    assert_eq!(names, ["arm_a", "arm_b", "arm_c"], "one row per setup, sorted by name");
+    let cell = |row: &[String], c: &str| row[col(&header, c)].clone();
+    let r = read_json(&out.join("arm_a").join("result.json"));
+    for row in [&rows[0], &rows[2]] {
+        assert_eq!(cell(row, "status"), "ok");
+        assert_eq!(cell(row, "poses"), "40");
+        assert_eq!(cell(row, "message"), "");
+        // The same numbers as result.json, in metres.
+        for (c, key) in [
+            ("rms_before", "/calibration/rms_before"),
+            ("rms_after", "/calibration/rms_after"),
+            ("validation_rms", "/validation/rms_after"),
+        ] {
+            let v: f64 = cell(row, c).parse().unwrap_or_else(|e| panic!("{c} = {:?}: {e}", cell(row, c)));
+            assert!(
+                (v - num(&r, key)).abs() <= 1e-9 * num(&r, key).abs(),
+                "{c}: {v} vs {}",
+                num(&r, key)
+            );
+        }
+        assert!(cell(row, "seconds").parse::<f64>().unwrap() > 0.0);
+    }
+    let b = &rows[1];
+    assert_eq!(cell(b, "status"), "error");
+    assert!(cell(b, "message").contains("missing.csv"), "{b:?}");
+    for c in ["poses", "rms_before", "rms_after", "validation_rms"] {
+        assert_eq!(cell(b, c), "", "{c} of a failed row");
+    }
+    // One line per setup as it finishes, then the table; one error line on stderr.
+    let text = stdout(&o);
+    for l in ["arm_a: ok, 40 poses", "arm_c: ok, 40 poses", "arm_b: error:", "| arm_b | error |"] {
+        assert!(text.contains(l), "stdout lacks `{l}`: {}", describe(&o));
+    }
+    let err = stderr(&o);
+    let err: Vec<&str> = err.lines().filter(|l| !l.trim().is_empty()).collect();
+    assert_eq!(err.len(), 1, "{}", describe(&o));
+    assert!(err[0].starts_with("error: 1 of 3 setups failed (arm_b)"), "{}", describe(&o));
+}
+
+#[test]
+fn batch_of_good_setups_succeeds_and_quiet_prints_nothing() {
+    let tmp = TempDir::new().unwrap();
+    let dir = batch_folder(&tmp, &["one", "two"], &[]);
+    let out = tmp.path().join("out");
+    let o = run(&["--quiet", "calibrate", s(&dir), "--out", s(&out)]);
+    assert_eq!(o.status.code(), Some(0), "{}", describe(&o));
+    assert_eq!((stdout(&o).as_str(), stderr(&o).as_str()), ("", ""), "{}", describe(&o));
+    let (_, rows) = summary_rows(&out);
+    assert_eq!(rows.len(), 2);
+    assert!(rows.iter().all(|r| r[1] == "ok"), "{rows:?}");
+}
+
+#[test]
+fn batch_of_a_folder_without_setups() {
+    let tmp = TempDir::new().unwrap();
+    let dir = tmp.path().join("empty");
+    std::fs::create_dir_all(&dir).unwrap();
+    let out = tmp.path().join("out");
+    let o = calibrate(&dir, &out, &[]);
+    assert_bad_input(&o, &dir, &["no *.toml setup files"]);
+    // Other files are not setups.
+    write(&dir.join("calibration.csv"), "q1\n0\n");
+    write(&dir.join("notes.toml.bak"), "");
+    let o = calibrate(&dir, &out, &[]);
+    assert_bad_input(&o, &dir, &["no *.toml setup files"]);
+    assert!(!out.join("summary.csv").exists());
+}
+
+#[test]
+fn batch_with_an_unwritable_setup_folder_fails_that_row_before_computing() {
+    let tmp = TempDir::new().unwrap();
+    let dir = batch_folder(&tmp, &["arm_a", "arm_b"], &[]);
+    let out = tmp.path().join("out");
+    std::fs::create_dir_all(&out).unwrap();
+    write(&out.join("arm_a"), "a file where the folder would go");
+    let o = calibrate(&dir, &out, &[]);
+    assert_eq!(o.status.code(), Some(2), "{}", describe(&o));
+    let (header, rows) = summary_rows(&out);
+    let a = &rows[0];
+    assert_eq!(a[col(&header, "status")], "error");
+    let msg = &a[col(&header, "message")];
+    assert!(msg.contains(s(&out.join("arm_a"))) && msg.contains("output folder"), "{msg}");
+    assert_eq!(read(&out.join("arm_a")), "a file where the folder would go", "nothing overwritten");
+    assert_eq!(rows[1][col(&header, "status")], "ok");
+}
+
+/// The calibration's own failure (too few poses) would be reported if it ran first.
+fn too_few_poses_campaign(tmp: &TempDir) -> PathBuf {
+    let sim = puma_campaign(tmp);
+    let csv = sim.join("calibration.csv");
+    let (header, rows) = split_csv(&read(&csv));
+    write(&csv, &join_csv(&header, &rows[..3]));
+    sim.join("setup.toml")
+}
+
+#[test]
+fn unwritable_output_is_refused_before_computing() {
+    let tmp = TempDir::new().unwrap();
+    let setup = too_few_poses_campaign(&tmp);
+    let file = tmp.path().join("a-file");
+    write(&file, "not a folder");
+    // --out is a file, or lies below one; for one setup and for a batch.
+    for out in [file.clone(), file.join("out")] {
+        let o = calibrate(&setup, &out, &[]);
+        let line = assert_bad_input(&o, &out, &["output folder"]);
+        assert!(!line.contains("poses"), "the output was checked after calibrating: {line}");
+        let o = calibrate(setup.parent().unwrap(), &out, &[]);
+        assert_bad_input(&o, &out, &["output folder"]);
+    }
+    assert_eq!(read(&file), "not a folder");
+}
+
+#[test]
+fn other_commands_refuse_an_unwritable_output_first() {
+    let tmp = TempDir::new().unwrap();
+    let file = tmp.path().join("a-file");
+    write(&file, "not a folder");
+    let below = file.join("x");
+    let nominal = puma_nominal();
+    let folder_cases: [Vec<&str>; 3] = [
+        vec!["simulate", s(&nominal), "--poses", "20", "--out", s(&file)],
+        vec!["simulate", s(&nominal), "--poses", "20", "--monte-carlo", "3", "--out", s(&file)],
+        vec!["study", "screw-axis", "--out", s(&file)],
+    ];
+    for args in &folder_cases {
+        assert_bad_input(&run(args), &file, &["output folder"]);
+    }
+    let plan_out = below.join("plan.csv");
+    assert_bad_input(
+        &run(&["plan", s(&nominal), "--poses", "20", "--out", s(&plan_out)]),
+        &plan_out,
+        &["output file"],
+    );
+    // An output file that is a folder.
+    assert_bad_input(
+        &run(&["plan", s(&nominal), "--poses", "20", "--out", s(tmp.path())]),
+        tmp.path(),
+        &["is a folder"],
+    );
+}
+
+#[test]
+fn no_progress_output_when_stderr_is_not_a_terminal() {
+    let tmp = TempDir::new().unwrap();
+    let sim = puma_campaign(&tmp);
+    let o = calibrate(&sim.join("setup.toml"), &tmp.path().join("out"), &[]);
+    assert_eq!(o.status.code(), Some(0), "{}", describe(&o));
+    // A clean campaign: no warnings, so stderr must be empty (no bar, spinner or stage).
+    assert_eq!(stderr(&o), "", "{}", describe(&o));
+    assert!(!stdout(&o).contains('\r') && !stdout(&o).contains('\u{1b}'), "{}", describe(&o));
+    let dir = batch_folder(&tmp, &["arm"], &[]);
+    let o = calibrate(&dir, &tmp.path().join("batch"), &[]);
+    assert_eq!(o.status.code(), Some(0), "{}", describe(&o));
+    assert_eq!(stderr(&o), "", "{}", describe(&o));
+    assert!(!stdout(&o).contains('\r') && !stdout(&o).contains('\u{1b}'), "{}", describe(&o));
+}

@@ -31,7 +31,7 @@ use crate::params::{Group, Layout};
 use crate::problem::CalibrationProblem;
 pub use diagnostics::Equations;
 pub use select::{candidates, identify, Unidentifiable};
-pub use spec::{BlockSpec, Options, Selection, Spec};
+pub use spec::{BlockSpec, Options, Progress, Selection, Spec};
 
 /// Whether a parameter was estimated.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -242,6 +242,7 @@ fn solve_iteratively(spec: &Spec, prepared: &prepare::Prepared, poses: &[PoseRec
     let phi = layout.nominal();
     let rows: usize = poses.iter().map(|p| loops.block(p).equations()).sum();
     let cand = candidates(&spec.options, &*spec.robot, loops, layout)?;
+    spec.options.progress.stage("identifying");
     let mut start = match &derived {
         Some(d) => d.values.clone(),
         None => prefit(spec, prepared, poses, &cand, rows)?,
@@ -270,11 +271,15 @@ fn solve_iteratively(spec: &Spec, prepared: &prepare::Prepared, poses: &[PoseRec
     let guarded = !loops.has_length_reference() && spec.options.guards;
     let mut problem = CalibrationProblem::new(model, loops, poses, start, free.clone());
     problem.priors = guards::priors(layout, &free, guards::prior_sigmas(&spec.options, guarded));
+    spec.options.progress.stage(&format!("solving ({} parameters)", free.len()));
     let report = spec.options.estimator.estimate(&Input {
         problem: &problem,
         joint_sigma: &spec.joint_sigma,
         max_iterations: spec.options.max_iterations,
     });
+    spec.options
+        .progress
+        .stage(&format!("covariance (solved in {} iterations)", report.iterations));
     let cov = covariance(&problem, &report, spec.options.scale_covariance);
     Ok(Solved {
         free,
@@ -339,6 +344,7 @@ pub fn calibrate(spec: &Spec, calib: &Campaign, valid: Option<&Campaign>) -> Res
             .get(p.block)
             .is_some_and(|b| b.kind.measured_point(&p.reading).is_some())
     });
+    spec.options.progress.stage("registering the instrument");
     let prepared = prepare::prepare_with(spec, calib, valid, measures_points || derived.is_none())?;
     let (model, layout, loops) = (&*prepared.model, &prepared.layout, &prepared.loops);
     let phi = layout.nominal();
@@ -358,6 +364,7 @@ pub fn calibrate(spec: &Spec, calib: &Campaign, valid: Option<&Campaign>) -> Res
         guarded,
         derived,
     } = solved;
+    spec.options.progress.stage("scoring");
     let estimate = report.estimate.clone();
     let mut std = vec![0.0; layout.len()];
     let mut status = vec![Status::Fixed; layout.len()];

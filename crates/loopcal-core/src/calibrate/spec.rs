@@ -2,6 +2,8 @@
 //! blocks, the initial guesses, the joint-reading noise and the options. `io` builds it
 //! from a setup file; code can build it directly.
 
+use std::sync::Arc;
+
 use crate::analysis::identifiability::DEFAULT_TOLERANCE;
 use crate::estimate::{registry, Estimator};
 use crate::loops::{LoopKind, Noise};
@@ -47,6 +49,35 @@ impl std::fmt::Debug for BlockSpec {
     }
 }
 
+/// An observer of a calibration's stages, for progress displays: called with a short
+/// description as each stage begins ("identifying", "solving", "covariance", ...) and with
+/// the solve's iteration count when it ends. The default observes nothing.
+#[derive(Clone, Default)]
+pub struct Progress(Option<Arc<Observer>>);
+
+/// What [`Progress`] calls.
+type Observer = dyn Fn(&str) + Send + Sync;
+
+impl Progress {
+    /// An observer calling `f` with each stage's description.
+    pub fn new(f: impl Fn(&str) + Send + Sync + 'static) -> Self {
+        Progress(Some(Arc::new(f)))
+    }
+
+    /// Tells the observer, if any, that `stage` begins.
+    pub fn stage(&self, stage: &str) {
+        if let Some(f) = &self.0 {
+            f(stage);
+        }
+    }
+}
+
+impl std::fmt::Debug for Progress {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(if self.0.is_some() { "Progress(observer)" } else { "Progress(none)" })
+    }
+}
+
 /// Options of the identification and the solve.
 #[derive(Debug, Clone)]
 pub struct Options {
@@ -71,6 +102,8 @@ pub struct Options {
     pub max_iterations: usize,
     /// Scale the covariance by the a posteriori variance factor.
     pub scale_covariance: bool,
+    /// Observer of the stages (none by default).
+    pub progress: Progress,
 }
 
 impl Default for Options {
@@ -86,6 +119,7 @@ impl Default for Options {
             estimator: registry::default_estimator(),
             max_iterations: 200,
             scale_covariance: true,
+            progress: Progress::default(),
         }
     }
 }

@@ -12,7 +12,6 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use clap::{Args, Subcommand};
-use indicatif::{ProgressBar, ProgressStyle};
 use loopcal_core::io::output::write_file;
 use loopcal_core::Error;
 use rayon::prelude::*;
@@ -84,6 +83,7 @@ impl Row {
 const PAPER: [(&str, f64, f64); 3] = [("open loop", 2.0, 0.3), ("Jacobian", 17.0, 0.4), ("CPA", 45.0, 1.2)];
 
 fn screw_axis_study(a: &ScrewAxisArgs, quiet: bool) -> Result<ExitCode, Error> {
+    crate::commands::writable_dir(&a.out)?;
     let sets = [Sensors::paper(), Sensors::equal()];
     let runs = a.runs.max(1);
     // The true arms, one per (arm, run), shared by every method and sensor set.
@@ -106,12 +106,7 @@ fn screw_axis_study(a: &ScrewAxisArgs, quiet: bool) -> Result<ExitCode, Error> {
             }
         }
     }
-    let bar = if quiet {
-        ProgressBar::hidden()
-    } else {
-        ProgressBar::new(jobs.len() as u64)
-    };
-    bar.set_style(ProgressStyle::with_template("{bar:40} {pos}/{len} campaigns {elapsed}").expect("template"));
+    let bar = crate::progress::bar(jobs.len() as u64, "{bar:40} {pos}/{len} campaigns {elapsed}", quiet);
     let scores: Vec<Result<Score, String>> = jobs
         .par_iter()
         .map(|&(i, s, method, r)| {
