@@ -2,6 +2,8 @@
 //! blocks, the initial guesses, the joint-reading noise and the options. `io` builds it
 //! from a setup file; code can build it directly.
 
+use std::sync::Arc;
+
 use crate::analysis::identifiability::DEFAULT_TOLERANCE;
 use crate::estimate::robust::RobustLoss;
 use crate::estimate::{registry, Estimator};
@@ -48,6 +50,35 @@ impl std::fmt::Debug for BlockSpec {
     }
 }
 
+/// An observer of a calibration's stages, for progress displays: called with a short
+/// description as each stage begins ("identifying", "solving", "covariance", ...) and with
+/// the solve's iteration count when it ends. The default observes nothing.
+#[derive(Clone, Default)]
+pub struct Progress(Option<Arc<Observer>>);
+
+/// What [`Progress`] calls.
+type Observer = dyn Fn(&str) + Send + Sync;
+
+impl Progress {
+    /// An observer calling `f` with each stage's description.
+    pub fn new(f: impl Fn(&str) + Send + Sync + 'static) -> Self {
+        Progress(Some(Arc::new(f)))
+    }
+
+    /// Tells the observer, if any, that `stage` begins.
+    pub fn stage(&self, stage: &str) {
+        if let Some(f) = &self.0 {
+            f(stage);
+        }
+    }
+}
+
+impl std::fmt::Debug for Progress {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(if self.0.is_some() { "Progress(observer)" } else { "Progress(none)" })
+    }
+}
+
 /// Options of the identification and the solve.
 #[derive(Debug, Clone)]
 pub struct Options {
@@ -76,6 +107,8 @@ pub struct Options {
     pub loss: RobustLoss,
     /// Refit without the poses flagged as outliers (reported, never silent).
     pub refit: bool,
+    /// Observer of the stages (none by default).
+    pub progress: Progress,
 }
 
 impl Default for Options {
@@ -93,6 +126,7 @@ impl Default for Options {
             scale_covariance: true,
             loss: RobustLoss::default(),
             refit: false,
+            progress: Progress::default(),
         }
     }
 }
