@@ -762,5 +762,5 @@ fn unreadable_file() {
     let err = mechanism_file::load(&path).unwrap_err();
     let msg = err.to_string();
     assert!(msg.contains("does-not-exist.toml"), "{msg}");
-    assert!(msg.contains("cannot read the mechanism file"), "{msg}");
+    assert!(msg.contains("cannot read file"), "{msg}");
 }

@@ -61,13 +61,13 @@ pub fn parse(text: &str, path: &Path, cols: &Columns, units: &Units) -> Result<C
     let names: Vec<&str> = cols.blocks.iter().map(|b| b.0.as_str()).collect();
     let mut rows: Vec<Vec<(usize, csv::StringRecord)>> = vec![Vec::new(); cols.blocks.len()];
     for (row, rec) in rdr.records().enumerate() {
-        let rec = rec.map_err(|e| Error::input(Location::file(path).line(row + 2), format!("malformed CSV row: {e}")))?;
+        let rec = rec.map_err(|e| row_error(path, row, &e))?;
         let line = rec.position().map(|p| p.line() as usize).unwrap_or(row + 2);
         let name = rec.get(bcol).unwrap_or("");
         let Some(b) = names.iter().position(|n| *n == name) else {
             return Err(Error::input(
                 Location::file(path).line(line).field("block"),
-                format!("the row belongs to no block: `{name}` is not one of {}", names.join(", ")),
+                format!("the row belongs to no block: {} is not one of {}", shown(name), names.join(", ")),
             ));
         };
         rows[b].push((line, rec));
@@ -141,7 +141,7 @@ fn parse_block(text: &str, path: &Path, cols: &Columns, units: &Units, block: us
     let joint_types = &cols.joint_types;
     if text.trim().is_empty() {
         return Err(Error::input(
-            Location::file(path),
+            Location::file(path).line(1),
             "the file is empty (expected a header row and one row per pose)",
         ));
     }
@@ -231,10 +231,7 @@ fn parse_block(text: &str, path: &Path, cols: &Columns, units: &Units, block: us
     }
     let mut poses = Vec::new();
     for (row, rec) in rdr.records().enumerate() {
-        let rec = rec.map_err(|e| {
-            let line = e.position().map(|p| p.line() as usize).unwrap_or(row + 2);
-            Error::input(Location::file(path).line(line), format!("malformed CSV row: {e}"))
-        })?;
+        let rec = rec.map_err(|e| row_error(path, row, &e))?;
         let line = rec.position().map(|p| p.line() as usize).unwrap_or(row + 2);
         let at = |name: &str| Location::file(path).line(line).field(name);
         let cell = |c: usize, unit: ColumnUnit| -> Result<f64> {
@@ -244,11 +241,13 @@ fn parse_block(text: &str, path: &Path, cols: &Columns, units: &Units, block: us
                 return s
                     .parse::<usize>()
                     .map(|v| v as f64)
-                    .map_err(|_| Error::input(at(name), format!("`{s}` is not a {what} (0, 1, 2, ...)")));
+                    .map_err(|_| Error::input(at(name), format!("{} is not a {what} (0, 1, 2, ...)", shown(s))));
             }
-            let v: f64 = s.parse().map_err(|_| Error::input(at(name), format!("`{s}` is not a number")))?;
+            let v: f64 = s
+                .parse()
+                .map_err(|_| Error::input(at(name), format!("{} is not a number", shown(s))))?;
             if !v.is_finite() {
-                return Err(Error::input(at(name), format!("`{s}` is not a finite number")));
+                return Err(Error::input(at(name), format!("{} is not a finite number", shown(s))));
             }
             if v.abs() > super::MAX_MAGNITUDE {
                 return Err(Error::input(
@@ -272,7 +271,12 @@ fn parse_block(text: &str, path: &Path, cols: &Columns, units: &Units, block: us
             None => None,
             Some(s) => match s.parse::<usize>() {
                 Ok(j) if (1..=q.len()).contains(&j) => Some(j - 1),
-                _ => return Err(Error::input(at("joint"), format!("`{s}` is not a joint number (1 to {})", q.len()))),
+                _ => {
+                    return Err(Error::input(
+                        at("joint"),
+                        format!("{} is not a joint number (1 to {})", shown(s), q.len()),
+                    ))
+                }
             },
         };
         for (tool, r) in records.iter().enumerate() {
@@ -298,7 +302,7 @@ fn parse_block(text: &str, path: &Path, cols: &Columns, units: &Units, block: us
         }
     }
     if poses.is_empty() {
-        return Err(Error::input(Location::file(path), "no data rows"));
+        return Err(Error::input(Location::file(path).line(2), "no data rows after the header row"));
     }
     Ok(Campaign {
         poses,
@@ -316,6 +320,33 @@ pub(crate) fn open_csv<'a>(text: &'a str, path: &Path) -> Result<(csv::Reader<&'
         .map_err(|e| Error::input(Location::file(path).line(1), format!("cannot read the header row: {e}")))?
         .clone();
     Ok((rdr, headers))
+}
+
+/// The error of data row `row` (0-based) that the CSV reader could not read, at its line: a
+/// row with another number of fields than the header says so (a file cut mid-row).
+pub(crate) fn row_error(path: &Path, row: usize, e: &csv::Error) -> Error {
+    let line = e.position().map_or(row + 2, |p| p.line() as usize);
+    let message = match e.kind() {
+        csv::ErrorKind::UnequalLengths { expected_len, len, .. } => format!(
+            "the row has {len} field{} but the header row has {expected_len} (a row cut short, or a stray comma?)",
+            if *len == 1 { "" } else { "s" }
+        ),
+        _ => format!("malformed CSV row: {e}"),
+    };
+    Error::input(Location::file(path).line(line), message)
+}
+
+/// A cell as a message quotes it: in backticks, control characters escaped, at most 40
+/// characters; a cell over several lines is one that an unmatched `"` opened.
+pub(crate) fn shown(cell: &str) -> String {
+    let mut text: String = cell.chars().take(40).collect::<String>().escape_debug().to_string();
+    if cell.chars().count() > 40 {
+        text.push_str("...");
+    }
+    match cell.lines().count() {
+        n if n > 1 => format!("`{text}` (a quoted cell over {n} lines: is a `\"` unmatched?)"),
+        _ => format!("`{text}`"),
+    }
 }
 
 /// A header row that cannot be the one loopcal reads: a comment, another separator, a
@@ -341,6 +372,12 @@ fn check_header(headers: &csv::StringRecord, path: &Path) -> Result<()> {
                 format!("the header row has one column: loopcal reads comma-separated values, and this file seems to use {name}"),
             ));
         }
+    }
+    if let Some(h) = headers.iter().find(|h| h.contains(['\n', '\r'])) {
+        return Err(Error::input(
+            Location::file(path).line(1),
+            format!("a column name spans lines: {}", shown(h)),
+        ));
     }
     for (i, h) in headers.iter().enumerate() {
         if h.is_empty() {

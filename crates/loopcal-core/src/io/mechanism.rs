@@ -9,16 +9,14 @@ use serde::Deserialize;
 use toml::{Spanned, Value};
 
 use super::text::line_of;
-use super::toml_errors::located_toml_error;
+use super::toml_errors::{located_toml_error, read_text};
 use crate::error::{Error, Location, Result};
 use crate::mechanism::{Joint, JointField, JointKind, JointType, Mechanism, Site, Space};
 
 /// Reads and checks a mechanism file (format in the module docs and `exchange-format.md`).
 /// Errors name the file and the line and field at fault.
 pub fn load(path: &Path) -> Result<Mechanism> {
-    let text =
-        std::fs::read_to_string(path).map_err(|e| Error::input(Location::file(path), format!("cannot read the mechanism file: {e}")))?;
-    parse(&text, path)
+    parse(&read_text(path)?, path)
 }
 
 #[derive(Deserialize)]

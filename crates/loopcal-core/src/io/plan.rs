@@ -4,7 +4,7 @@
 
 use std::path::Path;
 
-use super::data::open_csv;
+use super::data::{open_csv, row_error, shown};
 use super::setup::Setup;
 use super::toml_errors::read_text;
 use crate::error::{Error, Location, Result};
@@ -61,23 +61,24 @@ pub fn read_candidates(path: &Path, setup: &Setup) -> Result<Vec<(usize, Vec<f64
     let block_col = headers.iter().position(|h| h == "block");
     let mut out = Vec::new();
     for (row, rec) in rdr.records().enumerate() {
-        let rec = rec.map_err(|e| Error::input(Location::file(path).line(row + 2), format!("malformed CSV row: {e}")))?;
+        let rec = rec.map_err(|e| row_error(path, row, &e))?;
         let line = rec.position().map_or(row + 2, |p| p.line() as usize);
         let mut q = Vec::with_capacity(n);
         for ((&i, c), t) in idx.iter().zip(&columns).zip(&types) {
             let s = rec.get(i).unwrap_or("");
-            let v: f64 = s
-                .parse()
-                .ok()
-                .filter(|v: &f64| v.is_finite())
-                .ok_or_else(|| Error::input(Location::file(path).line(line).field(c), format!("`{s}` is not a finite number")))?;
+            let v: f64 = s.parse().ok().filter(|v: &f64| v.is_finite()).ok_or_else(|| {
+                Error::input(
+                    Location::file(path).line(line).field(c),
+                    format!("{} is not a finite number", shown(s)),
+                )
+            })?;
             q.push(v * setup.units.joint(*t));
         }
         let block = match block_col.map(|b| rec.get(b).unwrap_or("")) {
             Some(name) => setup.spec.blocks.iter().position(|b| b.name == name).ok_or_else(|| {
                 Error::input(
                     Location::file(path).line(line).field("block"),
-                    format!("`{name}` is not a block of the setup"),
+                    format!("{} is not a block of the setup", shown(name)),
                 )
             })?,
             None => out.len() % setup.spec.blocks.len(),
@@ -85,7 +86,7 @@ pub fn read_candidates(path: &Path, setup: &Setup) -> Result<Vec<(usize, Vec<f64
         out.push((block, q));
     }
     if out.is_empty() {
-        return Err(Error::input(Location::file(path), "no candidate rows"));
+        return Err(Error::input(Location::file(path).line(2), "no candidate rows after the header row"));
     }
     Ok(out)
 }

@@ -7,7 +7,7 @@ use std::path::Path;
 
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 
-use super::data::open_csv;
+use super::data::{open_csv, row_error, shown};
 use super::setup::Setup;
 use super::toml_errors::read_text;
 use crate::control::{Command, Target};
@@ -60,14 +60,14 @@ pub fn read_targets(path: &Path, setup: &Setup) -> Result<Vec<(Option<String>, T
     let id_col = col("id");
     let mut out = Vec::new();
     for (row, rec) in rdr.records().enumerate() {
-        let rec = rec.map_err(|e| Error::input(Location::file(path).line(row + 2), format!("malformed CSV row: {e}")))?;
+        let rec = rec.map_err(|e| row_error(path, row, &e))?;
         let line = rec.position().map_or(row + 2, |p| p.line() as usize);
         let cell = |c: usize| -> Result<f64> {
             let s = rec.get(c).unwrap_or("");
             s.parse::<f64>().ok().filter(|v| v.is_finite()).ok_or_else(|| {
                 Error::input(
                     Location::file(path).line(line).field(&headers[c]),
-                    format!("`{s}` is not a finite number"),
+                    format!("{} is not a finite number", shown(s)),
                 )
             })
         };
@@ -113,7 +113,7 @@ pub fn read_targets(path: &Path, setup: &Setup) -> Result<Vec<(Option<String>, T
         ));
     }
     if out.is_empty() {
-        return Err(Error::input(Location::file(path), "no target rows"));
+        return Err(Error::input(Location::file(path).line(2), "no target rows after the header row"));
     }
     Ok(out)
 }

@@ -26,6 +26,7 @@ use std::path::Path;
 use nalgebra::Vector3;
 
 use super::text::{escape_markup, shortest};
+use super::toml_errors::read_text;
 use crate::error::{Error, Location, Result};
 use crate::model::convert::serial_to_chain;
 use crate::model::serial::SerialArm;
@@ -34,8 +35,7 @@ use crate::model::urdf_chain::{UrdfChain, UrdfJoint, UrdfJointKind};
 /// Reads the URDF file at `path` and extracts the chain from `base_link` to `tip_link`
 /// (see [`parse_chain`]).
 pub fn load_chain(path: &Path, base_link: &str, tip_link: &str) -> Result<UrdfChain> {
-    let xml = std::fs::read_to_string(path).map_err(|e| Error::input(Location::file(path), format!("cannot read the URDF file: {e}")))?;
-    parse_chain(&xml, path, base_link, tip_link)
+    parse_chain(&read_text(path)?, path, base_link, tip_link)
 }
 
 /// Parses URDF text (`path` names it in error messages) and extracts the chain from
@@ -48,8 +48,7 @@ pub fn load_chain(path: &Path, base_link: &str, tip_link: &str) -> Result<UrdfCh
 pub fn parse_chain(xml: &str, path: &Path, base_link: &str, tip_link: &str) -> Result<UrdfChain> {
     let doc = Document::scan(xml, path)?;
     doc.check_joints(path)?;
-    let robot =
-        urdf_rs::read_from_string(xml).map_err(|e| Error::input(Location::file(path), format!("not a valid URDF document: {e}")))?;
+    let robot = doc.read_urdf(xml, path)?;
     let joint_loc = |name: &str| doc.location(path, "joint", name);
     let link_loc = |name: &str| doc.location(path, "link", name);
 
@@ -221,7 +220,7 @@ fn convert_joint(j: &urdf_rs::Joint, loc: Location) -> Result<UrdfJoint> {
 pub fn write_calibrated(source_xml: &str, path: &Path, new_origins: &[(String, [f64; 3], [f64; 3])]) -> Result<String> {
     let doc = Document::scan(source_xml, path)?;
     doc.check_joints(path)?;
-    urdf_rs::read_from_string(source_xml).map_err(|e| Error::input(Location::file(path), format!("not a valid URDF document: {e}")))?;
+    doc.read_urdf(source_xml, path)?;
 
     // (start, end, replacement) edits of the source, non-overlapping.
     let mut edits: Vec<(usize, usize, String)> = Vec::new();
@@ -629,6 +628,34 @@ impl Document {
             }
         }
         Ok(())
+    }
+
+    /// The document `xml` (of which this is the scan) read by `urdf-rs`. Its refusal is
+    /// located at the first child of `<robot>` that it refuses on its own (the field names
+    /// that element), or else at `<robot>`: the positions in its messages are those of a
+    /// document it rewrites first, not lines of the file.
+    fn read_urdf(&self, xml: &str, path: &Path) -> Result<urdf_rs::Robot> {
+        let e = match urdf_rs::read_from_string(xml) {
+            Ok(robot) => return Ok(robot),
+            Err(e) => e,
+        };
+        let message = format!("not a valid URDF document: {}", e.to_string().replace('\n', " "));
+        let root = self.elements.iter().position(|e| e.parent.is_none());
+        let refused = self.elements.iter().filter(|e| e.parent.is_some() && e.parent == root).find(|e| {
+            let alone = format!("<robot name=\"probe\">{}</robot>", &xml[e.open.0..e.end]);
+            urdf_rs::read_from_string(&alone).is_err()
+        });
+        let loc = match (refused, root) {
+            (Some(e), _) => {
+                let name = e.attr("name").unwrap_or("");
+                Location::file(path)
+                    .line(self.line_of(e.open.0))
+                    .field(format!("{} `{name}`", e.name))
+            }
+            (None, Some(r)) => Location::file(path).line(self.line_of(self.elements[r].open.0)).field("robot"),
+            (None, None) => Location::file(path),
+        };
+        Err(Error::input(loc, message))
     }
 
     /// 1-based line of byte offset `at`.

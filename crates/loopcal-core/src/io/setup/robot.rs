@@ -8,7 +8,8 @@ use serde::Deserialize;
 
 use super::{finite, Units};
 use crate::error::{Error, Location, Result};
-use crate::io::urdf::load_chain;
+use crate::io::toml_errors::read_text;
+use crate::io::urdf::parse_chain;
 use crate::model::serial::{Convention, DhRow, SerialArm};
 use crate::model::urdf_arm::UrdfArm;
 use crate::model::urdf_chain::UrdfJointKind;
@@ -155,7 +156,10 @@ pub(super) fn parse(raw: &RawRobot, units: &Units, markers: &[usize], extra: &[S
             .as_deref()
             .ok_or_else(|| Error::input(loc("robot.tip_link"), "missing: a URDF robot needs `tip_link`"))?;
         let file = dir.join(u);
-        let chain = load_chain(&file, base_link, tip_link)?;
+        // A URDF that cannot be read as text: the setup's field names it.
+        let xml = read_text(&file)
+            .map_err(|e| Error::input(loc("robot.urdf"), format!("cannot read the URDF file that `robot.urdf` names: {e}")))?;
+        let chain = parse_chain(&xml, &file, base_link, tip_link)?;
         if chain.num_movable() == 0 {
             return Err(Error::input(
                 loc("robot.tip_link"),
