@@ -224,6 +224,50 @@ pub fn per_pose_errors(title: &str, before: &[f64], after: &[f64]) -> (String, D
     (svg, drawn)
 }
 
+/// The standardised residual z of each pose (poses with z above `threshold` red, the
+/// others blue) with the threshold as a dashed line; decimated like
+/// [`per_pose_errors`] (the largest z always drawn).
+pub fn standardized_residuals(title: &str, z: &[f64], threshold: f64) -> (String, Decimation) {
+    let finite = |v: f64| if v.is_finite() { v } else { 0.0 };
+    // Head room above the largest keeps the legend off the points.
+    let top = z.iter().cloned().map(finite).fold(threshold, f64::max) * 1.45;
+    let bottom = z.iter().cloned().map(finite).fold(0.0, f64::min).min(-1.0) * 1.15;
+    let drawn = decimate(z.len(), MAX_POSES, &[z]);
+    let n = z.len().max(1) as f64;
+    let frame = Frame {
+        size: (760, 300),
+        margin: 10,
+        y_area: 50,
+    };
+    let svg = chart(
+        title,
+        frame,
+        (0.0..n + 1.0, bottom..top),
+        Some(SeriesLabelPosition::UpperRight),
+        |chart| {
+            mesh(chart, "pose", "standardised residual z", &int_tick, (10, 6));
+            for (above, color, label) in [(false, BLUE, "below the threshold"), (true, RED, "flagged")] {
+                let pts: Vec<(f64, f64)> = drawn
+                    .indices
+                    .iter()
+                    .filter_map(|&i| z.get(i).map(|&v| ((i + 1) as f64, v)))
+                    .filter(|p| p.1.is_finite() && (p.1 > threshold) == above)
+                    .collect();
+                let pts = one_per_pixel(chart, pts);
+                if let Ok(a) = chart.draw_series(pts.into_iter().map(|p| Circle::new(p, 3, color.filled()))) {
+                    a.label(label).legend(move |(x, y)| Circle::new((x + 8, y), 4, color.filled()));
+                }
+            }
+            let dashes = (0..60).map(|i| {
+                let (a, b) = (n * i as f64 / 60.0, n * (i as f64 + 0.5) / 60.0);
+                PathElement::new([(a, threshold), (b, threshold)], RED.stroke_width(1))
+            });
+            chart.draw_series(dashes).ok();
+        },
+    );
+    (svg, drawn)
+}
+
 /// The points of one opaque series that land on distinct pixels (the first of each):
 /// drawing the others would not change the picture.
 fn one_per_pixel(chart: &Chart, pts: Vec<(f64, f64)>) -> Vec<(f64, f64)> {

@@ -67,9 +67,10 @@ svg{max-width:100%;height:auto}.row{display:flex;flex-wrap:wrap;gap:16px;align-i
 code{font-size:.95em}footer{margin-top:3em;color:#888;font-size:.85em}";
 
 /// The report's sections: (anchor, heading), in order; the table of contents lists them.
-const SECTIONS: [(&str, &str); 8] = [
+const SECTIONS: [(&str, &str); 9] = [
     ("sec-summary", "Summary"),
     ("sec-errors", "Error per pose"),
+    ("sec-outliers", "Outliers"),
     ("sec-joints", "Error against joint readings"),
     ("sec-parameters", "Parameters"),
     ("sec-unidentifiable", "Unidentifiable parameters"),
@@ -149,6 +150,7 @@ pub fn html(setup: &Setup, o: &Outcome, r: &ResultJson, poses: &[PoseRecord], va
     d.h += "</ol></nav>\n";
     summary(&mut d, setup, o, r);
     per_pose(&mut d, o);
+    outliers(&mut d, o, r);
     joints(&mut d, setup, o, poses, valid);
     parameters(&mut d, o);
     unidentifiable(&mut d, o);
@@ -331,6 +333,79 @@ fn per_pose(d: &mut Doc, o: &Outcome) {
         );
         let fig = d.figure("fig-errors-validation", &svg, &cap);
         d.h += &fig;
+    }
+}
+
+/// The outlier diagnostics: each pose's standardised residual against the threshold, the
+/// flagged poses, the loss and the refit.
+fn outliers(d: &mut Doc, o: &Outcome, r: &ResultJson) {
+    d.section("sec-outliers");
+    let x = &o.outliers;
+    if x.standardized.iter().all(|z| z.is_nan()) {
+        d.h += "<p>No residual per pose to judge (the data close no loop equation, or too few rows).</p>\n";
+        return;
+    }
+    let _ = writeln!(
+        d.h,
+        "<p>Loss <b id=\"loss\">{}</b>{}. A pose is flagged when its standardised residual z (the normal score of its \
+chi-square tail probability, with the residuals' robust scale, here {:.3} times the stated noise) exceeds \
+<span id=\"outlier-threshold\">{:.2}</span> (Bonferroni over the {} poses: a clean campaign has a 5 % chance of one false flag). \
+<b id=\"outlier-count\">{}</b> pose(s) flagged.</p>",
+        r.loss.name,
+        if r.loss.name == "linear" {
+            String::new()
+        } else {
+            format!(
+                " (scale {} sigmas, {} reweighting rounds, {} poses below half weight)",
+                r.loss.scale, r.loss.rounds, r.loss.downweighted
+            )
+        },
+        x.scale,
+        x.threshold,
+        x.standardized.iter().filter(|z| !z.is_nan()).count(),
+        x.flagged.len()
+    );
+    let (svg, kept) = plots::standardized_residuals("Calibration data: standardised residual per pose", &x.standardized, x.threshold);
+    let cap = format!(
+        "Standardised residual z of each calibration pose (N(0, 1) for a good pose) and the flagging threshold (dashed).{}{ONE_PER_PIXEL}",
+        drawn(&kept, "poses", "largest")
+    );
+    let fig = d.figure("fig-outliers", &svg, &cap);
+    d.h += &fig;
+    if !x.flagged.is_empty() {
+        d.h += "<table id=\"outliers\"><tr><th class=\"l\">id</th><th>data row</th><th>z</th></tr>\n";
+        for f in x.flagged.iter().take(200) {
+            let _ = writeln!(
+                d.h,
+                "<tr><td class=\"l\">{}</td><td>{}</td><td>{:.2}</td></tr>",
+                esc(&f.id),
+                f.row,
+                f.standardized
+            );
+        }
+        d.h += "</table>\n";
+        if x.flagged.len() > 200 {
+            let _ = writeln!(
+                d.h,
+                "<p>The first 200 of {} are listed; result.json lists all.</p>",
+                x.flagged.len()
+            );
+        }
+    }
+    match &o.refit {
+        Some(rf) => {
+            let _ = writeln!(
+                d.h,
+                "<p id=\"refit\">The estimates are from a refit without the {} flagged pose(s), on {} poses; the refit flags {} more (not dropped again). The error figures above cover every pose.</p>",
+                rf.dropped.len(),
+                rf.poses,
+                rf.flagged_after.len()
+            );
+        }
+        None if !x.flagged.is_empty() => {
+            d.h += "<p>The flagged poses stay in the fit (<code>[method] refit = true</code> refits without them).</p>\n";
+        }
+        None => {}
     }
 }
 

@@ -18,12 +18,13 @@ use std::time::{Duration, Instant};
 use serde_json::Value;
 use tempfile::TempDir;
 
-/// SVG figures in the PUMA 560 report: per-pose errors (calibration, validation), one
-/// error-against-joint plot per joint (6), correlation heat map, singular values,
-/// convergence, residual histogram and normal probability plot.
-const PUMA_SVGS: usize = 2 + 6 + 1 + 2 + 2;
+/// SVG figures in the PUMA 560 report: per-pose errors (calibration, validation), the
+/// standardised residuals (outliers), one error-against-joint plot per joint (6),
+/// correlation heat map, singular values, convergence, residual histogram and normal
+/// probability plot.
+const PUMA_SVGS: usize = 2 + 1 + 6 + 1 + 2 + 2;
 /// Numbered figures (the six joint plots are one figure).
-const PUMA_FIGURES: usize = 8;
+const PUMA_FIGURES: usize = 9;
 
 const SVG_NS: &str = "xmlns=\"http://www.w3.org/2000/svg\"";
 
@@ -675,6 +676,7 @@ fn large_campaign_report_is_decimated_and_says_so() {
     for (id, note, most) in [
         ("fig-errors-calibration", "of the 20000 poses is drawn, with the", 2 * 1200),
         ("fig-errors-validation", "of the 10000 poses is drawn, with the", 2 * 1200),
+        ("fig-outliers", "of the 20000 poses is drawn, with the", 1200),
         ("fig-joint-errors", "of the 20000 calibration poses is drawn", 6 * 2 * 300),
         ("fig-residual-qq", "of the 60000 order statistics is drawn", 1500),
     ] {

@@ -113,6 +113,9 @@ pub struct Outcome {
     pub outliers: outliers::Outliers,
     /// The refit without the flagged poses, when asked for and some were flagged.
     pub refit: Option<outliers::Refit>,
+    /// The robust loss's final weights in the fit on every calibration pose (before any
+    /// refit), when a robust loss was used.
+    pub robust: Option<robust::RobustFit>,
 }
 
 impl Outcome {
@@ -381,6 +384,7 @@ pub fn calibrate(spec: &Spec, calib: &Campaign, valid: Option<&Campaign>) -> Res
         Some(d) if !estimator.refines() => take_derived(spec, &prepared, poses, d)?,
         d => solve_iteratively(spec, &prepared, poses, d)?,
     };
+    let robust_fit = first.report.robust.clone();
     // The optional refit without the flagged poses (reported in the outcome, never silent).
     let (solved, refit) = if spec.options.refit && estimator.refines() && !first.outliers.flagged.is_empty() {
         let dropped = &first.outliers.flagged_index;
@@ -509,6 +513,7 @@ pub fn calibrate(spec: &Spec, calib: &Campaign, valid: Option<&Campaign>) -> Res
         marker_fit,
         outliers,
         refit,
+        robust: robust_fit,
     })
 }
 

@@ -194,7 +194,8 @@ pub struct ResultJson {
     pub outlier_threshold: f64,
     /// The residuals' robust scale in units of the stated noise (extension).
     pub residual_scale: f64,
-    /// The loss the fit used and its scale (extension).
+    /// The loss the fit on every calibration pose used (before any refit) and its scale
+    /// (extension).
     pub loss: LossRow,
     /// The refit without the flagged poses, when one was made (extension).
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -317,14 +318,10 @@ pub fn result_json(o: &Outcome) -> ResultJson {
         outlier_threshold: o.outliers.threshold,
         residual_scale: o.outliers.scale,
         loss: LossRow {
-            name: o.solve.robust.as_ref().map_or("linear", |r| r.loss.loss.name()),
-            scale: o.solve.robust.as_ref().map_or(0.0, |r| r.loss.scale),
-            rounds: o.solve.robust.as_ref().map_or(0, |r| r.rounds),
-            downweighted: o
-                .solve
-                .robust
-                .as_ref()
-                .map_or(0, |r| r.weights.iter().filter(|&&w| w < 0.5).count()),
+            name: o.robust.as_ref().map_or("linear", |r| r.loss.loss.name()),
+            scale: o.robust.as_ref().map_or(0.0, |r| r.loss.scale),
+            rounds: o.robust.as_ref().map_or(0, |r| r.rounds),
+            downweighted: o.robust.as_ref().map_or(0, |r| r.weights.iter().filter(|&&w| w < 0.5).count()),
         },
         refit: o.refit.clone(),
     }
