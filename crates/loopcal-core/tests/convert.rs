@@ -8,7 +8,7 @@ use std::f64::consts::PI;
 use std::path::Path;
 
 use loopcal_core::io::urdf::{parse_chain, serial_to_urdf};
-use loopcal_core::model::convert::{change_convention, serial_to_chain, urdf_to_serial};
+use loopcal_core::model::convert::{change_convention, serial_to_chain, urdf_to_serial, urdf_to_serial_at};
 use loopcal_core::model::serial::{Convention, DhRow, SerialArm};
 use loopcal_core::model::urdf_chain::{UrdfChain, UrdfJointKind};
 use loopcal_core::model::{Frame6, JointType, Kinematics};
@@ -124,11 +124,16 @@ fn urdf_models_to_dh_to_mdh_to_urdf() {
 
 /// The UR10 URDF gives back (up to the frame choices at the ends) the familiar UR10 DH
 /// table: d1 = 0.1273, a2 = -0.612, a3 = -0.5723, d4 = 0.163941, d5 = 0.1157, d6 = 0.0922,
-/// alpha = (pi/2, 0, 0, pi/2, -pi/2, 0), as asserted in `tests/urdf.rs`.
+/// alpha = (pi/2, 0, 0, pi/2, -pi/2, 0), as asserted in `tests/urdf.rs`, with the last frame
+/// at `tool0` as UR's table has it (by default it sits at `wrist_3_link`, and the 0.0922
+/// stays in the tool).
 #[test]
 fn ur10_table_is_the_published_one() {
     let urdf = load("ur10_robot.urdf", "base_link", "tool0");
-    let dh = urdf_to_serial(&urdf, Convention::Dh).unwrap();
+    let default = urdf_to_serial(&urdf, Convention::Dh).unwrap();
+    assert!(default.joints[5].d.abs() < 1e-12, "d6 at the wrist: {:?}", default.joints[5]);
+    assert!((default.tools[0].xyz[2].abs() - 0.0922).abs() < 1e-9, "tool {:?}", default.tools[0]);
+    let dh = urdf_to_serial_at(&urdf, Convention::Dh, Some("tool0")).unwrap();
     let want: [(f64, f64, f64); 6] = [
         (0.0, PI / 2.0, 0.1273),
         (-0.612, 0.0, 0.0),
@@ -307,4 +312,32 @@ fn impossible_conversions_are_errors() {
         assert!(pose_diff(&fk(&arm3, &q), &urdf.forward_kinematics(&q)) < 1e-9);
         assert!(arm3.joints.iter().any(|r| r.d.abs() > 100.0), "{arm3:?}");
     }
+}
+
+/// DH -> URDF -> DH keeps the table and the tool apart: the PUMA's d6 = 0 and its tool
+/// (0.03, -0.02, 0.12) come back as they were (the tool was folded into d6 before); a
+/// flange link off the chain, or before its last movable joint, is refused by name.
+#[test]
+fn dh_to_urdf_and_back_keeps_the_tool_in_the_tool() {
+    let s = loopcal_core::io::setup::load(&support::setup_file("puma560_dh.toml")).unwrap();
+    let arm = s.spec.robot.as_any().downcast_ref::<SerialArm>().unwrap().clone();
+    let chain = serial_to_chain(&arm, "puma");
+    let back = urdf_to_serial(&chain, Convention::Dh).unwrap();
+    for (a, b) in arm.joints.iter().zip(&back.joints) {
+        assert!((a.a - b.a).abs() < 1e-12 && (a.d - b.d).abs() < 1e-12, "{a:?} vs {b:?}");
+    }
+    for c in 0..3 {
+        assert!(
+            (arm.tools[0].xyz[c] - back.tools[0].xyz[c]).abs() < 1e-12,
+            "tool {:?}",
+            back.tools[0]
+        );
+    }
+    let off = urdf_to_serial_at(&chain, Convention::Dh, Some("nowhere")).unwrap_err().to_string();
+    assert!(off.contains("--flange-link") && off.contains("nowhere"), "{off}");
+    let early = urdf_to_serial_at(&chain, Convention::Dh, Some("link3")).unwrap_err().to_string();
+    assert!(
+        early.contains("--flange-link") && early.contains("before the movable joint"),
+        "{early}"
+    );
 }

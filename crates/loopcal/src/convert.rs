@@ -7,7 +7,7 @@ use std::process::ExitCode;
 use loopcal_core::io::output::write_file;
 use loopcal_core::io::setup;
 use loopcal_core::io::urdf::{load_chain, serial_to_urdf_with_limits};
-use loopcal_core::model::convert::urdf_to_serial;
+use loopcal_core::model::convert::urdf_to_serial_at;
 use loopcal_core::model::serial::{Convention, SerialArm};
 use loopcal_core::model::JointType;
 use loopcal_core::{Error, Location};
@@ -58,7 +58,12 @@ fn robot_toml(arm: &SerialArm, name: &str, limits: &[Option<(f64, f64)>]) -> Str
 /// Converts `input`: a setup TOML with a DH/MDH robot becomes a URDF file at `out`; a URDF
 /// file (with `base_link` and `tip_link`) becomes a `[robot]` table in `convention`,
 /// printed or written to `out`.
-pub fn run(input: &Path, out: Option<&Path>, base_link: Option<&str>, tip_link: Option<&str>, convention: &str) -> Result<ExitCode, Error> {
+pub fn run(
+    input: &Path,
+    out: Option<&Path>,
+    (base_link, tip_link, flange_link): (Option<&str>, Option<&str>, Option<&str>),
+    convention: &str,
+) -> Result<ExitCode, Error> {
     if let Some(p) = out {
         crate::commands::writable_file(p)?;
     }
@@ -81,7 +86,7 @@ pub fn run(input: &Path, out: Option<&Path>, base_link: Option<&str>, tip_link: 
             ));
         };
         let chain = load_chain(input, b, t)?;
-        let arm = urdf_to_serial(&chain, conv)?;
+        let arm = urdf_to_serial_at(&chain, conv, flange_link)?;
         let limits: Vec<Option<(f64, f64)>> = chain.movable().map(|j| j.limits).collect();
         robot_toml(&arm, &chain.robot_name, &limits)
     } else {

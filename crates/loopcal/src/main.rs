@@ -124,6 +124,10 @@ enum Command {
         /// Tip link of the URDF chain.
         #[arg(long)]
         tip_link: Option<String>,
+        /// The link the table's last frame sits at (a link after the last movable joint;
+        /// default that joint's own link): fixed joints after it stay in the tool.
+        #[arg(long)]
+        flange_link: Option<String>,
         /// Convention of the table made from a URDF: dh or mdh.
         #[arg(long, default_value = "dh")]
         convention: String,
@@ -237,8 +241,14 @@ fn main() -> ExitCode {
             out,
             base_link,
             tip_link,
+            flange_link,
             convention,
-        } => convert::run(&input, out.as_deref(), base_link.as_deref(), tip_link.as_deref(), &convention),
+        } => convert::run(
+            &input,
+            out.as_deref(),
+            (base_link.as_deref(), tip_link.as_deref(), flange_link.as_deref()),
+            &convention,
+        ),
         Command::Methods { poses, seeds } => methods::run(poses, seeds.max(1), quiet),
         Command::Compensate { calibrated, targets, out } => compensate::run(&calibrated, &targets, &out, quiet),
         Command::Plan(req) => plan::run(&req, quiet),

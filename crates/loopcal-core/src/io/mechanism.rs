@@ -8,7 +8,7 @@ use std::path::Path;
 use serde::Deserialize;
 use toml::{Spanned, Value};
 
-use super::text::line_of;
+use super::text::LineIndex;
 use super::toml_errors::{located_toml_error, read_text};
 use crate::error::{Error, Location, Result};
 use crate::mechanism::{Joint, JointField, JointKind, JointType, Mechanism, Site, Space};
@@ -61,7 +61,8 @@ struct JointLines {
 /// every link reachable from link 0.
 pub fn parse(text: &str, path: &Path) -> Result<Mechanism> {
     let raw: RawFile = toml::from_str(text).map_err(|e| toml_error(text, path, &e))?;
-    let line = |span: Range<usize>| line_of(text, span.start);
+    let lines_of = LineIndex::new(text);
+    let line = |span: Range<usize>| lines_of.line(span.start);
     let at = |span: Range<usize>, field: &str| Location::file(path).line(line(span)).field(field);
 
     let Some(mech) = raw.mechanism else {

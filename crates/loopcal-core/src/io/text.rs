@@ -32,6 +32,27 @@ pub fn line_of(text: &str, offset: usize) -> usize {
     text.as_bytes()[..end].iter().filter(|&&b| b == b'\n').count() + 1
 }
 
+/// Line numbers of byte offsets in one text, each in O(log lines) after one pass over the
+/// text ([`line_of`] counts from the start at every call: quadratic over a long file).
+pub struct LineIndex {
+    /// Byte offset of every newline.
+    newlines: Vec<usize>,
+}
+
+impl LineIndex {
+    /// The index of `text`.
+    pub fn new(text: &str) -> Self {
+        LineIndex {
+            newlines: text.bytes().enumerate().filter(|&(_, b)| b == b'\n').map(|(i, _)| i).collect(),
+        }
+    }
+
+    /// 1-based line of byte offset `offset` (as [`line_of`]).
+    pub fn line(&self, offset: usize) -> usize {
+        self.newlines.partition_point(|&n| n < offset) + 1
+    }
+}
+
 /// 1-based column (in characters) of byte offset `offset` in `text`.
 pub fn column_of(text: &str, offset: usize) -> usize {
     let mut end = offset.min(text.len());
@@ -54,5 +75,14 @@ mod tests {
         assert_eq!(line_of("a\nb\nc", 2), 2);
         assert_eq!(column_of("ab\ncd", 4), 2);
         assert_eq!(column_of("é", 1), 1);
+    }
+
+    #[test]
+    fn line_index_agrees_with_line_of() {
+        let text = "a\nbc\n\nd\r\ne\n";
+        let index = LineIndex::new(text);
+        for offset in 0..=text.len() + 2 {
+            assert_eq!(index.line(offset), line_of(text, offset), "offset {offset}");
+        }
     }
 }

@@ -219,8 +219,9 @@ fn frame(o: Vector3<f64>, x: Vector3<f64>, z: Vector3<f64>) -> Isometry3<f64> {
 /// The ends, where the geometry leaves a choice: frame 0 has z_0 = z_1, origin e_0 = the
 /// foot of the `base_link` origin on L_1, and x_0 = the projection of the `base_link` x
 /// axis (its y axis if x is within 30 degrees of ±z_1); the last frame N has its z along
-/// L_N, origin s_N = the foot of the tip origin on L_N, and x_N = the projection of the
-/// tip's x axis (or y). Frames are then
+/// L_N, origin s_N = the foot on L_N of the flange's origin (the child link of the last
+/// movable joint, so that fixed joints after it, such as a `tool0`, stay in the tool frame)
+/// and x_N = the projection of the flange's x axis (or y). Frames are then
 ///
 /// ```text
 ///     DH:   frame i  = (origin e_i, z_{i+1}, x_i)   i = 0 .. N-1;  frame N = (s_N, z_N, x_N)
@@ -247,15 +248,42 @@ fn frame(o: Vector3<f64>, x: Vector3<f64>, z: Vector3<f64>) -> Isometry3<f64> {
 /// accurately in `f64`); `Error::Unsolvable` (field "link `tip`") if the table does not
 /// reproduce the URDF forward kinematics.
 pub fn urdf_to_serial(chain: &UrdfChain, convention: Convention) -> Result<SerialArm> {
+    urdf_to_serial_at(chain, convention, None)
+}
+
+/// [`urdf_to_serial`] with the last frame N placed at the link `flange` (a link after the
+/// last movable joint; `None`: that joint's child link), so that the fixed joints before it
+/// fold into the last row's d and the ones after it stay in the tool. Published tables
+/// differ in this choice (UR's d6 = 0.0922 puts frame 6 at `tool0`).
+pub fn urdf_to_serial_at(chain: &UrdfChain, convention: Convention, flange_link: Option<&str>) -> Result<SerialArm> {
     let mut t = Isometry3::identity();
     let mut axes = Vec::new();
+    // The flange frame at q = 0: the child link of the last movable joint, or `flange_link`.
+    let mut flange = t;
+    let mut flange_found = flange_link.is_none();
     for j in &chain.joints {
         t *= j.origin();
+        if flange_link == Some(j.child.as_str()) {
+            flange = t;
+            flange_found = true;
+        }
         let kind = match j.kind {
             UrdfJointKind::Revolute => JointType::Revolute,
             UrdfJointKind::Prismatic => JointType::Prismatic,
             UrdfJointKind::Fixed => continue,
         };
+        if flange_link.is_none() {
+            flange = t;
+        } else if flange_found && flange_link != Some(j.child.as_str()) {
+            return Err(Error::input(
+                Location::default().field("--flange-link"),
+                format!(
+                    "link `{}` comes before the movable joint `{}`: the flange is a link after the chain's last movable joint",
+                    flange_link.unwrap_or_default(),
+                    j.name
+                ),
+            ));
+        }
         axes.push(Axis {
             joint: j,
             kind,
@@ -264,6 +292,17 @@ pub fn urdf_to_serial(chain: &UrdfChain, convention: Convention) -> Result<Seria
         });
     }
     let tip = t;
+    if !flange_found {
+        return Err(Error::input(
+            Location::default().field("--flange-link"),
+            format!(
+                "link `{}` is not on the chain `{}` -> `{}`",
+                flange_link.unwrap_or_default(),
+                chain.base_link,
+                chain.tip_link
+            ),
+        ));
+    }
     let Some(first) = axes.first() else {
         return Err(Error::input(
             Location::default().field(format!("link `{}`", chain.tip_link)),
@@ -326,13 +365,14 @@ pub fn urdf_to_serial(chain: &UrdfChain, convention: Convention) -> Result<Seria
         }
         normals.push(Normal { s, e, x });
     }
-    // Normal N (tip side) starts on L_N.
+    // Normal N starts on L_N, at the flange (the fixed joints after it, a tool, stay in
+    // the tool frame).
     let last = &axes[n - 1];
-    let sn = last.p + last.z * last.z.dot(&(tip.translation.vector - last.p));
+    let sn = last.p + last.z * last.z.dot(&(flange.translation.vector - last.p));
     normals.push(Normal {
         s: sn,
         e: sn,
-        x: perpendicular(tip.rotation * Vector3::x(), tip.rotation * Vector3::y(), last.z),
+        x: perpendicular(flange.rotation * Vector3::x(), flange.rotation * Vector3::y(), last.z),
     });
 
     let frames: Vec<Isometry3<f64>> = (0..=n)
