@@ -265,7 +265,7 @@ pub fn pool(spec: &Spec, opts: &PlanOptions) -> Result<Pool> {
             "no parameter is identifiable from the candidates",
         ));
     }
-    let guarded = !loops.has_length_reference() && spec.options.guards;
+    let guarded = !crate::calibrate::select::has_length_reference(&spec.options, &loops, &layout) && spec.options.guards;
     let priors = guards::priors(&layout, &free, guards::prior_sigmas(&spec.options, guarded));
     // Each candidate's whitened rows.
     let problem = CalibrationProblem::new(&*model, &loops, &campaign.poses, phi.clone(), free.clone());

@@ -272,3 +272,57 @@ fn urdf_plane_campaigns_hold_a_real_length_as_scale_reference() {
     );
     assert!(calibrated < 0.1 * nominal, "{calibrated} vs {nominal}");
 }
+
+/// A ball-bar campaign on the KR16 whose bar length is known (a calibrated bar, 250 mm):
+/// declared with `[identify] fixed = ["ballbar.length"]` and its value as the guess, it is
+/// the loop's length reference, so that no robot length is held and the calibrated arm is
+/// right in absolute size; without it the length comes out relative to the held reference.
+#[test]
+fn a_declared_ball_bar_length_is_the_length_reference() {
+    use rand::{Rng, SeedableRng};
+    let base = "[robot]\nurdf = \"../models/kr16_2.urdf\"\nbase_link = \"base_link\"\ntip_link = \"tool0\"\n\n[robot.base]\nxyz = [0.0, 0.0, 0.0]\n\n\
+                [robot.tool]\nxyz = [0.05, 0.02, 0.08]\n\n[measurement]\nkind = \"ballbar\"\nsigma = 2.0e-6\ndata = \"unused.csv\"\n";
+    let known = format!("[identify]\nfixed = [\"ballbar.length\"]\n\n{base}\n[measurement.ballbar]\nlength = 0.25\n");
+    let free = setup::parse(base, &setup_file("urdf.toml")).unwrap();
+    let fixed = setup::parse(&known, &setup_file("urdf.toml")).unwrap();
+    let sim = simulate(
+        &free.spec,
+        &SimOptions {
+            poses: 300,
+            seed: 5,
+            geometry: vec![("ballbar.length".into(), 0.25)],
+            ..Default::default()
+        },
+    );
+    let workspace_rms = |o: &loopcal_core::calibrate::Outcome| {
+        let (tm, tl) = sim.true_robot.build();
+        let tphi = tl.nominal();
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
+        let mut sum = 0.0;
+        for _ in 0..200 {
+            let q: Vec<f64> = free.spec.limits.iter().map(|&(lo, hi)| rng.random_range(lo..hi)).collect();
+            let t = tm.tool_frame(&tphi, &q, 0).translation.vector;
+            sum += (o.model.tool_frame(&o.estimate, &q, 0).translation.vector - t).norm_squared();
+        }
+        (sum / 200.0f64).sqrt()
+    };
+    let o = calibrate(&fixed.spec, &Campaign::of(sim.calibration.clone()), None).unwrap();
+    assert!(o.scale_observable && !o.unidentifiable.iter().any(|u| u.reason.contains("scale reference")));
+    let k = o.layout.index_of("ballbar.length").unwrap();
+    assert_eq!(o.estimate[k], 0.25);
+    let with_known = workspace_rms(&o);
+    let r = calibrate(&free.spec, &Campaign::of(sim.calibration.clone()), None).unwrap();
+    let relative = workspace_rms(&r);
+    eprintln!(
+        "KR16 ball bar: known length {:.3} mm over the workspace, held robot length {:.3} mm; free length estimated {:.6} m",
+        with_known * 1e3,
+        relative * 1e3,
+        r.estimate[r.layout.index_of("ballbar.length").unwrap()]
+    );
+    assert!(with_known < 0.2e-3, "{with_known}");
+    // Unknown names are refused at the field.
+    let bad = known.replace("fixed = [\"ballbar.length\"]", "fixed = [\"ballbar.lenght\"]");
+    let bad = setup::parse(&bad, &setup_file("urdf.toml")).unwrap();
+    let e = calibrate(&bad.spec, &Campaign::of(sim.calibration), None).unwrap_err().to_string();
+    assert!(e.contains("identify.fixed") && e.contains("ballbar.lenght"), "{e}");
+}

@@ -28,9 +28,16 @@ pub const PLAUSIBLE_MOVE: PerQuantity = PerQuantity {
 /// value, plus the constant it corrects for a URDF joint origin; zero elsewhere) reproduces
 /// the residual: J v_s = r. That identity, tested to 1e-6, is
 /// the scale's null direction at any exact solution. J v_s is formed block by block.
-pub fn scale_is_observable(model: &dyn Kinematics, loops: &Loops, layout: &Layout, poses: &[PoseRecord], phi: &[f64]) -> bool {
-    if loops.has_length_reference() {
-        // Measured positions or lengths fix the scale by construction.
+pub fn scale_is_observable(
+    opts: &Options,
+    model: &dyn Kinematics,
+    loops: &Loops,
+    layout: &Layout,
+    poses: &[PoseRecord],
+    phi: &[f64],
+) -> bool {
+    if super::select::has_length_reference(opts, loops, layout) {
+        // Measured positions or lengths, or a known length, fix the scale by construction.
         return true;
     }
     let lengths: Vec<usize> = (0..layout.len())

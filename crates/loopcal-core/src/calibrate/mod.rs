@@ -239,7 +239,7 @@ fn take_derived(spec: &Spec, prepared: &prepare::Prepared, poses: &[PoseRecord],
     };
     cov.std = std;
     cov.covariance = d.covariance.clone();
-    let scale_observable = guards::scale_is_observable(model, loops, &prepared.layout, poses, &d.values);
+    let scale_observable = guards::scale_is_observable(&spec.options, model, loops, &prepared.layout, poses, &d.values);
     Ok(Solved {
         free: d.params.clone(),
         unidentifiable: Vec::new(),
@@ -285,8 +285,8 @@ fn solve_iteratively(spec: &Spec, prepared: &prepare::Prepared, poses: &[PoseRec
             ),
         ));
     }
-    let scale_observable = guards::scale_is_observable(model, loops, layout, poses, &start);
-    let guarded = !loops.has_length_reference() && spec.options.guards;
+    let scale_observable = guards::scale_is_observable(&spec.options, model, loops, layout, poses, &start);
+    let guarded = !select::has_length_reference(&spec.options, loops, layout) && spec.options.guards;
     let mut problem = CalibrationProblem::new(model, loops, poses, start, free.clone());
     problem.priors = guards::priors(layout, &free, guards::prior_sigmas(&spec.options, guarded));
     spec.options.progress.stage(&format!("solving ({} parameters)", free.len()));

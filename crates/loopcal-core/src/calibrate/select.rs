@@ -64,6 +64,15 @@ pub fn candidates(opts: &Options, robot: &dyn RobotModel, loops: &Loops, layout:
             }
         }
     }
+    for n in &opts.fixed {
+        let Some(k) = layout.index_of(n) else {
+            return Err(Error::input(
+                Location::of(Source::Setup).field("identify.fixed"),
+                format!("unknown parameter `{n}` (known: {})", layout.names().join(", ")),
+            ));
+        };
+        c.retain(|&f| f != k);
+    }
     let orientation = loops.blocks.iter().any(|b| b.kind.flags().orientation);
     if !orientation && !matches!(opts.selection, Selection::List(_)) {
         // Tool orientation cannot move a point: not a candidate of point loops only, unless
@@ -72,6 +81,17 @@ pub fn candidates(opts: &Options, robot: &dyn RobotModel, loops: &Loops, layout:
     }
     c.sort_by_key(|&k| layout.params[k].group);
     Ok(c)
+}
+
+/// Whether the loop has a length reference: a measured position or length, or a length of
+/// the blocks' own geometry the user declared known (`[identify] fixed`, e.g. a calibrated
+/// ball bar's length).
+pub fn has_length_reference(opts: &Options, loops: &Loops, layout: &Layout) -> bool {
+    loops.has_length_reference()
+        || opts.fixed.iter().filter_map(|n| layout.index_of(n)).any(|k| {
+            let p = &layout.params[k];
+            p.group == Group::Block && p.quantity == Quantity::Length
+        })
 }
 
 /// Formats "name = +1.000 other - 0.500 third".
@@ -222,7 +242,7 @@ pub fn identify(
     // identifiable robot length (the scale reference; for a URDF origin correction, the
     // longest origin coordinate it corrects) at nominal, so that the fit cannot
     // slide along the scale direction toward the zero-length solution.
-    if !loops.has_length_reference() && opts.guards {
+    if !has_length_reference(opts, loops, layout) && opts.guards {
         let reference = kept
             .iter()
             .cloned()

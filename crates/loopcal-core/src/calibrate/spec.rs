@@ -86,6 +86,10 @@ pub struct Options {
     pub selection: Selection,
     /// Extra (non-geometric) parameters to estimate.
     pub extra: Vec<String>,
+    /// Parameters held at their given value (nominal or `[measurement]` guess) whatever the
+    /// selection: known values, e.g. a calibrated ball bar's `ballbar.length`, which then
+    /// is the loop's length reference.
+    pub fixed: Vec<String>,
     /// Relative tolerance of the identifiability test.
     pub rank_tolerance: f64,
     /// Largest standard error a parameter of `auto` may have, from the stated noise, before
@@ -116,6 +120,7 @@ impl Default for Options {
         Options {
             selection: Selection::Auto,
             extra: Vec::new(),
+            fixed: Vec::new(),
             rank_tolerance: DEFAULT_TOLERANCE,
             max_std: DEFAULT_MAX_STD,
             guards: true,

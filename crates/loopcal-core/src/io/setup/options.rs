@@ -25,6 +25,8 @@ pub(super) struct RawIdentify {
     parameters: Option<RawSelection>,
     #[serde(default)]
     extra: Vec<String>,
+    #[serde(default)]
+    fixed: Vec<String>,
     rank_tolerance: Option<f64>,
     max_std_length: Option<f64>,
     guards: Option<bool>,
@@ -74,6 +76,7 @@ pub(super) fn parse(
     let mut o = Options {
         selection,
         extra: extra(identify),
+        fixed: identify.map(|i| i.fixed.clone()).unwrap_or_default(),
         ..Options::default()
     };
     let optional =
