@@ -178,3 +178,24 @@ fn a_stray_quote_is_reported_on_one_line() {
         "spans lines",
     );
 }
+
+/// Candidate and target CSVs get the measurement data's header checks: a column named
+/// twice, `;` separators and a comment line are refused at line 1 instead of reading the
+/// first of two columns or reporting a missing `q1`.
+#[test]
+fn candidate_and_target_headers_are_checked_like_the_data() {
+    let s = setup::parse(
+        &String::from_utf8(scratch::read("examples/puma560/setup.toml")).unwrap(),
+        &scratch::repo("examples/puma560/setup.toml"),
+    )
+    .unwrap();
+    let dir = scratch::dir("reg-candidate-headers");
+    let c = scratch::write(&dir, "c.csv", b"q1,q2,q3,q4,q5,q6,q1\n0,0,0,0,0,0,1\n");
+    refused(plan::read_candidates(&c, &s), &c, Some(1), Some("q1"), "appears twice");
+    let c = scratch::write(&dir, "c2.csv", b"q1;q2;q3;q4;q5;q6\n0;0;0;0;0;0\n");
+    refused(plan::read_candidates(&c, &s), &c, Some(1), None, "`;`");
+    let t = scratch::write(&dir, "t.csv", b"x,y,z,x\n0.5,0,0.5,0.6\n");
+    refused(targets::read_targets(&t, &s), &t, Some(1), Some("x"), "appears twice");
+    let t = scratch::write(&dir, "t2.csv", b"# targets\nx,y,z\n0.5,0,0.5\n");
+    refused(targets::read_targets(&t, &s), &t, Some(1), None, "comment lines");
+}

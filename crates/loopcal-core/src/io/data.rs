@@ -146,7 +146,6 @@ fn parse_block(text: &str, path: &Path, cols: &Columns, units: &Units, block: us
         ));
     }
     let (mut rdr, headers) = open_csv(text, path)?;
-    check_header(&headers, path)?;
     let col = |name: &str| headers.iter().position(|h| h == name);
     let n = joint_types.len();
     // Joint columns must all be present; for q1..qn tables, no q{k} with k > n.
@@ -319,6 +318,7 @@ pub(crate) fn open_csv<'a>(text: &'a str, path: &Path) -> Result<(csv::Reader<&'
         .headers()
         .map_err(|e| Error::input(Location::file(path).line(1), format!("cannot read the header row: {e}")))?
         .clone();
+    check_header(&headers, path)?;
     Ok((rdr, headers))
 }
 
@@ -357,7 +357,7 @@ fn check_header(headers: &csv::StringRecord, path: &Path) -> Result<()> {
     if first.starts_with('#') {
         return Err(Error::input(
             Location::file(path).line(1),
-            "the first line must be the header row (`id, q1, ...`): comment lines are not read",
+            "the first line must be the header row (column names): comment lines are not read",
         ));
     }
     if headers.len() == 1 {
