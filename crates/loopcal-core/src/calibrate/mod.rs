@@ -9,6 +9,7 @@
 pub mod diagnostics;
 pub mod gauge;
 pub mod guards;
+pub mod hazards;
 pub mod outliers;
 pub mod prepare;
 pub mod samples;
@@ -326,6 +327,7 @@ pub fn calibrate(spec: &Spec, calib: &Campaign, valid: Option<&Campaign>) -> Res
     let calib_blocks = spec.blocks.clone();
     let marker_fit = calib.marker_fit.clone();
     let kinds: Vec<&'static dyn crate::loops::LoopKind> = spec.blocks.iter().map(|b| b.kind).collect();
+    let rows = &calib.poses;
     let (calib_poses, repeated) = samples::average(&kinds, &calib.poses);
     let calib = &Campaign::of(calib_poses);
     let valid_owned = valid.map(|v| Campaign::of(samples::average(&kinds, &v.poses).0));
@@ -472,6 +474,18 @@ pub fn calibrate(spec: &Spec, calib: &Campaign, valid: Option<&Campaign>) -> Res
         &spec.limits,
         &spec.robot.joint_columns(),
     ));
+    warnings.extend(hazards::warnings(&hazards::Context {
+        spec,
+        rows,
+        poses,
+        model,
+        loops,
+        layout,
+        estimate: &estimate,
+        free: &free,
+        unidentifiable: &unidentifiable,
+        covariance: &cov,
+    }));
     warnings.extend(outliers::describe(&outliers, refit.as_ref(), spec.options.loss.loss));
     let robot = spec.robot.with_values(layout, &estimate);
     let (axes, jacobians, mut notes) = derived.map_or_else(Default::default, |d| (d.axes, d.jacobians, d.notes));

@@ -10,7 +10,7 @@ use nalgebra::{Isometry3, Vector3};
 use super::spec::{BlockSpec, Spec};
 use crate::campaign::{Campaign, PoseRecord};
 use crate::error::{Error, Location, Result, Source};
-use crate::geometry::register::{register, RegistrationError};
+use crate::geometry::register::{register, weakest_rotation, RegistrationError};
 use crate::loops::{Block, Closure, Local, Loops, OwnSlot, Reading};
 use crate::model::{Frame6, Kinematics};
 use crate::params::{Group, Layout};
@@ -41,8 +41,9 @@ impl Closure for Unattached {
 }
 
 /// Registers the nominal model's tool points onto the measured ones and returns the base
-/// frame (measurement frame -> robot base).
-pub fn register_base(model: &dyn Kinematics, loops: &Loops, layout: &Layout, poses: &[PoseRecord]) -> Result<Frame6> {
+/// frame (measurement frame -> robot base). Degenerate data are refused by
+/// [`registration_degeneracy`].
+pub fn register_base(spec: &Spec, model: &dyn Kinematics, loops: &Loops, layout: &Layout, poses: &[PoseRecord]) -> Result<Frame6> {
     // Model points with an identity base.
     let mut phi0 = layout.nominal();
     for (k, p) in layout.params.iter().enumerate() {
@@ -50,25 +51,92 @@ pub fn register_base(model: &dyn Kinematics, loops: &Loops, layout: &Layout, pos
             phi0[k] = 0.0;
         }
     }
-    let (mut a, mut b) = (Vec::new(), Vec::new());
+    let (mut a, mut b, mut used) = (Vec::new(), Vec::new(), Vec::new());
+    let mut sigma = f64::INFINITY;
     for p in poses {
-        if let Some(m) = loops.block(p).kind.measured_point(&p.reading) {
+        let block = loops.block(p);
+        if let Some(m) = block.kind.measured_point(&p.reading) {
             a.push(model.tool_frame(&phi0, &p.q, p.tool).translation.vector);
             b.push(m);
+            used.push(p.clone());
+            sigma = sigma.min(block.noise.sigma);
         }
     }
     let data = Location::of(Source::Calibration);
-    match register(&a, &b) {
-        Ok(t) => Ok(Frame6::from_isometry(&t)),
-        Err(RegistrationError::TooFewPoints(n)) => Err(Error::unsolvable(
-            data,
-            format!("{n} poses are too few to register the unknown instrument pose (need at least 3)"),
-        )),
-        Err(RegistrationError::Collinear) => Err(Error::unsolvable(
-            data,
-            "degenerate data: the nominal tool points are collinear, so the unknown instrument pose cannot be registered",
-        )),
+    let refuse = |shape: String| {
+        let moving = super::hazards::still::moving_text(&used, &spec.joint_sigma, &spec.robot.joint_columns());
+        Error::unsolvable(
+            data.clone(),
+            format!(
+                "degenerate data: the nominal tool points of the {} poses {shape} ({moving}), so the unknown instrument pose cannot be registered: give it in [robot.base], or add poses that spread the tool points off a line",
+                a.len()
+            ),
+        )
+    };
+    let t = match register(&a, &b) {
+        Ok(t) => t,
+        Err(RegistrationError::TooFewPoints(n)) => {
+            return Err(Error::unsolvable(
+                data,
+                format!("{n} poses are too few to register the unknown instrument pose (need at least 3)"),
+            ))
+        }
+        Err(RegistrationError::Collinear) => return Err(refuse("lie on one line or coincide".to_string())),
+    };
+    if let Some(shape) = registration_degeneracy(&a, &b, sigma, spec.options.max_std.angle) {
+        return Err(refuse(shape));
     }
+    Ok(Frame6::from_isometry(&t))
+}
+
+/// A direction component as printed to four decimals, without "-0.0000".
+fn tidy(v: f64) -> f64 {
+    if v.abs() < 5e-5 {
+        0.0
+    } else {
+        v
+    }
+}
+
+/// Points whose weakest rotational inertia is below this share of their largest are
+/// elongated: their RMS distance from their line is below a tenth of their RMS spread.
+pub const ELONGATED: f64 = 1e-2;
+
+/// Whether the model points `a` leave a rotation of the registration undetermined because
+/// of their shape: with the stated noise `sigma` per coordinate of the measured points `b`
+/// (at least the round-off of their coordinates), the rotation about the axis of the
+/// weakest rotational inertia λ of `a` ([`weakest_rotation`]) is determined at best to
+/// sigma / sqrt(λ) (the Cramér–Rao bound). The points are refused when that exceeds
+/// `max_angle` (`auto`'s bound on the standard error of an angle, 0.01 rad by default) and
+/// either they coincide within the noise or they are elongated ([`ELONGATED`]): then the
+/// geometry, not the noise alone, is at fault (a few noisy poses spread in space are the
+/// identification's business). The stated noise, not the registration's residuals, sets
+/// the scale, so gross errors in readings do not pass for degenerate geometry. Returns how
+/// the points lie.
+pub fn registration_degeneracy(a: &[Vector3<f64>], b: &[Vector3<f64>], sigma: f64, max_angle: f64) -> Option<String> {
+    let n = a.len();
+    let magnitude = b.iter().map(|m| m.amax()).fold(0.0, f64::max);
+    let s = (if sigma.is_finite() { sigma } else { 0.0 }).max(4.0 * f64::EPSILON * magnitude);
+    let (inertia, axis, top) = weakest_rotation(a);
+    // The line's direction, signed so that its largest component is positive.
+    let axis = if axis[axis.iamax()] < 0.0 { -axis } else { axis };
+    let uncertainty = s / inertia.sqrt();
+    let centre = a.iter().sum::<Vector3<f64>>() / n.max(1) as f64;
+    let spread = (a.iter().map(|p| (p - centre).norm_squared()).sum::<f64>() / n.max(1) as f64).sqrt();
+    if uncertainty <= max_angle || (spread > s && inertia > ELONGATED * top) {
+        return None;
+    }
+    let off = (inertia / n.max(1) as f64).sqrt();
+    Some(if spread <= s {
+        format!("coincide (RMS spread {spread:.2e} m, against a noise of {s:.2e} m)")
+    } else {
+        format!(
+            "lie nearly on one line (direction [{:.4}, {:.4}, {:.4}] in the robot base frame, RMS distance {off:.2e} m from it), which determines a rotation about it only to {uncertainty:.2e} rad (above the {max_angle:.2e} rad `auto` allows an angle)",
+            tidy(axis.x),
+            tidy(axis.y),
+            tidy(axis.z)
+        )
+    })
 }
 
 /// The blocks of `specs` without own geometry yet (closures that are never evaluated).
@@ -164,7 +232,7 @@ pub fn prepare_with(spec: &Spec, calib: &Campaign, valid: Option<&Campaign>, reg
         check_poses(&loops, &set.poses, source)?;
     }
     if base_registered {
-        let f = register_base(&*model, &loops, &layout, &calib.poses)?;
+        let f = register_base(spec, &*model, &loops, &layout, &calib.poses)?;
         for (name, v) in ["base.x", "base.y", "base.z", "base.roll", "base.pitch", "base.yaw"]
             .iter()
             .zip(f.xyz.iter().chain(f.rpy.iter()))

@@ -1,0 +1,143 @@
+//! Repeated configurations and copied rows. Poses that repeat the joint readings of another
+//! pose add no information about the geometry beyond averaging the noise; rows that are
+//! exact copies of another row (joint readings and measurement alike) are not new
+//! measurements at all, so their noise is not independent and the standard errors, which
+//! count every row, are too small. Rows sharing an `id` are repeated samples (averaged
+//! before fitting, [`crate::calibrate::samples`]) and are compared as the averaged poses.
+
+use std::collections::HashMap;
+
+use crate::campaign::PoseRecord;
+
+/// Warn when the rows (or poses) outnumber the distinct ones by more than this factor:
+/// then the standard errors of copied rows are understated by more than 10 %
+/// (sqrt(1.21) = 1.1), and repeated configurations are more than a sixth of the poses.
+pub const DUPLICATE_RATIO: f64 = 1.21;
+
+/// Bits of a value, with -0 read as 0.
+fn bits(v: f64) -> u64 {
+    if v == 0.0 {
+        0
+    } else {
+        v.to_bits()
+    }
+}
+
+/// Key of a pose's configuration: block, marker and joint readings.
+fn configuration(p: &PoseRecord) -> (usize, usize, Vec<u64>) {
+    (p.block, p.tool, p.q.iter().map(|&v| bits(v)).collect())
+}
+
+/// Key of a whole row: configuration and reading.
+fn row(p: &PoseRecord) -> (usize, usize, Vec<u64>, Vec<u64>) {
+    let (b, t, q) = configuration(p);
+    (b, t, q, p.reading.values.iter().map(|&v| bits(v)).collect())
+}
+
+/// The count of items that repeat an earlier one's key, and the first such (item, earlier).
+fn repeats<K: std::hash::Hash + Eq>(items: &[PoseRecord], key: impl Fn(&PoseRecord) -> K) -> (usize, Option<(&PoseRecord, &PoseRecord)>) {
+    let mut seen: HashMap<K, usize> = HashMap::with_capacity(items.len());
+    let (mut count, mut first) = (0, None);
+    for (i, p) in items.iter().enumerate() {
+        match seen.get(&key(p)) {
+            Some(&e) => {
+                count += 1;
+                first.get_or_insert((p, &items[e]));
+            }
+            None => {
+                seen.insert(key(p), i);
+            }
+        }
+    }
+    (count, first)
+}
+
+/// Whether `total` items with `repeated` repeats exceed [`DUPLICATE_RATIO`].
+fn too_many(total: usize, repeated: usize) -> bool {
+    total as f64 > DUPLICATE_RATIO * (total - repeated).max(1) as f64
+}
+
+/// "line 12 (id 7)" of a pose.
+fn at(p: &PoseRecord) -> String {
+    if p.line > 0 {
+        format!("line {} (id {})", p.line, p.id)
+    } else {
+        format!("id {}", p.id)
+    }
+}
+
+/// The warnings about copied rows of `rows` (as read) and repeated configurations of
+/// `poses` (samples averaged).
+pub fn warnings(rows: &[PoseRecord], poses: &[PoseRecord]) -> Vec<String> {
+    let mut w = Vec::new();
+    let (copies, first) = repeats(rows, row);
+    if let (true, Some((p, e))) = (too_many(rows.len(), copies), first) {
+        w.push(format!(
+            "{copies} of {} calibration rows are exact copies of another row (joint readings and measurement; first: {} repeats {}): copied rows are not new measurements, their noise is not independent, so the standard errors are understated by up to a factor {:.2}{}",
+            rows.len(),
+            at(p),
+            at(e),
+            (rows.len() as f64 / (rows.len() - copies).max(1) as f64).sqrt(),
+            if rows.len() > poses.len() { " and the repeated samples' scatter (the noise estimate) is too small" } else { "" }
+        ));
+    }
+    let (same, first) = repeats(poses, configuration);
+    if let (true, Some((p, e))) = (too_many(poses.len(), same), first) {
+        w.push(format!(
+            "{same} of {} calibration poses repeat the joint readings of another pose under another id (first: {} repeats {}), leaving {} distinct configurations: repeated configurations add no information about the geometry beyond averaging the noise (rows of one pose may share an `id` to be averaged as samples)",
+            poses.len(),
+            at(p),
+            at(e),
+            poses.len() - same
+        ));
+    }
+    w
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::campaign::Reading;
+
+    fn pose(id: &str, q: f64, x: f64) -> PoseRecord {
+        PoseRecord {
+            id: id.into(),
+            line: 0,
+            q: vec![q, 0.5],
+            reading: Reading::new(vec![x, 0.0, 0.0]),
+            tool: 0,
+            block: 0,
+            target: None,
+            joint: None,
+        }
+    }
+
+    /// Below the ratio nothing is said; above it, copies and repeated configurations are
+    /// told apart.
+    #[test]
+    fn copies_and_repeats_are_counted_against_the_ratio() {
+        let distinct: Vec<PoseRecord> = (0..10).map(|i| pose(&i.to_string(), i as f64, i as f64)).collect();
+        let mut few = distinct.clone();
+        few.push(pose("x", 0.0, 0.0));
+        assert!(warnings(&few, &few).is_empty(), "1 of 11 is below the ratio");
+        let mut many = distinct.clone();
+        for i in 0..3 {
+            many.push(pose(&format!("c{i}"), i as f64, i as f64));
+        }
+        let w = warnings(&many, &many);
+        assert_eq!(w.len(), 2, "{w:?}");
+        assert!(
+            w[0].contains("3 of 13 calibration rows are exact copies") && w[0].contains("1.14"),
+            "{}",
+            w[0]
+        );
+        assert!(w[1].contains("10 distinct configurations"), "{}", w[1]);
+        // Re-measured configurations (other readings) are repeats, not copies.
+        let mut remeasured = distinct;
+        for i in 0..3 {
+            remeasured.push(pose(&format!("r{i}"), i as f64, i as f64 + 1e-5));
+        }
+        let w = warnings(&remeasured, &remeasured);
+        assert!(w.len() == 1 && w[0].contains("repeat the joint readings"), "{w:?}");
+    }
+}
