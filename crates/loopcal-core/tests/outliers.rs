@@ -132,6 +132,7 @@ fn clean_campaigns_flag_almost_nothing_and_lose_nothing() {
         assert!((a - b).abs() < 0.05 * a, "clean data: huber {b} vs linear {a}");
         assert!((huber.outliers.scale - 1.0).abs() < 0.2, "robust scale {}", huber.outliers.scale);
     }
+    eprintln!("{false_flags} false flags over 10 clean campaigns");
     assert!(false_flags <= 3, "{false_flags} false flags over 10 clean campaigns");
 }
 
