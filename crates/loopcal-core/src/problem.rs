@@ -283,6 +283,7 @@ fn stack_rows(acc: Option<(DMatrix<f64>, DVector<f64>)>, a: DMatrix<f64>, b: DVe
             rhs.rows_mut(q.len(), b.len()).copy_from(&b);
             (m, rhs)
         }
+        None if a.nrows() >= n => (a, b),
         None => {
             let rows = a.nrows();
             let mut m = DMatrix::zeros(rows.max(n), n);
@@ -292,10 +293,76 @@ fn stack_rows(acc: Option<(DMatrix<f64>, DVector<f64>)>, a: DMatrix<f64>, b: DVe
             (m, rhs)
         }
     };
-    let qr = m.qr();
+    let mut m = m;
     let mut rhs = rhs;
-    qr.q_tr_mul(&mut rhs);
-    (qr.r(), rhs.rows(0, n).into_owned())
+    householder(&mut m, &mut rhs)
+}
+
+/// x . y with eight partial sums (so that it vectorises).
+#[inline]
+fn dot(x: &[f64], y: &[f64]) -> f64 {
+    let n = x.len().min(y.len());
+    let (x, y) = (&x[..n], &y[..n]);
+    let mut acc = [0.0; 8];
+    let (xc, yc) = (x.chunks_exact(8), y.chunks_exact(8));
+    let (xr, yr) = (xc.remainder(), yc.remainder());
+    for (a, b) in xc.zip(yc) {
+        for i in 0..8 {
+            acc[i] += a[i] * b[i];
+        }
+    }
+    let mut s = ((acc[0] + acc[4]) + (acc[1] + acc[5])) + ((acc[2] + acc[6]) + (acc[3] + acc[7]));
+    for (a, b) in xr.iter().zip(yr) {
+        s += a * b;
+    }
+    s
+}
+
+/// Householder QR of the column-major `a` (rows >= columns n) in place, applied to `b` as
+/// well: returns the n x n factor R and the first n entries of Q^T b (LAPACK's `dgeqr2`
+/// reflections, on contiguous columns; a zero column leaves a zero on R's diagonal).
+fn householder(a: &mut DMatrix<f64>, b: &mut DVector<f64>) -> (DMatrix<f64>, DVector<f64>) {
+    let (m, n) = a.shape();
+    let data = a.as_mut_slice();
+    let b = b.as_mut_slice();
+    let mut r = DMatrix::zeros(n, n);
+    for k in 0..n.min(m) {
+        let (done, rest) = data.split_at_mut((k + 1) * m);
+        let v = &mut done[k * m + k..];
+        let alpha = v[0];
+        let sigma = dot(&v[1..], &v[1..]);
+        if sigma == 0.0 {
+            // Nothing below the diagonal: the reflection is the identity.
+            for j in k..n {
+                r[(k, j)] = if j == k { alpha } else { rest[(j - k - 1) * m + k] };
+            }
+            continue;
+        }
+        let norm = (alpha * alpha + sigma).sqrt();
+        let beta = if alpha > 0.0 { -norm } else { norm };
+        let tau = (beta - alpha) / beta;
+        let scale = 1.0 / (alpha - beta);
+        v[0] = 1.0;
+        for x in v[1..].iter_mut() {
+            *x *= scale;
+        }
+        let v = &*v;
+        let reflect = |c: &mut [f64]| {
+            let w = tau * dot(v, c);
+            for (ci, vi) in c.iter_mut().zip(v) {
+                *ci -= w * vi;
+            }
+        };
+        for j in k + 1..n {
+            reflect(&mut rest[(j - k - 1) * m + k..(j - k) * m]);
+        }
+        reflect(&mut b[k..]);
+        r[(k, k)] = beta;
+        for j in k + 1..n {
+            r[(k, j)] = rest[(j - k - 1) * m + k];
+        }
+    }
+    (r, DVector::from_column_slice(&b[..n.min(b.len())]))
 }
 
 /// Poses per block of the streaming QR.

@@ -85,16 +85,21 @@ pub fn calibrate_campaign(s: &setup::Setup, calib: &Campaign, valid: Option<&Cam
         progress.stage("writing result.json, calibrated.toml, errors.csv");
         // The poses as the calibration saw them: repeated samples averaged.
         let kinds: Vec<_> = s.spec.blocks.iter().map(|b| b.kind).collect();
-        let calib = Campaign::of(average(&kinds, &calib.poses).0);
-        let valid = valid.map(|v| Campaign::of(average(&kinds, &v.poses).0));
-        output::write_result_json(out, &r)?;
-        output::write_calibrated_toml(s, &o, out)?;
-        output::write_file(&out.join("errors.csv"), &errors_csv(s, &o, &calib, valid.as_ref()))?;
+        let calib = average(&kinds, &calib.poses).0;
+        let valid = valid.map(|v| average(&kinds, &v.poses).0);
+        // The report (plots) is drawn while the other files are written.
+        let (files, html) = rayon::join(
+            || {
+                output::write_result_json(out, &r)?;
+                output::write_calibrated_toml(s, &o, out)?;
+                write_errors_csv(&out.join("errors.csv"), s, &o, &calib, valid.as_deref())?;
+                Ok::<_, Error>(())
+            },
+            || report::html(s, &o, &r, &calib, valid.as_deref()),
+        );
+        files?;
         progress.stage("writing report.html");
-        output::write_file(
-            &out.join("report.html"),
-            &report::html(s, &o, &r, &calib.poses, valid.as_ref().map(|c| &c.poses[..])),
-        )?;
+        output::write_file(&out.join("report.html"), &html)?;
     }
     Ok(Calibrated {
         outcome: o,
@@ -217,37 +222,90 @@ pub fn index_of(path: &Path, parameters: Option<usize>) -> Result<(serde_json::V
     Ok((v, text))
 }
 
+/// Poses of errors.csv formatted per parallel work item.
+const ERROR_ROWS_CHUNK: usize = 4096;
+
+/// Writes `errors.csv` (see [`errors_csv`]) through a buffer, formatting blocks of rows in
+/// parallel, so that memory does not grow with the number of poses.
+fn write_errors_csv(path: &Path, s: &setup::Setup, o: &Outcome, calib: &[PoseRecord], valid: Option<&[PoseRecord]>) -> Result<(), Error> {
+    use std::io::Write;
+    let fail = |e: std::io::Error| Error::input(Location::file(path), format!("cannot write file: {e}"));
+    let file = std::fs::File::create(path).map_err(fail)?;
+    let mut w = std::io::BufWriter::with_capacity(1 << 20, file);
+    errors_csv(&mut w, s, o, calib, valid).map_err(fail)?;
+    w.flush().map_err(fail)
+}
+
 /// Per-pose errors (m, rad) before and after calibration, with the joint readings, for
 /// plots of error against each joint outside loopcal; dx, dy, dz are the predicted minus
 /// the measured tool point for kinds that measure one.
-fn errors_csv(s: &setup::Setup, o: &Outcome, calib: &Campaign, valid: Option<&Campaign>) -> String {
+fn errors_csv(
+    w: &mut impl std::io::Write,
+    s: &setup::Setup,
+    o: &Outcome,
+    calib: &[PoseRecord],
+    valid: Option<&[PoseRecord]>,
+) -> std::io::Result<()> {
+    use rayon::prelude::*;
+    use std::fmt::Write as _;
     let cols = s.spec.robot.joint_columns();
-    let mut t = format!(
-        "set,id,tool,{},error_before,error_after,angle_before,angle_after,dx_before,dy_before,dz_before,dx_after,dy_after,dz_after\n",
+    writeln!(
+        w,
+        "set,id,tool,{},error_before,error_after,angle_before,angle_after,dx_before,dy_before,dz_before,dx_after,dy_after,dz_after",
         cols.join(",")
-    );
-    let mut rows = |name: &str, poses: &[PoseRecord], stats: &(ErrorStats, ErrorStats)| {
-        for ((p, b), a) in poses.iter().zip(&stats.0.errors).zip(&stats.1.errors) {
-            let q: Vec<String> = p.q.iter().map(|v| v.to_string()).collect();
-            let ang = |e: &PoseError| e.angle.map_or(String::new(), |v| v.to_string());
-            let axes = |e: &PoseError| e.delta.map_or(",,".to_string(), |d| format!("{},{},{}", d.x, d.y, d.z));
-            t += &format!(
-                "{name},{},{},{},{},{},{},{},{},{}\n",
-                p.id,
-                p.tool + 1,
-                q.join(","),
-                b.position,
-                a.position,
-                ang(b),
-                ang(a),
-                axes(b),
-                axes(a)
-            );
+    )?;
+    let row = |t: &mut String, name: &str, p: &PoseRecord, b: &PoseError, a: &PoseError| {
+        let _ = write!(t, "{name},{},{}", p.id, p.tool + 1);
+        for v in p.q.iter() {
+            let _ = write!(t, ",{v}");
         }
+        if p.q.is_empty() {
+            t.push(',');
+        }
+        let _ = write!(t, ",{},{}", b.position, a.position);
+        for e in [b, a] {
+            t.push(',');
+            if let Some(v) = e.angle {
+                let _ = write!(t, "{v}");
+            }
+        }
+        for e in [b, a] {
+            match e.delta {
+                Some(d) => {
+                    let _ = write!(t, ",{},{},{}", d.x, d.y, d.z);
+                }
+                None => t.push_str(",,,"),
+            }
+        }
+        t.push('\n');
     };
-    rows("calibration", &calib.poses, &o.calibration);
+    let mut rows = |name: &str, poses: &[PoseRecord], stats: &(ErrorStats, ErrorStats)| -> std::io::Result<()> {
+        let n = poses.len().min(stats.0.errors.len()).min(stats.1.errors.len());
+        // Blocks of chunks formatted in parallel, written in order.
+        for start in (0..n).step_by(8 * ERROR_ROWS_CHUNK) {
+            let end = (start + 8 * ERROR_ROWS_CHUNK).min(n);
+            let texts: Vec<String> = (start..end)
+                .step_by(ERROR_ROWS_CHUNK)
+                .collect::<Vec<_>>()
+                .into_par_iter()
+                .map(|c0| {
+                    let mut t = String::new();
+                    let c1 = (c0 + ERROR_ROWS_CHUNK).min(end);
+                    for ((p, b), a) in poses[c0..c1].iter().zip(&stats.0.errors[c0..c1]).zip(&stats.1.errors[c0..c1]) {
+                        row(&mut t, name, p, b, a);
+                    }
+                    t
+                })
+                .collect();
+            for t in texts {
+                w.write_all(t.as_bytes())?;
+            }
+        }
+        Ok(())
+    };
+    rows("calibration", calib, &o.calibration)?;
     if let (Some(v), Some(st)) = (valid, &o.validation) {
-        rows("validation", &v.poses, st);
+        rows("validation", v, st)?;
     }
-    t
+    Ok(())
 }

@@ -48,15 +48,24 @@ pub fn pose_error(problem: &CalibrationProblem, phi: &[f64], cov: &DMatrix<f64>,
     if poses.is_empty() {
         return 0.0;
     }
+    use rayon::prelude::*;
     let ws = problem.model.workspace(phi);
-    let mut d = FrameDerivatives::for_model(problem.model);
-    let sum: f64 = poses
-        .iter()
-        .map(|p| {
-            let j = problem.loops.block(p).metres_jacobian(&*ws, p, &mut d, &problem.free);
-            (&j * cov * j.transpose()).trace()
+    let ws = &*ws;
+    // Chunks in parallel, their sums added in order (the same result on any thread count).
+    let parts: Vec<f64> = poses
+        .par_chunks(64)
+        .map(|chunk| {
+            let mut d = FrameDerivatives::for_model(problem.model);
+            chunk
+                .iter()
+                .map(|p| {
+                    let j = problem.loops.block(p).metres_jacobian(ws, p, &mut d, &problem.free);
+                    (&j * cov * j.transpose()).trace()
+                })
+                .sum::<f64>()
         })
-        .sum();
+        .collect();
+    let sum: f64 = parts.iter().sum();
     (sum / poses.len() as f64).sqrt()
 }
 

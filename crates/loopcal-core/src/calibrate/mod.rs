@@ -320,6 +320,14 @@ fn solve_iteratively(spec: &Spec, prepared: &prepare::Prepared, poses: &[PoseRec
     })
 }
 
+/// The campaign of averaged poses, or `None` when there was nothing to average.
+fn averaged(poses: std::borrow::Cow<'_, [PoseRecord]>) -> Option<Campaign> {
+    match poses {
+        std::borrow::Cow::Borrowed(_) => None,
+        std::borrow::Cow::Owned(p) => Some(Campaign::of(p)),
+    }
+}
+
 /// Runs the whole calibration of `spec` on `calib` (and scores on `valid`).
 pub fn calibrate(spec: &Spec, calib: &Campaign, valid: Option<&Campaign>) -> Result<Outcome> {
     // Repeated samples of a pose (rows sharing an id) are averaged first.
@@ -327,9 +335,11 @@ pub fn calibrate(spec: &Spec, calib: &Campaign, valid: Option<&Campaign>) -> Res
     let marker_fit = calib.marker_fit.clone();
     let kinds: Vec<&'static dyn crate::loops::LoopKind> = spec.blocks.iter().map(|b| b.kind).collect();
     let (calib_poses, repeated) = samples::average(&kinds, &calib.poses);
-    let calib = &Campaign::of(calib_poses);
-    let valid_owned = valid.map(|v| Campaign::of(samples::average(&kinds, &v.poses).0));
-    let valid = valid_owned.as_ref();
+    // Without repeated samples the campaigns are used as they are (no copy).
+    let calib_owned = averaged(calib_poses);
+    let calib = calib_owned.as_ref().unwrap_or(calib);
+    let valid_owned = valid.and_then(|v| averaged(samples::average(&kinds, &v.poses).0));
+    let valid = valid_owned.as_ref().or(valid);
     let averaged_spec;
     let spec = match &repeated {
         Some(r) => {

@@ -15,6 +15,7 @@
 //! campaign has a 5 % chance of one false flag, whatever its size. Flag after a robust fit:
 //! under plain least squares the outliers' pull spreads onto good poses.
 
+use rayon::prelude::*;
 use statrs::distribution::{ChiSquared, ContinuousCDF, Normal};
 
 use crate::campaign::PoseRecord;
@@ -108,7 +109,17 @@ pub fn pose_squares(problem: &CalibrationProblem, report: &Report) -> Vec<(f64, 
 pub fn find(problem: &CalibrationProblem, report: &Report, n: usize) -> Outliers {
     let squares = pose_squares(problem, report);
     let rows: usize = squares.iter().map(|s| s.1).sum();
-    let with_rows: Vec<f64> = squares.iter().filter(|s| s.1 > 0).map(|&(s, c)| s / chi2_median(c)).collect();
+    // chi^2 medians once per row count (a campaign has a few).
+    let mut medians: Vec<(usize, f64)> = Vec::new();
+    let mut median_of = |c: usize| match medians.iter().find(|m| m.0 == c) {
+        Some(m) => m.1,
+        None => {
+            let m = chi2_median(c);
+            medians.push((c, m));
+            m
+        }
+    };
+    let with_rows: Vec<f64> = squares.iter().filter(|s| s.1 > 0).map(|&(s, c)| s / median_of(c)).collect();
     if rows <= n || with_rows.is_empty() || !with_rows.iter().all(|v| v.is_finite()) {
         return Outliers {
             standardized: vec![f64::NAN; squares.len()],
@@ -117,7 +128,8 @@ pub fn find(problem: &CalibrationProblem, report: &Report, n: usize) -> Outliers
     }
     let scale2 = (median(with_rows) * rows as f64 / (rows - n) as f64).max(MIN_SCALE * MIN_SCALE);
     let standardized: Vec<f64> = squares
-        .iter()
+        .par_iter()
+        .with_min_len(1024)
         .map(|&(s, c)| if c == 0 { f64::NAN } else { normal_score(s / scale2, c) })
         .collect();
     let counted = squares.iter().filter(|s| s.1 > 0).count();
@@ -198,12 +210,14 @@ pub fn inlier_cost(problem: &CalibrationProblem, report: &Report, outliers: &Out
 }
 
 fn median(mut v: Vec<f64>) -> f64 {
-    v.sort_by(f64::total_cmp);
-    let m = v.len() / 2;
-    if v.len() % 2 == 1 {
-        v[m]
+    let n = v.len();
+    let (below, mid, _) = v.select_nth_unstable_by(n / 2, f64::total_cmp);
+    let mid = *mid;
+    if n % 2 == 1 {
+        mid
     } else {
-        0.5 * (v[m - 1] + v[m])
+        // The mean of the two middle order statistics.
+        0.5 * (below.iter().cloned().max_by(f64::total_cmp).unwrap_or(mid) + mid)
     }
 }
 

@@ -8,6 +8,8 @@
 //! The mean of k samples then has s / sqrt(k); the stated sigma is per sample, so the
 //! calibration weighs the averaged poses with sigma / sqrt(k) (k the block's mean).
 
+use std::borrow::Cow;
+
 use serde::Serialize;
 
 use crate::campaign::PoseRecord;
@@ -44,10 +46,23 @@ pub struct RepeatedSamples {
     pub samples_per_pose: Vec<f64>,
 }
 
+/// Whether two records share id, marker and block (a repeated sample): hashes of the keys
+/// sorted, and only on a hash match the exact comparison of [`average`].
+fn has_repeats(poses: &[PoseRecord]) -> bool {
+    use std::hash::BuildHasher;
+    let state = std::collections::hash_map::RandomState::new();
+    let mut keys: Vec<u64> = poses.iter().map(|p| state.hash_one((p.id.as_str(), p.tool, p.block))).collect();
+    keys.sort_unstable();
+    keys.windows(2).any(|w| w[0] == w[1])
+}
+
 /// Averages the samples of each pose (records sharing id, marker and block; in the order of
 /// their first sample), `kinds` by block. `None` for the statistics when no pose has two
-/// samples.
-pub fn average(kinds: &[&'static dyn LoopKind], poses: &[PoseRecord]) -> (Vec<PoseRecord>, Option<RepeatedSamples>) {
+/// samples, and then the poses themselves, borrowed.
+pub fn average<'a>(kinds: &[&'static dyn LoopKind], poses: &'a [PoseRecord]) -> (Cow<'a, [PoseRecord]>, Option<RepeatedSamples>) {
+    if !has_repeats(poses) {
+        return (Cow::Borrowed(poses), None);
+    }
     let mut groups: Vec<Vec<&PoseRecord>> = Vec::new();
     let mut index: std::collections::HashMap<(&str, usize, usize), usize> = std::collections::HashMap::new();
     for p in poses {
@@ -61,7 +76,7 @@ pub fn average(kinds: &[&'static dyn LoopKind], poses: &[PoseRecord]) -> (Vec<Po
         }
     }
     if groups.iter().all(|g| g.len() == 1) {
-        return (poses.to_vec(), None);
+        return (Cow::Borrowed(poses), None);
     }
     let (mut point_ss, mut point_dof, mut angle_ss, mut angle_dof) = (0.0, 0usize, 0.0, 0usize);
     let mut per_pose = Vec::new();
@@ -125,7 +140,7 @@ pub fn average(kinds: &[&'static dyn LoopKind], poses: &[PoseRecord]) -> (Vec<Po
         per_pose,
         samples_per_pose,
     };
-    (out, Some(stats))
+    (Cow::Owned(out), Some(stats))
 }
 
 /// A sentence offering the samples' scatter as the noise estimate, beside the stated one.

@@ -5,7 +5,7 @@
 
 use std::path::Path;
 
-use super::toml_errors::read_text;
+use super::toml_errors::{check_text, read_text};
 use super::units::Units;
 use crate::campaign::{Campaign, PoseRecord, Reading};
 use crate::error::{Error, Location, Result};
@@ -39,17 +39,24 @@ impl Columns {
     }
 }
 
-/// Reads a measurement CSV with the given columns.
+/// Reads a measurement CSV with the given columns. A single-block campaign is read as a
+/// stream (checked first as [`read_text`] checks it), so that memory holds the poses but
+/// never the whole text.
 pub fn load(path: &Path, cols: &Columns, units: &Units) -> Result<Campaign> {
-    let text = read_text(path)?;
-    parse(&text, path, cols, units)
+    if cols.mixed {
+        let text = read_text(path)?;
+        return parse(&text, path, cols, units);
+    }
+    let blank = check_text(path)?;
+    let file = std::fs::File::open(path).map_err(|e| Error::input(Location::file(path), format!("cannot read file: {e}")))?;
+    parse_block(std::io::BufReader::with_capacity(1 << 16, file), blank, path, cols, units, 0)
 }
 
 /// Parses measurement CSV text (see [`load`]). In a mixed campaign every row names its
 /// block in the `block` column and carries that block's columns (others may be empty).
 pub fn parse(text: &str, path: &Path, cols: &Columns, units: &Units) -> Result<Campaign> {
     if !cols.mixed {
-        return parse_block(text, path, cols, units, 0);
+        return parse_block(text.as_bytes(), text.trim().is_empty(), path, cols, units, 0);
     }
     let (mut rdr, headers) = open_csv(text, path)?;
     let Some(bcol) = headers.iter().position(|h| h == "block") else {
@@ -102,7 +109,7 @@ pub fn parse(text: &str, path: &Path, cols: &Columns, units: &Units) -> Result<C
         };
         // Lines of the block's own text map back to the file's lines.
         let map = |l: usize| if l >= 2 { block_rows.get(l - 2).map_or(l, |r| r.0) } else { l };
-        let c = parse_block(&sub_text, path, &sub_cols, units, b).map_err(|e| match e {
+        let c = parse_block(sub_text.as_bytes(), sub_text.trim().is_empty(), path, &sub_cols, units, b).map_err(|e| match e {
             Error::Input { mut location, message } => {
                 location.line = location.line.map(map);
                 Error::input(location, format!("{message} (block `{}`)", names[b]))
@@ -135,17 +142,18 @@ struct ReadingCells {
     cells: Vec<(std::result::Result<usize, f64>, ColumnUnit, String)>,
 }
 
-/// Parses the rows of block `block` (the only block of `cols`).
-fn parse_block(text: &str, path: &Path, cols: &Columns, units: &Units, block: usize) -> Result<Campaign> {
+/// Parses the rows of block `block` (the only block of `cols`) from `text`, `blank` when it
+/// is empty or blank.
+fn parse_block(text: impl std::io::Read, blank: bool, path: &Path, cols: &Columns, units: &Units, block: usize) -> Result<Campaign> {
     let kind = cols.blocks[0].1;
     let joint_types = &cols.joint_types;
-    if text.trim().is_empty() {
+    if blank {
         return Err(Error::input(
             Location::file(path).line(1),
             "the file is empty (expected a header row and one row per pose)",
         ));
     }
-    let (mut rdr, headers) = open_csv(text, path)?;
+    let (mut rdr, headers) = open_csv_reader(text, path)?;
     check_header(&headers, path)?;
     let col = |name: &str| headers.iter().position(|h| h == name);
     let n = joint_types.len();
@@ -314,7 +322,12 @@ fn parse_block(text: &str, path: &Path, cols: &Columns, units: &Units, block: us
 /// A CSV reader over `text` (cells trimmed) and its header row; `path` names the file in
 /// the error when the header cannot be read.
 pub(crate) fn open_csv<'a>(text: &'a str, path: &Path) -> Result<(csv::Reader<&'a [u8]>, csv::StringRecord)> {
-    let mut rdr = csv::ReaderBuilder::new().trim(csv::Trim::All).from_reader(text.as_bytes());
+    open_csv_reader(text.as_bytes(), path)
+}
+
+/// [`open_csv`] over any reader.
+fn open_csv_reader<R: std::io::Read>(text: R, path: &Path) -> Result<(csv::Reader<R>, csv::StringRecord)> {
+    let mut rdr = csv::ReaderBuilder::new().trim(csv::Trim::All).from_reader(text);
     let headers = rdr
         .headers()
         .map_err(|e| Error::input(Location::file(path).line(1), format!("cannot read the header row: {e}")))?

@@ -9,8 +9,9 @@ use toml::Spanned;
 use super::text::{column_of, line_of};
 use crate::error::{Error, Location, Result};
 
-/// Reads a file, naming it when it cannot be read.
-pub fn read_text(path: &Path) -> Result<String> {
+/// The checks [`read_text`] makes before reading: a regular file within the size loopcal
+/// reads.
+fn check_readable(path: &Path) -> Result<()> {
     let fail = |why: String| Error::input(Location::file(path), why);
     let meta = std::fs::metadata(path).map_err(|e| fail(format!("cannot read file: {e}")))?;
     if !meta.is_file() {
@@ -23,6 +24,66 @@ pub fn read_text(path: &Path) -> Result<String> {
             MAX_FILE_BYTES >> 30
         )));
     }
+    Ok(())
+}
+
+/// The error of a byte that is not UTF-8 after `newlines` line ends, at byte `column` of
+/// its line, as [`read_text`] words it.
+fn not_utf8(path: &Path, newlines: usize, column: usize) -> Error {
+    Error::input(
+        Location::file(path).line(newlines + 1),
+        format!("not UTF-8 text: an invalid byte at column {column} (save the file as UTF-8)"),
+    )
+}
+
+/// Checks, reading `path` in pieces (memory independent of its size), what [`read_text`]
+/// checks, with the same errors; returns whether the text is empty or blank.
+pub fn check_text(path: &Path) -> Result<bool> {
+    use std::io::Read;
+    let fail = |why: String| Error::input(Location::file(path), why);
+    check_readable(path)?;
+    let mut file = std::fs::File::open(path).map_err(|e| fail(format!("cannot read file: {e}")))?;
+    let mut buf = vec![0u8; 1 << 20];
+    // Bytes of an incomplete character carried to the next piece.
+    let mut carry = 0;
+    let (mut offset, mut newlines, mut line_start, mut blank) = (0usize, 0usize, 0usize, true);
+    loop {
+        let got = file.read(&mut buf[carry..]).map_err(|e| fail(format!("cannot read file: {e}")))?;
+        let len = carry + got;
+        let (valid, rest) = match std::str::from_utf8(&buf[..len]) {
+            Ok(t) => (t, 0),
+            Err(e) if e.error_len().is_none() && got > 0 => {
+                let at = e.valid_up_to();
+                (std::str::from_utf8(&buf[..at]).expect("valid prefix"), len - at)
+            }
+            Err(e) => {
+                let at = e.valid_up_to();
+                let piece = &buf[..at];
+                let nl = piece.iter().filter(|&&b| b == b'\n').count();
+                let start = piece.iter().rposition(|&b| b == b'\n').map_or(line_start, |i| offset + i + 1);
+                return Err(not_utf8(path, newlines + nl, offset + at - start + 1));
+            }
+        };
+        blank &= valid.trim().is_empty();
+        let bytes = valid.as_bytes();
+        newlines += bytes.iter().filter(|&&b| b == b'\n').count();
+        if let Some(i) = bytes.iter().rposition(|&b| b == b'\n') {
+            line_start = offset + i + 1;
+        }
+        let used = bytes.len();
+        offset += used;
+        if got == 0 {
+            return Ok(blank);
+        }
+        buf.copy_within(used..len, 0);
+        carry = rest;
+    }
+}
+
+/// Reads a file, naming it when it cannot be read.
+pub fn read_text(path: &Path) -> Result<String> {
+    let fail = |why: String| Error::input(Location::file(path), why);
+    check_readable(path)?;
     let bytes = std::fs::read(path).map_err(|e| fail(format!("cannot read file: {e}")))?;
     String::from_utf8(bytes).map_err(|e| {
         let at = e.utf8_error().valid_up_to();

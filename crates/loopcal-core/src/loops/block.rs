@@ -91,15 +91,33 @@ impl Block {
         }
         if let Some((jac, row0, free)) = jac {
             let nrobot = derivs.dp_dphi.len();
+            // Per row: its weight and the nonzero components of (d r / d p, d r / d ω),
+            // so that the many zeros of point rows cost nothing.
+            let mut weights = [0.0; super::local::MAX_ROWS];
+            let mut terms = [[(0usize, 0.0f64); 6]; super::local::MAX_ROWS];
+            let mut nterms = [0usize; super::local::MAX_ROWS];
+            for i in 0..l.rows {
+                weights[i] = self.weight(&l, i);
+                for (a, v) in l.dp[i].iter().chain(l.dw[i].iter()).enumerate() {
+                    if *v != 0.0 {
+                        terms[i][nterms[i]] = (a, *v);
+                        nterms[i] += 1;
+                    }
+                }
+            }
             for (c, &k) in free.iter().enumerate() {
+                let mut col = jac.column_mut(c);
                 for i in 0..l.rows {
-                    let w = self.weight(&l, i);
                     let v = if k < nrobot {
-                        l.dp[i].dot(&derivs.dp_dphi[k]) + l.dw[i].dot(&derivs.dw_dphi[k])
+                        let (dp, dw) = (&derivs.dp_dphi[k], &derivs.dw_dphi[k]);
+                        terms[i][..nterms[i]]
+                            .iter()
+                            .map(|&(a, t)| t * if a < 3 { dp[a] } else { dw[a - 3] })
+                            .sum()
                     } else {
                         (0..l.ntheta).find(|&j| l.theta[j] == k).map_or(0.0, |j| l.dtheta[i][j])
                     };
-                    jac[(row0 + i, c)] = v * w;
+                    col[row0 + i] = v * weights[i];
                 }
             }
         }
@@ -188,9 +206,11 @@ impl Loops {
     }
     /// Raw loop-closure errors of poses (see [`Block::pose_error_at`]).
     pub fn pose_errors(&self, model: &dyn Kinematics, phi: &[f64], poses: &[PoseRecord]) -> Vec<PoseError> {
+        use rayon::prelude::*;
         let ws = model.workspace(phi);
         poses
-            .iter()
+            .par_iter()
+            .with_min_len(512)
             .map(|p| self.block(p).pose_error_at(phi, &ws.frame(&p.q, p.tool), p))
             .collect()
     }
