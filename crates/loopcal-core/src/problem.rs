@@ -283,6 +283,7 @@ fn stack_rows(acc: Option<(DMatrix<f64>, DVector<f64>)>, a: DMatrix<f64>, b: DVe
             rhs.rows_mut(q.len(), b.len()).copy_from(&b);
             (m, rhs)
         }
+        None if a.nrows() >= n => (a, b),
         None => {
             let rows = a.nrows();
             let mut m = DMatrix::zeros(rows.max(n), n);
