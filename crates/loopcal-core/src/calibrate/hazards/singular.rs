@@ -28,8 +28,13 @@ pub const SINGULAR_RATIO: f64 = 1e-2;
 /// need at least twice its poses for that parameter.
 pub const INFORMATION_LOSS: f64 = std::f64::consts::SQRT_2;
 
-/// Poses screened before the whole campaign is (large campaigns).
-const SAMPLE: usize = 2000;
+/// Poses screened (evenly spaced) before the whole campaign is.
+const SAMPLE: usize = 200;
+
+/// Share of singular poses in the screened sample below which the campaign is taken to have
+/// fewer than half: with 200 poses a true half or more shows below 40 % with probability
+/// about 0.2 % (2.8 binomial standard errors).
+const SCREEN_SHARE: f64 = 0.4;
 
 /// Per pose of `poses` at values `phi`: `Some(joints)` when near-singular, with the joints
 /// (0-based) that take part in the motion that moves nothing (components of the smallest
@@ -104,7 +109,7 @@ pub fn warning(c: &Context) -> Option<String> {
     // A sample of at most SAMPLE poses first: most campaigns stop here, cheaply.
     let stride = n.div_ceil(SAMPLE);
     let sample: Vec<PoseRecord> = c.poses.iter().step_by(stride).cloned().collect();
-    if stride > 1 && 2 * singular_poses(c.model, c.estimate, &sample).iter().flatten().count() < sample.len() {
+    if stride > 1 && (singular_poses(c.model, c.estimate, &sample).iter().flatten().count() as f64) < SCREEN_SHARE * sample.len() as f64 {
         return None;
     }
     let flags = singular_poses(c.model, c.estimate, c.poses);
