@@ -19,7 +19,8 @@ use rayon::prelude::*;
 use statrs::distribution::{ChiSquared, ContinuousCDF, Normal};
 
 use crate::campaign::PoseRecord;
-use crate::estimate::Report;
+use crate::estimate::{robust, Report};
+use crate::geometry::fit::median;
 use crate::problem::CalibrationProblem;
 
 /// Family-wise probability of a false flag in a clean campaign.
@@ -94,15 +95,7 @@ pub fn threshold(n: usize) -> f64 {
 /// Each pose's squared whitened residual and its rows, robust weights taken out.
 pub fn pose_squares(problem: &CalibrationProblem, report: &Report) -> Vec<(f64, usize)> {
     let weights = report.robust.as_ref().map(|r| &r.weights);
-    (0..problem.poses.len())
-        .map(|i| {
-            let rows = problem.rows_of(i);
-            let c = rows.len();
-            let s = report.residuals.rows(rows.start, c).norm_squared();
-            let w = weights.map_or(1.0, |w| w[i]);
-            (if w > 0.0 { s / w } else { s }, c)
-        })
-        .collect()
+    robust::pose_squares(problem, &report.residuals, |i| weights.map_or(1.0, |w| w[i]))
 }
 
 /// The outlier diagnostics of the fit `report` of `problem` with `n` free parameters.
@@ -207,18 +200,6 @@ pub fn inlier_cost(problem: &CalibrationProblem, report: &Report, outliers: &Out
         .enumerate()
         .filter(|(i, _)| !outliers.flagged_index.contains(i))
         .fold((0.0, 0), |(s, r), (_, &(si, c))| (s + si, r + c))
-}
-
-fn median(mut v: Vec<f64>) -> f64 {
-    let n = v.len();
-    let (below, mid, _) = v.select_nth_unstable_by(n / 2, f64::total_cmp);
-    let mid = *mid;
-    if n % 2 == 1 {
-        mid
-    } else {
-        // The mean of the two middle order statistics.
-        0.5 * (below.iter().cloned().max_by(f64::total_cmp).unwrap_or(mid) + mid)
-    }
 }
 
 #[cfg(test)]

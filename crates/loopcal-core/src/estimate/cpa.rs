@@ -30,6 +30,7 @@ use super::sweeps::{rows, sweeps, Row};
 use super::{AxisEstimate, DeriveInput, Derived, Estimator, Input, Report};
 use crate::error::{Error, Location, Result, Source};
 use crate::geometry::circle::{fit_circle, fit_line, AxisFit, PLANARITY_FACTOR};
+use crate::geometry::fit::median;
 use crate::geometry::rotation::perpendicular_pair;
 use crate::geometry::rotation::rpy_of;
 use crate::model::axes::{JointAxis, DIFFERENCE_STEP};
@@ -160,19 +161,6 @@ impl Line {
 /// The measured point of a record, if its kind measures one.
 fn point_of(input: &DeriveInput, r: &crate::campaign::PoseRecord) -> Option<Vector3<f64>> {
     input.loops.block(r).kind.measured_point(&r.reading)
-}
-
-/// Median of values.
-fn median(mut v: Vec<f64>) -> f64 {
-    v.sort_by(f64::total_cmp);
-    let n = v.len();
-    if n == 0 {
-        0.0
-    } else if n % 2 == 1 {
-        v[n / 2]
-    } else {
-        0.5 * (v[n / 2 - 1] + v[n / 2])
-    }
 }
 
 /// What the arm is assembled from: the data, q* and the nominal arm; once the centre's

@@ -19,7 +19,10 @@
 //! comes from the poses not flagged as outliers ([`crate::calibrate::outliers`]), so that
 //! the outliers neither add information nor inflate the scatter.
 
+use nalgebra::DVector;
+
 use super::{Estimator, Input, Report};
+use crate::problem::CalibrationProblem;
 
 /// Most reweighting rounds per loss.
 pub const MAX_ROUNDS: usize = 50;
@@ -114,19 +117,24 @@ pub struct RobustFit {
     pub objective: f64,
 }
 
-/// Each pose's squared whitened residual as the estimator weighted it, the robust factor
-/// taken out again: from the rows of `report` (solved with sqrt-weights `sqrt_w`).
-fn pose_squares(input: &Input, report: &Report, sqrt_w: Option<&[f64]>) -> Vec<(f64, usize)> {
-    let p = input.problem;
-    (0..p.poses.len())
+/// Each pose's squared whitened residual among `residuals` (the rows of `problem`, as the
+/// estimator weighted them) with its robust weight `weight(i)` taken out again, and its
+/// number of rows.
+pub fn pose_squares(problem: &CalibrationProblem, residuals: &DVector<f64>, weight: impl Fn(usize) -> f64) -> Vec<(f64, usize)> {
+    (0..problem.poses.len())
         .map(|i| {
-            let rows = p.rows_of(i);
+            let rows = problem.rows_of(i);
             let c = rows.len();
-            let s = report.residuals.rows(rows.start, c).norm_squared();
-            let w = sqrt_w.map_or(1.0, |w| w[i] * w[i]);
-            (if w > 0.0 { s / w } else { 0.0 }, c)
+            let s = residuals.rows(rows.start, c).norm_squared();
+            let w = weight(i);
+            (if w > 0.0 { s / w } else { s }, c)
         })
         .collect()
+}
+
+/// [`pose_squares`] of a round solved with sqrt-weights `sqrt_w`.
+fn round_squares(input: &Input, report: &Report, sqrt_w: Option<&[f64]>) -> Vec<(f64, usize)> {
+    pose_squares(input.problem, &report.residuals, |i| sqrt_w.map_or(1.0, |w| w[i] * w[i]))
 }
 
 /// Runs `estimator` under `loss` (module documentation): the plain fit first, then
@@ -149,7 +157,7 @@ pub fn solve(estimator: &dyn Estimator, input: &Input, loss: RobustLoss) -> Repo
         let stage = RobustLoss { loss: stage, ..loss };
         settled = false;
         for _ in 0..MAX_ROUNDS {
-            let squares = pose_squares(input, &report, sqrt_w.as_deref());
+            let squares = round_squares(input, &report, sqrt_w.as_deref());
             let next: Vec<f64> = squares
                 .iter()
                 .map(|&(s, c)| stage.weight((s / c.max(1) as f64).sqrt()).sqrt())
@@ -179,7 +187,7 @@ pub fn solve(estimator: &dyn Estimator, input: &Input, loss: RobustLoss) -> Repo
             }
         }
     }
-    let squares = pose_squares(input, &report, sqrt_w.as_deref());
+    let squares = round_squares(input, &report, sqrt_w.as_deref());
     let weights: Vec<f64> = sqrt_w.map_or_else(|| vec![1.0; squares.len()], |w| w.iter().map(|v| v * v).collect());
     let objective = squares.iter().map(|&(s, c)| loss.rho(s, c)).sum();
     if report.converged && !settled {

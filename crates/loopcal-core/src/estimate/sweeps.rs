@@ -26,8 +26,13 @@ pub const DRIFT_FALSE_ALARM: f64 = 1e-4;
 /// stays within with probability at least 1 - [`DRIFT_FALSE_ALARM`] (the Gaussian tail
 /// bound P(|x| > z sigma) <= exp(-z^2/2), summed over the readings); at least [`DRIFT_MIN`].
 pub fn drift_limit(sigma: f64, readings: usize) -> f64 {
+    noise_spread(sigma, readings).max(DRIFT_MIN)
+}
+
+/// [`drift_limit`] without its floor: 2 sigma sqrt(2 ln(readings / DRIFT_FALSE_ALARM)).
+pub fn noise_spread(sigma: f64, readings: usize) -> f64 {
     let z = (2.0 * (readings.max(1) as f64 / DRIFT_FALSE_ALARM).ln()).sqrt();
-    (2.0 * z * sigma).max(DRIFT_MIN)
+    2.0 * z * sigma
 }
 
 /// One configuration of the campaign: a row's joint readings and its markers' records.

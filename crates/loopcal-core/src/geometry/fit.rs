@@ -8,6 +8,21 @@ pub fn centroid(points: &[Vector3<f64>]) -> Vector3<f64> {
     points.iter().sum::<Vector3<f64>>() / points.len().max(1) as f64
 }
 
+/// Median of values (0 for none): the middle order statistic, or the mean of the two.
+pub fn median(mut v: Vec<f64>) -> f64 {
+    let n = v.len();
+    if n == 0 {
+        return 0.0;
+    }
+    let (below, mid, _) = v.select_nth_unstable_by(n / 2, f64::total_cmp);
+    let mid = *mid;
+    if n % 2 == 1 {
+        mid
+    } else {
+        0.5 * (below.iter().cloned().max_by(f64::total_cmp).unwrap_or(mid) + mid)
+    }
+}
+
 /// Principal axes of points: (centroid, eigenvectors of the scatter matrix sorted by
 /// decreasing spread). The first is the total-least-squares line direction, the last the
 /// total-least-squares plane normal.

@@ -34,6 +34,7 @@ pub fn line_of(text: &str, offset: usize) -> usize {
 
 /// Line numbers of byte offsets in one text, each in O(log lines) after one pass over the
 /// text ([`line_of`] counts from the start at every call: quadratic over a long file).
+#[derive(Debug)]
 pub struct LineIndex {
     /// Byte offset of every newline.
     newlines: Vec<usize>,

@@ -88,12 +88,9 @@ pub fn read_text(path: &Path) -> Result<String> {
     String::from_utf8(bytes).map_err(|e| {
         let at = e.utf8_error().valid_up_to();
         let bytes = e.as_bytes();
-        let line = bytes[..at].iter().filter(|&&b| b == b'\n').count() + 1;
+        let newlines = bytes[..at].iter().filter(|&&b| b == b'\n').count();
         let column = at - bytes[..at].iter().rposition(|&b| b == b'\n').map_or(0, |i| i + 1) + 1;
-        Error::input(
-            Location::file(path).line(line),
-            format!("not UTF-8 text: an invalid byte at column {column} (save the file as UTF-8)"),
-        )
+        not_utf8(path, newlines, column)
     })
 }
 

@@ -25,7 +25,7 @@ use std::path::Path;
 
 use nalgebra::Vector3;
 
-use super::text::{escape_markup, shortest};
+use super::text::{escape_markup, shortest, LineIndex};
 use super::toml_errors::read_text;
 use crate::error::{Error, Location, Result};
 use crate::model::convert::serial_to_chain;
@@ -427,17 +427,16 @@ impl Element {
 #[derive(Debug)]
 struct Document {
     elements: Vec<Element>,
-    /// Byte offsets of the line starts.
-    line_starts: Vec<usize>,
+    /// Line numbers of byte offsets.
+    lines: LineIndex,
 }
 
 impl Document {
     /// Scans `xml`; malformed markup is an error naming `path` and the line.
     fn scan(xml: &str, path: &Path) -> Result<Document> {
-        let line_starts: Vec<usize> = std::iter::once(0).chain(xml.match_indices('\n').map(|(i, _)| i + 1)).collect();
         let mut doc = Document {
             elements: Vec::new(),
-            line_starts,
+            lines: LineIndex::new(xml),
         };
         let b = xml.as_bytes();
         let bad = |doc: &Document, at: usize, msg: String| {
@@ -660,7 +659,7 @@ impl Document {
 
     /// 1-based line of byte offset `at`.
     fn line_of(&self, at: usize) -> usize {
-        self.line_starts.partition_point(|&s| s <= at)
+        self.lines.line(at)
     }
 
     /// Indices of the children of the root element named `tag` with `name="name"`.

@@ -6,21 +6,18 @@
 
 use super::Context;
 use crate::campaign::PoseRecord;
+use crate::estimate::sweeps::noise_spread;
 
 /// Readings of one joint that stay within this spread (rad or m) never move whatever the
 /// noise: the resolution of readings written as decimal text.
 pub const STILL_FLOOR: f64 = 1e-9;
 
-/// Probability that noise alone spreads the readings of a still joint beyond
-/// [`still_spread`] (the rule of circle point analysis, exchange format).
-pub const STILL_PROBABILITY: f64 = 1e-4;
-
-/// Largest spread (max - min) of `n` readings of a still joint with noise `sigma`:
-/// 2 sigma sqrt(2 ln(n / 1e-4)) (each reading stays within half of it of the mean with
-/// probability at least 1 - 1e-4 over all n), and at least [`STILL_FLOOR`].
+/// Largest spread (max - min) of `n` readings of a still joint with noise `sigma`: the
+/// rule of circle point analysis ([`noise_spread`], 2 sigma sqrt(2 ln(n / 1e-4)): each
+/// reading stays within half of it of the mean with probability at least 1 - 1e-4 over
+/// all n), and at least [`STILL_FLOOR`].
 pub fn still_spread(sigma: f64, n: usize) -> f64 {
-    let t = 2.0 * sigma.max(0.0) * (2.0 * (n.max(1) as f64 / STILL_PROBABILITY).ln()).sqrt();
-    t.max(STILL_FLOOR)
+    noise_spread(sigma.max(0.0), n).max(STILL_FLOOR)
 }
 
 /// A joint that does not move: its index (0-based), mean reading and spread (SI).
