@@ -302,6 +302,10 @@ fn stack_rows(acc: Option<(DMatrix<f64>, DVector<f64>)>, a: DMatrix<f64>, b: DVe
 /// Poses per block of the streaming QR.
 const QR_CHUNK: usize = 64;
 
+/// Smallest eigenvalue of the column-scaled normal matrix for which R is taken from the
+/// normal equations (1/cond(J)^2: cond(J) up to 10^4).
+pub const NORMAL_PIVOT: f64 = 1e-8;
+
 impl CalibrationProblem<'_> {
     /// The triangular factor R of the whitened Jacobian J = Q R at all-parameter values
     /// `phi` and Q^T r for residuals `r`, accumulated block by block (a tall-skinny QR:
@@ -318,7 +322,68 @@ impl CalibrationProblem<'_> {
     }
 
     /// As [`Self::factor_at`] for the poses' rows only (`r` may hold just those).
+    ///
+    /// When the column-scaled normal matrix is well conditioned (its smallest eigenvalue at
+    /// least [`NORMAL_PIVOT`], so a condition number of J below about 10^4), R comes from the normal equations: R = L^T D with D^-1 J^T J D^-1 = L L^T,
+    /// D = diag(|J_k|), and Q^T r = R^-T J^T r; the relative error of R is then below
+    /// cond(J)^2 eps, about 10^-8, while the Gram blocks J_b^T J_b are matrix products
+    /// (several times faster than reflections). Otherwise, and for a rank-deficient J, the
+    /// Householder QR below, which is exact to eps cond(J).
     pub fn data_factor_at(&self, phi: &[f64], r: &DVector<f64>) -> (DMatrix<f64>, DVector<f64>) {
+        match self.normal_factor_at(phi, r) {
+            Some(f) => f,
+            None => self.householder_factor_at(phi, r),
+        }
+    }
+
+    /// R and Q^T r from the normal equations (see [`Self::data_factor_at`]), or `None` when
+    /// they are not well enough conditioned.
+    fn normal_factor_at(&self, phi: &[f64], r: &DVector<f64>) -> Option<(DMatrix<f64>, DVector<f64>)> {
+        let n = self.free.len();
+        let np = self.poses.len();
+        if n == 0 || self.pose_rows() < n {
+            return None;
+        }
+        let ws = self.model.workspace(phi);
+        let ws = &*ws;
+        let leaf = |c: usize| {
+            let range = c * QR_CHUNK..((c + 1) * QR_CHUNK).min(np);
+            let (r0, r1) = (self.offsets[range.start], self.offsets[range.end]);
+            let mut rl = vec![0.0; r1 - r0];
+            let mut jl = DMatrix::zeros(r1 - r0, n);
+            self.evaluate_range(ws, range, &mut rl, Some(&mut jl));
+            let jt = jl.transpose();
+            (&jt * &jl, jt * r.rows(r0, r1 - r0))
+        };
+        let add = |(ga, ba): (DMatrix<f64>, DVector<f64>), (gb, bb): (DMatrix<f64>, DVector<f64>)| (ga + gb, ba + bb);
+        let zero = || (DMatrix::zeros(n, n), DVector::zeros(n));
+        let leaves = 0..np.div_ceil(QR_CHUNK);
+        let (gram, jtr) = if np < 4 * QR_CHUNK {
+            leaves.map(leaf).fold(zero(), add)
+        } else {
+            leaves.into_par_iter().map(leaf).reduce(zero, add)
+        };
+        let d = DVector::from_iterator(n, (0..n).map(|k| gram[(k, k)].sqrt()));
+        if !d.iter().all(|v| v.is_finite() && *v > 0.0) {
+            return None;
+        }
+        let scaled = DMatrix::from_fn(n, n, |i, j| gram[(i, j)] / (d[i] * d[j]));
+        // The smallest eigenvalue, not a Cholesky pivot: a pivot can be far larger.
+        if scaled.symmetric_eigenvalues().min() < NORMAL_PIVOT {
+            return None;
+        }
+        let l = scaled.cholesky()?.unpack();
+        let mut rf = l.transpose();
+        for j in 0..n {
+            rf.column_mut(j).scale_mut(d[j]);
+        }
+        let qtr = rf.tr_solve_upper_triangular(&jtr)?;
+        Some((rf, qtr))
+    }
+
+    /// R and Q^T r by the block-wise Householder QR (see [`Self::factor_at`]), whatever
+    /// the conditioning: for rank decisions, where J is rank-deficient by design.
+    pub fn householder_factor_at(&self, phi: &[f64], r: &DVector<f64>) -> (DMatrix<f64>, DVector<f64>) {
         let n = self.free.len();
         let np = self.poses.len();
         let ws = self.model.workspace(phi);

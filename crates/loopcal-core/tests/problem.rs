@@ -142,3 +142,50 @@ fn streaming_factor_matches_the_full_jacobian() {
         assert!((jv - j.rows(0, p.pose_rows()) * &v).norm() < 1e-12 * (1.0 + j.norm()));
     }
 }
+
+/// The normal-equation factor (taken when the scaled J^T J is well conditioned) gives the
+/// Householder factor's least-squares step and normal matrix; a rank-deficient J (a
+/// repeated column) is refused and gets the Householder factor itself.
+#[test]
+fn normal_equation_factor_agrees_with_householder_and_refuses_rank_deficiency() {
+    let s = setup::parse(
+        include_str!("../../../examples/puma560/setup.toml"),
+        std::path::Path::new("examples/puma560/setup.toml"),
+    )
+    .unwrap();
+    let sim = simulate(
+        &s.spec,
+        &SimOptions {
+            poses: 400,
+            ..Default::default()
+        },
+    );
+    let calib = Campaign::of(sim.calibration);
+    let prepared = prepare(&s.spec, &calib, None).unwrap();
+    let free: Vec<usize> = (6..20).collect();
+    let p = CalibrationProblem::new(
+        &*prepared.model,
+        &prepared.loops,
+        &calib.poses,
+        prepared.layout.nominal(),
+        free.clone(),
+    );
+    let phi = p.full(&p.start());
+    let r = p.residuals_at(&phi);
+    let (rn, qn) = p.data_factor_at(&phi, &r);
+    let (rh, qh) = p.householder_factor_at(&phi, &r);
+    // Normal-equation R has a positive diagonal; Householder's need not.
+    assert!((0..free.len()).all(|k| rn[(k, k)] > 0.0), "the normal-equation path was taken");
+    let (gn, gh) = (rn.transpose() * &rn, rh.transpose() * &rh);
+    assert!((&gn - &gh).norm() < 1e-10 * gh.norm());
+    let xn = rn.solve_upper_triangular(&qn).unwrap();
+    let xh = rh.solve_upper_triangular(&qh).unwrap();
+    assert!((&xn - &xh).norm() < 1e-8 * xh.norm(), "{} vs {}", xn.norm(), xh.norm());
+    // A repeated column: refused, so the factor is the Householder one exactly.
+    let mut twice = free.clone();
+    twice.push(free[3]);
+    let q = CalibrationProblem::new(&*prepared.model, &prepared.loops, &calib.poses, prepared.layout.nominal(), twice);
+    let (ra, _) = q.data_factor_at(&phi, &r);
+    let (rb, _) = q.householder_factor_at(&phi, &r);
+    assert_eq!(ra, rb);
+}

@@ -156,8 +156,9 @@ pub fn rank_select(
     let probe = CalibrationProblem::new(model, loops, poses, phi.to_vec(), cand.to_vec());
     // Identifiability from the triangular factor R of J: same inner products (J^T J =
     // R^T R), so the same decisions and combinations, at O(n^2) memory.
-    // Only R is used: no residuals needed for Q^T r.
-    let (j0, _) = probe.data_factor_at(phi, &DVector::zeros(probe.pose_rows()));
+    // Only R is used: no residuals needed for Q^T r. Householder, not the normal
+    // equations: the candidates are often rank-deficient together.
+    let (j0, _) = probe.householder_factor_at(phi, &DVector::zeros(probe.pose_rows()));
     let max_std: Vec<f64> = cand
         .iter()
         .map(|&k| {

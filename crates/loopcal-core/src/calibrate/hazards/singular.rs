@@ -78,8 +78,8 @@ pub fn singular_poses(model: &dyn Kinematics, phi: &[f64], poses: &[PoseRecord])
 /// poses do not determine every free parameter), column-scaled by `scale`.
 fn variances(c: &Context, poses: &[PoseRecord], scale: &DVector<f64>) -> Option<DVector<f64>> {
     let problem = CalibrationProblem::new(c.model, c.loops, poses, c.estimate.to_vec(), c.free.to_vec());
-    let r = problem.residuals_at(c.estimate);
-    let (rf, _) = problem.data_factor_at(c.estimate, &r);
+    // Only R is used: no residuals needed for Q^T r.
+    let (rf, _) = problem.data_factor_at(c.estimate, &DVector::zeros(problem.pose_rows()));
     let n = c.free.len();
     let mut info = rf.transpose() * &rf;
     for i in 0..n {
@@ -154,8 +154,7 @@ pub fn warning(c: &Context) -> Option<String> {
     };
     // Column scale of the whole campaign's information, for a well-conditioned comparison.
     let all_problem = CalibrationProblem::new(c.model, c.loops, c.poses, c.estimate.to_vec(), c.free.to_vec());
-    let r = all_problem.residuals_at(c.estimate);
-    let (rf, _) = all_problem.data_factor_at(c.estimate, &r);
+    let (rf, _) = all_problem.data_factor_at(c.estimate, &DVector::zeros(all_problem.pose_rows()));
     let scale = DVector::from_iterator(c.free.len(), (0..c.free.len()).map(|k| rf.column(k).norm().max(f64::MIN_POSITIVE)));
     let all = variances(c, c.poses, &scale)?;
     let Some(reg) = (!regular.is_empty()).then(|| variances(c, &regular, &scale)).flatten() else {
