@@ -299,3 +299,25 @@ fn input_noise_weighting_gives_honest_errors_with_noisy_joints() {
     assert!((mean(&vf_w) - 1.0).abs() < 0.15, "weighted variance factor {}", mean(&vf_w));
     assert!((rms(&z_w) - 1.0).abs() < 0.15, "weighted z rms {}", rms(&z_w));
 }
+
+/// Above `PREFIT_POSES` the pre-fit sees a spread sample; the full fit still ends at the
+/// exact solution on noise-free data.
+#[test]
+fn a_large_campaigns_sampled_prefit_still_reaches_the_exact_solution() {
+    let s = load("puma560_dh.toml");
+    let poses = 3 * loopcal_core::calibrate::PREFIT_POSES;
+    let sim = simulate(
+        &s.spec,
+        &SimOptions {
+            poses,
+            validation_poses: 40,
+            seed: 17,
+            noise_free: true,
+            ..Default::default()
+        },
+    );
+    let o = run(&s, &sim);
+    assert!(o.solve.converged, "{:?}", o.solve.termination);
+    let va = o.validation.as_ref().unwrap().1.rms;
+    assert!(va < 1e-9, "validation rms after {va} m");
+}

@@ -130,7 +130,16 @@ impl Outcome {
 /// nominal (a well-posed fit), so that the identifiability of the robot's own parameters is
 /// judged at a sensible tool point and constraint rather than at rough guesses (a tool
 /// guess on the last axis hides that joint's offset). Returns the start of the full fit.
+///
+/// Only a start: on a large campaign it fits [`PREFIT_POSES`] poses evenly spread through
+/// it (the frames' few parameters are well determined by them, and the full fit moves them
+/// again), so that its cost does not grow with the campaign.
 fn prefit(spec: &Spec, p: &prepare::Prepared, poses: &[PoseRecord], cand: &[usize], rows: usize) -> Result<Vec<f64>> {
+    let sample = spread_sample(poses, PREFIT_POSES);
+    let (poses, rows) = match &sample {
+        Some(s) => (&s[..], s.iter().map(|q| p.loops.block(q).equations()).sum()),
+        None => (poses, rows),
+    };
     let phi = p.layout.nominal();
     let frames: Vec<usize> = cand
         .iter()
@@ -159,6 +168,15 @@ fn prefit(spec: &Spec, p: &prepare::Prepared, poses: &[PoseRecord], cand: &[usiz
     let pre = levenberg_marquardt(&rigid, &rigid.start(), &opts);
     let moved_sanely = rigid.full(&pre.x).iter().zip(&phi).all(|(a, b)| (a - b).abs() < 10.0);
     Ok(if pre.converged() && moved_sanely { rigid.full(&pre.x) } else { phi })
+}
+
+/// Poses the pre-fit uses at most.
+pub const PREFIT_POSES: usize = 256;
+
+/// At most `max` of `poses`, evenly spread through the campaign (every k-th, so mixed
+/// blocks and tools keep their shares); `None` when there are no more than `max`.
+fn spread_sample(poses: &[PoseRecord], max: usize) -> Option<Vec<PoseRecord>> {
+    (poses.len() > max).then(|| (0..max).map(|i| poses[i * poses.len() / max].clone()).collect())
 }
 
 /// Stage "covariance": from the estimator's factor of the data rows with the priors' rows
@@ -558,4 +576,35 @@ pub fn z_scores(outcome: &Outcome, truth: &[f64]) -> Vec<(String, f64)> {
 /// Whitened residuals of `phi` on `poses`, for diagnostics.
 pub fn whitened_residuals(model: &dyn Kinematics, loops: &Loops, phi: &[f64], poses: &[PoseRecord]) -> DVector<f64> {
     CalibrationProblem::new(model, loops, poses, phi.to_vec(), vec![]).residuals_at(phi)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::campaign::Reading;
+
+    fn pose(i: usize) -> PoseRecord {
+        PoseRecord {
+            id: i.to_string(),
+            line: i + 2,
+            q: vec![i as f64],
+            reading: Reading::none(),
+            tool: 0,
+            block: 0,
+            target: None,
+            joint: None,
+        }
+    }
+
+    #[test]
+    fn spread_sample_takes_evenly_spaced_distinct_poses() {
+        let poses: Vec<PoseRecord> = (0..1000).map(pose).collect();
+        assert!(spread_sample(&poses[..256], 256).is_none());
+        let s = spread_sample(&poses, 256).unwrap();
+        assert_eq!(s.len(), 256);
+        let idx: Vec<usize> = s.iter().map(|p| p.q[0] as usize).collect();
+        assert_eq!(idx[0], 0);
+        assert!(idx.windows(2).all(|w| w[1] > w[0] && w[1] - w[0] <= 4));
+        assert!(*idx.last().unwrap() >= 995);
+    }
 }
