@@ -51,18 +51,27 @@ pub fn pose_error(problem: &CalibrationProblem, phi: &[f64], cov: &DMatrix<f64>,
     use rayon::prelude::*;
     let ws = problem.model.workspace(phi);
     let ws = &*ws;
-    // Chunks in parallel, their sums added in order (the same result on any thread count).
+    // sum_i tr(J_i C J_i^T) = <sum_i J_i^T J_i, C>: per chunk of poses, their rows stacked
+    // and one matrix product. Chunks in parallel, their sums added in order (the same
+    // result on any thread count).
+    let n = problem.free.len();
     let parts: Vec<f64> = poses
         .par_chunks(64)
         .map(|chunk| {
             let mut d = FrameDerivatives::for_model(problem.model);
-            chunk
+            let blocks: Vec<DMatrix<f64>> = chunk
                 .iter()
-                .map(|p| {
-                    let j = problem.loops.block(p).metres_jacobian(ws, p, &mut d, &problem.free);
-                    (&j * cov * j.transpose()).trace()
-                })
-                .sum::<f64>()
+                .map(|p| problem.loops.block(p).metres_jacobian(ws, p, &mut d, &problem.free))
+                .collect();
+            let rows = blocks.iter().map(|j| j.nrows()).sum();
+            let mut stacked = DMatrix::zeros(rows, n);
+            let mut row = 0;
+            for j in &blocks {
+                stacked.rows_mut(row, j.nrows()).copy_from(j);
+                row += j.nrows();
+            }
+            let gram = stacked.transpose() * &stacked;
+            gram.component_mul(cov).sum()
         })
         .collect();
     let sum: f64 = parts.iter().sum();
