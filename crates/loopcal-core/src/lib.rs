@@ -6,7 +6,9 @@
 //! phi, stacked over poses and solved by iterative least squares.
 //!
 //! Layers, each depending only on those before it: [`error`], [`params`], [`geometry`],
-//! [`lm`] (Levenberg–Marquardt on QR, for any least-squares problem),
+//! [`lm`] (Levenberg–Marquardt on QR, for any least-squares problem), [`planar`] (the
+//! heavy-load planar arm of seed 002: its equations, sensitivity, patterns, servo rounding,
+//! feedforward and simulator),
 //! [`model`] (kinematic models behind [`model::Kinematics`]), [`mechanism`] (the
 //! calibration index), [`campaign`], [`loops`] (loop kinds behind [`loops::LoopKind`]),
 //! [`problem`], [`analysis`], [`estimate`] (estimators behind [`estimate::Estimator`]),
@@ -27,6 +29,7 @@ pub mod mechanism;
 pub mod model;
 pub mod params;
 pub mod plan;
+pub mod planar;
 pub mod problem;
 pub mod sim;
 
