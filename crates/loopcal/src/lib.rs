@@ -10,6 +10,7 @@ pub mod compensate;
 pub mod convert;
 pub mod methods;
 pub mod montecarlo;
+pub mod pattern;
 pub mod plan;
 pub mod plots;
 pub mod progress;

@@ -9,7 +9,7 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
-use loopcal::{batch, bench, commands, compensate, convert, methods, montecarlo, plan, progress, study};
+use loopcal::{batch, bench, commands, compensate, convert, methods, montecarlo, pattern, plan, progress, study};
 use loopcal_core::io::setup;
 use loopcal_core::{sim, Error, Location};
 
@@ -160,6 +160,11 @@ enum Command {
         #[arg(long)]
         out: PathBuf,
     },
+    /// Calibration point patterns of the heavy-load planar arm (seed 002): concentric
+    /// circles, chessboard, triangle, trajectory; a CSV of targets x, y and, with --setup,
+    /// the joint angles q1..q3 of the nominal inverse kinematics.
+    #[command(subcommand)]
+    Pattern(pattern::Pattern),
     /// Simulated studies that reproduce a paper's comparison.
     #[command(subcommand)]
     Study(study::Study),
@@ -252,6 +257,7 @@ fn main() -> ExitCode {
         Command::Methods { poses, seeds } => methods::run(poses, seeds.max(1), quiet),
         Command::Compensate { calibrated, targets, out } => compensate::run(&calibrated, &targets, &out, quiet),
         Command::Plan(req) => plan::run(&req, quiet),
+        Command::Pattern(which) => pattern::run(&which, quiet),
         Command::Study(which) => study::run(&which, quiet),
     };
     match result {

@@ -686,6 +686,159 @@ font-family=\"sans-serif\"><rect x=\"0\" y=\"0\" width=\"{w}\" height=\"{h}\" fi
     s
 }
 
+/// One labelled line of [`lines`], in display units.
+pub struct Line<'a> {
+    /// Legend label.
+    pub label: &'a str,
+    /// Colour.
+    pub color: RGBColor,
+    /// Points (x, y), in drawing order.
+    pub points: &'a [(f64, f64)],
+}
+
+/// Several lines on common axes with a legend (trajectory errors along a path, error
+/// against a sweep variable), at most [`MAX_POSES`] points per line. `log_x` draws x on a log10 axis (values must be positive).
+pub fn lines(title: &str, xdesc: &str, ydesc: &str, series: &[Line], log_x: bool) -> String {
+    let fx = |x: f64| if log_x { x.max(1e-300).log10() } else { x };
+    let all = series.iter().flat_map(|l| l.points.iter());
+    let (x0, x1, top) = all.fold((f64::INFINITY, f64::NEG_INFINITY, 0.0f64), |(a, b, t), p| {
+        (a.min(fx(p.0)), b.max(fx(p.0)), if p.1.is_finite() { t.max(p.1) } else { t })
+    });
+    let (x0, x1) = if x1 > x0 { (x0, x1) } else { (x0 - 1.0, x0 + 1.0) };
+    let top = upper(top) * 1.25;
+    let frame = Frame {
+        size: (620, 330),
+        margin: 12,
+        y_area: 62,
+    };
+    let xfmt = move |v: &f64| if log_x { tick(&10f64.powf(*v)) } else { tick(v) };
+    chart(title, frame, (x0..x1, 0.0..top), Some(SeriesLabelPosition::UpperRight), |chart| {
+        mesh(chart, xdesc, ydesc, &xfmt, (8, 6));
+        for l in series {
+            let c = l.color;
+            // At most MAX_POSES points a line (every k-th, the last included).
+            let step = l.points.len().div_ceil(MAX_POSES).max(1);
+            let mut pts: Vec<(f64, f64)> = l
+                .points
+                .iter()
+                .step_by(step)
+                .map(|p| (fx(p.0), p.1))
+                .filter(|p| p.1.is_finite())
+                .collect();
+            if let Some(last) = l.points.last().filter(|_| (l.points.len() - 1) % step != 0) {
+                pts.push((fx(last.0), last.1));
+            }
+            if let Ok(s) = chart.draw_series(LineSeries::new(pts, c.stroke_width(2))) {
+                s.label(l.label)
+                    .legend(move |(x, y)| PathElement::new([(x, y), (x + 18, y)], c.stroke_width(2)));
+            }
+        }
+    })
+}
+
+/// A heat map of `values[i * x.len() + j]` (row i at `y[i]`, column j at `x[j]`) on a
+/// log10 colour scale centred on 1 (white: the reference value 1; red above, blue below,
+/// saturating at `span` decades), at most 60 cells per side (every k-th row and
+/// column drawn), with a colour bar; each cell's tooltip gives its coordinates and value.
+pub fn log_heatmap(title: &str, xdesc: &str, ydesc: &str, x: &[f64], y: &[f64], values: &[f64], span: f64) -> String {
+    const MAX_CELLS: usize = 60;
+    let (nx, ny) = (x.len(), y.len());
+    if nx == 0 || ny == 0 || values.len() != nx * ny {
+        return String::new();
+    }
+    let (sx, sy) = (nx.div_ceil(MAX_CELLS), ny.div_ceil(MAX_CELLS));
+    let cols: Vec<usize> = (0..nx).step_by(sx).collect();
+    let rows: Vec<usize> = (0..ny).step_by(sy).collect();
+    let cell = (420.0 / cols.len().max(rows.len()) as f64).clamp(3.0, 40.0);
+    let (left, top) = (70.0, 34.0);
+    let (w_side, h_side) = (cell * cols.len() as f64, cell * rows.len() as f64);
+    let bar_x = left + w_side + 24.0;
+    let (w, h) = ((bar_x + 16.0 + 60.0).ceil(), (top + h_side + 52.0).ceil());
+    let colour = |v: f64| diverging(if v > 0.0 { v.log10() / span } else { f64::NAN });
+    let mut s = String::new();
+    let _ = write!(
+        s,
+        "<svg width=\"{w}\" height=\"{h}\" viewBox=\"0 0 {w} {h}\" xmlns=\"http://www.w3.org/2000/svg\" \
+font-family=\"sans-serif\"><rect x=\"0\" y=\"0\" width=\"{w}\" height=\"{h}\" fill=\"#ffffff\"/>\n\
+<text x=\"{}\" y=\"20\" text-anchor=\"middle\" font-size=\"13.7\">{}</text>\n",
+        left + w_side / 2.0,
+        esc(title)
+    );
+    for (r, &i) in rows.iter().enumerate() {
+        for (c, &j) in cols.iter().enumerate() {
+            let v = values[i * nx + j];
+            let (cr, cg, cb) = colour(v);
+            let _ = writeln!(
+                s,
+                "<rect x=\"{:.2}\" y=\"{:.2}\" width=\"{:.2}\" height=\"{:.2}\" fill=\"#{cr:02x}{cg:02x}{cb:02x}\"><title>{} = {}, {} = {}: {:.4}</title></rect>",
+                left + c as f64 * cell,
+                top + h_side - (r + 1) as f64 * cell,
+                cell + 0.2,
+                cell + 0.2,
+                esc(xdesc),
+                tick(&x[j]),
+                esc(ydesc),
+                tick(&y[i]),
+                v
+            );
+        }
+    }
+    let _ = writeln!(
+        s,
+        "<rect x=\"{left}\" y=\"{top}\" width=\"{w_side}\" height=\"{h_side}\" fill=\"none\" stroke=\"#333\"/>"
+    );
+    // Axis end labels and descriptions.
+    let _ = writeln!(
+        s,
+        "<text x=\"{left}\" y=\"{}\" font-size=\"11\">{}</text><text x=\"{}\" y=\"{}\" font-size=\"11\" text-anchor=\"end\">{}</text>\
+<text x=\"{}\" y=\"{}\" font-size=\"12\" text-anchor=\"middle\">{}</text>",
+        top + h_side + 14.0,
+        tick(&x[0]),
+        left + w_side,
+        top + h_side + 14.0,
+        tick(&x[nx - 1]),
+        left + w_side / 2.0,
+        top + h_side + 34.0,
+        esc(xdesc)
+    );
+    let _ = writeln!(
+        s,
+        "<text x=\"{}\" y=\"{}\" font-size=\"11\" text-anchor=\"end\">{}</text><text x=\"{}\" y=\"{}\" font-size=\"11\" text-anchor=\"end\">{}</text>\
+<text transform=\"translate(16,{}) rotate(-90)\" font-size=\"12\" text-anchor=\"middle\">{}</text>",
+        left - 4.0,
+        top + h_side,
+        tick(&y[0]),
+        left - 4.0,
+        top + 10.0,
+        tick(&y[ny - 1]),
+        top + h_side / 2.0,
+        esc(ydesc)
+    );
+    let steps = 40;
+    let bh = h_side / steps as f64;
+    for k in 0..steps {
+        let t = 1.0 - 2.0 * (k as f64 + 0.5) / steps as f64;
+        let (cr, cg, cb) = diverging(t);
+        let _ = writeln!(
+            s,
+            "<rect x=\"{bar_x}\" y=\"{:.2}\" width=\"16\" height=\"{:.2}\" fill=\"#{cr:02x}{cg:02x}{cb:02x}\"/>",
+            top + k as f64 * bh,
+            bh + 0.3
+        );
+    }
+    for t in [1.0, 0.0, -1.0] {
+        let yb = top + (1.0 - t) / 2.0 * h_side;
+        let _ = writeln!(
+            s,
+            "<text x=\"{}\" y=\"{yb}\" dy=\"0.35em\" font-size=\"11\">{}</text>",
+            bar_x + 20.0,
+            tick(&((10f64.powf(t * span) * 1000.0).round() / 1000.0))
+        );
+    }
+    s += "</svg>\n";
+    s
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -739,6 +892,28 @@ mod tests {
         assert_eq!(tick(&150.0), "150");
         assert_eq!(int_tick(&2.5), "");
         assert_eq!(int_tick(&3.0), "3");
+    }
+
+    #[test]
+    fn log_heatmap_thins_and_colours_about_one() {
+        let x: Vec<f64> = (0..250).map(|j| j as f64).collect();
+        let y: Vec<f64> = (0..3).map(|i| i as f64).collect();
+        let v: Vec<f64> = (0..750).map(|k| if k % 250 == 0 { 1.0 } else { 10.0 }).collect();
+        let s = log_heatmap("mu <x>", "dl", "dth", &x, &y, &v, 1.0);
+        assert_eq!(s.matches("<title>").count(), 3 * 63, "every fifth column of 250");
+        assert!(s.contains("#f7f7f7") && s.contains("mu &lt;x&gt;"));
+        let l = lines(
+            "t",
+            "x",
+            "y",
+            &[Line {
+                label: "a",
+                color: BLUE,
+                points: &[(1.0, 1.0), (10.0, 2.0)],
+            }],
+            true,
+        );
+        assert!(l.contains("<svg") && l.contains(">a<"));
     }
 
     #[test]

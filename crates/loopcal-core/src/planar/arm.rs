@@ -248,6 +248,7 @@ mod tests {
     }
 
     #[test]
+    #[allow(clippy::needless_range_loop)]
     fn jacobians_match_finite_differences() {
         let a = arm();
         let th = [0.4, 1.9, -0.7];

@@ -144,6 +144,7 @@ mod tests {
     use rand_chacha::ChaCha8Rng;
 
     #[test]
+    #[allow(clippy::needless_range_loop)]
     fn recovers_the_six_sources_from_exact_data() {
         let lengths = [0.3, 0.3, 0.0];
         let truth = [1.0e-3, -0.8e-3, 0.6e-3, 0.008, -0.012, 0.015];

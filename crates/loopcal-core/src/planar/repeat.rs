@@ -6,7 +6,9 @@
 //! - Equations 21-22: feedforward from earlier runs. With the averaged measured points of
 //!   the earlier runs, the model (nominal or calibrated) gives the joint angles
 //!   theta_m(i) that would put its end point there (its inverse kinematics, the solution
-//!   nearest the command); the joint input error is e(i) = theta_m(i) - theta_c(i) for
+//!   nearest the command, found by damped Newton steps from the command: at the folded
+//!   origin of an arm with l1 = l2 every theta1 reaches the point, and the closed-form
+//!   inverse would turn the arm by an arbitrary angle); the joint input error is e(i) = theta_m(i) - theta_c(i) for
 //!   the commanded theta_c(i) (the paper writes it with the opposite sign and subtracts).
 //!   Its increment e1(i) = e(i) - e(i-1) (equation 21; e(0) = 0 at the start, where the arm
 //!   is referenced) corrects each commanded increment, so that the corrected command is
@@ -47,6 +49,45 @@ pub fn mean_points(runs: &[Vec<[f64; 2]>]) -> Vec<[f64; 2]> {
         .collect()
 }
 
+/// Distance (m) within which the model reaches a measured point.
+const REACHED: f64 = 1e-6;
+
+/// The angles theta1, theta2 (theta3 kept) nearest `start` at which `model` puts its end
+/// point on `target`: Levenberg steps (J^T J + lambda I) d = J^T r with lambda = 1e-4 m^2
+/// per rad^2 (small against the squared singular values of a regular pose, about 0.01-0.3
+/// m^2, so the damping only limits the steps near a singular pose), at most 50. Returns
+/// the angles and the remaining distance.
+fn local_inverse(model: &Arm, target: [f64; 2], start: [f64; 3]) -> ([f64; 3], f64) {
+    const LAMBDA: f64 = 1e-4;
+    let mut q = start;
+    let miss = |q: [f64; 3]| {
+        let p = model.position(q);
+        [target[0] - p[0], target[1] - p[1]]
+    };
+    let mut r = miss(q);
+    for _ in 0..50 {
+        if r[0].hypot(r[1]) < 1e-13 {
+            break;
+        }
+        let j = model.angle_jacobian(q);
+        // 2 x 2 normal equations in (theta1, theta2).
+        let a = j[0][0] * j[0][0] + j[1][0] * j[1][0] + LAMBDA;
+        let b = j[0][0] * j[0][1] + j[1][0] * j[1][1];
+        let d = j[0][1] * j[0][1] + j[1][1] * j[1][1] + LAMBDA;
+        let g = [j[0][0] * r[0] + j[1][0] * r[1], j[0][1] * r[0] + j[1][1] * r[1]];
+        let det = a * d - b * b;
+        let step = [(d * g[0] - b * g[1]) / det, (a * g[1] - b * g[0]) / det];
+        let next = [q[0] + step[0], q[1] + step[1], q[2]];
+        let rn = miss(next);
+        if rn[0].hypot(rn[1]) >= r[0].hypot(r[1]) {
+            break;
+        }
+        q = next;
+        r = rn;
+    }
+    (q, r[0].hypot(r[1]))
+}
+
 /// Feedforward commands of equations 21-22.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Feedforward {
@@ -54,7 +95,8 @@ pub struct Feedforward {
     pub commands: Vec<[f64; 3]>,
     /// The joint input errors e(i) (joints 1 and 2; joint 3 only orients the reflector).
     pub errors: Vec<[f64; 2]>,
-    /// Points whose measured position the model cannot reach (left uncorrected, e = 0).
+    /// Points whose measured position the model does not reach within 1 um (the nearest
+    /// point it reaches is used).
     pub unreachable: usize,
 }
 
@@ -64,13 +106,11 @@ pub fn feedforward(model: &Arm, commands: &[[f64; 3]], measured: &[[f64; 2]], k:
     let mut errors = Vec::with_capacity(commands.len());
     let mut unreachable = 0;
     for (c, m) in commands.iter().zip(measured) {
-        match model.ik_from(*m, *c, c[2]) {
-            Ok(q) => errors.push([q[0] - c[0], q[1] - c[1]]),
-            Err(_) => {
-                unreachable += 1;
-                errors.push([0.0, 0.0]);
-            }
+        let (q, miss) = local_inverse(model, *m, *c);
+        if miss > REACHED {
+            unreachable += 1;
         }
+        errors.push([q[0] - c[0], q[1] - c[1]]);
     }
     let mut out: Vec<[f64; 3]> = Vec::with_capacity(errors.len());
     let (mut prev_e, mut prev_c, mut prev_out) = ([0.0; 2], None::<[f64; 3]>, [0.0; 3]);
@@ -100,6 +140,7 @@ pub fn feedforward(model: &Arm, commands: &[[f64; 3]], measured: &[[f64; 2]], k:
 mod tests {
     use super::super::arm::Elbow;
     use super::*;
+    use std::f64::consts::PI;
 
     #[test]
     fn correlation_closed_forms() {
@@ -156,6 +197,13 @@ mod tests {
         // Overcompensation: k = 2 misses as much as none.
         let over = miss(&feedforward(&model, &commands, &measured, 2.0).commands);
         assert!((over / before - 1.0).abs() < 0.01);
+        // At the folded origin the correction stays of the size of the miss.
+        let origin = [0.0, PI, 0.0];
+        let at = real.position(origin);
+        let ff = feedforward(&model, &[origin], &[at], 1.0);
+        assert!(ff.errors[0].iter().all(|e| e.abs() < 0.05), "{:?}", ff.errors);
+        let p = real.position(ff.commands[0]);
+        assert!(p[0].hypot(p[1]) < at[0].hypot(at[1]), "{p:?} {at:?}");
     }
 
     #[test]

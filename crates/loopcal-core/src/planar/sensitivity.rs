@@ -203,6 +203,7 @@ mod tests {
     const L: [f64; 3] = [0.3, 0.3, 0.0];
 
     #[test]
+    #[allow(clippy::needless_range_loop)]
     fn transmitted_errors_are_equation_5_and_first_order_jacobian() {
         let th = [0.7, -1.2, 0.4];
         let e = [1e-3, -2e-3, 5e-4, 1e-6, -2e-6, 3e-6];
@@ -224,6 +225,7 @@ mod tests {
     }
 
     #[test]
+    #[allow(clippy::needless_range_loop)]
     fn a_single_source_has_global_coefficient_one() {
         let ws = Workspace::paper(40);
         let k = global_coefficients(L, &ws, &[1e-3, 0.0, 0.0, 0.0, 0.0, 0.0]);

@@ -166,39 +166,70 @@ pub fn trajectory_error(
     servo: &Servo,
     rounding: Rounding,
 ) -> Result<Vec<f64>> {
-    if intervals == 0 || samples < 2 {
-        return Err(Error::input(
-            Location::default().field("intervals"),
-            "at least one interval and two samples",
-        ));
-    }
-    let period = circle.period();
-    let dt = period / intervals as f64;
-    let path = |t: f64| circle.at(t);
-    let node_times: Vec<f64> = (0..=intervals).map(|n| n as f64 * dt).collect();
-    let nodes = joint_path(arm, &path, &node_times, Elbow::Positive)?;
-    let sample_times: Vec<f64> = (0..samples).map(|k| period * k as f64 / (samples - 1) as f64).collect();
-    let exact = joint_path(arm, &path, &sample_times, Elbow::Positive)?;
-    // Realised node angles, joint by joint.
-    let mut realised = vec![[0.0; 3]; nodes.len()];
-    for j in 0..3 {
-        let column: Vec<f64> = nodes.iter().map(|q| q[j]).collect();
-        let (_, r) = pulses(&column, servo, rounding);
-        for (n, v) in r.into_iter().enumerate() {
-            realised[n][j] = v;
+    let exact = Exact::new(arm, circle, samples)?;
+    let nodes = exact.nodes(intervals)?;
+    Ok(exact.errors(&nodes, servo, rounding))
+}
+
+/// The exact joint path of one revolution at the evaluation samples.
+struct Exact<'a> {
+    arm: &'a Arm,
+    circle: &'a Circle,
+    times: Vec<f64>,
+    angles: Vec<[f64; 3]>,
+}
+
+impl<'a> Exact<'a> {
+    fn new(arm: &'a Arm, circle: &'a Circle, samples: usize) -> Result<Self> {
+        if samples < 2 {
+            return Err(Error::input(Location::default().field("samples"), "at least two samples"));
         }
-    }
-    Ok(sample_times
-        .iter()
-        .zip(&exact)
-        .map(|(&t, q)| {
-            let n = ((t / dt).floor() as usize).min(intervals - 1);
-            let s = (t - n as f64 * dt) / dt; // equation 15
-            let qs = [0, 1, 2].map(|i| realised[n][i] + s * (realised[n + 1][i] - realised[n][i]));
-            let (a, b) = (arm.position(qs), arm.position(*q));
-            (a[0] - b[0]).hypot(a[1] - b[1]) // equation 16
+        let period = circle.period();
+        let times: Vec<f64> = (0..samples).map(|k| period * k as f64 / (samples - 1) as f64).collect();
+        let angles = joint_path(arm, &|t| circle.at(t), &times, Elbow::Positive)?;
+        Ok(Exact {
+            arm,
+            circle,
+            times,
+            angles,
         })
-        .collect())
+    }
+
+    /// The commanded node angles for `intervals` intervals.
+    fn nodes(&self, intervals: usize) -> Result<Vec<[f64; 3]>> {
+        if intervals == 0 {
+            return Err(Error::input(Location::default().field("intervals"), "at least one interval"));
+        }
+        let dt = self.circle.period() / intervals as f64;
+        let node_times: Vec<f64> = (0..=intervals).map(|n| n as f64 * dt).collect();
+        joint_path(self.arm, &|t| self.circle.at(t), &node_times, Elbow::Positive)
+    }
+
+    /// e(t) at the samples for the node angles `nodes` sent with `rounding`.
+    fn errors(&self, nodes: &[[f64; 3]], servo: &Servo, rounding: Rounding) -> Vec<f64> {
+        let intervals = nodes.len() - 1;
+        let dt = self.circle.period() / intervals as f64;
+        // Realised node angles, joint by joint.
+        let mut realised = vec![[0.0; 3]; nodes.len()];
+        for j in 0..3 {
+            let column: Vec<f64> = nodes.iter().map(|q| q[j]).collect();
+            let (_, r) = pulses(&column, servo, rounding);
+            for (n, v) in r.into_iter().enumerate() {
+                realised[n][j] = v;
+            }
+        }
+        self.times
+            .iter()
+            .zip(&self.angles)
+            .map(|(&t, q)| {
+                let n = ((t / dt).floor() as usize).min(intervals - 1);
+                let s = (t - n as f64 * dt) / dt; // equation 15
+                let qs = [0, 1, 2].map(|i| realised[n][i] + s * (realised[n + 1][i] - realised[n][i]));
+                let (a, b) = (self.arm.position(qs), self.arm.position(*q));
+                (a[0] - b[0]).hypot(a[1] - b[1]) // equation 16
+            })
+            .collect()
+    }
 }
 
 /// One row of the dT sweep (Figure 20): dT and the mean trajectory error without rounding,
@@ -218,15 +249,17 @@ pub struct SweepRow {
 /// The sweep of dT = period / n for every n in `intervals` (the paper: dT from 0.01 to 1 s),
 /// in parallel.
 pub fn sweep(arm: &Arm, circle: &Circle, intervals: &[usize], samples: usize, servo: &Servo) -> Result<Vec<SweepRow>> {
+    let exact = Exact::new(arm, circle, samples)?;
     intervals
         .par_iter()
         .map(|&n| {
-            let mean = |r| trajectory_error(arm, circle, n, samples, servo, r).map(|e| stats(&e).mean);
+            let nodes = exact.nodes(n)?;
+            let mean = |r| stats(&exact.errors(&nodes, servo, r)).mean;
             Ok(SweepRow {
                 dt: circle.period() / n as f64,
-                exact: mean(Rounding::None)?,
-                rounded: mean(Rounding::PerInterval)?,
-                carried: mean(Rounding::CarriedOver)?,
+                exact: mean(Rounding::None),
+                rounded: mean(Rounding::PerInterval),
+                carried: mean(Rounding::CarriedOver),
             })
         })
         .collect()
@@ -287,6 +320,9 @@ mod tests {
         assert!((e1 / e2 - 4.0).abs() < 0.1, "{e1} / {e2} = {}", e1 / e2);
         // Rounding adds error; carrying it over removes most of the drift.
         let r = stats(&trajectory_error(&arm, &c, 100, 20_001, &servo, Rounding::PerInterval).unwrap()).mean;
+        // The sweep gives the same figures.
+        let row = sweep(&arm, &c, &[100], 20_001, &servo).unwrap()[0];
+        assert_eq!((row.exact, row.rounded), (e1, r));
         let k = stats(&trajectory_error(&arm, &c, 100, 20_001, &servo, Rounding::CarriedOver).unwrap()).mean;
         assert!(r > e1 && k < r, "{e1} {r} {k}");
     }

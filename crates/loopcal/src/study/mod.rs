@@ -3,7 +3,11 @@
 //! `screw-axis` (seed 003, Table 5): open loop, the Jacobian measurement method and circle
 //! point analysis on the same true Sarcos-like arms, first with the paper's sensors, then
 //! with every sensor equally good.
+//!
+//! `heavy-load` (seed 002): the heavy-load planar arm's sensitivity, patterns, global and
+//! local calibration, servo rounding, repeatability and feedforward, on a simulated arm.
 
+pub mod heavy_load;
 mod screw_axis;
 mod sensors;
 
@@ -28,6 +32,12 @@ pub enum Study {
     /// sensor equally good. Writes report.html and study.json into --out.
     #[command(after_help = "Example:\n  loopcal study screw-axis --seed 1 --out out/study-screw-axis")]
     ScrewAxis(ScrewAxisArgs),
+    /// Seed 002's whole study on a simulated heavy-load planar arm: sensitivity (Figures
+    /// 5-8), patterns, global and local calibration (Tables II, IV), servo rounding (Table
+    /// V, Figures 19-20), repeatability and feedforward (Table VI, Figures 24-25). Writes
+    /// report.html and study.json into --out.
+    #[command(after_help = "Example:\n  loopcal study heavy-load --seed 1 --out out/study-heavy-load")]
+    HeavyLoad(heavy_load::HeavyLoadArgs),
 }
 
 /// Options of `study screw-axis`.
@@ -48,6 +58,7 @@ pub struct ScrewAxisArgs {
 pub fn run(study: &Study, quiet: bool) -> Result<ExitCode, Error> {
     match study {
         Study::ScrewAxis(a) => screw_axis_study(a, quiet),
+        Study::HeavyLoad(a) => heavy_load::run(a, quiet),
     }
 }
 

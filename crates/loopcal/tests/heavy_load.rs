@@ -1,0 +1,422 @@
+//! The heavy-load planar arm from the command line: `loopcal pattern` (targets, joint
+//! angles, bad input) and `loopcal study heavy-load --quick` (the study's figures, and that
+//! calibration and feedforward reduce the error).
+
+use std::path::Path;
+use std::process::{Command, Output};
+
+use serde_json::Value;
+use tempfile::TempDir;
+
+fn run(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_loopcal"))
+        .args(args)
+        .output()
+        .expect("run loopcal")
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+fn rows(path: &Path) -> Vec<Vec<f64>> {
+    std::fs::read_to_string(path)
+        .unwrap()
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').map(|c| c.parse().unwrap()).collect())
+        .collect()
+}
+
+const SETUP: &str = "[robot]\nmodel = \"planar3\"\nlengths = [0.3, 0.3, 0.0]\n\n[measurement]\nkind = \"position\"\nsigma = 2.0e-5\n";
+
+/// A bad invocation: exit 2 and one `error:` line containing every word of `words`.
+fn fails(args: &[&str], words: &[&str]) {
+    let o = run(args);
+    let e = stderr(&o);
+    assert_eq!(o.status.code(), Some(2), "{args:?}: {e}");
+    assert!(e.starts_with("error: ") && e.lines().count() == 1, "{args:?}: {e}");
+    for w in words {
+        assert!(e.contains(w), "{args:?}: `{w}` not in {e}");
+    }
+    assert!(!e.contains("panicked"), "{e}");
+}
+
+#[test]
+fn concentric_pattern_has_the_papers_216_targets_and_joint_angles_reach_them() {
+    let dir = TempDir::new().unwrap();
+    let out = dir.path().join("c.csv");
+    let o = run(&[
+        "pattern",
+        "concentric",
+        "--radius",
+        "0.6",
+        "--dr",
+        "0.05",
+        "--dtheta",
+        "20",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(std::fs::read_to_string(&out).unwrap().starts_with("x,y\n"));
+    assert_eq!(rows(&out).len(), 216);
+    let setup = dir.path().join("s.toml");
+    std::fs::write(&setup, SETUP).unwrap();
+    let o = run(&[
+        "pattern",
+        "concentric",
+        "--radius",
+        "0.6",
+        "--dr",
+        "0.05",
+        "--dtheta",
+        "20",
+        "--from-origin",
+        "--setup",
+        setup.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let r = rows(&out);
+    assert_eq!(r.len(), 432);
+    assert!(std::fs::read_to_string(&out).unwrap().starts_with("x,y,q1,q2,q3\n"));
+    // Equation 1 at the written angles gives the written targets.
+    for row in &r {
+        let (x, y) = (0.3 * row[2].sin() + 0.3 * row[3].sin(), 0.3 * row[2].cos() + 0.3 * row[3].cos());
+        assert!((x - row[0]).abs() < 1e-9 && (y - row[1]).abs() < 1e-9, "{row:?}");
+    }
+    for (kind, extra) in [("chessboard", ["--step", "0.1"]), ("triangle", ["--step", "0.1"])] {
+        let o = run(&[
+            "pattern",
+            kind,
+            "--radius",
+            "0.6",
+            extra[0],
+            extra[1],
+            "--out",
+            out.to_str().unwrap(),
+        ]);
+        assert!(o.status.success(), "{}", stderr(&o));
+        assert!(rows(&out).iter().all(|p| p[0].hypot(p[1]) <= 0.6 + 1e-9));
+    }
+    let o = run(&[
+        "pattern",
+        "trajectory",
+        "--centre",
+        "-0.3,0",
+        "--radius",
+        "0.2",
+        "--points",
+        "36",
+        "--setup",
+        setup.to_str().unwrap(),
+        "--elbow",
+        "negative",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let r = rows(&out);
+    assert_eq!(r.len(), 36);
+    // On the circle, and on the negative elbow: sin(q2 - q1) <= 0.
+    assert!(
+        r.iter()
+            .all(|p| ((p[0] + 0.3).hypot(p[1]) - 0.2).abs() < 1e-12 && (p[3] - p[2]).sin() <= 1e-12),
+        "{r:?}"
+    );
+}
+
+#[test]
+fn bad_pattern_input_fails_with_one_clear_error() {
+    let dir = TempDir::new().unwrap();
+    let out = dir.path().join("p.csv");
+    let o = out.to_str().unwrap();
+    fails(
+        &[
+            "pattern",
+            "concentric",
+            "--radius",
+            "0.6",
+            "--dr",
+            "0",
+            "--dtheta",
+            "20",
+            "--out",
+            o,
+        ],
+        &["--dr", "positive"],
+    );
+    fails(
+        &[
+            "pattern",
+            "concentric",
+            "--radius",
+            "0.6",
+            "--dr",
+            "-0.05",
+            "--dtheta",
+            "20",
+            "--out",
+            o,
+        ],
+        &["--dr", "positive"],
+    );
+    fails(
+        &[
+            "pattern",
+            "concentric",
+            "--radius",
+            "0.6",
+            "--dr",
+            "0.05",
+            "--dtheta",
+            "0",
+            "--out",
+            o,
+        ],
+        &["--dtheta", "positive"],
+    );
+    fails(
+        &[
+            "pattern",
+            "concentric",
+            "--radius",
+            "0.6",
+            "--dr",
+            "0.05",
+            "--dtheta",
+            "-20",
+            "--out",
+            o,
+        ],
+        &["--dtheta", "positive"],
+    );
+    fails(
+        &[
+            "pattern",
+            "concentric",
+            "--radius",
+            "-0.6",
+            "--dr",
+            "0.05",
+            "--dtheta",
+            "20",
+            "--out",
+            o,
+        ],
+        &["--radius", "positive"],
+    );
+    fails(
+        &[
+            "pattern",
+            "concentric",
+            "--radius",
+            "0",
+            "--dr",
+            "0.05",
+            "--dtheta",
+            "20",
+            "--out",
+            o,
+        ],
+        &["--radius", "positive"],
+    );
+    fails(
+        &["pattern", "chessboard", "--radius", "0.6", "--step", "0", "--out", o],
+        &["--step"],
+    );
+    fails(
+        &[
+            "pattern",
+            "trajectory",
+            "--centre",
+            "0.3",
+            "--radius",
+            "0.2",
+            "--points",
+            "10",
+            "--out",
+            o,
+        ],
+        &["--centre", "X,Y"],
+    );
+    fails(
+        &[
+            "pattern",
+            "trajectory",
+            "--centre",
+            "0.3,0",
+            "--radius",
+            "0.2",
+            "--points",
+            "0",
+            "--out",
+            o,
+        ],
+        &["--points"],
+    );
+    let setup = dir.path().join("s.toml");
+    std::fs::write(&setup, SETUP).unwrap();
+    let s = setup.to_str().unwrap();
+    // The circle's first point (0.8, 0) is beyond the 0.6 m reach: row 1 is named.
+    fails(
+        &[
+            "pattern",
+            "trajectory",
+            "--centre",
+            "0.5,0",
+            "--radius",
+            "0.3",
+            "--points",
+            "8",
+            "--setup",
+            s,
+            "--out",
+            o,
+        ],
+        &[
+            "s.toml",
+            "robot.lengths",
+            "pattern row 1",
+            "(0.8, 0)",
+            "outside the reachable annulus",
+        ],
+    );
+    fails(
+        &[
+            "pattern",
+            "trajectory",
+            "--centre",
+            "0.3,0",
+            "--radius",
+            "0.2",
+            "--points",
+            "8",
+            "--setup",
+            s,
+            "--elbow",
+            "up",
+            "--out",
+            o,
+        ],
+        &["--elbow"],
+    );
+    // A setup with two lengths.
+    let bad = dir.path().join("bad.toml");
+    std::fs::write(&bad, SETUP.replace("[0.3, 0.3, 0.0]", "[0.3, 0.3]")).unwrap();
+    fails(
+        &[
+            "pattern",
+            "concentric",
+            "--radius",
+            "0.6",
+            "--dr",
+            "0.05",
+            "--dtheta",
+            "20",
+            "--setup",
+            bad.to_str().unwrap(),
+            "--out",
+            o,
+        ],
+        &["bad.toml", "line 3", "robot.lengths", "2 lengths"],
+    );
+    // The output folder cannot be made: its parent is a file.
+    let file = dir.path().join("plain");
+    std::fs::write(&file, "x").unwrap();
+    let inside = file.join("p.csv");
+    fails(
+        &[
+            "pattern",
+            "concentric",
+            "--radius",
+            "0.6",
+            "--dr",
+            "0.05",
+            "--dtheta",
+            "20",
+            "--out",
+            inside.to_str().unwrap(),
+        ],
+        &["cannot write this output file", "plain"],
+    );
+    assert!(!out.exists(), "nothing written by a failed command");
+}
+
+#[test]
+fn quick_study_has_every_figure_and_calibration_reduces_the_error() {
+    let dir = TempDir::new().unwrap();
+    let out = dir.path().join("study");
+    let o = run(&[
+        "study",
+        "heavy-load",
+        "--quick",
+        "--seed",
+        "3",
+        "--out",
+        out.to_str().unwrap(),
+        "--json",
+        "--quiet",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let j: Value = serde_json::from_slice(&o.stdout).expect("study.json on stdout");
+    let file: Value = serde_json::from_str(&std::fs::read_to_string(out.join("study.json")).unwrap()).unwrap();
+    assert_eq!(j, file);
+    assert_eq!(j["sensitivity"].as_array().unwrap().len(), 3);
+    // Figure 5's setting: the length errors dominate (mu < 1); Figure 6's: the angles (mu > 1).
+    assert!(j["sensitivity"][0]["mu"][0].as_f64().unwrap() < 1.0);
+    assert!(j["sensitivity"][1]["mu"][0].as_f64().unwrap() > 1.0);
+    assert_eq!(j["mu_grid"]["size"], serde_json::json!([24, 24]));
+    assert_eq!(j["patterns"]["concentric"]["targets"], 216);
+    assert_eq!(j["patterns"]["concentric"]["points_from_origin"], 432);
+    for c in j["calibrations"].as_array().unwrap() {
+        assert!(
+            c["objective_m"].as_f64().unwrap() < 0.1 * c["objective_before_m"].as_f64().unwrap(),
+            "{c}"
+        );
+    }
+    let global = j["global_validation"].as_array().unwrap();
+    assert_eq!(global.len(), 4);
+    for r in global {
+        assert!(
+            r["calibrated"]["mean_m"].as_f64().unwrap() < r["original"]["mean_m"].as_f64().unwrap(),
+            "{r}"
+        );
+    }
+    let local = j["local_validation"][0]["rows"].as_array().unwrap();
+    assert_eq!(local.len(), 3);
+    assert!(local[2]["errors"]["mean_m"].as_f64().unwrap() < local[0]["errors"]["mean_m"].as_f64().unwrap());
+    assert_eq!(j["servo"]["example"]["rows"].as_array().unwrap().len(), 3);
+    assert_eq!(j["servo"]["sweep"].as_array().unwrap().len(), 7);
+    assert!(j["repeatability"]["r_error_magnitude"].as_f64().unwrap() > 0.9);
+    let ff = j["feedforward"]["rows"].as_array().unwrap();
+    let mean = |cal: &str, k: f64| {
+        ff.iter()
+            .find(|r| r["calibration"] == cal && r["k"].as_f64() == Some(k))
+            .map(|r| r["errors"]["mean_m"].as_f64().unwrap())
+            .unwrap()
+    };
+    // Full feedforward lowers the uncalibrated error (how much depends on the rounding drift
+    // of the corrected commands: see the report).
+    assert!(mean("none", 1.0) < mean("none", 0.0));
+    assert!(j["reductions_percent"]["global"].as_f64().unwrap() > 0.0);
+    let html = std::fs::read_to_string(out.join("report.html")).unwrap();
+    for fig in [
+        "Figure 5(a)",
+        "Figure 7(b)",
+        "Figure 8(b)",
+        "Table II",
+        "Table IV",
+        "Table V",
+        "Figure 20",
+        "Figure 21",
+        "Figure 24(b)",
+        "Figure 25(d)",
+        "Compared with the paper",
+    ] {
+        assert!(html.contains(fig), "{fig} missing from the report");
+    }
+    assert!(html.matches("<svg").count() >= 20);
+}
