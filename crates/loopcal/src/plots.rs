@@ -900,7 +900,7 @@ mod tests {
         let y: Vec<f64> = (0..3).map(|i| i as f64).collect();
         let v: Vec<f64> = (0..750).map(|k| if k % 250 == 0 { 1.0 } else { 10.0 }).collect();
         let s = log_heatmap("mu <x>", "dl", "dth", &x, &y, &v, 1.0);
-        assert_eq!(s.matches("<title>").count(), 3 * 63, "every fifth column of 250");
+        assert_eq!(s.matches("<title>").count(), 3 * 50, "every fifth column of 250");
         assert!(s.contains("#f7f7f7") && s.contains("mu &lt;x&gt;"));
         let l = lines(
             "t",
@@ -913,7 +913,7 @@ mod tests {
             }],
             true,
         );
-        assert!(l.contains("<svg") && l.contains(">a<"));
+        assert!(l.contains("<svg") && l.contains(">\na\n</text>"), "the legend names the line");
     }
 
     #[test]

@@ -165,17 +165,24 @@ struct Calibration {
     seconds: f64,
 }
 
-/// Calibrates on `targets` visited from the origin.
+/// Calibrates on `targets` visited from the origin. A global pattern's commands are each
+/// target's solution nearest the home pose; a local pattern (`along`) takes the commands
+/// the trajectory itself uses (each nearest the previous point's), so that the
+/// calibration sees the configurations of the motion it is for.
 fn calibrate(
     arm: &HeavyArm,
     label: &str,
     targets: &[[f64; 2]],
+    along: bool,
     seed: u64,
     estimator: (&'static str, Estimator),
 ) -> Result<Calibration, Error> {
     let nominal = Arm::nominal(LENGTHS);
-    let path = patterns::from_origin(targets);
-    let (cmds, _) = command_path(&nominal, &path);
+    let cmds: Vec<[f64; 3]> = if along {
+        command_path(&nominal, targets).0.into_iter().flat_map(|c| [HOME, c]).collect()
+    } else {
+        command_path(&nominal, &patterns::from_origin(targets)).0
+    };
     let measured = arm.run(HOME, &cmds, &mut ChaCha8Rng::seed_from_u64(seed));
     let poses: Vec<Pose> = cmds.iter().zip(&measured).map(|(c, m)| Pose { theta: *c, measured: *m }).collect();
     let t0 = Instant::now();
@@ -254,9 +261,30 @@ pub fn run(a: &HeavyLoadArgs, quiet: bool) -> Result<ExitCode, Error> {
     // Calibrations, one set per estimator.
     let mut calibrations = Vec::new();
     for &est in ESTIMATORS {
-        calibrations.push(calibrate(&arm, "global (concentric, 216 targets)", &concentric, seed + 1, est)?);
-        calibrations.push(calibrate(&arm, "local (circle (0, 0.3), r 0.3 m)", &local_pattern, seed + 2, est)?);
-        calibrations.push(calibrate(&arm, "local (circle (0.3, 0), r 0.3 m)", &ff_pattern, seed + 3, est)?);
+        calibrations.push(calibrate(
+            &arm,
+            "global (concentric, 216 targets)",
+            &concentric,
+            false,
+            seed + 1,
+            est,
+        )?);
+        calibrations.push(calibrate(
+            &arm,
+            "local (circle (0, 0.3), r 0.3 m)",
+            &local_pattern,
+            true,
+            seed + 2,
+            est,
+        )?);
+        calibrations.push(calibrate(
+            &arm,
+            "local (circle (0.3, 0), r 0.3 m)",
+            &ff_pattern,
+            true,
+            seed + 3,
+            est,
+        )?);
     }
     let model = |c: &Calibration| Arm::with_errors(LENGTHS, c.errors);
 
@@ -742,8 +770,8 @@ of the trajectory. <code>loopcal pattern</code> writes each as CSV.</p>\n",
     fn calibration_section(&self, h: &mut String) {
         let _ = write!(
             h,
-            "<h2>Identification (section 4)</h2>\n<p>Each pattern is visited from the origin with the nominal inverse kinematics (each solution nearest the previous \
-command, the paper's rule); the commanded angles and the tracker's readings are the poses. The estimator is pluggable; <b>lm</b> is the core's \
+            "<h2>Identification (section 4)</h2>\n<p>Each pattern is visited from the origin with the nominal inverse kinematics (the solution nearest the previous \
+command, the paper's rule: for the global pattern nearest the home pose, for a local pattern the commands of the trajectory itself); the commanded angles and the tracker's readings are the poses. The estimator is pluggable; <b>lm</b> is the core's \
 Levenberg–Marquardt on the sum of squares. With l3 = 0, dth3 has no first-order effect at dl3 = 0, so the reflector link is identified as the 2-vector \
 (u, v) = (l3 + dl3)(sin dth3, cos dth3) in the third link's frame (linear in the model) and dl3 = |(u, v)| - l3, dth3 = atan2(u, v) are reported from it. \
 The objective is the paper's equation 11 (sum of Euclidean errors, mm), at zero errors and at the estimate, split into the targets and the origin visits \
@@ -830,7 +858,23 @@ as in section 4.1.</p>\n<table><tr><th>pattern</th><th>estimator</th>"
                 );
             }
         }
-        h.push_str("</table>\n<p>The circle passes through the origin (where l1 = l2 folds the arm) and (0, 0.6) on the workspace edge; a calibrated model that cannot reach a target is commanded to the nearest point it reaches (counted as clamped).</p>\n");
+        let (cmds, _) = command_path(&Arm::nominal(LENGTHS), self.patterns[3]);
+        let t1: Vec<f64> = cmds
+            .iter()
+            .zip(self.patterns[3].iter())
+            .filter(|(_, p)| p[0].hypot(p[1]) > 1e-9)
+            .map(|(c, _)| c[0])
+            .collect();
+        let span = t1.iter().cloned().fold(f64::NEG_INFINITY, f64::max) - t1.iter().cloned().fold(f64::INFINITY, f64::min);
+        let _ = writeln!(
+            h,
+            "</table>\n<p>The circle passes through the origin (where l1 = l2 folds the arm) and (0, 0.6) on the workspace edge; a calibrated model that cannot \
+reach a target is commanded to the nearest point it reaches (counted as clamped). <b>Why local calibration does worse here than in the paper:</b> the circle \
+has the arm's reach as its diameter and passes through the base, so (Thales) the first link keeps one direction along it: theta1 spans {span:.2e} rad over \
+its points. Then dl1, dth1 and the reflector offset all move the end point by one constant vector, and the local data cannot tell them apart (the estimate \
+takes one of the equivalent combinations: see the identification table). The local model then commands theta1 increments that the nominal commands do not \
+have, and their per-interval rounding drifts along the trajectory.</p>"
+        );
         if let Some((_, rows)) = self.table4.first() {
             let cols = [RED, ORANGE, BLUE];
             let pts: Vec<Vec<(f64, f64)>> = rows
