@@ -266,6 +266,16 @@ fn solve_iteratively(spec: &Spec, prepared: &prepare::Prepared, poses: &[PoseRec
         Some(d) => d.values.clone(),
         None => prefit(spec, prepared, poses, &cand, rows)?,
     };
+    // A start on a singular point of the model's parametrisation (the planar arm's zero
+    // reflector radius hides dth3) is lifted from the measured points.
+    let points: Vec<(&[f64], nalgebra::Vector3<f64>)> = poses
+        .iter()
+        .filter(|p| p.tool == 0)
+        .filter_map(|p| loops.block(p).kind.measured_point(&p.reading).map(|m| (p.q.as_slice(), m)))
+        .collect();
+    if let Some(lifted) = model.lift_start(&start, &cand, &points) {
+        start = lifted;
+    }
     let (free, unidentifiable) = identify(&spec.options, model, loops, layout, poses, &start, &cand)?;
     // Unidentifiable parameters stay at their nominal values (their stage-1 moves are
     // absorbed by the parameters they combine with, which the solve below re-fits).

@@ -38,8 +38,9 @@ pub fn csv_text(setup: &Setup, poses: &[PoseRecord]) -> String {
     let markers: Vec<usize> = if positions { setup.markers.clone() } else { vec![1] };
     // The reading columns of every kind present, once each, in registry order.
     let mut extra: Vec<Column> = Vec::new();
+    // (The kinds themselves, not the registry's: a planar `position` shares its name.)
     for k in crate::loops::registry::all() {
-        if kinds.iter().any(|p| p.name() == k.name()) {
+        for k in kinds.iter().filter(|p| p.name() == k.name()) {
             for c in k.columns().extra {
                 if !extra.iter().any(|e| e.name == c.name) {
                     extra.push(*c);

@@ -383,6 +383,13 @@ fn write_robot(rt: &mut toml::Table, robot: &dyn RobotModel, urdf_file: Option<S
             rt.insert("urdf".into(), toml::Value::String(f));
         }
         (u.base, &u.tools, &u.tool_ids)
+    } else if let Some(p) = any.downcast_ref::<crate::model::planar3::Planar3Arm>() {
+        // The errors folded into the nominal lengths and angle offsets.
+        let (lengths, offsets) = p.folded();
+        rt.insert("lengths".into(), float_array(&lengths.map(|v| v / ls)));
+        rt.insert("offsets".into(), float_array(&offsets.map(|v| v / an)));
+        rt.insert("base".into(), frame(&p.base));
+        return;
     } else {
         return;
     };

@@ -36,6 +36,7 @@ pub mod hinge;
 pub mod line;
 pub mod line_orientation;
 pub mod local;
+pub mod planar_position;
 pub mod plane;
 pub mod point;
 pub mod pose;

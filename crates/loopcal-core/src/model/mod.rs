@@ -20,6 +20,7 @@ pub mod axes_urdf;
 pub mod chain;
 pub mod convert;
 pub mod frame;
+pub mod planar3;
 pub mod rebuild;
 pub mod robot;
 pub mod serial;
@@ -105,6 +106,34 @@ pub trait Kinematics: Send + Sync + std::fmt::Debug {
     fn tool_frame(&self, phi: &[f64], q: &[f64], tool: usize) -> Isometry3<f64> {
         self.workspace(phi).frame(q, tool)
     }
+    /// A closed-form evaluator of the sum of distances between the tool points at readings
+    /// `data` (readings, tool, measured point) and the measured points, for
+    /// derivative-free estimators that evaluate it millions of times (`None`: the model
+    /// has none, and the generic path through [`Kinematics::workspace`] is used).
+    fn distance_sum<'a>(&'a self, _data: &[(&[f64], usize, Vector3<f64>)]) -> Option<Box<dyn DistanceSum + 'a>> {
+        None
+    }
+    /// Parameter values near `phi` at which no parameter is invisible to first order only
+    /// because `phi` sits on a singular point of the parametrisation (the planar arm's
+    /// reflector radius 0); `phi` itself by default. Used where identifiability is judged
+    /// without data to start from (the simulator's choice of what to perturb).
+    fn regular_point(&self, phi: &[f64]) -> Vec<f64> {
+        phi.to_vec()
+    }
+    /// A start for the iterative fit of the `free` parameters from `phi` when `phi` sits on
+    /// a singular point of the parametrisation, from measured tool points `data`
+    /// (readings of tool 0, measured point): `None` (the default) when there is nothing to
+    /// lift. See [`planar3`] for the planar arm's.
+    fn lift_start(&self, _phi: &[f64], _free: &[usize], _data: &[(&[f64], Vector3<f64>)]) -> Option<Vec<f64>> {
+        None
+    }
+}
+
+/// The sum of distances between predicted and measured tool points over fixed readings
+/// (seed 002, equation 11), as a function of the parameters ([`Kinematics::distance_sum`]).
+pub trait DistanceSum: Send + Sync {
+    /// Sum over the readings of |p(q_i, phi) - m_i| (m).
+    fn distance_sum(&self, phi: &[f64]) -> f64;
 }
 
 /// A model at fixed parameter values, shared read-only by every pose (and thread).

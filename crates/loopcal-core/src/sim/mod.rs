@@ -602,7 +602,9 @@ fn true_readings(spec: &Spec, opts: &SimOptions) -> Simulated {
             false,
             &mut rng,
         );
-        chosen.perturb_only = identifiable_names(spec, model, &loops, &layout, &truth, &probe);
+        // Judged off any singular point of the parametrisation (a zero reflector radius
+        // would hide the planar arm's dth3 from the perturbation).
+        chosen.perturb_only = identifiable_names(spec, model, &loops, &layout, &model.regular_point(&truth), &probe);
     }
     let robot_only = Layout {
         params: layout.params[..model.num_params()].to_vec(),

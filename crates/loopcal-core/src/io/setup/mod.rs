@@ -266,6 +266,24 @@ fn units(raw: &Option<RawUnits>, path: &Path) -> Result<Units> {
     Ok(units)
 }
 
+/// A planar arm measures `position` in its plane (columns x, y): the planar kind replaces
+/// the spatial one; other kinds are refused.
+fn planar_blocks(robot: &dyn crate::model::RobotModel, blocks: &mut [crate::calibrate::BlockSpec], path: &Path) -> Result<()> {
+    if robot.as_any().downcast_ref::<crate::model::planar3::Planar3Arm>().is_none() {
+        return Ok(());
+    }
+    for b in blocks.iter_mut() {
+        if b.kind.name() != "position" {
+            return Err(Error::input(
+                Location::file(path).field("measurement.kind"),
+                format!("a planar3 arm takes `position` measurements (x, y), not `{}`", b.kind.name()),
+            ));
+        }
+        b.kind = &crate::loops::planar_position::PLANAR_POSITION;
+    }
+    Ok(())
+}
+
 /// Parses and validates setup text (`path` is used for messages and relative paths).
 pub fn parse(text: &str, path: &Path) -> Result<Setup> {
     let no_hint = |_: &str| None;
@@ -276,7 +294,8 @@ pub fn parse(text: &str, path: &Path) -> Result<Setup> {
     let markers = measurement::markers(&raw.measurement, path)?;
     let extra = options::extra(raw.identify.as_ref());
     let robot = robot::parse(&raw.robot, &units, &markers, &extra, dir, path)?;
-    let meas = measurement::parse(&raw.measurement, text, &units, &markers, &robot.model.joint_types(), path)?;
+    let mut meas = measurement::parse(&raw.measurement, text, &units, &markers, &robot.model.joint_types(), path)?;
+    planar_blocks(&*robot.model, &mut meas.blocks, path)?;
     let opts = options::parse(raw.identify.as_ref(), raw.method.as_ref(), &units, &meas.joint_sigma, path)?;
     Ok(Setup {
         path: path.to_path_buf(),

@@ -26,6 +26,14 @@ pub(super) struct RawRobot {
     urdf: Option<String>,
     base_link: Option<String>,
     tip_link: Option<String>,
+    /// `planar3` for the planar arm of seed 002 (else a DH table or a URDF chain).
+    model: Option<String>,
+    /// The planar arm's nominal l1, l2, l3.
+    lengths: Option<Vec<f64>>,
+    /// The planar arm's angle offsets (a calibrated setup's dth folded in).
+    offsets: Option<Vec<f64>>,
+    /// The planar arm's limits per angle.
+    limits: Option<Vec<Vec<f64>>>,
     /// `tool1`, `tool2`, ... (checked by name after parsing).
     #[serde(flatten)]
     other: toml::Table,
@@ -125,6 +133,28 @@ pub(super) fn parse(raw: &RawRobot, units: &Units, markers: &[usize], extra: &[S
         }
     }
     let base = frame(&raw.base, "base", units, path)?;
+    match raw.model.as_deref() {
+        Some("planar3") => return planar3(raw, base, units, markers, extra, path),
+        Some(other) => {
+            return Err(Error::input(
+                loc("robot.model"),
+                format!("unknown robot model `{other}` (expected \"planar3\", or a DH table or URDF chain without `model`)"),
+            ))
+        }
+        None => {}
+    }
+    for (field, given) in [
+        ("lengths", raw.lengths.is_some()),
+        ("offsets", raw.offsets.is_some()),
+        ("limits", raw.limits.is_some()),
+    ] {
+        if given {
+            return Err(Error::input(
+                loc(&format!("robot.{field}")),
+                format!("`{field}` belongs to `model = \"planar3\"` (a DH joint gives its own `limits`)"),
+            ));
+        }
+    }
     let tool = frame(&raw.tool, "tool", units, path)?;
     let mut tools = Vec::new();
     for &k in markers {
@@ -268,6 +298,96 @@ pub(super) fn parse(raw: &RawRobot, units: &Units, markers: &[usize], extra: &[S
     }
     gains.sort_unstable();
     arm.gains = gains;
+    Ok(Robot {
+        model: Box::new(arm),
+        limits,
+        urdf: None,
+    })
+}
+
+/// Three numbers of a planar arm's list field, in the unit `scale`, checked.
+fn three(v: &[f64], field: &str, scale: f64, path: &Path) -> Result<[f64; 3]> {
+    if v.len() != 3 {
+        return Err(Error::input(
+            Location::file(path).field(field),
+            format!(
+                "a planar3 arm needs 3 values (links 1, 2 and the reflector link 3), got {}",
+                v.len()
+            ),
+        ));
+    }
+    let mut out = [0.0; 3];
+    for (o, &x) in out.iter_mut().zip(v) {
+        *o = finite(path, field, x)? * scale;
+    }
+    Ok(out)
+}
+
+/// `[robot] model = "planar3"`: the planar arm of seed 002 (exchange format "Heavy-load
+/// planar arm").
+fn planar3(raw: &RawRobot, base: Frame6, units: &Units, markers: &[usize], extra: &[String], path: &Path) -> Result<Robot> {
+    let loc = |field: &str| Location::file(path).field(field);
+    if !raw.joints.is_empty() || raw.convention.is_some() || raw.urdf.is_some() {
+        return Err(Error::input(
+            loc("robot.model"),
+            "a planar3 arm is described by `lengths` (no `convention`, `joints` or `urdf`)",
+        ));
+    }
+    if raw.tool.is_some() || !raw.other.is_empty() {
+        return Err(Error::input(
+            loc("robot.tool"),
+            "a planar3 arm has no tool frame (its end point is the reflector)",
+        ));
+    }
+    if markers != [1] {
+        return Err(Error::input(
+            loc("measurement.markers"),
+            "a planar3 arm has one measured point (marker 1)",
+        ));
+    }
+    if base.xyz[2] != 0.0 || base.rpy[0] != 0.0 || base.rpy[1] != 0.0 {
+        return Err(Error::input(
+            loc("robot.base"),
+            "a planar3 base is in the plane: give only x, y (xyz = [x, y, 0]) and yaw (rpy = [0, 0, yaw])",
+        ));
+    }
+    let lengths = raw
+        .lengths
+        .as_deref()
+        .ok_or_else(|| Error::input(loc("robot.lengths"), "missing: a planar3 arm needs `lengths = [l1, l2, l3]`"))?;
+    let lengths = three(lengths, "robot.lengths", units.length, path)?;
+    if lengths[0] <= 0.0 || lengths[1] <= 0.0 || lengths[2] < 0.0 {
+        return Err(Error::input(loc("robot.lengths"), "l1 and l2 must be positive and l3 at least 0"));
+    }
+    let offsets = match &raw.offsets {
+        Some(o) => three(o, "robot.offsets", units.angle, path)?,
+        None => [0.0; 3],
+    };
+    let limits = match &raw.limits {
+        None => vec![default_limits(JointType::Revolute); 3],
+        Some(l) => {
+            if l.len() != 3 {
+                return Err(Error::input(
+                    loc("robot.limits"),
+                    format!("a planar3 arm needs 3 limits [low, high], one per angle, got {}", l.len()),
+                ));
+            }
+            let mut out = Vec::new();
+            for (i, pair) in l.iter().enumerate() {
+                let ok = pair.len() == 2 && pair.iter().all(|v| v.is_finite() && v.abs() <= crate::io::MAX_MAGNITUDE) && pair[0] < pair[1];
+                if !ok {
+                    return Err(Error::input(
+                        loc(&format!("robot.limits[{}]", i + 1)),
+                        "must be [low, high] with low < high, both finite and at most 1e9 in magnitude",
+                    ));
+                }
+                out.push((pair[0] * units.angle, pair[1] * units.angle));
+            }
+            out
+        }
+    };
+    let arm = crate::model::planar3::Planar3Arm::new(lengths, offsets, base);
+    check_extra(extra, &arm.extra_parameter_names(), path)?;
     Ok(Robot {
         model: Box::new(arm),
         limits,
