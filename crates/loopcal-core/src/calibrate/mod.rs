@@ -117,6 +117,9 @@ pub struct Outcome {
     /// The robust loss's final weights in the fit on every calibration pose (before any
     /// refit), when a robust loss was used.
     pub robust: Option<robust::RobustFit>,
+    /// The sum of Euclidean position errors over the calibration poses at the estimate
+    /// (seed 002, equation 11, m), when every pose measures a tool point.
+    pub objective: Option<f64>,
 }
 
 impl Outcome {
@@ -190,6 +193,8 @@ struct Solved {
     guarded: bool,
     derived: Option<Derived>,
     outliers: outliers::Outliers,
+    /// What the solve did that the user should know (a lifted start).
+    notes: Vec<String>,
 }
 
 /// The closed-form answer of a derived estimator (`cpa`, `jacobian`): the derived values
@@ -251,6 +256,7 @@ fn take_derived(spec: &Spec, prepared: &prepare::Prepared, poses: &[PoseRecord],
         guarded: false,
         derived: Some(d),
         outliers,
+        notes: Vec::new(),
     })
 }
 
@@ -273,10 +279,20 @@ fn solve_iteratively(spec: &Spec, prepared: &prepare::Prepared, poses: &[PoseRec
         .filter(|p| p.tool == 0)
         .filter_map(|p| loops.block(p).kind.measured_point(&p.reading).map(|m| (p.q.as_slice(), m)))
         .collect();
-    if let Some(lifted) = model.lift_start(&start, &cand, &points) {
+    let mut notes = Vec::new();
+    let lift = if spec.options.estimator.uses_derivatives() {
+        model.lift_start(&start, &cand, &points)
+    } else {
+        None
+    };
+    if let Some(lifted) = lift {
+        notes.push(lifted_note(layout, &start, &lifted));
         start = lifted;
     }
-    let (free, unidentifiable) = identify(&spec.options, model, loops, layout, poses, &start, &cand)?;
+    // Identifiability is judged off any singular point of the parametrisation (a
+    // derivative-free estimator keeps its nominal start).
+    let judged_at = model.regular_point(&start);
+    let (free, unidentifiable) = identify(&spec.options, model, loops, layout, poses, &judged_at, &cand)?;
     // Unidentifiable parameters stay at their nominal values (their stage-1 moves are
     // absorbed by the parameters they combine with, which the solve below re-fits).
     for u in &unidentifiable {
@@ -301,10 +317,14 @@ fn solve_iteratively(spec: &Spec, prepared: &prepare::Prepared, poses: &[PoseRec
     let mut problem = CalibrationProblem::new(model, loops, poses, start, free.clone());
     problem.priors = guards::priors(layout, &free, guards::prior_sigmas(&spec.options, guarded));
     spec.options.progress.stage(&format!("solving ({} parameters)", free.len()));
+    let observer = |s: &str| spec.options.progress.stage(s);
     let input = Input {
         problem: &problem,
         joint_sigma: &spec.joint_sigma,
         max_iterations: spec.options.max_iterations,
+        layout,
+        aco: &spec.options.aco,
+        progress: &observer,
     };
     let report = robust::solve(spec.options.estimator, &input, spec.options.loss);
     spec.options
@@ -331,7 +351,23 @@ fn solve_iteratively(spec: &Spec, prepared: &prepare::Prepared, poses: &[PoseRec
         guarded,
         derived,
         outliers,
+        notes,
     })
+}
+
+/// What the lifted start did (planar arm: the reflector offset as a 2-vector).
+fn lifted_note(layout: &Layout, from: &[f64], to: &[f64]) -> String {
+    let moved: Vec<String> = layout
+        .params
+        .iter()
+        .enumerate()
+        .filter(|(k, _)| (from[*k] - to[*k]).abs() > 0.0)
+        .map(|(k, p)| format!("{} {:.4e} -> {:.4e} {}", p.name, from[k], to[k], p.quantity.unit()))
+        .collect();
+    format!(
+        "the start sat on a singular point of the model's parametrisation (the planar arm's reflector radius l3 + dl3 = 0 hides dth3 from Gauss-Newton): the reflector offset was first estimated as a 2-vector (u, v) = (l3 + dl3)(cos dth3, sin dth3) by one linear least-squares step, and the fit started from dl3 = |(u, v)| - l3 and dth3 = its angle ({}); dl3, dth3 and their standard errors are then those of the regular polar fit, equal to first order to (u, v) and its covariance propagated",
+        moved.join(", ")
+    )
 }
 
 /// The campaign of averaged poses, or `None` when there was nothing to average.
@@ -442,6 +478,7 @@ pub fn calibrate(spec: &Spec, calib: &Campaign, valid: Option<&Campaign>) -> Res
         guarded,
         derived,
         outliers,
+        notes: solve_notes,
     } = solved;
     spec.options.progress.stage("scoring");
     let mut estimate = report.estimate.clone();
@@ -516,6 +553,14 @@ pub fn calibrate(spec: &Spec, calib: &Campaign, valid: Option<&Campaign>) -> Res
     if let Some(r) = &repeated {
         notes.push(samples::describe(r, &calib_blocks));
     }
+    notes.extend(solve_notes);
+    if report.trace.is_some() {
+        notes.push(format!(
+            "`{}` is derivative-free: its standard errors are the Gauss-Newton covariance at its estimate",
+            estimator.name()
+        ));
+    }
+    let objective = crate::estimate::aco::objective(model, loops, poses, &estimate);
     Ok(Outcome {
         model: prepared.model.clone(),
         robot,
@@ -548,6 +593,7 @@ pub fn calibrate(spec: &Spec, calib: &Campaign, valid: Option<&Campaign>) -> Res
         outliers,
         refit,
         robust: robust_fit,
+        objective,
     })
 }
 

@@ -113,6 +113,8 @@ pub struct Options {
     pub refit: bool,
     /// Observer of the stages (none by default).
     pub progress: Progress,
+    /// Options of `estimator = "aco"`.
+    pub aco: crate::estimate::aco::AcoOptions,
 }
 
 impl Default for Options {
@@ -132,6 +134,7 @@ impl Default for Options {
             loss: RobustLoss::default(),
             refit: false,
             progress: Progress::default(),
+            aco: crate::estimate::aco::AcoOptions::default(),
         }
     }
 }

@@ -19,6 +19,7 @@
 //! pre-fit, and either takes the derived values and their covariance as the answer or, when
 //! the estimator [`refines`](Estimator::refines), starts its iterative solve from them.
 
+pub mod aco;
 pub mod cpa;
 pub mod jacobian;
 pub mod jacobian_measure;
@@ -129,6 +130,21 @@ pub struct Input<'a> {
     pub joint_sigma: &'a [f64],
     /// Iteration limit.
     pub max_iterations: usize,
+    /// The parameters' names and quantities (layout order).
+    pub layout: &'a Layout,
+    /// Options of the ant colony ([`aco`]).
+    pub aco: &'a aco::AcoOptions,
+    /// Told how a long solve goes (the ant colony's iterations), for progress bars.
+    pub progress: &'a (dyn Fn(&str) + Sync),
+}
+
+/// A derivative-free estimator's convergence history (seed 002, Figures 12 and 16).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Trace {
+    /// Best objective after each iteration (sum of Euclidean position errors, m).
+    pub objective: Vec<f64>,
+    /// Best free parameter values after each iteration (the problem's free order).
+    pub params: Vec<Vec<f64>>,
 }
 
 /// What every estimator returns.
@@ -157,6 +173,8 @@ pub struct Report {
     pub warnings: Vec<String>,
     /// The robust loss's final weights, when a robust loss was used ([`robust`]).
     pub robust: Option<robust::RobustFit>,
+    /// Convergence history of a derivative-free estimator (`aco`).
+    pub trace: Option<Trace>,
 }
 
 /// How an estimator's run went, for [`Report::at`].
@@ -193,6 +211,7 @@ impl Report {
             history: run.history,
             warnings: Vec::new(),
             robust: None,
+            trace: None,
         }
     }
 
@@ -246,6 +265,13 @@ pub trait Estimator: Send + Sync + std::fmt::Debug {
     /// With derived values: whether [`Estimator::estimate`] refines them (`cpa+lm`) or they
     /// are the answer (`cpa`, `jacobian`).
     fn refines(&self) -> bool {
+        true
+    }
+    /// Whether it steps by the model's derivatives (Gauss-Newton, Levenberg–Marquardt):
+    /// such an estimator gets a start lifted off a singular point of the parametrisation
+    /// ([`crate::model::Kinematics::lift_start`]); a derivative-free one (`aco`) starts from
+    /// the nominal, as its paper does.
+    fn uses_derivatives(&self) -> bool {
         true
     }
     /// Whether its data are sweeps of one joint at a time (circle point analysis): the

@@ -12,6 +12,7 @@ fn builtin() -> Vec<&'static dyn Estimator> {
         &super::cpa::CirclePointAnalysis,
         &super::cpa::CirclePointAnalysisThenLm,
         &super::jacobian::JacobianMeasurement,
+        &super::aco::AntColony,
     ]
 }
 

@@ -200,6 +200,14 @@ pub struct ResultJson {
     /// The refit without the flagged poses, when one was made (extension).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub refit: Option<crate::calibrate::outliers::Refit>,
+    /// The sum of Euclidean position errors over the calibration poses at the estimate (m),
+    /// for every estimator on campaigns that measure tool points (exchange format
+    /// "Heavy-load planar arm").
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub objective: Option<f64>,
+    /// `aco`: the best objective after each iteration (m).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub history: Option<Vec<f64>>,
 }
 
 /// The loss of `result.json` (extension).
@@ -324,6 +332,8 @@ pub fn result_json(o: &Outcome) -> ResultJson {
             downweighted: o.robust.as_ref().map_or(0, |r| r.weights.iter().filter(|&&w| w < 0.5).count()),
         },
         refit: o.refit.clone(),
+        objective: o.objective,
+        history: o.solve.trace.as_ref().map(|t| t.objective.clone()),
     }
 }
 

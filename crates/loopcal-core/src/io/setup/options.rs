@@ -44,6 +44,87 @@ pub(super) struct RawMethod {
     loss: Option<String>,
     loss_scale: Option<f64>,
     refit: Option<bool>,
+    ants: Option<i64>,
+    iterations: Option<i64>,
+    rho: Option<f64>,
+    p0: Option<f64>,
+    seed: Option<u64>,
+    bounds: Option<RawBounds>,
+}
+
+/// `[method] bounds` of `aco` (search-box half-widths by unit).
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawBounds {
+    dl: Option<f64>,
+    dth: Option<f64>,
+    ratio: Option<f64>,
+}
+
+/// The `aco` keys of `[method]` (refused for other estimators).
+fn aco(method: Option<&RawMethod>, estimator: &str, units: &Units, path: &Path) -> Result<crate::estimate::aco::AcoOptions> {
+    let mut o = crate::estimate::aco::AcoOptions::default();
+    let Some(m) = method else { return Ok(o) };
+    let loc = |field: &str| Location::file(path).field(field);
+    let given = [
+        ("ants", m.ants.is_some()),
+        ("iterations", m.iterations.is_some()),
+        ("rho", m.rho.is_some()),
+        ("p0", m.p0.is_some()),
+        ("seed", m.seed.is_some()),
+        ("bounds", m.bounds.is_some()),
+    ];
+    if estimator != "aco" {
+        if let Some((k, _)) = given.iter().find(|g| g.1) {
+            return Err(Error::input(
+                loc(&format!("method.{k}")),
+                format!("`{k}` is an option of estimator = \"aco\" (the estimator is `{estimator}`)"),
+            ));
+        }
+        return Ok(o);
+    }
+    let count = |v: Option<i64>, field: &str, default: usize| -> Result<usize> {
+        match v {
+            None => Ok(default),
+            Some(n) if n >= 1 => Ok(n as usize),
+            Some(n) => Err(Error::input(loc(field), format!("must be a positive whole number, got {n}"))),
+        }
+    };
+    o.ants = count(m.ants, "method.ants", o.ants)?;
+    o.iterations = count(m.iterations, "method.iterations", o.iterations)?;
+    if let Some(r) = m.rho {
+        if !(r > 0.0 && r <= 1.0) {
+            return Err(Error::input(
+                loc("method.rho"),
+                format!("the evaporation rho must be in (0, 1], got {r}"),
+            ));
+        }
+        o.rho = r;
+    }
+    if let Some(p) = m.p0 {
+        if !(0.0..=1.0).contains(&p) {
+            return Err(Error::input(
+                loc("method.p0"),
+                format!("the transfer constant p0 must be in [0, 1], got {p}"),
+            ));
+        }
+        o.p0 = p;
+    }
+    if let Some(s) = m.seed {
+        o.seed = s;
+    }
+    if let Some(b) = &m.bounds {
+        if let Some(v) = b.dl {
+            o.bounds.length = positive(path, "method.bounds.dl", v)? * units.length;
+        }
+        if let Some(v) = b.dth {
+            o.bounds.angle = positive(path, "method.bounds.dth", v)? * units.angle;
+        }
+        if let Some(v) = b.ratio {
+            o.bounds.ratio = positive(path, "method.bounds.ratio", v)?;
+        }
+    }
+    Ok(o)
 }
 
 /// `[identify] extra`.
@@ -136,6 +217,13 @@ pub(super) fn parse(
                 "a robust loss needs a least-squares estimator; `{}` derives its answer in closed form (use \"lm\", \"weighted\" or \"cpa+lm\")",
                 o.estimator.name()
             ),
+        ));
+    }
+    o.aco = aco(method, o.estimator.name(), units, path)?;
+    if o.estimator.name() == "aco" && o.loss.loss != Loss::Linear {
+        return Err(Error::input(
+            loc("method.loss"),
+            "`aco` minimises the sum of Euclidean position errors itself (no robust loss around it)",
         ));
     }
     o.refit = method.and_then(|m| m.refit).unwrap_or(false);
