@@ -193,7 +193,10 @@ fn planar3_and_its_dh_chain_calibrate_alike() {
 fn bad_planar_setups_are_refused_by_field() {
     let err = |text: &str| setup::parse(text, Path::new("/tmp/planar/setup.toml")).unwrap_err().to_string();
     let e = err(&PLANAR.replace("[0.35, 0.35, 0.0]", "[0.35, 0.35]"));
-    assert!(e.contains("robot.lengths") && e.contains("3 values") && e.contains("setup.toml"), "{e}");
+    assert!(
+        e.contains("robot.lengths") && e.contains("3 values") && e.contains("setup.toml"),
+        "{e}"
+    );
     let aco = |extra: &str| format!("{PLANAR}\n[method]\nestimator = \"aco\"\n{extra}\n");
     let e = err(&aco("bounds = { dl = 0.0, dth = 0.05 }"));
     assert!(e.contains("method.bounds.dl") && e.contains("positive"), "{e}");

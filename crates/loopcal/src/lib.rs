@@ -5,6 +5,7 @@
 
 pub mod batch;
 pub mod bench;
+pub mod bench_planar;
 pub mod commands;
 pub mod compensate;
 pub mod convert;

@@ -9,7 +9,7 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
-use loopcal::{batch, bench, commands, compensate, convert, methods, montecarlo, plan, progress, study};
+use loopcal::{batch, bench, bench_planar, commands, compensate, convert, methods, montecarlo, plan, progress, study};
 use loopcal_core::io::setup;
 use loopcal_core::{sim, Error, Location};
 
@@ -164,7 +164,9 @@ enum Command {
     #[command(subcommand)]
     Study(study::Study),
     /// Time the calibration of a simulated 6-DOF arm for several campaign sizes.
-    #[command(after_help = "Examples:\n  loopcal bench --poses 100,1000,10000,100000\n  loopcal bench --poses 1000 --monte-carlo 1000")]
+    #[command(
+        after_help = "Examples:\n  loopcal bench --poses 100,1000,10000,100000\n  loopcal bench --poses 1000 --monte-carlo 1000\n  loopcal bench --planar --ants 10000 --iterations 1000"
+    )]
     Bench {
         /// Campaign sizes (poses), comma separated.
         #[arg(long, value_delimiter = ',', default_value = "100,1000,10000,100000")]
@@ -176,6 +178,16 @@ enum Command {
         /// core (the speed-up).
         #[arg(long)]
         monte_carlo: Option<usize>,
+        /// Instead, `lm` against `aco` on the heavy-load planar arm of seed 002 (the paper's
+        /// 432 points; aco on 1 and 2 threads).
+        #[arg(long)]
+        planar: bool,
+        /// Ants of `--planar`'s colony (the paper's 10,000).
+        #[arg(long, default_value_t = 10_000)]
+        ants: usize,
+        /// Iterations of `--planar`'s colony (the paper's 1,000).
+        #[arg(long, default_value_t = 1_000)]
+        iterations: usize,
     },
 }
 
@@ -226,6 +238,12 @@ fn main() -> ExitCode {
             json,
             parameters,
         } => run_index(&mechanism, json, parameters),
+        Command::Bench {
+            planar: true,
+            ants,
+            iterations,
+            ..
+        } => bench_planar::run(ants, iterations, quiet),
         Command::Bench { poses, .. } if poses.contains(&0) => Err(Error::input(
             Location::default().field("--poses"),
             "each campaign size must be at least 1 pose",
@@ -234,6 +252,7 @@ fn main() -> ExitCode {
             poses,
             repeat: _,
             monte_carlo: Some(runs),
+            ..
         } => bench::monte_carlo(poses.first().copied().unwrap_or(1000).max(1), runs.max(1), quiet),
         Command::Bench { poses, repeat, .. } => bench::run(&poses, repeat.max(1), quiet),
         Command::Convert {

@@ -6,7 +6,10 @@
 //! u_i = |r_i| / sqrt(c_i), in sigmas. The objective is sum_i c_i rho(u_i) with
 //!
 //! - Huber: rho(u) = u^2 for u <= k, 2 k u - k^2 beyond (convex; bounded influence);
-//! - Cauchy: rho(u) = k^2 ln(1 + u^2 / k^2) (redescending: gross errors lose all pull).
+//! - Cauchy: rho(u) = k^2 ln(1 + u^2 / k^2) (redescending: gross errors lose all pull);
+//! - Distance: rho(u) = 2 k u, so that the objective is proportional to the sum of the
+//!   poses' residual norms: for position data with one sigma, the sum of Euclidean position
+//!   errors of seed 002 (equation 11), minimised by IRLS with weights k / u_i ∝ 1 / |e_i|.
 //!
 //! It is minimised by iteratively reweighted least squares around the chosen estimator:
 //! each round multiplies pose i's rows by sqrt(w_i), w_i = rho'(u_i) / (2 u_i) (Huber
@@ -27,6 +30,9 @@ use crate::problem::CalibrationProblem;
 /// Most reweighting rounds per loss.
 pub const MAX_ROUNDS: usize = 50;
 
+/// Smallest residual (sigmas per equation) the distance loss divides by.
+const DISTANCE_FLOOR: f64 = 1e-6;
+
 /// Weights change below which the reweighting has settled.
 const SETTLED: f64 = 1e-6;
 
@@ -39,6 +45,8 @@ pub enum Loss {
     Huber,
     /// The Cauchy (Lorentzian) loss.
     Cauchy,
+    /// The sum of residual norms (seed 002's objective).
+    Distance,
 }
 
 impl Loss {
@@ -48,12 +56,15 @@ impl Loss {
             Loss::Linear => "linear",
             Loss::Huber => "huber",
             Loss::Cauchy => "cauchy",
+            Loss::Distance => "distance",
         }
     }
 
     /// The loss called `name`.
     pub fn from_name(name: &str) -> Option<Loss> {
-        [Loss::Linear, Loss::Huber, Loss::Cauchy].into_iter().find(|l| l.name() == name)
+        [Loss::Linear, Loss::Huber, Loss::Cauchy, Loss::Distance]
+            .into_iter()
+            .find(|l| l.name() == name)
     }
 }
 
@@ -88,6 +99,8 @@ impl RobustLoss {
             Loss::Huber if u <= k => 1.0,
             Loss::Huber => k / u,
             Loss::Cauchy => 1.0 / (1.0 + (u / k).powi(2)),
+            // Floored so that a pose fitted exactly keeps a finite weight.
+            Loss::Distance => k / u.max(DISTANCE_FLOOR),
         }
     }
 
@@ -100,6 +113,7 @@ impl RobustLoss {
             Loss::Huber if u <= k => u * u,
             Loss::Huber => 2.0 * k * u - k * k,
             Loss::Cauchy => k * k * (u * u / (k * k)).ln_1p(),
+            Loss::Distance => 2.0 * k * u,
         }
     }
 }
@@ -146,6 +160,7 @@ pub fn solve(estimator: &dyn Estimator, input: &Input, loss: RobustLoss) -> Repo
     }
     let stages: &[Loss] = match loss.loss {
         Loss::Cauchy => &[Loss::Huber, Loss::Cauchy],
+        Loss::Distance => &[Loss::Distance],
         _ => &[Loss::Huber],
     };
     let p = input.problem;
@@ -215,7 +230,7 @@ mod tests {
     /// The weights are rho'(u) / (2 u), checked by central differences of rho.
     #[test]
     fn weights_are_the_derivative_of_the_loss() {
-        for loss in [Loss::Linear, Loss::Huber, Loss::Cauchy] {
+        for loss in [Loss::Linear, Loss::Huber, Loss::Cauchy, Loss::Distance] {
             let l = RobustLoss { loss, scale: 2.5 };
             for &u in &[0.3, 1.0, 2.4, 2.6, 7.0, 40.0] {
                 let c = 3;
@@ -234,7 +249,7 @@ mod tests {
 
     #[test]
     fn names_round_trip() {
-        for loss in [Loss::Linear, Loss::Huber, Loss::Cauchy] {
+        for loss in [Loss::Linear, Loss::Huber, Loss::Cauchy, Loss::Distance] {
             assert_eq!(Loss::from_name(loss.name()), Some(loss));
         }
         assert_eq!(Loss::from_name("tukey"), None);

@@ -203,7 +203,7 @@ pub(super) fn parse(
         o.loss.loss = Loss::from_name(name).ok_or_else(|| {
             Error::input(
                 loc("method.loss"),
-                format!("unknown loss `{name}` (expected \"linear\", \"huber\" or \"cauchy\")"),
+                format!("unknown loss `{name}` (expected \"linear\", \"huber\", \"cauchy\" or \"distance\")"),
             )
         })?;
     }
