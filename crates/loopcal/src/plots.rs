@@ -490,6 +490,36 @@ pub fn line_with_mark(title: &str, xdesc: &str, ydesc: &str, points: &[(f64, f64
     })
 }
 
+/// A signed value against the iteration (an estimator's parameter history, seed 002
+/// Figures 12 and 16): iterations 1..n on x, the value in `ydesc` units on y (the range
+/// padded to the values'; at most [`MAX_POSES`] points drawn, evenly thinned).
+pub fn history(title: &str, ydesc: &str, values: &[f64]) -> String {
+    let (lo, hi) = values
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| (a.min(v), b.max(v)));
+    let (lo, hi) = if !lo.is_finite() {
+        (-1.0, 1.0)
+    } else if hi > lo {
+        let pad = 0.06 * (hi - lo);
+        (lo - pad, hi + pad)
+    } else {
+        let pad = lo.abs().max(1e-12) * 0.1;
+        (lo - pad, hi + pad)
+    };
+    let n = values.len().max(2);
+    let frame = Frame {
+        size: (360, 240),
+        margin: 10,
+        y_area: 64,
+    };
+    let step = values.len().div_ceil(MAX_POSES).max(1);
+    chart(title, frame, (0.5..n as f64 + 0.5, lo..hi), None, |chart| {
+        mesh(chart, "iteration", ydesc, &int_tick, (6, 5));
+        let pts = values.iter().enumerate().step_by(step).map(|(i, &v)| ((i + 1) as f64, v));
+        chart.draw_series(LineSeries::new(pts, BLUE.stroke_width(2))).ok();
+    })
+}
+
 /// Horizontal bars of positive values, one per label (values in display units, written at
 /// each bar's end), on a logarithmic axis (decades) when they span more than `LOG_SPAN`.
 pub fn bars(title: &str, xdesc: &str, labels: &[String], values: &[f64]) -> String {

@@ -303,6 +303,14 @@ stated noise); standard errors are {}.</p>",
         }
         d.h += "</table>\n";
     }
+    if let Some(obj) = r.objective {
+        let _ = writeln!(
+            d.h,
+            "<p>Objective (sum of Euclidean position errors over the {} calibration poses, seed 002 equation 11): <span id=\"objective\">{}</span> mm.</p>",
+            o.poses,
+            mm(obj)
+        );
+    }
     if !r.warnings.is_empty() {
         d.h += "<div id=\"warnings\" class=\"bad\"><b>Warnings</b><ul>\n";
         for w in &r.warnings {
@@ -666,6 +674,9 @@ observability index O1 = <span id=\"o1\">{:.4e}</span>.</p>",
         &r.observability.singular_values,
         1,
     );
+    if let Some(t) = &o.solve.trace {
+        return colony_history(d, o, t, &sv);
+    }
     let conv = plots::log_line("Convergence", "accepted step", "residual sum of squares", &o.solve.history, 0);
     let a = d.figure(
         "fig-singular-values",
@@ -713,4 +724,45 @@ bent tails mean outliers or unmodelled errors.{}{ONE_PER_PIXEL}",
         ),
     );
     let _ = writeln!(d.h, "<div class=\"row\">{hist}{qq}</div>");
+}
+
+/// The observability figures of a derivative-free estimator (`aco`): the singular values,
+/// then its best objective and each free parameter per iteration (seed 002, Figures 12 and
+/// 16).
+fn colony_history(d: &mut Doc, o: &Outcome, t: &loopcal_core::estimate::Trace, sv: &str) {
+    let a = d.figure(
+        "fig-singular-values",
+        sv,
+        "Singular values of the column-scaled Jacobian at the estimate, largest first.",
+    );
+    let fit: Vec<f64> = t.objective.iter().map(|v| v * 1e3).collect();
+    let conv = plots::log_line("Best objective per iteration", "iteration", "sum |e| (mm)", &fit, 1);
+    let b = d.figure(
+        "fig-convergence",
+        &conv,
+        &format!(
+            "`{}`: the best objective (the sum of Euclidean position errors over the calibration poses, mm) after each iteration; {:.4} mm at the end.",
+            esc(o.estimator),
+            fit.last().copied().unwrap_or(f64::NAN)
+        ),
+    );
+    let _ = writeln!(d.h, "<div class=\"row\">{a}{b}</div>");
+    let mut grid = String::from("<div class=\"grid\" id=\"parameter-history\">");
+    for (c, &k) in o.free.iter().enumerate() {
+        let p = &o.layout.params[k];
+        let (scale, unit) = match p.quantity {
+            Quantity::Length => (1e3, "mm"),
+            Quantity::Angle => (1.0, "rad"),
+            Quantity::Ratio => (1.0, "1"),
+        };
+        let v: Vec<f64> = t.params.iter().map(|x| x[c] * scale).collect();
+        grid += &plots::history(&p.name, unit, &v);
+    }
+    grid += "</div>";
+    let f = d.figure(
+        "fig-parameter-history",
+        &grid,
+        "Each identified parameter of the best ant after each iteration (lengths in mm, angles in rad).",
+    );
+    d.h += &f;
 }
