@@ -21,8 +21,14 @@ pub fn read_targets(path: &Path, setup: &Setup) -> Result<Vec<(Option<String>, T
     let text = read_text(path)?;
     let (mut rdr, headers) = open_csv(&text, path)?;
     let col = |n: &str| headers.iter().position(|h| h == n);
+    // A planar arm's targets are in its plane: `z` may be left out (0).
+    let planar = setup.spec.robot.as_any().is::<crate::model::planar3::Planar3Arm>();
     let mut xyz = Vec::new();
     for c in ["x", "y", "z"] {
+        if c == "z" && planar && col(c).is_none() {
+            xyz.push(usize::MAX);
+            continue;
+        }
         xyz.push(col(c).ok_or_else(|| {
             Error::input(
                 Location::file(path).line(1).field(c),
@@ -72,7 +78,8 @@ pub fn read_targets(path: &Path, setup: &Setup) -> Result<Vec<(Option<String>, T
             })
         };
         let l = setup.units.length;
-        let position = Vector3::new(cell(xyz[0])? * l, cell(xyz[1])? * l, cell(xyz[2])? * l);
+        let z = if xyz[2] == usize::MAX { 0.0 } else { cell(xyz[2])? * l };
+        let position = Vector3::new(cell(xyz[0])? * l, cell(xyz[1])? * l, z);
         let orientation = if pose {
             let q = Quaternion::new(
                 cell(quat[0].unwrap_or(0))?,
