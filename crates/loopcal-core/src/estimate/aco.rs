@@ -32,7 +32,7 @@ use rayon::prelude::*;
 use super::{Estimator, Input, Report, Run, Trace};
 use crate::campaign::PoseRecord;
 use crate::loops::Loops;
-use crate::model::{DistanceSum, Kinematics};
+use crate::model::{DistanceSum, Kinematics, MeasuredPoint};
 use crate::params::{Layout, PerQuantity};
 use crate::problem::CalibrationProblem;
 
@@ -96,7 +96,7 @@ enum Fit<'a> {
 
 impl Fit<'_> {
     fn of<'a>(problem: &'a CalibrationProblem<'a>) -> Fit<'a> {
-        let data: Option<Vec<(&[f64], usize, nalgebra::Vector3<f64>)>> = problem
+        let data: Option<Vec<MeasuredPoint>> = problem
             .poses
             .iter()
             .map(|p| {

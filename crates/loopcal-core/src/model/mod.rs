@@ -110,7 +110,7 @@ pub trait Kinematics: Send + Sync + std::fmt::Debug {
     /// `data` (readings, tool, measured point) and the measured points, for
     /// derivative-free estimators that evaluate it millions of times (`None`: the model
     /// has none, and the generic path through [`Kinematics::workspace`] is used).
-    fn distance_sum<'a>(&'a self, _data: &[(&[f64], usize, Vector3<f64>)]) -> Option<Box<dyn DistanceSum + 'a>> {
+    fn distance_sum<'a>(&'a self, _data: &[MeasuredPoint]) -> Option<Box<dyn DistanceSum + 'a>> {
         None
     }
     /// Parameter values near `phi` at which no parameter is invisible to first order only
@@ -128,6 +128,9 @@ pub trait Kinematics: Send + Sync + std::fmt::Debug {
         None
     }
 }
+
+/// One measured tool point: the readings, the tool and the point in the measurement frame.
+pub type MeasuredPoint<'a> = (&'a [f64], usize, Vector3<f64>);
 
 /// The sum of distances between predicted and measured tool points over fixed readings
 /// (seed 002, equation 11), as a function of the parameters ([`Kinematics::distance_sum`]).

@@ -34,7 +34,7 @@ use std::sync::Arc;
 
 use nalgebra::{DMatrix, DVector, Isometry3, Translation3, UnitQuaternion, Vector3};
 
-use super::{DistanceSum, Frame6, FrameDerivatives, JointType, Kinematics, RobotModel, Workspace};
+use super::{DistanceSum, Frame6, FrameDerivatives, JointType, Kinematics, MeasuredPoint, RobotModel, Workspace};
 use crate::params::{Group, Layout, Quantity};
 
 /// Parameter names in layout order.
@@ -245,33 +245,55 @@ impl Workspace for PlanarWorkspace<'_> {
 
 /// The paper's objective (equation 11) over fixed readings and measured points, with the
 /// readings' sines and cosines computed once: no trigonometry per pose per evaluation.
+/// Stored by column, and summed four poses at a time (independent lanes the compiler can
+/// vectorise).
 struct PlanarDistances {
-    model: Planar3,
-    /// Per pose: (sin, cos) of th_i + offset_i, and the measured (x, y).
-    poses: Vec<([(f64, f64); 3], [f64; 2])>,
+    lengths: [f64; 3],
+    /// sin and cos of th_i + offset_i, per link i, per pose.
+    sin: [Vec<f64>; 3],
+    cos: [Vec<f64>; 3],
+    /// The measured points.
+    mx: Vec<f64>,
+    my: Vec<f64>,
 }
+
+/// Lanes of [`PlanarDistances::distance_sum`].
+const LANES: usize = 4;
 
 impl DistanceSum for PlanarDistances {
     fn distance_sum(&self, phi: &[f64]) -> f64 {
-        let len = [0, 1, 2].map(|i| self.model.lengths[i] + phi[DL + i]);
-        let d = [0, 1, 2].map(|i| sc(phi[DTH + i]));
+        // sin(a + d) = s cos d + c sin d, cos(a + d) = c cos d - s sin d, times the length.
+        let mut a = [0.0; 3];
+        let mut b = [0.0; 3];
+        for i in 0..3 {
+            let (sd, cd) = sc(phi[DTH + i]);
+            let l = self.lengths[i] + phi[DL + i];
+            a[i] = l * cd;
+            b[i] = l * sd;
+        }
         let (sy, cy) = sc(phi[YAW]);
         let (bx, by) = (phi[0], phi[1]);
-        let mut sum = 0.0;
-        for (trig, m) in &self.poses {
-            let (mut x, mut y) = (0.0, 0.0);
+        let one = |j: usize| {
+            let mut x = 0.0;
+            let mut y = 0.0;
             for i in 0..3 {
-                let (s0, c0) = trig[i];
-                let (sd, cd) = d[i];
-                // sin(a + d) and cos(a + d) by the addition theorems.
-                x += len[i] * (s0 * cd + c0 * sd);
-                y += len[i] * (c0 * cd - s0 * sd);
+                let (s0, c0) = (self.sin[i][j], self.cos[i][j]);
+                x += s0 * a[i] + c0 * b[i];
+                y += c0 * a[i] - s0 * b[i];
             }
-            let ex = bx + cy * x - sy * y - m[0];
-            let ey = by + sy * x + cy * y - m[1];
-            sum += (ex * ex + ey * ey).sqrt();
+            let ex = bx + cy * x - sy * y - self.mx[j];
+            let ey = by + sy * x + cy * y - self.my[j];
+            (ex * ex + ey * ey).sqrt()
+        };
+        let n = self.mx.len();
+        let full = n / LANES * LANES;
+        let mut acc = [0.0; LANES];
+        for j0 in (0..full).step_by(LANES) {
+            for (l, v) in acc.iter_mut().enumerate() {
+                *v += one(j0 + l);
+            }
         }
-        sum
+        acc.iter().sum::<f64>() + (full..n).map(one).sum::<f64>()
     }
 }
 
@@ -291,14 +313,14 @@ impl Kinematics for Planar3 {
     fn flange_frame(&self, phi: &[f64], q: &[f64]) -> Isometry3<f64> {
         At::new(self, phi).frame(q)
     }
-    fn distance_sum<'a>(&'a self, data: &[(&[f64], usize, Vector3<f64>)]) -> Option<Box<dyn DistanceSum + 'a>> {
-        let poses = data
-            .iter()
-            .map(|(q, _, m)| ([0, 1, 2].map(|i| sc(q[i] + self.offsets[i])), [m.x, m.y]))
-            .collect();
+    fn distance_sum<'a>(&'a self, data: &[MeasuredPoint]) -> Option<Box<dyn DistanceSum + 'a>> {
+        let angle = |i: usize| data.iter().map(move |(q, _, _)| q[i] + self.offsets[i]);
         Some(Box::new(PlanarDistances {
-            model: self.clone(),
-            poses,
+            lengths: self.lengths,
+            sin: [0, 1, 2].map(|i| angle(i).map(f64::sin).collect()),
+            cos: [0, 1, 2].map(|i| angle(i).map(f64::cos).collect()),
+            mx: data.iter().map(|d| d.2.x).collect(),
+            my: data.iter().map(|d| d.2.y).collect(),
         }))
     }
     fn regular_point(&self, phi: &[f64]) -> Vec<f64> {
@@ -525,7 +547,7 @@ mod tests {
         let pts: Vec<Vector3<f64>> = (0..50)
             .map(|_| Vector3::new(rng.random_range(-0.5..0.5), rng.random_range(-0.5..0.5), 0.0))
             .collect();
-        let data: Vec<(&[f64], usize, Vector3<f64>)> = qs.iter().zip(&pts).map(|(q, p)| (q.as_slice(), 0, *p)).collect();
+        let data: Vec<MeasuredPoint> = qs.iter().zip(&pts).map(|(q, p)| (q.as_slice(), 0, *p)).collect();
         let batch = m.distance_sum(&data).unwrap();
         let direct: f64 = qs
             .iter()
