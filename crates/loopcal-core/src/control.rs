@@ -189,6 +189,32 @@ pub fn command_from(
     best.map(|b| b.1).expect("at least one start")
 }
 
+/// The planar arm's command for `target` by its closed-form inverse kinematics
+/// ([`Planar3::inverse`], seed 002 section 3) at parameters `phi` (nominal or calibrated):
+/// th3 and the elbow from the target's seed configuration when it has one (the branch the
+/// robot program uses), else th3 = 0 and [`Elbow::Up`]. A target outside the reachable
+/// annulus is refused.
+pub fn planar3_command(model: &Planar3, phi: &[f64], target: &Target, limits: &[(f64, f64)]) -> Result<Command, Unreachable> {
+    let (theta3, elbow) = match &target.seed {
+        Some(q) => {
+            let bend = wrap((q[1] + model.offsets[1] + phi[7]) - (q[0] + model.offsets[0] + phi[6]));
+            (q[2], if bend >= 0.0 { Elbow::Up } else { Elbow::Down })
+        }
+        None => (0.0, Elbow::Up),
+    };
+    let t = [target.position.x, target.position.y];
+    let q = model.inverse(phi, t, theta3, elbow)?;
+    let p = model.point(phi, &q);
+    let residual = ((p[0] - t[0]).powi(2) + (p[1] - t[1]).powi(2) + target.position.z.powi(2)).sqrt();
+    let within_limits = q.iter().zip(limits).all(|(v, &(lo, hi))| *v >= lo && *v <= hi);
+    Ok(Command {
+        q: q.to_vec(),
+        residual,
+        angle: None,
+        within_limits,
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -259,30 +285,4 @@ mod tests {
         let c = command(&chain, &phi, 0, &far, &limits, 1);
         assert!(c.residual > 3.0, "{c:?}");
     }
-}
-
-/// The planar arm's command for `target` by its closed-form inverse kinematics
-/// ([`Planar3::inverse`], seed 002 section 3) at parameters `phi` (nominal or calibrated):
-/// th3 and the elbow from the target's seed configuration when it has one (the branch the
-/// robot program uses), else th3 = 0 and [`Elbow::Up`]. A target outside the reachable
-/// annulus is refused.
-pub fn planar3_command(model: &Planar3, phi: &[f64], target: &Target, limits: &[(f64, f64)]) -> Result<Command, Unreachable> {
-    let (theta3, elbow) = match &target.seed {
-        Some(q) => {
-            let bend = wrap((q[1] + model.offsets[1] + phi[7]) - (q[0] + model.offsets[0] + phi[6]));
-            (q[2], if bend >= 0.0 { Elbow::Up } else { Elbow::Down })
-        }
-        None => (0.0, Elbow::Up),
-    };
-    let t = [target.position.x, target.position.y];
-    let q = model.inverse(phi, t, theta3, elbow)?;
-    let p = model.point(phi, &q);
-    let residual = ((p[0] - t[0]).powi(2) + (p[1] - t[1]).powi(2) + target.position.z.powi(2)).sqrt();
-    let within_limits = q.iter().zip(limits).all(|(v, &(lo, hi))| *v >= lo && *v <= hi);
-    Ok(Command {
-        q: q.to_vec(),
-        residual,
-        angle: None,
-        within_limits,
-    })
 }

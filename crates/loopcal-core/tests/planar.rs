@@ -224,3 +224,23 @@ fn planar_csv_missing_y_is_refused() {
     assert!(e.contains("data.csv") && e.contains("line 1") && e.contains("`y`"), "{e}");
     std::fs::remove_dir_all(&dir).ok();
 }
+
+/// `lm` on the paper's objective (`loss = "distance"`, IRLS with weights 1 / |e_i|)
+/// reaches a sum of Euclidean errors no larger than plain least squares', which minimises
+/// the sum of squares instead; both land near the truth.
+#[test]
+fn distance_loss_minimises_the_papers_objective() {
+    let s = parse(PLANAR);
+    let sim = campaign(&s, 250, 8);
+    let data = Campaign::of(sim.calibration.clone());
+    let plain = calibrate(&s.spec, &data, None).unwrap();
+    let l1 = parse(&format!("{PLANAR}\n[method]\nloss = \"distance\"\n"));
+    let robust = calibrate(&l1.spec, &data, None).unwrap();
+    let (a, b) = (plain.objective.unwrap(), robust.objective.unwrap());
+    assert!(b <= a * (1.0 + 1e-12), "distance loss {b} vs least squares {a}");
+    for (name, t) in truth() {
+        let (e, _) = value(&robust, &name);
+        let (_, sd) = value(&plain, &name);
+        assert!(((e - t) / sd).abs() < 5.0, "{name}: {e} vs {t}");
+    }
+}
