@@ -325,7 +325,7 @@ impl Kinematics for Planar3 {
     }
     fn regular_point(&self, phi: &[f64]) -> Vec<f64> {
         let mut p = phi.to_vec();
-        if (self.lengths[2] + p[DL + 2]).abs() < LIFT_RADIUS {
+        if (self.lengths[2] + p[DL + 2]).abs() < SINGULAR {
             p[DL + 2] = LIFT_RADIUS - self.lengths[2];
         }
         p
@@ -386,7 +386,8 @@ impl Kinematics for Planar3 {
 
 /// Reflector radius below which the start is lifted ([`Kinematics::lift_start`]).
 const SINGULAR: f64 = 1e-9;
-/// Reflector radius of [`Kinematics::regular_point`] (1 mm, the paper's order of dl3).
+/// Reflector radius of [`Kinematics::regular_point`] on the singular point (1 mm, the
+/// paper's order of dl3).
 const LIFT_RADIUS: f64 = 1e-3;
 
 /// The planar arm as the user described it: `[robot] model = "planar3"`.
@@ -596,6 +597,23 @@ mod tests {
         assert!(e.to_string().contains("(0.700000, 0.100000)"), "{e}");
         assert!(m.inverse(&phi, [0.05, 0.0], 0.0, Elbow::Up).is_err());
         assert!(m.inverse(&phi, [0.6, 0.0], 0.0, Elbow::Up).is_ok());
+    }
+
+    /// calibrated.toml's folding: the same points with errors 0, a negative reflector radius
+    /// written positive with its angle turned by pi.
+    #[test]
+    fn folded_values_predict_the_same_points() {
+        let mut arm = Planar3Arm::new([0.35, 0.3, 0.0], [0.0; 3], Frame6::default());
+        arm.errors = [1e-3, -2e-3, -1.5e-3, 0.01, -0.02, 0.1];
+        let (lengths, offsets) = arm.folded();
+        assert!(lengths[2] > 0.0);
+        let back = Planar3Arm::new(lengths, offsets, Frame6::default());
+        let (m0, l0) = arm.build();
+        let (m1, l1) = back.build();
+        for q in [[0.1, 0.5, -2.0], [2.0, -1.0, 3.0], [-3.0, 0.0, 0.7]] {
+            let (a, b) = (m0.tool_frame(&l0.nominal(), &q, 0), m1.tool_frame(&l1.nominal(), &q, 0));
+            assert!((a.translation.vector - b.translation.vector).norm() < 1e-15);
+        }
     }
 
     /// The lifted start recovers a reflector offset (dl3, dth3) that the nominal cannot see.
