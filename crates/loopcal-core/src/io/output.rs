@@ -200,6 +200,14 @@ pub struct ResultJson {
     /// The refit without the flagged poses, when one was made (extension).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub refit: Option<crate::calibrate::outliers::Refit>,
+    /// The sum of Euclidean position errors over the calibration poses at the estimate (m),
+    /// for every estimator on campaigns that measure tool points (exchange format
+    /// "Heavy-load planar arm").
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub objective: Option<f64>,
+    /// `aco`: the best objective after each iteration (m).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub history: Option<Vec<f64>>,
 }
 
 /// The loss of `result.json` (extension).
@@ -324,6 +332,8 @@ pub fn result_json(o: &Outcome) -> ResultJson {
             downweighted: o.robust.as_ref().map_or(0, |r| r.weights.iter().filter(|&&w| w < 0.5).count()),
         },
         refit: o.refit.clone(),
+        objective: o.objective,
+        history: o.solve.trace.as_ref().map(|t| t.objective.clone()),
     }
 }
 
@@ -383,6 +393,13 @@ fn write_robot(rt: &mut toml::Table, robot: &dyn RobotModel, urdf_file: Option<S
             rt.insert("urdf".into(), toml::Value::String(f));
         }
         (u.base, &u.tools, &u.tool_ids)
+    } else if let Some(p) = any.downcast_ref::<crate::model::planar3::Planar3Arm>() {
+        // The errors folded into the nominal lengths and angle offsets.
+        let (lengths, offsets) = p.folded();
+        rt.insert("lengths".into(), float_array(&lengths.map(|v| v / ls)));
+        rt.insert("offsets".into(), float_array(&offsets.map(|v| v / an)));
+        rt.insert("base".into(), frame(&p.base));
+        return;
     } else {
         return;
     };
