@@ -9,9 +9,10 @@ use std::process::ExitCode;
 
 use clap::{Args, Subcommand};
 use loopcal_core::io::output::write_file;
-use loopcal_core::io::planar::load_robot;
+use loopcal_core::io::setup;
 use loopcal_core::io::text::shortest;
-use loopcal_core::planar::{patterns, Arm, Elbow};
+use loopcal_core::model::planar3::{Elbow, Planar3Arm};
+use loopcal_core::planar::patterns;
 use loopcal_core::{Error, Location};
 
 /// The patterns.
@@ -153,8 +154,8 @@ pub fn run(p: &Pattern, quiet: bool) -> Result<ExitCode, Error> {
     };
     let points = points.map_err(as_option)?;
     let elbow = match common.elbow.as_str() {
-        "positive" => Elbow::Positive,
-        "negative" => Elbow::Negative,
+        "positive" => Elbow::Up,
+        "negative" => Elbow::Down,
         other => {
             return Err(Error::input(
                 Location::default().field("--elbow"),
@@ -186,34 +187,42 @@ fn csv(rows: &[[f64; 2]], setup: Option<&Path>, elbow: Elbow, out: &Path) -> Res
         }
         return Ok(s);
     };
-    let robot = load_robot(setup)?;
-    let arm = Arm::nominal(robot.lengths);
+    // The setup's own arm (lengths, offsets, base) at its nominal values.
+    let s_up = setup::load(setup)?;
+    let arm = s_up.spec.robot.as_any().downcast_ref::<Planar3Arm>().ok_or_else(|| {
+        Error::input(
+            Location::file(setup).field("robot.model"),
+            "`loopcal pattern --setup` needs a planar arm (`model = \"planar3\"`)",
+        )
+    })?;
+    let (_, layout) = s_up.spec.robot.build();
+    let phi = layout.nominal();
+    let limits = &s_up.spec.limits;
     s.push_str("x,y,q1,q2,q3\n");
     for (k, p) in rows.iter().enumerate() {
         let row = k + 1;
-        let q = arm.ik(*p, elbow, 0.0).map_err(|e| {
+        let q = arm.model.inverse(&phi, *p, 0.0, elbow).map_err(|e| {
             Error::input(
                 Location::file(setup).field("robot.lengths"),
-                format!("pattern row {row} (line {} of {}): {}", row + 1, out.display(), message(&e)),
+                format!("pattern row {row} (line {} of {}): {e}", row + 1, out.display()),
             )
         })?;
-        if let Some(lim) = robot.limits {
-            if let Some(j) = (0..3).find(|&j| q[j] < lim[j][0] || q[j] > lim[j][1]) {
-                return Err(Error::input(
-                    Location::file(setup).field("robot.limits"),
-                    format!(
-                        "pattern row {row} (line {} of {}), target ({}, {}): q{} = {} rad is outside the limits [{}, {}]",
-                        row + 1,
-                        out.display(),
-                        p[0],
-                        p[1],
-                        j + 1,
-                        q[j],
-                        lim[j][0],
-                        lim[j][1]
-                    ),
-                ));
-            }
+        if let Some(j) = (0..3).find(|&j| limits.get(j).is_some_and(|l| q[j] < l.0 || q[j] > l.1)) {
+            let lim = limits[j];
+            return Err(Error::input(
+                Location::file(setup).field("robot.limits"),
+                format!(
+                    "pattern row {row} (line {} of {}), target ({}, {}): q{} = {} rad is outside the limits [{}, {}]",
+                    row + 1,
+                    out.display(),
+                    p[0],
+                    p[1],
+                    j + 1,
+                    q[j],
+                    lim.0,
+                    lim.1
+                ),
+            ));
         }
         let _ = writeln!(
             s,
@@ -226,10 +235,4 @@ fn csv(rows: &[[f64; 2]], setup: Option<&Path>, elbow: Elbow, out: &Path) -> Res
         );
     }
     Ok(s)
-}
-
-fn message(e: &Error) -> &str {
-    match e {
-        Error::Input { message, .. } | Error::Unsolvable { message, .. } => message,
-    }
 }

@@ -280,7 +280,7 @@ fn bad_pattern_input_fails_with_one_clear_error() {
             "s.toml",
             "robot.lengths",
             "pattern row 1",
-            "(0.8, 0)",
+            "target (0.8",
             "outside the reachable annulus",
         ],
     );
@@ -321,7 +321,7 @@ fn bad_pattern_input_fails_with_one_clear_error() {
             "--out",
             o,
         ],
-        &["bad.toml", "line 3", "robot.lengths", "2 lengths"],
+        &["bad.toml", "robot.lengths", "needs 3 values", "got 2"],
     );
     // The output folder cannot be made: its parent is a file.
     let file = dir.path().join("plain");
@@ -371,14 +371,29 @@ fn quick_study_has_every_figure_and_calibration_reduces_the_error() {
     assert_eq!(j["mu_grid"]["size"], serde_json::json!([24, 24]));
     assert_eq!(j["patterns"]["concentric"]["targets"], 216);
     assert_eq!(j["patterns"]["concentric"]["points_from_origin"], 432);
-    for c in j["calibrations"].as_array().unwrap() {
+    let cals = j["calibrations"].as_array().unwrap();
+    let objective = |est: &str, pattern: &serde_json::Value| {
+        cals.iter()
+            .find(|c| c["estimator"] == est && &c["pattern"] == pattern)
+            .map(|c| c["objective_m"].as_f64().unwrap())
+            .unwrap()
+    };
+    for c in cals {
+        // lm reaches the least-squares minimum; the quick colony only approaches it.
+        let share = if c["estimator"] == "aco" { 0.5 } else { 0.1 };
         assert!(
-            c["objective_m"].as_f64().unwrap() < 0.1 * c["objective_before_m"].as_f64().unwrap(),
+            c["objective_m"].as_f64().unwrap() < share * c["objective_before_m"].as_f64().unwrap(),
             "{c}"
         );
+        // On the paper's own objective (the sum of distances) lm with the distance loss
+        // is at the minimum: no lower than least squares, and than the colony.
+        let best = objective("lm-distance", &c["pattern"]);
+        assert!(best <= objective("lm", &c["pattern"]) * (1.0 + 1e-9), "{c}");
+        assert!(best <= objective("aco", &c["pattern"]), "{c}");
     }
+    assert_eq!(cals.len(), 9, "three calibrations by each estimator");
     let global = j["global_validation"].as_array().unwrap();
-    assert_eq!(global.len(), 4);
+    assert_eq!(global.len(), 12);
     for r in global {
         assert!(
             r["calibrated"]["mean_m"].as_f64().unwrap() < r["original"]["mean_m"].as_f64().unwrap(),
@@ -419,4 +434,18 @@ fn quick_study_has_every_figure_and_calibration_reduces_the_error() {
         assert!(html.contains(fig), "{fig} missing from the report");
     }
     assert!(html.matches("<svg").count() >= 20);
+}
+
+/// A setup that names no data file (the spec's planar example) serves `pattern --setup`;
+/// `calibrate` on it fails naming `measurement.data`.
+#[test]
+fn a_setup_without_data_serves_patterns_and_calibrate_names_the_missing_field() {
+    let dir = TempDir::new().unwrap();
+    let setup = dir.path().join("s.toml");
+    std::fs::write(&setup, SETUP).unwrap();
+    let out = dir.path().join("out");
+    fails(
+        &["calibrate", setup.to_str().unwrap(), "--out", out.to_str().unwrap()],
+        &["s.toml", "measurement.data", "names no calibration data file"],
+    );
 }

@@ -14,7 +14,6 @@ pub mod frames;
 pub mod mechanism;
 pub mod output;
 pub mod plan;
-pub mod planar;
 pub mod setup;
 pub mod targets;
 pub mod text;

@@ -4,9 +4,11 @@
 //! paper's circles (Tables II and IV), servo rounding (Figures 19-20, Table V),
 //! repeatability (equation 20) and feedforward (Figures 24-25, Table VI).
 //!
-//! Identification is pluggable: every entry of [`ESTIMATORS`] is a function from the
+//! Identification is pluggable: every entry of [`estimators`] is a function from the
 //! calibration poses to the six error sources, and the calibration tables get one row per
-//! estimator (the built-in one is `lm`, the core's Levenberg–Marquardt).
+//! estimator: `lm` (the core's Levenberg–Marquardt on the six sources, reflector offset as
+//! a 2-vector) and `aco` (the paper's ant colony, the core's `aco` estimator through the
+//! whole calibration pipeline on a `planar3` setup).
 
 use std::f64::consts::PI;
 use std::fmt::Write as _;
@@ -45,18 +47,91 @@ pub struct HeavyLoadArgs {
     /// otherwise.
     #[arg(long)]
     quick: bool,
+    /// Ants of the `aco` colony (the paper's 10,000; --quick: at most 1,000).
+    #[arg(long, default_value_t = 10_000)]
+    ants: usize,
+    /// Iterations of the `aco` colony (the paper's 1,000; --quick: at most 100).
+    #[arg(long, default_value_t = 1_000)]
+    iterations: usize,
 }
+
+/// The colony of a quick run: (ants, iterations).
+const QUICK_COLONY: (usize, usize) = (1000, 100);
 
 /// An identification method: the six error sources ([`ERROR_NAMES`] order) of the arm with
 /// the given nominal lengths from calibration poses.
-pub type Estimator = fn([f64; 3], &[Pose]) -> Result<[f64; 6], Error>;
+pub type Estimator = Box<dyn Fn([f64; 3], &[Pose]) -> Result<[f64; 6], Error> + Sync>;
+
+/// The estimator whose models the feedforward figures and the comparison with the paper use.
+const FIRST: &str = "lm";
 
 fn lm(lengths: [f64; 3], poses: &[Pose]) -> Result<[f64; 6], Error> {
     identify_lm(lengths, poses).map(|i| i.errors)
 }
 
-/// The estimators the study compares (the lead adds `aco` here).
-pub const ESTIMATORS: &[(&str, Estimator)] = &[("lm", lm)];
+/// The estimators the study compares: `lm` first (least squares), `lm-distance` (the
+/// core's `lm` with `loss = "distance"`: the paper's objective, the sum of distances,
+/// by reweighting) and the paper's ant colony with `ants` ants for `iterations`
+/// iterations (seeded by `seed`), both through the whole calibration pipeline.
+pub fn estimators(ants: usize, iterations: usize, sigma: f64, seed: u64, quiet: bool) -> Vec<(&'static str, Estimator)> {
+    let colony = format!("estimator = \"aco\"\nants = {ants}\niterations = {iterations}\nseed = {seed}");
+    vec![
+        (FIRST, Box::new(lm)),
+        (
+            "lm-distance",
+            Box::new(move |lengths, poses| pipeline(lengths, poses, sigma, "estimator = \"lm\"\nloss = \"distance\"", quiet)),
+        ),
+        (
+            "aco",
+            Box::new(move |lengths, poses| pipeline(lengths, poses, sigma, &colony, quiet)),
+        ),
+    ]
+}
+
+/// The six sources by the core's calibration of a `planar3` setup (tracker noise `sigma`,
+/// the tracker in the arm's frame, `auto` identifiability: a local pattern's unobservable
+/// sources stay 0) with `method` as its `[method]` table (seed 002, section 4.2).
+fn pipeline(lengths: [f64; 3], poses: &[Pose], sigma: f64, method: &str, quiet: bool) -> Result<[f64; 6], Error> {
+    use loopcal_core::campaign::{Campaign, PoseRecord, Reading};
+    let text = format!(
+        "[robot]\nmodel = \"planar3\"\nlengths = [{}, {}, {}]\n[robot.base]\nxyz = [0.0, 0.0, 0.0]\nrpy = [0.0, 0.0, 0.0]\n\
+         [measurement]\nkind = \"position\"\nsigma = {sigma:e}\ndata = \"poses.csv\"\n\
+         [identify]\nparameters = \"auto\"\nfixed = [\"base.x\", \"base.y\", \"base.yaw\"]\n\
+         [method]\n{method}\n",
+        lengths[0], lengths[1], lengths[2]
+    );
+    let mut s = loopcal_core::io::setup::parse(&text, std::path::Path::new("study heavy-load"))?;
+    let records: Vec<PoseRecord> = poses
+        .iter()
+        .enumerate()
+        .map(|(i, p)| PoseRecord {
+            id: (i + 1).to_string(),
+            line: 0,
+            q: p.theta.to_vec(),
+            reading: Reading::new(p.measured.to_vec()),
+            tool: 0,
+            block: 0,
+            target: None,
+            joint: None,
+        })
+        .collect();
+    let spinner = crate::progress::spinner(quiet);
+    s.spec.options.progress = crate::progress::stages(&spinner);
+    let o = loopcal_core::calibrate::calibrate(&s.spec, &Campaign::of(records), None);
+    spinner.finish_and_clear();
+    let o = o?;
+    let mut errors = [0.0; 6];
+    for (e, name) in errors.iter_mut().zip(ERROR_NAMES) {
+        let k = o
+            .layout
+            .params
+            .iter()
+            .position(|p| p.name == name)
+            .ok_or_else(|| Error::input(loopcal_core::Location::default().field(name), "the aco fit has no such parameter"))?;
+        *e = o.estimate[k];
+    }
+    Ok(errors)
+}
 
 /// The paper's arm (section 3.3): l1 = l2 = 0.3 m, l3 = 0.
 const LENGTHS: [f64; 3] = [0.3, 0.3, 0.0];
@@ -175,7 +250,7 @@ fn calibrate(
     targets: &[[f64; 2]],
     along: bool,
     seed: u64,
-    estimator: (&'static str, Estimator),
+    estimator: &(&'static str, Estimator),
 ) -> Result<Calibration, Error> {
     let nominal = Arm::nominal(LENGTHS);
     let cmds: Vec<[f64; 3]> = if along {
@@ -260,7 +335,13 @@ pub fn run(a: &HeavyLoadArgs, quiet: bool) -> Result<ExitCode, Error> {
 
     // Calibrations, one set per estimator.
     let mut calibrations = Vec::new();
-    for &est in ESTIMATORS {
+    let (ants, iterations) = if a.quick {
+        (QUICK_COLONY.0.min(a.ants), QUICK_COLONY.1.min(a.iterations))
+    } else {
+        (a.ants, a.iterations)
+    };
+    let estimators = estimators(ants, iterations, arm.tracker_noise, seed, quiet);
+    for est in &estimators {
         calibrations.push(calibrate(
             &arm,
             "global (concentric, 216 targets)",
@@ -291,7 +372,7 @@ pub fn run(a: &HeavyLoadArgs, quiet: bool) -> Result<ExitCode, Error> {
     // Table II: global calibration on the four circles (first estimator's model per row
     // group; every estimator gets its own rows).
     let mut table2 = Vec::new();
-    for (e, &(name, _)) in ESTIMATORS.iter().enumerate() {
+    for (e, &(name, _)) in estimators.iter().enumerate() {
         let global = model(&calibrations[3 * e]);
         for (i, &circle) in GLOBAL_CIRCLES.iter().enumerate() {
             let (orig, _) = trajectory_run(&arm, &nominal, circle, seed + 10 + i as u64)?;
@@ -301,7 +382,7 @@ pub fn run(a: &HeavyLoadArgs, quiet: bool) -> Result<ExitCode, Error> {
     }
     // Table IV: original, global and local on the local circle.
     let mut table4 = Vec::new();
-    for (e, &(name, _)) in ESTIMATORS.iter().enumerate() {
+    for (e, &(name, _)) in estimators.iter().enumerate() {
         let (orig, _) = trajectory_run(&arm, &nominal, LOCAL_CIRCLE, seed + 30)?;
         let (glob, mg) = trajectory_run(&arm, &model(&calibrations[3 * e]), LOCAL_CIRCLE, seed + 31)?;
         let (loc, ml) = trajectory_run(&arm, &model(&calibrations[3 * e + 1]), LOCAL_CIRCLE, seed + 32)?;
@@ -343,7 +424,7 @@ pub fn run(a: &HeavyLoadArgs, quiet: bool) -> Result<ExitCode, Error> {
     let mut table6: Vec<FfRow> = Vec::new();
     let ff_models: Vec<(String, Arm)> = {
         let mut v = vec![("none".to_string(), nominal)];
-        for (e, &(name, _)) in ESTIMATORS.iter().enumerate() {
+        for (e, &(name, _)) in estimators.iter().enumerate() {
             v.push((format!("global ({name})"), model(&calibrations[3 * e])));
             v.push((format!("local ({name})"), model(&calibrations[3 * e + 2])));
         }
@@ -373,7 +454,7 @@ pub fn run(a: &HeavyLoadArgs, quiet: bool) -> Result<ExitCode, Error> {
     // Reductions compared with the paper (first estimator).
     let global_red = table2
         .iter()
-        .filter(|r| r.0 == ESTIMATORS[0].0)
+        .filter(|r| r.0 == FIRST)
         .map(|r| reduction(r.2.mean, r.3.mean))
         .sum::<f64>()
         / GLOBAL_CIRCLES.len() as f64;
@@ -402,6 +483,14 @@ pub fn run(a: &HeavyLoadArgs, quiet: bool) -> Result<ExitCode, Error> {
         repeat: (r_mag, r_x, r_y, r_random, &e1, &e2),
         table6: &table6,
         ours,
+        colony: format!(
+            "{ants} ants, {iterations} iterations{}",
+            if (ants, iterations) == (10_000, 1_000) {
+                ", the paper's settings"
+            } else {
+                ""
+            }
+        ),
     };
     let json = study.json();
     let page = a.out.join("report.html");
@@ -444,6 +533,8 @@ struct Study<'a> {
     repeat: Repeat<'a>,
     table6: &'a [FfRow],
     ours: [f64; 3],
+    /// The colony's size, in words.
+    colony: String,
 }
 
 fn named(v: &[f64; 6]) -> Value {
@@ -506,6 +597,7 @@ impl Study<'_> {
             "study": "heavy-load",
             "seed": self.a.seed,
             "quick": self.a.quick,
+            "colony": self.colony,
             "arm": {
                 "lengths_m": LENGTHS,
                 "truth": named(&self.arm.truth.errors),
@@ -767,6 +859,36 @@ of the trajectory. <code>loopcal pattern</code> writes each as CSV.</p>\n",
         }
     }
 
+    /// What the estimators reach on the global pattern's objective, and what that says of
+    /// the colony's "convergence limit".
+    fn estimator_comparison(&self, h: &mut String) {
+        let global = |est: &str| {
+            self.calibrations
+                .iter()
+                .find(|c| c.estimator == est && c.label.starts_with("global"))
+        };
+        let (Some(ls), Some(dist), Some(aco)) = (global(FIRST), global("lm-distance"), global("aco")) else {
+            return;
+        };
+        let _ = writeln!(
+            h,
+            "<p><b>Estimators compared on the global pattern.</b> <b>lm</b> minimises the sum of squares and reaches a sum of distances of {} mm in {:.2} ms; \
+<b>lm-distance</b> (the core's <code>lm</code> with <code>loss = \"distance\"</code>, reweighted least squares on the paper's own objective) reaches its minimum, \
+{} mm, in {:.1} ms; <b>aco</b> ({}) reaches {} mm in {:.1} s, {:.2} % above that minimum. The colony's \"convergence limit\" is its search: its local step \
+shrinks as w/t and it keeps only moves that lower an ant's fit, so it stalls near, not at, the minimum, and dth3 (the angle of a reflector offset of about \
+1 mm) is where it stays furthest from the truth. The residual errors that remain after any of them are not a convergence limit but what six geometric \
+sources cannot describe: servo rounding, the configuration-dependent driving error and the noise.</p>",
+            mm(ls.objective.1),
+            ls.seconds * 1e3,
+            mm(dist.objective.1),
+            dist.seconds * 1e3,
+            self.colony,
+            mm(aco.objective.1),
+            aco.seconds,
+            100.0 * (aco.objective.1 / dist.objective.1 - 1.0)
+        );
+    }
+
     fn calibration_section(&self, h: &mut String) {
         let _ = write!(
             h,
@@ -801,6 +923,7 @@ as in section 4.1.</p>\n<table><tr><th>pattern</th><th>estimator</th>"
             );
         }
         h.push_str("</table>\n<p>Lengths dl in mm, angles dth in rad.</p>\n");
+        self.estimator_comparison(h);
         // Table II.
         h.push_str("<h3>Global calibration on the paper's circles (Table II)</h3>\n<table><tr><th>estimator</th><th>circle</th><th>original mean (mm)</th><th>std (mm)</th><th>calibrated mean (mm)</th><th>std (mm)</th><th>reduction (%)</th></tr>\n");
         let mut figure = 14;
@@ -820,7 +943,7 @@ as in section 4.1.</p>\n<table><tr><th>pattern</th><th>estimator</th>"
             );
         }
         h.push_str("</table>\n");
-        for r in self.table2.iter().filter(|r| r.0 == ESTIMATORS[0].0) {
+        for r in self.table2.iter().filter(|r| r.0 == FIRST) {
             let a: Vec<(f64, f64)> = r.5.iter().enumerate().map(|(i, v)| (i as f64 + 1.0, v * 1e3)).collect();
             let b: Vec<(f64, f64)> = r.6.iter().enumerate().map(|(i, v)| (i as f64 + 1.0, v * 1e3)).collect();
             let svg = plots::lines(
@@ -1042,7 +1165,7 @@ input errors of the model's inverse kinematics at the measured points give the c
         }
         h.push_str("</table>\n");
         let cols = [RED, ORANGE, BLUE, plotters::style::RGBColor(44, 160, 44)];
-        for (fig, cal) in [("24(a)", "none"), ("24(b)", &*format!("local ({})", ESTIMATORS[0].0))] {
+        for (fig, cal) in [("24(a)", "none"), ("24(b)", &*format!("local ({})", FIRST))] {
             let rows: Vec<&FfRow> = self.table6.iter().filter(|r| r.calibration == cal).collect();
             let pts: Vec<Vec<(f64, f64)>> = rows
                 .iter()

@@ -21,6 +21,9 @@ pub(super) struct RawMeasurement {
     blocks: Vec<RawBlock>,
     sigma_angle: Option<f64>,
     joint_sigma: Option<f64>,
+    /// The calibration data file; needed by the commands that read data (`calibrate`), not
+    /// by those that only use the robot (`pattern`, `plan`).
+    #[serde(default)]
     pub(super) data: String,
     markers: Option<Vec<usize>>,
     /// Marker coordinates on a calibration frame (file length unit), for `pose` data given

@@ -68,6 +68,13 @@ impl Setup {
     }
     /// Reads the calibration data and, when the setup has it, the validation data.
     pub fn load_data(&self) -> Result<(Campaign, Option<Campaign>)> {
+        let named = self.raw.get("measurement").and_then(|m| m.get("data")).and_then(|d| d.as_str());
+        if named.is_none_or(|d| d.trim().is_empty()) {
+            return Err(Error::input(
+                Location::file(&self.path).field("measurement.data"),
+                "the setup names no calibration data file: give `data = \"FILE.csv\"` in [measurement]",
+            ));
+        }
         // A data file that is not there: name the setup's field as well as the resolved path.
         for (file, field) in std::iter::once((&self.data, "measurement.data")).chain(self.validation.iter().map(|v| (v, "validation.data")))
         {
