@@ -6,8 +6,8 @@
 //! phi, stacked over poses and solved by iterative least squares.
 //!
 //! Layers, each depending only on those before it: [`error`], [`params`], [`geometry`],
-//! [`lm`] (Levenberg–Marquardt on QR, for any least-squares problem), [`planar`] (the
-//! heavy-load planar arm of seed 002: its equations, sensitivity, patterns, servo rounding,
+//! [`lm`] (Levenberg–Marquardt on QR, for any least-squares problem), [`odr`] (orthogonal
+//! distance regression, errors in inputs and responses), [`planar`] (the heavy-load planar arm of seed 002: its equations, sensitivity, patterns, servo rounding,
 //! feedforward and simulator),
 //! [`model`] (kinematic models behind [`model::Kinematics`]), [`mechanism`] (the
 //! calibration index), [`campaign`], [`loops`] (loop kinds behind [`loops::LoopKind`]),
@@ -27,6 +27,7 @@ pub mod lm;
 pub mod loops;
 pub mod mechanism;
 pub mod model;
+pub mod odr;
 pub mod params;
 pub mod plan;
 pub mod planar;
