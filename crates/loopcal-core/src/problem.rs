@@ -11,8 +11,13 @@ use crate::lm::LeastSquares;
 use crate::loops::Loops;
 use crate::model::{FrameDerivatives, Kinematics, Workspace};
 
-/// Poses per parallel work item; below two chunks the work stays on one thread.
+/// Poses per parallel work item.
 const CHUNK: usize = 128;
+
+/// Poses times model parameters below which a pass over the poses stays on one thread
+/// (waking another costs more than it saves): about 250 poses of a 6-joint chain with base
+/// and tool, 900 of the planar arm.
+const PARALLEL_WORK: usize = 8192;
 
 /// An a priori pseudo-observation: residual (phi_k - centre) / sigma.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -92,6 +97,11 @@ impl<'a> CalibrationProblem<'a> {
     /// Residual rows of the poses (before the priors' rows).
     pub fn pose_rows(&self) -> usize {
         self.offsets[self.poses.len()]
+    }
+
+    /// Whether a pass over the poses is worth splitting between threads ([`PARALLEL_WORK`]).
+    fn worth_parallel(&self) -> bool {
+        self.poses.len() * self.model.num_params().max(1) >= PARALLEL_WORK
     }
 
     /// Rows `range` of pose `i`.
@@ -181,7 +191,7 @@ impl<'a> CalibrationProblem<'a> {
         let n = self.free.len();
         let np = self.poses.len();
         let ws = self.model.workspace(phi);
-        if np < 2 * CHUNK {
+        if !self.worth_parallel() {
             let rows = self.pose_rows();
             self.evaluate_range(&*ws, 0..np, &mut r.as_mut_slice()[..rows], jac);
             return;
@@ -358,7 +368,7 @@ impl CalibrationProblem<'_> {
         let add = |(ga, ba): (DMatrix<f64>, DVector<f64>), (gb, bb): (DMatrix<f64>, DVector<f64>)| (ga + gb, ba + bb);
         let zero = || (DMatrix::zeros(n, n), DVector::zeros(n));
         let leaves = 0..np.div_ceil(QR_CHUNK);
-        let (gram, jtr) = if np < 4 * QR_CHUNK {
+        let (gram, jtr) = if !self.worth_parallel() {
             leaves.map(leaf).fold(zero(), add)
         } else {
             leaves.into_par_iter().map(leaf).reduce(zero, add)
@@ -402,7 +412,7 @@ impl CalibrationProblem<'_> {
             self.evaluate_range(ws, range, &mut rl, Some(&mut jl));
             Some(stack_rows(None, jl, r.rows(r0, r1 - r0).into_owned()))
         };
-        let acc = if np < 4 * QR_CHUNK {
+        let acc = if !self.worth_parallel() {
             leaves.into_iter().map(leaf).fold(None, reduce)
         } else {
             leaves.into_par_iter().map(leaf).reduce(|| None, reduce)
