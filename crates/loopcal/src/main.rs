@@ -59,6 +59,11 @@ enum Command {
         /// Calibration poses.
         #[arg(long, default_value_t = 100)]
         poses: usize,
+        /// Calibration configurations from a CSV with the setup's joint columns (a `loopcal
+        /// plan` or `loopcal pattern --setup` file; other columns ignored) instead of random
+        /// ones: one calibration pose per row (--poses is then the row count).
+        #[arg(long)]
+        configurations: Option<PathBuf>,
         /// Validation poses (default: half the calibration poses, at least 10).
         #[arg(long)]
         validation_poses: Option<usize>,
@@ -205,6 +210,7 @@ fn main() -> ExitCode {
         Command::Simulate {
             setup,
             poses,
+            configurations,
             validation_poses,
             seed,
             validation_noise,
@@ -216,9 +222,15 @@ fn main() -> ExitCode {
             json,
             monte_carlo,
             out,
-        } => {
+        } => (|| {
+            let configs = match &configurations {
+                Some(file) => Some(loopcal_core::io::plan::read_candidates(file, &setup::load(&setup)?)?),
+                None => None,
+            };
+            let poses = configs.as_ref().map_or(poses, Vec::len);
             let opts = sim::SimOptions {
                 poses,
+                configurations: configs,
                 validation_poses: validation_poses.unwrap_or((poses / 2).max(10)),
                 seed,
                 validation_noise,
@@ -237,7 +249,7 @@ fn main() -> ExitCode {
                 (None, Some(out)) => run_simulate(&setup, &opts, planted, &out, quiet, json),
                 (None, None) => Err(Error::input(Location::default().field("--out"), "give the output folder")),
             }
-        }
+        })(),
         Command::Index {
             mechanism,
             json,

@@ -449,3 +449,67 @@ fn a_setup_without_data_serves_patterns_and_calibrate_names_the_missing_field() 
         &["s.toml", "measurement.data", "names no calibration data file"],
     );
 }
+
+/// A pattern's joint angles drive the simulator (`simulate --configurations`), and the
+/// simulated campaign calibrates; a file without the joint columns is refused.
+#[test]
+fn a_pattern_drives_the_simulator() {
+    let dir = TempDir::new().unwrap();
+    let setup = dir.path().join("s.toml");
+    std::fs::write(&setup, SETUP).unwrap();
+    let pat = dir.path().join("pat.csv");
+    let s = setup.to_str().unwrap();
+    let p = pat.to_str().unwrap();
+    let o = run(&[
+        "pattern", "triangle", "--radius", "0.55", "--step", "0.1", "--setup", s, "--out", p, "--quiet",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let n = rows(&pat).len();
+    let sim = dir.path().join("sim");
+    let o = run(&[
+        "simulate",
+        s,
+        "--configurations",
+        p,
+        "--seed",
+        "4",
+        "--out",
+        sim.to_str().unwrap(),
+        "--quiet",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(rows(&sim.join("calibration.csv")).len(), n, "one pose per pattern row");
+    let out = dir.path().join("out");
+    let o = run(&[
+        "calibrate",
+        sim.join("setup.toml").to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--quiet",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let xy = dir.path().join("xy.csv");
+    let o = run(&[
+        "pattern",
+        "triangle",
+        "--radius",
+        "0.55",
+        "--step",
+        "0.1",
+        "--out",
+        xy.to_str().unwrap(),
+        "--quiet",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    fails(
+        &[
+            "simulate",
+            s,
+            "--configurations",
+            xy.to_str().unwrap(),
+            "--out",
+            sim.to_str().unwrap(),
+        ],
+        &["xy.csv", "q1", "missing joint column"],
+    );
+}
