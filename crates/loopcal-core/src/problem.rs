@@ -221,18 +221,13 @@ impl<'a> CalibrationProblem<'a> {
 
     /// J v (poses' rows only) at `phi`, evaluated block by block so that J is never formed.
     pub fn jacobian_times(&self, phi: &[f64], v: &DVector<f64>) -> DVector<f64> {
-        let n = self.free.len();
         let np = self.poses.len();
         let ws = self.model.workspace(phi);
         let parts: Vec<(usize, DVector<f64>)> = (0..np.div_ceil(QR_CHUNK))
             .into_par_iter()
             .map(|c| {
-                let range = c * QR_CHUNK..((c + 1) * QR_CHUNK).min(np);
-                let (r0, r1) = (self.offsets[range.start], self.offsets[range.end]);
-                let mut rl = vec![0.0; r1 - r0];
-                let mut jl = DMatrix::zeros(r1 - r0, n);
-                self.evaluate_range(&*ws, range, &mut rl, Some(&mut jl));
-                (r0, jl * v)
+                let (rows, jl) = self.block_jacobian(&*ws, c);
+                (rows.start, jl * v)
             })
             .collect();
         let mut out = DVector::zeros(self.pose_rows());
@@ -346,6 +341,17 @@ impl CalibrationProblem<'_> {
         }
     }
 
+    /// The residual rows and whitened Jacobian (in the free parameters) of block `c` of
+    /// [`QR_CHUNK`] poses.
+    fn block_jacobian(&self, ws: &dyn Workspace, c: usize) -> (std::ops::Range<usize>, DMatrix<f64>) {
+        let range = c * QR_CHUNK..((c + 1) * QR_CHUNK).min(self.poses.len());
+        let (r0, r1) = (self.offsets[range.start], self.offsets[range.end]);
+        let mut rl = vec![0.0; r1 - r0];
+        let mut jl = DMatrix::zeros(r1 - r0, self.free.len());
+        self.evaluate_range(ws, range, &mut rl, Some(&mut jl));
+        (r0..r1, jl)
+    }
+
     /// R and Q^T r from the normal equations (see [`Self::data_factor_at`]), or `None` when
     /// they are not well enough conditioned.
     fn normal_factor_at(&self, phi: &[f64], r: &DVector<f64>) -> Option<(DMatrix<f64>, DVector<f64>)> {
@@ -357,13 +363,9 @@ impl CalibrationProblem<'_> {
         let ws = self.model.workspace(phi);
         let ws = &*ws;
         let leaf = |c: usize| {
-            let range = c * QR_CHUNK..((c + 1) * QR_CHUNK).min(np);
-            let (r0, r1) = (self.offsets[range.start], self.offsets[range.end]);
-            let mut rl = vec![0.0; r1 - r0];
-            let mut jl = DMatrix::zeros(r1 - r0, n);
-            self.evaluate_range(ws, range, &mut rl, Some(&mut jl));
+            let (rows, jl) = self.block_jacobian(ws, c);
             let jt = jl.transpose();
-            (&jt * &jl, jt * r.rows(r0, r1 - r0))
+            (&jt * &jl, jt * r.rows(rows.start, rows.len()))
         };
         let add = |(ga, ba): (DMatrix<f64>, DVector<f64>), (gb, bb): (DMatrix<f64>, DVector<f64>)| (ga + gb, ba + bb);
         let zero = || (DMatrix::zeros(n, n), DVector::zeros(n));
@@ -405,12 +407,8 @@ impl CalibrationProblem<'_> {
             (None, b) => b,
         };
         let leaf = |c: usize| {
-            let range = c * QR_CHUNK..((c + 1) * QR_CHUNK).min(np);
-            let (r0, r1) = (self.offsets[range.start], self.offsets[range.end]);
-            let mut rl = vec![0.0; r1 - r0];
-            let mut jl = DMatrix::zeros(r1 - r0, n);
-            self.evaluate_range(ws, range, &mut rl, Some(&mut jl));
-            Some(stack_rows(None, jl, r.rows(r0, r1 - r0).into_owned()))
+            let (rows, jl) = self.block_jacobian(ws, c);
+            Some(stack_rows(None, jl, r.rows(rows.start, rows.len()).into_owned()))
         };
         let acc = if !self.worth_parallel() {
             leaves.into_iter().map(leaf).fold(None, reduce)
