@@ -12,6 +12,7 @@ pub mod guards;
 pub mod hazards;
 pub mod outliers;
 pub mod prepare;
+pub mod priors;
 pub mod samples;
 pub mod select;
 pub mod spec;
@@ -120,6 +121,9 @@ pub struct Outcome {
     /// The sum of Euclidean position errors over the calibration poses at the estimate
     /// (seed 002, equation 11, m), when every pose measures a tool point.
     pub objective: Option<f64>,
+    /// The user's priors on the estimated (and the prior-fixed) parameters, with how far
+    /// each estimate moved against its prior (seed 000, section 5).
+    pub priors: Vec<priors::PriorRow>,
 }
 
 impl Outcome {
@@ -137,13 +141,12 @@ impl Outcome {
 /// Only a start: on a large campaign it fits [`PREFIT_POSES`] poses evenly spread through
 /// it (the frames' few parameters are well determined by them, and the full fit moves them
 /// again), so that its cost does not grow with the campaign.
-fn prefit(spec: &Spec, p: &prepare::Prepared, poses: &[PoseRecord], cand: &[usize], rows: usize) -> Result<Vec<f64>> {
+fn prefit(spec: &Spec, p: &prepare::Prepared, poses: &[PoseRecord], cand: &[usize], rows: usize, phi: Vec<f64>) -> Result<Vec<f64>> {
     let sample = spread_sample(poses, PREFIT_POSES);
     let (poses, rows) = match &sample {
         Some(s) => (&s[..], s.iter().map(|q| p.loops.block(q).equations()).sum()),
         None => (poses, rows),
     };
-    let phi = p.layout.nominal();
     let frames: Vec<usize> = cand
         .iter()
         .cloned()
@@ -282,14 +285,18 @@ fn take_derived(spec: &Spec, prepared: &prepare::Prepared, poses: &[PoseRecord],
 fn solve_iteratively(spec: &Spec, prepared: &prepare::Prepared, poses: &[PoseRecord], derived: Option<Derived>) -> Result<Solved> {
     let data_loc = Location::of(Source::Calibration);
     let (model, layout, loops) = (&*prepared.model, &prepared.layout, &prepared.loops);
-    let phi = layout.nominal();
+    // Nominal values, with the parameters a zero prior sigma fixes at their prior means.
+    let mut phi = layout.nominal();
+    let held = spec.options.priors.fixed(layout);
+    held.iter().for_each(|p| phi[p.index] = p.centre);
     let rows: usize = poses.iter().map(|p| loops.block(p).equations()).sum();
     let cand = candidates(&spec.options, &*spec.robot, loops, layout)?;
     spec.options.progress.stage("identifying");
     let mut start = match &derived {
         Some(d) => d.values.clone(),
-        None => prefit(spec, prepared, poses, &cand, rows)?,
+        None => prefit(spec, prepared, poses, &cand, rows, phi.clone())?,
     };
+    held.iter().for_each(|p| start[p.index] = p.centre);
     // A start on a singular point of the model's parametrisation (the planar arm's zero
     // reflector radius hides dth3) is lifted from the measured points.
     let points: Vec<(&[f64], nalgebra::Vector3<f64>)> = poses
@@ -297,7 +304,7 @@ fn solve_iteratively(spec: &Spec, prepared: &prepare::Prepared, poses: &[PoseRec
         .filter(|p| p.tool == 0)
         .filter_map(|p| loops.block(p).kind.measured_point(&p.reading).map(|m| (p.q.as_slice(), m)))
         .collect();
-    let mut notes = Vec::new();
+    let mut notes: Vec<String> = priors::fixed_note(&spec.options.priors, layout).into_iter().collect();
     let lift = if spec.options.estimator.uses_derivatives() {
         model.lift_start(&start, &cand, &points)
     } else {
@@ -333,7 +340,8 @@ fn solve_iteratively(spec: &Spec, prepared: &prepare::Prepared, poses: &[PoseRec
     let scale_observable = guards::scale_is_observable(&spec.options, model, loops, layout, poses, &start);
     let guarded = !select::has_length_reference(&spec.options, loops, layout) && spec.options.guards;
     let mut problem = CalibrationProblem::new(model, loops, poses, start, free.clone());
-    problem.priors = guards::priors(layout, &free, guards::prior_sigmas(&spec.options, guarded));
+    let guard = guards::priors(layout, &free, guards::prior_sigmas(&spec.options, guarded));
+    problem.priors = priors::combine(guard, &spec.options.priors.soft(layout, &free));
     spec.options.progress.stage(&format!("solving ({} parameters)", free.len()));
     let observer = |s: &str| spec.options.progress.stage(s);
     let input = Input {
@@ -579,6 +587,7 @@ pub fn calibrate(spec: &Spec, calib: &Campaign, valid: Option<&Campaign>) -> Res
         ));
     }
     let objective = crate::estimate::aco::objective(model, loops, poses, &estimate);
+    let prior_rows = priors::rows(&spec.options.priors, layout, &free, &estimate, &std);
     Ok(Outcome {
         model: prepared.model.clone(),
         robot,
@@ -612,6 +621,7 @@ pub fn calibrate(spec: &Spec, calib: &Campaign, valid: Option<&Campaign>) -> Res
         refit,
         robust: robust_fit,
         objective,
+        priors: prior_rows,
     })
 }
 

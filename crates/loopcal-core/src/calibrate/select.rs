@@ -2,7 +2,7 @@
 //! can separate ([`crate::analysis::identifiability`]), each unidentifiable one named with
 //! its reason.
 
-use nalgebra::DVector;
+use nalgebra::{DMatrix, DVector};
 
 use super::spec::{Options, Selection};
 use crate::analysis::identifiability::{select_with_bounds, Dropped, Why};
@@ -72,6 +72,11 @@ pub fn candidates(opts: &Options, robot: &dyn RobotModel, loops: &Loops, layout:
             ));
         };
         c.retain(|&f| f != k);
+    }
+    opts.priors.check_names(layout)?;
+    for p in opts.priors.fixed(layout) {
+        // A prior sigma of zero: held at its mean.
+        c.retain(|&f| f != p.index);
     }
     let orientation = loops.blocks.iter().any(|b| b.kind.flags().orientation);
     if !orientation && !matches!(opts.selection, Selection::List(_)) {
@@ -153,16 +158,24 @@ pub fn rank_select(
     cand: &[usize],
     noise_bound: bool,
 ) -> (Vec<usize>, Vec<Unidentifiable>) {
-    let probe = CalibrationProblem::new(model, loops, poses, phi.to_vec(), cand.to_vec());
+    let mut probe = CalibrationProblem::new(model, loops, poses, phi.to_vec(), cand.to_vec());
     // Identifiability from the triangular factor R of J: same inner products (J^T J =
     // R^T R), so the same decisions and combinations, at O(n^2) memory.
     // Only R is used: no residuals needed for Q^T r. Householder, not the normal
     // equations: the candidates are often rank-deficient together.
-    let (j0, _) = probe.householder_factor_at(phi, &DVector::zeros(probe.pose_rows()));
+    let (r0, _) = probe.householder_factor_at(phi, &DVector::zeros(probe.pose_rows()));
+    // The user's priors are information too (seed 000, section 5): their rows below R make
+    // a parameter with a prior identifiable, to its prior sigma, and exempt it from the
+    // noise bound (a huge sigma adds nothing, and the rank test still drops it).
+    probe.priors = opts.priors.soft(layout, cand);
+    let jp = probe.prior_jacobian();
+    let mut j0 = DMatrix::zeros(r0.nrows() + jp.nrows(), cand.len());
+    j0.view_mut((0, 0), (r0.nrows(), cand.len())).copy_from(&r0);
+    j0.view_mut((r0.nrows(), 0), (jp.nrows(), cand.len())).copy_from(&jp);
     let max_std: Vec<f64> = cand
         .iter()
         .map(|&k| {
-            if noise_bound {
+            if noise_bound && probe.priors.iter().all(|p| p.index != k) {
                 opts.max_std.of(layout.params[k].quantity)
             } else {
                 f64::INFINITY
@@ -247,6 +260,9 @@ pub fn identify(
             .iter()
             .cloned()
             .filter(|&k| matches!(layout.params[k].group, Group::Joint(_)) && layout.params[k].quantity == Quantity::Length)
+            // A length with a prior is held by it (every length with one: the priors hold
+            // the scale).
+            .filter(|&k| opts.priors.of(layout, k).is_none())
             .max_by(|&a, &b| {
                 let carried = |k: usize| (layout.params[k].nominal + layout.params[k].length_offset).abs();
                 carried(a).total_cmp(&carried(b))

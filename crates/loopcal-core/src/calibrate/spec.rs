@@ -115,6 +115,8 @@ pub struct Options {
     pub progress: Progress,
     /// Options of `estimator = "aco"`.
     pub aco: crate::estimate::aco::AcoOptions,
+    /// The user's a priori estimates of the parameters (`[priors]`; seed 000, section 5).
+    pub priors: super::priors::Priors,
 }
 
 impl Default for Options {
@@ -135,6 +137,7 @@ impl Default for Options {
             refit: false,
             progress: Progress::default(),
             aco: crate::estimate::aco::AcoOptions::default(),
+            priors: super::priors::Priors::default(),
         }
     }
 }

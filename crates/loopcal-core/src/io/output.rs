@@ -208,6 +208,10 @@ pub struct ResultJson {
     /// `aco`: the best objective after each iteration (m).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub history: Option<Vec<f64>>,
+    /// The user's priors (`[priors]`) on the estimated and the prior-fixed parameters:
+    /// mean, sigma, estimate, std and moved_sigmas = (estimate - mean) / sigma (SI).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub priors: Vec<crate::calibrate::priors::PriorRow>,
 }
 
 /// The loss of `result.json` (extension).
@@ -334,6 +338,7 @@ pub fn result_json(o: &Outcome) -> ResultJson {
         refit: o.refit.clone(),
         objective: o.objective,
         history: o.solve.trace.as_ref().map(|t| t.objective.clone()),
+        priors: o.priors.clone(),
     }
 }
 

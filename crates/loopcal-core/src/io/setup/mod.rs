@@ -2,10 +2,12 @@
 //! validation and method. Raw text becomes a validated [`Setup`]: the typed
 //! [`Spec`](crate::calibrate::Spec) the numerical layers need, in SI units, and the files
 //! it refers to. Every error names the file and the line or field at fault. One section
-//! parser per table: [`robot`], [`measurement`], [`options`] (`[identify]` and `[method]`).
+//! parser per table: [`robot`], [`measurement`], [`options`] (`[identify]` and `[method]`),
+//! [`priors`].
 
 pub mod measurement;
 pub mod options;
+pub mod priors;
 pub mod robot;
 
 use std::path::{Path, PathBuf};
@@ -136,6 +138,7 @@ struct RawSetup {
     measurement: measurement::RawMeasurement,
     validation: Option<RawValidation>,
     method: Option<options::RawMethod>,
+    priors: Option<priors::RawPriors>,
 }
 
 #[derive(Deserialize)]
@@ -303,7 +306,17 @@ pub fn parse(text: &str, path: &Path) -> Result<Setup> {
     let robot = robot::parse(&raw.robot, &units, &markers, &extra, dir, path)?;
     let mut meas = measurement::parse(&raw.measurement, text, &units, &markers, &robot.model.joint_types(), path)?;
     planar_blocks(&*robot.model, &mut meas.blocks, path)?;
-    let opts = options::parse(raw.identify.as_ref(), raw.method.as_ref(), &units, &meas.joint_sigma, path)?;
+    let mut opts = options::parse(raw.identify.as_ref(), raw.method.as_ref(), &units, &meas.joint_sigma, path)?;
+    let kinds: Vec<&'static dyn crate::loops::LoopKind> = meas.blocks.iter().map(|b| b.kind).collect();
+    opts.priors = priors::parse(
+        raw.priors.as_ref(),
+        text,
+        &units,
+        &robot.model.build().1,
+        &kinds,
+        opts.estimator,
+        path,
+    )?;
     Ok(Setup {
         path: path.to_path_buf(),
         units,
