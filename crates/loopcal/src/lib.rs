@@ -16,4 +16,5 @@ pub mod plan;
 pub mod plots;
 pub mod progress;
 pub mod report;
+pub mod report_priors;
 pub mod study;

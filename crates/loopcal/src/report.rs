@@ -520,6 +520,7 @@ fn parameters(d: &mut Doc, o: &Outcome) {
         );
     }
     d.h += "</table>\n";
+    d.h += &crate::report_priors::table(&o.priors);
     screw_axes(d, o);
 }
 
