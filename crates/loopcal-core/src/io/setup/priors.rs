@@ -121,7 +121,8 @@ pub(super) fn parse(
             sigma: s * units.scale(q),
         });
     }
-    if !priors.is_empty() && !(estimator.refines() && estimator.uses_derivatives()) {
+    let least_squares = estimator.refines() && estimator.uses_derivatives();
+    if !priors.is_empty() && !least_squares {
         return Err(Error::input(
             Location::file(path).field("priors"),
             format!(
