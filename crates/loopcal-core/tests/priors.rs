@@ -282,3 +282,21 @@ fn weighted_and_robust_fits_use_the_priors_too() {
         assert!((o.estimate[k] - o.layout.params[k].nominal).abs() < 0.01 * sigma, "{method}");
     }
 }
+
+#[test]
+fn a_parameter_with_its_own_prior_is_estimated_whatever_the_selection() {
+    let path = setup_file("puma560_dh.toml");
+    let text = std::fs::read_to_string(&path)
+        .unwrap()
+        .replace("parameters = \"auto\"", "parameters = \"offsets\"");
+    let offsets = setup::parse(&text, &path).unwrap();
+    let sim = simulate(&offsets.spec, &sim_opts(8));
+    assert!(!is_free(&run(&offsets, &sim), "a3"), "offsets alone do not estimate a3");
+    let with = setup::parse(&(text + "\n[priors.parameters]\na3 = { sigma = 1.0e-3 }\n"), &path).unwrap();
+    let o = run(&with, &sim);
+    assert!(is_free(&o, "a3"), "a3 is estimated with its prior");
+    let k = index(&o, "a3");
+    // The data determine a3 far better than its prior.
+    assert!(o.std[k] < 0.1e-3, "std {}", o.std[k]);
+    assert!(!o.priors.iter().find(|r| r.name == "a3").unwrap().prior_dominated);
+}

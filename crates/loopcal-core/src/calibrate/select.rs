@@ -84,6 +84,13 @@ pub fn candidates(opts: &Options, robot: &dyn RobotModel, loops: &Loops, layout:
         // the user insists (then identifiability names it).
         c.retain(|&k| !(matches!(layout.params[k].group, Group::Tool(_)) && layout.params[k].quantity == Quantity::Angle));
     }
+    // A parameter with a prior of its own is estimated whatever the selection (its
+    // information comes from the prior at least).
+    for p in &opts.priors.parameters {
+        if let Some(k) = layout.index_of(&p.name).filter(|k| p.sigma > 0.0 && !c.contains(k)) {
+            c.push(k);
+        }
+    }
     c.sort_by_key(|&k| layout.params[k].group);
     Ok(c)
 }
