@@ -9,6 +9,7 @@ pub mod bench_planar;
 pub mod commands;
 pub mod compensate;
 pub mod convert;
+pub mod display;
 pub mod methods;
 pub mod montecarlo;
 pub mod pattern;

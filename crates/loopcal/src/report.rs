@@ -34,14 +34,7 @@ fn show(v: f64, q: Quantity) -> String {
     }
 }
 
-/// Formats a standard error in display units for its quantity.
-pub fn show_std(v: f64, q: Quantity) -> String {
-    match q {
-        Quantity::Length => format!("{:.3e} mm", v * 1e3),
-        Quantity::Angle => format!("{:.3e} °", v.to_degrees()),
-        Quantity::Ratio => format!("{v:.3e}"),
-    }
-}
+pub use crate::display::show_std;
 
 /// A length in m as shown in the report (and by the command line): "0.0105 mm".
 pub fn mm(v: f64) -> String {

@@ -10,7 +10,7 @@ use loopcal_core::calibrate::priors::PriorRow;
 use loopcal_core::io::text::escape_markup as esc;
 use loopcal_core::params::Quantity;
 
-use crate::report::show_std;
+use crate::display::show_std;
 
 /// The quantity of a row by its unit.
 fn quantity(unit: &str) -> Quantity {

@@ -1,0 +1,12 @@
+//! How the report and the command line show quantities.
+
+use loopcal_core::params::Quantity;
+
+/// Formats a standard error in display units for its quantity.
+pub fn show_std(v: f64, q: Quantity) -> String {
+    match q {
+        Quantity::Length => format!("{:.3e} mm", v * 1e3),
+        Quantity::Angle => format!("{:.3e} °", v.to_degrees()),
+        Quantity::Ratio => format!("{v:.3e}"),
+    }
+}
