@@ -590,6 +590,23 @@ pub fn bars(title: &str, xdesc: &str, labels: &[String], values: &[f64]) -> Stri
     })
 }
 
+/// The diverging colour scale from +1 (top) to -1 (bottom) as a 16-wide bar of 40 bands at
+/// `x`, from `top` down `height` (the heat maps' colour bars).
+fn diverging_bar(s: &mut String, x: f64, top: f64, height: f64) {
+    let steps = 40;
+    let bh = height / steps as f64;
+    for k in 0..steps {
+        let t = 1.0 - 2.0 * (k as f64 + 0.5) / steps as f64;
+        let (cr, cg, cb) = diverging(t);
+        let _ = writeln!(
+            s,
+            "<rect x=\"{x}\" y=\"{:.2}\" width=\"16\" height=\"{:.2}\" fill=\"#{cr:02x}{cg:02x}{cb:02x}\"/>",
+            top + k as f64 * bh,
+            bh + 0.3
+        );
+    }
+}
+
 pub fn diverging(r: f64) -> (u8, u8, u8) {
     const STOPS: [(u8, u8, u8); 7] = [
         (33, 102, 172),
@@ -681,18 +698,7 @@ font-family=\"sans-serif\"><rect x=\"0\" y=\"0\" width=\"{w}\" height=\"{h}\" fi
         );
     }
     // Colour bar.
-    let steps = 40;
-    let bh = side / steps as f64;
-    for k in 0..steps {
-        let r = 1.0 - 2.0 * (k as f64 + 0.5) / steps as f64;
-        let (cr, cg, cb) = diverging(r);
-        let _ = writeln!(
-            s,
-            "<rect x=\"{bar_x}\" y=\"{:.2}\" width=\"16\" height=\"{:.2}\" fill=\"#{cr:02x}{cg:02x}{cb:02x}\"/>",
-            top + k as f64 * bh,
-            bh + 0.3
-        );
-    }
+    diverging_bar(&mut s, bar_x, top, side);
     let _ = writeln!(
         s,
         "<rect x=\"{bar_x}\" y=\"{top}\" width=\"16\" height=\"{side}\" fill=\"none\" stroke=\"#333\" stroke-width=\"0.8\"/>\
@@ -844,18 +850,7 @@ font-family=\"sans-serif\"><rect x=\"0\" y=\"0\" width=\"{w}\" height=\"{h}\" fi
         top + h_side / 2.0,
         esc(ydesc)
     );
-    let steps = 40;
-    let bh = h_side / steps as f64;
-    for k in 0..steps {
-        let t = 1.0 - 2.0 * (k as f64 + 0.5) / steps as f64;
-        let (cr, cg, cb) = diverging(t);
-        let _ = writeln!(
-            s,
-            "<rect x=\"{bar_x}\" y=\"{:.2}\" width=\"16\" height=\"{:.2}\" fill=\"#{cr:02x}{cg:02x}{cb:02x}\"/>",
-            top + k as f64 * bh,
-            bh + 0.3
-        );
-    }
+    diverging_bar(&mut s, bar_x, top, h_side);
     for t in [1.0, 0.0, -1.0] {
         let yb = top + (1.0 - t) / 2.0 * h_side;
         let _ = writeln!(
