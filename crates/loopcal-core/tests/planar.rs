@@ -202,6 +202,8 @@ fn bad_planar_setups_are_refused_by_field() {
     assert!(e.contains("method.bounds.dl") && e.contains("positive"), "{e}");
     let e = err(&aco("bounds = { dl = 0.005, dth = -0.05 }"));
     assert!(e.contains("method.bounds.dth"), "{e}");
+    let e = err(&aco("loss = \"huber\""));
+    assert!(e.contains("method.loss") && e.contains("`aco`"), "{e}");
     let e = err(&aco("ants = 0"));
     assert!(e.contains("method.ants") && e.contains("positive whole number"), "{e}");
     let e = err(&format!("{PLANAR}\n[method]\nants = 10\n"));

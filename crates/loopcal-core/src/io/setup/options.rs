@@ -220,10 +220,13 @@ pub(super) fn parse(
         ));
     }
     o.aco = aco(method, o.estimator.name(), units, path)?;
-    if o.estimator.name() == "aco" && o.loss.loss != Loss::Linear {
+    if !o.estimator.uses_derivatives() && o.loss.loss != Loss::Linear {
         return Err(Error::input(
             loc("method.loss"),
-            "`aco` minimises the sum of Euclidean position errors itself (no robust loss around it)",
+            format!(
+                "`{}` minimises its own objective without derivatives (the sum of Euclidean position errors for `aco`): no robust loss around it",
+                o.estimator.name()
+            ),
         ));
     }
     o.refit = method.and_then(|m| m.refit).unwrap_or(false);
