@@ -3,6 +3,9 @@
 //! optional per-pose input-noise weights. Per-pose structure stays visible (each pose's
 //! rows, df/dq, df/dx) for the estimators that need it.
 
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Mutex;
+
 use nalgebra::{DMatrix, DVector};
 use rayon::prelude::*;
 
@@ -54,6 +57,30 @@ pub struct CalibrationProblem<'a> {
     /// ([`crate::estimate::robust`]), multiplying its rows after `weights`; `None` for a
     /// plain (linear) loss.
     pub robust: Option<Vec<f64>>,
+    /// The normal equations of the poses' rows kept from the last residual evaluation, for
+    /// the factor that usually follows at the same point ([`GramCache`]).
+    gram: Mutex<Option<GramCache>>,
+    /// Whether residual evaluations also form the normal equations (cleared once they
+    /// proved too ill-conditioned to be used).
+    fuse: AtomicBool,
+}
+
+/// J^T J and J^T r of the poses' rows at values `phi` and residuals with `fingerprint`:
+/// Levenberg–Marquardt evaluates the residuals at a trial point and, when the step is
+/// accepted (most are), factors the Jacobian at that same point next, so one pass over the
+/// poses serves both.
+struct GramCache {
+    phi: Vec<f64>,
+    fingerprint: u64,
+    gram: DMatrix<f64>,
+    jtr: DVector<f64>,
+}
+
+/// A hash of the bits of `r` (which residual vector a cached J^T r belongs to).
+fn fingerprint(r: &[f64]) -> u64 {
+    r.iter().fold(0xcbf2_9ce4_8422_2325u64, |h, v| {
+        (h ^ v.to_bits()).wrapping_mul(0x0100_0000_01b3).rotate_left(5)
+    })
 }
 
 impl<'a> CalibrationProblem<'a> {
@@ -76,6 +103,8 @@ impl<'a> CalibrationProblem<'a> {
             offsets,
             weights: None,
             robust: None,
+            gram: Mutex::new(None),
+            fuse: AtomicBool::new(true),
         }
     }
 
@@ -91,6 +120,8 @@ impl<'a> CalibrationProblem<'a> {
             offsets: self.offsets.clone(),
             weights: self.weights.clone(),
             robust: self.robust.clone(),
+            gram: Mutex::new(None),
+            fuse: AtomicBool::new(true),
         }
     }
 
@@ -307,6 +338,11 @@ fn stack_rows(acc: Option<(DMatrix<f64>, DVector<f64>)>, a: DMatrix<f64>, b: DVe
 /// Poses per block of the streaming QR.
 const QR_CHUNK: usize = 64;
 
+/// Smallest rank tolerance (relative part of a column outside the others' span) that
+/// [`CalibrationProblem::gram_root_at`] resolves with a wide margin (its rounding is about
+/// 1.5e-8); below it rank decisions use the Householder factor.
+pub const GRAM_RANK_TOLERANCE: f64 = 1e-7;
+
 /// Smallest eigenvalue of the column-scaled normal matrix for which R is taken from the
 /// normal equations (1/cond(J)^2: cond(J) up to 10^4).
 pub const NORMAL_PIVOT: f64 = 1e-8;
@@ -356,25 +392,66 @@ impl CalibrationProblem<'_> {
     /// they are not well enough conditioned.
     fn normal_factor_at(&self, phi: &[f64], r: &DVector<f64>) -> Option<(DMatrix<f64>, DVector<f64>)> {
         let n = self.free.len();
-        let np = self.poses.len();
         if n == 0 || self.pose_rows() < n {
             return None;
         }
+        let cached = self
+            .gram
+            .lock()
+            .ok()
+            .and_then(|mut c| c.take())
+            .filter(|c| c.phi == phi && c.fingerprint == fingerprint(&r.as_slice()[..self.pose_rows()]));
+        let (gram, jtr) = match cached {
+            Some(c) => (c.gram, c.jtr),
+            None => self.normal_equations(phi, Some(r.as_slice()), None),
+        };
+        let factor = self.normal_factor_from(&gram, &jtr);
+        if factor.is_none() {
+            self.fuse.store(false, Ordering::Relaxed);
+        }
+        factor
+    }
+
+    /// J^T J and J^T r of the poses' rows at `phi`, block by block; with `fill`, the
+    /// residuals are evaluated in the same pass and written there (then `r` is unused).
+    fn normal_equations(&self, phi: &[f64], r: Option<&[f64]>, fill: Option<&mut [f64]>) -> (DMatrix<f64>, DVector<f64>) {
+        let n = self.free.len();
+        let np = self.poses.len();
         let ws = self.model.workspace(phi);
         let ws = &*ws;
+        let own = fill.is_some();
         let leaf = |c: usize| {
-            let (rows, jl) = self.block_jacobian(ws, c);
+            let range = c * QR_CHUNK..((c + 1) * QR_CHUNK).min(np);
+            let (r0, r1) = (self.offsets[range.start], self.offsets[range.end]);
+            let mut rl = vec![0.0; r1 - r0];
+            let mut jl = DMatrix::zeros(r1 - r0, n);
+            self.evaluate_range(ws, range, &mut rl, Some(&mut jl));
             let jt = jl.transpose();
-            (&jt * &jl, jt * r.rows(rows.start, rows.len()))
+            let rows = if own { Some(&rl[..]) } else { r.map(|r| &r[r0..r1]) };
+            let jtr = rows.map_or_else(|| DVector::zeros(n), |rows| &jt * DVector::from_column_slice(rows));
+            (&jt * &jl, jtr, own.then_some((r0, rl)))
         };
-        let add = |(ga, ba): (DMatrix<f64>, DVector<f64>), (gb, bb): (DMatrix<f64>, DVector<f64>)| (ga + gb, ba + bb);
-        let zero = || (DMatrix::zeros(n, n), DVector::zeros(n));
         let leaves = 0..np.div_ceil(QR_CHUNK);
-        let (gram, jtr) = if !self.worth_parallel() {
-            leaves.map(leaf).fold(zero(), add)
+        let parts: Vec<_> = if !self.worth_parallel() {
+            leaves.map(leaf).collect()
         } else {
-            leaves.into_par_iter().map(leaf).reduce(zero, add)
+            leaves.into_par_iter().map(leaf).collect()
         };
+        let (mut gram, mut jtr) = (DMatrix::zeros(n, n), DVector::zeros(n));
+        let mut fill = fill;
+        for (g, b, rows) in parts {
+            gram += g;
+            jtr += b;
+            if let (Some(out), Some((r0, rl))) = (fill.as_deref_mut(), rows) {
+                out[r0..r0 + rl.len()].copy_from_slice(&rl);
+            }
+        }
+        (gram, jtr)
+    }
+
+    /// R and Q^T r from the normal equations `gram`, `jtr` (see [`Self::data_factor_at`]).
+    fn normal_factor_from(&self, gram: &DMatrix<f64>, jtr: &DVector<f64>) -> Option<(DMatrix<f64>, DVector<f64>)> {
+        let n = self.free.len();
         let d = DVector::from_iterator(n, (0..n).map(|k| gram[(k, k)].sqrt()));
         if !d.iter().all(|v| v.is_finite() && *v > 0.0) {
             return None;
@@ -389,8 +466,33 @@ impl CalibrationProblem<'_> {
         for j in 0..n {
             rf.column_mut(j).scale_mut(d[j]);
         }
-        let qtr = rf.tr_solve_upper_triangular(&jtr)?;
+        let qtr = rf.tr_solve_upper_triangular(jtr)?;
         Some((rf, qtr))
+    }
+
+    /// A square root S of the Gram matrix J^T J of the poses' whitened rows at `phi`
+    /// (S^T S = J^T J), for rank decisions: S = Λ^(1/2) V^T D from the eigen-decomposition
+    /// V Λ V^T of the column-scaled Gram D^-1 J^T J D^-1 (D = diag(|J_k|); rounding's tiny
+    /// negative eigenvalues set to zero). S has the column inner products of R in J = Q R,
+    /// so the same decisions, to the Gram's rounding: about sqrt(eps) = 1.5e-8 in the
+    /// relative part of a column outside the others' span, which is why it is used only
+    /// for tolerances at or above [`GRAM_RANK_TOLERANCE`]. One matrix product per block of
+    /// poses instead of their reflections.
+    pub fn gram_root_at(&self, phi: &[f64]) -> DMatrix<f64> {
+        let n = self.free.len();
+        let (gram, _) = self.normal_equations(phi, None, None);
+        let d: Vec<f64> = (0..n).map(|k| gram[(k, k)].sqrt()).collect();
+        let unit = |k: usize| if d[k] > 0.0 && d[k].is_finite() { d[k] } else { 1.0 };
+        let scaled = DMatrix::from_fn(n, n, |i, j| gram[(i, j)] / (unit(i) * unit(j)));
+        let eig = scaled.symmetric_eigen();
+        let mut root = eig.eigenvectors.transpose();
+        for (i, &l) in eig.eigenvalues.iter().enumerate() {
+            root.row_mut(i).scale_mut(l.max(0.0).sqrt());
+        }
+        for (k, &dk) in d.iter().enumerate() {
+            root.column_mut(k).scale_mut(if dk > 0.0 && dk.is_finite() { dk } else { 0.0 });
+        }
+        root
     }
 
     /// R and Q^T r by the block-wise Householder QR (see [`Self::factor_at`]), whatever
@@ -428,7 +530,23 @@ impl LeastSquares for CalibrationProblem<'_> {
     }
     fn residuals(&self, x: &DVector<f64>, r: &mut DVector<f64>) -> bool {
         let phi = self.full(x);
-        self.evaluate(&phi, r, None);
+        let rows = self.pose_rows();
+        if self.fuse.load(Ordering::Relaxed) && !self.free.is_empty() && rows >= self.free.len() {
+            // One pass for the residuals and the normal equations the next factor needs.
+            self.evaluate_priors(&phi, r, None);
+            let (gram, jtr) = self.normal_equations(&phi, None, Some(&mut r.as_mut_slice()[..rows]));
+            let fingerprint = fingerprint(&r.as_slice()[..rows]);
+            if let Ok(mut c) = self.gram.lock() {
+                *c = Some(GramCache {
+                    phi,
+                    fingerprint,
+                    gram,
+                    jtr,
+                });
+            }
+        } else {
+            self.evaluate(&phi, r, None);
+        }
         r.iter().all(|v| v.is_finite())
     }
     fn r_factor(&self, x: &DVector<f64>, r: &DVector<f64>) -> Option<(DMatrix<f64>, DVector<f64>)> {

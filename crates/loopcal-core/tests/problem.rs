@@ -6,6 +6,7 @@ mod support;
 
 use std::sync::Arc;
 
+use loopcal_core::analysis::identifiability::{select_with_bounds, DEFAULT_TOLERANCE};
 use loopcal_core::calibrate::prepare::prepare;
 use loopcal_core::campaign::Campaign;
 use loopcal_core::io::setup;
@@ -188,4 +189,52 @@ fn normal_equation_factor_agrees_with_householder_and_refuses_rank_deficiency() 
     let (ra, _) = q.data_factor_at(&phi, &r);
     let (rb, _) = q.householder_factor_at(&phi, &r);
     assert_eq!(ra, rb);
+}
+
+/// The Gram square root used for rank decisions has the Householder factor's column inner
+/// products, and on candidates that are rank-deficient together (every DH parameter, base
+/// and tool of the PUMA, whose d2/d3 and base/first-joint directions coincide) it keeps
+/// and drops the same parameters, with the same combinations to 1e-6.
+#[test]
+fn gram_root_makes_the_householder_factors_rank_decisions() {
+    let s = setup::parse(
+        include_str!("../../../examples/puma560/setup.toml"),
+        std::path::Path::new("examples/puma560/setup.toml"),
+    )
+    .unwrap();
+    let sim = simulate(
+        &s.spec,
+        &SimOptions {
+            poses: 300,
+            ..Default::default()
+        },
+    );
+    let calib = Campaign::of(sim.calibration);
+    let prepared = prepare(&s.spec, &calib, None).unwrap();
+    let all: Vec<usize> = (0..prepared.layout.len()).collect();
+    let p = CalibrationProblem::new(
+        &*prepared.model,
+        &prepared.loops,
+        &calib.poses,
+        prepared.layout.nominal(),
+        all.clone(),
+    );
+    let phi = prepared.layout.nominal();
+    let root = p.gram_root_at(&phi);
+    let (rh, _) = p.householder_factor_at(&phi, &DVector::zeros(p.pose_rows()));
+    let (gs, gh) = (root.transpose() * &root, rh.transpose() * &rh);
+    assert!((&gs - &gh).norm() < 1e-12 * gh.norm(), "{}", (&gs - &gh).norm() / gh.norm());
+    let max_std = vec![f64::INFINITY; all.len()];
+    let a = select_with_bounds(&root, DEFAULT_TOLERANCE, &max_std);
+    let b = select_with_bounds(&rh, DEFAULT_TOLERANCE, &max_std);
+    assert!(!b.dropped.is_empty(), "the candidates are rank-deficient together");
+    assert_eq!(a.kept, b.kept);
+    assert_eq!(a.dropped.len(), b.dropped.len());
+    for (x, y) in a.dropped.iter().zip(&b.dropped) {
+        assert_eq!(x.candidate, y.candidate);
+        for (&(cx, vx), &(cy, vy)) in x.combination.iter().zip(&y.combination) {
+            assert_eq!(cx, cy);
+            assert!((vx - vy).abs() < 1e-6 * (1.0 + vy.abs()), "{vx} vs {vy}");
+        }
+    }
 }

@@ -6,6 +6,7 @@
 //! covariance, and diagnostics. The result is an estimator-neutral [`Outcome`] that output
 //! files and reports read.
 
+pub mod base_motion;
 pub mod diagnostics;
 pub mod gauge;
 pub mod guards;
@@ -586,7 +587,10 @@ pub fn calibrate(spec: &Spec, calib: &Campaign, valid: Option<&Campaign>) -> Res
             estimator.name()
         ));
     }
-    let objective = crate::estimate::aco::objective(model, loops, poses, &estimate);
+    // The paper's objective (seed 002, eq. 11) is the sum of the calibration errors above
+    // when every pose measures a point.
+    let measures_points = poses.iter().all(|p| loops.block(p).kind.measured_point(&p.reading).is_some());
+    let objective = measures_points.then(|| calibration.1.errors.iter().map(|e| e.position).sum::<f64>());
     let prior_rows = priors::rows(&spec.options.priors, layout, &free, &estimate, &std);
     Ok(Outcome {
         model: prepared.model.clone(),

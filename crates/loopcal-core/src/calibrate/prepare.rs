@@ -53,10 +53,11 @@ pub fn register_base(spec: &Spec, model: &dyn Kinematics, loops: &Loops, layout:
     }
     let (mut a, mut b, mut used) = (Vec::new(), Vec::new(), Vec::new());
     let mut sigma = f64::INFINITY;
+    let ws = model.workspace(&phi0);
     for p in poses {
         let block = loops.block(p);
         if let Some(m) = block.kind.measured_point(&p.reading) {
-            a.push(model.tool_frame(&phi0, &p.q, p.tool).translation.vector);
+            a.push(ws.frame(&p.q, p.tool).translation.vector);
             b.push(m);
             used.push(p.clone());
             sigma = sigma.min(block.noise.sigma);
@@ -160,7 +161,8 @@ pub fn unattached(specs: &[BlockSpec]) -> Loops {
 /// the predictions of `phi`) and builds its closure.
 fn attach(spec: &Spec, model: &dyn Kinematics, layout: &mut Layout, block: &mut Block, poses: &[&PoseRecord]) -> Result<()> {
     let phi = layout.nominal();
-    let data: Vec<(Isometry3<f64>, &Reading)> = poses.iter().map(|p| (model.tool_frame(&phi, &p.q, p.tool), &p.reading)).collect();
+    let ws = model.workspace(&phi);
+    let data: Vec<(Isometry3<f64>, &Reading)> = poses.iter().map(|p| (ws.frame(&p.q, p.tool), &p.reading)).collect();
     let mut own = Vec::new();
     for p in block.kind.start(&data) {
         if layout.index_of(&p.name).is_some() {

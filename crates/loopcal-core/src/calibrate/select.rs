@@ -4,6 +4,7 @@
 
 use nalgebra::{DMatrix, DVector};
 
+use super::base_motion;
 use super::spec::{Options, Selection};
 use crate::analysis::identifiability::{select_with_bounds, Dropped, Why};
 use crate::campaign::PoseRecord;
@@ -11,7 +12,7 @@ use crate::error::{Error, Location, Result, Source};
 use crate::loops::Loops;
 use crate::model::{Kinematics, RobotModel};
 use crate::params::{Group, Layout, Quantity};
-use crate::problem::CalibrationProblem;
+use crate::problem::{CalibrationProblem, GRAM_RANK_TOLERANCE};
 
 /// An unidentifiable parameter with the reason, by name.
 #[derive(Debug, Clone, PartialEq)]
@@ -168,9 +169,14 @@ pub fn rank_select(
     let mut probe = CalibrationProblem::new(model, loops, poses, phi.to_vec(), cand.to_vec());
     // Identifiability from the triangular factor R of J: same inner products (J^T J =
     // R^T R), so the same decisions and combinations, at O(n^2) memory.
-    // Only R is used: no residuals needed for Q^T r. Householder, not the normal
-    // equations: the candidates are often rank-deficient together.
-    let (r0, _) = probe.householder_factor_at(phi, &DVector::zeros(probe.pose_rows()));
+    // Only R is used (no residuals needed for Q^T r), or any S with S^T S = J^T J: the
+    // Gram's square root when the tolerance is far above its rounding, else Householder
+    // (not a Cholesky factor: the candidates are often rank-deficient together).
+    let r0 = if opts.rank_tolerance >= GRAM_RANK_TOLERANCE {
+        probe.gram_root_at(phi)
+    } else {
+        probe.householder_factor_at(phi, &DVector::zeros(probe.pose_rows())).0
+    };
     // The user's priors are information too (seed 000, section 5): their rows below R make
     // a parameter with a prior identifiable, to its prior sigma, and exempt it from the
     // noise bound (a huge sigma adds nothing, and the rank test still drops it).
@@ -224,24 +230,42 @@ pub fn identify(
     // so the rank test alone would not catch every such direction.
     let base_inseparable = loops.has_own_geometry() && !loops.registers_base();
     let mut unidentifiable = Vec::new();
+    let moves_base = if base_inseparable {
+        base_motion::base_motions(model, phi, poses, cand)
+    } else {
+        vec![false; cand.len()]
+    };
     let cand: Vec<usize> = cand
         .iter()
         .cloned()
-        .filter(|&k| {
-            let drop = base_inseparable && layout.params[k].group == Group::Base;
-            if drop {
-                unidentifiable.push(Unidentifiable {
-                    index: k,
-                    reason: format!(
-                        "{} is not separable from the `{}` constraint's own geometry, which is expressed in the robot base frame",
-                        layout.params[k].name,
-                        loops.kind_names()
-                    ),
-                    combination: vec![],
-                });
+        .zip(moves_base)
+        .filter(|&(k, moves_base)| {
+            if !base_inseparable {
+                return true;
             }
-            !drop
+            let reason = if layout.params[k].group == Group::Base {
+                format!(
+                    "{} is not separable from the `{}` constraint's own geometry, which is expressed in the robot base frame",
+                    layout.params[k].name,
+                    loops.kind_names()
+                )
+            } else if moves_base {
+                format!(
+                    "{} moves the whole arm as one rigid motion of the base, which is not separable from the `{}` constraint's own geometry (expressed in the robot base frame)",
+                    layout.params[k].name,
+                    loops.kind_names()
+                )
+            } else {
+                return true;
+            };
+            unidentifiable.push(Unidentifiable {
+                index: k,
+                reason,
+                combination: vec![],
+            });
+            false
         })
+        .map(|(k, _)| k)
         .collect();
     let (kept, dropped) = rank_select(opts, model, loops, layout, poses, phi, &cand, true);
     unidentifiable.extend(dropped);

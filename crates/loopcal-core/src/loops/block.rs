@@ -91,33 +91,39 @@ impl Block {
         }
         if let Some((jac, row0, free)) = jac {
             let nrobot = derivs.dp_dphi.len();
-            // Per row: its weight and the nonzero components of (d r / d p, d r / d ω),
-            // so that the many zeros of point rows cost nothing.
+            let rows = l.rows;
+            // Per row: its weight and the whitened (d r / d p, d r / d ω) as one 6-vector,
+            // so that each robot column is a 6-term dot product per row.
             let mut weights = [0.0; super::local::MAX_ROWS];
-            let mut terms = [[(0usize, 0.0f64); 6]; super::local::MAX_ROWS];
-            let mut nterms = [0usize; super::local::MAX_ROWS];
-            for i in 0..l.rows {
+            let mut dense = [[0.0f64; 6]; super::local::MAX_ROWS];
+            for i in 0..rows {
                 weights[i] = self.weight(&l, i);
-                for (a, v) in l.dp[i].iter().chain(l.dw[i].iter()).enumerate() {
-                    if *v != 0.0 {
-                        terms[i][nterms[i]] = (a, *v);
-                        nterms[i] += 1;
-                    }
+                for a in 0..3 {
+                    dense[i][a] = l.dp[i][a] * weights[i];
+                    dense[i][a + 3] = l.dw[i][a] * weights[i];
                 }
             }
+            // Rows that do not depend on the tool's orientation (points) need half the terms.
+            let turns = dense[..rows].iter().any(|d| d[3] != 0.0 || d[4] != 0.0 || d[5] != 0.0);
+            let nrows = jac.nrows();
+            let storage = jac.as_mut_slice();
             for (c, &k) in free.iter().enumerate() {
-                let mut col = jac.column_mut(c);
-                for i in 0..l.rows {
-                    let v = if k < nrobot {
-                        let (dp, dw) = (&derivs.dp_dphi[k], &derivs.dw_dphi[k]);
-                        terms[i][..nterms[i]]
-                            .iter()
-                            .map(|&(a, t)| t * if a < 3 { dp[a] } else { dw[a - 3] })
-                            .sum()
-                    } else {
-                        (0..l.ntheta).find(|&j| l.theta[j] == k).map_or(0.0, |j| l.dtheta[i][j])
-                    };
-                    col[row0 + i] = v * weights[i];
+                let col = &mut storage[c * nrows + row0..c * nrows + row0 + rows];
+                if k < nrobot {
+                    let (dp, dw) = (&derivs.dp_dphi[k], &derivs.dw_dphi[k]);
+                    for (v, d) in col.iter_mut().zip(&dense) {
+                        let point = d[0] * dp.x + d[1] * dp.y + d[2] * dp.z;
+                        *v = if turns {
+                            point + d[3] * dw.x + d[4] * dw.y + d[5] * dw.z
+                        } else {
+                            point
+                        };
+                    }
+                } else {
+                    let own = (0..l.ntheta).find(|&j| l.theta[j] == k);
+                    for (i, v) in col.iter_mut().enumerate() {
+                        *v = own.map_or(0.0, |j| l.dtheta[i][j]) * weights[i];
+                    }
                 }
             }
         }

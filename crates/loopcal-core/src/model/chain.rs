@@ -27,6 +27,7 @@
 
 use nalgebra::{Isometry3, Translation3, Unit, UnitQuaternion, Vector3};
 
+use super::chain_pass::CompiledChain;
 use super::{FrameDerivatives, Kinematics, Workspace};
 
 /// The motion of an elementary transform.
@@ -104,9 +105,6 @@ impl Element {
             Motion::Fixed(t) => *t,
         }
     }
-    fn is_variable(&self) -> bool {
-        !matches!(self.motion, Motion::Fixed(_))
-    }
 }
 
 /// Unit x, y or z axis.
@@ -132,70 +130,22 @@ pub struct Chain {
     pub num_params: usize,
 }
 
-/// A chain evaluated at one parameter vector: the transforms of every element that does
-/// not depend on a joint reading are computed once, and runs of them are folded, so that
-/// the per-pose work is only the joint elements (an optimisation for stacked problems).
+/// A chain evaluated at one parameter vector: every tool's chain compiled by
+/// [`CompiledChain`], so that the per-pose work is only what depends on the readings (an
+/// optimisation for stacked problems).
 #[derive(Debug, Clone)]
 pub struct ChainWorkspace<'a> {
-    chain: &'a Chain,
     phi: &'a [f64],
-    /// Per tool, the chain with that tool prepared.
-    tools: Vec<PreparedTool<'a>>,
-}
-
-/// One tool's chain at fixed parameters.
-#[derive(Debug, Clone)]
-struct PreparedTool<'a> {
-    /// Per element: its transform when it does not depend on a reading.
-    constant: Vec<Option<Isometry3<f64>>>,
-    /// The chain as folded constant runs and joint elements (by index).
-    folded: Vec<Step>,
-    /// The elements of the chain with its tool.
-    elements: Vec<&'a Element>,
-}
-
-#[derive(Debug, Clone)]
-enum Step {
-    Fixed(Isometry3<f64>),
-    Joint(usize),
-}
-
-impl<'a> PreparedTool<'a> {
-    fn new(chain: &'a Chain, phi: &[f64], tool: usize) -> Self {
-        let mut constant = Vec::new();
-        let mut folded = Vec::new();
-        let mut run: Option<Isometry3<f64>> = None;
-        for (i, e) in chain.elements(tool).enumerate() {
-            if e.joint.is_none() {
-                let t = e.transform(e.amount(phi, &[]));
-                constant.push(Some(t));
-                run = Some(run.map_or(t, |r| r * t));
-            } else {
-                constant.push(None);
-                if let Some(r) = run.take() {
-                    folded.push(Step::Fixed(r));
-                }
-                folded.push(Step::Joint(i));
-            }
-        }
-        if let Some(r) = run {
-            folded.push(Step::Fixed(r));
-        }
-        PreparedTool {
-            constant,
-            folded,
-            elements: chain.elements(tool).collect(),
-        }
-    }
+    /// Per tool, the chain with that tool compiled.
+    tools: Vec<CompiledChain<'a>>,
 }
 
 impl<'a> ChainWorkspace<'a> {
     /// Prepares `chain` (every tool) at parameter values `phi`.
     pub fn new(chain: &'a Chain, phi: &'a [f64]) -> Self {
         ChainWorkspace {
-            chain,
             phi,
-            tools: (0..chain.tools.len()).map(|t| PreparedTool::new(chain, phi, t)).collect(),
+            tools: (0..chain.tools.len()).map(|t| CompiledChain::new(chain, phi, t)).collect(),
         }
     }
 }
@@ -206,23 +156,11 @@ impl Workspace for ChainWorkspace<'_> {
     }
 
     fn frame(&self, q: &[f64], tool: usize) -> Isometry3<f64> {
-        let p = &self.tools[tool];
-        let mut t = Isometry3::identity();
-        for s in &p.folded {
-            match s {
-                Step::Fixed(f) => t *= f,
-                Step::Joint(i) => {
-                    let e = p.elements[*i];
-                    t *= e.transform(e.amount(self.phi, q));
-                }
-            }
-        }
-        t
+        self.tools[tool].frame(q)
     }
 
     fn derivatives(&self, q: &[f64], tool: usize, out: &mut FrameDerivatives) {
-        self.chain
-            .derivatives_with(self.phi, q, tool, Some(&self.tools[tool].constant), out);
+        self.tools[tool].derivatives(q, out);
     }
 }
 
@@ -256,63 +194,15 @@ impl Kinematics for Chain {
 }
 
 impl Chain {
-    fn elements(&self, tool: usize) -> impl Iterator<Item = &Element> {
+    /// The elements of the chain with tool `tool`: the body, then the tool's.
+    pub(super) fn elements(&self, tool: usize) -> impl Iterator<Item = &Element> {
         self.body.iter().chain(self.tools[tool].iter())
     }
 
     /// Forward kinematics with the analytic derivatives of the tool point and orientation
     /// with respect to every parameter and every reading (module documentation).
     pub fn tool_derivatives(&self, phi: &[f64], q: &[f64], tool: usize, out: &mut FrameDerivatives) {
-        self.derivatives_with(phi, q, tool, None, out)
-    }
-
-    fn derivatives_with(
-        &self,
-        phi: &[f64],
-        q: &[f64],
-        tool: usize,
-        constant: Option<&[Option<Isometry3<f64>>]>,
-        out: &mut FrameDerivatives,
-    ) {
-        out.clear();
-        // Forward pass: world axis and origin of every variable element (buffer reused
-        // between poses).
-        let mut axes = std::mem::take(&mut out.scratch);
-        axes.clear();
-        let mut t = Isometry3::identity();
-        for (i, e) in self.elements(tool).enumerate() {
-            match &e.motion {
-                Motion::Rotate(a) => axes.push((t.rotation * a.into_inner(), t.translation.vector, true)),
-                Motion::Translate(a) => axes.push((t.rotation * a.into_inner(), t.translation.vector, false)),
-                Motion::Fixed(_) => axes.push((Vector3::zeros(), Vector3::zeros(), false)),
-            }
-            match constant.and_then(|c| c[i].as_ref()) {
-                Some(c) => t *= c,
-                None => t *= e.transform(e.amount(phi, q)),
-            }
-        }
-        out.frame = t;
-        let p = t.translation.vector;
-        for (e, &(w, o, rot)) in self.elements(tool).zip(axes.iter()) {
-            if !e.is_variable() {
-                continue;
-            }
-            let (dp, dw) = if rot { (w.cross(&(p - o)), w) } else { (w, Vector3::zeros()) };
-            for &k in &e.params {
-                out.dp_dphi[k] += dp;
-                out.dw_dphi[k] += dw;
-            }
-            if let Some(j) = e.joint {
-                let g = e.gain.map_or(0.0, |g| phi[g]);
-                out.dp_dq[j] += dp * (1.0 + g);
-                out.dw_dq[j] += dw * (1.0 + g);
-                if let Some(g) = e.gain {
-                    out.dp_dphi[g] += dp * q[j];
-                    out.dw_dphi[g] += dw * q[j];
-                }
-            }
-        }
-        out.scratch = axes;
+        CompiledChain::new(self, phi, tool).derivatives(q, out)
     }
 }
 

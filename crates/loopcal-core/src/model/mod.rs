@@ -18,6 +18,7 @@
 pub mod axes;
 pub mod axes_urdf;
 pub mod chain;
+pub mod chain_pass;
 pub mod convert;
 pub mod frame;
 pub mod planar3;
@@ -55,8 +56,8 @@ pub struct FrameDerivatives {
     pub dp_dq: Vec<Vector3<f64>>,
     /// dω/dq_j for each joint j.
     pub dw_dq: Vec<Vector3<f64>>,
-    /// Scratch of the model that filled it (world axes, origins and kinds of elements).
-    pub(crate) scratch: Vec<(Vector3<f64>, Vector3<f64>, bool)>,
+    /// Scratch of the model that filled it (world axes and origins of its elements).
+    pub(crate) scratch: Vec<(Vector3<f64>, Vector3<f64>)>,
 }
 
 impl FrameDerivatives {
@@ -77,14 +78,9 @@ impl FrameDerivatives {
     }
     /// Sets every derivative to zero.
     pub fn clear(&mut self) {
-        for v in self
-            .dp_dphi
-            .iter_mut()
-            .chain(&mut self.dw_dphi)
-            .chain(&mut self.dp_dq)
-            .chain(&mut self.dw_dq)
-        {
-            *v = Vector3::zeros();
+        // Four fills, not one chained iterator: this runs once per pose and pass.
+        for v in [&mut self.dp_dphi, &mut self.dw_dphi, &mut self.dp_dq, &mut self.dw_dq] {
+            v.fill(Vector3::zeros());
         }
     }
 }

@@ -57,17 +57,19 @@ pub fn singular_poses(model: &dyn Kinematics, phi: &[f64], poses: &[PoseRecord])
                 return None;
             }
             let j = DMatrix::from_fn(6, nj, |r, c| if r < 3 { d.dp_dq[c][r] } else { lever * d.dw_dq[c][r - 3] });
-            let svd = j.svd(false, true);
-            let sv = &svd.singular_values;
-            let (imin, smin) = sv
-                .iter()
-                .enumerate()
-                .fold((0, f64::INFINITY), |a, (i, &s)| if s < a.1 { (i, s) } else { a });
-            let smax = sv.iter().cloned().fold(0.0, f64::max);
-            if smax <= 0.0 || smin >= SINGULAR_RATIO * smax {
+            // Singular values and right singular vectors from J^T J: its min(6, n) largest
+            // eigenvalues are their squares (a redundant arm's null motions are the rest),
+            // and the ratio tested, 1e-2, is far above what squaring loses.
+            let eig = SymmetricEigen::new(j.transpose() * &j);
+            let ev = &eig.eigenvalues;
+            let mut order: Vec<usize> = (0..nj).collect();
+            order.sort_by(|&a, &b| ev[b].total_cmp(&ev[a]));
+            let imin = order[nj.min(6) - 1];
+            let (emin, emax) = (ev[imin], ev[order[0]]);
+            if emax <= 0.0 || emin.max(0.0).sqrt() >= SINGULAR_RATIO * emax.sqrt() {
                 return None;
             }
-            let v = svd.v_t.as_ref()?.row(imin).transpose();
+            let v = eig.eigenvectors.column(imin).into_owned();
             let vmax = v.amax();
             Some((0..nj).filter(|&k| v[k].abs() >= 0.5 * vmax).collect())
         })
