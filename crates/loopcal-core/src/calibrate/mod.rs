@@ -352,6 +352,7 @@ fn solve_iteratively(spec: &Spec, prepared: &prepare::Prepared, poses: &[PoseRec
         aco: &spec.options.aco,
         progress: &observer,
     };
+    spec.options.estimator.check(&input)?;
     let report = robust::solve(spec.options.estimator, &input, spec.options.loss);
     spec.options
         .progress
@@ -367,6 +368,14 @@ fn solve_iteratively(spec: &Spec, prepared: &prepare::Prepared, poses: &[PoseRec
     } else {
         covariance(&problem, &report, spec.options.scale_covariance)
     };
+    if report.corrected.is_some() {
+        notes.push(corrections_note(
+            spec.options.estimator.name(),
+            report.data_cost(),
+            &cov,
+            spec.options.scale_covariance,
+        ));
+    }
     Ok(Solved {
         free,
         unidentifiable,
@@ -379,6 +388,21 @@ fn solve_iteratively(spec: &Spec, prepared: &prepare::Prepared, poses: &[PoseRec
         outliers,
         notes,
     })
+}
+
+/// What an errors-in-variables estimator's chi-square says of the covariance (seed 000,
+/// section 5.2: covariance matrices scaled post facto by chi^2).
+fn corrections_note(name: &str, chi2: f64, cov: &Covariance, scaled: bool) -> String {
+    let dof = chi2 / cov.variance_factor;
+    let how = if scaled {
+        "the covariance is scaled post facto by chi^2 / dof"
+    } else {
+        "the covariance is not scaled (`covariance = \"a-priori\"`)"
+    };
+    format!(
+        "`{name}` estimated corrections to every reading (joints, instrument, constraint equations) with the parameters (maximum likelihood, seed 000, section 5.2; written to corrections.csv): chi^2 = {chi2:.4} over {dof:.1} degrees of freedom, chi^2 / dof = {:.4}; {how}",
+        cov.variance_factor
+    )
 }
 
 /// What the lifted start did (planar arm: the reflector offset as a 2-vector).

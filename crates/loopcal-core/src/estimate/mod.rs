@@ -8,6 +8,8 @@
 //! - `lm` ([`ols`]): ordinary least squares on the whitened loop residuals;
 //! - `weighted` ([`weighted`]): weighted least squares with input noise (seed 000,
 //!   section 5): the joint readings' noise enters each pose's covariance;
+//! - `implicit-loop` ([`implicit_loop`]): the maximum-likelihood implicit loop method
+//!   (seed 000, section 5.2): corrections to every reading estimated with the parameters;
 //! - `cpa` and `cpa+lm` ([`cpa`]): circle point analysis (seed 003): screw axes from
 //!   single-joint sweeps, then the parameters from the axes.
 //!
@@ -21,6 +23,7 @@
 
 pub mod aco;
 pub mod cpa;
+pub mod implicit_loop;
 pub mod jacobian;
 pub mod jacobian_measure;
 pub mod ols;
@@ -175,6 +178,9 @@ pub struct Report {
     pub robust: Option<robust::RobustFit>,
     /// Convergence history of a derivative-free estimator (`aco`).
     pub trace: Option<Trace>,
+    /// The poses with their readings replaced by the estimated true values (joints and
+    /// instrument, SI), for an errors-in-variables estimator (`implicit-loop`).
+    pub corrected: Option<Vec<PoseRecord>>,
 }
 
 /// How an estimator's run went, for [`Report::at`].
@@ -212,6 +218,7 @@ impl Report {
             warnings: Vec::new(),
             robust: None,
             trace: None,
+            corrected: None,
         }
     }
 
@@ -253,6 +260,11 @@ pub trait Estimator: Send + Sync + std::fmt::Debug {
     /// Whether the setup gives what this estimator needs (checked when the setup is read):
     /// why not, otherwise.
     fn requirements(&self, _joint_sigma: &[f64]) -> Result<(), String> {
+        Ok(())
+    }
+    /// Whether the data at the start values suit this estimator (run before
+    /// [`Estimator::estimate`]): the error names the pose at fault.
+    fn check(&self, _input: &Input) -> LoopcalResult<()> {
         Ok(())
     }
     /// Estimates the free parameters of `input.problem` from its start values.

@@ -9,6 +9,7 @@ fn builtin() -> Vec<&'static dyn Estimator> {
     vec![
         &super::ols::OrdinaryLeastSquares,
         &super::weighted::Weighted,
+        &super::implicit_loop::ImplicitLoop,
         &super::cpa::CirclePointAnalysis,
         &super::cpa::CirclePointAnalysisThenLm,
         &super::jacobian::JacobianMeasurement,

@@ -1,0 +1,372 @@
+//! `implicit-loop`: the maximum-likelihood implicit loop method (Wampler, Hollerbach & Arai
+//! 1995; seed 000, section 5.2, equations 16-21). Every reading is noisy: the joint readings
+//! (`joint_sigma`), the instrument's reading (its tangent coordinates, with the block's
+//! sigmas) and, for a passive constraint without readings, the constraint equation itself
+//! (its `sigma`: the contact's error). With y the corrections to all of them scaled by
+//! their standard deviations and the parameters' a priori estimates as pseudo-observations
+//! (`[priors]`, [`crate::calibrate::priors`]), the method minimises (eqs. 16-17)
+//!
+//!   chi^2 = sum_i |y_i|^2 + sum_k ((phi_k - mean_k) / sigma_k)^2
+//!   subject to g_i(y_i, phi) = f(x_i + S y_i, phi) - y_e,i = 0 for every pose i,
+//!
+//! f the whitened loop-closure residual of [`crate::loops`], x_i the pose's readings, S
+//! their standard deviations, y_e the equation errors of a constraint without readings.
+//!
+//! Linearised at (y_i, phi) (eq. 18), g_i + J_y (y_i' - y_i) + J_phi dphi = 0 with
+//! J_y = dg/dy = [J_q S_q, J_x S_x, -I]. With J_y^T = Q R~ (per pose; here R~ = L^T,
+//! L L^T = J_y J_y^T) the smallest correction meeting the linearised constraint is
+//! y_i' = Q (E - D dphi), E = Q^T y_i - R~^-T g_i, D = R~^-T J_phi (eqs. 19, 21), and
+//! |y_i'|^2 = |E - D dphi|^2: the corrections are eliminated pose by pose (cost linear in
+//! the poses) and the parameter step solves the least-squares problem (20)
+//! [D; prior rows] dphi ~ [E; prior residuals]. Here the parameter part is solved as the
+//! nonlinear problem min_phi sum_i |L_i^-1 (f(x_i + S y_i, phi) - J_qx y_qx,i)|^2 + priors
+//! (the frozen linearisation in y, Levenberg–Marquardt on [`CalibrationProblem`]'s
+//! weighted rows, which keeps its trust region); then every pose's corrections are
+//! re-projected by (21), y_i' = -J_y^T L^-T r_i, and the linearisation is repeated until
+//! neither the parameters nor the corrections move. At that fixed point g_i = 0 and
+//! y_i lies in the row space of J_y: the first-order conditions of the constrained
+//! minimum, so it is the maximum-likelihood estimate, not an approximation of it.
+//!
+//! The covariance is (sum_i D_i^T D_i + priors)^-1 (the weighted rows' factor), scaled post
+//! facto by chi^2 over the degrees of freedom (the default `covariance = "a-posteriori"`).
+//! With noise-free joints every sensed reading enters f linearly with unit whitened
+//! covariance (L = I) and the method is ordinary least squares (`lm`).
+//!
+//! The corrected readings use the kind's retraction ([`crate::loops::LoopKind::perturb`])
+//! from the measured reading; its df/dx is taken at the corrected reading (the tangent
+//! coordinates there, which differ from the measured reading's at second order in the
+//! correction, far below the noise).
+//!
+//! Several markers of one configuration are separate poses here: each marker's record gets
+//! its own joint corrections (the shared joint reading is not tied across markers).
+
+use nalgebra::{DMatrix, DVector};
+use rayon::prelude::*;
+
+use super::{solve_options, Estimator, Input, Report, Run};
+use crate::campaign::PoseRecord;
+use crate::error::{Error, Location, Result as LoopcalResult, Source};
+use crate::lm::{levenberg_marquardt, LeastSquares, LmReport};
+use crate::loops::Loops;
+use crate::model::{FrameDerivatives, Kinematics, Workspace};
+use crate::problem::CalibrationProblem;
+
+/// Most linearisations (outer iterations).
+pub const MAX_LINEARISATIONS: usize = 30;
+
+/// A pose's reading Jacobian J_y is rank deficient when its smallest singular value is
+/// below this share of its largest.
+pub const RANK_TOLERANCE: f64 = 1e-7;
+
+/// Largest relative parameter change (and largest change of a scaled correction) at which
+/// the linearisation is taken as settled.
+pub const SETTLED: f64 = 1e-9;
+
+/// The `implicit-loop` estimator.
+#[derive(Debug)]
+pub struct ImplicitLoop;
+
+/// Scaled corrections of one pose: joints, reading coordinates, equation errors.
+pub fn correction_len(loops: &Loops, pose: &PoseRecord) -> usize {
+    let b = loops.block(pose);
+    let nx = b.kind.reading_noise().len();
+    pose.q.len() + nx + if nx == 0 { b.equations() } else { 0 }
+}
+
+/// The pose with its readings corrected by the scaled corrections `y` (see
+/// [`correction_len`]): q + S_q y_q, and the instrument reading moved by S_x y_x in its
+/// tangent coordinates.
+pub fn corrected(loops: &Loops, pose: &PoseRecord, joint_sigma: &[f64], y: &[f64]) -> PoseRecord {
+    let b = loops.block(pose);
+    let n = pose.q.len();
+    let q = pose.q.iter().zip(joint_sigma).zip(y).map(|((q, s), y)| q + s * y).collect();
+    let noise = b.kind.reading_noise();
+    let reading = if noise.is_empty() {
+        pose.reading.clone()
+    } else {
+        let dx: Vec<f64> = noise.iter().zip(&y[n..]).map(|(&k, y)| b.noise.of(k) * y).collect();
+        b.kind.perturb(&pose.reading, &dx)
+    };
+    PoseRecord {
+        q,
+        reading,
+        ..pose.clone()
+    }
+}
+
+/// One pose's constraint at its corrected readings (eq. 18).
+#[derive(Debug, Clone)]
+pub struct Linearised {
+    /// g = f(x + S y, phi) - y_e, whitened (equations).
+    pub g: DVector<f64>,
+    /// J_y = dg/dy (equations x corrections): [J_q S_q, J_x S_x, -I].
+    pub jy: DMatrix<f64>,
+}
+
+/// The constraint g and its Jacobian J_y of `pose` at scaled corrections `y`, with the
+/// model `ws` at the parameters (`d`: scratch).
+pub fn linearise(
+    ws: &dyn Workspace,
+    loops: &Loops,
+    pose: &PoseRecord,
+    joint_sigma: &[f64],
+    y: &[f64],
+    d: &mut FrameDerivatives,
+) -> Linearised {
+    let b = loops.block(pose);
+    let c = b.equations();
+    let n = pose.q.len();
+    let pc = corrected(loops, pose, joint_sigma, y);
+    let mut r = vec![0.0; c];
+    let mut none = DMatrix::zeros(c, 0);
+    b.evaluate(ws, &pc, d, &mut r, Some((&mut none, 0, &[])));
+    let phi = ws.phi();
+    let jq = b.joint_jacobian(phi, &pc, d);
+    let jx = b.reading_jacobian(phi, &d.frame, &pc);
+    let nx = jx.ncols();
+    let m = y.len();
+    let mut jy = DMatrix::zeros(c, m);
+    for j in 0..n {
+        jy.column_mut(j).copy_from(&(jq.column(j) * joint_sigma[j]));
+    }
+    jy.view_mut((0, n), (c, nx)).copy_from(&jx);
+    let mut g = DVector::from_vec(r);
+    if nx == 0 {
+        for i in 0..c {
+            jy[(i, n + i)] = -1.0;
+            g[i] -= y[n + i];
+        }
+    }
+    Linearised { g, jy }
+}
+
+/// A pose's elimination: L^-1 with L L^T = J_y J_y^T (so that R~ = L^T, Q = J_y^T L^-T),
+/// or the rank J_y has when it is rank deficient ([`RANK_TOLERANCE`]).
+pub fn elimination(jy: &DMatrix<f64>) -> Result<DMatrix<f64>, usize> {
+    let c = jy.nrows();
+    let sv = jy.clone().singular_values();
+    let smax = sv.max();
+    let rank = sv.iter().filter(|&&s| s > RANK_TOLERANCE * smax).count();
+    if rank < c || smax == 0.0 || !smax.is_finite() {
+        return Err(rank);
+    }
+    let gram = jy * jy.transpose();
+    let l = gram.cholesky().ok_or(rank)?.unpack();
+    l.try_inverse().ok_or(rank)
+}
+
+/// The error naming a pose whose reading Jacobian has rank `rank`.
+fn rank_error(loops: &Loops, pose: &PoseRecord, rank: usize) -> Error {
+    let b = loops.block(pose);
+    let mut loc = Location::of(Source::Calibration);
+    if pose.line > 0 {
+        loc = loc.line(pose.line);
+    }
+    Error::input(
+        loc,
+        format!(
+            "pose `{}`: the `{}` loop equations' Jacobian with respect to the pose's readings (joints, instrument) has rank {rank}, not {}: the implicit-loop method cannot correct its readings (a reading that no noise explains, such as an orientation a quarter turn from the model's, or joint_sigma = 0 on joints the equation needs); check the pose, or use \"lm\"",
+            pose.id,
+            b.kind.name(),
+            b.equations()
+        ),
+    )
+}
+
+/// Every pose linearised at (y, phi), in parallel: (g, J_y, L^-1), or the first pose whose
+/// J_y is rank deficient with its rank.
+fn linearise_all(
+    model: &dyn Kinematics,
+    loops: &Loops,
+    poses: &[PoseRecord],
+    phi: &[f64],
+    joint_sigma: &[f64],
+    y: &[Vec<f64>],
+) -> Result<Vec<(Linearised, DMatrix<f64>)>, (usize, usize)> {
+    let ws = model.workspace(phi);
+    let ws = &*ws;
+    let out: Vec<Result<(Linearised, DMatrix<f64>), (usize, usize)>> = (0..poses.len())
+        .into_par_iter()
+        .with_min_len(64)
+        .map_init(
+            || FrameDerivatives::for_model(model),
+            |d, i| {
+                let lin = linearise(ws, loops, &poses[i], joint_sigma, &y[i], d);
+                let w = elimination(&lin.jy).map_err(|rank| (i, rank))?;
+                Ok((lin, w))
+            },
+        )
+        .collect();
+    out.into_iter().collect()
+}
+
+/// The linearised parameter problem of one linearisation: the weighted rows
+/// L_i^-1 f(x_i + S y_i, phi) of `inner` (at the corrected readings) minus the constant
+/// L_i^-1 J_qx y_qx (the robust weights applied to both).
+struct Frozen<'a> {
+    inner: CalibrationProblem<'a>,
+    /// The constant part of each pose's rows (pose rows; the priors' rows get none).
+    offset: DVector<f64>,
+}
+
+impl LeastSquares for Frozen<'_> {
+    fn num_residuals(&self) -> usize {
+        self.inner.num_residuals()
+    }
+    fn num_params(&self) -> usize {
+        self.inner.num_params()
+    }
+    fn residuals(&self, x: &DVector<f64>, r: &mut DVector<f64>) -> bool {
+        let ok = self.inner.residuals(x, r);
+        let m = self.offset.len();
+        let mut rows = r.rows_mut(0, m);
+        rows -= &self.offset;
+        ok
+    }
+    fn jacobian(&self, x: &DVector<f64>, j: &mut DMatrix<f64>) {
+        self.inner.jacobian(x, j)
+    }
+    fn r_factor(&self, x: &DVector<f64>, r: &DVector<f64>) -> Option<(DMatrix<f64>, DVector<f64>)> {
+        self.inner.r_factor(x, r)
+    }
+}
+
+/// The robust sqrt-weight of pose `i` (1 without a robust loss).
+fn robust_weight(p: &CalibrationProblem, i: usize) -> f64 {
+    p.robust.as_ref().map_or(1.0, |w| w[i])
+}
+
+/// Checks every pose's reading Jacobian at the start values: the first rank-deficient pose
+/// is named ([`ImplicitLoop::check`]).
+pub fn check_readings(model: &dyn Kinematics, loops: &Loops, poses: &[PoseRecord], phi: &[f64], joint_sigma: &[f64]) -> LoopcalResult<()> {
+    let y: Vec<Vec<f64>> = poses.iter().map(|p| vec![0.0; correction_len(loops, p)]).collect();
+    match linearise_all(model, loops, poses, phi, joint_sigma, &y) {
+        Ok(_) => Ok(()),
+        Err((i, rank)) => Err(rank_error(loops, &poses[i], rank)),
+    }
+}
+
+/// What [`solve`] found: the report and the corrected poses.
+struct Solution {
+    report: Report,
+    corrected: Vec<PoseRecord>,
+}
+
+/// The implicit loop iteration (module documentation).
+fn solve(input: &Input) -> std::result::Result<Solution, (Report, String)> {
+    let p = input.problem;
+    let (model, loops, poses) = (p.model, p.loops, p.poses);
+    let sigma = input.joint_sigma;
+    let opts = solve_options(input.max_iterations);
+    let mut y: Vec<Vec<f64>> = poses.iter().map(|q| vec![0.0; correction_len(loops, q)]).collect();
+    let mut phi = p.phi.clone();
+    let mut run = Run {
+        iterations: 0,
+        evaluations: 0,
+        converged: false,
+        termination: String::new(),
+        history: Vec::new(),
+    };
+    let mut last: Option<(Report, Vec<PoseRecord>)> = None;
+    let mut settled = false;
+    let mut lm_converged = true;
+    for _ in 0..MAX_LINEARISATIONS {
+        let lin = match linearise_all(model, loops, poses, &phi, sigma, &y) {
+            Ok(l) => l,
+            Err((i, rank)) => {
+                let why = rank_error(loops, &poses[i], rank).to_string();
+                let report = last.map_or_else(|| Report::at_start(p), |(r, _)| r);
+                return Err((report, why));
+            }
+        };
+        let corrected_poses: Vec<PoseRecord> = poses.iter().zip(&y).map(|(q, y)| corrected(loops, q, sigma, y)).collect();
+        let mut inner = CalibrationProblem::new(model, loops, &corrected_poses, phi.clone(), p.free.clone());
+        inner.priors = p.priors.clone();
+        inner.robust = p.robust.clone();
+        // The constant part L^-1 (J_q S_q y_q + J_x S_x y_x) of each pose's rows.
+        let mut offset = DVector::zeros(inner.pose_rows());
+        for (i, (l, w)) in lin.iter().enumerate() {
+            let nqx = poses[i].q.len() + loops.block(&poses[i]).kind.reading_noise().len();
+            let part = l.jy.columns(0, nqx) * DVector::from_column_slice(&y[i][..nqx]);
+            let rows = inner.rows_of(i);
+            offset.rows_mut(rows.start, rows.len()).copy_from(&(w * part * robust_weight(p, i)));
+        }
+        inner.weights = Some(lin.iter().map(|(_, w)| w.clone()).collect());
+        let frozen = Frozen { inner, offset };
+        let lm: LmReport = levenberg_marquardt(&frozen, &frozen.inner.start(), &opts);
+        let new_phi = frozen.inner.full(&lm.x);
+        run.iterations += lm.iterations;
+        run.evaluations += lm.evaluations;
+        if run.history.is_empty() {
+            run.history.push(lm.history.first().copied().unwrap_or(f64::NAN));
+        }
+        run.history.extend(lm.history.iter().skip(1));
+        lm_converged = lm.termination.converged();
+        run.termination = lm.termination.describe().to_string();
+        // Eq. 21: y' = Q (E - D dphi) = -J_y^T L^-T r, r the pose's unrobust rows at phi'.
+        let mut moved_y = 0.0f64;
+        for (i, (l, w)) in lin.iter().enumerate() {
+            let rows = frozen.inner.rows_of(i);
+            let r = lm.residuals.rows(rows.start, rows.len()) / robust_weight(p, i).max(f64::MIN_POSITIVE);
+            let next = -(l.jy.transpose() * (w.transpose() * r));
+            for (a, b) in y[i].iter_mut().zip(next.iter()) {
+                moved_y = moved_y.max((*a - b).abs());
+                *a = *b;
+            }
+        }
+        let moved_phi = p
+            .free
+            .iter()
+            .map(|&k| (new_phi[k] - phi[k]).abs() / (phi[k].abs() + 1e-3))
+            .fold(0.0, f64::max);
+        phi = new_phi;
+        let report = Report::at(&frozen.inner, &lm.x, lm.residuals.clone(), run.clone());
+        let corrected_now: Vec<PoseRecord> = poses.iter().zip(&y).map(|(q, y)| corrected(loops, q, sigma, y)).collect();
+        last = Some((report, corrected_now));
+        if !lm_converged {
+            break;
+        }
+        if moved_phi < SETTLED && moved_y < 1e3 * SETTLED {
+            settled = true;
+            break;
+        }
+    }
+    let (mut report, corrected) = last.expect("at least one linearisation");
+    report.converged = lm_converged && settled;
+    if !lm_converged {
+        report.warnings.push(format!(
+            "the implicit-loop fit did not converge ({}): its corrections, estimates and standard errors are not final",
+            report.termination
+        ));
+    } else if !settled {
+        report.termination = format!("the linearisation did not settle in {MAX_LINEARISATIONS} steps");
+        report.warnings.push(format!(
+            "the implicit-loop fit did not settle after {MAX_LINEARISATIONS} linearisations: its estimates and standard errors are approximate"
+        ));
+    }
+    Ok(Solution { report, corrected })
+}
+
+impl Estimator for ImplicitLoop {
+    fn name(&self) -> &'static str {
+        "implicit-loop"
+    }
+    fn check(&self, input: &Input) -> LoopcalResult<()> {
+        let p = input.problem;
+        check_readings(p.model, p.loops, p.poses, &p.phi, input.joint_sigma)
+    }
+    fn estimate(&self, input: &Input) -> Report {
+        match solve(input) {
+            Ok(s) => Report {
+                corrected: Some(s.corrected),
+                ..s.report
+            },
+            Err((mut report, why)) => {
+                report.converged = false;
+                report.termination = why.clone();
+                report.warnings.push(why);
+                report
+            }
+        }
+    }
+}
