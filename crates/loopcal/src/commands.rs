@@ -93,6 +93,9 @@ pub fn calibrate_campaign(s: &setup::Setup, calib: &Campaign, valid: Option<&Cam
                 output::write_result_json(out, &r)?;
                 output::write_calibrated_toml(s, &o, out)?;
                 write_errors_csv(&out.join("errors.csv"), s, &o, &calib, valid.as_deref())?;
+                if let Some(corrected) = &o.solve.corrected {
+                    write_corrections_csv(&out.join(CORRECTIONS_CSV), s, corrected)?;
+                }
                 Ok::<_, Error>(())
             },
             || report::html(s, &o, &r, &calib, valid.as_deref()),
@@ -220,6 +223,16 @@ pub fn index_of(path: &Path, parameters: Option<usize>) -> Result<(serde_json::V
         };
     }
     Ok((v, text))
+}
+
+/// The file of an errors-in-variables estimator's corrected readings.
+pub const CORRECTIONS_CSV: &str = "corrections.csv";
+
+/// Writes `corrections.csv`: the calibration poses with the estimated true readings
+/// (`implicit-loop`), in the measurement CSV's own columns and units (one row per pose,
+/// its `id`; seed 000, section 5.2).
+fn write_corrections_csv(path: &Path, s: &setup::Setup, corrected: &[PoseRecord]) -> Result<(), Error> {
+    output::write_file(path, &campaign::csv_text(s, corrected))
 }
 
 /// Poses of errors.csv formatted per parallel work item.

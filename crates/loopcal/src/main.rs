@@ -354,7 +354,15 @@ fn run_calibrate(setup_path: &Path, out: &Path, json: bool, quiet: bool) -> Resu
                 v.max_after * 1e3
             );
         }
-        println!("wrote {}/result.json, calibrated.toml, errors.csv, report.html", out.display());
+        let corrections = if o.solve.corrected.is_some() {
+            format!(", {}", commands::CORRECTIONS_CSV)
+        } else {
+            String::new()
+        };
+        println!(
+            "wrote {}/result.json, calibrated.toml, errors.csv{corrections}, report.html",
+            out.display()
+        );
     }
     if !r.converged {
         eprintln!(

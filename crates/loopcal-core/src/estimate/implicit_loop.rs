@@ -126,8 +126,8 @@ pub fn linearise(
     let nx = jx.ncols();
     let m = y.len();
     let mut jy = DMatrix::zeros(c, m);
-    for j in 0..n {
-        jy.column_mut(j).copy_from(&(jq.column(j) * joint_sigma[j]));
+    for (j, s) in joint_sigma.iter().enumerate().take(n) {
+        jy.column_mut(j).copy_from(&(jq.column(j) * *s));
     }
     jy.view_mut((0, n), (c, nx)).copy_from(&jx);
     let mut g = DVector::from_vec(r);
@@ -173,8 +173,18 @@ fn rank_error(loops: &Loops, pose: &PoseRecord, rank: usize) -> Error {
     )
 }
 
-/// Every pose linearised at (y, phi), in parallel: (g, J_y, L^-1), or the first pose whose
-/// J_y is rank deficient with its rank.
+/// A pose linearised, with its elimination L^-1.
+type Eliminated = (Linearised, DMatrix<f64>);
+
+/// A pose whose J_y is rank deficient: its index and J_y's rank.
+#[derive(Debug, Clone, Copy)]
+struct RankLoss {
+    pose: usize,
+    rank: usize,
+}
+
+/// Every pose linearised at (y, phi), in parallel, or the first pose whose J_y is rank
+/// deficient.
 fn linearise_all(
     model: &dyn Kinematics,
     loops: &Loops,
@@ -182,17 +192,17 @@ fn linearise_all(
     phi: &[f64],
     joint_sigma: &[f64],
     y: &[Vec<f64>],
-) -> Result<Vec<(Linearised, DMatrix<f64>)>, (usize, usize)> {
+) -> Result<Vec<Eliminated>, RankLoss> {
     let ws = model.workspace(phi);
     let ws = &*ws;
-    let out: Vec<Result<(Linearised, DMatrix<f64>), (usize, usize)>> = (0..poses.len())
+    let out: Vec<Result<Eliminated, RankLoss>> = (0..poses.len())
         .into_par_iter()
         .with_min_len(64)
         .map_init(
             || FrameDerivatives::for_model(model),
             |d, i| {
                 let lin = linearise(ws, loops, &poses[i], joint_sigma, &y[i], d);
-                let w = elimination(&lin.jy).map_err(|rank| (i, rank))?;
+                let w = elimination(&lin.jy).map_err(|rank| RankLoss { pose: i, rank })?;
                 Ok((lin, w))
             },
         )
@@ -242,18 +252,13 @@ pub fn check_readings(model: &dyn Kinematics, loops: &Loops, poses: &[PoseRecord
     let y: Vec<Vec<f64>> = poses.iter().map(|p| vec![0.0; correction_len(loops, p)]).collect();
     match linearise_all(model, loops, poses, phi, joint_sigma, &y) {
         Ok(_) => Ok(()),
-        Err((i, rank)) => Err(rank_error(loops, &poses[i], rank)),
+        Err(l) => Err(rank_error(loops, &poses[l.pose], l.rank)),
     }
 }
 
-/// What [`solve`] found: the report and the corrected poses.
-struct Solution {
-    report: Report,
-    corrected: Vec<PoseRecord>,
-}
-
-/// The implicit loop iteration (module documentation).
-fn solve(input: &Input) -> std::result::Result<Solution, (Report, String)> {
+/// The implicit loop iteration (module documentation): the report, with the corrected
+/// poses when it got that far.
+fn solve(input: &Input) -> Report {
     let p = input.problem;
     let (model, loops, poses) = (p.model, p.loops, p.poses);
     let sigma = input.joint_sigma;
@@ -273,10 +278,14 @@ fn solve(input: &Input) -> std::result::Result<Solution, (Report, String)> {
     for _ in 0..MAX_LINEARISATIONS {
         let lin = match linearise_all(model, loops, poses, &phi, sigma, &y) {
             Ok(l) => l,
-            Err((i, rank)) => {
-                let why = rank_error(loops, &poses[i], rank).to_string();
-                let report = last.map_or_else(|| Report::at_start(p), |(r, _)| r);
-                return Err((report, why));
+            Err(l) => {
+                // (Checked at the start values by [`ImplicitLoop::check`]; lost on the way.)
+                let why = rank_error(loops, &poses[l.pose], l.rank).to_string();
+                let mut report = last.map_or_else(|| Report::at_start(p), |(r, _)| r);
+                report.converged = false;
+                report.termination = why.clone();
+                report.warnings.push(why);
+                return report;
             }
         };
         let corrected_poses: Vec<PoseRecord> = poses.iter().zip(&y).map(|(q, y)| corrected(loops, q, sigma, y)).collect();
@@ -344,7 +353,8 @@ fn solve(input: &Input) -> std::result::Result<Solution, (Report, String)> {
             "the implicit-loop fit did not settle after {MAX_LINEARISATIONS} linearisations: its estimates and standard errors are approximate"
         ));
     }
-    Ok(Solution { report, corrected })
+    report.corrected = Some(corrected);
+    report
 }
 
 impl Estimator for ImplicitLoop {
@@ -356,17 +366,6 @@ impl Estimator for ImplicitLoop {
         check_readings(p.model, p.loops, p.poses, &p.phi, input.joint_sigma)
     }
     fn estimate(&self, input: &Input) -> Report {
-        match solve(input) {
-            Ok(s) => Report {
-                corrected: Some(s.corrected),
-                ..s.report
-            },
-            Err((mut report, why)) => {
-                report.converged = false;
-                report.termination = why.clone();
-                report.warnings.push(why);
-                report
-            }
-        }
+        solve(input)
     }
 }
