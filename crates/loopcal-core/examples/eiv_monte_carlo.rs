@@ -1,15 +1,18 @@
 //! Errors in variables, the evidence: a seeded Monte Carlo of two PUMA 560 campaigns whose
-//! joint encoders are noisier than the instrument (a laser tracker with 0.1 mrad joint
-//! noise; a plane constraint likewise), each calibrated by ordinary least squares (`lm`),
+//! joint encoders are noisier than the instrument (a 20 um laser tracker with 0.3 mrad
+//! joint noise, some 15 times the tracker's at the arm's reach; a plane constraint
+//! likewise; 150 poses), each calibrated by ordinary least squares (`lm`),
 //! input-noise weighting (`weighted`) and the implicit loop method (`implicit-loop`, seed
 //! 000, section 5.2), all with the a priori covariance (the stated sigmas trusted). Per
 //! estimator: the scatter of the estimates about the truth relative to implicit-loop's
 //! (geometric mean over the parameters), the bias (RMS over the parameters of the mean
 //! error in Monte Carlo standard errors: about 1 without bias), the z-score RMS (error over
 //! the reported std: 1 when the standard errors are honest) and the mean variance factor
-//! chi^2 / dof. Then implicit-loop's time beside lm's on the 1000-pose benchmark campaign
+//! chi^2 / dof. Campaigns the simulator cannot make usable (a plane it reached too rarely,
+//! a listed parameter the rank test dropped) are drawn again. Then implicit-loop's time beside lm's on the 1000-pose benchmark campaign
 //! (the bundled PUMA example) with the same joint noise. Run with
-//! `cargo run --release -p loopcal-core --example eiv_monte_carlo [RUNS]` (default 40).
+//! `cargo run --release -p loopcal-core --example eiv_monte_carlo [RUNS [JOINT_SIGMA]]`
+//! (default 40 runs, 3e-4 rad).
 
 use std::time::Instant;
 
@@ -23,7 +26,7 @@ const ESTIMATORS: [&str; 3] = ["lm", "weighted", "implicit-loop"];
 const JOINT_SIGMA: f64 = 3.0e-4;
 
 fn joint_sigma() -> f64 {
-    std::env::var("EIV_JS").ok().and_then(|v| v.parse().ok()).unwrap_or(JOINT_SIGMA)
+    std::env::args().nth(2).and_then(|v| v.parse().ok()).unwrap_or(JOINT_SIGMA)
 }
 
 fn setup_of(kind: &str) -> Setup {
@@ -91,7 +94,7 @@ fn campaign(kind: &str, planes: usize, runs: u64) -> Vec<Runs> {
         );
         let data = Campaign::of(sim.calibration.clone());
         // A campaign whose constraint geometry the poses do not determine (a plane the
-        // simulator could reach only once) is drawn again, and counted.
+        // simulator could reach only once) is drawn again.
         let Ok(fits) = ESTIMATORS
             .iter()
             .map(|name| calibrate(&with_estimator(&s, name).spec, &data, None))
@@ -104,13 +107,6 @@ fn campaign(kind: &str, planes: usize, runs: u64) -> Vec<Runs> {
             continue;
         }
         done += 1;
-        if std::env::var("EIV_DEBUG").is_ok() {
-            eprintln!(
-                "{kind} seed {seed}: vf {:?} conv {:?}",
-                fits.iter().map(|o| o.covariance.variance_factor).collect::<Vec<_>>(),
-                fits.iter().map(|o| o.solve.converged).collect::<Vec<_>>()
-            );
-        }
         for (runs, o) in out.iter_mut().zip(fits) {
             if runs.errors.is_empty() {
                 runs.errors = vec![Vec::new(); o.free.len()];
@@ -194,9 +190,12 @@ fn main() {
     );
     println!("| estimator | time (ms) | iterations | x lm |");
     println!("|---|---:|---:|---:|");
-    let (lm, _) = time(&s, &data, 5);
+    let mut lm = f64::NAN;
     for name in ESTIMATORS {
         let (t, it) = time(&with_estimator(&s, name), &data, 5);
+        if name == "lm" {
+            lm = t;
+        }
         println!("| {name} | {t:.1} | {it} | {:.2} |", t / lm);
     }
 }
