@@ -558,3 +558,39 @@ pub fn quarter_turn(p: &mut loopcal_core::campaign::PoseRecord) {
     let t = t.quaternion();
     v[3..7].copy_from_slice(&[t.w, t.i, t.j, t.k]);
 }
+
+/// Under a robust loss (reweighting around the estimator, each pose's share of chi^2) the
+/// implicit loop method down-weights the planted gross errors as `weighted` does, and
+/// reaches the same estimate.
+#[test]
+fn under_a_huber_loss_it_downweights_the_planted_outliers_like_weighted() {
+    use loopcal_core::estimate::robust::{Loss, RobustLoss};
+    use loopcal_core::sim::GrossErrors;
+    let mut s = with_estimator(&puma("position", 3e-4, ""), "implicit-loop");
+    s.spec.options.loss = RobustLoss {
+        loss: Loss::Huber,
+        scale: 3.0,
+    };
+    let sim = simulate(
+        &s.spec,
+        &SimOptions {
+            poses: 100,
+            seed: 8,
+            outliers: Some(GrossErrors {
+                fraction: 0.05,
+                size: 5e-3,
+            }),
+            ..Default::default()
+        },
+    );
+    let il = fit(&s, &sim);
+    let w = fit(&with_estimator(&s, "weighted"), &sim);
+    assert!(il.solve.converged, "{}", il.solve.termination);
+    let weights = &il.robust.as_ref().expect("robust fit").weights;
+    for id in &sim.planted_outliers {
+        let i = sim.calibration.iter().position(|p| &p.id == id).unwrap();
+        assert!(weights[i] < 0.2, "planted outlier {id} keeps weight {}", weights[i]);
+    }
+    let d = largest_difference(&w, &il);
+    assert!(d < 0.05, "implicit-loop and weighted under Huber differ by {d:.2e} std");
+}
