@@ -12,7 +12,9 @@
 //! a listed parameter the rank test dropped) are drawn again. Then implicit-loop's time beside lm's on the 1000-pose benchmark campaign
 //! (the bundled PUMA example) with the same joint noise. Run with
 //! `cargo run --release -p loopcal-core --example eiv_monte_carlo [RUNS [JOINT_SIGMA]]`
-//! (default 40 runs, 3e-4 rad).
+//! (default 40 runs, 3e-4 rad); exit status 1 when the tables do not show OLS scattering
+//! more (x 1.1) with an understated spread (z RMS > 2) and honest errors-in-variables
+//! estimators (z RMS 0.8-1.25).
 
 use std::time::Instant;
 
@@ -123,7 +125,10 @@ fn campaign(kind: &str, planes: usize, runs: u64) -> Vec<Runs> {
     out
 }
 
-fn table(kind: &str, planes: usize, runs: u64) {
+/// Prints the Monte Carlo table of `kind`; returns whether it shows what it should (OLS
+/// scatters more and understates its spread, the errors-in-variables estimators' z-score
+/// RMS within 0.8-1.25).
+fn table(kind: &str, planes: usize, runs: u64) -> bool {
     let t0 = Instant::now();
     let res = campaign(kind, planes, runs);
     let il = &res[2];
@@ -134,6 +139,7 @@ fn table(kind: &str, planes: usize, runs: u64) {
     );
     println!("| estimator | scatter / implicit-loop's | bias (MC std errors, RMS) | z RMS | variance factor |");
     println!("|---|---:|---:|---:|---:|");
+    let mut ok = true;
     for (e, name) in ESTIMATORS.iter().enumerate() {
         let r = &res[e];
         let n = r.errors.len();
@@ -151,7 +157,12 @@ fn table(kind: &str, planes: usize, runs: u64) {
             rms(&z),
             mean(&r.variance_factor)
         );
+        ok &= match *name {
+            "lm" => ratio.exp() > 1.1 && rms(&z) > 2.0,
+            _ => rms(&z) > 0.8 && rms(&z) < 1.25,
+        };
     }
+    ok
 }
 
 /// Median of `k` timings of calibrating `data` with `s`.
@@ -168,10 +179,9 @@ fn time(s: &Setup, data: &Campaign, k: usize) -> (f64, usize) {
     (t[k / 2], iterations)
 }
 
-fn main() {
+fn main() -> std::process::ExitCode {
     let runs: u64 = std::env::args().nth(1).and_then(|a| a.parse().ok()).unwrap_or(40);
-    table("position", 0, runs);
-    table("plane", 3, runs);
+    let ok = table("position", 0, runs) & table("plane", 3, runs);
     let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../examples/puma560/setup.toml");
     let mut s = setup::load(&path).expect("bundled example");
     s.spec.joint_sigma = vec![joint_sigma(); s.spec.joint_sigma.len()];
@@ -197,5 +207,11 @@ fn main() {
             lm = t;
         }
         println!("| {name} | {t:.1} | {it} | {:.2} |", t / lm);
+    }
+    if ok {
+        std::process::ExitCode::SUCCESS
+    } else {
+        eprintln!("the Monte Carlo does not show what it should (see the tables)");
+        std::process::ExitCode::FAILURE
     }
 }
