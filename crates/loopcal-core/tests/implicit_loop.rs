@@ -594,3 +594,26 @@ fn under_a_huber_loss_it_downweights_the_planted_outliers_like_weighted() {
     let d = largest_difference(&w, &il);
     assert!(d < 0.05, "implicit-loop and weighted under Huber differ by {d:.2e} std");
 }
+
+/// The solve reports each linearisation to the progress hook (the command's spinner).
+#[test]
+fn each_linearisation_is_reported_to_the_progress_hook() {
+    use std::sync::{Arc, Mutex};
+    let mut s = with_estimator(&puma("position", 3e-4, ""), "implicit-loop");
+    let seen = Arc::new(Mutex::new(Vec::<String>::new()));
+    let log = seen.clone();
+    s.spec.options.progress = loopcal_core::calibrate::Progress::new(move |m| log.lock().unwrap().push(m.to_string()));
+    let sim = simulate(
+        &s.spec,
+        &SimOptions {
+            poses: 40,
+            seed: 9,
+            ..Default::default()
+        },
+    );
+    fit(&s, &sim);
+    let seen = seen.lock().unwrap();
+    let steps: Vec<&String> = seen.iter().filter(|m| m.starts_with("implicit-loop linearisation")).collect();
+    assert!(steps.len() >= 2, "{seen:?}");
+    assert!(steps[0].starts_with("implicit-loop linearisation 1: chi^2"), "{}", steps[0]);
+}

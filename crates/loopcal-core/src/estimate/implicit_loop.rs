@@ -275,7 +275,7 @@ fn solve(input: &Input) -> Report {
     let mut last: Option<(Report, Vec<PoseRecord>)> = None;
     let mut settled = false;
     let mut lm_converged = true;
-    for _ in 0..MAX_LINEARISATIONS {
+    for step in 1..=MAX_LINEARISATIONS {
         let lin = match linearise_all(model, loops, poses, &phi, sigma, &y) {
             Ok(l) => l,
             Err(l) => {
@@ -329,6 +329,10 @@ fn solve(input: &Input) -> Report {
             .map(|&k| (new_phi[k] - phi[k]).abs() / (phi[k].abs() + 1e-3))
             .fold(0.0, f64::max);
         phi = new_phi;
+        (input.progress)(&format!(
+            "implicit-loop linearisation {step}: chi^2 {:.6e}, largest move {moved_phi:.1e} (parameters), {moved_y:.1e} (corrections, sigmas)",
+            lm.cost
+        ));
         let report = Report::at(&frozen.inner, &lm.x, lm.residuals.clone(), run.clone());
         let corrected_now: Vec<PoseRecord> = poses.iter().zip(&y).map(|(q, y)| corrected(loops, q, sigma, y)).collect();
         last = Some((report, corrected_now));
