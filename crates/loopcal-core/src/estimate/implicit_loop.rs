@@ -256,6 +256,16 @@ pub fn check_readings(model: &dyn Kinematics, loops: &Loops, poses: &[PoseRecord
     }
 }
 
+/// The report of the last linearisation's solve: its rows (the weighted ones at its
+/// corrected readings, the priors') and the factor of their Jacobian at its estimate.
+fn report_of(p: &CalibrationProblem, (poses, weights, lm): (Vec<PoseRecord>, Vec<DMatrix<f64>>, LmReport), run: Run) -> Report {
+    let mut inner = CalibrationProblem::new(p.model, p.loops, &poses, p.phi.clone(), p.free.clone());
+    inner.priors = p.priors.clone();
+    inner.robust = p.robust.clone();
+    inner.weights = Some(weights);
+    Report::at(&inner, &lm.x, lm.residuals, run)
+}
+
 /// The implicit loop iteration (module documentation): the report, with the corrected
 /// poses when it got that far.
 fn solve(input: &Input) -> Report {
@@ -272,7 +282,8 @@ fn solve(input: &Input) -> Report {
         termination: String::new(),
         history: Vec::new(),
     };
-    let mut last: Option<(Report, Vec<PoseRecord>)> = None;
+    // The last linearisation's corrected poses and weights, and its solve.
+    let mut last: Option<(Vec<PoseRecord>, Vec<DMatrix<f64>>, LmReport)> = None;
     let mut settled = false;
     let mut lm_converged = true;
     for step in 1..=MAX_LINEARISATIONS {
@@ -281,7 +292,10 @@ fn solve(input: &Input) -> Report {
             Err(l) => {
                 // (Checked at the start values by [`ImplicitLoop::check`]; lost on the way.)
                 let why = rank_error(loops, &poses[l.pose], l.rank).to_string();
-                let mut report = last.map_or_else(|| Report::at_start(p), |(r, _)| r);
+                let mut report = match last {
+                    Some(last) => report_of(p, last, run),
+                    None => Report::at_start(p),
+                };
                 report.converged = false;
                 report.termination = why.clone();
                 report.warnings.push(why);
@@ -300,7 +314,8 @@ fn solve(input: &Input) -> Report {
             let rows = inner.rows_of(i);
             offset.rows_mut(rows.start, rows.len()).copy_from(&(w * part * robust_weight(p, i)));
         }
-        inner.weights = Some(lin.iter().map(|(_, w)| w.clone()).collect());
+        let weights: Vec<DMatrix<f64>> = lin.iter().map(|(_, w)| w.clone()).collect();
+        inner.weights = Some(weights.clone());
         let frozen = Frozen { inner, offset };
         let lm: LmReport = levenberg_marquardt(&frozen, &frozen.inner.start(), &opts);
         let new_phi = frozen.inner.full(&lm.x);
@@ -333,9 +348,8 @@ fn solve(input: &Input) -> Report {
             "implicit-loop linearisation {step}: chi^2 {:.6e}, largest move {moved_phi:.1e} (parameters), {moved_y:.1e} (corrections, sigmas)",
             lm.cost
         ));
-        let report = Report::at(&frozen.inner, &lm.x, lm.residuals.clone(), run.clone());
-        let corrected_now: Vec<PoseRecord> = poses.iter().zip(&y).map(|(q, y)| corrected(loops, q, sigma, y)).collect();
-        last = Some((report, corrected_now));
+        drop(frozen);
+        last = Some((corrected_poses, weights, lm));
         if !lm_converged {
             break;
         }
@@ -344,7 +358,9 @@ fn solve(input: &Input) -> Report {
             break;
         }
     }
-    let (mut report, corrected) = last.expect("at least one linearisation");
+    let last = last.expect("at least one linearisation");
+    let mut report = report_of(p, last, run);
+    let corrected = poses.iter().zip(&y).map(|(q, y)| corrected(loops, q, sigma, y)).collect();
     report.converged = lm_converged && settled;
     if !lm_converged {
         report.warnings.push(format!(
