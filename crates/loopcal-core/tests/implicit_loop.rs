@@ -617,3 +617,63 @@ fn each_linearisation_is_reported_to_the_progress_hook() {
     assert!(steps.len() >= 2, "{seen:?}");
     assert!(steps[0].starts_with("implicit-loop linearisation 1: chi^2"), "{}", steps[0]);
 }
+
+/// Every loop kind end to end (the bundled PUMA example closed by it, a known base where the
+/// kind cannot register one): with noise-free joints implicit-loop is `lm` (to 1e-6 std;
+/// kinds that compose rotations to 1e-3 std, where the maximum-likelihood correction and
+/// the residual differ at third order in the angle); with noisy joints it converges and its
+/// corrected readings close every sensed loop (a passive constraint's equation keeps its
+/// own error).
+#[test]
+fn every_loop_kind_calibrates_and_with_noise_free_joints_is_ordinary_least_squares() {
+    let example =
+        std::fs::read_to_string(std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../examples/puma560/setup.toml")).unwrap();
+    for kind in KINDS {
+        let k = loopcal_core::loops::registry::find(kind).unwrap();
+        let mut text = example.replace("kind = \"position\"", &format!("kind = \"{kind}\"\nsigma_angle = 1.0e-4"));
+        if !k.flags().registers_base {
+            text = text.replace(
+                "[robot.tool]",
+                "[robot.base]\nxyz = [1.2, 0.3, -0.2]\nrpy = [0.0, 0.0, 2.5]\n\n[robot.tool]",
+            );
+        }
+        for js in [0.0, 2e-4] {
+            let s = setup::parse(
+                &text.replace("joint_sigma = 0.0", &format!("joint_sigma = {js:e}")),
+                &setup_file("kind.toml"),
+            )
+            .unwrap_or_else(|e| panic!("{kind}: {e}"));
+            let sim = simulate(
+                &s.spec,
+                &SimOptions {
+                    poses: 60,
+                    seed: 31,
+                    ..Default::default()
+                },
+            );
+            let il = fit(&with_estimator(&s, "implicit-loop"), &sim);
+            assert!(il.solve.converged, "{kind} joint_sigma {js}: {}", il.solve.termination);
+            let corrected = il.solve.corrected.as_ref().unwrap();
+            assert_eq!(corrected.len(), sim.calibration.len(), "{kind}");
+            if js == 0.0 {
+                let lm = fit(&s, &sim);
+                let d = largest_difference(&lm, &il);
+                let tol = if k.flags().orientation && k.end_joint().sensed > 0 {
+                    1e-3
+                } else {
+                    1e-6
+                };
+                eprintln!("{kind}: implicit-loop - lm {d:.2e} std");
+                assert!(d < tol, "{kind}: implicit-loop differs from lm by {d:.2e} std");
+            } else if k.end_joint().sensed > 0 {
+                let worst = il
+                    .loops
+                    .pose_errors(&*il.model, &il.estimate, corrected)
+                    .iter()
+                    .map(|e| e.position)
+                    .fold(0.0, f64::max);
+                assert!(worst < 1e-9, "{kind}: the corrected readings leave {worst} m");
+            }
+        }
+    }
+}
