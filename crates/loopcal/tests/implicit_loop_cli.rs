@@ -169,3 +169,56 @@ fn a_pose_whose_readings_cannot_be_corrected_exits_2_naming_it() {
     assert!(err.contains("pose `7`") && err.contains("rank 5, not 6"), "{err}");
     assert!(!err.contains("panicked"), "{err}");
 }
+
+/// A passive constraint (touches of two planes, noisy joints): corrections.csv keeps the
+/// measurement CSV's columns, the plane label as read, and corrects the joints.
+#[test]
+fn a_plane_campaigns_corrections_keep_its_columns_and_labels() {
+    let tmp = TempDir::new().unwrap();
+    let nominal = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../examples/puma560/nominal.toml");
+    let text = std::fs::read_to_string(nominal)
+        .unwrap()
+        .replace("kind = \"position\"", "kind = \"plane\"")
+        .replace("joint_sigma = 0.0", "joint_sigma = 3.0e-4")
+        .replace(
+            "[robot.tool]",
+            "[robot.base]\nxyz = [1.2, 0.3, -0.2]\nrpy = [0.0, 0.0, 2.5]\n\n[robot.tool]",
+        )
+        + "\n[method]\nestimator = \"implicit-loop\"\n";
+    let setup = tmp.path().join("plane.toml");
+    std::fs::write(&setup, text).unwrap();
+    let sim = tmp.path().join("sim");
+    let o = run(&[
+        "simulate",
+        s(&setup),
+        "--poses",
+        "60",
+        "--planes",
+        "2",
+        "--seed",
+        "3",
+        "--out",
+        s(&sim),
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", describe(&o));
+    let res = tmp.path().join("res");
+    let o = run(&["calibrate", s(&sim.join("setup.toml")), "--out", s(&res)]);
+    assert!(matches!(o.status.code(), Some(0) | Some(1)), "{}", describe(&o));
+    let (h, rows) = csv(&res.join("corrections.csv"));
+    let (hc, data) = csv(&sim.join("calibration.csv"));
+    assert_eq!(h, hc, "the measurement CSV's columns");
+    assert_eq!(h.last().map(String::as_str), Some("plane"));
+    assert_eq!(rows.len(), data.len());
+    let mut moved = 0.0f64;
+    for (r, d) in rows.iter().zip(&data) {
+        assert_eq!((&r[0], r.last()), (&d[0], d.last()), "id and plane as read");
+        for j in 1..=6 {
+            let q = format!("q{j}");
+            moved = moved.max((cell(&h, r, &q) - cell(&hc, d, &q)).abs());
+        }
+    }
+    assert!(
+        moved > 1e-4 && moved < 3e-3,
+        "largest joint correction {moved} rad for 0.3 mrad noise"
+    );
+}
