@@ -677,3 +677,40 @@ fn every_loop_kind_calibrates_and_with_noise_free_joints_is_ordinary_least_squar
         }
     }
 }
+
+/// A campaign mixing a tracker and plane touches (two blocks, each pose corrected in its
+/// own block's readings): `lm` with noise-free joints, converged with noisy ones.
+#[test]
+fn a_mixed_campaign_is_corrected_block_by_block() {
+    let text = std::fs::read_to_string(setup_file("puma560_dh.toml")).unwrap().replace(
+        "[measurement]\nkind = \"position\"\nsigma = 2.0e-5\n",
+        "[measurement]\nkind = \"mixed\"\n",
+    ) + "\n[[measurement.blocks]]\nname = \"tracker\"\nkind = \"position\"\nsigma = 2.0e-5\n\n[[measurement.blocks]]\nname = \"table\"\nkind = \"plane\"\nsigma = 2.0e-5\n";
+    for js in [0.0, 3e-4] {
+        let s = setup::parse(
+            &text.replace("joint_sigma = 0.0", &format!("joint_sigma = {js:e}")),
+            &setup_file("mixed.toml"),
+        )
+        .unwrap();
+        let sim = simulate(
+            &s.spec,
+            &SimOptions {
+                poses: 100,
+                planes: 2,
+                seed: 8,
+                ..Default::default()
+            },
+        );
+        let il = fit(&with_estimator(&s, "implicit-loop"), &sim);
+        assert!(il.solve.converged, "joint_sigma {js}: {}", il.solve.termination);
+        assert_eq!(il.solve.corrected.as_ref().unwrap().len(), sim.calibration.len());
+        if js == 0.0 {
+            let d = largest_difference(&fit(&s, &sim), &il);
+            assert!(d < 1e-6, "mixed: implicit-loop differs from lm by {d:.2e} std");
+        } else {
+            let w = fit(&with_estimator(&s, "weighted"), &sim);
+            let d = largest_difference(&w, &il);
+            assert!(d < 0.05, "mixed: implicit-loop and weighted differ by {d:.2e} std");
+        }
+    }
+}
