@@ -131,7 +131,8 @@ fn the_reading_jacobian_matches_central_differences_for_every_kind() {
                 .reading_noise()
                 .iter()
                 .enumerate()
-                .filter(|(_, q)| **q == loopcal_core::params::Quantity::Angle)
+                // (Kinds whose reading carries an orientation compose rotations.)
+                .filter(|(_, q)| b.kind.flags().orientation && **q == loopcal_core::params::Quantity::Angle)
                 .map(|(j, q)| (b.noise.of(*q) * y[n + j]).powi(2))
                 .sum::<f64>()
                 .sqrt();
