@@ -5,9 +5,11 @@
 //! core, and the speed-up.
 
 use std::process::ExitCode;
+use std::sync::{Arc, Mutex};
 use std::time::Instant;
 
 use loopcal_core::calibrate::calibrate;
+use loopcal_core::calibrate::spec::Progress;
 use loopcal_core::campaign::Campaign;
 use loopcal_core::io::setup;
 use loopcal_core::{sim, Error};
@@ -66,13 +68,43 @@ pub fn monte_carlo(poses: usize, runs: usize, quiet: bool) -> Result<ExitCode, E
     Ok(ExitCode::SUCCESS)
 }
 
-/// Runs the benchmark and prints a table.
-pub fn run(sizes: &[usize], repeat: usize, quiet: bool) -> Result<ExitCode, Error> {
-    let s = setup::parse(EXAMPLE_SETUP, std::path::Path::new("examples/puma560/setup.toml"))?;
+/// Stage durations of one calibration, in the order the stages began (s).
+type StageTimes = Vec<(String, f64)>;
+
+/// A progress observer that appends to `times` how long each stage ran (a stage ends when
+/// the next begins; the caller ends the last with [`END`]).
+fn stage_timer(times: Arc<Mutex<StageTimes>>) -> Progress {
+    let last = Mutex::new(None::<(String, Instant)>);
+    Progress::new(move |stage| {
+        let now = Instant::now();
+        let mut last = last.lock().unwrap_or_else(|e| e.into_inner());
+        if let Some((name, t0)) = last.take() {
+            times
+                .lock()
+                .unwrap_or_else(|e| e.into_inner())
+                .push((name, (now - t0).as_secs_f64()));
+        }
+        // "solving (26 parameters)" and its like: the stage's name without the details.
+        let name = stage.split(" (").next().unwrap_or(stage).to_string();
+        *last = (stage != END).then_some((name, now));
+    })
+}
+
+/// The pseudo-stage that ends the last one.
+const END: &str = "end";
+
+/// Runs the benchmark and prints a table (and, with `stages`, each stage's median time).
+pub fn run(sizes: &[usize], repeat: usize, stages: bool, quiet: bool) -> Result<ExitCode, Error> {
+    let mut s = setup::parse(EXAMPLE_SETUP, std::path::Path::new("examples/puma560/setup.toml"))?;
+    let stage_times = Arc::new(Mutex::new(StageTimes::new()));
+    if stages {
+        s.spec.options.progress = stage_timer(stage_times.clone());
+    }
     let mut sorted = sizes.to_vec();
     sorted.sort_unstable();
     let bar = progress::bar((sorted.len() * repeat) as u64, "{bar:40} {pos}/{len} {msg}", quiet);
     let mut rows = Vec::new();
+    let mut by_stage = Vec::new();
     for &n in &sorted {
         let opts = sim::SimOptions {
             poses: n,
@@ -87,12 +119,14 @@ pub fn run(sizes: &[usize], repeat: usize, quiet: bool) -> Result<ExitCode, Erro
             marker_fit: None,
         };
         let mut times = Vec::new();
+        stage_times.lock().unwrap_or_else(|e| e.into_inner()).clear();
         let mut iters = 0;
         let mut params = 0;
         for _ in 0..repeat {
             bar.set_message(format!("{n} poses"));
             let t0 = Instant::now();
             let o = calibrate(&s.spec, &campaign, None)?;
+            s.spec.options.progress.stage(END);
             times.push(t0.elapsed().as_secs_f64());
             iters = o.solve.iterations;
             params = o.free.len();
@@ -101,6 +135,7 @@ pub fn run(sizes: &[usize], repeat: usize, quiet: bool) -> Result<ExitCode, Erro
         times.sort_by(f64::total_cmp);
         let med = times[times.len() / 2];
         rows.push((n, params, iters, med, med / iters.max(1) as f64, peak_memory_mib()));
+        by_stage.push((n, median_by_stage(&stage_times.lock().unwrap_or_else(|e| e.into_inner()))));
     }
     bar.finish_and_clear();
     println!("| poses | parameters | iterations | whole calibration (ms) | per iteration (ms) | peak memory so far (MiB) |");
@@ -109,5 +144,33 @@ pub fn run(sizes: &[usize], repeat: usize, quiet: bool) -> Result<ExitCode, Erro
         let mem = mem.map_or("n/a".to_string(), |m| format!("{m:.0}"));
         println!("| {n} | {p} | {it} | {:.2} | {:.3} | {mem} |", t * 1e3, ti * 1e3);
     }
+    if stages {
+        for (n, st) in by_stage {
+            println!();
+            println!("| stage ({n} poses) | median (ms) |");
+            println!("|---|---:|");
+            for (name, t) in st {
+                println!("| {name} | {:.3} |", t * 1e3);
+            }
+        }
+    }
     Ok(ExitCode::SUCCESS)
+}
+
+/// Per stage (in order of first appearance), the median of its durations in `times`.
+fn median_by_stage(times: &[(String, f64)]) -> Vec<(String, f64)> {
+    let mut names: Vec<&String> = Vec::new();
+    for (name, _) in times {
+        if !names.contains(&name) {
+            names.push(name);
+        }
+    }
+    names
+        .into_iter()
+        .map(|name| {
+            let mut v: Vec<f64> = times.iter().filter(|(n, _)| n == name).map(|(_, t)| *t).collect();
+            v.sort_by(f64::total_cmp);
+            (name.clone(), v[v.len() / 2])
+        })
+        .collect()
 }

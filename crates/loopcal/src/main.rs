@@ -198,6 +198,9 @@ enum Command {
         /// Iterations of `--planar`'s colony (the paper's 1,000).
         #[arg(long, default_value_t = 1_000)]
         iterations: usize,
+        /// Also print how long each stage of the calibration took (median per size).
+        #[arg(long)]
+        stages: bool,
     },
 }
 
@@ -271,7 +274,7 @@ fn main() -> ExitCode {
             monte_carlo: Some(runs),
             ..
         } => bench::monte_carlo(poses.first().copied().unwrap_or(1000).max(1), runs.max(1), quiet),
-        Command::Bench { poses, repeat, .. } => bench::run(&poses, repeat.max(1), quiet),
+        Command::Bench { poses, repeat, stages, .. } => bench::run(&poses, repeat.max(1), stages, quiet),
         Command::Convert {
             input,
             out,

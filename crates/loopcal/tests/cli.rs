@@ -1831,3 +1831,20 @@ fn no_progress_output_when_stderr_is_not_a_terminal() {
     assert_eq!(stderr(&o), "", "{}", describe(&o));
     assert!(!stdout(&o).contains('\r') && !stdout(&o).contains('\u{1b}'), "{}", describe(&o));
 }
+
+/// `bench --stages` times every stage of the calibration (the profile the README quotes):
+/// each stage appears once per size with a positive time.
+#[test]
+fn bench_stages_lists_every_calibration_stage() {
+    let o = run(&["bench", "--poses", "60", "--repeat", "3", "--stages", "--quiet"]);
+    assert!(o.status.success(), "{}", describe(&o));
+    let text = String::from_utf8_lossy(&o.stdout);
+    for stage in ["registering the instrument", "identifying", "solving", "covariance", "scoring"] {
+        let line = text
+            .lines()
+            .find(|l| l.starts_with(&format!("| {stage} |")))
+            .unwrap_or_else(|| panic!("no `{stage}` row in\n{text}"));
+        let ms: f64 = line.split('|').nth(2).unwrap().trim().parse().unwrap();
+        assert!(ms > 0.0, "{line}");
+    }
+}

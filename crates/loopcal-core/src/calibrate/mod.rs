@@ -545,20 +545,39 @@ pub fn calibrate(spec: &Spec, calib: &Campaign, valid: Option<&Campaign>) -> Res
     for (c, &k) in free.iter().enumerate() {
         cov.std[c] = std[k];
     }
-    let calibration = (error_stats(model, loops, &phi, poses), error_stats(model, loops, &estimate, poses));
-    let validation = valid.map(|v| {
-        (
-            error_stats(model, loops, &phi, &v.poses),
-            error_stats(model, loops, &estimate, &v.poses),
-        )
-    });
-    let predicted_validation = valid.map(|v| {
-        let at = CalibrationProblem::new(model, loops, &v.poses, estimate.clone(), free.clone());
-        prediction::pose_error(&at, &estimate, &cov.covariance, &v.poses)
-    });
-    let iso = (
-        iso9283(model, loops, &phi, &estimate, poses),
-        valid.and_then(|v| iso9283(model, loops, &phi, &estimate, &v.poses)),
+    // The hazard screens and the error statistics are independent: side by side.
+    let hazard_context = hazards::Context {
+        spec,
+        rows,
+        poses,
+        model,
+        loops,
+        layout,
+        estimate: &estimate,
+        free: &free,
+        unidentifiable: &unidentifiable,
+        covariance: &cov,
+    };
+    let (hazard_warnings, (calibration, validation, predicted_validation, iso)) = rayon::join(
+        || hazards::warnings(&hazard_context),
+        || {
+            let calibration = (error_stats(model, loops, &phi, poses), error_stats(model, loops, &estimate, poses));
+            let validation = valid.map(|v| {
+                (
+                    error_stats(model, loops, &phi, &v.poses),
+                    error_stats(model, loops, &estimate, &v.poses),
+                )
+            });
+            let predicted_validation = valid.map(|v| {
+                let at = CalibrationProblem::new(model, loops, &v.poses, estimate.clone(), free.clone());
+                prediction::pose_error(&at, &estimate, &cov.covariance, &v.poses)
+            });
+            let iso = (
+                iso9283(model, loops, &phi, &estimate, poses),
+                valid.and_then(|v| iso9283(model, loops, &phi, &estimate, &v.poses)),
+            );
+            (calibration, validation, predicted_validation, iso)
+        },
     );
     let joint_types = spec.robot.joint_types();
     let equations: Vec<Equations> = loops
@@ -586,18 +605,7 @@ pub fn calibrate(spec: &Spec, calib: &Campaign, valid: Option<&Campaign>) -> Res
         &spec.limits,
         &spec.robot.joint_columns(),
     ));
-    warnings.extend(hazards::warnings(&hazards::Context {
-        spec,
-        rows,
-        poses,
-        model,
-        loops,
-        layout,
-        estimate: &estimate,
-        free: &free,
-        unidentifiable: &unidentifiable,
-        covariance: &cov,
-    }));
+    warnings.extend(hazard_warnings);
     warnings.extend(outliers::describe(&outliers, refit.as_ref(), spec.options.loss.loss));
     let robot = spec.robot.with_values(layout, &estimate);
     let (axes, jacobians, mut notes) = derived.map_or_else(Default::default, |d| (d.axes, d.jacobians, d.notes));

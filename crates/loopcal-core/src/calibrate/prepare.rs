@@ -59,12 +59,14 @@ pub fn register_base(spec: &Spec, model: &dyn Kinematics, loops: &Loops, layout:
         if let Some(m) = block.kind.measured_point(&p.reading) {
             a.push(ws.frame(&p.q, p.tool).translation.vector);
             b.push(m);
-            used.push(p.clone());
+            used.push(p);
             sigma = sigma.min(block.noise.sigma);
         }
     }
     let data = Location::of(Source::Calibration);
     let refuse = |shape: String| {
+        // Copies only for the message of a refusal.
+        let used: Vec<PoseRecord> = used.iter().map(|&p| p.clone()).collect();
         let moving = super::hazards::still::moving_text(&used, &spec.joint_sigma, &spec.robot.joint_columns());
         Error::unsolvable(
             data.clone(),

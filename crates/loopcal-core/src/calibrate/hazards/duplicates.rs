@@ -39,13 +39,13 @@ fn repeats<K: std::hash::Hash + Eq>(items: &[PoseRecord], key: impl Fn(&PoseReco
     let mut seen: HashMap<K, usize> = HashMap::with_capacity(items.len());
     let (mut count, mut first) = (0, None);
     for (i, p) in items.iter().enumerate() {
-        match seen.get(&key(p)) {
-            Some(&e) => {
+        match seen.entry(key(p)) {
+            std::collections::hash_map::Entry::Occupied(e) => {
                 count += 1;
-                first.get_or_insert((p, &items[e]));
+                first.get_or_insert((p, &items[*e.get()]));
             }
-            None => {
-                seen.insert(key(p), i);
+            std::collections::hash_map::Entry::Vacant(v) => {
+                v.insert(i);
             }
         }
     }
