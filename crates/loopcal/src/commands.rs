@@ -4,7 +4,7 @@
 
 use std::path::Path;
 
-use loopcal_core::analysis::stats::ErrorStats;
+use loopcal_core::analysis::stats::closing_poses;
 use loopcal_core::calibrate::samples::average;
 use loopcal_core::calibrate::{calibrate, Outcome};
 use loopcal_core::campaign::{Campaign, PoseRecord};
@@ -279,19 +279,21 @@ fn errors_csv(
         }
         t.push('\n');
     };
-    let mut rows = |name: &str, poses: &[PoseRecord], stats: &(ErrorStats, ErrorStats)| -> std::io::Result<()> {
-        let n = poses.len().min(stats.0.errors.len()).min(stats.1.errors.len());
-        // Blocks of chunks formatted in parallel, written in order.
-        for start in (0..n).step_by(8 * ERROR_ROWS_CHUNK) {
-            let end = (start + 8 * ERROR_ROWS_CHUNK).min(n);
-            let texts: Vec<String> = (start..end)
-                .step_by(ERROR_ROWS_CHUNK)
-                .collect::<Vec<_>>()
-                .into_par_iter()
-                .map(|c0| {
+    // The full errors are recomputed (the outcome keeps only their positions), a block
+    // of chunks at a time, and the chunks formatted in parallel and written in order.
+    let nominal = o.layout.nominal();
+    let mut rows = |name: &str, poses: &[PoseRecord]| -> std::io::Result<()> {
+        let poses = closing_poses(&o.loops, poses);
+        for block in poses.chunks(8 * ERROR_ROWS_CHUNK) {
+            let before = o.loops.pose_errors(&*o.model, &nominal, block);
+            let after = o.loops.pose_errors(&*o.model, &o.estimate, block);
+            let texts: Vec<String> = block
+                .par_chunks(ERROR_ROWS_CHUNK)
+                .zip(before.par_chunks(ERROR_ROWS_CHUNK))
+                .zip(after.par_chunks(ERROR_ROWS_CHUNK))
+                .map(|((poses, before), after)| {
                     let mut t = String::new();
-                    let c1 = (c0 + ERROR_ROWS_CHUNK).min(end);
-                    for ((p, b), a) in poses[c0..c1].iter().zip(&stats.0.errors[c0..c1]).zip(&stats.1.errors[c0..c1]) {
+                    for ((p, b), a) in poses.iter().zip(before).zip(after) {
                         row(&mut t, name, p, b, a);
                     }
                     t
@@ -303,9 +305,9 @@ fn errors_csv(
         }
         Ok(())
     };
-    rows("calibration", calib, &o.calibration)?;
-    if let (Some(v), Some(st)) = (valid, &o.validation) {
-        rows("validation", v, st)?;
+    rows("calibration", calib)?;
+    if let (Some(v), Some(_)) = (valid, &o.validation) {
+        rows("validation", v)?;
     }
     Ok(())
 }

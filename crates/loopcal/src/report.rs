@@ -315,9 +315,8 @@ stated noise); standard errors are {}.</p>",
 
 fn per_pose(d: &mut Doc, o: &Outcome) {
     d.section("sec-errors");
-    let before: Vec<f64> = o.calibration.0.errors.iter().map(|e| e.position).collect();
-    let after: Vec<f64> = o.calibration.1.errors.iter().map(|e| e.position).collect();
-    let (svg, kept) = plots::per_pose_errors("Calibration data: position error per pose", &before, &after);
+    let (before, after) = (&o.calibration.0.positions, &o.calibration.1.positions);
+    let (svg, kept) = plots::per_pose_errors("Calibration data: position error per pose", before, after);
     let cap = format!(
         "Position error of each calibration pose with the nominal model (red) and the calibrated model (blue).{}{ONE_PER_PIXEL}",
         drawn(&kept, "poses", "largest errors before and after calibration each")
@@ -325,9 +324,11 @@ fn per_pose(d: &mut Doc, o: &Outcome) {
     let fig = d.figure("fig-errors-calibration", &svg, &cap);
     d.h += &fig;
     if let Some((b, a)) = &o.validation {
-        let before: Vec<f64> = b.errors.iter().map(|e| e.position).collect();
-        let after: Vec<f64> = a.errors.iter().map(|e| e.position).collect();
-        let (svg, kept) = plots::per_pose_errors("Validation data (not used for fitting): position error per pose", &before, &after);
+        let (svg, kept) = plots::per_pose_errors(
+            "Validation data (not used for fitting): position error per pose",
+            &b.positions,
+            &a.positions,
+        );
         let cap = format!(
             "Position error of each validation pose, which the fit did not see: the honest measure of accuracy.{}{ONE_PER_PIXEL}",
             drawn(&kept, "poses", "largest errors before and after calibration each")
@@ -412,17 +413,17 @@ chi-square tail probability, with the residuals' robust scale, here {:.3} times 
 
 fn joints(d: &mut Doc, setup: &Setup, o: &Outcome, poses: &[PoseRecord], valid: Option<&[PoseRecord]>) {
     d.section("sec-joints");
-    let valid = valid.filter(|v| o.validation.as_ref().is_some_and(|(_, a)| a.errors.len() == v.len()));
-    let cal_err: Vec<f64> = o.calibration.1.errors.iter().map(|e| e.position).collect();
-    let val_err: Vec<f64> = match (&valid, &o.validation) {
-        (Some(_), Some((_, a))) => a.errors.iter().map(|e| e.position).collect(),
-        _ => Vec::new(),
+    let valid = valid.filter(|v| o.validation.as_ref().is_some_and(|(_, a)| a.positions.len() == v.len()));
+    let cal_err: &[f64] = &o.calibration.1.positions;
+    let val_err: &[f64] = match (&valid, &o.validation) {
+        (Some(_), Some((_, a))) => &a.positions,
+        _ => &[],
     };
-    let max = cal_err.iter().chain(&val_err).cloned().fold(0.0, f64::max);
+    let max = cal_err.iter().chain(val_err).cloned().fold(0.0, f64::max);
     let (f, unit) = plots::length_unit(max);
     // The same poses in every joint's plot: evenly spaced and the largest errors.
-    let cal_kept = plots::decimate(cal_err.len(), plots::MAX_SCATTER, &[&cal_err]);
-    let val_kept = plots::decimate(val_err.len(), plots::MAX_SCATTER, &[&val_err]);
+    let cal_kept = plots::decimate(cal_err.len(), plots::MAX_SCATTER, &[cal_err]);
+    let val_kept = plots::decimate(val_err.len(), plots::MAX_SCATTER, &[val_err]);
     let ytop = plots::upper(max * f);
     let mut body = String::from("<div class=\"grid\">");
     let names = setup.spec.robot.joint_columns();
@@ -437,8 +438,8 @@ fn joints(d: &mut Doc, setup: &Setup, o: &Outcome, poses: &[PoseRecord], valid: 
                 .filter_map(|&k| Some((ps.get(k)?.q.get(i)? * scale, err.get(k)? * f)))
                 .collect()
         };
-        let cal = pts(poses, &cal_err, &cal_kept);
-        let val = valid.map(|v| pts(v, &val_err, &val_kept)).unwrap_or_default();
+        let cal = pts(poses, cal_err, &cal_kept);
+        let val = valid.map(|v| pts(v, val_err, &val_kept)).unwrap_or_default();
         // The x axis spans the joint limits, widened to the data if they go beyond.
         let (mut lo, mut hi) = setup
             .spec

@@ -1,14 +1,19 @@
 //! Error statistics over a set of poses.
 
+use std::borrow::Cow;
+
 use crate::campaign::PoseRecord;
-use crate::loops::{Loops, PoseError};
+use crate::loops::Loops;
 use crate::model::Kinematics;
 
-/// Per-pose errors and their summaries.
+/// Per-pose position errors and their summaries. The full per-pose errors (angles, tool
+/// point deltas) are not kept, so that memory holds one number per pose: a file that
+/// needs them recomputes them ([`Loops::pose_errors`] on [`closing_poses`]).
 #[derive(Debug, Clone, PartialEq)]
 pub struct ErrorStats {
-    /// Per-pose errors.
-    pub errors: Vec<PoseError>,
+    /// Per-pose position errors ([`crate::loops::PoseError::position`], m), of the poses that close a
+    /// loop equation ([`closing_poses`]) in their order.
+    pub positions: Vec<f64>,
     /// sqrt(mean |e_i|^2) of the position errors (m).
     pub rms: f64,
     /// Largest position error (m).
@@ -18,31 +23,46 @@ pub struct ErrorStats {
     pub rms_angle: Option<f64>,
 }
 
+/// Poses whose errors are computed in one piece: bounds the memory of the full errors.
+const ERRORS_CHUNK: usize = 1 << 16;
+
+/// The poses that close a loop equation (those that have an error): poses of blocks with
+/// no equation (the Jacobian method's data) left out; borrowed when every pose closes one.
+pub fn closing_poses<'a>(loops: &Loops, poses: &'a [PoseRecord]) -> Cow<'a, [PoseRecord]> {
+    if poses.iter().any(|p| loops.block(p).equations() == 0) {
+        Cow::Owned(poses.iter().filter(|p| loops.block(p).equations() > 0).cloned().collect())
+    } else {
+        Cow::Borrowed(poses)
+    }
+}
+
 /// Errors of the model `phi` on `poses`.
 /// Poses of blocks that close no loop equation (the Jacobian method's data) have no error:
 /// without other poses, the RMS and largest errors are NaN.
 pub fn error_stats(model: &dyn Kinematics, loops: &Loops, phi: &[f64], poses: &[PoseRecord]) -> ErrorStats {
-    let closing: Vec<PoseRecord>;
-    let poses = if poses.iter().any(|p| loops.block(p).equations() == 0) {
-        closing = poses.iter().filter(|p| loops.block(p).equations() > 0).cloned().collect();
-        &closing[..]
-    } else {
-        poses
-    };
-    let errors: Vec<PoseError> = loops.pose_errors(model, phi, poses);
-    let n = errors.len().max(1) as f64;
-    let (rms, max) = if errors.is_empty() {
+    let poses = closing_poses(loops, poses);
+    let mut positions = Vec::with_capacity(poses.len());
+    let (mut angles, mut angle_squares) = (0usize, 0.0);
+    for piece in poses.chunks(ERRORS_CHUNK) {
+        let errors = loops.pose_errors(model, phi, piece);
+        positions.extend(errors.iter().map(|e| e.position));
+        for a in errors.iter().filter_map(|e| e.angle) {
+            angles += 1;
+            angle_squares += a * a;
+        }
+    }
+    let n = positions.len().max(1) as f64;
+    let (rms, max) = if positions.is_empty() {
         (f64::NAN, f64::NAN)
     } else {
         (
-            (errors.iter().map(|e| e.position * e.position).sum::<f64>() / n).sqrt(),
-            errors.iter().map(|e| e.position).fold(0.0, f64::max),
+            (positions.iter().map(|e| e * e).sum::<f64>() / n).sqrt(),
+            positions.iter().cloned().fold(0.0, f64::max),
         )
     };
-    let angles: Vec<f64> = errors.iter().filter_map(|e| e.angle).collect();
-    let rms_angle = (!angles.is_empty()).then(|| (angles.iter().map(|a| a * a).sum::<f64>() / angles.len() as f64).sqrt());
+    let rms_angle = (angles > 0).then(|| (angle_squares / angles as f64).sqrt());
     ErrorStats {
-        errors,
+        positions,
         rms,
         max,
         rms_angle,

@@ -51,19 +51,20 @@ pub fn register_base(spec: &Spec, model: &dyn Kinematics, loops: &Loops, layout:
             phi0[k] = 0.0;
         }
     }
-    let (mut a, mut b, mut used) = (Vec::new(), Vec::new(), Vec::new());
+    let (mut a, mut b) = (Vec::with_capacity(poses.len()), Vec::with_capacity(poses.len()));
     let mut sigma = f64::INFINITY;
+    let measures = |p: &PoseRecord| loops.block(p).kind.measured_point(&p.reading);
     for p in poses {
-        let block = loops.block(p);
-        if let Some(m) = block.kind.measured_point(&p.reading) {
+        if let Some(m) = measures(p) {
             a.push(model.tool_frame(&phi0, &p.q, p.tool).translation.vector);
             b.push(m);
-            used.push(p.clone());
-            sigma = sigma.min(block.noise.sigma);
+            sigma = sigma.min(loops.block(p).noise.sigma);
         }
     }
     let data = Location::of(Source::Calibration);
     let refuse = |shape: String| {
+        // The poses registered, copied for the message only.
+        let used: Vec<PoseRecord> = poses.iter().filter(|p| measures(p).is_some()).cloned().collect();
         let moving = super::hazards::still::moving_text(&used, &spec.joint_sigma, &spec.robot.joint_columns());
         Error::unsolvable(
             data.clone(),

@@ -88,7 +88,7 @@ pub struct ErrorSummary {
 impl ErrorSummary {
     fn new(before: &ErrorStats, after: &ErrorStats) -> Self {
         ErrorSummary {
-            poses: before.errors.len(),
+            poses: before.positions.len(),
             rms_before: before.rms,
             rms_after: after.rms,
             max_before: before.max,

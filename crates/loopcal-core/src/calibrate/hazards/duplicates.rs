@@ -5,7 +5,9 @@
 //! count every row, are too small. Rows sharing an `id` are repeated samples (averaged
 //! before fitting, [`crate::calibrate::samples`]) and are compared as the averaged poses.
 
-use std::collections::HashMap;
+use std::cmp::Ordering;
+
+use rayon::slice::ParallelSliceMut;
 
 use crate::campaign::PoseRecord;
 
@@ -23,33 +25,45 @@ fn bits(v: f64) -> u64 {
     }
 }
 
-/// Key of a pose's configuration: block, marker and joint readings.
-fn configuration(p: &PoseRecord) -> (usize, usize, Vec<u64>) {
-    (p.block, p.tool, p.q.iter().map(|&v| bits(v)).collect())
+/// A pose's configuration as compared: block, marker and joint readings (by [`bits`]).
+fn configuration(a: &PoseRecord, b: &PoseRecord) -> Ordering {
+    (a.block, a.tool)
+        .cmp(&(b.block, b.tool))
+        .then_with(|| a.q.iter().map(|&v| bits(v)).cmp(b.q.iter().map(|&v| bits(v))))
 }
 
-/// Key of a whole row: configuration and reading.
-fn row(p: &PoseRecord) -> (usize, usize, Vec<u64>, Vec<u64>) {
-    let (b, t, q) = configuration(p);
-    (b, t, q, p.reading.values.iter().map(|&v| bits(v)).collect())
+/// A whole row as compared: configuration and reading.
+fn row(a: &PoseRecord, b: &PoseRecord) -> Ordering {
+    configuration(a, b).then_with(|| {
+        a.reading
+            .values
+            .iter()
+            .map(|&v| bits(v))
+            .cmp(b.reading.values.iter().map(|&v| bits(v)))
+    })
 }
 
-/// The count of items that repeat an earlier one's key, and the first such (item, earlier).
-fn repeats<K: std::hash::Hash + Eq>(items: &[PoseRecord], key: impl Fn(&PoseRecord) -> K) -> (usize, Option<(&PoseRecord, &PoseRecord)>) {
-    let mut seen: HashMap<K, usize> = HashMap::with_capacity(items.len());
-    let (mut count, mut first) = (0, None);
-    for (i, p) in items.iter().enumerate() {
-        match seen.get(&key(p)) {
-            Some(&e) => {
-                count += 1;
-                first.get_or_insert((p, &items[e]));
-            }
-            None => {
-                seen.insert(key(p), i);
+/// The count of items that repeat an earlier one's key (equal under `order`), and the
+/// first such (item, earlier): the repeat earliest in `items`, with the first item of its
+/// key. The items' indices are sorted by key rather than hashed, so that memory is one
+/// index per item whatever the key.
+fn repeats(
+    items: &[PoseRecord],
+    order: impl Fn(&PoseRecord, &PoseRecord) -> Ordering + Sync,
+) -> (usize, Option<(&PoseRecord, &PoseRecord)>) {
+    let mut sorted: Vec<usize> = (0..items.len()).collect();
+    // Ties in file order: each key's first item leads its run.
+    sorted.par_sort_unstable_by(|&a, &b| order(&items[a], &items[b]).then(a.cmp(&b)));
+    let (mut count, mut first): (usize, Option<(usize, usize)>) = (0, None);
+    for run in sorted.chunk_by(|&a, &b| order(&items[a], &items[b]) == Ordering::Equal) {
+        count += run.len() - 1;
+        if let [earlier, repeat, ..] = *run {
+            if first.is_none_or(|(r, _)| repeat < r) {
+                first = Some((repeat, earlier));
             }
         }
     }
-    (count, first)
+    (count, first.map(|(r, e)| (&items[r], &items[e])))
 }
 
 /// Whether `total` items with `repeated` repeats exceed [`DUPLICATE_RATIO`].
