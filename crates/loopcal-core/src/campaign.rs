@@ -1,19 +1,43 @@
 //! A calibration campaign as the numerical layers see it: per pose, the joint readings and
 //! the instrument's reading, in SI units. What the reading's values mean is up to the loop
 //! kind of the pose's block (see [`crate::loops::LoopKind`]); `io` fills these from files.
+//!
+//! A campaign may hold millions of poses, so a pose keeps its numbers inline: joint
+//! readings and reading values in small vectors (the `smallvec` crate) that allocate only
+//! past [`INLINE_JOINTS`] and [`INLINE_VALUES`], and its id and target in short strings
+//! (the `compact_str` crate) that allocate only past 24 bytes.
+
+/// Joint readings a pose holds without a heap allocation.
+pub const INLINE_JOINTS: usize = 6;
+/// Reading values a pose holds without a heap allocation (a tool point).
+pub const INLINE_VALUES: usize = 3;
+
+/// A pose's joint readings (SI): a vector of `f64` inline up to [`INLINE_JOINTS`].
+pub type Joints = smallvec::SmallVec<[f64; INLINE_JOINTS]>;
+/// A reading's values (SI): a vector of `f64` inline up to [`INLINE_VALUES`].
+pub type Values = smallvec::SmallVec<[f64; INLINE_VALUES]>;
+/// A pose's id or target: a string inline up to 24 bytes.
+pub type Label = compact_str::CompactString;
 
 /// An instrument reading: the values of a loop kind's CSV columns, in SI units and in the
 /// kind's own order (empty for a passive constraint).
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct Reading {
     /// The values.
-    pub values: Vec<f64>,
+    pub values: Values,
 }
 
 impl Reading {
-    /// A reading of these values.
+    /// A reading of these values (held inline when they are few).
     pub fn new(values: Vec<f64>) -> Self {
-        Reading { values }
+        // `from_vec` would keep a short vector's heap buffer.
+        Reading {
+            values: if values.len() <= INLINE_VALUES {
+                Values::from_slice(&values)
+            } else {
+                Values::from_vec(values)
+            },
+        }
     }
     /// No reading (a passive constraint).
     pub fn none() -> Self {
@@ -25,11 +49,11 @@ impl Reading {
 #[derive(Debug, Clone, PartialEq)]
 pub struct PoseRecord {
     /// Identifier (the `id` column, or the 1-based row number).
-    pub id: String,
+    pub id: Label,
     /// 1-based line in the file (0 for poses not read from a file).
     pub line: usize,
     /// Joint readings (SI).
-    pub q: Vec<f64>,
+    pub q: Joints,
     /// The instrument's reading.
     pub reading: Reading,
     /// Which tool (marker point) was measured: index into the setup's markers.
@@ -38,7 +62,7 @@ pub struct PoseRecord {
     pub block: usize,
     /// The commanded target this pose visits (the `target` column): poses sharing one are
     /// repeated visits of the same command (ISO 9283 accuracy and repeatability).
-    pub target: Option<String>,
+    pub target: Option<Label>,
     /// The joint (0-based) that moves alone in this pose's sweep (the `joint` column, 1-based
     /// in the file), for circle point analysis.
     pub joint: Option<usize>,

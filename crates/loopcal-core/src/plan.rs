@@ -230,7 +230,7 @@ pub fn pool(spec: &Spec, opts: &PlanOptions) -> Result<Pool> {
     let groups = groups(&records);
     let configs: Vec<(usize, Vec<f64>)> = groups
         .iter()
-        .map(|g| (records[g.start].block, records[g.start].q.clone()))
+        .map(|g| (records[g.start].block, records[g.start].q.to_vec()))
         .collect();
     // Near-singular candidates out.
     let smin = smallest_singular_values(&*model, &phi, &configs.iter().map(|c| c.1.clone()).collect::<Vec<_>>());

@@ -204,7 +204,7 @@ fn dressed(text: &str, crlf: bool, bom: bool) -> String {
 /// What the calibration reads of a pose, line numbers aside.
 fn key(p: &PoseRecord) -> (String, Vec<u64>, Vec<u64>, usize, usize) {
     let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<u64>>();
-    (p.id.clone(), bits(&p.q), bits(&p.reading.values), p.tool, p.block)
+    (p.id.to_string(), bits(&p.q), bits(&p.reading.values), p.tool, p.block)
 }
 
 #[test]

@@ -298,7 +298,7 @@ fn plan_seeds() -> Vec<(Setup, Vec<u8>, Vec<u8>)> {
                 ..Default::default()
             },
         );
-        let configs: Vec<(usize, Vec<f64>)> = sim.calibration.iter().map(|p| (p.block, p.q.clone())).collect();
+        let configs: Vec<(usize, Vec<f64>)> = sim.calibration.iter().map(|p| (p.block, p.q.to_vec())).collect();
         let candidates = plan::targets_csv(&s, &configs);
         let mut t = String::from("id,x,y,z,qw,qx,qy,qz,q1,q2,q3,q4,q5,q6\n");
         for (i, p) in sim.calibration.iter().enumerate() {

@@ -183,7 +183,7 @@ fn copied_rows_are_named_and_repeated_samples_are_not() {
         for p in sim.calibration.iter().take(60) {
             let mut c = p.clone();
             if !same_id {
-                c.id = format!("{}-copy", p.id);
+                c.id = format!("{}-copy", p.id).into();
             }
             rows.push(c);
         }

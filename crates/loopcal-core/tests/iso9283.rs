@@ -35,13 +35,13 @@ fn accuracy_and_repeatability_of_constructed_visits() {
         for (v, d) in offsets.iter().enumerate() {
             let x = commanded + a + d;
             poses.push(PoseRecord {
-                id: format!("{t}-{v}"),
+                id: format!("{t}-{v}").into(),
                 line: poses.len() + 2,
-                q: q.to_vec(),
+                q: q.as_slice().into(),
                 reading: Reading::new(vec![x.x, x.y, x.z]),
                 tool: 0,
                 block: 0,
-                target: Some(format!("P{}", t + 1)),
+                target: Some(format!("P{}", t + 1).into()),
                 joint: None,
             });
         }

@@ -136,7 +136,7 @@ fn bad_data_are_named() {
     // Twelve rows (distinct ids: not repeated samples) of only two wrenches.
     let repeated: Vec<_> = (0..12)
         .map(|i| loopcal_core::campaign::PoseRecord {
-            id: format!("r{i}"),
+            id: format!("r{i}").into(),
             line: i + 2,
             ..first[i % 2].clone()
         })

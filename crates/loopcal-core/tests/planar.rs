@@ -166,7 +166,7 @@ fn planar3_and_its_dh_chain_calibrate_alike() {
         .calibration
         .iter()
         .map(|p| PoseRecord {
-            q: vec![p.q[0], p.q[1] - p.q[0], p.q[2] - p.q[1]],
+            q: vec![p.q[0], p.q[1] - p.q[0], p.q[2] - p.q[1]].into(),
             ..p.clone()
         })
         .collect();

@@ -77,6 +77,15 @@ impl Decimation {
 /// At most `cap` of the `n` elements of a series, deterministic: a tenth of `cap` shared by
 /// the keys' largest values (NaN counts as smallest), the rest evenly spaced.
 pub fn decimate(n: usize, cap: usize, keys: &[&[f64]]) -> Decimation {
+    let keys: Vec<Box<dyn Fn(usize) -> f64 + '_>> = keys
+        .iter()
+        .map(|key| Box::new(move |i: usize| key.get(i).copied().unwrap_or(f64::NAN)) as Box<dyn Fn(usize) -> f64>)
+        .collect();
+    decimate_by(n, cap, &keys)
+}
+
+/// [`decimate`] with keys given as functions of the element's index (no key vector).
+pub fn decimate_by(n: usize, cap: usize, keys: &[Box<dyn Fn(usize) -> f64 + '_>]) -> Decimation {
     if n <= cap || cap < 20 {
         return Decimation {
             indices: (0..n).collect(),
@@ -90,16 +99,58 @@ pub fn decimate(n: usize, cap: usize, keys: &[&[f64]]) -> Decimation {
     let step = n.div_ceil(cap - cap / 10 - 1);
     let mut indices: Vec<usize> = (0..n).step_by(step).chain([n - 1]).collect();
     for key in keys {
-        let value = |i: usize| key.get(i).copied().filter(|v| !v.is_nan()).unwrap_or(f64::NEG_INFINITY);
-        let mut order: Vec<usize> = (0..n).collect();
-        if largest > 0 && largest < n {
-            order.select_nth_unstable_by(largest - 1, |&a, &b| value(b).total_cmp(&value(a)).then(a.cmp(&b)));
-        }
-        indices.extend(order.into_iter().take(largest));
+        indices.extend(largest_of(n, largest, |i| {
+            let v = key(i);
+            if v.is_nan() {
+                f64::NEG_INFINITY
+            } else {
+                v
+            }
+        }));
     }
     indices.sort_unstable();
     indices.dedup();
     Decimation { indices, n, step, largest }
+}
+
+/// The `k` indices of `0..n` with the largest `value` (ties to the lower index), through a
+/// heap of `k` (memory independent of `n`).
+fn largest_of(n: usize, k: usize, value: impl Fn(usize) -> f64) -> Vec<usize> {
+    use std::cmp::{Ordering, Reverse};
+    use std::collections::BinaryHeap;
+    /// An index ranked by its value, then the lower index first.
+    struct Ranked(f64, usize);
+    impl Ord for Ranked {
+        fn cmp(&self, o: &Self) -> Ordering {
+            self.0.total_cmp(&o.0).then(o.1.cmp(&self.1))
+        }
+    }
+    impl PartialOrd for Ranked {
+        fn partial_cmp(&self, o: &Self) -> Option<Ordering> {
+            Some(self.cmp(o))
+        }
+    }
+    impl PartialEq for Ranked {
+        fn eq(&self, o: &Self) -> bool {
+            self.cmp(o) == Ordering::Equal
+        }
+    }
+    impl Eq for Ranked {}
+    if k == 0 {
+        return Vec::new();
+    }
+    // The smallest kept on top, replaced by any better.
+    let mut heap: BinaryHeap<Reverse<Ranked>> = BinaryHeap::with_capacity(k + 1);
+    for i in 0..n {
+        let r = Ranked(value(i), i);
+        if heap.len() < k {
+            heap.push(Reverse(r));
+        } else if heap.peek().is_some_and(|top| r > top.0) {
+            heap.pop();
+            heap.push(Reverse(r));
+        }
+    }
+    heap.into_iter().map(|r| r.0 .1).collect()
 }
 
 /// Tick label: the shortest decimal form (up to 6 decimals), no "-0".
@@ -397,12 +448,11 @@ pub fn normal_quantile(p: f64) -> f64 {
 /// plotting positions (i - 3/8) / (n + 1/4), with the line y = x; at most
 /// [`MAX_QUANTILES`] order statistics (the largest in magnitude among them, see
 /// [`decimate`]; points on one pixel drawn once), and which it draws.
-pub fn normal_qq(title: &str, values: &[f64]) -> (String, Decimation) {
-    let mut v: Vec<f64> = values.iter().cloned().filter(|x| x.is_finite()).collect();
+pub fn normal_qq(title: &str, mut v: Vec<f64>) -> (String, Decimation) {
+    v.retain(|x| x.is_finite());
     v.sort_by(f64::total_cmp);
     let n = v.len();
-    let size: Vec<f64> = v.iter().map(|x| x.abs()).collect();
-    let drawn = decimate(n, MAX_QUANTILES, &[&size]);
+    let drawn = decimate_by(n, MAX_QUANTILES, &[Box::new(|i| v[i].abs())]);
     let pts: Vec<(f64, f64)> = drawn
         .indices
         .iter()

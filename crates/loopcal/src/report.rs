@@ -689,8 +689,7 @@ poses hardly excite; their ratio is the condition number.",
 
 fn residuals(d: &mut Doc, o: &Outcome, r: &ResultJson, poses: &[PoseRecord]) {
     d.section("sec-residuals");
-    let res = whitened_residuals(&*o.model, &o.loops, &o.estimate, poses);
-    let v: Vec<f64> = res.iter().cloned().collect();
+    let v: Vec<f64> = whitened_residuals(&*o.model, &o.loops, &o.estimate, poses).data.into();
     let outside = v.iter().filter(|x| x.abs() >= plots::HISTOGRAM_RANGE).count();
     let hist = d.figure(
         "fig-residual-histogram",
@@ -706,7 +705,7 @@ normal density (red).{}",
             }
         ),
     );
-    let (qq_svg, kept) = plots::normal_qq("Normal probability plot", &v);
+    let (qq_svg, kept) = plots::normal_qq("Normal probability plot", v);
     let qq = d.figure(
         "fig-residual-qq",
         &qq_svg,

@@ -70,7 +70,7 @@ pub fn iso9283(model: &dyn Kinematics, loops: &Loops, before: &[f64], after: &[f
     for p in poses {
         if let Some(t) = &p.target {
             if loops.block(p).kind.measured_point(&p.reading).is_some() {
-                groups.entry((t.clone(), p.tool)).or_default().push(p);
+                groups.entry((t.to_string(), p.tool)).or_default().push(p);
             }
         }
     }

@@ -651,9 +651,9 @@ mod tests {
 
     fn pose(i: usize) -> PoseRecord {
         PoseRecord {
-            id: i.to_string(),
+            id: i.to_string().into(),
             line: i + 2,
-            q: vec![i as f64],
+            q: smallvec::smallvec![i as f64],
             reading: Reading::none(),
             tool: 0,
             block: 0,

@@ -186,7 +186,7 @@ pub fn describe(o: &Outliers, refit: Option<&Refit>, loss: crate::estimate::robu
 /// `result.json`'s row of pose `p` (campaign position `i`).
 fn outlier(p: &PoseRecord, i: usize, z: f64) -> Outlier {
     Outlier {
-        id: p.id.clone(),
+        id: p.id.to_string(),
         row: if p.line > 1 { p.line - 1 } else { i + 1 },
         standardized: z,
     }

@@ -99,7 +99,7 @@ pub fn average<'a>(kinds: &[&'static dyn LoopKind], poses: &'a [PoseRecord]) -> 
                 point_dof += 3 * (k - 1);
                 if g[0].tool == 0 {
                     per_pose.push(PoseScatter {
-                        id: g[0].id.clone(),
+                        id: g[0].id.to_string(),
                         samples: k,
                         scatter: (ss / k as f64).sqrt(),
                     });
@@ -115,7 +115,7 @@ pub fn average<'a>(kinds: &[&'static dyn LoopKind], poses: &'a [PoseRecord]) -> 
             }
         }
         out.push(PoseRecord {
-            q,
+            q: q.into(),
             reading: mean,
             ..g[0].clone()
         });
@@ -184,9 +184,9 @@ mod tests {
                 let mut g = || -> f64 { StandardNormal.sample(&mut rng) };
                 let values = vec![0.1 * i as f64 + 1e-4 * g(), 0.5 + 1e-4 * g(), 1.0 + 1e-4 * g()];
                 poses.push(PoseRecord {
-                    id: format!("p{i}"),
+                    id: format!("p{i}").into(),
                     line: poses.len() + 2,
-                    q: vec![0.01 * i as f64; 6],
+                    q: smallvec::smallvec![0.01 * i as f64; 6],
                     reading: Reading::new(values),
                     tool: 0,
                     block: 0,

@@ -147,9 +147,9 @@ mod tests {
 
     fn pose(line: usize, q: Vec<f64>, joint: Option<usize>) -> PoseRecord {
         PoseRecord {
-            id: line.to_string(),
+            id: line.to_string().into(),
             line,
-            q,
+            q: q.into(),
             reading: Reading::new(vec![0.0; 3]),
             tool: 0,
             block: 0,

@@ -5,9 +5,11 @@
 
 use std::path::Path;
 
+use compact_str::ToCompactString;
+
 use super::toml_errors::{check_text, read_text};
 use super::units::Units;
-use crate::campaign::{Campaign, PoseRecord, Reading};
+use crate::campaign::{Campaign, Joints, Label, PoseRecord, Reading};
 use crate::error::{Error, Location, Result};
 use crate::loops::{registry, ColumnUnit, LoopKind};
 use crate::model::JointType;
@@ -268,12 +270,12 @@ fn parse_block(text: impl std::io::Read, blank: bool, path: &Path, cols: &Column
             .iter()
             .zip(joint_types)
             .map(|(&c, &t)| cell(c, ColumnUnit::Ratio).map(|v| v * units.joint(t)))
-            .collect::<Result<Vec<f64>>>()?;
+            .collect::<Result<Joints>>()?;
         let id = id_col
             .and_then(|c| rec.get(c))
-            .map(str::to_string)
-            .unwrap_or_else(|| (row + 1).to_string());
-        let target = target_col.and_then(|c| rec.get(c)).filter(|s| !s.is_empty()).map(str::to_string);
+            .map(Label::from)
+            .unwrap_or_else(|| (row + 1).to_compact_string());
+        let target = target_col.and_then(|c| rec.get(c)).filter(|s| !s.is_empty()).map(Label::from);
         let joint = match joint_col.and_then(|c| rec.get(c)).filter(|s| !s.is_empty()) {
             None => None,
             Some(s) => match s.parse::<usize>() {
@@ -311,6 +313,7 @@ fn parse_block(text: impl std::io::Read, blank: bool, path: &Path, cols: &Column
     if poses.is_empty() {
         return Err(Error::input(Location::file(path).line(2), "no data rows after the header row"));
     }
+    poses.shrink_to_fit();
     Ok(Campaign {
         poses,
         warnings,
@@ -434,8 +437,8 @@ mod tests {
     #[test]
     fn columns_match_by_name_in_any_order() {
         let c = parse_pos("z,q2,x,id,q1,y\n3,0.2,1,a,0.1,2\n").unwrap();
-        assert_eq!(c.poses[0].q, vec![0.1, 0.2]);
-        assert_eq!(c.poses[0].reading.values, vec![1.0, 2.0, 3.0]);
+        assert_eq!(c.poses[0].q.as_slice(), [0.1, 0.2]);
+        assert_eq!(c.poses[0].reading.values.as_slice(), [1.0, 2.0, 3.0]);
         assert_eq!(c.poses[0].id, "a");
     }
 
@@ -466,7 +469,7 @@ mod tests {
         .unwrap();
         assert_eq!(campaign.poses.len(), 2);
         assert_eq!(campaign.poses[1].tool, 1);
-        assert_eq!(campaign.poses[1].reading.values, vec![4.0, 5.0, 6.0]);
+        assert_eq!(campaign.poses[1].reading.values.as_slice(), [4.0, 5.0, 6.0]);
         assert!(campaign.warnings.is_empty(), "{:?}", campaign.warnings);
     }
 

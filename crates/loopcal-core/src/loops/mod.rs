@@ -479,7 +479,7 @@ mod tests {
             let pose = crate::campaign::PoseRecord {
                 id: "1".into(),
                 line: 2,
-                q: vec![],
+                q: Default::default(),
                 reading: c.reading(&phi, &frame),
                 tool: 0,
                 block: 0,

@@ -109,6 +109,6 @@ mod tests {
         assert_eq!(l.dp[1], Vector3::y());
         assert!((c.pose_error(&[], &f, &r, 0.1).position - 0.01 * 2f64.sqrt()).abs() < 1e-15);
         let back = c.reading(&[], &f);
-        assert_eq!(back.values, vec![0.3, -0.2]);
+        assert_eq!(back.values.as_slice(), [0.3, -0.2]);
     }
 }

@@ -6,6 +6,7 @@
 
 pub mod statics;
 
+use compact_str::ToCompactString;
 use std::sync::Arc;
 
 use nalgebra::{DMatrix, DVector};
@@ -17,7 +18,7 @@ use rayon::prelude::*;
 use crate::calibrate::prepare::tool_length;
 use crate::calibrate::spec::{BlockSpec, Options, Selection, Spec};
 use crate::calibrate::{candidates, identify};
-use crate::campaign::{PoseRecord, Reading};
+use crate::campaign::{Label, PoseRecord, Reading};
 use crate::loops::{Block, Loops, Noise, OwnSlot};
 use crate::model::{FrameDerivatives, Kinematics, RobotModel};
 use crate::params::{Group, Layout, Quantity};
@@ -282,9 +283,9 @@ fn project(model: &dyn Kinematics, block: &Block, phi: &[f64], q: &[f64], readin
     let mut q = q.to_vec();
     let mut d = FrameDerivatives::for_model(model);
     let pose = |q: &[f64]| PoseRecord {
-        id: String::new(),
+        id: Label::default(),
         line: 0,
-        q: q.to_vec(),
+        q: q.into(),
         reading: reading.clone(),
         tool: 0,
         block: 0,
@@ -362,7 +363,7 @@ pub fn draw(
     // Renumber rows in file order.
     let tools = model.num_tools().max(1);
     for (i, r) in out.iter_mut().enumerate() {
-        r.id = (i / tools + 1).to_string();
+        r.id = (i / tools + 1).to_compact_string();
         r.line = i / tools + 2;
     }
     out
@@ -442,9 +443,9 @@ fn draw_block(
                 }
             };
             out.push(PoseRecord {
-                id: (i + 1).to_string(),
+                id: (i + 1).to_compact_string(),
                 line: i + 2,
-                q: q_read.clone(),
+                q: q_read.as_slice().into(),
                 reading: rec,
                 tool,
                 block: 0,
@@ -509,7 +510,7 @@ pub fn plant_outliers(spec: &Spec, poses: &mut [PoseRecord], g: &GrossErrors, rn
     let mut seen = std::collections::HashSet::new();
     for p in poses.iter() {
         if seen.insert(p.id.clone()) {
-            ids.push(p.id.clone());
+            ids.push(p.id.to_string());
             blocks.push(p.block);
         }
     }
@@ -538,7 +539,7 @@ pub fn plant_outliers(spec: &Spec, poses: &mut [PoseRecord], g: &GrossErrors, rn
         errors.insert(ids[i].clone(), error);
     }
     for p in poses.iter_mut() {
-        if let Some((dx, joint)) = errors.get(&p.id) {
+        if let Some((dx, joint)) = errors.get(p.id.as_str()) {
             match joint {
                 Some((j, v)) => p.q[*j] += v,
                 None => p.reading = spec.blocks[p.block].kind.perturb(&p.reading, dx),
@@ -672,7 +673,7 @@ fn repeated_samples(spec: &Spec, loops: &Loops, records: &[PoseRecord], k: usize
             let line = out.len() / group.len() + 2;
             for r in group {
                 out.push(PoseRecord {
-                    q: q.clone(),
+                    q: q.as_slice().into(),
                     reading: noisy(block, &r.reading, rng),
                     line,
                     ..r.clone()

@@ -6,6 +6,7 @@
 //! derives it): the truth's base is expressed there, and the validation data are tool
 //! points (the sensor origin) in that frame.
 
+use compact_str::ToCompactString;
 use nalgebra::{DMatrix, DVector, Vector6};
 use rand::{Rng, RngCore};
 
@@ -159,9 +160,9 @@ pub fn campaign(spec: &Spec, opts: &SimOptions, layout: Layout, mut truth: Vec<f
             values.extend(per_joint.iter());
             let line = calibration.len() + 2;
             calibration.push(PoseRecord {
-                id: (line - 1).to_string(),
+                id: (line - 1).to_compact_string(),
                 line,
-                q: q_read.clone(),
+                q: q_read.as_slice().into(),
                 reading: Reading::new(values),
                 tool: 0,
                 block: 0,
@@ -178,9 +179,9 @@ pub fn campaign(spec: &Spec, opts: &SimOptions, layout: Layout, mut truth: Vec<f
             let p = model.tool_frame(phi, &q, 0).translation.vector;
             let p = p.map(|v| v + if opts.validation_noise { sigma_p * unit(rng) } else { 0.0 });
             PoseRecord {
-                id: (i + 1).to_string(),
+                id: (i + 1).to_compact_string(),
                 line: i + 2,
-                q,
+                q: q.into(),
                 reading: Reading::new(vec![p.x, p.y, p.z]),
                 tool: 0,
                 block: 1,

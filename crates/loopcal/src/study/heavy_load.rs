@@ -105,9 +105,9 @@ fn pipeline(lengths: [f64; 3], poses: &[Pose], sigma: f64, method: &str, quiet: 
         .iter()
         .enumerate()
         .map(|(i, p)| PoseRecord {
-            id: (i + 1).to_string(),
+            id: (i + 1).to_string().into(),
             line: 0,
-            q: p.theta.to_vec(),
+            q: p.theta.as_slice().into(),
             reading: Reading::new(p.measured.to_vec()),
             tool: 0,
             block: 0,

@@ -117,7 +117,7 @@ mod tests {
         PoseRecord {
             id: id.into(),
             line: 0,
-            q: vec![q, 0.5],
+            q: smallvec::smallvec![q, 0.5],
             reading: Reading::new(vec![x, 0.0, 0.0]),
             tool: 0,
             block: 0,

@@ -99,9 +99,9 @@ mod tests {
 
     fn pose(q: Vec<f64>) -> PoseRecord {
         PoseRecord {
-            id: String::new(),
+            id: Default::default(),
             line: 0,
-            q,
+            q: q.into(),
             reading: Reading::none(),
             tool: 0,
             block: 0,
