@@ -4,8 +4,8 @@
 //!
 //! A campaign may hold millions of poses, so a pose keeps its numbers inline: joint
 //! readings and reading values in small vectors (the `smallvec` crate) that allocate only
-//! past [`INLINE_JOINTS`] and [`INLINE_VALUES`], and its id and target in short strings
-//! (the `compact_str` crate) that allocate only past 24 bytes.
+//! past [`INLINE_JOINTS`] and [`INLINE_VALUES`], and its id in a short string (the
+//! `compact_str` crate) that allocates only past 24 bytes.
 
 /// Joint readings a pose holds without a heap allocation.
 pub const INLINE_JOINTS: usize = 6;
@@ -16,7 +16,7 @@ pub const INLINE_VALUES: usize = 3;
 pub type Joints = smallvec::SmallVec<[f64; INLINE_JOINTS]>;
 /// A reading's values (SI): a vector of `f64` inline up to [`INLINE_VALUES`].
 pub type Values = smallvec::SmallVec<[f64; INLINE_VALUES]>;
-/// A pose's id or target: a string inline up to 24 bytes.
+/// A pose's id: a string inline up to 24 bytes.
 pub type Label = compact_str::CompactString;
 
 /// An instrument reading: the values of a loop kind's CSV columns, in SI units and in the
@@ -50,8 +50,9 @@ impl Reading {
 pub struct PoseRecord {
     /// Identifier (the `id` column, or the 1-based row number).
     pub id: Label,
-    /// 1-based line in the file (0 for poses not read from a file).
-    pub line: usize,
+    /// 1-based line in the file (0 for poses not read from a file); [`PoseRecord::line`]
+    /// as a `usize`.
+    pub line: u32,
     /// Joint readings (SI).
     pub q: Joints,
     /// The instrument's reading.
@@ -62,10 +63,21 @@ pub struct PoseRecord {
     pub block: usize,
     /// The commanded target this pose visits (the `target` column): poses sharing one are
     /// repeated visits of the same command (ISO 9283 accuracy and repeatability).
-    pub target: Option<Label>,
+    pub target: Option<Box<str>>,
     /// The joint (0-based) that moves alone in this pose's sweep (the `joint` column, 1-based
     /// in the file), for circle point analysis.
-    pub joint: Option<usize>,
+    pub joint: Option<u16>,
+}
+
+impl PoseRecord {
+    /// [`PoseRecord::line`] as a `usize`.
+    pub fn line(&self) -> usize {
+        self.line as usize
+    }
+    /// [`PoseRecord::joint`] as a `usize`.
+    pub fn joint(&self) -> Option<usize> {
+        self.joint.map(usize::from)
+    }
 }
 
 /// How well the calibration frame's markers fit each row's measured points, when pose data

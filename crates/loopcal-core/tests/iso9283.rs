@@ -36,7 +36,7 @@ fn accuracy_and_repeatability_of_constructed_visits() {
             let x = commanded + a + d;
             poses.push(PoseRecord {
                 id: format!("{t}-{v}").into(),
-                line: poses.len() + 2,
+                line: (poses.len() + 2) as u32,
                 q: q.as_slice().into(),
                 reading: Reading::new(vec![x.x, x.y, x.z]),
                 tool: 0,

@@ -137,7 +137,7 @@ fn bad_data_are_named() {
     let repeated: Vec<_> = (0..12)
         .map(|i| loopcal_core::campaign::PoseRecord {
             id: format!("r{i}").into(),
-            line: i + 2,
+            line: (i + 2) as u32,
             ..first[i % 2].clone()
         })
         .collect();

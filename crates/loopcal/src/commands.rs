@@ -85,7 +85,10 @@ pub fn calibrate_campaign(s: &setup::Setup, calib: &Campaign, valid: Option<&Cam
         progress.stage("writing result.json, calibrated.toml, errors.csv");
         // The poses as the calibration saw them: repeated samples averaged.
         let kinds: Vec<_> = s.spec.blocks.iter().map(|b| b.kind).collect();
-        let calib = average(&kinds, &calib.poses).0;
+        let calib = match o.repeated {
+            Some(_) => average(&kinds, &calib.poses).0,
+            None => std::borrow::Cow::Borrowed(&calib.poses[..]),
+        };
         let valid = valid.map(|v| average(&kinds, &v.poses).0);
         // The report (plots) is drawn while the other files are written.
         let (files, html) = rayon::join(

@@ -687,9 +687,16 @@ poses hardly excite; their ratio is the condition number.",
     let _ = writeln!(d.h, "<div class=\"row\">{a}{b}</div>");
 }
 
+/// Poses whose whitened residuals the report computes at once.
+const RESIDUAL_POSES: usize = 1 << 16;
+
 fn residuals(d: &mut Doc, o: &Outcome, r: &ResultJson, poses: &[PoseRecord]) {
     d.section("sec-residuals");
-    let v: Vec<f64> = whitened_residuals(&*o.model, &o.loops, &o.estimate, poses).data.into();
+    // A block of poses at a time: no second copy of the residuals while they are computed.
+    let mut v: Vec<f64> = Vec::new();
+    for block in poses.chunks(RESIDUAL_POSES) {
+        v.extend(whitened_residuals(&*o.model, &o.loops, &o.estimate, block).iter());
+    }
     let outside = v.iter().filter(|x| x.abs() >= plots::HISTOGRAM_RANGE).count();
     let hist = d.figure(
         "fig-residual-histogram",

@@ -299,13 +299,14 @@ fn solve_iteratively(spec: &Spec, prepared: &prepare::Prepared, poses: &[PoseRec
     held.iter().for_each(|p| start[p.index] = p.centre);
     // A start on a singular point of the model's parametrisation (the planar arm's zero
     // reflector radius hides dth3) is lifted from the measured points.
-    let points: Vec<(&[f64], nalgebra::Vector3<f64>)> = poses
-        .iter()
-        .filter(|p| p.tool == 0)
-        .filter_map(|p| loops.block(p).kind.measured_point(&p.reading).map(|m| (p.q.as_slice(), m)))
-        .collect();
     let mut notes: Vec<String> = priors::fixed_note(&spec.options.priors, layout).into_iter().collect();
     let lift = if spec.options.estimator.uses_derivatives() {
+        // The measured points, for the lift only (dropped before the solve).
+        let points: Vec<(&[f64], nalgebra::Vector3<f64>)> = poses
+            .iter()
+            .filter(|p| p.tool == 0)
+            .filter_map(|p| loops.block(p).kind.measured_point(&p.reading).map(|m| (p.q.as_slice(), m)))
+            .collect();
         model.lift_start(&start, &cand, &points)
     } else {
         None
@@ -586,7 +587,13 @@ pub fn calibrate(spec: &Spec, calib: &Campaign, valid: Option<&Campaign>) -> Res
             estimator.name()
         ));
     }
-    let objective = crate::estimate::aco::objective(model, loops, poses, &estimate);
+    // The calibrated errors are the objective's terms when every pose has one (no pass
+    // over the poses again).
+    let objective = if calibration.1.positions.len() == poses.len() {
+        measures_points_everywhere(loops, poses).then(|| calibration.1.positions.iter().fold(0.0, |s, e| s + e))
+    } else {
+        crate::estimate::aco::objective(model, loops, poses, &estimate)
+    };
     let prior_rows = priors::rows(&spec.options.priors, layout, &free, &estimate, &std);
     Ok(Outcome {
         model: prepared.model.clone(),
@@ -625,6 +632,12 @@ pub fn calibrate(spec: &Spec, calib: &Campaign, valid: Option<&Campaign>) -> Res
     })
 }
 
+/// Whether every pose measures a tool point (the objective of
+/// [`crate::estimate::aco::objective`] is then defined).
+fn measures_points_everywhere(loops: &Loops, poses: &[PoseRecord]) -> bool {
+    poses.iter().all(|p| loops.block(p).kind.measured_point(&p.reading).is_some())
+}
+
 /// The identified parameters' z-scores (estimate - truth) / std against `truth` values.
 pub fn z_scores(outcome: &Outcome, truth: &[f64]) -> Vec<(String, f64)> {
     outcome
@@ -652,7 +665,7 @@ mod tests {
     fn pose(i: usize) -> PoseRecord {
         PoseRecord {
             id: i.to_string().into(),
-            line: i + 2,
+            line: (i + 2) as u32,
             q: smallvec::smallvec![i as f64],
             reading: Reading::none(),
             tool: 0,

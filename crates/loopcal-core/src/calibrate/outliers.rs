@@ -187,7 +187,7 @@ pub fn describe(o: &Outliers, refit: Option<&Refit>, loss: crate::estimate::robu
 fn outlier(p: &PoseRecord, i: usize, z: f64) -> Outlier {
     Outlier {
         id: p.id.to_string(),
-        row: if p.line > 1 { p.line - 1 } else { i + 1 },
+        row: if p.line > 1 { p.line() - 1 } else { i + 1 },
         standardized: z,
     }
 }

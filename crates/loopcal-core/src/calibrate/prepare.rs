@@ -196,7 +196,7 @@ pub fn check_poses(loops: &Loops, poses: &[PoseRecord], source: Source) -> Resul
     loops.check(poses).map_err(|(i, message, column)| {
         let mut loc = Location::of(source);
         if poses[i].line > 0 {
-            loc = loc.line(poses[i].line);
+            loc = loc.line(poses[i].line());
         }
         if let Some(c) = column {
             loc = loc.field(c);

@@ -185,7 +185,7 @@ mod tests {
                 let values = vec![0.1 * i as f64 + 1e-4 * g(), 0.5 + 1e-4 * g(), 1.0 + 1e-4 * g()];
                 poses.push(PoseRecord {
                     id: format!("p{i}").into(),
-                    line: poses.len() + 2,
+                    line: (poses.len() + 2) as u32,
                     q: smallvec::smallvec![0.01 * i as f64; 6],
                     reading: Reading::new(values),
                     tool: 0,

@@ -93,7 +93,7 @@ fn configurations(input: &DeriveInput, types: &[JointType]) -> Result<Vec<Config
                 let limit = drift_limit(input.joint_sigma.get(k).copied().unwrap_or(0.0), rows.len());
                 if (r.q[k] - first.q[k]).abs() > limit {
                     return Err(Error::input(
-                        data.clone().line(r.line).field(format!("q{}", k + 1)),
+                        data.clone().line(r.line()).field(format!("q{}", k + 1)),
                         format!(
                             "configuration {label}: joint {} reads {} here but {} on line {} (rows of one configuration must share the joint readings, within {limit:.1e})",
                             k + 1,
@@ -125,11 +125,16 @@ fn configurations(input: &DeriveInput, types: &[JointType]) -> Result<Vec<Config
             // Rows are (rates, twist): the rates are the regressors.
             from_twists(&pairs, &sq, &Vector6::new(v, v, v, w, w, w))
         }
-        .map_err(|e| Error::input(data.clone().line(first.line).field("config"), format!("configuration {label}: {e}")))?;
+        .map_err(|e| {
+            Error::input(
+                data.clone().line(first.line()).field("config"),
+                format!("configuration {label}: {e}"),
+            )
+        })?;
         out.push(Config {
             label,
             q,
-            first_line: first.line,
+            first_line: first.line(),
             measured,
         });
     }

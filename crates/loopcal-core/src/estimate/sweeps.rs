@@ -49,7 +49,7 @@ impl Row<'_> {
     }
     /// File line.
     pub fn line(&self) -> usize {
-        self.records[0].line
+        self.records[0].line()
     }
 }
 
@@ -89,7 +89,7 @@ pub fn sweeps(rows: &[Row], joint_sigma: &[f64]) -> Result<Vec<Sweep>> {
     let mut out: Vec<Sweep> = Vec::new();
     if labelled {
         for (i, r) in rows.iter().enumerate() {
-            let Some(j) = r.records[0].joint else { continue };
+            let Some(j) = r.records[0].joint() else { continue };
             match out.last_mut() {
                 Some(s) if s.joint == j && s.rows.last() == Some(&(i - 1)) => s.rows.push(i),
                 _ => out.push(Sweep { joint: j, rows: vec![i] }),
@@ -148,13 +148,13 @@ mod tests {
     fn pose(line: usize, q: Vec<f64>, joint: Option<usize>) -> PoseRecord {
         PoseRecord {
             id: line.to_string().into(),
-            line,
+            line: line as u32,
             q: q.into(),
             reading: Reading::new(vec![0.0; 3]),
             tool: 0,
             block: 0,
             target: None,
-            joint,
+            joint: joint.map(|j| j as u16),
         }
     }
 

@@ -119,7 +119,7 @@ pub fn parse(text: &str, path: &Path, cols: &Columns, units: &Units) -> Result<C
             other => other,
         })?;
         poses.extend(c.poses.into_iter().map(|mut p| {
-            p.line = map(p.line);
+            p.line = to_line(map(p.line()));
             p
         }));
         warnings.extend(
@@ -275,11 +275,11 @@ fn parse_block(text: impl std::io::Read, blank: bool, path: &Path, cols: &Column
             .and_then(|c| rec.get(c))
             .map(Label::from)
             .unwrap_or_else(|| (row + 1).to_compact_string());
-        let target = target_col.and_then(|c| rec.get(c)).filter(|s| !s.is_empty()).map(Label::from);
+        let target = target_col.and_then(|c| rec.get(c)).filter(|s| !s.is_empty()).map(Box::from);
         let joint = match joint_col.and_then(|c| rec.get(c)).filter(|s| !s.is_empty()) {
             None => None,
             Some(s) => match s.parse::<usize>() {
-                Ok(j) if (1..=q.len()).contains(&j) => Some(j - 1),
+                Ok(j) if (1..=q.len()).contains(&j) => u16::try_from(j - 1).ok(),
                 _ => {
                     return Err(Error::input(
                         at("joint"),
@@ -300,7 +300,7 @@ fn parse_block(text: impl std::io::Read, blank: bool, path: &Path, cols: &Column
             let reading: Reading = kind.reading(values).map_err(|e| Error::input(at(e.column), e.message))?;
             poses.push(PoseRecord {
                 id: id.clone(),
-                line,
+                line: to_line(line),
                 q: q.clone(),
                 reading,
                 tool,
@@ -319,6 +319,11 @@ fn parse_block(text: impl std::io::Read, blank: bool, path: &Path, cols: &Column
         warnings,
         marker_fit: None,
     })
+}
+
+/// A line number as a pose keeps it (saturating: no file loopcal reads has more lines).
+fn to_line(line: usize) -> u32 {
+    u32::try_from(line).unwrap_or(u32::MAX)
 }
 
 /// A CSV reader over `text` (cells trimmed) and its header row; `path` names the file in

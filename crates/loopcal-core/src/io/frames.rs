@@ -22,7 +22,7 @@ pub fn poses_of(points: Campaign, frame: &[Vector3<f64>], pose: &'static dyn Loo
         let first = &row[0];
         if row.len() != k || row.iter().any(|r| r.line != first.line) {
             return Err(Error::input(
-                Location::file(path).line(first.line),
+                Location::file(path).line(first.line()),
                 format!("expected the {k} markers of the calibration frame on every row"),
             ));
         }
@@ -32,7 +32,7 @@ pub fn poses_of(points: Campaign, frame: &[Vector3<f64>], pose: &'static dyn Loo
             .collect();
         let t = register(frame, &measured).map_err(|e| {
             Error::input(
-                Location::file(path).line(first.line),
+                Location::file(path).line(first.line()),
                 format!("the markers of this row do not fix the frame's pose ({e:?})"),
             )
         })?;
@@ -45,13 +45,13 @@ pub fn poses_of(points: Campaign, frame: &[Vector3<f64>], pose: &'static dyn Loo
         count += k;
         let row_rms = (row_ss / k as f64).sqrt();
         if row_rms > worst.0 {
-            worst = (row_rms, first.line);
+            worst = (row_rms, first.line());
         }
         let q = t.rotation.quaternion();
         let values = vec![t.translation.x, t.translation.y, t.translation.z, q.w, q.i, q.j, q.k];
         let reading = pose
             .reading(values)
-            .map_err(|e| Error::input(Location::file(path).line(first.line).field(e.column), e.message))?;
+            .map_err(|e| Error::input(Location::file(path).line(first.line()).field(e.column), e.message))?;
         poses.push(PoseRecord {
             reading,
             tool: 0,

@@ -364,7 +364,7 @@ pub fn draw(
     let tools = model.num_tools().max(1);
     for (i, r) in out.iter_mut().enumerate() {
         r.id = (i / tools + 1).to_compact_string();
-        r.line = i / tools + 2;
+        r.line = (i / tools + 2) as u32;
     }
     out
 }
@@ -444,7 +444,7 @@ fn draw_block(
             };
             out.push(PoseRecord {
                 id: (i + 1).to_compact_string(),
-                line: i + 2,
+                line: (i + 2) as u32,
                 q: q_read.as_slice().into(),
                 reading: rec,
                 tool,
@@ -634,7 +634,10 @@ fn true_readings(spec: &Spec, opts: &SimOptions) -> Simulated {
     }
     if let Some((_, joints)) = &swept {
         for p in &mut calibration {
-            p.joint = p.id.parse::<usize>().ok().and_then(|i| joints.get(i.wrapping_sub(1)).copied());
+            p.joint =
+                p.id.parse::<usize>()
+                    .ok()
+                    .and_then(|i| joints.get(i.wrapping_sub(1)).map(|&j| j as u16));
         }
     }
     let validation = draw(
@@ -675,7 +678,7 @@ fn repeated_samples(spec: &Spec, loops: &Loops, records: &[PoseRecord], k: usize
                 out.push(PoseRecord {
                     q: q.as_slice().into(),
                     reading: noisy(block, &r.reading, rng),
-                    line,
+                    line: line as u32,
                     ..r.clone()
                 });
             }

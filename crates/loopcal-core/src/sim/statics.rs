@@ -161,7 +161,7 @@ pub fn campaign(spec: &Spec, opts: &SimOptions, layout: Layout, mut truth: Vec<f
             let line = calibration.len() + 2;
             calibration.push(PoseRecord {
                 id: (line - 1).to_compact_string(),
-                line,
+                line: line as u32,
                 q: q_read.as_slice().into(),
                 reading: Reading::new(values),
                 tool: 0,
@@ -180,7 +180,7 @@ pub fn campaign(spec: &Spec, opts: &SimOptions, layout: Layout, mut truth: Vec<f
             let p = p.map(|v| v + if opts.validation_noise { sigma_p * unit(rng) } else { 0.0 });
             PoseRecord {
                 id: (i + 1).to_compact_string(),
-                line: i + 2,
+                line: (i + 2) as u32,
                 q: q.into(),
                 reading: Reading::new(vec![p.x, p.y, p.z]),
                 tool: 0,
