@@ -226,7 +226,7 @@ pub fn index_of(path: &Path, parameters: Option<usize>) -> Result<(serde_json::V
 }
 
 /// Poses of errors.csv formatted per parallel work item.
-const ERROR_ROWS_CHUNK: usize = 4096;
+const ERROR_ROWS_CHUNK: usize = 2048;
 
 /// Writes `errors.csv` (see [`errors_csv`]) through a buffer, formatting blocks of rows in
 /// parallel, so that memory does not grow with the number of poses.
@@ -287,7 +287,9 @@ fn errors_csv(
     let nominal = o.layout.nominal();
     let mut rows = |name: &str, poses: &[PoseRecord]| -> std::io::Result<()> {
         let poses = closing_poses(&o.loops, poses);
-        for block in poses.chunks(8 * ERROR_ROWS_CHUNK) {
+        // One chunk per thread in flight: the text held at once stays about a MiB.
+        let per_block = rayon::current_num_threads().max(1) * ERROR_ROWS_CHUNK;
+        for block in poses.chunks(per_block) {
             let before = o.loops.pose_errors(&*o.model, &nominal, block);
             let after = o.loops.pose_errors(&*o.model, &o.estimate, block);
             let texts: Vec<String> = block

@@ -450,7 +450,8 @@ pub fn normal_quantile(p: f64) -> f64 {
 /// [`decimate`]; points on one pixel drawn once), and which it draws.
 pub fn normal_qq(title: &str, mut v: Vec<f64>) -> (String, Decimation) {
     v.retain(|x| x.is_finite());
-    v.sort_by(f64::total_cmp);
+    // Unstable is the same order (total_cmp ties only identical values) without a buffer.
+    v.sort_unstable_by(f64::total_cmp);
     let n = v.len();
     let drawn = decimate_by(n, MAX_QUANTILES, &[Box::new(|i| v[i].abs())]);
     let pts: Vec<(f64, f64)> = drawn

@@ -693,7 +693,8 @@ const RESIDUAL_POSES: usize = 1 << 16;
 fn residuals(d: &mut Doc, o: &Outcome, r: &ResultJson, poses: &[PoseRecord]) {
     d.section("sec-residuals");
     // A block of poses at a time: no second copy of the residuals while they are computed.
-    let mut v: Vec<f64> = Vec::new();
+    let rows = poses.iter().map(|p| o.loops.block(p).equations()).sum();
+    let mut v: Vec<f64> = Vec::with_capacity(rows);
     for block in poses.chunks(RESIDUAL_POSES) {
         v.extend(whitened_residuals(&*o.model, &o.loops, &o.estimate, block).iter());
     }
