@@ -589,7 +589,7 @@ fn under_a_huber_loss_it_downweights_the_planted_outliers_like_weighted() {
     assert!(il.solve.converged, "{}", il.solve.termination);
     let weights = &il.robust.as_ref().expect("robust fit").weights;
     for id in &sim.planted_outliers {
-        let i = sim.calibration.iter().position(|p| &p.id == id).unwrap();
+        let i = sim.calibration.iter().position(|p| p.id == id).unwrap();
         assert!(weights[i] < 0.2, "planted outlier {id} keeps weight {}", weights[i]);
     }
     let d = largest_difference(&w, &il);

@@ -4,7 +4,7 @@
 
 use std::path::Path;
 
-use loopcal_core::analysis::stats::ErrorStats;
+use loopcal_core::analysis::stats::closing_poses;
 use loopcal_core::calibrate::samples::average;
 use loopcal_core::calibrate::{calibrate, Outcome};
 use loopcal_core::campaign::{Campaign, PoseRecord};
@@ -85,7 +85,10 @@ pub fn calibrate_campaign(s: &setup::Setup, calib: &Campaign, valid: Option<&Cam
         progress.stage("writing result.json, calibrated.toml, errors.csv");
         // The poses as the calibration saw them: repeated samples averaged.
         let kinds: Vec<_> = s.spec.blocks.iter().map(|b| b.kind).collect();
-        let calib = average(&kinds, &calib.poses).0;
+        let calib = match o.repeated {
+            Some(_) => average(&kinds, &calib.poses).0,
+            None => std::borrow::Cow::Borrowed(&calib.poses[..]),
+        };
         let valid = valid.map(|v| average(&kinds, &v.poses).0);
         // The report (plots) is drawn while the other files are written.
         let (files, html) = rayon::join(
@@ -236,7 +239,7 @@ fn write_corrections_csv(path: &Path, s: &setup::Setup, corrected: &[PoseRecord]
 }
 
 /// Poses of errors.csv formatted per parallel work item.
-const ERROR_ROWS_CHUNK: usize = 4096;
+const ERROR_ROWS_CHUNK: usize = 2048;
 
 /// Writes `errors.csv` (see [`errors_csv`]) through a buffer, formatting blocks of rows in
 /// parallel, so that memory does not grow with the number of poses.
@@ -292,19 +295,23 @@ fn errors_csv(
         }
         t.push('\n');
     };
-    let mut rows = |name: &str, poses: &[PoseRecord], stats: &(ErrorStats, ErrorStats)| -> std::io::Result<()> {
-        let n = poses.len().min(stats.0.errors.len()).min(stats.1.errors.len());
-        // Blocks of chunks formatted in parallel, written in order.
-        for start in (0..n).step_by(8 * ERROR_ROWS_CHUNK) {
-            let end = (start + 8 * ERROR_ROWS_CHUNK).min(n);
-            let texts: Vec<String> = (start..end)
-                .step_by(ERROR_ROWS_CHUNK)
-                .collect::<Vec<_>>()
-                .into_par_iter()
-                .map(|c0| {
+    // The full errors are recomputed (the outcome keeps only their positions), a block
+    // of chunks at a time, and the chunks formatted in parallel and written in order.
+    let nominal = o.layout.nominal();
+    let mut rows = |name: &str, poses: &[PoseRecord]| -> std::io::Result<()> {
+        let poses = closing_poses(&o.loops, poses);
+        // One chunk per thread in flight: the text held at once stays about a MiB.
+        let per_block = rayon::current_num_threads().max(1) * ERROR_ROWS_CHUNK;
+        for block in poses.chunks(per_block) {
+            let before = o.loops.pose_errors(&*o.model, &nominal, block);
+            let after = o.loops.pose_errors(&*o.model, &o.estimate, block);
+            let texts: Vec<String> = block
+                .par_chunks(ERROR_ROWS_CHUNK)
+                .zip(before.par_chunks(ERROR_ROWS_CHUNK))
+                .zip(after.par_chunks(ERROR_ROWS_CHUNK))
+                .map(|((poses, before), after)| {
                     let mut t = String::new();
-                    let c1 = (c0 + ERROR_ROWS_CHUNK).min(end);
-                    for ((p, b), a) in poses[c0..c1].iter().zip(&stats.0.errors[c0..c1]).zip(&stats.1.errors[c0..c1]) {
+                    for ((p, b), a) in poses.iter().zip(before).zip(after) {
                         row(&mut t, name, p, b, a);
                     }
                     t
@@ -316,9 +323,9 @@ fn errors_csv(
         }
         Ok(())
     };
-    rows("calibration", calib, &o.calibration)?;
-    if let (Some(v), Some(st)) = (valid, &o.validation) {
-        rows("validation", v, st)?;
+    rows("calibration", calib)?;
+    if let (Some(v), Some(_)) = (valid, &o.validation) {
+        rows("validation", v)?;
     }
     Ok(())
 }

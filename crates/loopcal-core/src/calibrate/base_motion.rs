@@ -75,13 +75,13 @@ mod tests {
     }
 
     fn poses() -> Vec<PoseRecord> {
-        (0..20)
+        (0..20u32)
             .map(|i| {
-                let t = i as f64;
+                let t = f64::from(i);
                 PoseRecord {
-                    id: i.to_string(),
+                    id: i.to_string().into(),
                     line: i + 2,
-                    q: vec![(0.7 * t).sin() * 2.0, (1.3 * t).cos() * 1.5],
+                    q: vec![(0.7 * t).sin() * 2.0, (1.3 * t).cos() * 1.5].into(),
                     reading: crate::loops::Reading::none(),
                     tool: 0,
                     block: 0,

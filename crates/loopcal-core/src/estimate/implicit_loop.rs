@@ -160,7 +160,7 @@ fn rank_error(loops: &Loops, pose: &PoseRecord, rank: usize) -> Error {
     let b = loops.block(pose);
     let mut loc = Location::of(Source::Calibration);
     if pose.line > 0 {
-        loc = loc.line(pose.line);
+        loc = loc.line(pose.line());
     }
     Error::input(
         loc,
