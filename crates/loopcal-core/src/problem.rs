@@ -419,34 +419,50 @@ impl CalibrationProblem<'_> {
         let np = self.poses.len();
         let ws = self.model.workspace(phi);
         let ws = &*ws;
-        let own = fill.is_some();
-        let leaf = |c: usize| {
+        let leaves = np.div_ceil(QR_CHUNK);
+        // Each block's rows of `fill`, split up front so that blocks write their residuals
+        // in place (nothing per block is kept but the running sums).
+        let mut outs: Vec<Option<&mut [f64]>> = Vec::with_capacity(leaves);
+        match fill {
+            Some(mut rest) => {
+                for c in 0..leaves {
+                    let rows = self.offsets[((c + 1) * QR_CHUNK).min(np)] - self.offsets[c * QR_CHUNK];
+                    let (head, tail) = std::mem::take(&mut rest).split_at_mut(rows);
+                    outs.push(Some(head));
+                    rest = tail;
+                }
+            }
+            None => outs.resize_with(leaves, || None),
+        }
+        let leaf = |(c, out): (usize, Option<&mut [f64]>)| {
             let range = c * QR_CHUNK..((c + 1) * QR_CHUNK).min(np);
             let (r0, r1) = (self.offsets[range.start], self.offsets[range.end]);
-            let mut rl = vec![0.0; r1 - r0];
             let mut jl = DMatrix::zeros(r1 - r0, n);
-            self.evaluate_range(ws, range, &mut rl, Some(&mut jl));
-            let jt = jl.transpose();
-            let rows = if own { Some(&rl[..]) } else { r.map(|r| &r[r0..r1]) };
-            let jtr = rows.map_or_else(|| DVector::zeros(n), |rows| &jt * DVector::from_column_slice(rows));
-            (&jt * &jl, jtr, own.then_some((r0, rl)))
+            let jt_of = |jl: &DMatrix<f64>| jl.transpose();
+            let (jt, jtr) = match out {
+                Some(out) => {
+                    self.evaluate_range(ws, range, out, Some(&mut jl));
+                    let jt = jt_of(&jl);
+                    let jtr = &jt * DVector::from_column_slice(out);
+                    (jt, jtr)
+                }
+                None => {
+                    let mut rl = vec![0.0; r1 - r0];
+                    self.evaluate_range(ws, range, &mut rl, Some(&mut jl));
+                    let jt = jt_of(&jl);
+                    let jtr = r.map_or_else(|| DVector::zeros(n), |r| &jt * DVector::from_column_slice(&r[r0..r1]));
+                    (jt, jtr)
+                }
+            };
+            (&jt * &jl, jtr)
         };
-        let leaves = 0..np.div_ceil(QR_CHUNK);
-        let parts: Vec<_> = if !self.worth_parallel() {
-            leaves.map(leaf).collect()
+        let add = |(ga, ba): (DMatrix<f64>, DVector<f64>), (gb, bb): (DMatrix<f64>, DVector<f64>)| (ga + gb, ba + bb);
+        let zero = || (DMatrix::zeros(n, n), DVector::zeros(n));
+        if !self.worth_parallel() {
+            outs.into_iter().enumerate().map(leaf).fold(zero(), add)
         } else {
-            leaves.into_par_iter().map(leaf).collect()
-        };
-        let (mut gram, mut jtr) = (DMatrix::zeros(n, n), DVector::zeros(n));
-        let mut fill = fill;
-        for (g, b, rows) in parts {
-            gram += g;
-            jtr += b;
-            if let (Some(out), Some((r0, rl))) = (fill.as_deref_mut(), rows) {
-                out[r0..r0 + rl.len()].copy_from_slice(&rl);
-            }
+            outs.into_par_iter().enumerate().map(leaf).reduce(zero, add)
         }
-        (gram, jtr)
     }
 
     /// R and Q^T r from the normal equations `gram`, `jtr` (see [`Self::data_factor_at`]).
