@@ -10,6 +10,8 @@ pub enum Quantity {
     Angle,
     /// A dimensionless ratio (joint gain, unit-vector component).
     Ratio,
+    /// A joint compliance (rad per N m).
+    Compliance,
 }
 
 impl Quantity {
@@ -19,6 +21,7 @@ impl Quantity {
             Quantity::Length => "m",
             Quantity::Angle => "rad",
             Quantity::Ratio => "1",
+            Quantity::Compliance => "rad/(N m)",
         }
     }
 }
@@ -32,6 +35,8 @@ pub struct PerQuantity {
     pub angle: f64,
     /// For ratios.
     pub ratio: f64,
+    /// For compliances.
+    pub compliance: f64,
 }
 
 impl PerQuantity {
@@ -41,6 +46,7 @@ impl PerQuantity {
             Quantity::Length => self.length,
             Quantity::Angle => self.angle,
             Quantity::Ratio => self.ratio,
+            Quantity::Compliance => self.compliance,
         }
     }
 }

@@ -20,6 +20,7 @@ pub const PLAUSIBLE_MOVE: PerQuantity = PerQuantity {
     length: 0.005,
     angle: 0.02,
     ratio: 0.01,
+    compliance: 1e-4,
 };
 
 /// Whether the overall scale of lengths is observable. For a loop without a length
@@ -71,7 +72,7 @@ pub fn priors(layout: &Layout, free: &[usize], sigmas: (Option<f64>, Option<f64>
             let sigma = match p.quantity {
                 Quantity::Length => sigmas.0,
                 Quantity::Angle => sigmas.1,
-                Quantity::Ratio => None,
+                Quantity::Ratio | Quantity::Compliance => None,
             }?;
             Some(Prior {
                 index: k,

@@ -51,6 +51,8 @@ impl Priors {
             Quantity::Length => self.sigma_length,
             Quantity::Angle => self.sigma_angle,
             Quantity::Ratio => self.sigma_ratio,
+            // No class sigma: a compliance takes a per-parameter prior only.
+            Quantity::Compliance => None,
         }
     }
 

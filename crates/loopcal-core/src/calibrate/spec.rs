@@ -11,11 +11,13 @@ use crate::loops::{LoopKind, Noise};
 use crate::model::RobotModel;
 use crate::params::PerQuantity;
 
-/// Default bounds of [`Options::max_std`]: 10 mm, 0.01 rad (0.57 degrees), 0.05.
+/// Default bounds of [`Options::max_std`]: 10 mm, 0.01 rad (0.57 degrees), 0.05, and
+/// 1e-3 rad per N m.
 pub const DEFAULT_MAX_STD: PerQuantity = PerQuantity {
     length: 0.01,
     angle: 0.01,
     ratio: 0.05,
+    compliance: 1e-3,
 };
 
 /// Which parameters to estimate.

@@ -50,7 +50,7 @@ pub struct AcoOptions {
     /// Seed of every draw (`seed`).
     pub seed: u64,
     /// Half-widths of the search box by quantity (`bounds = { dl, dth, ratio }`: 5 mm,
-    /// 0.05 rad, 0.01).
+    /// 0.05 rad, 0.01; compliances 1e-4 rad per N m).
     pub bounds: PerQuantity,
 }
 
@@ -66,6 +66,7 @@ impl Default for AcoOptions {
                 length: 0.005,
                 angle: 0.05,
                 ratio: 0.01,
+                compliance: 1e-4,
             },
         }
     }

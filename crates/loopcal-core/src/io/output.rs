@@ -10,6 +10,7 @@ use crate::analysis::stats::ErrorStats;
 use crate::calibrate::{Outcome, Status};
 use crate::error::{Error, Location, Result};
 use crate::model::serial::SerialArm;
+use crate::model::termed_arm::TermedArm;
 use crate::model::urdf_arm::UrdfArm;
 use crate::model::{Frame6, RobotModel};
 use crate::params::Group;
@@ -378,6 +379,22 @@ fn write_robot(rt: &mut toml::Table, robot: &dyn RobotModel, urdf_file: Option<S
         toml::Value::Table(tb)
     };
     let any = robot.as_any();
+    if let Some(t) = any.downcast_ref::<TermedArm>() {
+        // The joint terms beside each row's geometry, then the arm itself.
+        if let Some(toml::Value::Array(joints)) = rt.get_mut("joints") {
+            for (term, j) in t.terms.iter().zip(joints.iter_mut()) {
+                if let toml::Value::Table(j) = j {
+                    if let Some([s, c]) = term.ecc {
+                        j.insert("ecc".into(), float_array(&[s / an, c / an]));
+                    }
+                    if let Some(k) = term.compliance {
+                        j.insert("compliance".into(), toml::Value::Float(k));
+                    }
+                }
+            }
+        }
+        return write_robot(rt, &t.arm, urdf_file, ls, an);
+    }
     let (base, tools, ids) = if let Some(arm) = any.downcast_ref::<SerialArm>() {
         if let Some(toml::Value::Array(joints)) = rt.get_mut("joints") {
             for (row, j) in arm.joints.iter().zip(joints.iter_mut()) {

@@ -21,10 +21,13 @@ pub mod chain;
 pub mod chain_pass;
 pub mod convert;
 pub mod frame;
+pub mod gravity;
+pub mod joint_terms;
 pub mod planar3;
 pub mod rebuild;
 pub mod robot;
 pub mod serial;
+pub mod termed_arm;
 pub mod urdf_arm;
 pub mod urdf_chain;
 

@@ -37,6 +37,8 @@ pub struct SimOptions {
     pub perturb_angle: f64,
     /// Std dev of the perturbation of gains.
     pub perturb_gain: f64,
+    /// Std dev of the perturbation of joint compliances (rad per N m).
+    pub perturb_compliance: f64,
     /// Names of the parameters to perturb (`None`: those `auto` identifies for these poses
     /// at the nominal model).
     pub perturb_only: Option<Vec<String>>,
@@ -140,6 +142,7 @@ impl Default for SimOptions {
             perturb_length: 1e-3,
             perturb_angle: 2e-3,
             perturb_gain: 1e-3,
+            perturb_compliance: 1e-5,
             perturb_only: None,
             validation_noise: false,
             noise_free: false,
@@ -216,6 +219,7 @@ fn perturbed_truth(spec: &Spec, layout: &Layout, opts: &SimOptions, rng: &mut dy
             Quantity::Length => opts.perturb_length,
             Quantity::Angle => opts.perturb_angle,
             Quantity::Ratio => opts.perturb_gain,
+            Quantity::Compliance => opts.perturb_compliance,
         };
         truth[k] += s * unit(rng);
     }

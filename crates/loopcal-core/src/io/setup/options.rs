@@ -170,6 +170,7 @@ pub(super) fn parse(
             .unwrap_or(DEFAULT_MAX_STD.length),
         angle: optional(identify.and_then(|i| i.max_std_angle), "identify.max_std_angle", units.angle)?.unwrap_or(DEFAULT_MAX_STD.angle),
         ratio: DEFAULT_MAX_STD.ratio,
+        compliance: DEFAULT_MAX_STD.compliance,
     };
     o.prior_length = optional(identify.and_then(|i| i.prior_length), "identify.prior_length", units.length)?;
     o.prior_angle = optional(identify.and_then(|i| i.prior_angle), "identify.prior_angle", units.angle)?;

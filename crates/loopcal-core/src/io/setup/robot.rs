@@ -10,7 +10,9 @@ use super::{finite, Units};
 use crate::error::{Error, Location, Result};
 use crate::io::toml_errors::read_text;
 use crate::io::urdf::parse_chain;
+use crate::model::gravity::PointMass;
 use crate::model::serial::{Convention, DhRow, SerialArm};
+use crate::model::termed_arm::{term_names, JointTerms, TermedArm};
 use crate::model::urdf_arm::UrdfArm;
 use crate::model::urdf_chain::UrdfJointKind;
 use crate::model::{Frame6, JointType, RobotModel};
@@ -34,6 +36,9 @@ pub(super) struct RawRobot {
     offsets: Option<Vec<f64>>,
     /// The planar arm's limits per angle.
     limits: Option<Vec<Vec<f64>>>,
+    /// Point masses for joint compliance (`[[robot.masses]]`).
+    #[serde(default)]
+    masses: Vec<RawMass>,
     /// `tool1`, `tool2`, ... (checked by name after parsing).
     #[serde(flatten)]
     other: toml::Table,
@@ -55,6 +60,20 @@ struct RawJoint {
     #[serde(default)]
     gain: f64,
     limits: Option<[f64; 2]>,
+    /// Gear ratio N of the eccentricity harmonic (default 1).
+    gear_ratio: Option<f64>,
+    /// Eccentricity amplitudes [s, c] (setup angle unit), as a calibrated setup writes them.
+    ecc: Option<[f64; 2]>,
+    /// Compliance (rad per N m), as a calibrated setup writes it.
+    compliance: Option<f64>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawMass {
+    link: i64,
+    mass: f64,
+    com: [f64; 3],
 }
 
 #[derive(Deserialize)]
@@ -133,6 +152,12 @@ pub(super) fn parse(raw: &RawRobot, units: &Units, markers: &[usize], extra: &[S
         }
     }
     let base = frame(&raw.base, "base", units, path)?;
+    if !raw.masses.is_empty() && (raw.urdf.is_some() || raw.model.is_some()) {
+        return Err(Error::input(
+            loc("robot.masses"),
+            "point masses (for `compliance{i}`) are supported on DH/MDH tables only",
+        ));
+    }
     match raw.model.as_deref() {
         Some("planar3") => return planar3(raw, base, units, markers, extra, path),
         Some(other) => {
@@ -241,6 +266,7 @@ pub(super) fn parse(raw: &RawRobot, units: &Units, markers: &[usize], extra: &[S
     let mut joints = Vec::new();
     let mut limits = Vec::new();
     let mut gains = Vec::new();
+    let mut terms = Vec::new();
     for (i, j) in raw.joints.iter().enumerate() {
         let f = |name: &str| format!("robot.joints[{}].{name}", i + 1);
         let joint_type = match j.kind.as_str() {
@@ -277,6 +303,7 @@ pub(super) fn parse(raw: &RawRobot, units: &Units, markers: &[usize], extra: &[S
             }
             None => default_limits(joint_type),
         };
+        terms.push(joint_terms(j, i, joint_type, units, path)?);
         joints.push(row);
         limits.push(lim);
     }
@@ -288,7 +315,9 @@ pub(super) fn parse(raw: &RawRobot, units: &Units, markers: &[usize], extra: &[S
         tool_ids: markers.to_vec(),
         gains: Vec::new(),
     };
-    check_extra(extra, &arm.extra_parameter_names(), path)?;
+    let mut allowed = arm.extra_parameter_names();
+    allowed.extend(term_names(arm.joints.len()));
+    check_extra(extra, &allowed, path)?;
     for e in extra {
         if let Some(j) = e.strip_prefix("gain").and_then(|s| s.parse::<usize>().ok()) {
             if !gains.contains(&(j - 1)) {
@@ -298,11 +327,112 @@ pub(super) fn parse(raw: &RawRobot, units: &Units, markers: &[usize], extra: &[S
     }
     gains.sort_unstable();
     arm.gains = gains;
-    Ok(Robot {
-        model: Box::new(arm),
-        limits,
-        urdf: None,
-    })
+    let masses = masses(&raw.masses, arm.joints.len(), units, path)?;
+    for (k, e) in extra.iter().enumerate() {
+        let field = loc(&format!("identify.extra[{}]", k + 1));
+        let (j, ecc) = if let Some(j) = e.strip_prefix("ecc").and_then(|s| s.split_once('.')) {
+            (j.0, true)
+        } else if let Some(j) = e.strip_prefix("compliance") {
+            (j, false)
+        } else {
+            continue;
+        };
+        // The name was checked against the allowed ones: j is 1 ... n.
+        let Some(j) = j.parse::<usize>().ok().and_then(|j| j.checked_sub(1)) else {
+            continue;
+        };
+        if arm.joints[j].joint_type == JointType::Prismatic {
+            return Err(Error::input(
+                field,
+                format!(
+                    "`{e}`: joint {} is prismatic; eccentricity and compliance are modelled for revolute joints only",
+                    j + 1
+                ),
+            ));
+        }
+        if ecc {
+            terms[j].ecc.get_or_insert([0.0; 2]);
+        } else {
+            if masses.is_empty() {
+                return Err(Error::input(
+                    field,
+                    format!("`{e}` needs the gravity torques of point masses: give `[[robot.masses]]` (robot.masses is empty)"),
+                ));
+            }
+            terms[j].compliance.get_or_insert(0.0);
+        }
+    }
+    if terms.iter().any(|t| t.compliance.is_some()) && masses.is_empty() {
+        return Err(Error::input(
+            loc("robot.masses"),
+            "a joint has a `compliance` but [[robot.masses]] is empty (its gravity torques need the masses)",
+        ));
+    }
+    let model: Box<dyn RobotModel> = if terms.iter().any(|t| t.ecc.is_some() || t.compliance.is_some()) {
+        Box::new(TermedArm { arm, terms, masses })
+    } else {
+        Box::new(arm)
+    };
+    Ok(Robot { model, limits, urdf: None })
+}
+
+/// A joint's `gear_ratio`, `ecc` and `compliance` keys (row `i`, 0-based), checked.
+fn joint_terms(j: &RawJoint, i: usize, joint_type: JointType, units: &Units, path: &Path) -> Result<JointTerms> {
+    let f = |name: &str| format!("robot.joints[{}].{name}", i + 1);
+    let mut t = JointTerms::default();
+    if let Some(n) = j.gear_ratio {
+        if !(n.is_finite() && n > 0.0) {
+            return Err(Error::input(
+                Location::file(path).field(f("gear_ratio")),
+                format!("must be a finite number > 0, got {n}"),
+            ));
+        }
+        t.gear_ratio = n;
+    }
+    if let Some([s, c]) = j.ecc {
+        t.ecc = Some([finite(path, &f("ecc"), s)? * units.angle, finite(path, &f("ecc"), c)? * units.angle]);
+    }
+    if let Some(k) = j.compliance {
+        t.compliance = Some(finite(path, &f("compliance"), k)?);
+    }
+    if joint_type == JointType::Prismatic && (t.ecc.is_some() || t.compliance.is_some()) {
+        return Err(Error::input(
+            Location::file(path).field(f("ecc")),
+            "eccentricity and compliance are modelled for revolute joints only",
+        ));
+    }
+    Ok(t)
+}
+
+/// `[[robot.masses]]` of an arm of `n` joints, checked (`com` in the setup's length unit).
+fn masses(raw: &[RawMass], n: usize, units: &Units, path: &Path) -> Result<Vec<PointMass>> {
+    let mut out = Vec::new();
+    for (k, m) in raw.iter().enumerate() {
+        let f = |name: &str| format!("robot.masses[{}].{name}", k + 1);
+        if m.link < 0 || m.link as usize > n {
+            return Err(Error::input(
+                Location::file(path).field(f("link")),
+                format!("link {} does not exist (0 = base, 1 ... {n})", m.link),
+            ));
+        }
+        let mass = finite(path, &f("mass"), m.mass)?;
+        if mass < 0.0 {
+            return Err(Error::input(
+                Location::file(path).field(f("mass")),
+                format!("must be at least 0 kg, got {mass}"),
+            ));
+        }
+        let mut com = [0.0; 3];
+        for (o, &x) in com.iter_mut().zip(&m.com) {
+            *o = finite(path, &f("com"), x)? * units.length;
+        }
+        out.push(PointMass {
+            link: m.link as usize,
+            mass,
+            com: com.into(),
+        });
+    }
+    Ok(out)
 }
 
 /// Three numbers of a planar arm's list field, in the unit `scale`, checked.

@@ -1,0 +1,137 @@
+//! A DH/MDH arm with non-geometric joint terms (gear eccentricity `ecc{i}.s`, `ecc{i}.c`
+//! and compliance `compliance{i}`, after the arm's own `gain{i}`): the robot description
+//! that builds a [`JointTermsModel`] around the arm's chain.
+
+use std::sync::Arc;
+
+use super::gravity::PointMass;
+use super::joint_terms::{Compliance, Eccentricity, JointTermsModel};
+use super::serial::SerialArm;
+use super::{JointType, Kinematics, RobotModel};
+use crate::params::{Group, Layout, Quantity};
+
+/// Per-joint terms of a [`TermedArm`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct JointTerms {
+    /// Gear ratio N of the eccentricity harmonic (default 1).
+    pub gear_ratio: f64,
+    /// Eccentricity amplitudes (sine, cosine; rad), when the joint has the term.
+    pub ecc: Option<[f64; 2]>,
+    /// Compliance (rad per N m), when the joint has the term.
+    pub compliance: Option<f64>,
+}
+
+impl Default for JointTerms {
+    fn default() -> Self {
+        JointTerms {
+            gear_ratio: 1.0,
+            ecc: None,
+            compliance: None,
+        }
+    }
+}
+
+/// A serial arm with eccentricity and compliance terms and the point masses that load it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TermedArm {
+    /// The geometric arm (its gains included).
+    pub arm: SerialArm,
+    /// One entry per joint.
+    pub terms: Vec<JointTerms>,
+    /// Point masses (`[[robot.masses]]`) for the gravity torques.
+    pub masses: Vec<PointMass>,
+}
+
+/// Names of the terms a DH/MDH arm of `n` joints can add beyond its gains.
+pub fn term_names(n: usize) -> Vec<String> {
+    (1..=n)
+        .flat_map(|j| [format!("ecc{j}.s"), format!("ecc{j}.c"), format!("compliance{j}")])
+        .collect()
+}
+
+impl TermedArm {
+    /// The decorated model and its layout: the arm's (base, joints, tools, gains), then per
+    /// joint with the terms `ecc{i}.s`, `ecc{i}.c`, then `compliance{i}`.
+    pub fn model(&self) -> (JointTermsModel, Layout) {
+        let (mut chain, mut layout) = self.arm.chain();
+        let mut ecc = Vec::new();
+        let mut compliance = Vec::new();
+        for (j, t) in self.terms.iter().enumerate() {
+            if let Some([s, c]) = t.ecc {
+                ecc.push(Eccentricity {
+                    joint: j,
+                    ratio: t.gear_ratio,
+                    s: layout.push(format!("ecc{}.s", j + 1), s, Quantity::Angle, Group::Extra),
+                    c: layout.push(format!("ecc{}.c", j + 1), c, Quantity::Angle, Group::Extra),
+                });
+            }
+        }
+        for (j, t) in self.terms.iter().enumerate() {
+            if let Some(k) = t.compliance {
+                compliance.push(Compliance {
+                    joint: j,
+                    index: layout.push(format!("compliance{}", j + 1), k, Quantity::Compliance, Group::Extra),
+                });
+            }
+        }
+        chain.num_params = layout.len();
+        let gravity = (!compliance.is_empty()).then(|| (self.arm.clone(), self.masses.clone()));
+        let model = JointTermsModel {
+            inner: Arc::new(chain),
+            ecc,
+            compliance,
+            gravity,
+        };
+        (model, layout)
+    }
+}
+
+impl RobotModel for TermedArm {
+    fn build(&self) -> (Arc<dyn Kinematics>, Layout) {
+        let (model, layout) = self.model();
+        (Arc::new(model), layout)
+    }
+    fn joint_types(&self) -> Vec<JointType> {
+        self.arm.joint_types()
+    }
+    fn joint_columns(&self) -> Vec<String> {
+        self.arm.joint_columns()
+    }
+    fn offset_name(&self, joint: usize) -> String {
+        self.arm.offset_name(joint)
+    }
+    fn extra_parameter_names(&self) -> Vec<String> {
+        let mut names = self.arm.extra_parameter_names();
+        names.extend(term_names(self.arm.joints.len()));
+        names
+    }
+    fn with_values(&self, layout: &Layout, values: &[f64]) -> Box<dyn RobotModel> {
+        let arm = self.arm.with_values(layout, values);
+        let arm = arm
+            .as_any()
+            .downcast_ref::<SerialArm>()
+            .expect("a serial arm's values give a serial arm")
+            .clone();
+        let v = |name: String, old: f64| layout.index_of(&name).map_or(old, |k| values[k]);
+        let mut terms = self.terms.clone();
+        for (j, t) in terms.iter_mut().enumerate() {
+            if let Some([s, c]) = t.ecc {
+                t.ecc = Some([v(format!("ecc{}.s", j + 1), s), v(format!("ecc{}.c", j + 1), c)]);
+            }
+            if let Some(k) = t.compliance {
+                t.compliance = Some(v(format!("compliance{}", j + 1), k));
+            }
+        }
+        Box::new(TermedArm {
+            arm,
+            terms,
+            masses: self.masses.clone(),
+        })
+    }
+    fn clone_box(&self) -> Box<dyn RobotModel> {
+        Box::new(self.clone())
+    }
+    fn as_any(&self) -> &dyn std::any::Any {
+        self
+    }
+}

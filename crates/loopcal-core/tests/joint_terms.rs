@@ -1,0 +1,346 @@
+//! Non-geometric joint terms (issue 10, seed 000 section 2.1): gear eccentricity
+//! `ecc{i}.s`, `ecc{i}.c` (harmonic N = `gear_ratio`) and joint compliance `compliance{i}`
+//! (gravity torques of `[[robot.masses]]`) on the PUMA 560 with a laser tracker. The
+//! decorated model's derivatives against central differences, the gravity torques against
+//! the derivative of the potential energy, recovery of planted terms within 3 standard
+//! errors with a lower validation error than a fit without them, `calibrated.toml`'s
+//! round trip, and bad input refused with the field named.
+
+mod support;
+
+use loopcal_core::calibrate::Outcome;
+use loopcal_core::io::setup::{self, Setup};
+use loopcal_core::model::gravity::{torques, PointMass, STANDARD_GRAVITY};
+use loopcal_core::model::serial::SerialArm;
+use loopcal_core::model::termed_arm::TermedArm;
+use loopcal_core::model::{Frame6, FrameDerivatives, Kinematics};
+use loopcal_core::sim::{simulate, SimOptions};
+use nalgebra::Vector3;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use support::{run, setup_file};
+
+/// The upper-arm mass of these tests: 8 kg on link 2 (DH link 2 is the upper arm), 0.2 m
+/// along it, and a 3 kg forearm load.
+const MASSES: &str = "[[robot.masses]]\nlink = 2\nmass = 8.0\ncom = [-0.2, 0.0, 0.05]\n\
+                      [[robot.masses]]\nlink = 3\nmass = 3.0\ncom = [0.0, 0.0, 0.25]\n";
+
+/// The PUMA setup text with `extra` named in `[identify] extra`, joint 3's `gear_ratio`
+/// (if any) and `tail` appended.
+fn puma_text(extra: &[&str], ratio3: Option<&str>, tail: &str) -> String {
+    let path = setup_file("puma560_dh.toml");
+    let mut text = std::fs::read_to_string(&path).unwrap();
+    let names: Vec<String> = extra.iter().map(|e| format!("\"{e}\"")).collect();
+    text = text.replace(
+        "parameters = \"auto\"",
+        &format!("parameters = \"auto\"\nextra = [{}]", names.join(", ")),
+    );
+    if let Some(n) = ratio3 {
+        let lim = "limits = [-3.926990817, 0.7853981634]";
+        assert!(text.contains(lim));
+        text = text.replace(lim, &format!("{lim}\ngear_ratio = {n}"));
+    }
+    text + "\n" + tail
+}
+
+fn puma(extra: &[&str], ratio3: Option<&str>, tail: &str) -> Setup {
+    let path = setup_file("puma560_dh.toml");
+    setup::parse(&puma_text(extra, ratio3, tail), &path).unwrap_or_else(|e| panic!("setup parses: {e}"))
+}
+
+fn refused(extra: &[&str], ratio3: Option<&str>, tail: &str) -> String {
+    let path = setup_file("puma560_dh.toml");
+    match setup::parse(&puma_text(extra, ratio3, tail), &path) {
+        Ok(_) => panic!("accepted: {extra:?} {ratio3:?} {tail}"),
+        Err(e) => e.to_string(),
+    }
+}
+
+fn termed(s: &Setup) -> TermedArm {
+    s.spec
+        .robot
+        .as_any()
+        .downcast_ref::<TermedArm>()
+        .expect("a DH arm with joint terms")
+        .clone()
+}
+
+/// The decorated model's analytic derivatives in every parameter and reading against
+/// central differences, at random parameters (terms large enough to matter) and readings.
+#[test]
+fn derivatives_match_central_differences() {
+    let s = puma(
+        &[
+            "gain2",
+            "ecc2.s",
+            "ecc2.c",
+            "ecc3.s",
+            "ecc3.c",
+            "compliance2",
+            "compliance3",
+            "compliance5",
+        ],
+        Some("2.0"),
+        &format!("{MASSES}[[robot.masses]]\nlink = 6\nmass = 2.0\ncom = [0.02, 0.01, 0.1]\n"),
+    );
+    let (model, layout) = s.spec.robot.build();
+    let mut rng = ChaCha8Rng::seed_from_u64(10);
+    for _ in 0..10 {
+        let mut phi = layout.nominal();
+        for (k, p) in layout.params.iter().enumerate() {
+            phi[k] += match p.name.as_str() {
+                n if n.starts_with("compliance") => rng.random_range(-2e-3..2e-3),
+                n if n.starts_with("ecc") || n.starts_with("gain") => rng.random_range(-0.05..0.05),
+                _ => rng.random_range(-0.01..0.01),
+            };
+        }
+        let q: Vec<f64> = (0..6).map(|_| rng.random_range(-2.0..2.0)).collect();
+        let ws = model.workspace(&phi);
+        let mut d = FrameDerivatives::for_model(&*model);
+        ws.derivatives(&q, 0, &mut d);
+        assert!((d.frame.to_homogeneous() - ws.frame(&q, 0).to_homogeneous()).norm() < 1e-12);
+        let h = 1e-6;
+        let fd = |pa: &[f64], pb: &[f64], qa: &[f64], qb: &[f64]| {
+            let (ta, tb) = (model.tool_frame(pa, qa, 0), model.tool_frame(pb, qb, 0));
+            (
+                (ta.translation.vector - tb.translation.vector) / (2.0 * h),
+                (ta.rotation * tb.rotation.inverse()).scaled_axis() / (2.0 * h),
+            )
+        };
+        for k in 0..layout.len() {
+            let (mut a, mut b) = (phi.clone(), phi.clone());
+            a[k] += h;
+            b[k] -= h;
+            let (dp, dw) = fd(&a, &b, &q, &q);
+            let name = &layout.params[k].name;
+            assert!((dp - d.dp_dphi[k]).norm() < 1e-7, "{name}: {dp} vs {}", d.dp_dphi[k]);
+            assert!((dw - d.dw_dphi[k]).norm() < 1e-7, "{name} rotation");
+            if name.starts_with("ecc") || name.starts_with("compliance") {
+                assert!(d.dp_dphi[k].norm() > 1e-3, "{name} moves the tool");
+            }
+        }
+        for j in 0..6 {
+            let (mut a, mut b) = (q.clone(), q.clone());
+            a[j] += h;
+            b[j] -= h;
+            let (dp, dw) = fd(&phi, &phi, &a, &b);
+            assert!((dp - d.dp_dq[j]).norm() < 1e-7, "q{}: {dp} vs {}", j + 1, d.dp_dq[j]);
+            assert!((dw - d.dw_dq[j]).norm() < 1e-7, "q{} rotation", j + 1);
+        }
+    }
+}
+
+/// Potential energy sum m g z of the masses, each placed by the first `link` joints of the
+/// arm (a truncated DH chain whose tool is the centre of mass): independent of the link
+/// frames of `gravity.rs`.
+fn potential(arm: &SerialArm, masses: &[PointMass], q: &[f64]) -> f64 {
+    masses
+        .iter()
+        .map(|m| {
+            let z = if m.link == 0 {
+                m.com.z
+            } else {
+                let part = SerialArm {
+                    joints: arm.joints[..m.link].to_vec(),
+                    base: Frame6::default(),
+                    tools: vec![Frame6 {
+                        xyz: m.com.into(),
+                        rpy: [0.0; 3],
+                    }],
+                    tool_ids: vec![1],
+                    gains: Vec::new(),
+                    ..arm.clone()
+                };
+                support::fk(&part, &q[..m.link]).translation.z
+            };
+            m.mass * STANDARD_GRAVITY * z
+        })
+        .sum()
+}
+
+/// tau_i = -dV/dq_i (the generalised gravity force), and d tau / dq against central
+/// differences of tau; a mass on the base loads no joint; DH and MDH.
+#[test]
+fn gravity_torques_are_minus_the_gradient_of_the_potential() {
+    let s = puma(&["compliance2"], None, MASSES);
+    let mut arms = vec![termed(&s).arm];
+    let mdh = loopcal_core::model::convert::change_convention(&arms[0], loopcal_core::model::serial::Convention::Mdh);
+    arms.push(mdh.expect("the PUMA converts to MDH"));
+    let mut rng = ChaCha8Rng::seed_from_u64(4);
+    for arm in &arms {
+        let mut masses = termed(&s).masses;
+        masses.push(PointMass {
+            link: 0,
+            mass: 50.0,
+            com: Vector3::new(0.3, 0.1, 0.2),
+        });
+        masses.push(PointMass {
+            link: 6,
+            mass: 1.5,
+            com: Vector3::new(0.01, 0.02, 0.1),
+        });
+        let mut loaded: f64 = 0.0;
+        for _ in 0..10 {
+            let q: Vec<f64> = (0..6).map(|_| rng.random_range(-2.5..2.5)).collect();
+            let (tau, dtau) = torques(arm, &masses, &q);
+            let h = 1e-5;
+            for i in 0..6 {
+                let (mut a, mut b) = (q.clone(), q.clone());
+                a[i] += h;
+                b[i] -= h;
+                let fd = -(potential(arm, &masses, &a) - potential(arm, &masses, &b)) / (2.0 * h);
+                assert!(
+                    (fd - tau[i]).abs() < 1e-6 * (1.0 + fd.abs()),
+                    "{:?} tau{}: {} vs {fd}",
+                    arm.convention,
+                    i + 1,
+                    tau[i]
+                );
+                let (ta, tb) = (torques(arm, &masses, &a).0, torques(arm, &masses, &b).0);
+                for j in 0..6 {
+                    let fd = (ta[j] - tb[j]) / (2.0 * h);
+                    assert!(
+                        (fd - dtau[(j, i)]).abs() < 1e-5,
+                        "dtau{}/dq{}: {} vs {fd}",
+                        j + 1,
+                        i + 1,
+                        dtau[(j, i)]
+                    );
+                }
+            }
+            loaded = loaded.max(tau[1].abs());
+        }
+        assert!(loaded > 10.0, "the upper-arm mass loads joint 2: {loaded} N m");
+    }
+}
+
+/// Largest |estimate - truth| / std over `names`, printing each.
+fn z_of(o: &Outcome, truth: &[(String, f64)], names: &[&str]) -> f64 {
+    names
+        .iter()
+        .map(|n| {
+            let k = o.layout.index_of(n).unwrap_or_else(|| panic!("no {n}"));
+            assert!(
+                o.free.contains(&k),
+                "{n} is estimated (unidentifiable: {:?})",
+                support::unidentifiable(o)
+            );
+            let t = truth.iter().find(|t| t.0 == *n).unwrap().1;
+            let z = (o.estimate[k] - t) / o.std[k];
+            eprintln!(
+                "{n}: truth {t:.4e}, estimate {:.4e}, std {:.2e}, z {z:+.2}",
+                o.estimate[k], o.std[k]
+            );
+            z.abs()
+        })
+        .fold(0.0, f64::max)
+}
+
+/// Simulates a campaign of `with` (the truth of `planted` replacing drawn values), fits it
+/// with and without the terms, checks recovery within 3 std and that validation improves.
+fn recovers(with: &Setup, planted: &[(&str, f64)], seed: u64) -> (f64, f64, Outcome) {
+    let truth: Vec<(String, f64)> = planted.iter().map(|(n, v)| (n.to_string(), *v)).collect();
+    let opts = SimOptions {
+        poses: 100,
+        validation_poses: 100,
+        seed,
+        truth: truth.clone(),
+        ..Default::default()
+    };
+    let sim = simulate(&with.spec, &opts);
+    for (n, v) in &truth {
+        assert_eq!(sim.truth[sim.layout.index_of(n).unwrap()], *v, "{n} planted");
+    }
+    let o = run(with, &sim);
+    let names: Vec<&str> = planted.iter().map(|p| p.0).collect();
+    let z = z_of(&o, &truth, &names);
+    assert!(z < 3.0, "recovered within 3 std: worst z {z:.2}");
+    let plain = puma(&[], None, "");
+    let without = run(&plain, &sim);
+    let (v_with, v_without) = (o.validation.as_ref().unwrap().1.rms, without.validation.as_ref().unwrap().1.rms);
+    eprintln!("validation RMS: with the terms {v_with:.3e} m, without {v_without:.3e} m");
+    assert!(v_with < 0.5 * v_without, "{v_with:e} vs {v_without:e}");
+    (v_with, v_without, o)
+}
+
+#[test]
+fn planted_eccentricity_is_recovered_gear_ratios_1_and_2() {
+    let s = puma(&["ecc2.s", "ecc2.c", "ecc3.s", "ecc3.c"], Some("2"), "");
+    let t = termed(&s);
+    assert_eq!((t.terms[1].gear_ratio, t.terms[2].gear_ratio), (1.0, 2.0));
+    recovers(&s, &[("ecc2.s", 5e-4), ("ecc2.c", -3e-4), ("ecc3.s", -4e-4), ("ecc3.c", 5e-4)], 21);
+}
+
+#[test]
+fn planted_compliance_is_recovered() {
+    let s = puma(&["compliance2", "compliance3"], None, MASSES);
+    recovers(&s, &[("compliance2", 2e-5), ("compliance3", 3e-5)], 22);
+}
+
+/// `calibrated.toml` carries the identified terms (and the gear ratio and masses) and
+/// reloads to the same model.
+#[test]
+fn calibrated_toml_round_trips_the_terms() {
+    let s = puma(&["ecc3.s", "ecc3.c", "compliance2"], Some("2"), MASSES);
+    let planted = [("ecc3.s", 4e-4), ("ecc3.c", -2e-4), ("compliance2", 2e-5)];
+    let truth: Vec<(String, f64)> = planted.iter().map(|(n, v)| (n.to_string(), *v)).collect();
+    let sim = simulate(
+        &s.spec,
+        &SimOptions {
+            poses: 60,
+            seed: 5,
+            truth,
+            ..Default::default()
+        },
+    );
+    let o = run(&s, &sim);
+    let dir = std::env::temp_dir().join("loopcal-joint-terms-round-trip");
+    let text = loopcal_core::io::output::calibrated_toml(&s, &o, &dir);
+    let back = setup::parse(&text, &dir.join("calibrated.toml")).unwrap_or_else(|e| panic!("reloads: {e}\n{text}"));
+    let t = termed(&back);
+    assert_eq!(t.terms[2].gear_ratio, 2.0);
+    assert_eq!(t.masses, termed(&s).masses);
+    let (model, layout) = back.spec.robot.build();
+    for (n, _) in planted {
+        let k = layout.index_of(n).unwrap();
+        let ko = o.layout.index_of(n).unwrap();
+        assert!(
+            (layout.params[k].nominal - o.estimate[ko]).abs() <= 1e-12 * o.estimate[ko].abs().max(1e-12),
+            "{n}"
+        );
+    }
+    // The reload is the calibrated description exactly; against the fitted model it differs
+    // only by the gravity torques now taken at the calibrated geometry (documented).
+    let (cal, cal_layout) = o.robot.build();
+    let q = [0.3, 0.8, -1.1, 0.4, 0.6, -0.2];
+    let p = |m: &dyn Kinematics, phi: &[f64]| m.tool_frame(phi, &q, 0).translation.vector;
+    let reloaded = p(&*model, &layout.nominal());
+    let exact = (reloaded - p(&*cal, &cal_layout.nominal())).norm();
+    let fitted = (reloaded - p(&*o.model, &o.estimate)).norm();
+    eprintln!("reloaded model vs calibrated description: {exact:.3e} m, vs the fitted model {fitted:.3e} m");
+    assert!(exact < 1e-9 && fitted < 1e-5, "{exact:e} m, {fitted:e} m");
+}
+
+#[test]
+fn bad_input_is_refused_naming_the_field() {
+    let e = refused(&["compliance2"], None, "");
+    assert!(e.contains("identify.extra[1]") && e.contains("robot.masses"), "{e}");
+    for bad in ["0.0", "-2.0", "nan", "inf"] {
+        let e = refused(&["ecc3.s"], Some(bad), "");
+        assert!(e.contains("robot.joints[3].gear_ratio") && e.contains("> 0"), "{bad}: {e}");
+    }
+    let e = refused(&["ecc7.s"], None, "");
+    assert!(e.contains("identify.extra[1]") && e.contains("ecc7.s"), "{e}");
+    let e = refused(
+        &["compliance2"],
+        None,
+        "[[robot.masses]]\nlink = 7\nmass = 1.0\ncom = [0.0, 0.0, 0.0]\n",
+    );
+    assert!(e.contains("robot.masses[1].link"), "{e}");
+    let e = refused(
+        &["compliance2"],
+        None,
+        "[[robot.masses]]\nlink = 2\nmass = -1.0\ncom = [0.0, 0.0, 0.0]\n",
+    );
+    assert!(e.contains("robot.masses[1].mass"), "{e}");
+}
