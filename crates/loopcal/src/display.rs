@@ -8,5 +8,6 @@ pub fn show_std(v: f64, q: Quantity) -> String {
         Quantity::Length => format!("{:.3e} mm", v * 1e3),
         Quantity::Angle => format!("{:.3e} °", v.to_degrees()),
         Quantity::Ratio => format!("{v:.3e}"),
+        Quantity::Compliance => format!("{v:.3e} rad/(N m)"),
     }
 }

@@ -31,6 +31,7 @@ fn show(v: f64, q: Quantity) -> String {
         Quantity::Length => format!("{:.6} mm", v * 1e3),
         Quantity::Angle => format!("{:.6} °", v.to_degrees()),
         Quantity::Ratio => format!("{v:.3e}"),
+        Quantity::Compliance => format!("{v:.3e} rad/(N m)"),
     }
 }
 
@@ -748,6 +749,7 @@ fn colony_history(d: &mut Doc, o: &Outcome, t: &loopcal_core::estimate::Trace, s
             Quantity::Length => (1e3, "mm"),
             Quantity::Angle => (1.0, "rad"),
             Quantity::Ratio => (1.0, "1"),
+            Quantity::Compliance => (1.0, "rad/(N m)"),
         };
         let v: Vec<f64> = t.params.iter().map(|x| x[c] * scale).collect();
         grid += &plots::history(&p.name, unit, &v);

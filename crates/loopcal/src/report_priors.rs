@@ -27,6 +27,7 @@ fn value(v: f64, q: Quantity) -> String {
         Quantity::Length => format!("{:.6} mm", v * 1e3),
         Quantity::Angle => format!("{:.6} °", v.to_degrees()),
         Quantity::Ratio => format!("{v:.6e}"),
+        Quantity::Compliance => format!("{v:.6e} rad/(N m)"),
     }
 }
 
