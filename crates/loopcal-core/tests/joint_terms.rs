@@ -344,3 +344,30 @@ fn bad_input_is_refused_naming_the_field() {
     );
     assert!(e.contains("robot.masses[1].mass"), "{e}");
 }
+
+/// The errors-in-variables estimators see the terms through the model: with joint noise,
+/// `weighted` and `implicit-loop` recover planted eccentricity and compliance within 3 std.
+#[test]
+fn errors_in_variables_estimators_recover_the_terms() {
+    let planted = [("ecc3.s", 4e-4), ("ecc3.c", -3e-4), ("compliance2", 2e-5)];
+    let truth: Vec<(String, f64)> = planted.iter().map(|(n, v)| (n.to_string(), *v)).collect();
+    let names: Vec<&str> = planted.iter().map(|p| p.0).collect();
+    for estimator in ["weighted", "implicit-loop"] {
+        let text = puma_text(&["ecc3.s", "ecc3.c", "compliance2"], Some("2"), MASSES).replace("joint_sigma = 0.0", "joint_sigma = 2.0e-5")
+            + &format!("\n[method]\nestimator = \"{estimator}\"\n");
+        let s = setup::parse(&text, &setup_file("puma560_dh.toml")).unwrap_or_else(|e| panic!("{e}"));
+        let sim = simulate(
+            &s.spec,
+            &SimOptions {
+                poses: 100,
+                seed: 8,
+                truth: truth.clone(),
+                ..Default::default()
+            },
+        );
+        let o = run(&s, &sim);
+        assert_eq!(o.estimator, estimator);
+        let z = z_of(&o, &truth, &names);
+        assert!(z < 3.0, "{estimator}: worst z {z:.2}");
+    }
+}
