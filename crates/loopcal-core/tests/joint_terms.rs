@@ -371,3 +371,29 @@ fn errors_in_variables_estimators_recover_the_terms() {
         assert!(z < 3.0, "{estimator}: worst z {z:.2}");
     }
 }
+
+/// Circle point analysis rebuilds plain tables only: with the terms it is refused, naming
+/// the estimator field and the terms, not misread.
+#[test]
+fn circle_point_analysis_refuses_the_terms() {
+    let text = puma_text(&["ecc3.s", "ecc3.c"], None, "") + "\n[method]\nestimator = \"cpa\"\n";
+    let err = match setup::parse(&text, &setup_file("puma560_dh.toml")) {
+        Err(e) => e.to_string(),
+        Ok(s) => {
+            let sim = simulate(
+                &s.spec,
+                &SimOptions {
+                    poses: 60,
+                    seed: 2,
+                    ..Default::default()
+                },
+            );
+            let c = loopcal_core::campaign::Campaign::of(sim.calibration);
+            match loopcal_core::calibrate::calibrate(&s.spec, &c, None) {
+                Err(e) => e.to_string(),
+                Ok(_) => panic!("cpa accepted eccentricity terms"),
+            }
+        }
+    };
+    assert!(err.contains("method.estimator") && err.contains("eccentricity"), "{err}");
+}

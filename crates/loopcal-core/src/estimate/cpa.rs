@@ -309,7 +309,7 @@ pub fn derive(input: &DeriveInput) -> Result<Derived> {
     let Some(nominal) = Rebuildable::of(input.robot) else {
         return Err(Error::input(
             setup.field("method.estimator"),
-            "circle point analysis derives a DH or MDH table or a URDF chain's joint origins: give the robot as `[[robot.joints]]` or `urdf = ...`",
+            Rebuildable::refusal(input.robot, "circle point analysis"),
         ));
     };
     if input.loops.blocks.len() != 1 || input.poses.iter().any(|p| point_of(input, p).is_none()) {

@@ -259,7 +259,7 @@ pub fn derive(input: &DeriveInput) -> Result<Derived> {
     let Some(nominal) = Rebuildable::of(input.robot) else {
         return Err(Error::input(
             setup.field("method.estimator"),
-            "the Jacobian measurement method derives a DH or MDH table or a URDF chain's joint origins: give the robot as `[[robot.joints]]` or `urdf = ...`",
+            Rebuildable::refusal(input.robot, "the Jacobian measurement method"),
         ));
     };
     let kind = input.loops.blocks[0].kind.name();

@@ -30,6 +30,19 @@ impl<'a> Rebuildable<'a> {
             .or_else(|| any.downcast_ref::<UrdfArm>().map(Rebuildable::Urdf))
     }
 
+    /// Why `robot` is not rebuildable, for an estimator's refusal (`what` derives it).
+    pub fn refusal(robot: &dyn RobotModel, what: &str) -> String {
+        if robot.as_any().is::<super::termed_arm::TermedArm>() {
+            format!(
+                "{what} does not model gear eccentricity or joint compliance: leave `ecc{{i}}.*` and `compliance{{i}}` out of `[identify] extra` (and the joint rows' `ecc`, `compliance` keys), or use a least-squares estimator"
+            )
+        } else {
+            format!(
+                "{what} derives a DH or MDH table or a URDF chain's joint origins: give the robot as `[[robot.joints]]` or `urdf = ...`"
+            )
+        }
+    }
+
     /// Joint types, base to tip.
     pub fn joint_types(&self) -> Vec<JointType> {
         match self {
