@@ -409,10 +409,10 @@ fn refine<P: LeastSquares + ?Sized>(
     diag: &mut DVector<f64>,
     delta: f64,
     opts: &LmOptions,
+    r_trial: &mut DVector<f64>,
 ) -> bool {
     let mut prev = if st.last_step.is_finite() { st.last_step } else { delta };
     let max_cost = st.cost * (1.0 + REFINE_COST_TOL);
-    let mut r_trial = DVector::<f64>::zeros(st.r.len());
     for _ in 0..REFINE_STEPS {
         if st.iterations >= opts.max_iterations || st.cost == 0.0 || st.cost.sqrt() <= opts.zero_residual {
             return false;
@@ -432,7 +432,7 @@ fn refine<P: LeastSquares + ?Sized>(
         }
         let x_trial = &st.x + &step.p;
         st.evaluations += 1;
-        if !problem.residuals(&x_trial, &mut r_trial) {
+        if !problem.residuals(&x_trial, r_trial) {
             return false;
         }
         let trial_cost = r_trial.norm_squared();
@@ -440,7 +440,7 @@ fn refine<P: LeastSquares + ?Sized>(
             return false;
         }
         st.x = x_trial;
-        std::mem::swap(&mut st.r, &mut r_trial);
+        std::mem::swap(&mut st.r, r_trial);
         st.cost = trial_cost;
         st.history.push(trial_cost);
         prev = pnorm;
@@ -493,8 +493,9 @@ pub fn levenberg_marquardt<P: LeastSquares + ?Sized>(problem: &P, x0: &DVector<f
     let mut par = opts.initial_damping.max(0.0);
     let mut delta = 0.0;
     // Converged terminations go through the Gauss–Newton refinement first.
-    let done = |mut st: State, jac: &mut DMatrix<f64>, diag: &mut DVector<f64>, delta: f64, t: Termination| {
-        let t = if refine(problem, &mut st, jac, diag, delta, opts) {
+    // The main loop's trial buffer is lent to the refinement (no third residual vector).
+    let done = |mut st: State, jac: &mut DMatrix<f64>, diag: &mut DVector<f64>, delta: f64, t: Termination, r_trial: &mut DVector<f64>| {
+        let t = if refine(problem, &mut st, jac, diag, delta, opts, r_trial) {
             Termination::Step
         } else {
             t
@@ -513,7 +514,7 @@ pub fn levenberg_marquardt<P: LeastSquares + ?Sized>(problem: &P, x0: &DVector<f
             return finish(st, Termination::NonFinite);
         };
         if gmax <= opts.gtol {
-            return done(st, &mut jac, &mut diag, delta, Termination::Gradient);
+            return done(st, &mut jac, &mut diag, delta, Termination::Gradient, &mut r_trial);
         }
         let rnorm = st.cost.sqrt();
         let mut xnorm = st.x.component_mul(&diag).norm();
@@ -530,7 +531,7 @@ pub fn levenberg_marquardt<P: LeastSquares + ?Sized>(problem: &P, x0: &DVector<f
         // Inner loop: find an acceptable step inside the trust region.
         loop {
             let Some((new_par, step)) = lm_parameter(&rfac, &qtr, &diag, delta, par) else {
-                return done(st, &mut jac, &mut diag, delta, Termination::NoFurtherReduction);
+                return done(st, &mut jac, &mut diag, delta, Termination::NoFurtherReduction, &mut r_trial);
             };
             par = new_par;
             let p = step.p;
@@ -584,18 +585,18 @@ pub fn levenberg_marquardt<P: LeastSquares + ?Sized>(problem: &P, x0: &DVector<f
                 xnorm = st.x.component_mul(&diag).norm();
             }
             if actred.abs() <= opts.ftol && prered <= opts.ftol && ratio <= 2.0 {
-                return done(st, &mut jac, &mut diag, delta, Termination::Cost);
+                return done(st, &mut jac, &mut diag, delta, Termination::Cost, &mut r_trial);
             }
             if accepted && pnorm <= opts.xtol * (xnorm + opts.xtol) {
                 return finish(st, Termination::Step);
             }
             if !accepted && par == 0.0 && prered <= REFINE_PRERED {
                 // A Gauss–Newton step whose predicted gain is below the cost's rounding.
-                return done(st, &mut jac, &mut diag, delta, Termination::NoFurtherReduction);
+                return done(st, &mut jac, &mut diag, delta, Termination::NoFurtherReduction, &mut r_trial);
             }
             let noise = actred.abs() <= eps && prered <= eps && ratio <= 2.0;
             if noise || prered == 0.0 || delta <= eps * xnorm || delta < f64::MIN_POSITIVE {
-                return done(st, &mut jac, &mut diag, delta, Termination::NoFurtherReduction);
+                return done(st, &mut jac, &mut diag, delta, Termination::NoFurtherReduction, &mut r_trial);
             }
             if accepted {
                 break;

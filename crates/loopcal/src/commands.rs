@@ -77,7 +77,11 @@ pub fn calibrate_campaign(s: &setup::Setup, calib: &Campaign, valid: Option<&Cam
         .chain(valid.iter().flat_map(|v| v.warnings.iter()))
         .cloned()
         .collect();
-    let o = calibrate(&s.spec, calib, valid).map_err(|e| s.locate(e))?;
+    let mut o = calibrate(&s.spec, calib, valid).map_err(|e| s.locate(e))?;
+    // No output file reads the solver's residual vector (the report recomputes the plain
+    // whitened residuals a block at a time): released before the files are written (24 MB
+    // at a million position poses).
+    o.solve.residuals = nalgebra::DVector::zeros(0);
     warnings.extend(o.warnings.iter().cloned());
     let r = output::result_json(&o);
     if let Some(out) = out {

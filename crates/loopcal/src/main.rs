@@ -204,7 +204,23 @@ enum Command {
     },
 }
 
+/// glibc's allocator raises its mmap threshold to the size of each large block freed, so
+/// that the next ones come from the heap, which does not shrink: a million-pose run's
+/// transient buffers (tens of MB each) then pile up in the resident set. A fixed threshold
+/// keeps every block of a megabyte or more mapped on its own and returned when freed.
+#[cfg(all(target_os = "linux", target_env = "gnu"))]
+fn large_blocks_mapped() {
+    // SAFETY: mallopt only sets an allocator parameter; called before any other thread.
+    unsafe {
+        libc::mallopt(libc::M_MMAP_THRESHOLD, 1 << 20);
+    }
+}
+
+#[cfg(not(all(target_os = "linux", target_env = "gnu")))]
+fn large_blocks_mapped() {}
+
 fn main() -> ExitCode {
+    large_blocks_mapped();
     let cli = Cli::parse();
     let quiet = cli.quiet;
     let result = match cli.command {

@@ -5,29 +5,11 @@
 //! readings cannot be corrected exits 2 naming it.
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
 
 use tempfile::TempDir;
 
-fn run(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_loopcal"))
-        .args(args)
-        .output()
-        .expect("run loopcal")
-}
-
-fn describe(o: &Output) -> String {
-    format!(
-        "status {:?}\n{}\n{}",
-        o.status.code(),
-        String::from_utf8_lossy(&o.stdout),
-        String::from_utf8_lossy(&o.stderr)
-    )
-}
-
-fn s(p: &Path) -> &str {
-    p.to_str().expect("utf-8 path")
-}
+mod support;
+use support::{describe, run, s};
 
 /// A CSV file as its header and rows of cells.
 fn csv(path: &Path) -> (Vec<String>, Vec<Vec<String>>) {

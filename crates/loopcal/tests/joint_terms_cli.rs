@@ -3,30 +3,12 @@
 //! `calibrated.toml`, which calibrates again; bad terms exit 2 naming file and field.
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
 
 use serde_json::Value;
 use tempfile::TempDir;
 
-fn run(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_loopcal"))
-        .args(args)
-        .output()
-        .expect("run loopcal")
-}
-
-fn describe(o: &Output) -> String {
-    format!(
-        "status {:?}\n{}\n{}",
-        o.status.code(),
-        String::from_utf8_lossy(&o.stdout),
-        String::from_utf8_lossy(&o.stderr)
-    )
-}
-
-fn s(p: &Path) -> &str {
-    p.to_str().expect("utf-8 path")
-}
+mod support;
+use support::{describe, run, s};
 
 const MASS: &str = "\n[[robot.masses]]\nlink = 2\nmass = 8.0\ncom = [-0.2, 0.0, 0.05]\n";
 

@@ -2,17 +2,13 @@
 //! the `outliers` of result.json, the report's section, and the bad inputs of each.
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::Output;
 
 use serde_json::Value;
 use tempfile::TempDir;
 
-fn run(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_loopcal"))
-        .args(args)
-        .output()
-        .expect("run loopcal")
-}
+mod support;
+use support::run;
 
 fn describe(o: &Output) -> String {
     format!(

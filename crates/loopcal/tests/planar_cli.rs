@@ -4,17 +4,13 @@
 //! inverse kinematics, and each bad input (exit 2, the file and field or line named).
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::Output;
 
 use serde_json::Value;
 use tempfile::TempDir;
 
-fn run(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_loopcal"))
-        .args(args)
-        .output()
-        .expect("run loopcal")
-}
+mod support;
+use support::run;
 
 fn describe(o: &Output) -> String {
     format!(

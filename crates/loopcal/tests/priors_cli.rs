@@ -3,30 +3,12 @@
 //! far each estimate moved, to result.json and the report; a bad prior exits 2.
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
 
 use serde_json::Value;
 use tempfile::TempDir;
 
-fn run(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_loopcal"))
-        .args(args)
-        .output()
-        .expect("run loopcal")
-}
-
-fn describe(o: &Output) -> String {
-    format!(
-        "status {:?}\n{}\n{}",
-        o.status.code(),
-        String::from_utf8_lossy(&o.stdout),
-        String::from_utf8_lossy(&o.stderr)
-    )
-}
-
-fn s(p: &Path) -> &str {
-    p.to_str().expect("utf-8 path")
-}
+mod support;
+use support::{describe, run, s};
 
 /// A simulated PUMA campaign in `tmp/sim`, its setup with `priors` appended.
 fn campaign(tmp: &TempDir, priors: &str) -> PathBuf {
