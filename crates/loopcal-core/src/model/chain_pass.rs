@@ -1,4 +1,4 @@
-//! The per-pose passes of a [`Chain`] at fixed parameter values: forward kinematics and
+//! The per-pose passes of a chain (`super::chain`) at fixed parameter values: forward kinematics and
 //! the screw-form derivatives of `chain.rs`, on a running frame (R, t) kept as a rotation
 //! matrix and a translation.
 //!
@@ -11,7 +11,7 @@
 
 use nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, UnitQuaternion, Vector3};
 
-use super::chain::{Chain, Motion};
+use super::element::{Element, Motion};
 use super::FrameDerivatives;
 
 /// How a step moves the running frame.
@@ -61,11 +61,11 @@ pub struct CompiledChain<'a> {
 }
 
 impl<'a> CompiledChain<'a> {
-    /// Compiles tool `tool` of `chain` at parameter values `phi`.
-    pub fn new(chain: &'a Chain, phi: &[f64], tool: usize) -> Self {
+    /// Compiles a chain's `elements` (body, then tool) at parameter values `phi`.
+    pub fn new(elements: impl Iterator<Item = &'a Element>, phi: &[f64]) -> Self {
         let mut steps: Vec<Step> = Vec::new();
         let mut records = Vec::new();
-        for e in chain.elements(tool) {
+        for e in elements {
             let has_derivatives = !e.params.is_empty() || e.joint.is_some();
             if !has_derivatives || matches!(e.motion, Motion::Fixed(_)) {
                 // Fold into the previous fixed step when there is one.

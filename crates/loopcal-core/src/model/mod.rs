@@ -20,6 +20,7 @@ pub mod axes_urdf;
 pub mod chain;
 pub mod chain_pass;
 pub mod convert;
+pub mod element;
 pub mod frame;
 pub mod gravity;
 pub mod joint_terms;
