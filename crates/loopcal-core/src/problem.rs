@@ -434,26 +434,20 @@ impl CalibrationProblem<'_> {
             }
             None => outs.resize_with(leaves, || None),
         }
+        let fills = outs.iter().any(Option::is_some);
         let leaf = |(c, out): (usize, Option<&mut [f64]>)| {
             let range = c * QR_CHUNK..((c + 1) * QR_CHUNK).min(np);
             let (r0, r1) = (self.offsets[range.start], self.offsets[range.end]);
+            let mut local = Vec::new();
+            let rows = out.unwrap_or_else(|| {
+                local.resize(r1 - r0, 0.0);
+                &mut local[..]
+            });
             let mut jl = DMatrix::zeros(r1 - r0, n);
-            let jt_of = |jl: &DMatrix<f64>| jl.transpose();
-            let (jt, jtr) = match out {
-                Some(out) => {
-                    self.evaluate_range(ws, range, out, Some(&mut jl));
-                    let jt = jt_of(&jl);
-                    let jtr = &jt * DVector::from_column_slice(out);
-                    (jt, jtr)
-                }
-                None => {
-                    let mut rl = vec![0.0; r1 - r0];
-                    self.evaluate_range(ws, range, &mut rl, Some(&mut jl));
-                    let jt = jt_of(&jl);
-                    let jtr = r.map_or_else(|| DVector::zeros(n), |r| &jt * DVector::from_column_slice(&r[r0..r1]));
-                    (jt, jtr)
-                }
-            };
+            self.evaluate_range(ws, range, rows, Some(&mut jl));
+            let jt = jl.transpose();
+            let residuals = if fills { Some(&rows[..]) } else { r.map(|r| &r[r0..r1]) };
+            let jtr = residuals.map_or_else(|| DVector::zeros(n), |v| &jt * DVector::from_column_slice(v));
             (&jt * &jl, jtr)
         };
         let add = |(ga, ba): (DMatrix<f64>, DVector<f64>), (gb, bb): (DMatrix<f64>, DVector<f64>)| (ga + gb, ba + bb);
@@ -497,8 +491,12 @@ impl CalibrationProblem<'_> {
     pub fn gram_root_at(&self, phi: &[f64]) -> DMatrix<f64> {
         let n = self.free.len();
         let (gram, _) = self.normal_equations(phi, None, None);
-        let d: Vec<f64> = (0..n).map(|k| gram[(k, k)].sqrt()).collect();
-        let unit = |k: usize| if d[k] > 0.0 && d[k].is_finite() { d[k] } else { 1.0 };
+        // Column norms; a column without effect (or not finite) scales by 1, then by 0.
+        let d: Vec<f64> = (0..n)
+            .map(|k| gram[(k, k)].sqrt())
+            .map(|v| if v > 0.0 && v.is_finite() { v } else { 0.0 })
+            .collect();
+        let unit = |k: usize| if d[k] > 0.0 { d[k] } else { 1.0 };
         let scaled = DMatrix::from_fn(n, n, |i, j| gram[(i, j)] / (unit(i) * unit(j)));
         let eig = scaled.symmetric_eigen();
         let mut root = eig.eigenvectors.transpose();
@@ -506,7 +504,7 @@ impl CalibrationProblem<'_> {
             root.row_mut(i).scale_mut(l.max(0.0).sqrt());
         }
         for (k, &dk) in d.iter().enumerate() {
-            root.column_mut(k).scale_mut(if dk > 0.0 && dk.is_finite() { dk } else { 0.0 });
+            root.column_mut(k).scale_mut(dk);
         }
         root
     }

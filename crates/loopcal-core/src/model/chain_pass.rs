@@ -39,8 +39,6 @@ struct Step {
     cos_sin: (f64, f64),
     /// The reading's joint and its factor 1 + phi_g.
     joint: Option<(usize, f64)>,
-    /// Whether the step has derivatives (its world axis and origin are recorded).
-    recorded: bool,
 }
 
 /// What a recorded step's derivatives add to: its parameters, its reading and gain.
@@ -69,11 +67,7 @@ impl<'a> CompiledChain<'a> {
             let has_derivatives = !e.params.is_empty() || e.joint.is_some();
             if !has_derivatives || matches!(e.motion, Motion::Fixed(_)) {
                 // Fold into the previous fixed step when there is one.
-                let amount = match e.motion {
-                    Motion::Fixed(_) => 0.0,
-                    _ => e.amount(phi, &[]),
-                };
-                let (m, v) = fixed_parts(&e.transform(amount));
+                let (m, v) = fixed_parts(&e.transform(e.fixed_amount(phi)));
                 if let Some(Step {
                     motion: Move::Fixed(pm, pv),
                     ..
@@ -87,12 +81,12 @@ impl<'a> CompiledChain<'a> {
                         base: 0.0,
                         cos_sin: (1.0, 0.0),
                         joint: None,
-                        recorded: false,
                     });
                 }
                 continue;
             }
-            let base = e.constant + e.params.iter().map(|&k| phi[k]).sum::<f64>();
+            let base = e.fixed_amount(phi);
+            let joint = e.reading_scale(phi);
             let motion = match &e.motion {
                 Motion::Rotate(a) => axis_index(a).map_or(Move::Rotate(a.into_inner()), Move::RotateAxis),
                 Motion::Translate(a) => axis_index(a).map_or(Move::Translate(a.into_inner()), Move::TranslateAxis),
@@ -103,13 +97,12 @@ impl<'a> CompiledChain<'a> {
                 motion,
                 base,
                 cos_sin: (c, s),
-                joint: e.joint.map(|j| (j, 1.0 + e.gain.map_or(0.0, |g| phi[g]))),
-                recorded: true,
+                joint,
             });
             records.push(Record {
                 rotation: matches!(e.motion, Motion::Rotate(_)),
                 params: &e.params,
-                joint: e.joint.map(|j| (j, 1.0 + e.gain.map_or(0.0, |g| phi[g]), e.gain)),
+                joint: joint.map(|(j, scale)| (j, scale, e.gain)),
             });
         }
         CompiledChain { steps, records }
@@ -132,12 +125,13 @@ impl<'a> CompiledChain<'a> {
         axes.clear();
         let (mut r, mut t) = (Matrix3::identity(), Vector3::zeros());
         for s in &self.steps {
-            if s.recorded {
-                let w = match &s.motion {
-                    Move::RotateAxis(k) | Move::TranslateAxis(k) => r.column(*k).into_owned(),
-                    Move::Rotate(a) | Move::Translate(a) => r * a,
-                    Move::Fixed(..) => Vector3::zeros(),
-                };
+            // Every step but the folded constant ones has derivatives (a record).
+            let w = match &s.motion {
+                Move::RotateAxis(k) | Move::TranslateAxis(k) => Some(r.column(*k).into_owned()),
+                Move::Rotate(a) | Move::Translate(a) => Some(r * a),
+                Move::Fixed(..) => None,
+            };
+            if let Some(w) = w {
                 axes.push((w, t));
             }
             s.apply(q, &mut r, &mut t);

@@ -60,15 +60,25 @@ impl Element {
     /// The element's amount for parameter values `phi` and readings `q`.
     #[inline]
     pub fn amount(&self, phi: &[f64], q: &[f64]) -> f64 {
+        let mut v = self.fixed_amount(phi);
+        if let Some((j, scale)) = self.reading_scale(phi) {
+            v += scale * q[j];
+        }
+        v
+    }
+    /// The part of the amount that does not depend on a reading: c_e + sum of its parameters.
+    #[inline]
+    pub fn fixed_amount(&self, phi: &[f64]) -> f64 {
         let mut v = self.constant;
         for &p in &self.params {
             v += phi[p];
         }
-        if let Some(j) = self.joint {
-            let g = self.gain.map_or(0.0, |g| phi[g]);
-            v += (1.0 + g) * q[j];
-        }
         v
+    }
+    /// The joint whose reading enters the amount and its factor 1 + phi_g.
+    #[inline]
+    pub fn reading_scale(&self, phi: &[f64]) -> Option<(usize, f64)> {
+        self.joint.map(|j| (j, 1.0 + self.gain.map_or(0.0, |g| phi[g])))
     }
     /// The transform for amount `v`.
     #[inline]
