@@ -76,6 +76,30 @@ struct GramCache {
     jtr: DVector<f64>,
 }
 
+/// One fold's share of the normal equations ([`CalibrationProblem::fold_normal_equations`]).
+#[derive(Debug, Clone)]
+pub struct FoldSums {
+    /// J_f^T J_f (free x free).
+    pub gram: DMatrix<f64>,
+    /// J_f^T r_f.
+    pub jtr: DVector<f64>,
+    /// r_f^T r_f.
+    pub rtr: f64,
+    /// Rows of the fold.
+    pub rows: usize,
+}
+
+impl FoldSums {
+    fn zeros(n: usize) -> Self {
+        FoldSums {
+            gram: DMatrix::zeros(n, n),
+            jtr: DVector::zeros(n),
+            rtr: 0.0,
+            rows: 0,
+        }
+    }
+}
+
 /// A hash of the bits of `r` (which residual vector a cached J^T r belongs to).
 fn fingerprint(r: &[f64]) -> u64 {
     r.iter().fold(0xcbf2_9ce4_8422_2325u64, |h, v| {
@@ -456,6 +480,59 @@ impl CalibrationProblem<'_> {
             outs.into_iter().enumerate().map(leaf).fold(zero(), add)
         } else {
             outs.into_par_iter().enumerate().map(leaf).reduce(zero, add)
+        }
+    }
+
+    /// The normal equations of the poses' rows at `phi` split into folds: for each fold f,
+    /// (J_f^T J_f, J_f^T r_f, r_f^T r_f, rows) over the poses `fold(i) == f` (the pieces of
+    /// k-fold cross-validation, [`crate::calibrate::cross_validation`]). One pass over the
+    /// poses, block by block; a pose's rows carry the problem's weights.
+    pub fn fold_normal_equations(&self, phi: &[f64], folds: usize, fold: &(dyn Fn(usize) -> usize + Sync)) -> Vec<FoldSums> {
+        let n = self.free.len();
+        let np = self.poses.len();
+        let ws = self.model.workspace(phi);
+        let ws = &*ws;
+        let zero = || vec![FoldSums::zeros(n); folds];
+        let leaf = |c: usize| {
+            let range = c * QR_CHUNK..((c + 1) * QR_CHUNK).min(np);
+            let (r0, r1) = (self.offsets[range.start], self.offsets[range.end]);
+            let mut rl = vec![0.0; r1 - r0];
+            let mut jl = DMatrix::zeros(r1 - r0, n);
+            self.evaluate_range(ws, range.clone(), &mut rl, Some(&mut jl));
+            let mut sums = zero();
+            for (f, s) in sums.iter_mut().enumerate() {
+                let rows: Vec<usize> = range
+                    .clone()
+                    .filter(|&i| fold(i) == f)
+                    .flat_map(|i| self.offsets[i] - r0..self.offsets[i + 1] - r0)
+                    .collect();
+                if rows.is_empty() {
+                    continue;
+                }
+                let jf = jl.select_rows(rows.iter());
+                let rf = DVector::from_iterator(rows.len(), rows.iter().map(|&k| rl[k]));
+                let jt = jf.transpose();
+                s.gram += &jt * &jf;
+                s.jtr += &jt * &rf;
+                s.rtr += rf.norm_squared();
+                s.rows += rows.len();
+            }
+            sums
+        };
+        let add = |mut a: Vec<FoldSums>, b: Vec<FoldSums>| {
+            for (x, y) in a.iter_mut().zip(b) {
+                x.gram += y.gram;
+                x.jtr += y.jtr;
+                x.rtr += y.rtr;
+                x.rows += y.rows;
+            }
+            a
+        };
+        let leaves = np.div_ceil(QR_CHUNK);
+        if !self.worth_parallel() {
+            (0..leaves).map(leaf).fold(zero(), add)
+        } else {
+            (0..leaves).into_par_iter().map(leaf).reduce(zero, add)
         }
     }
 

@@ -12,6 +12,7 @@ use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicUsize, Ordering};
 
 use fuzzing::{config, scratch};
+use loopcal_core::calibrate::spec::SelectionMethod;
 use loopcal_core::calibrate::{calibrate, Outcome};
 use loopcal_core::campaign::{Campaign, PoseRecord};
 use loopcal_core::io::setup::{self, Setup};
@@ -104,14 +105,20 @@ fn round_trip(text: &str, seed: u64, dir: &Path) -> Result<(), TestCaseError> {
     let s0 = setup::parse(text, &dir.join("in.toml")).map_err(|e| TestCaseError::fail(e.to_string()))?;
     let sim = campaign_of(&s0, seed);
     campaign::write(&s0, &sim, dir).map_err(|e| TestCaseError::fail(e.to_string()))?;
-    let s = setup::load(&dir.join("setup.toml")).map_err(|e| TestCaseError::fail(e.to_string()))?;
+    let mut s = setup::load(&dir.join("setup.toml")).map_err(|e| TestCaseError::fail(e.to_string()))?;
+    // The second fit starts from values fitted to these same data, which a
+    // cross-validation would take for knowledge independent of them (the held-out poses
+    // already informed them) and so keep nearly everything at them: both fits choose by
+    // the noise bound, the same rule on the same data.
+    s.spec.options.selection_method = SelectionMethod::NoiseBound;
     let (calib, valid) = s.load_data().map_err(|e| TestCaseError::fail(e.to_string()))?;
     let valid = valid.expect("validation data");
     let o = fit(&s, &calib, &valid)?;
     prop_assert!(o.solve.converged, "first fit did not converge");
     let out = dir.join("out");
     output::write_calibrated_toml(&s, &o, &out).map_err(|e| TestCaseError::fail(e.to_string()))?;
-    let back = setup::load(&out.join("calibrated.toml")).map_err(|e| TestCaseError::fail(format!("calibrated.toml: {e}")))?;
+    let mut back = setup::load(&out.join("calibrated.toml")).map_err(|e| TestCaseError::fail(format!("calibrated.toml: {e}")))?;
+    back.spec.options.selection_method = SelectionMethod::NoiseBound;
     // Read back: every robot parameter's start value is the estimate (printed in the
     // shortest form that parses back, then divided by the unit: one rounding).
     let (calib2, valid2) = back.load_data().map_err(|e| TestCaseError::fail(e.to_string()))?;

@@ -46,9 +46,12 @@ fn joint_offsets_do_at_least_as_well_as_published() {
     assert!(v <= 4.23, "validation {v}");
 }
 
+/// `auto` with `selection = "noise-bound"` at the stated 0.5 mm: the set that happens to
+/// score best on the validation session (it exists only for stated sigmas of about
+/// 0.45-0.75 mm; see the data-driven test below).
 #[test]
-fn auto_model_beats_the_published_full_placement_model_on_validation() {
-    let (s, o) = run("auto");
+fn noise_bound_auto_model_beats_the_published_full_placement_model_on_validation() {
+    let (s, o) = run("noise_bound");
     let (t, v) = mm(&o);
     eprintln!("auto: {} parameters, {t:.3} / {v:.3} mm", o.free.len());
     assert!(v <= 3.07, "validation {v} mm (published best 3.07)");
@@ -75,4 +78,37 @@ fn auto_model_beats_the_published_full_placement_model_on_validation() {
     let from_model = o.model.tool_frame(&o.estimate, &q, 0);
     assert!((from_urdf.translation.vector - from_model.translation.vector).norm() < 1e-9);
     assert_eq!(u.chain.joints.len(), chain.joints.len());
+}
+
+/// `auto` chooses its set from the training data alone (`selection = "data"`, k-fold
+/// cross-validation): the same set for any stated sigma from 0.2 to 2 mm. The figures
+/// are guards of what it gives, not the target: within the training session the
+/// cross-validation predicts about 2.9 mm (norm) for its set, but the validation session
+/// reaches wrist angles the training never did (arm_6_joint down to -1.18 rad where the
+/// training has -0.13), and there its error is larger.
+#[test]
+fn data_driven_auto_chooses_one_set_for_any_stated_sigma() {
+    let path = support::data("real/tiago-qualisys").join("setup_auto.toml");
+    let base = setup::load(&path).expect("setup");
+    let (train, valid) = base.load_data().expect("data");
+    let valid = valid.expect("validation data");
+    let mut chosen: Option<Vec<String>> = None;
+    for sigma in [2e-4, 5e-4, 1e-3, 2e-3] {
+        let mut s = base.clone();
+        s.spec.blocks[0].noise.sigma = sigma;
+        let o = calibrate(&s.spec, &train, Some(&valid)).expect("calibrates");
+        assert!(o.solve.converged);
+        let sel = o.selection.as_ref().expect("a data-driven selection");
+        assert_eq!(sel.sets[sel.chosen].free, o.free);
+        assert!(sel.sets.len() > 3, "candidates {}", sel.sets.len());
+        let mut names: Vec<String> = o.free.iter().map(|&k| o.layout.params[k].name.clone()).collect();
+        names.sort();
+        let (t, v) = mm(&o);
+        eprintln!("sigma {sigma}: {} parameters, {t:.3} / {v:.3} mm", o.free.len());
+        assert!(t <= 2.0 && v <= 4.75, "training {t}, validation {v}");
+        match &chosen {
+            None => chosen = Some(names),
+            Some(c) => assert_eq!(c, &names, "sigma {sigma}"),
+        }
+    }
 }

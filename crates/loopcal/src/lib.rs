@@ -18,4 +18,5 @@ pub mod plots;
 pub mod progress;
 pub mod report;
 pub mod report_priors;
+pub mod report_selection;
 pub mod study;

@@ -516,6 +516,11 @@ fn parameters(d: &mut Doc, o: &Outcome) {
     }
     d.h += "</table>\n";
     d.h += &crate::report_priors::table(&o.priors);
+    if let Some((text, svg, caption)) = crate::report_selection::section(o) {
+        d.h += &text;
+        let fig = d.figure("fig-selection", &svg, &caption);
+        d.h += &fig;
+    }
     screw_axes(d, o);
 }
 

@@ -32,6 +32,10 @@ fn calibration_reports_its_stages_in_order() {
     let expected = [
         "registering the instrument".to_string(),
         "identifying".into(),
+        format!(
+            "choosing the parameters by 10-fold cross-validation ({} candidate sets)",
+            done.outcome.selection.as_ref().map_or(0, |s| s.sets.len())
+        ),
         format!("solving ({} parameters)", done.outcome.free.len()),
         format!("covariance (solved in {} iterations)", done.result.iterations),
         "scoring".into(),

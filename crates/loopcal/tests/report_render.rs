@@ -20,11 +20,11 @@ use tempfile::TempDir;
 
 /// SVG figures in the PUMA 560 report: per-pose errors (calibration, validation), the
 /// standardised residuals (outliers), one error-against-joint plot per joint (6),
-/// correlation heat map, singular values, convergence, residual histogram and normal
-/// probability plot.
-const PUMA_SVGS: usize = 2 + 1 + 6 + 1 + 2 + 2;
+/// the cross-validation curve of the parameter selection, correlation heat map, singular
+/// values, convergence, residual histogram and normal probability plot.
+const PUMA_SVGS: usize = 2 + 1 + 6 + 1 + 1 + 2 + 2;
 /// Numbered figures (the six joint plots are one figure).
-const PUMA_FIGURES: usize = 9;
+const PUMA_FIGURES: usize = 10;
 
 const SVG_NS: &str = "xmlns=\"http://www.w3.org/2000/svg\"";
 
@@ -172,7 +172,7 @@ fn report_is_self_contained_with_expected_figures_and_numbers() {
     let strong = text_of_id(&html, "strong-correlations").unwrap();
     assert!(strong.contains("alpha5") && strong.contains("d5"), "strong pairs: {strong}");
     // The other new figures.
-    for id in ["fig-joint-errors", "fig-residual-qq", "fig-residual-histogram"] {
+    for id in ["fig-joint-errors", "fig-residual-qq", "fig-residual-histogram", "fig-selection"] {
         assert!(html.contains(&format!("<figure id=\"{id}\">")), "figure {id}");
     }
     for j in 1..=6 {

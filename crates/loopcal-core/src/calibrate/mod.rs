@@ -7,6 +7,8 @@
 //! files and reports read.
 
 pub mod base_motion;
+pub mod cross_validation;
+pub mod data_selection;
 pub mod diagnostics;
 pub mod gauge;
 pub mod guards;
@@ -125,6 +127,11 @@ pub struct Outcome {
     /// The user's priors on the estimated (and the prior-fixed) parameters, with how far
     /// each estimate moved against its prior (seed 000, section 5).
     pub priors: Vec<priors::PriorRow>,
+    /// How the data chose the parameter set (`auto` with `selection = "data"`), when there
+    /// was a choice.
+    pub selection: Option<data_selection::SelectionReport>,
+    /// How `auto` chose its set ("data" or "noise-bound"); `None` for other selections.
+    pub selection_method: Option<&'static str>,
 }
 
 impl Outcome {
@@ -217,6 +224,8 @@ struct Solved {
     outliers: outliers::Outliers,
     /// What the solve did that the user should know (a lifted start).
     notes: Vec<String>,
+    /// How the data chose the parameter set, when they did.
+    selection: Option<data_selection::SelectionReport>,
 }
 
 /// The closed-form answer of a derived estimator (`cpa`, `jacobian`): the derived values
@@ -279,12 +288,12 @@ fn take_derived(spec: &Spec, prepared: &prepare::Prepared, poses: &[PoseRecord],
         derived: Some(d),
         outliers,
         notes: Vec::new(),
+        selection: None,
     })
 }
 
 /// Pre-fit (or derived start), identify, guards and the iterative solve.
 fn solve_iteratively(spec: &Spec, prepared: &prepare::Prepared, poses: &[PoseRecord], derived: Option<Derived>) -> Result<Solved> {
-    let data_loc = Location::of(Source::Calibration);
     let (model, layout, loops) = (&*prepared.model, &prepared.layout, &prepared.loops);
     // Nominal values, with the parameters a zero prior sigma fixes at their prior means.
     let mut phi = layout.nominal();
@@ -319,12 +328,31 @@ fn solve_iteratively(spec: &Spec, prepared: &prepare::Prepared, poses: &[PoseRec
     // Identifiability is judged off any singular point of the parametrisation (a
     // derivative-free estimator keeps its nominal start).
     let judged_at = model.regular_point(&start);
-    let (free, unidentifiable) = identify(&spec.options, model, loops, layout, poses, &judged_at, &cand)?;
-    // Unidentifiable parameters stay at their nominal values (their stage-1 moves are
-    // absorbed by the parameters they combine with, which the solve below re-fits).
-    for u in &unidentifiable {
-        start[u.index] = phi[u.index];
-    }
+    let solved = if data_selection::applies(&spec.options) {
+        data_selection::select_and_fit(spec, prepared, poses, &judged_at, &cand, &start, notes)?
+    } else {
+        let (free, unidentifiable) = identify(&spec.options, model, loops, layout, poses, &judged_at, &cand)?;
+        fit_set(spec, prepared, poses, &start, free, unidentifiable, notes)?
+    };
+    Ok(Solved { derived, ..solved })
+}
+
+/// The iterative solve of one parameter set `free` from `start` (the unidentifiable
+/// parameters held at nominal), with the guards, the covariance and the outlier diagnostics.
+fn fit_set(
+    spec: &Spec,
+    prepared: &prepare::Prepared,
+    poses: &[PoseRecord],
+    start: &[f64],
+    free: Vec<usize>,
+    unidentifiable: Vec<Unidentifiable>,
+    notes: Vec<String>,
+) -> Result<Solved> {
+    let data_loc = Location::of(Source::Calibration);
+    let (model, layout, loops) = (&*prepared.model, &prepared.layout, &prepared.loops);
+    let mut notes = notes;
+    let start = held_start(spec, layout, start, &unidentifiable);
+    let rows: usize = poses.iter().map(|p| loops.block(p).equations()).sum();
     if free.is_empty() {
         return Err(Error::unsolvable(data_loc, "no parameter is identifiable from these data"));
     }
@@ -342,8 +370,7 @@ fn solve_iteratively(spec: &Spec, prepared: &prepare::Prepared, poses: &[PoseRec
     let scale_observable = guards::scale_is_observable(&spec.options, model, loops, layout, poses, &start);
     let guarded = !select::has_length_reference(&spec.options, loops, layout) && spec.options.guards;
     let mut problem = CalibrationProblem::new(model, loops, poses, start, free.clone());
-    let guard = guards::priors(layout, &free, guards::prior_sigmas(&spec.options, guarded));
-    problem.priors = priors::combine(guard, &spec.options.priors.soft(layout, &free));
+    problem.priors = fit_priors(spec, layout, &free, guarded);
     spec.options.progress.stage(&format!("solving ({} parameters)", free.len()));
     let observer = |s: &str| spec.options.progress.stage(s);
     let input = Input {
@@ -386,10 +413,31 @@ fn solve_iteratively(spec: &Spec, prepared: &prepare::Prepared, poses: &[PoseRec
         covariance_scaled: spec.options.scale_covariance,
         scale_observable,
         guarded,
-        derived,
+        derived: None,
         outliers,
         notes,
+        selection: None,
     })
+}
+
+/// The start of a fit: `start` with the unidentifiable parameters at nominal (their
+/// pre-fit moves are absorbed by the parameters they combine with, which the fit re-fits)
+/// and the ones a zero prior sigma fixes at their prior means.
+fn held_start(spec: &Spec, layout: &Layout, start: &[f64], unidentifiable: &[Unidentifiable]) -> Vec<f64> {
+    let phi = layout.nominal();
+    let mut start = start.to_vec();
+    for u in unidentifiable {
+        start[u.index] = phi[u.index];
+    }
+    spec.options.priors.fixed(layout).iter().for_each(|p| start[p.index] = p.centre);
+    start
+}
+
+/// The pseudo-observations of a fit of `free`: the guards' a priori sigmas (loops without
+/// a length reference) and the user's priors.
+fn fit_priors(spec: &Spec, layout: &Layout, free: &[usize], guarded: bool) -> Vec<crate::problem::Prior> {
+    let guard = guards::priors(layout, free, guards::prior_sigmas(&spec.options, guarded));
+    priors::combine(guard, &spec.options.priors.soft(layout, free))
 }
 
 /// What an errors-in-variables estimator's chi-square says of the covariance (seed 000,
@@ -531,6 +579,7 @@ pub fn calibrate(spec: &Spec, calib: &Campaign, valid: Option<&Campaign>) -> Res
         derived,
         outliers,
         notes: solve_notes,
+        selection,
     } = solved;
     spec.options.progress.stage("scoring");
     let mut estimate = report.estimate.clone();
@@ -662,6 +711,14 @@ pub fn calibrate(spec: &Spec, calib: &Campaign, valid: Option<&Campaign>) -> Res
         robust: robust_fit,
         objective,
         priors: prior_rows,
+        selection,
+        selection_method: (spec.options.selection == Selection::Auto).then(|| {
+            if data_selection::applies(&spec.options) {
+                "data"
+            } else {
+                "noise-bound"
+            }
+        }),
     })
 }
 

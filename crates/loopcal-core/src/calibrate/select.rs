@@ -166,6 +166,25 @@ pub fn rank_select(
     cand: &[usize],
     noise_bound: bool,
 ) -> (Vec<usize>, Vec<Unidentifiable>) {
+    let scale = if noise_bound { 1.0 } else { f64::INFINITY };
+    rank_select_at(opts, model, loops, layout, poses, phi, cand, &[scale])
+        .pop()
+        .expect("one scale")
+}
+
+/// [`rank_select`] for each of `scales`, the bounds on standard errors multiplied by it
+/// (infinity: the rank test alone), from one factor of the Jacobian.
+#[allow(clippy::too_many_arguments)]
+fn rank_select_at(
+    opts: &Options,
+    model: &dyn Kinematics,
+    loops: &Loops,
+    layout: &Layout,
+    poses: &[PoseRecord],
+    phi: &[f64],
+    cand: &[usize],
+    scales: &[f64],
+) -> Vec<(Vec<usize>, Vec<Unidentifiable>)> {
     let mut probe = CalibrationProblem::new(model, loops, poses, phi.to_vec(), cand.to_vec());
     // Identifiability from the triangular factor R of J: same inner products (J^T J =
     // R^T R), so the same decisions and combinations, at O(n^2) memory.
@@ -185,31 +204,36 @@ pub fn rank_select(
     let mut j0 = DMatrix::zeros(r0.nrows() + jp.nrows(), cand.len());
     j0.view_mut((0, 0), (r0.nrows(), cand.len())).copy_from(&r0);
     j0.view_mut((r0.nrows(), 0), (jp.nrows(), cand.len())).copy_from(&jp);
-    let max_std: Vec<f64> = cand
+    scales
         .iter()
-        .map(|&k| {
-            if noise_bound && probe.priors.iter().all(|p| p.index != k) {
-                opts.max_std.of(layout.params[k].quantity)
-            } else {
-                f64::INFINITY
-            }
+        .map(|&scale| {
+            let max_std: Vec<f64> = cand
+                .iter()
+                .map(|&k| {
+                    if probe.priors.iter().all(|p| p.index != k) {
+                        opts.max_std.of(layout.params[k].quantity) * scale
+                    } else {
+                        f64::INFINITY
+                    }
+                })
+                .collect();
+            let sel = select_with_bounds(&j0, opts.rank_tolerance, &max_std);
+            let dropped = sel
+                .dropped
+                .iter()
+                .map(|d| {
+                    let index = cand[d.candidate];
+                    let combination: Vec<(usize, f64)> = d.combination.iter().map(|&(c, v)| (cand[c], v)).collect();
+                    Unidentifiable {
+                        index,
+                        reason: reason(layout, opts, index, d, &combination),
+                        combination,
+                    }
+                })
+                .collect();
+            (sel.kept.iter().map(|&c| cand[c]).collect(), dropped)
         })
-        .collect();
-    let sel = select_with_bounds(&j0, opts.rank_tolerance, &max_std);
-    let dropped = sel
-        .dropped
-        .iter()
-        .map(|d| {
-            let index = cand[d.candidate];
-            let combination: Vec<(usize, f64)> = d.combination.iter().map(|&(c, v)| (cand[c], v)).collect();
-            Unidentifiable {
-                index,
-                reason: reason(layout, opts, index, d, &combination),
-                combination,
-            }
-        })
-        .collect();
-    (sel.kept.iter().map(|&c| cand[c]).collect(), dropped)
+        .collect()
 }
 
 /// Splits the candidates into free and unidentifiable parameters at values `phi`
@@ -224,6 +248,25 @@ pub fn identify(
     phi: &[f64],
     cand: &[usize],
 ) -> Result<(Vec<usize>, Vec<Unidentifiable>)> {
+    Ok(identify_at(opts, model, loops, layout, poses, phi, cand, &[1.0])?
+        .pop()
+        .expect("one scale"))
+}
+
+/// [`identify`] for each of `scales`, the bounds on standard errors from the stated noise
+/// multiplied by it (infinity: the rank test alone): the sets the noise bound would keep
+/// were the noise `1 / scale` times the stated one, from one factor of the Jacobian.
+#[allow(clippy::too_many_arguments)]
+pub fn identify_at(
+    opts: &Options,
+    model: &dyn Kinematics,
+    loops: &Loops,
+    layout: &Layout,
+    poses: &[PoseRecord],
+    phi: &[f64],
+    cand: &[usize],
+    scales: &[f64],
+) -> Result<Vec<(Vec<usize>, Vec<Unidentifiable>)>> {
     // A constraint's own geometry (plane, line, pivot, fixture) is expressed in the robot
     // base frame, so the instrument-to-base pose cannot be separated from it; the residual
     // vector is not exactly invariant under the constraint's symmetries (only its norm is),
@@ -267,8 +310,26 @@ pub fn identify(
         })
         .map(|(k, _)| k)
         .collect();
-    let (kept, dropped) = rank_select(opts, model, loops, layout, poses, phi, &cand, true);
-    unidentifiable.extend(dropped);
+    let held = unidentifiable;
+    rank_select_at(opts, model, loops, layout, poses, phi, &cand, scales)
+        .into_iter()
+        .map(|(kept, dropped)| {
+            let mut unidentifiable = held.clone();
+            unidentifiable.extend(dropped);
+            scale_reference(opts, loops, layout, kept, unidentifiable)
+        })
+        .collect()
+}
+
+/// Checks an explicit list, and holds a scale reference where the loop has no length
+/// reference (see [`identify`]).
+fn scale_reference(
+    opts: &Options,
+    loops: &Loops,
+    layout: &Layout,
+    kept: Vec<usize>,
+    mut unidentifiable: Vec<Unidentifiable>,
+) -> Result<(Vec<usize>, Vec<Unidentifiable>)> {
     if let Selection::List(_) = opts.selection {
         if !unidentifiable.is_empty() && (loops.has_length_reference() || !opts.guards) {
             let why: Vec<String> = unidentifiable.iter().map(|u| u.reason.clone()).collect();

@@ -31,6 +31,19 @@ pub enum Selection {
     List(Vec<String>),
 }
 
+/// How `auto` chooses among the parameter sets the rank test and the noise bound allow
+/// (exchange format, `[identify] selection`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum SelectionMethod {
+    /// From the calibration data alone: k-fold cross-validation over the sets the noise
+    /// bound keeps for any noise level ([`super::data_selection`]), so that the answer does
+    /// not hinge on the stated sigma.
+    #[default]
+    Data,
+    /// The bound on standard errors from the stated noise.
+    NoiseBound,
+}
+
 /// One measurement block: a loop kind with its noise (a single-kind campaign has one).
 #[derive(Clone)]
 pub struct BlockSpec {
@@ -86,6 +99,8 @@ impl std::fmt::Debug for Progress {
 pub struct Options {
     /// Parameter selection.
     pub selection: Selection,
+    /// How `auto` chooses its parameter set.
+    pub selection_method: SelectionMethod,
     /// Extra (non-geometric) parameters to estimate.
     pub extra: Vec<String>,
     /// Parameters held at their given value (nominal or `[measurement]` guess) whatever the
@@ -125,6 +140,7 @@ impl Default for Options {
     fn default() -> Self {
         Options {
             selection: Selection::Auto,
+            selection_method: SelectionMethod::Data,
             extra: Vec::new(),
             fixed: Vec::new(),
             rank_tolerance: DEFAULT_TOLERANCE,

@@ -213,6 +213,9 @@ pub struct ResultJson {
     /// mean, sigma, estimate, std and moved_sigmas = (estimate - mean) / sigma (SI).
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub priors: Vec<crate::calibrate::priors::PriorRow>,
+    /// How `auto` chose its parameter set (exchange format `[identify] selection`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub selection: Option<SelectionJson>,
 }
 
 /// The loss of `result.json` (extension).
@@ -340,6 +343,83 @@ pub fn result_json(o: &Outcome) -> ResultJson {
         objective: o.objective,
         history: o.solve.trace.as_ref().map(|t| t.objective.clone()),
         priors: o.priors.clone(),
+        selection: SelectionJson::of(o),
+    }
+}
+
+/// `result.json` `selection`: the method and, per candidate set, its size and
+/// cross-validated score.
+#[derive(Debug, Clone, Serialize)]
+pub struct SelectionJson {
+    /// "data" (cross-validation) or "noise-bound".
+    pub method: &'static str,
+    /// Folds of the cross-validation ("data").
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub folds: Option<usize>,
+    /// Number of parameters chosen.
+    pub chosen: usize,
+    /// Number the noise bound keeps at the stated sigma.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub noise_bound: Option<usize>,
+    /// Per candidate set, largest first.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub candidates: Vec<CandidateJson>,
+}
+
+/// One candidate set of `selection`.
+#[derive(Debug, Clone, Serialize)]
+pub struct CandidateJson {
+    /// Its number of parameters.
+    pub parameters: usize,
+    /// Cross-validated RMS residual per equation (the first block's units, m or rad).
+    pub score: Option<f64>,
+    /// Whether it was fitted (else its score is linearised about the chosen fit).
+    pub fitted: bool,
+    /// Whether it is the chosen set.
+    pub chosen: bool,
+    /// The noise levels (m) at which the noise bound keeps this set: lowest, highest.
+    pub noise: [f64; 2],
+    /// The parameters it adds to the next smaller set, or leaves out of the next larger.
+    pub differs_by: Vec<String>,
+}
+
+impl SelectionJson {
+    /// For `auto`: how the set was chosen.
+    fn of(o: &Outcome) -> Option<Self> {
+        if let Some(s) = &o.selection {
+            let names = |v: &[usize]| -> Vec<String> { v.iter().map(|&k| o.layout.params[k].name.clone()).collect() };
+            let candidates = s
+                .sets
+                .iter()
+                .enumerate()
+                .map(|(i, c)| {
+                    let next = s.sets.get(i + 1).map_or(&[][..], |n| &n.free[..]);
+                    let diff: Vec<usize> = c.free.iter().cloned().filter(|k| !next.contains(k)).collect();
+                    CandidateJson {
+                        parameters: c.free.len(),
+                        score: c.score,
+                        fitted: c.fitted,
+                        chosen: i == s.chosen,
+                        noise: [c.noise.0, c.noise.1],
+                        differs_by: names(&diff),
+                    }
+                })
+                .collect();
+            return Some(SelectionJson {
+                method: "data",
+                folds: Some(s.folds),
+                chosen: s.sets[s.chosen].free.len(),
+                noise_bound: Some(s.stated_size),
+                candidates,
+            });
+        }
+        o.selection_method.map(|method| SelectionJson {
+            method,
+            folds: None,
+            chosen: o.free.len(),
+            noise_bound: None,
+            candidates: Vec::new(),
+        })
     }
 }
 

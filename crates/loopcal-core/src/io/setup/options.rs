@@ -5,6 +5,7 @@ use std::path::Path;
 use serde::Deserialize;
 
 use super::{positive, Units};
+use crate::calibrate::spec::SelectionMethod;
 use crate::calibrate::spec::DEFAULT_MAX_STD;
 use crate::calibrate::{Options, Selection};
 use crate::error::{Error, Location, Result};
@@ -33,6 +34,7 @@ pub(super) struct RawIdentify {
     prior_length: Option<f64>,
     prior_angle: Option<f64>,
     max_std_angle: Option<f64>,
+    selection: Option<String>,
 }
 
 #[derive(Deserialize)]
@@ -175,6 +177,16 @@ pub(super) fn parse(
     o.prior_length = optional(identify.and_then(|i| i.prior_length), "identify.prior_length", units.length)?;
     o.prior_angle = optional(identify.and_then(|i| i.prior_angle), "identify.prior_angle", units.angle)?;
     o.guards = identify.and_then(|i| i.guards).unwrap_or(true);
+    o.selection_method = match identify.and_then(|i| i.selection.as_deref()) {
+        None | Some("data") => SelectionMethod::Data,
+        Some("noise-bound") => SelectionMethod::NoiseBound,
+        Some(other) => {
+            return Err(Error::input(
+                loc("identify.selection"),
+                format!("unknown selection `{other}` (expected \"data\" or \"noise-bound\")"),
+            ))
+        }
+    };
     if let Some(name) = method.and_then(|m| m.estimator.as_deref()) {
         o.estimator = registry::find(name).ok_or_else(|| {
             let names: Vec<String> = registry::all().iter().map(|e| format!("\"{}\"", e.name())).collect();
