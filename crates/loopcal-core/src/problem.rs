@@ -499,23 +499,28 @@ impl CalibrationProblem<'_> {
             let mut rl = vec![0.0; r1 - r0];
             let mut jl = DMatrix::zeros(r1 - r0, n);
             self.evaluate_range(ws, range.clone(), &mut rl, Some(&mut jl));
+            // The block's rows gathered fold by fold, so that each fold's share is one
+            // product of a contiguous slice.
+            let mut order: Vec<usize> = range.clone().collect();
+            order.sort_by_key(|&i| fold(i));
+            let rows_of = |i: usize| self.offsets[i] - r0..self.offsets[i + 1] - r0;
+            let gathered: Vec<usize> = order.iter().flat_map(|&i| rows_of(i)).collect();
+            let jg = jl.select_rows(gathered.iter());
+            let rg = DVector::from_iterator(gathered.len(), gathered.iter().map(|&k| rl[k]));
             let mut sums = zero();
-            for (f, s) in sums.iter_mut().enumerate() {
-                let rows: Vec<usize> = range
-                    .clone()
-                    .filter(|&i| fold(i) == f)
-                    .flat_map(|i| self.offsets[i] - r0..self.offsets[i + 1] - r0)
-                    .collect();
-                if rows.is_empty() {
-                    continue;
+            let mut at = 0;
+            for group in order.chunk_by(|&a, &b| fold(a) == fold(b)) {
+                let len: usize = group.iter().map(|&i| rows_of(i).len()).sum();
+                if len > 0 {
+                    let s = &mut sums[fold(group[0])];
+                    let rows = jg.rows(at, len);
+                    let res = rg.rows(at, len);
+                    s.gram.gemm_tr(1.0, &rows, &rows, 1.0);
+                    s.jtr.gemv_tr(1.0, &rows, &res, 1.0);
+                    s.rtr += res.norm_squared();
+                    s.rows += len;
                 }
-                let jf = jl.select_rows(rows.iter());
-                let rf = DVector::from_iterator(rows.len(), rows.iter().map(|&k| rl[k]));
-                let jt = jf.transpose();
-                s.gram += &jt * &jf;
-                s.jtr += &jt * &rf;
-                s.rtr += rf.norm_squared();
-                s.rows += rows.len();
+                at += len;
             }
             sums
         };

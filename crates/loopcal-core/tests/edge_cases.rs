@@ -151,10 +151,28 @@ fn bad_block_indices_and_unknown_planes_are_refused() {
 }
 
 #[test]
+fn parameters_the_data_leave_out_say_so() {
+    // The same noisy tracker with the data-driven selection: what the cross-validation
+    // leaves out is named as its choice, not as the stated noise's bound.
+    let s = puma(|t| t.replace("sigma = 2.0e-5", "sigma = 2.0e-2"));
+    let sim = simulate(&s.spec, &opts(12, 7));
+    let o = run(&s, &sim);
+    let left: Vec<&str> = o.unidentifiable.iter().filter(|u| u.for_noise).map(|u| u.reason.as_str()).collect();
+    assert!(!left.is_empty(), "{:?}", o.unidentifiable);
+    for r in left {
+        assert!(
+            r.contains("left out by the data-driven selection") && !r.contains("stated noise"),
+            "{r}"
+        );
+    }
+}
+
+#[test]
 fn parameters_dropped_for_noise_say_so() {
     // A noisy tracker: some separable parameters would have standard errors above 10 mm or
     // 0.01 rad.
-    let s = puma(|t| t.replace("sigma = 2.0e-5", "sigma = 2.0e-2"));
+    let mut s = puma(|t| t.replace("sigma = 2.0e-5", "sigma = 2.0e-2"));
+    s.spec.options.selection_method = loopcal_core::calibrate::spec::SelectionMethod::NoiseBound;
     let sim = simulate(&s.spec, &opts(12, 7));
     let o = run(&s, &sim);
     let noise: Vec<&str> = o

@@ -59,49 +59,100 @@ pub struct Selection {
 /// kept span. Such a parameter could only be "estimated" from noise (pass infinite bounds
 /// for the rank test alone).
 pub fn select_with_bounds(jac: &DMatrix<f64>, tolerance: f64, max_std: &[f64]) -> Selection {
-    let m = jac.nrows();
-    let norms: Vec<f64> = (0..jac.ncols()).map(|c| jac.column(c).norm()).collect();
+    let mut sel = decide_with_bounds(jac, tolerance, max_std);
+    add_combinations(jac, &mut sel);
+    sel
+}
+
+/// The decisions of [`select_with_bounds`] without the dropped candidates' combinations
+/// (add them with [`add_combinations`]): for a sweep over many bounds, whose distinct
+/// outcomes are few.
+pub fn decide_with_bounds(jac: &DMatrix<f64>, tolerance: f64, max_std: &[f64]) -> Selection {
+    decide_sweep(jac, tolerance, &[max_std.to_vec()]).pop().expect("one set of bounds")
+}
+
+/// [`decide_with_bounds`] for each of several sets of bounds. The decisions for one set of
+/// bounds depend only on those before them, so each set reuses the previous set's
+/// orthogonal basis up to the first candidate whose decision changes: a sweep over many
+/// bounds costs little more than one where the outcomes are few.
+pub fn decide_sweep(jac: &DMatrix<f64>, tolerance: f64, bounds: &[Vec<f64>]) -> Vec<Selection> {
+    let n = jac.ncols();
+    let norms: Vec<f64> = (0..n).map(|c| jac.column(c).norm()).collect();
     let max_norm = norms.iter().cloned().fold(0.0, f64::max);
+    let no_effect = |c: usize| norms[c] <= 1e-14 * max_norm.max(f64::MIN_POSITIVE);
+    // The previous run: basis, and per candidate its residual and the basis length before it.
     let mut basis: Vec<DVector<f64>> = Vec::new();
-    let mut kept = Vec::new();
-    let mut dropped = Vec::new();
-    for (c, &norm) in norms.iter().enumerate() {
-        if norm <= 1e-14 * max_norm.max(f64::MIN_POSITIVE) {
-            dropped.push(Dropped {
-                candidate: c,
-                residual: 0.0,
-                why: Why::NoEffect,
-                combination: vec![],
-            });
-            continue;
-        }
-        let mut v: DVector<f64> = jac.column(c) / norm;
-        // Modified Gram–Schmidt, repeated once when the first pass cancelled most of the
-        // column ("twice is enough", Kahan–Parlett), so that orthogonality holds to rounding.
-        for pass in 0..2 {
-            for b in &basis {
-                let d = b.dot(&v);
-                v.axpy(-d, b, 1.0);
+    let mut residual = vec![0.0; n];
+    let mut basis_before = vec![0usize; n];
+    let mut keep = vec![false; n];
+    let mut done = 0usize;
+    let mut out = Vec::with_capacity(bounds.len());
+    for max_std in bounds {
+        let decide = |c: usize, res: f64| res > tolerance && 1.0 / (norms[c] * res) <= max_std[c];
+        // The first candidate of the previous run whose decision flips under these bounds.
+        let same = (0..done)
+            .find(|&c| !no_effect(c) && decide(c, residual[c]) != keep[c])
+            .unwrap_or(done);
+        basis.truncate(if same < done { basis_before[same] } else { basis.len() });
+        for c in same..n {
+            basis_before[c] = basis.len();
+            if no_effect(c) {
+                keep[c] = false;
+                continue;
             }
-            if pass == 0 && v.norm() > 0.5 {
-                break;
+            let mut v: DVector<f64> = jac.column(c) / norms[c];
+            // Modified Gram–Schmidt, repeated once when the first pass cancelled most of the
+            // column ("twice is enough", Kahan–Parlett), so that orthogonality holds to
+            // rounding.
+            for pass in 0..2 {
+                for b in &basis {
+                    let d = b.dot(&v);
+                    v.axpy(-d, b, 1.0);
+                }
+                if pass == 0 && v.norm() > 0.5 {
+                    break;
+                }
+            }
+            let res = v.norm();
+            residual[c] = res;
+            keep[c] = decide(c, res);
+            if keep[c] {
+                basis.push(v / res);
             }
         }
-        let res = v.norm();
-        let std_bound = 1.0 / (norms[c] * res);
-        if res > tolerance && std_bound <= max_std[c] {
-            basis.push(v / res);
-            kept.push(c);
-        } else {
+        done = n;
+        let mut kept = Vec::new();
+        let mut dropped = Vec::new();
+        for c in 0..n {
+            if keep[c] {
+                kept.push(c);
+                continue;
+            }
+            let (res, why) = if no_effect(c) {
+                (0.0, Why::NoEffect)
+            } else if residual[c] > tolerance {
+                (residual[c], Why::Noise(1.0 / (norms[c] * residual[c])))
+            } else {
+                (residual[c], Why::Dependent)
+            };
             dropped.push(Dropped {
                 candidate: c,
                 residual: res,
-                why: if res > tolerance { Why::Noise(std_bound) } else { Why::Dependent },
+                why,
                 combination: vec![],
             });
         }
+        out.push(Selection { kept, dropped });
     }
-    // Combinations: least squares of each dropped column on the kept columns.
+    out
+}
+
+/// The combination of kept columns each dropped (dependent or noise-bound) candidate of
+/// `sel` equals: least squares of its column on the kept columns of `jac`.
+pub fn add_combinations(jac: &DMatrix<f64>, sel: &mut Selection) {
+    let m = jac.nrows();
+    let norms: Vec<f64> = (0..jac.ncols()).map(|c| jac.column(c).norm()).collect();
+    let (kept, dropped) = (&sel.kept, &mut sel.dropped);
     if !kept.is_empty() {
         let mut jk = DMatrix::zeros(m, kept.len());
         for (i, &c) in kept.iter().enumerate() {
@@ -124,7 +175,6 @@ pub fn select_with_bounds(jac: &DMatrix<f64>, tolerance: f64, max_std: &[f64]) -
             }
         }
     }
-    Selection { kept, dropped }
 }
 
 #[cfg(test)]

@@ -158,7 +158,9 @@ impl Score {
 }
 
 /// Solves the symmetric positive semi-definite `m` x = `b` with its columns scaled to unit
-/// diagonal (lengths and angles differ by orders of magnitude), by the eigen-decomposition:
+/// diagonal (lengths and angles differ by orders of magnitude): by Cholesky when its pivots
+/// are within 1e-5 of each other (a condition number within 1e10), else by the
+/// eigen-decomposition:
 /// directions with eigenvalues below 1e-12 of the largest (a constraint's gauge, which moves
 /// no residual) get no step, the minimum-norm solution. `None` when a column has no
 /// effect at all.
@@ -170,6 +172,15 @@ fn solve_scaled(m: &DMatrix<f64>, b: &DVector<f64>) -> Option<DVector<f64>> {
     }
     let scaled = DMatrix::from_fn(n, n, |i, j| m[(i, j)] / (d[i] * d[j]));
     let bs = DVector::from_iterator(n, (0..n).map(|i| b[i] / d[i]));
+    let unscale = |x: DVector<f64>| DVector::from_iterator(n, (0..n).map(|i| x[i] / d[i]));
+    // Cholesky where it is well conditioned (the common case, several times cheaper).
+    if let Some(c) = scaled.clone().cholesky() {
+        let diag = c.l_dirty().diagonal();
+        let (lo, hi) = diag.iter().fold((f64::INFINITY, 0.0f64), |(a, b), &v| (a.min(v), b.max(v)));
+        if lo > 1e-5 * hi {
+            return Some(unscale(c.solve(&bs)));
+        }
+    }
     let eig = scaled.symmetric_eigen();
     let top = eig.eigenvalues.iter().cloned().fold(0.0, f64::max);
     let coeffs = eig.eigenvectors.transpose() * &bs;
@@ -179,7 +190,7 @@ fn solve_scaled(m: &DMatrix<f64>, b: &DVector<f64>) -> Option<DVector<f64>> {
             x.axpy(coeffs[k] / l, &eig.eigenvectors.column(k), 1.0);
         }
     }
-    Some(DVector::from_iterator(n, (0..n).map(|i| x[i] / d[i])))
+    Some(unscale(x))
 }
 
 #[cfg(test)]

@@ -205,6 +205,14 @@ pub(super) fn select_and_fit(
 
     let chosen = best(&only(&own, &admissible)).unwrap_or(0);
     let (mut solved, scores) = fits[chosen].take().expect("fitted");
+    // A parameter the noise bound would keep at some level but the data leave out: the
+    // reason is the cross-validation's, not the stated noise's.
+    for u in solved.unidentifiable.iter_mut().filter(|u| u.for_noise) {
+        u.reason = format!(
+            "{} is left out by the data-driven selection (`selection = \"data\"`): the candidate sets that estimate it predict the held-out calibration poses worse ({folds}-fold cross-validation), or the noise bound keeps them only for noise below what the residuals show",
+            layout.params[u.index].name
+        );
+    }
     for (i, c) in sets.iter_mut().enumerate() {
         c.score = scores[i].map(|s| s.rms() * unit);
         c.fitted = fits[i].is_some() || i == chosen;

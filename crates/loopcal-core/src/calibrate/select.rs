@@ -6,7 +6,7 @@ use nalgebra::{DMatrix, DVector};
 
 use super::base_motion;
 use super::spec::{Options, Selection};
-use crate::analysis::identifiability::{select_with_bounds, Dropped, Why};
+use crate::analysis::identifiability::{add_combinations, decide_sweep, Dropped, Why};
 use crate::campaign::PoseRecord;
 use crate::error::{Error, Location, Result, Source};
 use crate::loops::Loops;
@@ -24,6 +24,8 @@ pub struct Unidentifiable {
     pub reason: String,
     /// The combination of kept parameters (index, coefficient).
     pub combination: Vec<(usize, f64)>,
+    /// Whether it is separable and was dropped only by the bound on standard errors.
+    pub for_noise: bool,
 }
 
 /// Candidate parameters (layout indices, priority order) for the options' selection.
@@ -204,11 +206,13 @@ fn rank_select_at(
     let mut j0 = DMatrix::zeros(r0.nrows() + jp.nrows(), cand.len());
     j0.view_mut((0, 0), (r0.nrows(), cand.len())).copy_from(&r0);
     j0.view_mut((r0.nrows(), 0), (jp.nrows(), cand.len())).copy_from(&jp);
-    scales
+    // Many scales, few distinct outcomes: the combinations and reasons once per outcome.
+    let mut outcomes: Vec<(Vec<usize>, Vec<Unidentifiable>)> = Vec::new();
+    let mut which = Vec::with_capacity(scales.len());
+    let bounds: Vec<Vec<f64>> = scales
         .iter()
         .map(|&scale| {
-            let max_std: Vec<f64> = cand
-                .iter()
+            cand.iter()
                 .map(|&k| {
                     if probe.priors.iter().all(|p| p.index != k) {
                         opts.max_std.of(layout.params[k].quantity) * scale
@@ -216,24 +220,34 @@ fn rank_select_at(
                         f64::INFINITY
                     }
                 })
-                .collect();
-            let sel = select_with_bounds(&j0, opts.rank_tolerance, &max_std);
-            let dropped = sel
-                .dropped
-                .iter()
-                .map(|d| {
-                    let index = cand[d.candidate];
-                    let combination: Vec<(usize, f64)> = d.combination.iter().map(|&(c, v)| (cand[c], v)).collect();
-                    Unidentifiable {
-                        index,
-                        reason: reason(layout, opts, index, d, &combination),
-                        combination,
-                    }
-                })
-                .collect();
-            (sel.kept.iter().map(|&c| cand[c]).collect(), dropped)
+                .collect()
         })
-        .collect()
+        .collect();
+    for mut sel in decide_sweep(&j0, opts.rank_tolerance, &bounds) {
+        let kept: Vec<usize> = sel.kept.iter().map(|&c| cand[c]).collect();
+        if let Some(i) = outcomes.iter().position(|o| o.0 == kept) {
+            which.push(i);
+            continue;
+        }
+        add_combinations(&j0, &mut sel);
+        let dropped = sel
+            .dropped
+            .iter()
+            .map(|d| {
+                let index = cand[d.candidate];
+                let combination: Vec<(usize, f64)> = d.combination.iter().map(|&(c, v)| (cand[c], v)).collect();
+                Unidentifiable {
+                    index,
+                    reason: reason(layout, opts, index, d, &combination),
+                    combination,
+                    for_noise: matches!(d.why, Why::Noise(_)),
+                }
+            })
+            .collect();
+        which.push(outcomes.len());
+        outcomes.push((kept, dropped));
+    }
+    which.into_iter().map(|i| outcomes[i].clone()).collect()
 }
 
 /// Splits the candidates into free and unidentifiable parameters at values `phi`
@@ -305,6 +319,7 @@ pub fn identify_at(
                 index: k,
                 reason,
                 combination: vec![],
+                for_noise: false,
             });
             false
         })
@@ -368,6 +383,7 @@ fn scale_reference(
                     loops.kind_names()
                 ),
                 combination: vec![],
+                for_noise: false,
             });
             kept.retain(|&c| c != k);
         }
