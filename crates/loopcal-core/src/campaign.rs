@@ -67,6 +67,10 @@ pub struct PoseRecord {
     /// The joint (0-based) that moves alone in this pose's sweep (the `joint` column, 1-based
     /// in the file), for circle point analysis.
     pub joint: Option<u16>,
+    /// The direction each joint last moved in (the `dir{i}` columns, for backlash terms;
+    /// none known for other campaigns). Not a noisy reading: errors-in-variables
+    /// estimators do not correct it.
+    pub dirs: crate::model::Directions,
 }
 
 impl PoseRecord {

@@ -285,7 +285,7 @@ pub fn input_noise_weights(
     poses
         .iter()
         .map(|p| {
-            ws.derivatives(&p.q, p.tool, &mut d);
+            ws.derivatives_dirs(&p.q, p.dirs, p.tool, &mut d);
             let jq = loops.joint_jacobian(phi, p, &d);
             let c = jq.nrows();
             let mut jp = jq.clone();

@@ -36,6 +36,7 @@ fn position_columns() -> Columns {
         markers: vec![1],
         blocks: vec![("position".into(), registry::find("position").unwrap())],
         mixed: false,
+        dirs: Vec::new(),
     }
 }
 

@@ -43,6 +43,7 @@ fn accuracy_and_repeatability_of_constructed_visits() {
                 block: 0,
                 target: Some(format!("P{}", t + 1).into()),
                 joint: None,
+                dirs: Default::default(),
             });
         }
     }

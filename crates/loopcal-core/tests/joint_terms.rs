@@ -1,6 +1,7 @@
 //! Non-geometric joint terms (issue 10, seed 000 section 2.1): gear eccentricity
-//! `ecc{i}.s`, `ecc{i}.c` (harmonic N = `gear_ratio`) and joint compliance `compliance{i}`
-//! (gravity torques of `[[robot.masses]]`) on the PUMA 560 with a laser tracker. The
+//! `ecc{i}.s`, `ecc{i}.c` (harmonic N = `gear_ratio`), joint compliance `compliance{i}`
+//! (gravity torques of `[[robot.masses]]`) and backlash `backlash{i}` (the `dir{i}`
+//! direction of each pose) on the PUMA 560 with a laser tracker. The
 //! decorated model's derivatives against central differences, the gravity torques against
 //! the derivative of the potential energy, recovery of planted terms within 3 standard
 //! errors with a lower validation error than a fit without them, `calibrated.toml`'s
@@ -13,7 +14,7 @@ use loopcal_core::io::setup::{self, Setup};
 use loopcal_core::model::gravity::{torques, PointMass, STANDARD_GRAVITY};
 use loopcal_core::model::serial::SerialArm;
 use loopcal_core::model::termed_arm::TermedArm;
-use loopcal_core::model::{Frame6, FrameDerivatives, Kinematics};
+use loopcal_core::model::{Directions, Frame6, FrameDerivatives, Kinematics};
 use loopcal_core::sim::{simulate, SimOptions};
 use nalgebra::Vector3;
 use rand::{Rng, SeedableRng};
@@ -396,4 +397,159 @@ fn circle_point_analysis_refuses_the_terms() {
         }
     };
     assert!(err.contains("method.estimator") && err.contains("eccentricity"), "{err}");
+}
+
+/// Backlash: q_true = q + backlash / 2 dir. The analytic derivatives with random
+/// directions (and with none known: dir 0) against central differences, beside the other
+/// terms.
+#[test]
+fn backlash_derivatives_match_central_differences() {
+    let s = puma(
+        &[
+            "ecc3.s",
+            "ecc3.c",
+            "compliance2",
+            "backlash1",
+            "backlash2",
+            "backlash3",
+            "backlash6",
+        ],
+        Some("2.0"),
+        MASSES,
+    );
+    assert_eq!(
+        s.spec.robot.direction_columns(),
+        [(0, "dir1"), (1, "dir2"), (2, "dir3"), (5, "dir6")].map(|(j, c)| (j, c.to_string()))
+    );
+    let (model, layout) = s.spec.robot.build();
+    let mut rng = ChaCha8Rng::seed_from_u64(11);
+    for trial in 0..10 {
+        let mut phi = layout.nominal();
+        for (k, p) in layout.params.iter().enumerate() {
+            phi[k] += match p.name.as_str() {
+                n if n.starts_with("compliance") => rng.random_range(-2e-3..2e-3),
+                n if n.starts_with("backlash") => rng.random_range(0.0..0.05),
+                n if n.starts_with("ecc") => rng.random_range(-0.05..0.05),
+                _ => rng.random_range(-0.01..0.01),
+            };
+        }
+        let q: Vec<f64> = (0..6).map(|_| rng.random_range(-2.0..2.0)).collect();
+        let mut dirs = Directions::NONE;
+        if trial > 0 {
+            for j in [0, 1, 2, 5] {
+                dirs.set(j, if rng.random_bool(0.5) { 1.0 } else { -1.0 });
+            }
+        }
+        let ws = model.workspace(&phi);
+        let mut d = FrameDerivatives::for_model(&*model);
+        ws.derivatives_dirs(&q, dirs, 0, &mut d);
+        assert!((d.frame.to_homogeneous() - ws.frame_dirs(&q, dirs, 0).to_homogeneous()).norm() < 1e-12);
+        let h = 1e-6;
+        let frame = |p: &[f64], q: &[f64]| model.workspace(p).frame_dirs(q, dirs, 0);
+        let fd = |pa: &[f64], pb: &[f64], qa: &[f64], qb: &[f64]| {
+            let (ta, tb) = (frame(pa, qa), frame(pb, qb));
+            (
+                (ta.translation.vector - tb.translation.vector) / (2.0 * h),
+                (ta.rotation * tb.rotation.inverse()).scaled_axis() / (2.0 * h),
+            )
+        };
+        for k in 0..layout.len() {
+            let (mut a, mut b) = (phi.clone(), phi.clone());
+            a[k] += h;
+            b[k] -= h;
+            let (dp, dw) = fd(&a, &b, &q, &q);
+            let name = &layout.params[k].name;
+            assert!((dp - d.dp_dphi[k]).norm() < 1e-7, "{name}: {dp} vs {}", d.dp_dphi[k]);
+            assert!((dw - d.dw_dphi[k]).norm() < 1e-7, "{name} rotation");
+            if name.starts_with("backlash") && trial > 0 && name != "backlash6" {
+                assert!(d.dp_dphi[k].norm() > 1e-3, "{name} moves the tool");
+            }
+        }
+        for j in 0..6 {
+            let (mut a, mut b) = (q.clone(), q.clone());
+            a[j] += h;
+            b[j] -= h;
+            let (dp, dw) = fd(&phi, &phi, &a, &b);
+            assert!((dp - d.dp_dq[j]).norm() < 1e-7, "q{}: {dp} vs {}", j + 1, d.dp_dq[j]);
+            assert!((dw - d.dw_dq[j]).norm() < 1e-7, "q{} rotation", j + 1);
+        }
+    }
+}
+
+#[test]
+fn planted_backlash_is_recovered() {
+    let s = puma(&["backlash2", "backlash3"], None, "");
+    let sim = simulate(
+        &s.spec,
+        &SimOptions {
+            poses: 10,
+            seed: 1,
+            ..Default::default()
+        },
+    );
+    // Random directions, both signs, on the joints with backlash only.
+    let d2: Vec<f64> = sim.calibration.iter().map(|p| p.dirs.get(1)).collect();
+    assert!(d2.iter().all(|&d| d == 1.0 || d == -1.0) && d2.contains(&1.0) && d2.contains(&-1.0));
+    assert!(sim.calibration.iter().all(|p| p.dirs.get(0) == 0.0 && p.dirs.get(3) == 0.0));
+    let k = sim.layout.index_of("backlash2").unwrap();
+    assert!(sim.truth[k] > 0.0, "a drawn backlash is a width >= 0");
+    recovers(&s, &[("backlash2", 2e-3), ("backlash3", 1.5e-3)], 23);
+}
+
+/// `weighted` and `implicit-loop` see the backlash through the model; the directions are
+/// exact inputs (the implicit loop corrects the joint readings, not them).
+#[test]
+fn errors_in_variables_estimators_recover_the_backlash() {
+    let planted = [("backlash2", 2e-3), ("backlash3", 1.5e-3), ("ecc3.s", 4e-4)];
+    let truth: Vec<(String, f64)> = planted.iter().map(|(n, v)| (n.to_string(), *v)).collect();
+    let names: Vec<&str> = planted.iter().map(|p| p.0).collect();
+    for estimator in ["lm", "weighted", "implicit-loop"] {
+        let text = puma_text(&["backlash2", "backlash3", "ecc3.s"], None, "").replace("joint_sigma = 0.0", "joint_sigma = 2.0e-5")
+            + &format!("\n[method]\nestimator = \"{estimator}\"\n");
+        let s = setup::parse(&text, &setup_file("puma560_dh.toml")).unwrap_or_else(|e| panic!("{e}"));
+        let sim = simulate(
+            &s.spec,
+            &SimOptions {
+                poses: 100,
+                seed: 9,
+                truth: truth.clone(),
+                ..Default::default()
+            },
+        );
+        let o = run(&s, &sim);
+        assert_eq!(o.estimator, estimator);
+        let z = z_of(&o, &truth, &names);
+        assert!(z < 3.0, "{estimator}: worst z {z:.2}");
+    }
+}
+
+/// `calibrated.toml` writes `backlash` into the joint rows (setup's angle unit) and
+/// reloads to a model with the term.
+#[test]
+fn calibrated_toml_round_trips_the_backlash() {
+    let s = puma(&["backlash2"], None, "");
+    let truth = vec![("backlash2".to_string(), 2e-3)];
+    let sim = simulate(
+        &s.spec,
+        &SimOptions {
+            poses: 60,
+            seed: 6,
+            truth,
+            ..Default::default()
+        },
+    );
+    let o = run(&s, &sim);
+    let dir = std::env::temp_dir().join("loopcal-joint-terms-backlash");
+    let text = loopcal_core::io::output::calibrated_toml(&s, &o, &dir);
+    assert!(text.contains("backlash = "), "{text}");
+    let back = setup::parse(&text, &dir.join("calibrated.toml")).unwrap_or_else(|e| panic!("reloads: {e}\n{text}"));
+    let (_, layout) = back.spec.robot.build();
+    let k = layout.index_of("backlash2").expect("the reload has the term");
+    let ko = o.layout.index_of("backlash2").unwrap();
+    assert!(
+        (layout.params[k].nominal - o.estimate[ko]).abs() < 1e-12,
+        "{}",
+        layout.params[k].nominal
+    );
+    assert_eq!(back.spec.robot.direction_columns(), [(1, "dir2".to_string())]);
 }

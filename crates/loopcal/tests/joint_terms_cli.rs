@@ -1,5 +1,5 @@
-//! Non-geometric joint terms through the command line: `simulate` plants eccentricity and
-//! compliance named in `[identify] extra`, `calibrate` reports them and writes them into
+//! Non-geometric joint terms through the command line: `simulate` plants eccentricity,
+//! compliance and backlash (with its `dir{i}` columns) named in `[identify] extra`, `calibrate` reports them and writes them into
 //! `calibrated.toml`, which calibrates again; bad terms exit 2 naming file and field.
 
 use std::path::{Path, PathBuf};
@@ -80,4 +80,112 @@ fn bad_terms_exit_2_naming_the_field() {
     refused(&setup(&tmp, "\"ecc3.s\"", "0.0", ""), "robot.joints[3].gear_ratio");
     refused(&setup(&tmp, "\"ecc3.s\"", "nan", ""), "robot.joints[3].gear_ratio");
     refused(&setup(&tmp, "\"ecc7.s\"", "1.0", ""), "identify.extra[1]");
+}
+
+/// `simulate` writes the `dir{i}` column of each joint with backlash (+1 or -1 per row),
+/// `calibrate` recovers the planted backlash from it.
+#[test]
+fn planted_backlash_is_read_from_the_dir_columns() {
+    let tmp = TempDir::new().unwrap();
+    let nominal = setup(&tmp, "\"backlash2\", \"backlash3\"", "1.0", "");
+    let sim = tmp.path().join("sim");
+    let o = run(&["simulate", s(&nominal), "--poses", "60", "--seed", "4", "--out", s(&sim)]);
+    assert_eq!(o.status.code(), Some(0), "{}", describe(&o));
+    let csv = std::fs::read_to_string(sim.join("calibration.csv")).unwrap();
+    let header: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
+    let (c2, c3) = (
+        header.iter().position(|h| *h == "dir2").expect("dir2 column"),
+        header.iter().position(|h| *h == "dir3").expect("dir3 column"),
+    );
+    assert!(!header.contains(&"dir1"), "{header:?}");
+    let cells: Vec<&str> = csv
+        .lines()
+        .skip(1)
+        .flat_map(|l| [l.split(',').nth(c2).unwrap(), l.split(',').nth(c3).unwrap()])
+        .collect();
+    assert!(cells.iter().all(|c| *c == "1" || *c == "-1") && cells.contains(&"1") && cells.contains(&"-1"));
+    let truth: Value = serde_json::from_str(&std::fs::read_to_string(sim.join("truth.json")).unwrap()).unwrap();
+    let out = tmp.path().join("res");
+    let o = run(&["calibrate", s(&sim.join("setup.toml")), "--out", s(&out)]);
+    assert!(matches!(o.status.code(), Some(0) | Some(1)), "{}", describe(&o));
+    let r: Value = serde_json::from_str(&std::fs::read_to_string(out.join("result.json")).unwrap()).unwrap();
+    for name in ["backlash2", "backlash3"] {
+        let p = r["parameters"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|p| p["name"] == name)
+            .unwrap_or_else(|| panic!("{name} in result.json"));
+        let (est, std, t) = (
+            p["estimate"].as_f64().unwrap(),
+            p["std"].as_f64().unwrap(),
+            truth[name].as_f64().unwrap(),
+        );
+        eprintln!("{name}: truth {t:.4e}, estimate {est:.4e}, std {std:.2e}");
+        assert!(t > 0.0 && std > 0.0 && (est - t).abs() < 4.0 * std, "{name}: {p}");
+    }
+    let calibrated = std::fs::read_to_string(out.join("calibrated.toml")).unwrap();
+    assert!(calibrated.contains("backlash ="), "{calibrated}");
+}
+
+/// Exit 2 on bad direction data: a missing `dir{i}` column, a value that is not +1 or -1,
+/// NaN; each names the CSV file, the line and the column.
+#[test]
+fn bad_directions_exit_2_naming_file_line_and_column() {
+    let tmp = TempDir::new().unwrap();
+    let nominal = setup(&tmp, "\"backlash2\"", "1.0", "");
+    let sim = tmp.path().join("sim");
+    let o = run(&["simulate", s(&nominal), "--poses", "30", "--seed", "4", "--out", s(&sim)]);
+    assert_eq!(o.status.code(), Some(0), "{}", describe(&o));
+    let csv = std::fs::read_to_string(sim.join("calibration.csv")).unwrap();
+    let header: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
+    let c = header.iter().position(|h| *h == "dir2").unwrap();
+    let edit = |f: &dyn Fn(usize, Vec<String>) -> Vec<String>| -> String {
+        csv.lines()
+            .enumerate()
+            .map(|(i, l)| f(i, l.split(',').map(String::from).collect()).join(","))
+            .collect::<Vec<_>>()
+            .join("\n")
+            + "\n"
+    };
+    let cases: Vec<(String, &str, Vec<&str>)> = vec![
+        (
+            edit(&|_, mut cells| {
+                cells.remove(c);
+                cells
+            }),
+            "missing",
+            vec!["calibration.csv", "line 1", "dir2"],
+        ),
+        (
+            edit(&|i, mut cells| {
+                if i == 4 {
+                    cells[c] = "0.5".into();
+                }
+                cells
+            }),
+            "0.5",
+            vec!["calibration.csv", "line 5", "dir2", "+1 or -1"],
+        ),
+        (
+            edit(&|i, mut cells| {
+                if i == 7 {
+                    cells[c] = "NaN".into();
+                }
+                cells
+            }),
+            "NaN",
+            vec!["calibration.csv", "line 8", "dir2", "+1 or -1"],
+        ),
+    ];
+    for (text, what, needles) in cases {
+        std::fs::write(sim.join("calibration.csv"), text).unwrap();
+        let o = run(&["calibrate", s(&sim.join("setup.toml")), "--out", s(&tmp.path().join("out"))]);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{what}: {}", describe(&o));
+        assert!(!err.contains("panicked"), "{err}");
+        for n in needles {
+            assert!(err.contains(n), "{what}: `{n}` in {err}");
+        }
+    }
 }

@@ -36,7 +36,7 @@ pub fn base_motions(model: &dyn Kinematics, phi: &[f64], poses: &[PoseRecord], c
     let mut scale = vec![0.0f64; cand.len()];
     let mut departure = vec![0.0f64; cand.len()];
     for pose in poses.iter().step_by(step) {
-        ws.derivatives(&pose.q, pose.tool, &mut d);
+        ws.derivatives_dirs(&pose.q, pose.dirs, pose.tool, &mut d);
         let p = d.frame.translation.vector;
         for (c, &k) in cand.iter().enumerate().filter(|(_, &k)| k < n) {
             let (dp, dw) = (d.dp_dphi[k], d.dw_dphi[k]);
@@ -87,6 +87,7 @@ mod tests {
                     block: 0,
                     target: None,
                     joint: None,
+                    dirs: Default::default(),
                 }
             })
             .collect()

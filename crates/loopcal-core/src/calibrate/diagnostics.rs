@@ -56,7 +56,7 @@ pub fn measured_equations_per_pose<'p>(
     let mut ranks: Vec<usize> = poses
         .take(200)
         .map(|p| {
-            ws.derivatives(&p.q, p.tool, &mut d);
+            ws.derivatives_dirs(&p.q, p.dirs, p.tool, &mut d);
             let jq = block.joint_jacobian(phi, p, &d);
             let sv = jq.singular_values();
             let smax = sv.iter().cloned().fold(0.0, f64::max);

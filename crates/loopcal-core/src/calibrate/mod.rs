@@ -705,6 +705,7 @@ mod tests {
             block: 0,
             target: None,
             joint: None,
+            dirs: Default::default(),
         }
     }
 

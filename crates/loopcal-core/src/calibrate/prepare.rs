@@ -57,7 +57,7 @@ pub fn register_base(spec: &Spec, model: &dyn Kinematics, loops: &Loops, layout:
     let measures = |p: &PoseRecord| loops.block(p).kind.measured_point(&p.reading);
     for p in poses {
         if let Some(m) = measures(p) {
-            a.push(ws.frame(&p.q, p.tool).translation.vector);
+            a.push(ws.frame_dirs(&p.q, p.dirs, p.tool).translation.vector);
             b.push(m);
             sigma = sigma.min(loops.block(p).noise.sigma);
         }
@@ -163,7 +163,7 @@ pub fn unattached(specs: &[BlockSpec]) -> Loops {
 fn attach(spec: &Spec, model: &dyn Kinematics, layout: &mut Layout, block: &mut Block, poses: &[&PoseRecord]) -> Result<()> {
     let phi = layout.nominal();
     let ws = model.workspace(&phi);
-    let data: Vec<(Isometry3<f64>, &Reading)> = poses.iter().map(|p| (ws.frame(&p.q, p.tool), &p.reading)).collect();
+    let data: Vec<(Isometry3<f64>, &Reading)> = poses.iter().map(|p| (ws.frame_dirs(&p.q, p.dirs, p.tool), &p.reading)).collect();
     let mut own = Vec::new();
     for p in block.kind.start(&data) {
         if layout.index_of(&p.name).is_some() {

@@ -192,6 +192,7 @@ mod tests {
                     block: 0,
                     target: None,
                     joint: None,
+                    dirs: Default::default(),
                 });
             }
         }

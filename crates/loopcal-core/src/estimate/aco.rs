@@ -81,7 +81,7 @@ pub fn objective(model: &dyn Kinematics, loops: &Loops, poses: &[PoseRecord], ph
     for p in poses {
         let block = loops.block(p);
         block.kind.measured_point(&p.reading)?;
-        let frame = ws.frame(&p.q, p.tool);
+        let frame = ws.frame_dirs(&p.q, p.dirs, p.tool);
         sum += block.closure.pose_error(phi, &frame, &p.reading, block.tool_length).position;
     }
     Some(sum)
@@ -125,7 +125,7 @@ impl Fit<'_> {
                     .map(|r| {
                         let b = p.loops.block(r);
                         b.closure
-                            .pose_error(phi, &ws.frame(&r.q, r.tool), &r.reading, b.tool_length)
+                            .pose_error(phi, &ws.frame_dirs(&r.q, r.dirs, r.tool), &r.reading, b.tool_length)
                             .position
                     })
                     .sum()

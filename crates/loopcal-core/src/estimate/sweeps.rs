@@ -155,6 +155,7 @@ mod tests {
             block: 0,
             target: None,
             joint: joint.map(|j| j as u16),
+            dirs: Default::default(),
         }
     }
 

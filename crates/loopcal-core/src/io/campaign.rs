@@ -59,6 +59,11 @@ pub fn csv_text(setup: &Setup, poses: &[PoseRecord]) -> String {
     for c in &columns {
         s += &format!(",{c}");
     }
+    // The direction columns of backlash terms, after the joints.
+    let dirs = setup.spec.robot.direction_columns();
+    for (_, c) in &dirs {
+        s += &format!(",{c}");
+    }
     if positions {
         for &k in &markers {
             if markers.len() == 1 && k == 1 {
@@ -93,6 +98,13 @@ pub fn csv_text(setup: &Setup, poses: &[PoseRecord]) -> String {
         }
         for (q, t) in first.q.iter().zip(&types) {
             s += &format!(",{}", q / setup.units.joint(*t));
+        }
+        for (j, _) in &dirs {
+            s += match first.dirs.get(*j) {
+                d if d > 0.0 => ",1",
+                d if d < 0.0 => ",-1",
+                _ => ",",
+            };
         }
         if positions {
             for k in 0..tools {

@@ -12,7 +12,7 @@ use super::units::Units;
 use crate::campaign::{Campaign, Joints, Label, PoseRecord, Reading};
 use crate::error::{Error, Location, Result};
 use crate::loops::{registry, ColumnUnit, LoopKind};
-use crate::model::JointType;
+use crate::model::{Directions, JointType};
 
 /// What a measurement file must hold.
 #[derive(Clone)]
@@ -27,6 +27,9 @@ pub struct Columns {
     pub blocks: Vec<(String, &'static dyn LoopKind)>,
     /// Whether the campaign mixes blocks (rows name theirs in a `block` column).
     pub mixed: bool,
+    /// Direction columns (joint, 0-based, and column: `dir{i}`, `dir.J`) of the robot's
+    /// backlash terms: each row gives +1 or -1, the direction the joint last moved in.
+    pub dirs: Vec<(usize, String)>,
 }
 
 impl Columns {
@@ -223,6 +226,19 @@ fn parse_block(text: impl std::io::Read, blank: bool, path: &Path, cols: &Column
         }
         records.push(ReadingCells { cells });
     }
+    let mut dir_cols = Vec::with_capacity(cols.dirs.len());
+    for (j, name) in &cols.dirs {
+        let c = col(name).ok_or_else(|| {
+            Error::input(
+                Location::file(path).line(1).field(name),
+                format!(
+                    "missing column `{name}`: the backlash of joint {} needs the direction it last moved in (+1 or -1) per row",
+                    j + 1
+                ),
+            )
+        })?;
+        dir_cols.push((*j, c));
+    }
     let id_col = col("id");
     let target_col = col("target");
     let joint_col = col("joint");
@@ -233,6 +249,7 @@ fn parse_block(text: impl std::io::Read, blank: bool, path: &Path, cols: &Column
             && Some(c) != id_col
             && Some(c) != target_col
             && Some(c) != joint_col
+            && !dir_cols.iter().any(|d| d.1 == c)
             && !is_marker_column(h)
         {
             warnings.push(format!("{}: ignoring unknown column `{h}`", path.display()));
@@ -288,6 +305,19 @@ fn parse_block(text: impl std::io::Read, blank: bool, path: &Path, cols: &Column
                 }
             },
         };
+        let mut dirs = Directions::NONE;
+        for &(j, c) in &dir_cols {
+            let s = rec.get(c).unwrap_or("");
+            match s.parse::<f64>() {
+                Ok(v) if v == 1.0 || v == -1.0 => dirs.set(j, v),
+                _ => {
+                    return Err(Error::input(
+                        at(&headers[c]),
+                        format!("{} is not a direction (+1 or -1: the way joint {} last moved)", shown(s), j + 1),
+                    ))
+                }
+            }
+        }
         for (tool, r) in records.iter().enumerate() {
             let values = r
                 .cells
@@ -307,6 +337,7 @@ fn parse_block(text: impl std::io::Read, blank: bool, path: &Path, cols: &Column
                 block,
                 target: target.clone(),
                 joint,
+                dirs,
             });
         }
     }
@@ -432,6 +463,7 @@ mod tests {
             markers: vec![1],
             blocks: vec![(kind.name().to_string(), kind)],
             mixed: false,
+            dirs: Vec::new(),
         }
     }
 

@@ -12,7 +12,7 @@ use crate::error::{Error, Location, Result};
 use crate::model::serial::SerialArm;
 use crate::model::termed_arm::TermedArm;
 use crate::model::urdf_arm::UrdfArm;
-use crate::model::{Frame6, RobotModel};
+use crate::model::{Frame6, JointType, RobotModel};
 use crate::params::Group;
 
 /// One parameter row of `result.json`.
@@ -382,13 +382,17 @@ fn write_robot(rt: &mut toml::Table, robot: &dyn RobotModel, urdf_file: Option<S
     if let Some(t) = any.downcast_ref::<TermedArm>() {
         // The joint terms beside each row's geometry, then the arm itself.
         if let Some(toml::Value::Array(joints)) = rt.get_mut("joints") {
-            for (term, j) in t.terms.iter().zip(joints.iter_mut()) {
+            for ((term, row), j) in t.terms.iter().zip(&t.arm.joints).zip(joints.iter_mut()) {
                 if let toml::Value::Table(j) = j {
                     if let Some([s, c]) = term.ecc {
                         j.insert("ecc".into(), float_array(&[s / an, c / an]));
                     }
                     if let Some(k) = term.compliance {
                         j.insert("compliance".into(), toml::Value::Float(k));
+                    }
+                    if let Some(b) = term.backlash {
+                        let unit = if row.joint_type == JointType::Prismatic { ls } else { an };
+                        j.insert("backlash".into(), toml::Value::Float(b / unit));
                     }
                 }
             }

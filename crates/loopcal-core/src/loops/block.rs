@@ -79,10 +79,10 @@ impl Block {
         jac: Option<(&mut DMatrix<f64>, usize, &[usize])>,
     ) {
         let frame = if jac.is_some() {
-            ws.derivatives(&pose.q, pose.tool, derivs);
+            ws.derivatives_dirs(&pose.q, pose.dirs, pose.tool, derivs);
             derivs.frame
         } else {
-            ws.frame(&pose.q, pose.tool)
+            ws.frame_dirs(&pose.q, pose.dirs, pose.tool)
         };
         let phi = ws.phi();
         let l = self.local(phi, &frame, pose);
@@ -217,7 +217,7 @@ impl Loops {
         poses
             .par_iter()
             .with_min_len(512)
-            .map(|p| self.block(p).pose_error_at(phi, &ws.frame(&p.q, p.tool), p))
+            .map(|p| self.block(p).pose_error_at(phi, &ws.frame_dirs(&p.q, p.dirs, p.tool), p))
             .collect()
     }
     /// Checks that every pose names an existing block and a reading that block can

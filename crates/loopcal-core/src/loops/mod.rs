@@ -485,6 +485,7 @@ mod tests {
                 block: 0,
                 target: None,
                 joint: None,
+                dirs: Default::default(),
             };
             let block = Block {
                 name: kind.name().into(),

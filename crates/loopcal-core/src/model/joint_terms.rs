@@ -4,13 +4,16 @@
 //!
 //! ```text
 //!     q_true_i = q_i + ecc_i.s sin(N_i q_i) + ecc_i.c cos(N_i q_i) + compliance_i tau_i(q)
+//!                    + backlash_i / 2 dir_i
 //! ```
 //!
-//! N_i the joint's gear ratio and tau_i the gravity torque about joint i's axis
-//! ([`super::gravity`], nominal geometry). The inner model then applies
-//! (1 + gain_i) q_true_i + theta_i. Derivatives follow by the chain rule:
-//! dp/d ecc.s = dp/dq_true_i sin(N q_i), dp/d compliance_i = dp/dq_true_i tau_i, and
-//! dp/dq_j = sum_i dp/dq_true_i d q_true_i / d q_j.
+//! N_i the joint's gear ratio, tau_i the gravity torque about joint i's axis
+//! ([`super::gravity`], nominal geometry) and dir_i the direction (+1 or -1) joint i last
+//! moved in before the pose ([`Directions`], the `dir{i}` CSV column; 0 when unknown). The
+//! inner model then applies (1 + gain_i) q_true_i + theta_i. Derivatives follow by the
+//! chain rule: dp/d ecc.s = dp/dq_true_i sin(N q_i), dp/d compliance_i = dp/dq_true_i
+//! tau_i, dp/d backlash_i = dp/dq_true_i dir_i / 2, and dp/dq_j = sum_i dp/dq_true_i
+//! d q_true_i / d q_j (the directions are exact inputs, not readings: no derivative).
 
 use std::sync::Arc;
 
@@ -18,7 +21,7 @@ use nalgebra::{DMatrix, Isometry3};
 
 use super::gravity::{torques, PointMass};
 use super::serial::SerialArm;
-use super::{FrameDerivatives, Kinematics, Workspace};
+use super::{Directions, FrameDerivatives, Kinematics, Workspace};
 
 /// Gear eccentricity of one joint: parameters `ecc{i}.s`, `ecc{i}.c`.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -42,7 +45,19 @@ pub struct Compliance {
     pub index: usize,
 }
 
-/// A model whose readings pass through eccentricity and compliance terms (module docs).
+/// Backlash of one joint: parameter `backlash{i}` (rad, or m for a prismatic joint), the
+/// width of the dead band; the joint stands half of it beyond the reading in the direction
+/// it last moved.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Backlash {
+    /// Joint (0-based).
+    pub joint: usize,
+    /// Parameter index.
+    pub index: usize,
+}
+
+/// A model whose readings pass through eccentricity, compliance and backlash terms (module
+/// docs).
 #[derive(Debug, Clone)]
 pub struct JointTermsModel {
     /// The geometric model (it ignores the term parameters).
@@ -51,6 +66,8 @@ pub struct JointTermsModel {
     pub ecc: Vec<Eccentricity>,
     /// Compliance terms.
     pub compliance: Vec<Compliance>,
+    /// Backlash terms.
+    pub backlash: Vec<Backlash>,
     /// The arm whose nominal geometry gives the gravity torques, and its masses.
     pub gravity: Option<(SerialArm, Vec<PointMass>)>,
 }
@@ -63,8 +80,9 @@ struct Mapped {
 }
 
 impl JointTermsModel {
-    /// q_true at `phi`, `q`, with d q_true / d q and the gravity torques (zero without masses).
-    fn map(&self, phi: &[f64], q: &[f64]) -> Mapped {
+    /// q_true at `phi`, `q`, `dirs`, with d q_true / d q and the gravity torques (zero
+    /// without masses).
+    fn map(&self, phi: &[f64], q: &[f64], dirs: Directions) -> Mapped {
         let n = q.len();
         let mut qt = q.to_vec();
         let mut jac = DMatrix::identity(n, n);
@@ -84,12 +102,21 @@ impl JointTermsModel {
                 jac[(i, j)] += phi[k.index] * dtau[(i, j)];
             }
         }
+        for b in &self.backlash {
+            qt[b.joint] += 0.5 * phi[b.index] * dirs.get(b.joint);
+        }
         Mapped { qt, jac, tau }
     }
 
-    /// The true joint values that the inner model receives at parameters `phi`, readings `q`.
+    /// The true joint values that the inner model receives at parameters `phi`, readings `q`
+    /// (directions unknown).
     pub fn true_joints(&self, phi: &[f64], q: &[f64]) -> Vec<f64> {
-        self.map(phi, q).qt
+        self.map(phi, q, Directions::NONE).qt
+    }
+
+    /// The true joint values at parameters `phi`, readings `q` and directions `dirs`.
+    pub fn true_joints_dirs(&self, phi: &[f64], q: &[f64], dirs: Directions) -> Vec<f64> {
+        self.map(phi, q, dirs).qt
     }
 }
 
@@ -105,10 +132,16 @@ impl Workspace for TermsWorkspace<'_> {
         self.phi
     }
     fn frame(&self, q: &[f64], tool: usize) -> Isometry3<f64> {
-        self.inner.frame(&self.model.true_joints(self.phi, q), tool)
+        self.frame_dirs(q, Directions::NONE, tool)
     }
     fn derivatives(&self, q: &[f64], tool: usize, out: &mut FrameDerivatives) {
-        let m = self.model.map(self.phi, q);
+        self.derivatives_dirs(q, Directions::NONE, tool, out)
+    }
+    fn frame_dirs(&self, q: &[f64], dirs: Directions, tool: usize) -> Isometry3<f64> {
+        self.inner.frame(&self.model.true_joints_dirs(self.phi, q, dirs), tool)
+    }
+    fn derivatives_dirs(&self, q: &[f64], dirs: Directions, tool: usize, out: &mut FrameDerivatives) {
+        let m = self.model.map(self.phi, q, dirs);
         self.inner.derivatives(&m.qt, tool, out);
         let (dp, dw) = (out.dp_dq.clone(), out.dw_dq.clone());
         for e in &self.model.ecc {
@@ -121,6 +154,11 @@ impl Workspace for TermsWorkspace<'_> {
         for k in &self.model.compliance {
             out.dp_dphi[k.index] += dp[k.joint] * m.tau[k.joint];
             out.dw_dphi[k.index] += dw[k.joint] * m.tau[k.joint];
+        }
+        for b in &self.model.backlash {
+            let half = 0.5 * dirs.get(b.joint);
+            out.dp_dphi[b.index] += dp[b.joint] * half;
+            out.dw_dphi[b.index] += dw[b.joint] * half;
         }
         for j in 0..q.len() {
             out.dp_dq[j] = (0..q.len()).map(|i| dp[i] * m.jac[(i, j)]).sum();

@@ -89,6 +89,54 @@ impl FrameDerivatives {
     }
 }
 
+/// The direction each joint last moved in before a pose (the `dir{i}` CSV columns of
+/// backlash terms): per joint +1, -1 or unknown (a model reads an unknown direction as 0,
+/// the middle of the backlash). Two bit sets over the first [`Directions::MAX_JOINTS`]
+/// joints, so that a pose carries them in 8 bytes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Hash)]
+pub struct Directions {
+    known: u32,
+    plus: u32,
+}
+
+impl Directions {
+    /// No direction known.
+    pub const NONE: Directions = Directions { known: 0, plus: 0 };
+    /// Joints (0-based) whose direction can be held.
+    pub const MAX_JOINTS: usize = 32;
+    /// Joint `joint`'s direction: +1.0, -1.0, or 0.0 when unknown.
+    pub fn get(&self, joint: usize) -> f64 {
+        if joint >= Self::MAX_JOINTS || self.known >> joint & 1 == 0 {
+            0.0
+        } else if self.plus >> joint & 1 == 1 {
+            1.0
+        } else {
+            -1.0
+        }
+    }
+    /// Sets joint `joint`'s direction to the sign of `dir` (unknown for 0 or NaN).
+    ///
+    /// # Panics
+    ///
+    /// If `joint` is at least [`Directions::MAX_JOINTS`] (the setup refuses such terms).
+    pub fn set(&mut self, joint: usize, dir: f64) {
+        assert!(joint < Self::MAX_JOINTS, "direction of joint {joint} beyond {}", Self::MAX_JOINTS);
+        let bit = 1u32 << joint;
+        self.known &= !bit;
+        self.plus &= !bit;
+        if dir > 0.0 {
+            self.known |= bit;
+            self.plus |= bit;
+        } else if dir < 0.0 {
+            self.known |= bit;
+        }
+    }
+    /// Whether no direction is known.
+    pub fn is_empty(&self) -> bool {
+        self.known == 0
+    }
+}
+
 /// An immutable kinematic model (see the module documentation).
 pub trait Kinematics: Send + Sync + std::fmt::Debug {
     /// Number of joint readings.
@@ -147,4 +195,16 @@ pub trait Workspace: Sync {
     fn frame(&self, q: &[f64], tool: usize) -> Isometry3<f64>;
     /// Forward kinematics with the analytic derivatives in every parameter and reading.
     fn derivatives(&self, q: &[f64], tool: usize, out: &mut FrameDerivatives);
+    /// [`Workspace::frame`] of a pose whose joints last moved in the directions `dirs`
+    /// (they matter to backlash terms only; other models ignore them).
+    fn frame_dirs(&self, q: &[f64], dirs: Directions, tool: usize) -> Isometry3<f64> {
+        let _ = dirs;
+        self.frame(q, tool)
+    }
+    /// [`Workspace::derivatives`] of a pose whose joints last moved in the directions
+    /// `dirs` (see [`Workspace::frame_dirs`]).
+    fn derivatives_dirs(&self, q: &[f64], dirs: Directions, tool: usize, out: &mut FrameDerivatives) {
+        let _ = dirs;
+        self.derivatives(q, tool, out)
+    }
 }

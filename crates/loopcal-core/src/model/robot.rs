@@ -20,6 +20,11 @@ pub trait RobotModel: Send + Sync + std::fmt::Debug {
     fn offset_name(&self, joint: usize) -> String;
     /// Names of the non-geometric parameters this description can add (`gain{i}`).
     fn extra_parameter_names(&self) -> Vec<String>;
+    /// The joints (0-based) whose poses must say which direction they last moved in (their
+    /// backlash terms), with the CSV column of each (`dir{i}`, or `dir.J` for URDF joint J).
+    fn direction_columns(&self) -> Vec<(usize, String)> {
+        Vec::new()
+    }
     /// The same robot with every parameter set from `values` (in `layout` order).
     fn with_values(&self, layout: &Layout, values: &[f64]) -> Box<dyn RobotModel>;
     /// A copy.

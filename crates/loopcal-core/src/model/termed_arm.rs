@@ -1,11 +1,11 @@
-//! A DH/MDH arm with non-geometric joint terms (gear eccentricity `ecc{i}.s`, `ecc{i}.c`
-//! and compliance `compliance{i}`, after the arm's own `gain{i}`): the robot description
-//! that builds a [`JointTermsModel`] around the arm's chain.
+//! A DH/MDH arm with non-geometric joint terms (gear eccentricity `ecc{i}.s`, `ecc{i}.c`,
+//! compliance `compliance{i}` and backlash `backlash{i}`, after the arm's own `gain{i}`):
+//! the robot description that builds a [`JointTermsModel`] around the arm's chain.
 
 use std::sync::Arc;
 
 use super::gravity::PointMass;
-use super::joint_terms::{Compliance, Eccentricity, JointTermsModel};
+use super::joint_terms::{Backlash, Compliance, Eccentricity, JointTermsModel};
 use super::serial::SerialArm;
 use super::{JointType, Kinematics, RobotModel};
 use crate::params::{Group, Layout, Quantity};
@@ -19,6 +19,8 @@ pub struct JointTerms {
     pub ecc: Option<[f64; 2]>,
     /// Compliance (rad per N m), when the joint has the term.
     pub compliance: Option<f64>,
+    /// Backlash (rad, or m on a prismatic joint), when the joint has the term.
+    pub backlash: Option<f64>,
 }
 
 impl Default for JointTerms {
@@ -27,7 +29,15 @@ impl Default for JointTerms {
             gear_ratio: 1.0,
             ecc: None,
             compliance: None,
+            backlash: None,
         }
+    }
+}
+
+impl JointTerms {
+    /// Whether the joint has any term.
+    pub fn any(&self) -> bool {
+        self.ecc.is_some() || self.compliance.is_some() || self.backlash.is_some()
     }
 }
 
@@ -45,13 +55,20 @@ pub struct TermedArm {
 /// Names of the terms a DH/MDH arm of `n` joints can add beyond its gains.
 pub fn term_names(n: usize) -> Vec<String> {
     (1..=n)
-        .flat_map(|j| [format!("ecc{j}.s"), format!("ecc{j}.c"), format!("compliance{j}")])
+        .flat_map(|j| {
+            [
+                format!("ecc{j}.s"),
+                format!("ecc{j}.c"),
+                format!("compliance{j}"),
+                format!("backlash{j}"),
+            ]
+        })
         .collect()
 }
 
 impl TermedArm {
     /// The decorated model and its layout: the arm's (base, joints, tools, gains), then per
-    /// joint with the terms `ecc{i}.s`, `ecc{i}.c`, then `compliance{i}`.
+    /// joint with the terms `ecc{i}.s`, `ecc{i}.c`, then `compliance{i}`, then `backlash{i}`.
     pub fn model(&self) -> (JointTermsModel, Layout) {
         let (mut chain, mut layout) = self.arm.chain();
         let mut ecc = Vec::new();
@@ -74,12 +91,26 @@ impl TermedArm {
                 });
             }
         }
+        let mut backlash = Vec::new();
+        for (j, t) in self.terms.iter().enumerate() {
+            if let Some(b) = t.backlash {
+                let quantity = match self.arm.joints[j].joint_type {
+                    JointType::Revolute => Quantity::Angle,
+                    JointType::Prismatic => Quantity::Length,
+                };
+                backlash.push(Backlash {
+                    joint: j,
+                    index: layout.push(format!("backlash{}", j + 1), b, quantity, Group::Extra),
+                });
+            }
+        }
         chain.num_params = layout.len();
         let gravity = (!compliance.is_empty()).then(|| (self.arm.clone(), self.masses.clone()));
         let model = JointTermsModel {
             inner: Arc::new(chain),
             ecc,
             compliance,
+            backlash,
             gravity,
         };
         (model, layout)
@@ -105,6 +136,12 @@ impl RobotModel for TermedArm {
         names.extend(term_names(self.arm.joints.len()));
         names
     }
+    fn direction_columns(&self) -> Vec<(usize, String)> {
+        (self.terms.iter().enumerate())
+            .filter(|(_, t)| t.backlash.is_some())
+            .map(|(j, _)| (j, format!("dir{}", j + 1)))
+            .collect()
+    }
     fn with_values(&self, layout: &Layout, values: &[f64]) -> Box<dyn RobotModel> {
         let arm = self.arm.with_values(layout, values);
         let arm = arm
@@ -120,6 +157,9 @@ impl RobotModel for TermedArm {
             }
             if let Some(k) = t.compliance {
                 t.compliance = Some(v(format!("compliance{}", j + 1), k));
+            }
+            if let Some(b) = t.backlash {
+                t.backlash = Some(v(format!("backlash{}", j + 1), b));
             }
         }
         Box::new(TermedArm {

@@ -20,7 +20,7 @@ use crate::calibrate::spec::{BlockSpec, Options, Selection, Spec};
 use crate::calibrate::{candidates, identify};
 use crate::campaign::{Label, PoseRecord, Reading};
 use crate::loops::{Block, Loops, Noise, OwnSlot};
-use crate::model::{FrameDerivatives, Kinematics, RobotModel};
+use crate::model::{Directions, FrameDerivatives, Kinematics, RobotModel};
 use crate::params::{Group, Layout, Quantity};
 
 /// Options of [`simulate`].
@@ -40,6 +40,10 @@ pub struct SimOptions {
     pub perturb_gain: f64,
     /// Std dev of the perturbation of joint compliances (rad per N m).
     pub perturb_compliance: f64,
+    /// Scale of the drawn backlash of revolute joints (rad): the true backlash is the
+    /// nominal plus |N(0, this)| (a dead band's width is not negative); a prismatic
+    /// joint's backlash (m) is drawn with `perturb_length` likewise.
+    pub perturb_backlash: f64,
     /// Names of the parameters to perturb (`None`: those `auto` identifies for these poses
     /// at the nominal model).
     pub perturb_only: Option<Vec<String>>,
@@ -144,6 +148,7 @@ impl Default for SimOptions {
             perturb_angle: 2e-3,
             perturb_gain: 1e-3,
             perturb_compliance: 1e-5,
+            perturb_backlash: 1e-3,
             perturb_only: None,
             validation_noise: false,
             noise_free: false,
@@ -218,13 +223,24 @@ fn perturbed_truth(spec: &Spec, layout: &Layout, opts: &SimOptions, rng: &mut dy
         }
         let s = match p.quantity {
             Quantity::Length => opts.perturb_length,
+            Quantity::Angle if is_backlash(&p.name) => opts.perturb_backlash,
             Quantity::Angle => opts.perturb_angle,
             Quantity::Ratio => opts.perturb_gain,
             Quantity::Compliance => opts.perturb_compliance,
         };
-        truth[k] += s * unit(rng);
+        let e = s * unit(rng);
+        truth[k] += if p.group == Group::Extra && is_backlash(&p.name) {
+            e.abs()
+        } else {
+            e
+        };
     }
     truth
+}
+
+/// Whether `name` is a backlash parameter (`backlash{i}`, or `J.backlash` of URDF joint J).
+fn is_backlash(name: &str) -> bool {
+    name.starts_with("backlash") || name.ends_with(".backlash")
 }
 
 /// Draws a configuration uniformly within the joint limits.
@@ -283,7 +299,14 @@ fn noisy(block: &Block, reading: &Reading, rng: &mut dyn RngCore) -> Reading {
 /// until |f - eps| < 1e-11 (for sigmas below 1e-5, below 1e-9 once the step is at rounding).
 /// Returns `None` when it does not
 /// converge (the constraint is out of reach from q).
-fn project(model: &dyn Kinematics, block: &Block, phi: &[f64], q: &[f64], reading: &Reading, eps: &[f64]) -> Option<Vec<f64>> {
+fn project(
+    model: &dyn Kinematics,
+    block: &Block,
+    phi: &[f64],
+    (q, dirs): (&[f64], Directions),
+    reading: &Reading,
+    eps: &[f64],
+) -> Option<Vec<f64>> {
     let mut q = q.to_vec();
     let mut d = FrameDerivatives::for_model(model);
     let pose = |q: &[f64]| PoseRecord {
@@ -295,6 +318,7 @@ fn project(model: &dyn Kinematics, block: &Block, phi: &[f64], q: &[f64], readin
         block: 0,
         target: None,
         joint: None,
+        dirs,
     };
     let ws = model.workspace(phi);
     let c = block.equations();
@@ -400,6 +424,8 @@ fn draw_block(
     let mut tries = 0;
     // For constraints, start near a configuration that satisfies them.
     let mut seeds: Vec<Vec<f64>> = Vec::new();
+    let dir_joints = spec.robot.direction_columns();
+    let ws = model.workspace(phi);
     while i < n && tries < 200 * n.max(1) {
         tries += 1;
         let mut q = match given {
@@ -407,6 +433,12 @@ fn draw_block(
             Some(list) => list[tries - 1].clone(),
             None => random_q(&spec.limits, rng),
         };
+        // The way each joint with backlash last moved: +1 or -1 at random (drawn only for
+        // such robots, so that other campaigns' draws stay as they were).
+        let mut dirs = Directions::NONE;
+        for (j, _) in &dir_joints {
+            dirs.set(*j, if rng.next_u32() % 2 == 0 { 1.0 } else { -1.0 });
+        }
         let mut reading = Reading::none();
         if passive {
             reading = block.closure.constraint_reading(i);
@@ -418,11 +450,11 @@ fn draw_block(
                 Some(s) if tries % 4 == 0 && given.is_none() => s.iter().zip(&q).map(|(a, b)| a + 0.3 * (b - a)).collect(),
                 _ => q.clone(),
             };
-            match project(model, block, phi, &start, &reading, &eps) {
+            match project(model, block, phi, (&start, dirs), &reading, &eps) {
                 Some(qp) => q = qp,
                 None => continue,
             }
-            if !block.closure.admissible(phi, &model.tool_frame(phi, &q, 0)) {
+            if !block.closure.admissible(phi, &ws.frame_dirs(&q, dirs, 0)) {
                 continue;
             }
             if seeds.len() < 50 {
@@ -439,7 +471,7 @@ fn draw_block(
             let rec = if passive {
                 reading.clone()
             } else {
-                let r = block.closure.reading(phi, &model.tool_frame(phi, &q, tool));
+                let r = block.closure.reading(phi, &ws.frame_dirs(&q, dirs, tool));
                 if noisy_data {
                     noisy(block, &r, rng)
                 } else {
@@ -455,6 +487,7 @@ fn draw_block(
                 block: 0,
                 target: None,
                 joint: None,
+                dirs,
             });
         }
         i += 1;

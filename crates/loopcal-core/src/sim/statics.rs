@@ -168,6 +168,7 @@ pub fn campaign(spec: &Spec, opts: &SimOptions, layout: Layout, mut truth: Vec<f
                 block: 0,
                 target: None,
                 joint: None,
+                dirs: Default::default(),
             });
         }
     }
@@ -182,6 +183,7 @@ pub fn campaign(spec: &Spec, opts: &SimOptions, layout: Layout, mut truth: Vec<f
                 id: (i + 1).to_compact_string(),
                 line: (i + 2) as u32,
                 q: q.into(),
+                dirs: Default::default(),
                 reading: Reading::new(vec![p.x, p.y, p.z]),
                 tool: 0,
                 block: 1,

@@ -113,6 +113,7 @@ fn pipeline(lengths: [f64; 3], poses: &[Pose], sigma: f64, method: &str, quiet: 
             block: 0,
             target: None,
             joint: None,
+            dirs: Default::default(),
         })
         .collect();
     let spinner = crate::progress::spinner(quiet);

@@ -123,6 +123,7 @@ mod tests {
             block: 0,
             target: None,
             joint: None,
+            dirs: Default::default(),
         }
     }
 

@@ -41,7 +41,10 @@ const SCREEN_SHARE: f64 = 0.4;
 /// right singular vector at least half the largest).
 pub fn singular_poses(model: &dyn Kinematics, phi: &[f64], poses: &[PoseRecord]) -> Vec<Option<Vec<usize>>> {
     let ws = model.workspace(phi);
-    let points: Vec<_> = poses.iter().map(|p| ws.frame(&p.q, p.tool).translation.vector).collect();
+    let points: Vec<_> = poses
+        .iter()
+        .map(|p| ws.frame_dirs(&p.q, p.dirs, p.tool).translation.vector)
+        .collect();
     let n = points.len().max(1) as f64;
     let centre = points.iter().sum::<nalgebra::Vector3<f64>>() / n;
     let lever = (points.iter().map(|p| (p - centre).norm_squared()).sum::<f64>() / n)
@@ -51,7 +54,7 @@ pub fn singular_poses(model: &dyn Kinematics, phi: &[f64], poses: &[PoseRecord])
     poses
         .iter()
         .map(|p| {
-            ws.derivatives(&p.q, p.tool, &mut d);
+            ws.derivatives_dirs(&p.q, p.dirs, p.tool, &mut d);
             let nj = p.q.len();
             if nj == 0 {
                 return None;

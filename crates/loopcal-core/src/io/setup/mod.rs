@@ -66,6 +66,7 @@ impl Setup {
             markers: self.markers.clone(),
             blocks: self.spec.blocks.iter().map(|b| (b.name.clone(), b.kind)).collect(),
             mixed: self.mixed,
+            dirs: self.spec.robot.direction_columns(),
         }
     }
     /// Reads the calibration data and, when the setup has it, the validation data.

@@ -64,8 +64,12 @@ struct RawJoint {
     gear_ratio: Option<f64>,
     /// Eccentricity amplitudes [s, c] (setup angle unit), as a calibrated setup writes them.
     ecc: Option<[f64; 2]>,
-    /// Compliance (rad per N m), as a calibrated setup writes it.
+    /// Compliance (rad per N m; m per N on a prismatic joint), as a calibrated setup
+    /// writes it.
     compliance: Option<f64>,
+    /// Backlash (setup angle unit; length unit on a prismatic joint), as a calibrated
+    /// setup writes it.
+    backlash: Option<f64>,
 }
 
 #[derive(Deserialize)]
@@ -330,36 +334,47 @@ pub(super) fn parse(raw: &RawRobot, units: &Units, markers: &[usize], extra: &[S
     let masses = masses(&raw.masses, arm.joints.len(), units, path)?;
     for (k, e) in extra.iter().enumerate() {
         let field = loc(&format!("identify.extra[{}]", k + 1));
-        let (j, ecc) = if let Some(j) = e.strip_prefix("ecc").and_then(|s| s.split_once('.')) {
-            (j.0, true)
-        } else if let Some(j) = e.strip_prefix("compliance") {
-            (j, false)
-        } else {
+        let Some((term, j)) = term_joint(e) else {
             continue;
         };
         // The name was checked against the allowed ones: j is 1 ... n.
         let Some(j) = j.parse::<usize>().ok().and_then(|j| j.checked_sub(1)) else {
             continue;
         };
-        if arm.joints[j].joint_type == JointType::Prismatic {
+        if term == Term::Ecc && arm.joints[j].joint_type == JointType::Prismatic {
             return Err(Error::input(
                 field,
                 format!(
-                    "`{e}`: joint {} is prismatic; eccentricity and compliance are modelled for revolute joints only",
+                    "`{e}`: joint {} is prismatic; gear eccentricity is modelled for revolute joints only \
+                     (a prismatic joint takes `compliance{}` and `backlash{}`)",
+                    j + 1,
+                    j + 1,
                     j + 1
                 ),
             ));
         }
-        if ecc {
-            terms[j].ecc.get_or_insert([0.0; 2]);
-        } else {
-            if masses.is_empty() {
-                return Err(Error::input(
-                    field,
-                    format!("`{e}` needs the gravity torques of point masses: give `[[robot.masses]]` (robot.masses is empty)"),
-                ));
+        match term {
+            Term::Ecc => {
+                terms[j].ecc.get_or_insert([0.0; 2]);
             }
-            terms[j].compliance.get_or_insert(0.0);
+            Term::Compliance => {
+                if masses.is_empty() {
+                    return Err(Error::input(
+                        field,
+                        format!("`{e}` needs the gravity torques of point masses: give `[[robot.masses]]` (robot.masses is empty)"),
+                    ));
+                }
+                terms[j].compliance.get_or_insert(0.0);
+            }
+            Term::Backlash => {
+                check_direction_joint(j, field)?;
+                terms[j].backlash.get_or_insert(0.0);
+            }
+        }
+    }
+    for (j, t) in terms.iter().enumerate() {
+        if t.backlash.is_some() {
+            check_direction_joint(j, loc(&format!("robot.joints[{}].backlash", j + 1)))?;
         }
     }
     if terms.iter().any(|t| t.compliance.is_some()) && masses.is_empty() {
@@ -368,7 +383,7 @@ pub(super) fn parse(raw: &RawRobot, units: &Units, markers: &[usize], extra: &[S
             "a joint has a `compliance` but [[robot.masses]] is empty (its gravity torques need the masses)",
         ));
     }
-    let model: Box<dyn RobotModel> = if terms.iter().any(|t| t.ecc.is_some() || t.compliance.is_some()) {
+    let model: Box<dyn RobotModel> = if terms.iter().any(JointTerms::any) {
         Box::new(TermedArm { arm, terms, masses })
     } else {
         Box::new(arm)
@@ -376,7 +391,44 @@ pub(super) fn parse(raw: &RawRobot, units: &Units, markers: &[usize], extra: &[S
     Ok(Robot { model, limits, urdf: None })
 }
 
-/// A joint's `gear_ratio`, `ecc` and `compliance` keys (row `i`, 0-based), checked.
+/// A joint term of `[identify] extra`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Term {
+    Ecc,
+    Compliance,
+    Backlash,
+}
+
+/// The term an `extra` name adds and its joint (the rest of the name: `3` of `ecc3.s`),
+/// `None` for names that are not joint terms (gains).
+fn term_joint(e: &str) -> Option<(Term, &str)> {
+    if let Some(j) = e.strip_prefix("ecc").and_then(|s| s.split_once('.')) {
+        Some((Term::Ecc, j.0))
+    } else if let Some(j) = e.strip_prefix("compliance") {
+        Some((Term::Compliance, j))
+    } else {
+        e.strip_prefix("backlash").map(|j| (Term::Backlash, j))
+    }
+}
+
+/// A backlash on joint `j` (0-based) needs its direction in a pose's
+/// [`crate::model::Directions`].
+fn check_direction_joint(j: usize, field: Location) -> Result<()> {
+    if j >= crate::model::Directions::MAX_JOINTS {
+        return Err(Error::input(
+            field,
+            format!(
+                "backlash is supported on the first {} joints only (joint {})",
+                crate::model::Directions::MAX_JOINTS,
+                j + 1
+            ),
+        ));
+    }
+    Ok(())
+}
+
+/// A joint's `gear_ratio`, `ecc`, `compliance` and `backlash` keys (row `i`, 0-based),
+/// checked.
 fn joint_terms(j: &RawJoint, i: usize, joint_type: JointType, units: &Units, path: &Path) -> Result<JointTerms> {
     let f = |name: &str| format!("robot.joints[{}].{name}", i + 1);
     let mut t = JointTerms::default();
@@ -395,10 +447,13 @@ fn joint_terms(j: &RawJoint, i: usize, joint_type: JointType, units: &Units, pat
     if let Some(k) = j.compliance {
         t.compliance = Some(finite(path, &f("compliance"), k)?);
     }
-    if joint_type == JointType::Prismatic && (t.ecc.is_some() || t.compliance.is_some()) {
+    if let Some(b) = j.backlash {
+        t.backlash = Some(finite(path, &f("backlash"), b)? * units.joint(joint_type));
+    }
+    if joint_type == JointType::Prismatic && t.ecc.is_some() {
         return Err(Error::input(
             Location::file(path).field(f("ecc")),
-            "eccentricity and compliance are modelled for revolute joints only",
+            "gear eccentricity is modelled for revolute joints only (a prismatic joint takes `compliance` and `backlash`)",
         ));
     }
     Ok(t)
