@@ -12,6 +12,9 @@ pub enum Quantity {
     Ratio,
     /// A joint compliance (rad per N m).
     Compliance,
+    /// A prismatic joint's compliance (m per N).
+    #[serde(rename = "linear_compliance")]
+    LinearCompliance,
 }
 
 impl Quantity {
@@ -22,6 +25,7 @@ impl Quantity {
             Quantity::Angle => "rad",
             Quantity::Ratio => "1",
             Quantity::Compliance => "rad/(N m)",
+            Quantity::LinearCompliance => "m/N",
         }
     }
 }
@@ -46,7 +50,7 @@ impl PerQuantity {
             Quantity::Length => self.length,
             Quantity::Angle => self.angle,
             Quantity::Ratio => self.ratio,
-            Quantity::Compliance => self.compliance,
+            Quantity::Compliance | Quantity::LinearCompliance => self.compliance,
         }
     }
 }

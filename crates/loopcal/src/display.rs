@@ -9,5 +9,6 @@ pub fn show_std(v: f64, q: Quantity) -> String {
         Quantity::Angle => format!("{:.3e} °", v.to_degrees()),
         Quantity::Ratio => format!("{v:.3e}"),
         Quantity::Compliance => format!("{v:.3e} rad/(N m)"),
+        Quantity::LinearCompliance => format!("{v:.3e} m/N"),
     }
 }

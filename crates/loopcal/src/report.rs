@@ -32,6 +32,7 @@ fn show(v: f64, q: Quantity) -> String {
         Quantity::Angle => format!("{:.6} °", v.to_degrees()),
         Quantity::Ratio => format!("{v:.3e}"),
         Quantity::Compliance => format!("{v:.3e} rad/(N m)"),
+        Quantity::LinearCompliance => format!("{v:.3e} m/N"),
     }
 }
 
@@ -758,6 +759,7 @@ fn colony_history(d: &mut Doc, o: &Outcome, t: &loopcal_core::estimate::Trace, s
             Quantity::Angle => (1.0, "rad"),
             Quantity::Ratio => (1.0, "1"),
             Quantity::Compliance => (1.0, "rad/(N m)"),
+            Quantity::LinearCompliance => (1.0, "m/N"),
         };
         let v: Vec<f64> = t.params.iter().map(|x| x[c] * scale).collect();
         grid += &plots::history(&p.name, unit, &v);

@@ -28,6 +28,7 @@ fn value(v: f64, q: Quantity) -> String {
         Quantity::Angle => format!("{:.6} °", v.to_degrees()),
         Quantity::Ratio => format!("{v:.6e}"),
         Quantity::Compliance => format!("{v:.6e} rad/(N m)"),
+        Quantity::LinearCompliance => format!("{v:.6e} m/N"),
     }
 }
 

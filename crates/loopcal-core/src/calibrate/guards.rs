@@ -72,7 +72,7 @@ pub fn priors(layout: &Layout, free: &[usize], sigmas: (Option<f64>, Option<f64>
             let sigma = match p.quantity {
                 Quantity::Length => sigmas.0,
                 Quantity::Angle => sigmas.1,
-                Quantity::Ratio | Quantity::Compliance => None,
+                Quantity::Ratio | Quantity::Compliance | Quantity::LinearCompliance => None,
             }?;
             Some(Prior {
                 index: k,

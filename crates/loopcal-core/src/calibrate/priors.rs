@@ -52,7 +52,7 @@ impl Priors {
             Quantity::Angle => self.sigma_angle,
             Quantity::Ratio => self.sigma_ratio,
             // No class sigma: a compliance takes a per-parameter prior only.
-            Quantity::Compliance => None,
+            Quantity::Compliance | Quantity::LinearCompliance => None,
         }
     }
 

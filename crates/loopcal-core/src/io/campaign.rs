@@ -10,7 +10,6 @@ use super::setup::Setup;
 use super::toml_errors::read_text;
 use crate::campaign::PoseRecord;
 use crate::loops::{Column, ColumnUnit, LoopKind};
-use crate::model::urdf_arm::UrdfArm;
 use crate::sim::Simulated;
 
 /// A value of a column in the file's units.
@@ -172,7 +171,7 @@ pub fn write(setup: &Setup, sim: &Simulated, out: &Path) -> crate::Result<()> {
             header,
         ),
     )?;
-    if let (Some(path), Some(t)) = (&setup.urdf, sim.true_robot.as_any().downcast_ref::<UrdfArm>()) {
+    if let (Some(path), Some(t)) = (&setup.urdf, super::output::urdf_arm(&*sim.true_robot)) {
         let origins: Vec<(String, [f64; 3], [f64; 3])> = t.chain.movable().map(|j| (j.name.clone(), j.xyz, j.rpy)).collect();
         let source = read_text(path)?;
         write_file(&out.join("truth.urdf"), &super::urdf::write_calibrated(&source, path, &origins)?)?;

@@ -11,6 +11,7 @@ use crate::calibrate::{Outcome, Status};
 use crate::error::{Error, Location, Result};
 use crate::model::serial::SerialArm;
 use crate::model::termed_arm::TermedArm;
+use crate::model::termed_urdf::TermedUrdfArm;
 use crate::model::urdf_arm::UrdfArm;
 use crate::model::{Frame6, JointType, RobotModel};
 use crate::params::Group;
@@ -399,6 +400,36 @@ fn write_robot(rt: &mut toml::Table, robot: &dyn RobotModel, urdf_file: Option<S
         }
         return write_robot(rt, &t.arm, urdf_file, ls, an);
     }
+    if let Some(t) = any.downcast_ref::<TermedUrdfArm>() {
+        // The joint terms by joint name (`[robot.joint_terms.J]`), then the arm itself.
+        let mut table = match rt.remove("joint_terms") {
+            Some(toml::Value::Table(old)) => old,
+            _ => toml::Table::new(),
+        };
+        for ((term, name), jt) in t.terms.iter().zip(t.arm.joint_names()).zip(t.arm.joint_types()) {
+            if !term.any() {
+                continue;
+            }
+            let j = table.entry(name).or_insert_with(|| toml::Value::Table(toml::Table::new()));
+            if let toml::Value::Table(j) = j {
+                if term.gear_ratio != 1.0 {
+                    j.insert("gear_ratio".into(), toml::Value::Float(term.gear_ratio));
+                }
+                if let Some([s, c]) = term.ecc {
+                    j.insert("ecc".into(), float_array(&[s / an, c / an]));
+                }
+                if let Some(k) = term.compliance {
+                    j.insert("compliance".into(), toml::Value::Float(k));
+                }
+                if let Some(b) = term.backlash {
+                    let unit = if jt == JointType::Prismatic { ls } else { an };
+                    j.insert("backlash".into(), toml::Value::Float(b / unit));
+                }
+            }
+        }
+        rt.insert("joint_terms".into(), toml::Value::Table(table));
+        return write_robot(rt, &t.arm, urdf_file, ls, an);
+    }
     let (base, tools, ids) = if let Some(arm) = any.downcast_ref::<SerialArm>() {
         if let Some(toml::Value::Array(joints)) = rt.get_mut("joints") {
             for (row, j) in arm.joints.iter().zip(joints.iter_mut()) {
@@ -506,10 +537,17 @@ pub fn calibrated_toml(setup: &Setup, o: &Outcome, out: &Path) -> String {
     )
 }
 
+/// The URDF arm of `robot` (itself, or the arm under its joint terms), if it is one.
+pub fn urdf_arm(robot: &dyn RobotModel) -> Option<&UrdfArm> {
+    let any = robot.as_any();
+    any.downcast_ref::<UrdfArm>()
+        .or_else(|| any.downcast_ref::<TermedUrdfArm>().map(|t| &t.arm))
+}
+
 /// The calibrated URDF text (corrections and offsets folded into the joint origins;
 /// everything else byte for byte), for a URDF robot.
 pub fn calibrated_urdf(setup: &Setup, o: &Outcome) -> Result<Option<String>> {
-    let (Some(path), Some(u)) = (&setup.urdf, setup.spec.robot.as_any().downcast_ref::<UrdfArm>()) else {
+    let (Some(path), Some(u)) = (&setup.urdf, urdf_arm(&*setup.spec.robot)) else {
         return Ok(None);
     };
     let origins = u.calibrated_origins(&o.layout, &o.estimate);

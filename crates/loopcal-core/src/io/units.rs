@@ -40,7 +40,7 @@ impl Units {
         match q {
             Quantity::Length => self.length,
             Quantity::Angle => self.angle,
-            Quantity::Ratio | Quantity::Compliance => 1.0,
+            Quantity::Ratio | Quantity::Compliance | Quantity::LinearCompliance => 1.0,
         }
     }
     /// Scale of a joint reading of `kind` (angle for revolute, length for prismatic).

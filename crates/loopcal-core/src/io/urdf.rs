@@ -23,12 +23,14 @@
 use std::collections::{HashMap, HashSet};
 use std::path::Path;
 
-use nalgebra::Vector3;
+use nalgebra::{Isometry3, Translation3, Vector3};
 
 use super::text::{escape_markup, shortest, LineIndex};
 use super::toml_errors::read_text;
 use crate::error::{Error, Location, Result};
+use crate::geometry::rotation::rotation_from_rpy;
 use crate::model::convert::serial_to_chain;
+use crate::model::gravity::PointMass;
 use crate::model::serial::SerialArm;
 use crate::model::urdf_chain::{UrdfChain, UrdfJoint, UrdfJointKind};
 
@@ -138,6 +140,49 @@ pub fn parse_chain(xml: &str, path: &Path, base_link: &str, tip_link: &str) -> R
         tip_link: tip_link.to_string(),
         joints,
     })
+}
+
+/// The point masses of a URDF robot's `<inertial>` elements that load the movable joints of
+/// `chain` (as [`parse_chain`] read it from the same text): every link below `base_link`
+/// along the chain and everything hanging off it (joints off the chain at their zero
+/// reading), each as a [`PointMass`] of its `<mass>` at its `<origin xyz>` in the frame of
+/// its segment (0: `base_link`, k: the child link of the chain's k-th movable joint, see
+/// [`crate::model::gravity::urdf_axes_and_links`]). Links without mass are left out.
+pub fn chain_masses(xml: &str, path: &Path, chain: &UrdfChain) -> Result<Vec<PointMass>> {
+    let robot =
+        urdf_rs::read_from_string(xml).map_err(|e| Error::input(Location::file(path), format!("not a valid URDF document: {e}")))?;
+    let iso = |xyz: [f64; 3], rpy: [f64; 3]| Isometry3::from_parts(Translation3::from(Vector3::from(xyz)), rotation_from_rpy(rpy));
+    let movable: Vec<&str> = chain.movable().map(|j| j.name.as_str()).collect();
+    let mut out = Vec::new();
+    // (link, segment, link frame in the segment's frame)
+    let mut stack = vec![(chain.base_link.as_str(), 0usize, Isometry3::identity())];
+    let mut seen = HashSet::new();
+    while let Some((link, seg, t)) = stack.pop() {
+        if !seen.insert(link) {
+            continue;
+        }
+        if let Some(l) = robot.links.iter().find(|l| l.name == link) {
+            let m = &l.inertial;
+            let xyz = m.origin.xyz.0;
+            if m.mass.value.is_finite() && m.mass.value > 0.0 && xyz.iter().all(|v| v.is_finite()) {
+                out.push(PointMass {
+                    link: seg,
+                    mass: m.mass.value,
+                    com: t * nalgebra::Point3::from(Vector3::from(xyz)).coords,
+                });
+            }
+        }
+        for j in robot.joints.iter().filter(|j| j.parent.link == link) {
+            let child = if let Some(k) = movable.iter().position(|n| *n == j.name) {
+                (k + 1, Isometry3::identity())
+            } else {
+                (seg, t * iso(j.origin.xyz.0, j.origin.rpy.0))
+            };
+            stack.push((j.child.link.as_str(), child.0, child.1));
+        }
+    }
+    out.sort_by_key(|m| m.link);
+    Ok(out)
 }
 
 fn convert_joint(j: &urdf_rs::Joint, loc: Location) -> Result<UrdfJoint> {

@@ -19,8 +19,9 @@ use std::sync::Arc;
 
 use nalgebra::{DMatrix, Isometry3};
 
-use super::gravity::{torques, PointMass};
+use super::gravity::{torques, urdf_torques, PointMass};
 use super::serial::SerialArm;
+use super::urdf_chain::UrdfChain;
 use super::{Directions, FrameDerivatives, Kinematics, Workspace};
 
 /// Gear eccentricity of one joint: parameters `ecc{i}.s`, `ecc{i}.c`.
@@ -36,7 +37,8 @@ pub struct Eccentricity {
     pub c: usize,
 }
 
-/// Compliance of one joint: parameter `compliance{i}` (rad per N m).
+/// Compliance of one joint: parameter `compliance{i}` (rad per N m; m per N on a prismatic
+/// joint, under the gravity force along its axis).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Compliance {
     /// Joint (0-based).
@@ -69,7 +71,27 @@ pub struct JointTermsModel {
     /// Backlash terms.
     pub backlash: Vec<Backlash>,
     /// The arm whose nominal geometry gives the gravity torques, and its masses.
-    pub gravity: Option<(SerialArm, Vec<PointMass>)>,
+    pub gravity: Option<Gravity>,
+}
+
+/// Where the gravity torques of compliance terms come from: an arm's nominal geometry and
+/// the point masses on its links.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Gravity {
+    /// A DH/MDH arm (masses on its links 0 ... n).
+    Serial(SerialArm, Vec<PointMass>),
+    /// A URDF chain (masses on its segments, [`super::gravity::urdf_axes_and_links`]).
+    Urdf(UrdfChain, Vec<PointMass>),
+}
+
+impl Gravity {
+    /// The torques (forces along prismatic axes) at readings `q` and d tau / d q.
+    pub fn torques(&self, q: &[f64]) -> (Vec<f64>, DMatrix<f64>) {
+        match self {
+            Gravity::Serial(arm, masses) => torques(arm, masses, q),
+            Gravity::Urdf(chain, masses) => urdf_torques(chain, masses, q),
+        }
+    }
 }
 
 /// True joint values and d q_true / d q at one reading vector.
@@ -92,7 +114,7 @@ impl JointTermsModel {
             jac[(e.joint, e.joint)] += e.ratio * (phi[e.s] * c - phi[e.c] * s);
         }
         let (tau, dtau) = match (&self.gravity, self.compliance.is_empty()) {
-            (Some((arm, masses)), false) => torques(arm, masses, q),
+            (Some(g), false) => g.torques(q),
             _ => (vec![0.0; n], DMatrix::zeros(n, n)),
         };
         for k in &self.compliance {

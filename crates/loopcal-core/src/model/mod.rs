@@ -29,6 +29,7 @@ pub mod rebuild;
 pub mod robot;
 pub mod serial;
 pub mod termed_arm;
+pub mod termed_urdf;
 pub mod urdf_arm;
 pub mod urdf_chain;
 

@@ -34,7 +34,11 @@ impl<'a> Rebuildable<'a> {
     pub fn refusal(robot: &dyn RobotModel, what: &str) -> String {
         if robot.as_any().is::<super::termed_arm::TermedArm>() {
             format!(
-                "{what} does not model gear eccentricity or joint compliance: leave `ecc{{i}}.*` and `compliance{{i}}` out of `[identify] extra` (and the joint rows' `ecc`, `compliance` keys), or use a least-squares estimator"
+                "{what} does not model gear eccentricity, joint compliance or backlash: leave `ecc{{i}}.*`, `compliance{{i}}` and `backlash{{i}}` out of `[identify] extra` (and the joint rows' `ecc`, `compliance`, `backlash` keys), or use a least-squares estimator"
+            )
+        } else if robot.as_any().is::<super::termed_urdf::TermedUrdfArm>() {
+            format!(
+                "{what} does not model gear eccentricity, joint compliance or backlash: leave `J.ecc.*`, `J.compliance` and `J.backlash` out of `[identify] extra` (and `[robot.joint_terms]`), or use a least-squares estimator"
             )
         } else {
             format!(

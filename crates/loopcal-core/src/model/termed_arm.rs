@@ -5,7 +5,7 @@
 use std::sync::Arc;
 
 use super::gravity::PointMass;
-use super::joint_terms::{Backlash, Compliance, Eccentricity, JointTermsModel};
+use super::joint_terms::{Backlash, Compliance, Eccentricity, Gravity, JointTermsModel};
 use super::serial::SerialArm;
 use super::{JointType, Kinematics, RobotModel};
 use crate::params::{Group, Layout, Quantity};
@@ -54,16 +54,86 @@ pub struct TermedArm {
 
 /// Names of the terms a DH/MDH arm of `n` joints can add beyond its gains.
 pub fn term_names(n: usize) -> Vec<String> {
-    (1..=n)
-        .flat_map(|j| {
-            [
-                format!("ecc{j}.s"),
-                format!("ecc{j}.c"),
-                format!("compliance{j}"),
-                format!("backlash{j}"),
-            ]
-        })
+    (0..n)
+        .flat_map(|j| ["ecc.s", "ecc.c", "compliance", "backlash"].map(|t| dh_term_name(j, t)))
         .collect()
+}
+
+/// The terms `terms` (one per joint, of joint types `types`) pushed onto `layout` after the
+/// arm's parameters, named by `name(joint, term)` (`term`: `ecc.s`, `ecc.c`, `compliance`,
+/// `backlash`): per joint the eccentricities, then the compliances, then the backlashes.
+pub fn push_terms(
+    layout: &mut Layout,
+    terms: &[JointTerms],
+    types: &[JointType],
+    name: &dyn Fn(usize, &str) -> String,
+) -> (Vec<Eccentricity>, Vec<Compliance>, Vec<Backlash>) {
+    let mut ecc = Vec::new();
+    let mut compliance = Vec::new();
+    let mut backlash = Vec::new();
+    for (j, t) in terms.iter().enumerate() {
+        if let Some([s, c]) = t.ecc {
+            ecc.push(Eccentricity {
+                joint: j,
+                ratio: t.gear_ratio,
+                s: layout.push(name(j, "ecc.s"), s, Quantity::Angle, Group::Extra),
+                c: layout.push(name(j, "ecc.c"), c, Quantity::Angle, Group::Extra),
+            });
+        }
+    }
+    for (j, t) in terms.iter().enumerate() {
+        if let Some(k) = t.compliance {
+            let quantity = match types[j] {
+                JointType::Revolute => Quantity::Compliance,
+                JointType::Prismatic => Quantity::LinearCompliance,
+            };
+            compliance.push(Compliance {
+                joint: j,
+                index: layout.push(name(j, "compliance"), k, quantity, Group::Extra),
+            });
+        }
+    }
+    for (j, t) in terms.iter().enumerate() {
+        if let Some(b) = t.backlash {
+            let quantity = match types[j] {
+                JointType::Revolute => Quantity::Angle,
+                JointType::Prismatic => Quantity::Length,
+            };
+            backlash.push(Backlash {
+                joint: j,
+                index: layout.push(name(j, "backlash"), b, quantity, Group::Extra),
+            });
+        }
+    }
+    (ecc, compliance, backlash)
+}
+
+/// `terms` with the values of `values` (in `layout` order) where the layout has them,
+/// named as [`push_terms`] names them.
+pub fn terms_with_values(terms: &[JointTerms], layout: &Layout, values: &[f64], name: &dyn Fn(usize, &str) -> String) -> Vec<JointTerms> {
+    let v = |name: String, old: f64| layout.index_of(&name).map_or(old, |k| values[k]);
+    let mut terms = terms.to_vec();
+    for (j, t) in terms.iter_mut().enumerate() {
+        if let Some([s, c]) = t.ecc {
+            t.ecc = Some([v(name(j, "ecc.s"), s), v(name(j, "ecc.c"), c)]);
+        }
+        if let Some(k) = t.compliance {
+            t.compliance = Some(v(name(j, "compliance"), k));
+        }
+        if let Some(b) = t.backlash {
+            t.backlash = Some(v(name(j, "backlash"), b));
+        }
+    }
+    terms
+}
+
+/// The name of term `term` (`ecc.s`, `ecc.c`, `compliance`, `backlash`) of DH joint `joint`
+/// (0-based): `ecc{i}.s`, `ecc{i}.c`, `compliance{i}`, `backlash{i}`.
+pub fn dh_term_name(joint: usize, term: &str) -> String {
+    match term.split_once('.') {
+        Some((t, part)) => format!("{t}{}.{part}", joint + 1),
+        None => format!("{term}{}", joint + 1),
+    }
 }
 
 impl TermedArm {
@@ -71,41 +141,10 @@ impl TermedArm {
     /// joint with the terms `ecc{i}.s`, `ecc{i}.c`, then `compliance{i}`, then `backlash{i}`.
     pub fn model(&self) -> (JointTermsModel, Layout) {
         let (mut chain, mut layout) = self.arm.chain();
-        let mut ecc = Vec::new();
-        let mut compliance = Vec::new();
-        for (j, t) in self.terms.iter().enumerate() {
-            if let Some([s, c]) = t.ecc {
-                ecc.push(Eccentricity {
-                    joint: j,
-                    ratio: t.gear_ratio,
-                    s: layout.push(format!("ecc{}.s", j + 1), s, Quantity::Angle, Group::Extra),
-                    c: layout.push(format!("ecc{}.c", j + 1), c, Quantity::Angle, Group::Extra),
-                });
-            }
-        }
-        for (j, t) in self.terms.iter().enumerate() {
-            if let Some(k) = t.compliance {
-                compliance.push(Compliance {
-                    joint: j,
-                    index: layout.push(format!("compliance{}", j + 1), k, Quantity::Compliance, Group::Extra),
-                });
-            }
-        }
-        let mut backlash = Vec::new();
-        for (j, t) in self.terms.iter().enumerate() {
-            if let Some(b) = t.backlash {
-                let quantity = match self.arm.joints[j].joint_type {
-                    JointType::Revolute => Quantity::Angle,
-                    JointType::Prismatic => Quantity::Length,
-                };
-                backlash.push(Backlash {
-                    joint: j,
-                    index: layout.push(format!("backlash{}", j + 1), b, quantity, Group::Extra),
-                });
-            }
-        }
+        let types = self.arm.joint_types();
+        let (ecc, compliance, backlash) = push_terms(&mut layout, &self.terms, &types, &dh_term_name);
         chain.num_params = layout.len();
-        let gravity = (!compliance.is_empty()).then(|| (self.arm.clone(), self.masses.clone()));
+        let gravity = (!compliance.is_empty()).then(|| Gravity::Serial(self.arm.clone(), self.masses.clone()));
         let model = JointTermsModel {
             inner: Arc::new(chain),
             ecc,
@@ -149,19 +188,7 @@ impl RobotModel for TermedArm {
             .downcast_ref::<SerialArm>()
             .expect("a serial arm's values give a serial arm")
             .clone();
-        let v = |name: String, old: f64| layout.index_of(&name).map_or(old, |k| values[k]);
-        let mut terms = self.terms.clone();
-        for (j, t) in terms.iter_mut().enumerate() {
-            if let Some([s, c]) = t.ecc {
-                t.ecc = Some([v(format!("ecc{}.s", j + 1), s), v(format!("ecc{}.c", j + 1), c)]);
-            }
-            if let Some(k) = t.compliance {
-                t.compliance = Some(v(format!("compliance{}", j + 1), k));
-            }
-            if let Some(b) = t.backlash {
-                t.backlash = Some(v(format!("backlash{}", j + 1), b));
-            }
-        }
+        let terms = terms_with_values(&self.terms, layout, values, &dh_term_name);
         Box::new(TermedArm {
             arm,
             terms,

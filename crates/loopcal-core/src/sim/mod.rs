@@ -226,7 +226,7 @@ fn perturbed_truth(spec: &Spec, layout: &Layout, opts: &SimOptions, rng: &mut dy
             Quantity::Angle if is_backlash(&p.name) => opts.perturb_backlash,
             Quantity::Angle => opts.perturb_angle,
             Quantity::Ratio => opts.perturb_gain,
-            Quantity::Compliance => opts.perturb_compliance,
+            Quantity::Compliance | Quantity::LinearCompliance => opts.perturb_compliance,
         };
         let e = s * unit(rng);
         truth[k] += if p.group == Group::Extra && is_backlash(&p.name) {

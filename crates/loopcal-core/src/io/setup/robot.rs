@@ -13,6 +13,7 @@ use crate::io::urdf::parse_chain;
 use crate::model::gravity::PointMass;
 use crate::model::serial::{Convention, DhRow, SerialArm};
 use crate::model::termed_arm::{term_names, JointTerms, TermedArm};
+use crate::model::termed_urdf::{urdf_term_names, TermedUrdfArm};
 use crate::model::urdf_arm::UrdfArm;
 use crate::model::urdf_chain::UrdfJointKind;
 use crate::model::{Frame6, JointType, RobotModel};
@@ -39,6 +40,9 @@ pub(super) struct RawRobot {
     /// Point masses for joint compliance (`[[robot.masses]]`).
     #[serde(default)]
     masses: Vec<RawMass>,
+    /// A URDF robot's joint terms by joint name (`[robot.joint_terms.J]`: `gear_ratio`,
+    /// `ecc`, `compliance`, `backlash`, as a DH row has them).
+    joint_terms: Option<toml::Table>,
     /// `tool1`, `tool2`, ... (checked by name after parsing).
     #[serde(flatten)]
     other: toml::Table,
@@ -156,10 +160,16 @@ pub(super) fn parse(raw: &RawRobot, units: &Units, markers: &[usize], extra: &[S
         }
     }
     let base = frame(&raw.base, "base", units, path)?;
-    if !raw.masses.is_empty() && (raw.urdf.is_some() || raw.model.is_some()) {
+    if !raw.masses.is_empty() && raw.model.is_some() {
         return Err(Error::input(
             loc("robot.masses"),
-            "point masses (for `compliance{i}`) are supported on DH/MDH tables only",
+            "point masses (for `compliance{i}`) are supported on DH/MDH tables and URDF chains only",
+        ));
+    }
+    if raw.joint_terms.is_some() && raw.urdf.is_none() {
+        return Err(Error::input(
+            loc("robot.joint_terms"),
+            "`[robot.joint_terms]` belongs to a URDF robot (a DH table gives `gear_ratio`, `ecc`, `compliance` and `backlash` in its joint rows)",
         ));
     }
     match raw.model.as_deref() {
@@ -240,9 +250,12 @@ pub(super) fn parse(raw: &RawRobot, units: &Units, markers: &[usize], extra: &[S
             tools,
             tool_ids: markers.to_vec(),
         };
-        check_extra(extra, &arm.extra_parameter_names(), path)?;
+        let mut allowed = arm.extra_parameter_names();
+        allowed.extend(urdf_term_names(&arm));
+        check_extra(extra, &allowed, path)?;
+        let model = urdf_terms(raw, arm, &xml, &file, units, extra, path)?;
         return Ok(Robot {
-            model: Box::new(arm),
+            model,
             limits,
             urdf: Some(file),
         });
@@ -391,6 +404,135 @@ pub(super) fn parse(raw: &RawRobot, units: &Units, markers: &[usize], extra: &[S
     Ok(Robot { model, limits, urdf: None })
 }
 
+/// A URDF joint's `[robot.joint_terms.J]` table.
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawUrdfTerms {
+    gear_ratio: Option<f64>,
+    ecc: Option<[f64; 2]>,
+    compliance: Option<f64>,
+    backlash: Option<f64>,
+}
+
+/// The URDF arm `arm` with the joint terms of `[robot.joint_terms]` and `[identify] extra`
+/// (`J.ecc.s`, `J.ecc.c`, `J.compliance`, `J.backlash`), checked; the arm itself without any.
+fn urdf_terms(
+    raw: &RawRobot,
+    arm: UrdfArm,
+    xml: &str,
+    file: &Path,
+    units: &Units,
+    extra: &[String],
+    path: &Path,
+) -> Result<Box<dyn RobotModel>> {
+    let loc = |field: &str| Location::file(path).field(field);
+    let names = arm.joint_names();
+    let types = arm.joint_types();
+    let n = names.len();
+    let mut terms = vec![JointTerms::default(); n];
+    for (name, v) in raw.joint_terms.iter().flatten() {
+        let field = format!("robot.joint_terms.{name}");
+        let Some(j) = names.iter().position(|m| m == name) else {
+            return Err(Error::input(
+                loc(&field),
+                format!(
+                    "`{name}` is not a movable joint of the chain (expected one of {})",
+                    names.join(", ")
+                ),
+            ));
+        };
+        let r: RawUrdfTerms = v
+            .clone()
+            .try_into()
+            .map_err(|e: toml::de::Error| Error::input(loc(&field), e.message().to_string()))?;
+        let row = RawJoint {
+            kind: String::new(),
+            a: 0.0,
+            alpha: 0.0,
+            d: 0.0,
+            theta: 0.0,
+            gain: 0.0,
+            limits: None,
+            gear_ratio: r.gear_ratio,
+            ecc: r.ecc,
+            compliance: r.compliance,
+            backlash: r.backlash,
+        };
+        terms[j] = joint_terms_at(&row, &|key| format!("{field}.{key}"), types[j], units, path)?;
+    }
+    for (k, e) in extra.iter().enumerate() {
+        let field = loc(&format!("identify.extra[{}]", k + 1));
+        // The name was checked against the allowed ones: `J.term` for a joint J.
+        let Some((j, term)) = names.iter().enumerate().find_map(|(j, m)| {
+            let t = e.strip_prefix(m.as_str())?.strip_prefix('.')?;
+            Some((j, t))
+        }) else {
+            continue;
+        };
+        match term {
+            "ecc.s" | "ecc.c" => {
+                if types[j] == JointType::Prismatic {
+                    return Err(Error::input(
+                        field,
+                        format!(
+                            "`{e}`: joint `{}` is prismatic; gear eccentricity is modelled for revolute joints only \
+                             (a prismatic joint takes `{}.compliance` and `{}.backlash`)",
+                            names[j], names[j], names[j]
+                        ),
+                    ));
+                }
+                terms[j].ecc.get_or_insert([0.0; 2]);
+            }
+            "compliance" => {
+                terms[j].compliance.get_or_insert(0.0);
+            }
+            "backlash" => {
+                check_direction_joint(j, field)?;
+                terms[j].backlash.get_or_insert(0.0);
+            }
+            _ => {}
+        }
+    }
+    for (j, t) in terms.iter().enumerate() {
+        if t.backlash.is_some() {
+            check_direction_joint(j, loc(&format!("robot.joint_terms.{}.backlash", names[j])))?;
+        }
+    }
+    if !terms.iter().any(JointTerms::any) {
+        if !raw.masses.is_empty() {
+            return Err(Error::input(
+                loc("robot.masses"),
+                "point masses serve the compliance terms, and this robot has none (name `J.compliance` in [identify] extra)",
+            ));
+        }
+        return Ok(Box::new(arm));
+    }
+    let masses_given = !raw.masses.is_empty();
+    let masses = if masses_given {
+        masses(&raw.masses, n, units, path)?
+    } else if terms.iter().any(|t| t.compliance.is_some()) {
+        let m = crate::io::urdf::chain_masses(xml, file, &arm.chain)?;
+        if m.iter().all(|m| m.link == 0) {
+            return Err(Error::input(
+                loc("robot.masses"),
+                format!(
+                    "a compliance term needs gravity torques, and the URDF gives no <inertial> mass beyond `{}`: give `[[robot.masses]]`",
+                    arm.chain.base_link
+                ),
+            ));
+        }
+        m
+    } else {
+        Vec::new()
+    };
+    Ok(Box::new(TermedUrdfArm {
+        arm,
+        terms,
+        masses,
+        masses_given,
+    }))
+}
+
 /// A joint term of `[identify] extra`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum Term {
@@ -430,7 +572,11 @@ fn check_direction_joint(j: usize, field: Location) -> Result<()> {
 /// A joint's `gear_ratio`, `ecc`, `compliance` and `backlash` keys (row `i`, 0-based),
 /// checked.
 fn joint_terms(j: &RawJoint, i: usize, joint_type: JointType, units: &Units, path: &Path) -> Result<JointTerms> {
-    let f = |name: &str| format!("robot.joints[{}].{name}", i + 1);
+    joint_terms_at(j, &|name| format!("robot.joints[{}].{name}", i + 1), joint_type, units, path)
+}
+
+/// A joint's term keys (`f`: the field of each key), checked.
+fn joint_terms_at(j: &RawJoint, f: &dyn Fn(&str) -> String, joint_type: JointType, units: &Units, path: &Path) -> Result<JointTerms> {
     let mut t = JointTerms::default();
     if let Some(n) = j.gear_ratio {
         if !(n.is_finite() && n > 0.0) {
