@@ -122,3 +122,17 @@ impl Campaign {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A pose stays small: the backlash directions add 8 bytes (two bit sets) to the
+    /// 152 bytes of the readings, id, line, tool, block, target and sweep joint.
+    #[test]
+    fn a_pose_record_is_at_most_160_bytes() {
+        eprintln!("PoseRecord: {} bytes", std::mem::size_of::<PoseRecord>());
+        assert!(std::mem::size_of::<PoseRecord>() <= 160);
+        assert_eq!(std::mem::size_of::<crate::model::Directions>(), 8);
+    }
+}

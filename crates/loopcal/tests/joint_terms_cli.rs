@@ -189,3 +189,78 @@ fn bad_directions_exit_2_naming_file_line_and_column() {
         }
     }
 }
+
+/// A URDF robot (the UR5) with terms named after its joints: `simulate` writes the
+/// `dir.J` column, `calibrate` recovers the terms (compliance from the URDF's own masses)
+/// and writes them under `[robot.joint_terms.J]`, which calibrates again; a missing
+/// `dir.J` column and a bad term name exit 2 naming the file.
+#[test]
+fn urdf_terms_through_the_command_line() {
+    let tmp = TempDir::new().unwrap();
+    let urdf = Path::new(env!("CARGO_MANIFEST_DIR")).join("../loopcal-core/tests/data/models/ur5_robot.urdf");
+    std::fs::copy(&urdf, tmp.path().join("ur5_robot.urdf")).unwrap();
+    let text = |extra: &str| {
+        format!(
+            "[robot]\nurdf = \"ur5_robot.urdf\"\nbase_link = \"base_link\"\ntip_link = \"tool0\"\n\n\
+             [robot.tool]\nxyz = [0.05, 0.02, 0.08]\n\n\
+             [identify]\nparameters = \"auto\"\nextra = [{extra}]\n\n\
+             [measurement]\nkind = \"position\"\nsigma = 2.0e-5\ndata = \"unused.csv\"\n"
+        )
+    };
+    let nominal = tmp.path().join("nominal.toml");
+    std::fs::write(&nominal, text("\"elbow_joint.backlash\", \"shoulder_lift_joint.compliance\"")).unwrap();
+    let sim = tmp.path().join("sim");
+    let o = run(&["simulate", s(&nominal), "--poses", "80", "--seed", "5", "--out", s(&sim)]);
+    assert_eq!(o.status.code(), Some(0), "{}", describe(&o));
+    let csv = std::fs::read_to_string(sim.join("calibration.csv")).unwrap();
+    let header = csv.lines().next().unwrap().to_string();
+    assert!(header.split(',').any(|h| h == "dir.elbow_joint"), "{header}");
+    let truth: Value = serde_json::from_str(&std::fs::read_to_string(sim.join("truth.json")).unwrap()).unwrap();
+    let out = tmp.path().join("res");
+    let o = run(&["calibrate", s(&sim.join("setup.toml")), "--out", s(&out)]);
+    assert!(matches!(o.status.code(), Some(0) | Some(1)), "{}", describe(&o));
+    let r: Value = serde_json::from_str(&std::fs::read_to_string(out.join("result.json")).unwrap()).unwrap();
+    for name in ["elbow_joint.backlash", "shoulder_lift_joint.compliance"] {
+        let p = r["parameters"].as_array().unwrap().iter().find(|p| p["name"] == name).unwrap();
+        let (est, std, t) = (
+            p["estimate"].as_f64().unwrap(),
+            p["std"].as_f64().unwrap(),
+            truth[name].as_f64().unwrap(),
+        );
+        eprintln!("{name}: truth {t:.4e}, estimate {est:.4e}, std {std:.2e}");
+        assert!(t != 0.0 && std > 0.0 && (est - t).abs() < 4.0 * std, "{name}: {p}");
+    }
+    let calibrated = std::fs::read_to_string(out.join("calibrated.toml")).unwrap();
+    assert!(calibrated.contains("[robot.joint_terms.elbow_joint]"), "{calibrated}");
+    assert!(out.join("calibrated.urdf").exists());
+    let again = tmp.path().join("again");
+    let o = run(&["calibrate", s(&out.join("calibrated.toml")), "--out", s(&again)]);
+    assert!(matches!(o.status.code(), Some(0) | Some(1)), "{}", describe(&o));
+    // No direction column: exit 2 naming the CSV, line 1 and the column.
+    let cut: String = csv
+        .lines()
+        .map(|l| {
+            let cells: Vec<&str> = l.split(',').collect();
+            let c = header.split(',').position(|h| h == "dir.elbow_joint").unwrap();
+            cells
+                .iter()
+                .enumerate()
+                .filter(|(i, _)| *i != c)
+                .map(|(_, v)| *v)
+                .collect::<Vec<_>>()
+                .join(",")
+        })
+        .collect::<Vec<_>>()
+        .join("\n");
+    std::fs::write(sim.join("calibration.csv"), cut + "\n").unwrap();
+    let o = run(&["calibrate", s(&sim.join("setup.toml")), "--out", s(&tmp.path().join("bad"))]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{}", describe(&o));
+    assert!(
+        err.contains("calibration.csv") && err.contains("line 1") && err.contains("dir.elbow_joint"),
+        "{err}"
+    );
+    // A term the joint cannot take.
+    std::fs::write(&nominal, text("\"elbow_joint.ecc\"")).unwrap();
+    refused(&nominal, "identify.extra[1]");
+}

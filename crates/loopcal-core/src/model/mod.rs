@@ -94,7 +94,7 @@ impl FrameDerivatives {
 /// backlash terms): per joint +1, -1 or unknown (a model reads an unknown direction as 0,
 /// the middle of the backlash). Two bit sets over the first [`Directions::MAX_JOINTS`]
 /// joints, so that a pose carries them in 8 bytes.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Hash)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Default, Hash)]
 pub struct Directions {
     known: u32,
     plus: u32,

@@ -25,11 +25,14 @@ fn bits(v: f64) -> u64 {
     }
 }
 
-/// A pose's configuration as compared: block, marker and joint readings (by [`bits`]).
+/// A pose's configuration as compared: block, marker, joint readings (by [`bits`]) and the
+/// directions the joints last moved in (one reading approached from both sides is two
+/// configurations of a joint with backlash).
 fn configuration(a: &PoseRecord, b: &PoseRecord) -> Ordering {
     (a.block, a.tool)
         .cmp(&(b.block, b.tool))
         .then_with(|| a.q.iter().map(|&v| bits(v)).cmp(b.q.iter().map(|&v| bits(v))))
+        .then_with(|| a.dirs.cmp(&b.dirs))
 }
 
 /// A whole row as compared: configuration and reading.
