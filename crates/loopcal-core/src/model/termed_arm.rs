@@ -52,11 +52,13 @@ pub struct TermedArm {
     pub masses: Vec<PointMass>,
 }
 
+/// The terms a joint can have, as [`push_terms`] names them: eccentricity (sine, cosine),
+/// compliance, backlash.
+pub const TERMS: [&str; 4] = ["ecc.s", "ecc.c", "compliance", "backlash"];
+
 /// Names of the terms a DH/MDH arm of `n` joints can add beyond its gains.
 pub fn term_names(n: usize) -> Vec<String> {
-    (0..n)
-        .flat_map(|j| ["ecc.s", "ecc.c", "compliance", "backlash"].map(|t| dh_term_name(j, t)))
-        .collect()
+    (0..n).flat_map(|j| TERMS.map(|t| dh_term_name(j, t))).collect()
 }
 
 /// The terms `terms` (one per joint, of joint types `types`) pushed onto `layout` after the

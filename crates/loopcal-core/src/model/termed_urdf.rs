@@ -7,7 +7,7 @@ use std::sync::Arc;
 
 use super::gravity::PointMass;
 use super::joint_terms::{Gravity, JointTermsModel};
-use super::termed_arm::{push_terms, JointTerms};
+use super::termed_arm::{push_terms, JointTerms, TERMS};
 use super::urdf_arm::UrdfArm;
 use super::{JointType, Kinematics, RobotModel};
 use crate::params::Layout;
@@ -21,10 +21,7 @@ pub fn urdf_term_name(joint: &str, term: &str) -> String {
 /// Names of the terms a URDF arm can add: per movable joint J, `J.ecc.s`, `J.ecc.c`,
 /// `J.compliance`, `J.backlash`.
 pub fn urdf_term_names(arm: &UrdfArm) -> Vec<String> {
-    arm.joint_names()
-        .iter()
-        .flat_map(|j| ["ecc.s", "ecc.c", "compliance", "backlash"].map(|t| urdf_term_name(j, t)))
-        .collect()
+    arm.joint_names().iter().flat_map(|j| TERMS.map(|t| urdf_term_name(j, t))).collect()
 }
 
 /// A URDF arm with joint terms and the point masses that load it.

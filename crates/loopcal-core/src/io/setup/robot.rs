@@ -12,7 +12,7 @@ use crate::io::toml_errors::read_text;
 use crate::io::urdf::parse_chain;
 use crate::model::gravity::PointMass;
 use crate::model::serial::{Convention, DhRow, SerialArm};
-use crate::model::termed_arm::{term_names, JointTerms, TermedArm};
+use crate::model::termed_arm::{term_names, JointTerms, TermedArm, TERMS};
 use crate::model::termed_urdf::{urdf_term_names, TermedUrdfArm};
 use crate::model::urdf_arm::UrdfArm;
 use crate::model::urdf_chain::UrdfJointKind;
@@ -465,7 +465,8 @@ fn urdf_terms(
         // The name was checked against the allowed ones: `J.term` for a joint J.
         let Some((j, term)) = names.iter().enumerate().find_map(|(j, m)| {
             let t = e.strip_prefix(m.as_str())?.strip_prefix('.')?;
-            Some((j, t))
+            // (A joint name may itself hold dots: the rest must be a term.)
+            TERMS.contains(&t).then_some((j, t))
         }) else {
             continue;
         };
