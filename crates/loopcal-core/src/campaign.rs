@@ -67,6 +67,10 @@ pub struct PoseRecord {
     /// The joint (0-based) that moves alone in this pose's sweep (the `joint` column, 1-based
     /// in the file), for circle point analysis.
     pub joint: Option<u16>,
+    /// The direction each joint last moved in (the `dir{i}` columns, for backlash terms;
+    /// none known for other campaigns). Not a noisy reading: errors-in-variables
+    /// estimators do not correct it.
+    pub dirs: crate::model::Directions,
 }
 
 impl PoseRecord {
@@ -116,5 +120,19 @@ impl Campaign {
             warnings: vec![],
             marker_fit: None,
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A pose stays small: the backlash directions add 8 bytes (two bit sets) to the
+    /// 152 bytes of the readings, id, line, tool, block, target and sweep joint.
+    #[test]
+    fn a_pose_record_is_at_most_160_bytes() {
+        eprintln!("PoseRecord: {} bytes", std::mem::size_of::<PoseRecord>());
+        assert!(std::mem::size_of::<PoseRecord>() <= 160);
+        assert_eq!(std::mem::size_of::<crate::model::Directions>(), 8);
     }
 }

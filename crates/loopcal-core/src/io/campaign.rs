@@ -10,7 +10,6 @@ use super::setup::Setup;
 use super::toml_errors::read_text;
 use crate::campaign::PoseRecord;
 use crate::loops::{Column, ColumnUnit, LoopKind};
-use crate::model::urdf_arm::UrdfArm;
 use crate::sim::Simulated;
 
 /// A value of a column in the file's units.
@@ -59,6 +58,11 @@ pub fn csv_text(setup: &Setup, poses: &[PoseRecord]) -> String {
     for c in &columns {
         s += &format!(",{c}");
     }
+    // The direction columns of backlash terms, after the joints.
+    let dirs = setup.spec.robot.direction_columns();
+    for (_, c) in &dirs {
+        s += &format!(",{c}");
+    }
     if positions {
         for &k in &markers {
             if markers.len() == 1 && k == 1 {
@@ -93,6 +97,13 @@ pub fn csv_text(setup: &Setup, poses: &[PoseRecord]) -> String {
         }
         for (q, t) in first.q.iter().zip(&types) {
             s += &format!(",{}", q / setup.units.joint(*t));
+        }
+        for (j, _) in &dirs {
+            s += match first.dirs.get(*j) {
+                d if d > 0.0 => ",1",
+                d if d < 0.0 => ",-1",
+                _ => ",",
+            };
         }
         if positions {
             for k in 0..tools {
@@ -160,7 +171,7 @@ pub fn write(setup: &Setup, sim: &Simulated, out: &Path) -> crate::Result<()> {
             header,
         ),
     )?;
-    if let (Some(path), Some(t)) = (&setup.urdf, sim.true_robot.as_any().downcast_ref::<UrdfArm>()) {
+    if let (Some(path), Some(t)) = (&setup.urdf, super::output::urdf_arm(&*sim.true_robot)) {
         let origins: Vec<(String, [f64; 3], [f64; 3])> = t.chain.movable().map(|j| (j.name.clone(), j.xyz, j.rpy)).collect();
         let source = read_text(path)?;
         write_file(&out.join("truth.urdf"), &super::urdf::write_calibrated(&source, path, &origins)?)?;

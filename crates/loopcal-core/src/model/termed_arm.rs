@@ -1,11 +1,11 @@
-//! A DH/MDH arm with non-geometric joint terms (gear eccentricity `ecc{i}.s`, `ecc{i}.c`
-//! and compliance `compliance{i}`, after the arm's own `gain{i}`): the robot description
-//! that builds a [`JointTermsModel`] around the arm's chain.
+//! A DH/MDH arm with non-geometric joint terms (gear eccentricity `ecc{i}.s`, `ecc{i}.c`,
+//! compliance `compliance{i}` and backlash `backlash{i}`, after the arm's own `gain{i}`):
+//! the robot description that builds a [`JointTermsModel`] around the arm's chain.
 
 use std::sync::Arc;
 
 use super::gravity::PointMass;
-use super::joint_terms::{Compliance, Eccentricity, JointTermsModel};
+use super::joint_terms::{Backlash, Compliance, Eccentricity, Gravity, JointTermsModel};
 use super::serial::SerialArm;
 use super::{JointType, Kinematics, RobotModel};
 use crate::params::{Group, Layout, Quantity};
@@ -19,6 +19,8 @@ pub struct JointTerms {
     pub ecc: Option<[f64; 2]>,
     /// Compliance (rad per N m), when the joint has the term.
     pub compliance: Option<f64>,
+    /// Backlash (rad, or m on a prismatic joint), when the joint has the term.
+    pub backlash: Option<f64>,
 }
 
 impl Default for JointTerms {
@@ -27,7 +29,15 @@ impl Default for JointTerms {
             gear_ratio: 1.0,
             ecc: None,
             compliance: None,
+            backlash: None,
         }
+    }
+}
+
+impl JointTerms {
+    /// Whether the joint has any term.
+    pub fn any(&self) -> bool {
+        self.ecc.is_some() || self.compliance.is_some() || self.backlash.is_some()
     }
 }
 
@@ -42,44 +52,106 @@ pub struct TermedArm {
     pub masses: Vec<PointMass>,
 }
 
+/// The terms a joint can have, as [`push_terms`] names them: eccentricity (sine, cosine),
+/// compliance, backlash.
+pub const TERMS: [&str; 4] = ["ecc.s", "ecc.c", "compliance", "backlash"];
+
 /// Names of the terms a DH/MDH arm of `n` joints can add beyond its gains.
 pub fn term_names(n: usize) -> Vec<String> {
-    (1..=n)
-        .flat_map(|j| [format!("ecc{j}.s"), format!("ecc{j}.c"), format!("compliance{j}")])
-        .collect()
+    (0..n).flat_map(|j| TERMS.map(|t| dh_term_name(j, t))).collect()
+}
+
+/// The terms `terms` (one per joint, of joint types `types`) pushed onto `layout` after the
+/// arm's parameters, named by `name(joint, term)` (`term`: `ecc.s`, `ecc.c`, `compliance`,
+/// `backlash`): per joint the eccentricities, then the compliances, then the backlashes.
+pub fn push_terms(
+    layout: &mut Layout,
+    terms: &[JointTerms],
+    types: &[JointType],
+    name: &dyn Fn(usize, &str) -> String,
+) -> (Vec<Eccentricity>, Vec<Compliance>, Vec<Backlash>) {
+    let mut ecc = Vec::new();
+    let mut compliance = Vec::new();
+    let mut backlash = Vec::new();
+    for (j, t) in terms.iter().enumerate() {
+        if let Some([s, c]) = t.ecc {
+            ecc.push(Eccentricity {
+                joint: j,
+                ratio: t.gear_ratio,
+                s: layout.push(name(j, "ecc.s"), s, Quantity::Angle, Group::Extra),
+                c: layout.push(name(j, "ecc.c"), c, Quantity::Angle, Group::Extra),
+            });
+        }
+    }
+    for (j, t) in terms.iter().enumerate() {
+        if let Some(k) = t.compliance {
+            let quantity = match types[j] {
+                JointType::Revolute => Quantity::Compliance,
+                JointType::Prismatic => Quantity::LinearCompliance,
+            };
+            compliance.push(Compliance {
+                joint: j,
+                index: layout.push(name(j, "compliance"), k, quantity, Group::Extra),
+            });
+        }
+    }
+    for (j, t) in terms.iter().enumerate() {
+        if let Some(b) = t.backlash {
+            let quantity = match types[j] {
+                JointType::Revolute => Quantity::Angle,
+                JointType::Prismatic => Quantity::Length,
+            };
+            backlash.push(Backlash {
+                joint: j,
+                index: layout.push(name(j, "backlash"), b, quantity, Group::Extra),
+            });
+        }
+    }
+    (ecc, compliance, backlash)
+}
+
+/// `terms` with the values of `values` (in `layout` order) where the layout has them,
+/// named as [`push_terms`] names them.
+pub fn terms_with_values(terms: &[JointTerms], layout: &Layout, values: &[f64], name: &dyn Fn(usize, &str) -> String) -> Vec<JointTerms> {
+    let v = |name: String, old: f64| layout.index_of(&name).map_or(old, |k| values[k]);
+    let mut terms = terms.to_vec();
+    for (j, t) in terms.iter_mut().enumerate() {
+        if let Some([s, c]) = t.ecc {
+            t.ecc = Some([v(name(j, "ecc.s"), s), v(name(j, "ecc.c"), c)]);
+        }
+        if let Some(k) = t.compliance {
+            t.compliance = Some(v(name(j, "compliance"), k));
+        }
+        if let Some(b) = t.backlash {
+            t.backlash = Some(v(name(j, "backlash"), b));
+        }
+    }
+    terms
+}
+
+/// The name of term `term` (`ecc.s`, `ecc.c`, `compliance`, `backlash`) of DH joint `joint`
+/// (0-based): `ecc{i}.s`, `ecc{i}.c`, `compliance{i}`, `backlash{i}`.
+pub fn dh_term_name(joint: usize, term: &str) -> String {
+    match term.split_once('.') {
+        Some((t, part)) => format!("{t}{}.{part}", joint + 1),
+        None => format!("{term}{}", joint + 1),
+    }
 }
 
 impl TermedArm {
     /// The decorated model and its layout: the arm's (base, joints, tools, gains), then per
-    /// joint with the terms `ecc{i}.s`, `ecc{i}.c`, then `compliance{i}`.
+    /// joint with the terms `ecc{i}.s`, `ecc{i}.c`, then `compliance{i}`, then `backlash{i}`.
     pub fn model(&self) -> (JointTermsModel, Layout) {
         let (mut chain, mut layout) = self.arm.chain();
-        let mut ecc = Vec::new();
-        let mut compliance = Vec::new();
-        for (j, t) in self.terms.iter().enumerate() {
-            if let Some([s, c]) = t.ecc {
-                ecc.push(Eccentricity {
-                    joint: j,
-                    ratio: t.gear_ratio,
-                    s: layout.push(format!("ecc{}.s", j + 1), s, Quantity::Angle, Group::Extra),
-                    c: layout.push(format!("ecc{}.c", j + 1), c, Quantity::Angle, Group::Extra),
-                });
-            }
-        }
-        for (j, t) in self.terms.iter().enumerate() {
-            if let Some(k) = t.compliance {
-                compliance.push(Compliance {
-                    joint: j,
-                    index: layout.push(format!("compliance{}", j + 1), k, Quantity::Compliance, Group::Extra),
-                });
-            }
-        }
+        let types = self.arm.joint_types();
+        let (ecc, compliance, backlash) = push_terms(&mut layout, &self.terms, &types, &dh_term_name);
         chain.num_params = layout.len();
-        let gravity = (!compliance.is_empty()).then(|| (self.arm.clone(), self.masses.clone()));
+        let gravity = (!compliance.is_empty()).then(|| Gravity::Serial(self.arm.clone(), self.masses.clone()));
         let model = JointTermsModel {
             inner: Arc::new(chain),
             ecc,
             compliance,
+            backlash,
             gravity,
         };
         (model, layout)
@@ -105,6 +177,12 @@ impl RobotModel for TermedArm {
         names.extend(term_names(self.arm.joints.len()));
         names
     }
+    fn direction_columns(&self) -> Vec<(usize, String)> {
+        (self.terms.iter().enumerate())
+            .filter(|(_, t)| t.backlash.is_some())
+            .map(|(j, _)| (j, format!("dir{}", j + 1)))
+            .collect()
+    }
     fn with_values(&self, layout: &Layout, values: &[f64]) -> Box<dyn RobotModel> {
         let arm = self.arm.with_values(layout, values);
         let arm = arm
@@ -112,16 +190,7 @@ impl RobotModel for TermedArm {
             .downcast_ref::<SerialArm>()
             .expect("a serial arm's values give a serial arm")
             .clone();
-        let v = |name: String, old: f64| layout.index_of(&name).map_or(old, |k| values[k]);
-        let mut terms = self.terms.clone();
-        for (j, t) in terms.iter_mut().enumerate() {
-            if let Some([s, c]) = t.ecc {
-                t.ecc = Some([v(format!("ecc{}.s", j + 1), s), v(format!("ecc{}.c", j + 1), c)]);
-            }
-            if let Some(k) = t.compliance {
-                t.compliance = Some(v(format!("compliance{}", j + 1), k));
-            }
-        }
+        let terms = terms_with_values(&self.terms, layout, values, &dh_term_name);
         Box::new(TermedArm {
             arm,
             terms,
