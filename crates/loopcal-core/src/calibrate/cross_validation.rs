@@ -208,6 +208,7 @@ mod tests {
             block: 0,
             target: None,
             joint: None,
+            dirs: Default::default(),
         }
     }
 
