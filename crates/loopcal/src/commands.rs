@@ -8,6 +8,7 @@ use loopcal_core::analysis::stats::closing_poses;
 use loopcal_core::calibrate::samples::average;
 use loopcal_core::calibrate::{calibrate, Outcome};
 use loopcal_core::campaign::{Campaign, PoseRecord};
+use loopcal_core::io::decimal::push_f64;
 use loopcal_core::io::output::ResultJson;
 use loopcal_core::io::{campaign, mechanism, output, setup};
 use loopcal_core::loops::PoseError;
@@ -260,7 +261,7 @@ fn write_errors_csv(path: &Path, s: &setup::Setup, o: &Outcome, calib: &[PoseRec
 /// plots of error against each joint outside loopcal; dx, dy, dz are the predicted minus
 /// the measured tool point for kinds that measure one.
 fn errors_csv(
-    w: &mut impl std::io::Write,
+    w: &mut (impl std::io::Write + Send),
     s: &setup::Setup,
     o: &Outcome,
     calib: &[PoseRecord],
@@ -276,23 +277,30 @@ fn errors_csv(
     )?;
     let row = |t: &mut String, name: &str, p: &PoseRecord, b: &PoseError, a: &PoseError| {
         let _ = write!(t, "{name},{},{}", p.id, p.tool + 1);
-        for v in p.q.iter() {
-            let _ = write!(t, ",{v}");
+        for &v in p.q.iter() {
+            t.push(',');
+            push_f64(t, v);
         }
         if p.q.is_empty() {
             t.push(',');
         }
-        let _ = write!(t, ",{},{}", b.position, a.position);
+        for v in [b.position, a.position] {
+            t.push(',');
+            push_f64(t, v);
+        }
         for e in [b, a] {
             t.push(',');
             if let Some(v) = e.angle {
-                let _ = write!(t, "{v}");
+                push_f64(t, v);
             }
         }
         for e in [b, a] {
             match e.delta {
                 Some(d) => {
-                    let _ = write!(t, ",{},{},{}", d.x, d.y, d.z);
+                    for v in [d.x, d.y, d.z] {
+                        t.push(',');
+                        push_f64(t, v);
+                    }
                 }
                 None => t.push_str(",,,"),
             }
@@ -300,32 +308,36 @@ fn errors_csv(
         t.push('\n');
     };
     // The full errors are recomputed (the outcome keeps only their positions), a block
-    // of chunks at a time, and the chunks formatted in parallel and written in order.
+    // of chunks at a time, the chunks formatted in parallel; each block is written while
+    // the next is computed.
     let nominal = o.layout.nominal();
     let mut rows = |name: &str, poses: &[PoseRecord]| -> std::io::Result<()> {
         let poses = closing_poses(&o.loops, poses);
-        // One chunk per thread in flight: the text held at once stays about a MiB.
+        // One chunk per thread in flight: the text held at once stays about two MiB.
         let per_block = rayon::current_num_threads().max(1) * ERROR_ROWS_CHUNK;
-        for block in poses.chunks(per_block) {
+        let text_of = |block: &[PoseRecord]| -> Vec<String> {
             let before = o.loops.pose_errors(&*o.model, &nominal, block);
             let after = o.loops.pose_errors(&*o.model, &o.estimate, block);
-            let texts: Vec<String> = block
+            block
                 .par_chunks(ERROR_ROWS_CHUNK)
                 .zip(before.par_chunks(ERROR_ROWS_CHUNK))
                 .zip(after.par_chunks(ERROR_ROWS_CHUNK))
                 .map(|((poses, before), after)| {
-                    let mut t = String::new();
+                    let mut t = String::with_capacity(poses.len() * 400);
                     for ((p, b), a) in poses.iter().zip(before).zip(after) {
                         row(&mut t, name, p, b, a);
                     }
                     t
                 })
-                .collect();
-            for t in texts {
-                w.write_all(t.as_bytes())?;
-            }
+                .collect()
+        };
+        let mut pending: Vec<String> = Vec::new();
+        for block in poses.chunks(per_block) {
+            let (written, next) = rayon::join(|| pending.iter().try_for_each(|t| w.write_all(t.as_bytes())), || text_of(block));
+            written?;
+            pending = next;
         }
-        Ok(())
+        pending.iter().try_for_each(|t| w.write_all(t.as_bytes()))
     };
     rows("calibration", calib)?;
     if let (Some(v), Some(_)) = (valid, &o.validation) {

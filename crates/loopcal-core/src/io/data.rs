@@ -41,17 +41,75 @@ impl Columns {
     }
 }
 
-/// Reads a measurement CSV with the given columns. A single-block campaign is read as a
-/// stream (checked first as [`read_text`] checks it), so that memory holds the poses but
-/// never the whole text.
+/// Reads a measurement CSV with the given columns. A single-block campaign is read once,
+/// in blocks of whole lines (UTF-8 checked as [`read_text`] checks it, the errors the
+/// same), each block's lines parsed in parallel pieces, so that memory holds the poses but
+/// never the whole text. Files whose records a split after each `\n` may not keep (quoted
+/// cells, `\r` in line ends, whose line numbers the CSV reader counts its own way; a blank
+/// start) are checked first and read as one stream.
 pub fn load(path: &Path, cols: &Columns, units: &Units) -> Result<Campaign> {
     if cols.mixed {
         let text = read_text(path)?;
         return parse(&text, path, cols, units);
     }
+    if let Some(campaign) = load_in_blocks(path, cols, units)? {
+        return Ok(campaign);
+    }
     let blank = check_text(path)?;
     let file = std::fs::File::open(path).map_err(|e| Error::input(Location::file(path), format!("cannot read file: {e}")))?;
     parse_block(std::io::BufReader::with_capacity(1 << 16, file), blank, path, cols, units, 0)
+}
+
+/// Whether the CSV records of `text` are its lines (no quoted cell spans a line end or
+/// holds a comma) and the CSV reader numbers them as the text's lines (no `\r`).
+fn splits_at_line_ends(text: &str) -> bool {
+    memchr::memchr2(b'"', b'\r', text.as_bytes()).is_none()
+}
+
+/// Bytes of a block parsed as one parallel work item.
+const PIECE_BYTES: usize = 256 << 10;
+
+/// [`load`]'s reading in blocks; `None` when the file must be read as one stream. Any
+/// error waits for the check of the rest of the file: a byte that is not UTF-8 anywhere
+/// is the error told, as when the whole file is checked first.
+fn load_in_blocks(path: &Path, cols: &Columns, units: &Units) -> Result<Option<Campaign>> {
+    use super::line_blocks::{Block, LineBlocks, Next};
+    let mut blocks = LineBlocks::open(path)?;
+    let mut block = match blocks.next_block()? {
+        Next::Lines(b) if !b.text.trim().is_empty() && splits_at_line_ends(&b.text) => b,
+        _ => return Ok(None),
+    };
+    let read = (|| {
+        let (rdr, headers) = open_csv(&block.text, path)?;
+        let mut from = rdr.position().byte() as usize;
+        drop(rdr);
+        let (schema, warnings) = RowSchema::new(headers, path, cols, units, 0)?;
+        let (mut poses, mut rows) = (Vec::new(), 0);
+        loop {
+            let text = &block.text[from..];
+            let first_line = block.first_line + memchr::memchr_iter(b'\n', &block.text.as_bytes()[..from]).count();
+            rows += schema.parse_pieces(text, PIECE_BYTES, first_line, rows, &mut poses)?;
+            let next = blocks.next_block()?;
+            blocks.recycle(std::mem::replace(
+                &mut block,
+                Block {
+                    text: String::new(),
+                    first_line: 0,
+                },
+            ));
+            block = match next {
+                Next::Lines(b) if splits_at_line_ends(&b.text) => b,
+                Next::End => break,
+                _ => return Ok(None),
+            };
+            from = 0;
+        }
+        finish(poses, warnings, path).map(Some)
+    })();
+    match read {
+        Err(e) => Err(blocks.error_in_rest().unwrap_or(e)),
+        ok => ok,
+    }
 }
 
 /// Parses measurement CSV text (see [`load`]). In a mixed campaign every row names its
@@ -147,8 +205,6 @@ struct ReadingCells {
 /// Parses the rows of block `block` (the only block of `cols`) from `text`, `blank` when it
 /// is empty or blank.
 fn parse_block(text: impl std::io::Read, blank: bool, path: &Path, cols: &Columns, units: &Units, block: usize) -> Result<Campaign> {
-    let kind = cols.blocks[0].1;
-    let joint_types = &cols.joint_types;
     if blank {
         return Err(Error::input(
             Location::file(path).line(1),
@@ -156,92 +212,169 @@ fn parse_block(text: impl std::io::Read, blank: bool, path: &Path, cols: &Column
         ));
     }
     let (mut rdr, headers) = open_csv_reader(text, path)?;
-    let col = |name: &str| headers.iter().position(|h| h == name);
-    let n = joint_types.len();
-    // Joint columns must all be present; for q1..qn tables, no q{k} with k > n.
-    let mut q_cols = Vec::with_capacity(n);
-    for name in &cols.joints {
-        match col(name) {
-            Some(c) => q_cols.push(c),
-            None => {
-                return Err(Error::input(
-                    Location::file(path).line(1).field(name),
-                    format!("missing joint column `{name}` (the setup has {n} joints)"),
-                ))
-            }
-        }
-    }
-    let mut warnings = Vec::new();
-    let q_style = cols.joints.iter().enumerate().all(|(i, c)| *c == format!("q{}", i + 1));
-    for h in headers.iter() {
-        if let Some(k) = h.strip_prefix('q').and_then(|s| s.parse::<usize>().ok()) {
-            if q_style && (k > n || k == 0) {
-                return Err(Error::input(
-                    Location::file(path).line(1).field(h),
-                    format!("joint column `{h}` does not match the setup, which has {n} joints"),
-                ));
-            }
-        }
-    }
-    let need = |w: &str| -> Result<usize> {
-        col(w).ok_or_else(|| {
-            Error::input(
-                Location::file(path).line(1).field(w),
-                format!("missing column `{w}` needed by a `{}` measurement", kind.name()),
-            )
-        })
-    };
-    // Per marker (kinds that measure tool points) or once per row: the reading's cells.
-    let spec = kind.columns();
-    let markers: &[usize] = if spec.marker_point { &cols.markers } else { &[1] };
-    let mut records: Vec<ReadingCells> = Vec::new();
-    for &k in markers {
-        let mut cells = Vec::new();
-        if spec.marker_point {
-            for c in Columns::marker_columns(k, &headers) {
-                cells.push((Ok(need(&c)?), ColumnUnit::Length, c));
-            }
-        }
-        for c in spec.extra {
-            let at = match (col(c.name), c.default) {
-                (Some(i), _) => Ok(i),
-                (None, Some(d)) => Err(d),
-                (None, None) => Ok(need(c.name)?),
-            };
-            cells.push((at, c.unit, c.name.to_string()));
-        }
-        for c in spec.per_joint {
-            for (j, t) in joint_types.iter().enumerate() {
-                let name = format!("{}{}", c.name, j + 1);
-                let unit = match (c.unit, t) {
-                    (ColumnUnit::Joint, JointType::Revolute) => ColumnUnit::Angle,
-                    (ColumnUnit::Joint, JointType::Prismatic) => ColumnUnit::Length,
-                    (u, _) => u,
-                };
-                cells.push((Ok(need(&name)?), unit, name));
-            }
-        }
-        records.push(ReadingCells { cells });
-    }
-    let id_col = col("id");
-    let target_col = col("target");
-    let joint_col = col("joint");
-    let used: Vec<usize> = records.iter().flat_map(|r| r.cells.iter().filter_map(|c| c.0.ok())).collect();
-    for (c, h) in headers.iter().enumerate() {
-        if !q_cols.contains(&c)
-            && !used.contains(&c)
-            && Some(c) != id_col
-            && Some(c) != target_col
-            && Some(c) != joint_col
-            && !is_marker_column(h)
-        {
-            warnings.push(format!("{}: ignoring unknown column `{h}`", path.display()));
-        }
-    }
+    let (schema, warnings) = RowSchema::new(headers, path, cols, units, block)?;
     let mut poses = Vec::new();
-    for (row, rec) in rdr.records().enumerate() {
-        let rec = rec.map_err(|e| row_error(path, row, &e))?;
+    let mut rec = csv::StringRecord::new();
+    for row in 0.. {
+        match rdr.read_record(&mut rec) {
+            Ok(true) => {}
+            Ok(false) => break,
+            Err(e) => return Err(row_error(path, row, &e)),
+        }
         let line = rec.position().map(|p| p.line() as usize).unwrap_or(row + 2);
+        schema.push_poses(&rec, row, line, &mut poses)?;
+    }
+    finish(poses, warnings, path)
+}
+
+/// The campaign of the poses read (an error if there are none).
+fn finish(mut poses: Vec<PoseRecord>, warnings: Vec<String>, path: &Path) -> Result<Campaign> {
+    if poses.is_empty() {
+        return Err(Error::input(Location::file(path).line(2), "no data rows after the header row"));
+    }
+    poses.shrink_to_fit();
+    Ok(Campaign {
+        poses,
+        warnings,
+        marker_fit: None,
+    })
+}
+
+/// A header row resolved against the setup: which cells of a row give the joint readings
+/// and each record's reading (columns looked up by name), and the units they are in.
+struct RowSchema<'a> {
+    headers: csv::StringRecord,
+    path: &'a Path,
+    kind: &'static dyn LoopKind,
+    joint_types: &'a [JointType],
+    units: &'a Units,
+    block: usize,
+    q_cols: Vec<usize>,
+    /// One per record a row gives (a marker, or the row).
+    records: Vec<ReadingCells>,
+    id_col: Option<usize>,
+    target_col: Option<usize>,
+    joint_col: Option<usize>,
+}
+
+impl<'a> RowSchema<'a> {
+    /// The schema of `headers` for the only block of `cols` (numbered `block`), and the
+    /// warnings about columns it does not read.
+    fn new(headers: csv::StringRecord, path: &'a Path, cols: &'a Columns, units: &'a Units, block: usize) -> Result<(Self, Vec<String>)> {
+        let kind = cols.blocks[0].1;
+        let joint_types = &cols.joint_types;
+        let col = |name: &str| headers.iter().position(|h| h == name);
+        let n = joint_types.len();
+        // Joint columns must all be present; for q1..qn tables, no q{k} with k > n.
+        let mut q_cols = Vec::with_capacity(n);
+        for name in &cols.joints {
+            match col(name) {
+                Some(c) => q_cols.push(c),
+                None => {
+                    return Err(Error::input(
+                        Location::file(path).line(1).field(name),
+                        format!("missing joint column `{name}` (the setup has {n} joints)"),
+                    ))
+                }
+            }
+        }
+        let mut warnings = Vec::new();
+        let q_style = cols.joints.iter().enumerate().all(|(i, c)| *c == format!("q{}", i + 1));
+        for h in headers.iter() {
+            if let Some(k) = h.strip_prefix('q').and_then(|s| s.parse::<usize>().ok()) {
+                if q_style && (k > n || k == 0) {
+                    return Err(Error::input(
+                        Location::file(path).line(1).field(h),
+                        format!("joint column `{h}` does not match the setup, which has {n} joints"),
+                    ));
+                }
+            }
+        }
+        let need = |w: &str| -> Result<usize> {
+            col(w).ok_or_else(|| {
+                Error::input(
+                    Location::file(path).line(1).field(w),
+                    format!("missing column `{w}` needed by a `{}` measurement", kind.name()),
+                )
+            })
+        };
+        // Per marker (kinds that measure tool points) or once per row: the reading's cells.
+        let spec = kind.columns();
+        let markers: &[usize] = if spec.marker_point { &cols.markers } else { &[1] };
+        let mut records: Vec<ReadingCells> = Vec::new();
+        for &k in markers {
+            let mut cells = Vec::new();
+            if spec.marker_point {
+                for c in Columns::marker_columns(k, &headers) {
+                    cells.push((Ok(need(&c)?), ColumnUnit::Length, c));
+                }
+            }
+            for c in spec.extra {
+                let at = match (col(c.name), c.default) {
+                    (Some(i), _) => Ok(i),
+                    (None, Some(d)) => Err(d),
+                    (None, None) => Ok(need(c.name)?),
+                };
+                cells.push((at, c.unit, c.name.to_string()));
+            }
+            for c in spec.per_joint {
+                for (j, t) in joint_types.iter().enumerate() {
+                    let name = format!("{}{}", c.name, j + 1);
+                    let unit = match (c.unit, t) {
+                        (ColumnUnit::Joint, JointType::Revolute) => ColumnUnit::Angle,
+                        (ColumnUnit::Joint, JointType::Prismatic) => ColumnUnit::Length,
+                        (u, _) => u,
+                    };
+                    cells.push((Ok(need(&name)?), unit, name));
+                }
+            }
+            records.push(ReadingCells { cells });
+        }
+        let id_col = col("id");
+        let target_col = col("target");
+        let joint_col = col("joint");
+        let used: Vec<usize> = records.iter().flat_map(|r| r.cells.iter().filter_map(|c| c.0.ok())).collect();
+        for (c, h) in headers.iter().enumerate() {
+            if !q_cols.contains(&c)
+                && !used.contains(&c)
+                && Some(c) != id_col
+                && Some(c) != target_col
+                && Some(c) != joint_col
+                && !is_marker_column(h)
+            {
+                warnings.push(format!("{}: ignoring unknown column `{h}`", path.display()));
+            }
+        }
+        Ok((
+            RowSchema {
+                headers,
+                path,
+                kind,
+                joint_types,
+                units,
+                block,
+                q_cols,
+                records,
+                id_col,
+                target_col,
+                joint_col,
+            },
+            warnings,
+        ))
+    }
+
+    /// Appends the pose records of data row `row` (0-based; its number is the default
+    /// id), `rec`, at `line`.
+    fn push_poses(&self, rec: &csv::StringRecord, row: usize, line: usize, poses: &mut Vec<PoseRecord>) -> Result<()> {
+        let (headers, path, units, kind, joint_types) = (&self.headers, self.path, self.units, self.kind, self.joint_types);
+        let (q_cols, records, id_col, target_col, joint_col, block) = (
+            &self.q_cols,
+            &self.records,
+            self.id_col,
+            self.target_col,
+            self.joint_col,
+            self.block,
+        );
         let at = |name: &str| Location::file(path).line(line).field(name);
         let cell = |c: usize, unit: ColumnUnit| -> Result<f64> {
             let name = &headers[c];
@@ -309,16 +442,84 @@ fn parse_block(text: impl std::io::Read, blank: bool, path: &Path, cols: &Column
                 joint,
             });
         }
+        Ok(())
     }
-    if poses.is_empty() {
-        return Err(Error::input(Location::file(path).line(2), "no data rows after the header row"));
+
+    /// Parses data rows `text` (whole lines, the first at `first_line`; `first_row` rows
+    /// before them) in parallel pieces of about `piece_bytes`, appending their poses in file order; returns the
+    /// rows read. The first error in the file's order is the one returned.
+    fn parse_pieces(
+        &self,
+        text: &str,
+        piece_bytes: usize,
+        first_line: usize,
+        first_row: usize,
+        poses: &mut Vec<PoseRecord>,
+    ) -> Result<usize> {
+        use rayon::prelude::*;
+        let pieces = super::line_blocks::pieces(text, piece_bytes);
+        let mut lines: Vec<usize> = pieces
+            .par_iter()
+            .map(|p| memchr::memchr_iter(b'\n', p.as_bytes()).count())
+            .collect();
+        let mut line = first_line;
+        for n in lines.iter_mut() {
+            (*n, line) = (line, line + *n);
+        }
+        let parsed: Vec<Result<(Vec<PoseRecord>, usize)>> = pieces
+            .par_iter()
+            .zip(&lines)
+            .map(|(piece, &line)| self.parse_piece(piece, line))
+            .collect();
+        let mut rows = 0;
+        for piece in parsed {
+            let (mut piece_poses, piece_rows) = piece?;
+            if self.id_col.is_none() && first_row + rows > 0 {
+                // Default ids count the file's rows, not the piece's.
+                let per_row = self.records.len().max(1);
+                for (k, p) in piece_poses.iter_mut().enumerate() {
+                    p.id = (first_row + rows + k / per_row + 1).to_compact_string();
+                }
+            }
+            poses.append(&mut piece_poses);
+            rows += piece_rows;
+        }
+        Ok(rows)
     }
-    poses.shrink_to_fit();
-    Ok(Campaign {
-        poses,
-        warnings,
-        marker_fit: None,
-    })
+
+    /// The poses and row count of data rows `piece` (whole lines, the first at `line`).
+    fn parse_piece(&self, piece: &str, line: usize) -> Result<(Vec<PoseRecord>, usize)> {
+        let mut rdr = csv::ReaderBuilder::new()
+            .has_headers(false)
+            .flexible(true)
+            .trim(csv::Trim::All)
+            .from_reader(piece.as_bytes());
+        let mut rec = csv::StringRecord::new();
+        let mut poses = Vec::with_capacity(piece.len() / 64);
+        let file_line = |local: u64| line + local as usize - 1;
+        for row in 0.. {
+            match rdr.read_record(&mut rec) {
+                Ok(true) => {}
+                Ok(false) => {
+                    poses.shrink_to_fit();
+                    return Ok((poses, row));
+                }
+                Err(e) => {
+                    let local = e.position().map_or(row as u64 + 1, |p| p.line());
+                    return Err(Error::input(
+                        Location::file(self.path).line(file_line(local)),
+                        format!("malformed CSV row: {e}"),
+                    ));
+                }
+            }
+            let at = file_line(rec.position().map_or(row as u64 + 1, |p| p.line()));
+            if rec.len() != self.headers.len() {
+                return Err(unequal_lengths(self.path, at, rec.len(), self.headers.len()));
+            }
+            self.push_poses(&rec, row, at, &mut poses)?;
+        }
+        unreachable!("the rows end")
+    }
 }
 
 /// A line number as a pose keeps it (saturating: no file loopcal reads has more lines).
@@ -347,14 +548,21 @@ fn open_csv_reader<R: std::io::Read>(text: R, path: &Path) -> Result<(csv::Reade
 /// row with another number of fields than the header says so (a file cut mid-row).
 pub(crate) fn row_error(path: &Path, row: usize, e: &csv::Error) -> Error {
     let line = e.position().map_or(row + 2, |p| p.line() as usize);
-    let message = match e.kind() {
-        csv::ErrorKind::UnequalLengths { expected_len, len, .. } => format!(
-            "the row has {len} field{} but the header row has {expected_len} (a row cut short, or a stray comma?)",
-            if *len == 1 { "" } else { "s" }
+    match e.kind() {
+        csv::ErrorKind::UnequalLengths { expected_len, len, .. } => unequal_lengths(path, line, *len as usize, *expected_len as usize),
+        _ => Error::input(Location::file(path).line(line), format!("malformed CSV row: {e}")),
+    }
+}
+
+/// The error of a row at `line` with `len` fields where the header row has `expected`.
+fn unequal_lengths(path: &Path, line: usize, len: usize, expected: usize) -> Error {
+    Error::input(
+        Location::file(path).line(line),
+        format!(
+            "the row has {len} field{} but the header row has {expected} (a row cut short, or a stray comma?)",
+            if len == 1 { "" } else { "s" }
         ),
-        _ => format!("malformed CSV row: {e}"),
-    };
-    Error::input(Location::file(path).line(line), message)
+    )
 }
 
 /// A cell as a message quotes it: in backticks, control characters escaped, at most 40
@@ -497,5 +705,86 @@ mod tests {
             &Units::default()
         )
         .is_ok());
+    }
+
+    /// The text's poses (or error) read in pieces of `size` bytes, as [`load_in_blocks`]
+    /// reads one block.
+    fn parse_in_pieces(text: &str, size: usize, c: &Columns) -> Result<Vec<PoseRecord>> {
+        let path = Path::new("d.csv");
+        let units = Units::default();
+        let (rdr, headers) = open_csv(text, path)?;
+        let from = rdr.position().byte() as usize;
+        let (schema, _) = RowSchema::new(headers, path, c, &units, 0)?;
+        let mut poses = Vec::new();
+        let line = 1 + text[..from].matches('\n').count();
+        // Two calls, as two blocks: rows and lines carry over.
+        let half = super::super::line_blocks::record_end_after(text.as_bytes(), from).unwrap_or(text.len());
+        let rows = schema.parse_pieces(&text[from..half], size, line, 0, &mut poses)?;
+        schema.parse_pieces(&text[half..], size, 1 + text[..half].matches('\n').count(), rows, &mut poses)?;
+        finish(poses, Vec::new(), path).map(|c| c.poses)
+    }
+
+    /// Pieces cut anywhere give the poses, lines, default ids and first error of one
+    /// reader over the whole text: blank lines, cells with
+    /// spaces, short rows, bad numbers.
+    #[test]
+    fn pieces_read_as_one_stream() {
+        let texts = [
+            "q1,q2,x,y,z\n0,0,1,2,3\n0.1,0.2,1,2,3\n\n0.3 , 0.4,1,2,3\n0,0,4,5,6",
+            "id,q1,q2,x,y,z\n\n\na,0,0,1,2,3\nb,0,0,1,2,3\n\nc,0.5,0.5,1,2,3\n",
+            "q1,q2,x,y,z\n0,0,1,2,3\n0,0,1,2\n0,0,1,2,3\n",
+            "q1,q2,x,y,z\n0,0,1,2,3\n\n0,0,1,2,3,4\n",
+            "q1,q2,x,y,z\n0,0,1,2,3\n0,0,1,2,inf\n0,0,1,2,3\n",
+        ];
+        let c = cols(&Position, 2);
+        for text in texts {
+            let whole = parse(text, Path::new("d.csv"), &c, &Units::default()).map(|c| c.poses);
+            for size in [1, 2, 3, 5, 8, 13, 1000] {
+                let pieces = parse_in_pieces(text, size, &c);
+                match (&whole, &pieces) {
+                    (Ok(a), Ok(b)) => assert_eq!(a, b, "{text:?} in pieces of {size}"),
+                    (Err(a), Err(b)) => assert_eq!(a.to_string(), b.to_string(), "{text:?} in pieces of {size}"),
+                    _ => panic!("{text:?} in pieces of {size}: {whole:?} against {pieces:?}"),
+                }
+            }
+        }
+    }
+
+    /// A file over several blocks reads as its text does; a byte that is not UTF-8 is the
+    /// error told even after a bad cell earlier in the file, as when the file is checked
+    /// first.
+    #[test]
+    fn files_read_in_blocks_as_their_text() {
+        let dir = std::env::temp_dir().join(format!("loopcal-blocks-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("d.csv");
+        let c = cols(&Position, 2);
+        let mut text = String::from("q1,q2,x,y,z\n");
+        let mut k = 0u64;
+        while text.len() < 2 * super::super::line_blocks::BLOCK_BYTES + 1000 {
+            k += 1;
+            text.push_str(&format!("{},{},{},2,3\n", k % 7, k as f64 * 1e-3, k));
+        }
+        std::fs::write(&path, &text).unwrap();
+        let read = load(&path, &c, &Units::default()).unwrap();
+        assert_eq!(read.poses.len() as u64, k);
+        assert_eq!(read.poses, parse(&text, &path, &c, &Units::default()).unwrap().poses);
+        assert_eq!(read.poses.last().unwrap().id, k.to_string());
+        assert_eq!(read.poses.last().unwrap().line(), k as usize + 1);
+        // A bad cell in the first block, a byte that is not UTF-8 in the third.
+        let mut bytes = text.clone().into_bytes();
+        bytes[20] = b'#';
+        bytes.extend_from_slice(b"0,0,1,\xff,3\n");
+        std::fs::write(&path, &bytes).unwrap();
+        let e = load(&path, &c, &Units::default()).unwrap_err().to_string();
+        assert!(
+            e.contains(&format!("line {}", k + 2)) && e.contains("not UTF-8") && e.contains("column 7"),
+            "{e}"
+        );
+        bytes.truncate(text.len());
+        std::fs::write(&path, &bytes).unwrap();
+        let e = load(&path, &c, &Units::default()).unwrap_err().to_string();
+        assert!(e.contains("line 2") && e.contains("is not a number"), "{e}");
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 }

@@ -10,7 +10,9 @@ pub const MAX_MAGNITUDE: f64 = 1e9;
 
 pub mod campaign;
 pub mod data;
+pub mod decimal;
 pub mod frames;
+pub mod line_blocks;
 pub mod mechanism;
 pub mod output;
 pub mod plan;

@@ -11,7 +11,7 @@ use crate::error::{Error, Location, Result};
 
 /// The checks [`read_text`] makes before reading: a regular file within the size loopcal
 /// reads.
-fn check_readable(path: &Path) -> Result<()> {
+pub(crate) fn check_readable(path: &Path) -> Result<()> {
     let fail = |why: String| Error::input(Location::file(path), why);
     let meta = std::fs::metadata(path).map_err(|e| fail(format!("cannot read file: {e}")))?;
     if !meta.is_file() {
@@ -29,7 +29,7 @@ fn check_readable(path: &Path) -> Result<()> {
 
 /// The error of a byte that is not UTF-8 after `newlines` line ends, at byte `column` of
 /// its line, as [`read_text`] words it.
-fn not_utf8(path: &Path, newlines: usize, column: usize) -> Error {
+pub(crate) fn not_utf8(path: &Path, newlines: usize, column: usize) -> Error {
     Error::input(
         Location::file(path).line(newlines + 1),
         format!("not UTF-8 text: an invalid byte at column {column} (save the file as UTF-8)"),

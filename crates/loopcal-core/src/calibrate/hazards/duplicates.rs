@@ -6,8 +6,9 @@
 //! before fitting, [`crate::calibrate::samples`]) and are compared as the averaged poses.
 
 use std::cmp::Ordering;
+use std::hash::{DefaultHasher, Hash, Hasher};
 
-use rayon::slice::ParallelSliceMut;
+use rayon::prelude::*;
 
 use crate::campaign::PoseRecord;
 
@@ -32,6 +33,12 @@ fn configuration(a: &PoseRecord, b: &PoseRecord) -> Ordering {
         .then_with(|| a.q.iter().map(|&v| bits(v)).cmp(b.q.iter().map(|&v| bits(v))))
 }
 
+/// A hash of what [`configuration`] compares: equal configurations hash alike.
+fn configuration_hash(p: &PoseRecord, h: &mut impl Hasher) {
+    (p.block, p.tool, p.q.len()).hash(h);
+    p.q.iter().for_each(|&v| bits(v).hash(h));
+}
+
 /// A whole row as compared: configuration and reading.
 fn row(a: &PoseRecord, b: &PoseRecord) -> Ordering {
     configuration(a, b).then_with(|| {
@@ -43,23 +50,48 @@ fn row(a: &PoseRecord, b: &PoseRecord) -> Ordering {
     })
 }
 
+/// A hash of what [`row`] compares.
+fn row_hash(p: &PoseRecord, h: &mut impl Hasher) {
+    configuration_hash(p, h);
+    p.reading.values.len().hash(h);
+    p.reading.values.iter().for_each(|&v| bits(v).hash(h));
+}
+
 /// The count of items that repeat an earlier one's key (equal under `order`), and the
 /// first such (item, earlier): the repeat earliest in `items`, with the first item of its
-/// key. The items' indices are sorted by key rather than hashed, so that memory is one
-/// index per item whatever the key.
+/// key. `hash` feeds a hasher what `order` compares (equal keys hash alike). Memory is one
+/// word per item: 32 bits of the key's hash above the item's index, sorted; only items
+/// whose hashes collide are compared by `order` (a sort of each collision run by key, ties
+/// in file order, so that each key's first item leads its run).
 fn repeats(
     items: &[PoseRecord],
-    order: impl Fn(&PoseRecord, &PoseRecord) -> Ordering + Sync,
+    hash: impl Fn(&PoseRecord, &mut DefaultHasher) + Sync,
+    order: impl Fn(&PoseRecord, &PoseRecord) -> Ordering,
 ) -> (usize, Option<(&PoseRecord, &PoseRecord)>) {
-    let mut sorted: Vec<usize> = (0..items.len()).collect();
-    // Ties in file order: each key's first item leads its run.
-    sorted.par_sort_unstable_by(|&a, &b| order(&items[a], &items[b]).then(a.cmp(&b)));
+    const LOW: u64 = u32::MAX as u64;
+    // A pose record is over a hundred bytes: no memory holds 2^32 of them.
+    assert!(items.len() as u64 <= LOW, "fewer than 2^32 poses");
+    let mut keys: Vec<u64> = items
+        .par_iter()
+        .enumerate()
+        .map(|(i, p)| {
+            // Fixed keys: the same order, and so the same first repeat, on every run.
+            let mut h = DefaultHasher::new();
+            hash(p, &mut h);
+            (h.finish() & !LOW) | i as u64
+        })
+        .collect();
+    keys.par_sort_unstable();
     let (mut count, mut first): (usize, Option<(usize, usize)>) = (0, None);
-    for run in sorted.chunk_by(|&a, &b| order(&items[a], &items[b]) == Ordering::Equal) {
-        count += run.len() - 1;
-        if let [earlier, repeat, ..] = *run {
-            if first.is_none_or(|(r, _)| repeat < r) {
-                first = Some((repeat, earlier));
+    for run in keys.chunk_by(|a, b| a & !LOW == b & !LOW).filter(|r| r.len() > 1) {
+        let mut run: Vec<usize> = run.iter().map(|k| (k & LOW) as usize).collect();
+        run.sort_by(|&a, &b| order(&items[a], &items[b]).then(a.cmp(&b)));
+        for same in run.chunk_by(|&a, &b| order(&items[a], &items[b]) == Ordering::Equal) {
+            count += same.len() - 1;
+            if let [earlier, repeat, ..] = *same {
+                if first.is_none_or(|(r, _)| repeat < r) {
+                    first = Some((repeat, earlier));
+                }
             }
         }
     }
@@ -84,7 +116,7 @@ fn at(p: &PoseRecord) -> String {
 /// `poses` (samples averaged).
 pub fn warnings(rows: &[PoseRecord], poses: &[PoseRecord]) -> Vec<String> {
     let mut w = Vec::new();
-    let (copies, first) = repeats(rows, row);
+    let (copies, first) = repeats(rows, row_hash, row);
     if let (true, Some((p, e))) = (too_many(rows.len(), copies), first) {
         w.push(format!(
             "{copies} of {} calibration rows are exact copies of another row (joint readings and measurement; first: {} repeats {}): copied rows are not new measurements, their noise is not independent, so the standard errors are understated by up to a factor {:.2}{}",
@@ -95,7 +127,7 @@ pub fn warnings(rows: &[PoseRecord], poses: &[PoseRecord]) -> Vec<String> {
             if rows.len() > poses.len() { " and the repeated samples' scatter (the noise estimate) is too small" } else { "" }
         ));
     }
-    let (same, first) = repeats(poses, configuration);
+    let (same, first) = repeats(poses, configuration_hash, configuration);
     if let (true, Some((p, e))) = (too_many(poses.len(), same), first) {
         w.push(format!(
             "{same} of {} calibration poses repeat the joint readings of another pose under another id (first: {} repeats {}), leaving {} distinct configurations: repeated configurations add no information about the geometry beyond averaging the noise (rows of one pose may share an `id` to be averaged as samples)",
@@ -153,5 +185,40 @@ mod tests {
         }
         let w = warnings(&remeasured, &remeasured);
         assert!(w.len() == 1 && w[0].contains("repeat the joint readings"), "{w:?}");
+    }
+
+    /// The hashed count and first repeat equal a direct comparison of every pair, with a
+    /// real hash and with one under which every item collides (exact comparison alone).
+    #[test]
+    fn repeats_match_pairwise_comparison() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        let items: Vec<PoseRecord> = (0..400)
+            .map(|i| {
+                let q = f64::from(rng.random_range(0..60u8)) * 0.1;
+                let x = f64::from(rng.random_range(0..3u8));
+                let mut p = pose(&i.to_string(), if q == 0.0 && rng.random_bool(0.5) { -0.0 } else { q }, x);
+                p.tool = rng.random_range(0..2);
+                p
+            })
+            .collect();
+        type Order = fn(&PoseRecord, &PoseRecord) -> Ordering;
+        type KeyHash = fn(&PoseRecord, &mut DefaultHasher);
+        let keys: [(Order, KeyHash); 2] = [(row, row_hash), (configuration, configuration_hash)];
+        for (order, hash) in keys {
+            let mut count = 0;
+            let mut first = None;
+            for (i, p) in items.iter().enumerate() {
+                if let Some(e) = items[..i].iter().position(|e| order(e, p) == Ordering::Equal) {
+                    count += 1;
+                    first.get_or_insert((i, e));
+                }
+            }
+            let expected = (count, first.map(|(r, e)| (items[r].id.clone(), items[e].id.clone())));
+            let ids = |(n, f): (usize, Option<(&PoseRecord, &PoseRecord)>)| (n, f.map(|(r, e)| (r.id.clone(), e.id.clone())));
+            assert!(count > 50, "the draw repeats keys");
+            assert_eq!(ids(repeats(&items, hash, order)), expected);
+            assert_eq!(ids(repeats(&items, |_, _| {}, order)), expected, "all hashes colliding");
+        }
     }
 }
