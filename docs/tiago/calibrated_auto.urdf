@@ -1014,7 +1014,7 @@
   <joint name="arm_1_joint" type="revolute">
     <parent link="torso_lift_link"/>
     <child link="arm_1_link"/>
-    <origin xyz="0.15505 0.014 -0.151" rpy="-0.008137398564239987 -0.019319162720083275 -1.5706391253734096"/>
+    <origin xyz="0.15505 0.014 -0.151" rpy="0 0 -1.57079632679"/>
     <axis xyz="0 0 1"/>
     <limit effort="39.0" lower="0.0" upper="2.74889357189" velocity="2.7"/>
     <dynamics damping="1.0" friction="1.0"/>
@@ -1045,7 +1045,7 @@
   <joint name="arm_2_joint" type="revolute">
     <parent link="arm_1_link"/>
     <child link="arm_2_link"/>
-    <origin xyz="0.1283493286833162 0.019666386214295478 -0.031" rpy="1.5721947955226556 0.010377248050401699 0.000014512005875278656"/>
+    <origin xyz="0.12926562609890624 0.023189314058353463 -0.031" rpy="1.5645770611829999 0.007796865305076373 -0.00004849091013379373"/>
     <axis xyz="0 0 1"/>
     <limit effort="39.0" lower="-1.57079632679" upper="1.0908307825" velocity="3.66"/>
     <dynamics damping="1.0" friction="1.0"/>
@@ -1074,7 +1074,7 @@
   <joint name="arm_3_joint" type="revolute">
     <parent link="arm_2_link"/>
     <child link="arm_3_link"/>
-    <origin xyz="0.09224869723276602 -0.00132515037996016 0.0015" rpy="-1.5712351009615588 -0.006501622472288665 1.5707991795140674"/>
+    <origin xyz="0.08980366809527475 0.0013280519509731728 0.0015" rpy="-1.57079632679 0.0023704966609123237 1.5707963267900116"/>
     <axis xyz="0 0 1"/>
     <limit effort="17.86" lower="-3.53429173529" upper="1.57079632679" velocity="4.58"/>
     <dynamics damping="1.0" friction="1.0"/>
@@ -1106,7 +1106,7 @@
   <joint name="arm_4_joint" type="revolute">
     <parent link="arm_3_link"/>
     <child link="arm_4_link"/>
-    <origin xyz="-0.017114675343157332 -0.01950893308310716 -0.222" rpy="2.8403704358020168 -1.5689375309076103 1.8720190340565797"/>
+    <origin xyz="-0.01320265949356088 -0.025530660841697153 -0.222" rpy="-1.570807663501673 -1.57079632679 0.000011336711672926341"/>
     <axis xyz="0 0 1"/>
     <limit effort="17.86" lower="-0.392699081699" upper="2.35619449019" velocity="4.58"/>
     <dynamics damping="1.0" friction="1.0"/>
@@ -1170,7 +1170,7 @@
   <joint name="arm_5_joint" type="revolute">
     <parent link="arm_4_link"/>
     <child link="arm_5_link"/>
-    <origin xyz="-0.17224252794049796 0.016631623297812127 0.027" rpy="2.0574530494767744 -1.4994872029319313 -2.0564019013300316"/>
+    <origin xyz="-0.17380677343054954 0.017899722352084063 0.027" rpy="0 -1.57079632679 0"/>
     <axis xyz="0 0 1"/>
     <limit effort="3" lower="-2.09439510239" upper="2.09439510239" velocity="1.95"/>
     <dynamics damping="1.0" friction="1.0"/>
@@ -1199,7 +1199,7 @@
   <joint name="arm_6_joint" type="revolute">
     <parent link="arm_5_link"/>
     <child link="arm_6_link"/>
-    <origin xyz="0.00021262678823316713 0.00025414205919852277 0.15" rpy="1.5707963263408626 -1.5600115149746465 -3.141592653130889"/>
+    <origin xyz="0.004997845406218991 -0.004967195689908895 0.15" rpy="0.00001133671656949314 -1.57079632679 -1.5708076635065695"/>
     <axis xyz="0 0 1"/>
     <limit effort="6.6" lower="-1.41371669412" upper="1.41371669412" velocity="1.76"/>
     <dynamics damping="1.0" friction="1.0"/>
@@ -1215,7 +1215,7 @@
   <joint name="arm_7_joint" type="revolute">
     <parent link="arm_6_link"/>
     <child link="arm_7_link"/>
-    <origin xyz="0 0.006591578594418786 0" rpy="1.57079632679 -0.00000000000000005551115123125783 1.57079632679"/>
+    <origin xyz="0 -0.0008525931623364394 0" rpy="1.57079632679 -0.00000000000000005551115123125783 1.57079632679"/>
     <axis xyz="0 0 1"/>
     <limit effort="6.6" lower="-2.09439510239" upper="2.09439510239" velocity="1.76"/>
     <dynamics damping="1.0" friction="1.0"/>

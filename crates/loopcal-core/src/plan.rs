@@ -266,7 +266,10 @@ pub fn pool(spec: &Spec, opts: &PlanOptions) -> Result<Pool> {
         ));
     }
     let guarded = !crate::calibrate::select::has_length_reference(&spec.options, &loops, &layout) && spec.options.guards;
-    let priors = guards::priors(&layout, &free, guards::prior_sigmas(&spec.options, guarded));
+    // The guards' a priori sigmas and the user's `[priors]`: information the campaign need
+    // not bring (seed 000, section 5).
+    let guard = guards::priors(&layout, &free, guards::prior_sigmas(&spec.options, guarded));
+    let priors = crate::calibrate::priors::combine(guard, &spec.options.priors.soft(&layout, &free));
     // Each candidate's whitened rows.
     let problem = CalibrationProblem::new(&*model, &loops, &campaign.poses, phi.clone(), free.clone());
     let mut j = DMatrix::zeros(problem.num_residuals(), free.len());

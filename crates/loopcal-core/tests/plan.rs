@@ -242,3 +242,39 @@ fn every_loop_kind_plans() {
         assert!(planned.is_finite() && planned > 0.0 && planned < random[4], "{}", kind.name());
     }
 }
+
+/// The user's `[priors]` count as information in the plan (seed 000, section 5): a prior
+/// on one parameter adds 1/sigma^2 to its marginal precision, so at the same poses its
+/// predicted variance is exactly (1/s0^2 + 1/sigma^2)^-1, s0 the prediction without it.
+#[test]
+fn a_users_prior_counts_in_the_prediction() {
+    let path = support::setup_file("puma560_dh.toml");
+    let text = std::fs::read_to_string(&path).unwrap();
+    let plain = loopcal_core::io::setup::parse(&text, &path).unwrap();
+    let prior = 2.0e-6;
+    let with = loopcal_core::io::setup::parse(&(text + &format!("\n[priors.parameters]\na2 = {{ sigma = {prior:e} }}\n")), &path).unwrap();
+    let p0 = pool(&plain.spec, &PlanOptions::default()).unwrap();
+    let p1 = pool(&with.spec, &PlanOptions::default()).unwrap();
+    assert_eq!(p0.free, p1.free);
+    assert_eq!(p0.configs, p1.configs);
+    let set = select(&p0, 30, Criterion::DOptimal).unwrap();
+    let (s0, s1) = (
+        predict(&p0, &set, &plain.spec.limits, 1).std,
+        predict(&p1, &set, &with.spec.limits, 1).std,
+    );
+    let k = p0
+        .free
+        .iter()
+        .position(|&f| p0.layout.params[f].name == "a2")
+        .expect("a2 estimated");
+    let expected = (1.0 / (s0[k] * s0[k]) + 1.0 / (prior * prior)).powf(-0.5);
+    eprintln!(
+        "a2: {:.4e} m without the prior, {:.4e} m with a {prior:e} m prior (closed form {expected:.4e})",
+        s0[k], s1[k]
+    );
+    assert!((s1[k] / expected - 1.0).abs() < 1e-6, "{} vs {expected}", s1[k]);
+    // The others gain only through their correlation with a2: never lose.
+    for c in 0..s0.len() {
+        assert!(s1[c] <= s0[c] * (1.0 + 1e-9), "{}", p0.layout.params[p0.free[c]].name);
+    }
+}

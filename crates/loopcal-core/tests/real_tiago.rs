@@ -112,3 +112,41 @@ fn data_driven_auto_chooses_one_set_for_any_stated_sigma() {
         }
     }
 }
+
+/// The non-geometric terms the TIAGo data can speak to (no backlash: the data have no
+/// direction columns): offered the compliance of every arm joint under the URDF's own
+/// inertials and the eccentricity of arm_5 and arm_6, the cross-validation keeps the
+/// shoulder's compliance only, which lowers the validation error a little (guards of what
+/// it gives: README "Measured data").
+#[test]
+fn data_driven_auto_keeps_the_shoulder_compliance_and_no_eccentricity() {
+    let path = support::data("real/tiago-qualisys").join("setup_auto.toml");
+    let base = setup::load(&path).expect("setup");
+    let (train, valid) = base.load_data().expect("data");
+    let valid = valid.expect("validation data");
+    let plain = calibrate(&base.spec, &train, Some(&valid)).expect("calibrates");
+    let extra: Vec<String> = (1..=6)
+        .map(|j| format!("\"arm_{j}_joint.compliance\""))
+        .chain(["arm_5_joint.ecc.s", "arm_5_joint.ecc.c", "arm_6_joint.ecc.s", "arm_6_joint.ecc.c"].map(|n| format!("\"{n}\"")))
+        .collect();
+    let text = std::fs::read_to_string(&path).unwrap().replace(
+        "parameters = \"auto\"",
+        &format!("parameters = \"auto\"\nextra = [{}]", extra.join(", ")),
+    );
+    let s = setup::parse(&text, &path).expect("setup with terms");
+    let o = calibrate(&s.spec, &train, Some(&valid)).expect("calibrates");
+    let terms: Vec<&str> = o
+        .free
+        .iter()
+        .map(|&k| o.layout.params[k].name.as_str())
+        .filter(|n| n.contains("compliance") || n.contains("ecc"))
+        .collect();
+    let (_, v0) = mm(&plain);
+    let (t, v) = mm(&o);
+    eprintln!(
+        "with terms: {} parameters {terms:?}, {t:.3} / {v:.3} mm (without: {v0:.3})",
+        o.free.len()
+    );
+    assert_eq!(terms, ["arm_2_joint.compliance"]);
+    assert!(v < v0 && v <= 4.65, "validation {v} mm, without the terms {v0} mm");
+}

@@ -6,12 +6,18 @@
 //! The candidates are the sets [`super::select::identify_at`] keeps with the noise bound's
 //! limits scaled as if the first block's sigma were each of a fixed grid of levels (0.1 um
 //! to 0.1 m, eight per decade, and zero: the rank test alone). The grid is fixed in metres,
-//! not relative to the stated sigma, and the cross-validation score's minimum does not move
-//! when every sigma is scaled alike, so the same data give the same set whatever sigma the
-//! user states. The score of every candidate comes from one linearisation; the winner is
-//! then fitted and the scores linearised about its own fit, until the winner is a set
-//! already fitted (at most [`MAX_ROUNDS`] fits); the best of the fitted sets by its own
-//! score is chosen.
+//! not relative to the stated sigma, and the cross-validation's scores scale alike when
+//! every sigma does, so the same data give the same set whatever sigma the user states.
+//! Sets kept only for noise levels below the a posteriori sigma of the largest set's fit
+//! (the noise the residuals show, again independent of the stated sigma) are not
+//! candidates: they would estimate parameters whose standard error at that noise exceeds
+//! the bound.
+//!
+//! The rule: the largest set whose held-out mean square is within one standard
+//! error of the least. Every candidate is scored from one linearisation; the winner is then
+//! fitted and the scores linearised about its own fit, until the winner is a set already
+//! fitted (at most [`MAX_ROUNDS`] fits); the rule is applied last to the fitted sets' own
+//! scores.
 
 use std::cmp::Reverse;
 
