@@ -46,11 +46,15 @@ would have kept {}.</p>\n<table id=\"selection\"><tr><th>parameters</th><th>held
         );
     }
     h += "</table>\n";
+    // The region near the least score is what matters: sets scoring above five times it
+    // (far too few parameters) stay in the table only.
+    let least = s.sets.iter().filter_map(|c| c.score).fold(f64::INFINITY, f64::min);
     let points: Vec<(f64, f64)> = s
         .sets
         .iter()
-        .filter_map(|c| c.score.map(|v| (c.free.len() as f64, v * 1e3)))
+        .filter_map(|c| c.score.filter(|&v| v <= 5.0 * least).map(|v| (c.free.len() as f64, v * 1e3)))
         .collect();
+    let off = s.sets.iter().filter(|c| c.score.is_some_and(|v| v > 5.0 * least)).count();
     let svg = crate::plots::line_with_mark(
         "Cross-validation",
         "parameters",
@@ -60,8 +64,13 @@ would have kept {}.</p>\n<table id=\"selection\"><tr><th>parameters</th><th>held
     );
     let caption = format!(
         "Held-out RMS residual per equation against the number of parameters of each candidate set ({}-fold \
-cross-validation on the calibration poses); the dashed line marks the chosen set.",
-        s.folds
+cross-validation on the calibration poses); the dashed line marks the chosen set.{}",
+        s.folds,
+        if off > 0 {
+            format!(" {off} smaller sets scoring above five times the least are in the table only.")
+        } else {
+            String::new()
+        }
     );
     Some((h, svg, caption))
 }
