@@ -40,6 +40,8 @@
 //! Several markers of one configuration are separate poses here: each marker's record gets
 //! its own joint corrections (the shared joint reading is not tied across markers).
 
+use std::ops::Range;
+
 use nalgebra::{DMatrix, DVector};
 use rayon::prelude::*;
 
@@ -155,68 +157,231 @@ pub fn elimination(jy: &DMatrix<f64>) -> Result<DMatrix<f64>, usize> {
     l.try_inverse().ok_or(rank)
 }
 
-/// The error naming a pose whose reading Jacobian has rank `rank`.
-fn rank_error(loops: &Loops, pose: &PoseRecord, rank: usize) -> Error {
+/// The configurations of `poses`: runs of consecutive records of one measurement row
+/// (the same `line`, `block`, `id` and joint reading; one record per marker, see
+/// [`crate::campaign::PoseRecord`]). A configuration has one joint reading, so one vector of
+/// joint corrections shared by its markers' records; a record from no file (`line` 0)
+/// is a configuration of its own.
+pub fn configurations(poses: &[PoseRecord]) -> Vec<Range<usize>> {
+    let same = |a: &PoseRecord, b: &PoseRecord| {
+        a.line > 0
+            && a.line == b.line
+            && a.block == b.block
+            && a.id == b.id
+            && a.q.len() == b.q.len()
+            && a.q.iter().zip(b.q.iter()).all(|(x, y)| x.to_bits() == y.to_bits())
+    };
+    let mut out = Vec::new();
+    let mut start = 0;
+    for i in 1..=poses.len() {
+        if i == poses.len() || !same(&poses[start], &poses[i]) {
+            out.push(start..i);
+            start = i;
+        }
+    }
+    out
+}
+
+/// Where a configuration's records find their corrections in its scaled correction
+/// vector [y_q (shared, n joints), marker 1's own, ..., marker k's own] (own: the reading's
+/// coordinates, or a passive constraint's equation errors; see [`correction_len`]).
+#[derive(Debug, Clone)]
+pub struct Configuration {
+    /// The records (indices into the poses).
+    pub poses: Range<usize>,
+    /// Joints n.
+    pub joints: usize,
+    /// Per record, its own corrections' range in the configuration's vector.
+    pub own: Vec<Range<usize>>,
+}
+
+impl Configuration {
+    /// The layout of the records `range` of `poses`.
+    pub fn of(loops: &Loops, poses: &[PoseRecord], range: Range<usize>) -> Self {
+        let joints = poses[range.start].q.len();
+        let mut at = joints;
+        let own = poses[range.clone()]
+            .iter()
+            .map(|p| {
+                let len = correction_len(loops, p) - joints;
+                at += len;
+                at - len..at
+            })
+            .collect();
+        Configuration { poses: range, joints, own }
+    }
+
+    /// Length of the configuration's correction vector.
+    pub fn len(&self) -> usize {
+        self.own.last().map_or(self.joints, |r| r.end)
+    }
+
+    /// Whether the configuration has no corrections.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// Record `k`'s corrections (the layout of [`correction_len`]) out of the
+    /// configuration's `y`: the shared joint part, then its own.
+    pub fn record(&self, k: usize, y: &[f64]) -> Vec<f64> {
+        y[..self.joints].iter().chain(&y[self.own[k].clone()]).copied().collect()
+    }
+}
+
+/// The layouts of every configuration of `poses` ([`configurations`]).
+pub fn layouts(loops: &Loops, poses: &[PoseRecord]) -> Vec<Configuration> {
+    configurations(poses)
+        .into_iter()
+        .map(|r| Configuration::of(loops, poses, r))
+        .collect()
+}
+
+/// One configuration's constraints at its corrected readings, stacked over its records
+/// (eq. 18 with the shared joint corrections): g, J_y (the joint columns of every record's
+/// rows in the shared columns, each record's own columns in its range) and the constant
+/// part J_qx y_qx of the frozen rows (the readings' columns; a passive constraint's
+/// equation errors excluded).
+pub fn linearise_configuration(
+    ws: &dyn Workspace,
+    loops: &Loops,
+    poses: &[PoseRecord],
+    c: &Configuration,
+    joint_sigma: &[f64],
+    y: &[f64],
+    d: &mut FrameDerivatives,
+) -> (Linearised, DVector<f64>) {
+    let rows: usize = poses[c.poses.clone()].iter().map(|p| loops.block(p).equations()).sum();
+    let n = c.joints;
+    let mut g = DVector::zeros(rows);
+    let mut jy = DMatrix::zeros(rows, c.len());
+    let mut part = DVector::zeros(rows);
+    let mut r0 = 0;
+    for (k, pose) in poses[c.poses.clone()].iter().enumerate() {
+        let yk = c.record(k, y);
+        let lin = linearise(ws, loops, pose, joint_sigma, &yk, d);
+        let m = lin.g.len();
+        g.rows_mut(r0, m).copy_from(&lin.g);
+        jy.view_mut((r0, 0), (m, n)).copy_from(&lin.jy.columns(0, n));
+        let own = c.own[k].clone();
+        jy.view_mut((r0, own.start), (m, own.len()))
+            .copy_from(&lin.jy.columns(n, own.len()));
+        let nqx = n + loops.block(pose).kind.reading_noise().len();
+        part.rows_mut(r0, m)
+            .copy_from(&(lin.jy.columns(0, nqx) * DVector::from_column_slice(&yk[..nqx])));
+        r0 += m;
+    }
+    (Linearised { g, jy }, part)
+}
+/// The error naming a configuration (its first record: line and id) whose reading Jacobian
+/// has rank `rank`.
+fn rank_error(loops: &Loops, poses: &[PoseRecord], c: &Configuration, rank: usize) -> Error {
+    let pose = &poses[c.poses.start];
     let b = loops.block(pose);
     let mut loc = Location::of(Source::Calibration);
     if pose.line > 0 {
         loc = loc.line(pose.line());
     }
+    let equations: usize = poses[c.poses.clone()].iter().map(|p| loops.block(p).equations()).sum();
+    let markers = match c.poses.len() {
+        1 => String::new(),
+        k => format!(" (its {k} markers' records, which share the joint reading)"),
+    };
     Error::input(
         loc,
         format!(
-            "pose `{}`: the `{}` loop equations' Jacobian with respect to the pose's readings (joints, instrument) has rank {rank}, not {}: the implicit-loop method cannot correct its readings (a reading that no noise explains, such as an orientation a quarter turn from the model's, or joint_sigma = 0 on joints the equation needs); check the pose, or use \"lm\"",
+            "pose `{}`{markers}: the `{}` loop equations' Jacobian with respect to the pose's readings (joints, instrument) has rank {rank}, not {equations}: the implicit-loop method cannot correct its readings (a reading that no noise explains, such as an orientation a quarter turn from the model's, or joint_sigma = 0 on joints the equation needs); check the pose, or use \"lm\"",
             pose.id,
             b.kind.name(),
-            b.equations()
         ),
     )
 }
 
-/// A pose linearised, with its elimination L^-1.
-type Eliminated = (Linearised, DMatrix<f64>);
+/// A configuration linearised, the constant part of its frozen rows, and its
+/// elimination L^-1.
+type Eliminated = (Linearised, DVector<f64>, DMatrix<f64>);
 
-/// A pose whose J_y is rank deficient: its index and J_y's rank.
+/// A configuration whose J_y is rank deficient: its index and J_y's rank.
 #[derive(Debug, Clone, Copy)]
 struct RankLoss {
-    pose: usize,
+    configuration: usize,
     rank: usize,
 }
 
-/// Every pose linearised at (y, phi), in parallel, or the first pose whose J_y is rank
+/// Every configuration linearised at (y, phi), in parallel, or the first whose J_y is rank
 /// deficient.
 fn linearise_all(
     model: &dyn Kinematics,
     loops: &Loops,
     poses: &[PoseRecord],
+    configurations: &[Configuration],
     phi: &[f64],
     joint_sigma: &[f64],
     y: &[Vec<f64>],
 ) -> Result<Vec<Eliminated>, RankLoss> {
     let ws = model.workspace(phi);
     let ws = &*ws;
-    let out: Vec<Result<Eliminated, RankLoss>> = (0..poses.len())
+    let out: Vec<Result<Eliminated, RankLoss>> = (0..configurations.len())
         .into_par_iter()
         .with_min_len(64)
         .map_init(
             || FrameDerivatives::for_model(model),
             |d, i| {
-                let lin = linearise(ws, loops, &poses[i], joint_sigma, &y[i], d);
-                let w = elimination(&lin.jy).map_err(|rank| RankLoss { pose: i, rank })?;
-                Ok((lin, w))
+                let (lin, part) = linearise_configuration(ws, loops, poses, &configurations[i], joint_sigma, &y[i], d);
+                let w = elimination(&lin.jy).map_err(|rank| RankLoss { configuration: i, rank })?;
+                Ok((lin, part, w))
             },
         )
         .collect();
     out.into_iter().collect()
 }
 
+/// A configuration's rows in the stacked problem, its whitening L^-1 and each record's rows
+/// with its robust sqrt-weight, for a campaign whose configurations have several markers.
+struct TiedRows {
+    rows: Range<usize>,
+    weight: DMatrix<f64>,
+    robust: Vec<(Range<usize>, f64)>,
+}
+
+impl TiedRows {
+    /// Rows `m` (the configuration's, from 0) whitened and robustly weighted.
+    fn apply(&self, m: &DMatrix<f64>) -> DMatrix<f64> {
+        let mut out = &self.weight * m;
+        for (rows, w) in &self.robust {
+            out.rows_mut(rows.start - self.rows.start, rows.len()).scale_mut(*w);
+        }
+        out
+    }
+}
+
 /// The linearised parameter problem of one linearisation: the weighted rows
 /// L_i^-1 f(x_i + S y_i, phi) of `inner` (at the corrected readings) minus the constant
-/// L_i^-1 J_qx y_qx (the robust weights applied to both).
+/// L_i^-1 J_qx y_qx (the robust weights applied to both). With one record per
+/// configuration the weights are `inner`'s per-pose ones; with several (`tied`) a
+/// configuration's L^-1 mixes its records' rows, so `inner` is unweighted and the
+/// whitening is applied here, configuration by configuration.
 struct Frozen<'a> {
     inner: CalibrationProblem<'a>,
     /// The constant part of each pose's rows (pose rows; the priors' rows get none).
     offset: DVector<f64>,
+    /// The configurations' whitening when they have several records.
+    tied: Option<Vec<TiedRows>>,
+}
+
+impl Frozen<'_> {
+    /// Whitens the poses' rows of `m` configuration by configuration (`tied` only).
+    fn whiten(&self, m: &mut DMatrix<f64>) {
+        let Some(tied) = &self.tied else { return };
+        let cols = m.ncols();
+        let parts: Vec<DMatrix<f64>> = tied
+            .par_iter()
+            .with_min_len(64)
+            .map(|t| t.apply(&m.view((t.rows.start, 0), (t.rows.len(), cols)).into_owned()))
+            .collect();
+        for (t, part) in tied.iter().zip(parts) {
+            m.view_mut((t.rows.start, 0), (t.rows.len(), cols)).copy_from(&part);
+        }
+    }
 }
 
 impl LeastSquares for Frozen<'_> {
@@ -228,16 +393,26 @@ impl LeastSquares for Frozen<'_> {
     }
     fn residuals(&self, x: &DVector<f64>, r: &mut DVector<f64>) -> bool {
         let ok = self.inner.residuals(x, r);
+        if self.tied.is_some() {
+            let mut m = DMatrix::from_column_slice(r.len(), 1, r.as_slice());
+            self.whiten(&mut m);
+            r.copy_from(&m.column(0));
+        }
         let m = self.offset.len();
         let mut rows = r.rows_mut(0, m);
         rows -= &self.offset;
         ok
     }
     fn jacobian(&self, x: &DVector<f64>, j: &mut DMatrix<f64>) {
-        self.inner.jacobian(x, j)
+        self.inner.jacobian(x, j);
+        self.whiten(j);
     }
     fn r_factor(&self, x: &DVector<f64>, r: &DVector<f64>) -> Option<(DMatrix<f64>, DVector<f64>)> {
-        self.inner.r_factor(x, r)
+        // (Tied: Levenberg–Marquardt factors the whitened Jacobian itself.)
+        match self.tied {
+            None => self.inner.r_factor(x, r),
+            Some(_) => None,
+        }
     }
 }
 
@@ -246,24 +421,89 @@ fn robust_weight(p: &CalibrationProblem, i: usize) -> f64 {
     p.robust.as_ref().map_or(1.0, |w| w[i])
 }
 
-/// Checks every pose's reading Jacobian at the start values: the first rank-deficient pose
-/// is named ([`ImplicitLoop::check`]).
+/// Checks every configuration's reading Jacobian at the start values: the first
+/// rank-deficient one is named ([`ImplicitLoop::check`]).
 pub fn check_readings(model: &dyn Kinematics, loops: &Loops, poses: &[PoseRecord], phi: &[f64], joint_sigma: &[f64]) -> LoopcalResult<()> {
-    let y: Vec<Vec<f64>> = poses.iter().map(|p| vec![0.0; correction_len(loops, p)]).collect();
-    match linearise_all(model, loops, poses, phi, joint_sigma, &y) {
+    let configurations = layouts(loops, poses);
+    let y: Vec<Vec<f64>> = configurations.iter().map(|c| vec![0.0; c.len()]).collect();
+    match linearise_all(model, loops, poses, &configurations, phi, joint_sigma, &y) {
         Ok(_) => Ok(()),
-        Err(l) => Err(rank_error(loops, &poses[l.pose], l.rank)),
+        Err(l) => Err(rank_error(loops, poses, &configurations[l.configuration], l.rank)),
     }
+}
+
+/// The last linearisation's solve, for its report.
+enum LastSolve {
+    /// One record per configuration: the corrected poses, their weights and the solve
+    /// (the report is formed at the end, [`report_of`]).
+    PerPose(Vec<PoseRecord>, Vec<DMatrix<f64>>, LmReport),
+    /// Tied configurations: the report at the solve's estimate ([`tied_report`]).
+    Tied(Box<Report>),
 }
 
 /// The report of the last linearisation's solve: its rows (the weighted ones at its
 /// corrected readings, the priors') and the factor of their Jacobian at its estimate.
-fn report_of(p: &CalibrationProblem, (poses, weights, lm): (Vec<PoseRecord>, Vec<DMatrix<f64>>, LmReport), run: Run) -> Report {
-    let mut inner = CalibrationProblem::new(p.model, p.loops, &poses, p.phi.clone(), p.free.clone());
-    inner.priors = p.priors.clone();
-    inner.robust = p.robust.clone();
-    inner.weights = Some(weights);
-    Report::at(&inner, &lm.x, lm.residuals, run)
+fn report_of(p: &CalibrationProblem, last: LastSolve, run: Run) -> Report {
+    match last {
+        LastSolve::PerPose(poses, weights, lm) => {
+            let mut inner = CalibrationProblem::new(p.model, p.loops, &poses, p.phi.clone(), p.free.clone());
+            inner.priors = p.priors.clone();
+            inner.robust = p.robust.clone();
+            inner.weights = Some(weights);
+            Report::at(&inner, &lm.x, lm.residuals, run)
+        }
+        LastSolve::Tied(report) => Report {
+            iterations: run.iterations,
+            evaluations: run.evaluations,
+            converged: run.converged,
+            termination: run.termination,
+            history: run.history,
+            ..*report
+        },
+    }
+}
+
+/// The report of a tied linearisation's solve `lm` (run fields left for [`report_of`]):
+/// R of the whitened Jacobian of the poses' rows at its estimate, by Householder QR
+/// (nalgebra's).
+fn tied_report(frozen: &Frozen, lm: &LmReport) -> Report {
+    let inner = &frozen.inner;
+    let n = inner.num_params();
+    let mut j = DMatrix::zeros(inner.num_residuals(), n);
+    frozen.jacobian(&lm.x, &mut j);
+    let data_rows = inner.pose_rows();
+    let mut jd = DMatrix::zeros(data_rows.max(n), n);
+    jd.view_mut((0, 0), (data_rows, n)).copy_from(&j.rows(0, data_rows));
+    let data_factor = jd.qr().r();
+    Report {
+        estimate: inner.full(&lm.x),
+        residuals: lm.residuals.clone(),
+        data_rows,
+        data_factor,
+        iterations: 0,
+        evaluations: 0,
+        converged: false,
+        termination: String::new(),
+        history: Vec::new(),
+        warnings: Vec::new(),
+        robust: None,
+        trace: None,
+        corrected: None,
+    }
+}
+
+/// Every record corrected by its configuration's scaled corrections.
+fn corrected_all(loops: &Loops, poses: &[PoseRecord], configurations: &[Configuration], sigma: &[f64], y: &[Vec<f64>]) -> Vec<PoseRecord> {
+    configurations
+        .iter()
+        .zip(y)
+        .flat_map(|(c, y)| {
+            c.poses
+                .clone()
+                .enumerate()
+                .map(move |(k, i)| corrected(loops, &poses[i], sigma, &c.record(k, y)))
+        })
+        .collect()
 }
 
 /// The implicit loop iteration (module documentation): the report, with the corrected
@@ -273,7 +513,9 @@ fn solve(input: &Input) -> Report {
     let (model, loops, poses) = (p.model, p.loops, p.poses);
     let sigma = input.joint_sigma;
     let opts = solve_options(input.max_iterations);
-    let mut y: Vec<Vec<f64>> = poses.iter().map(|q| vec![0.0; correction_len(loops, q)]).collect();
+    let configurations = layouts(loops, poses);
+    let tied = configurations.iter().any(|c| c.poses.len() > 1);
+    let mut y: Vec<Vec<f64>> = configurations.iter().map(|c| vec![0.0; c.len()]).collect();
     let mut phi = p.phi.clone();
     let mut run = Run {
         iterations: 0,
@@ -282,16 +524,15 @@ fn solve(input: &Input) -> Report {
         termination: String::new(),
         history: Vec::new(),
     };
-    // The last linearisation's corrected poses and weights, and its solve.
-    let mut last: Option<(Vec<PoseRecord>, Vec<DMatrix<f64>>, LmReport)> = None;
+    let mut last: Option<LastSolve> = None;
     let mut settled = false;
     let mut lm_converged = true;
     for step in 1..=MAX_LINEARISATIONS {
-        let lin = match linearise_all(model, loops, poses, &phi, sigma, &y) {
+        let lin = match linearise_all(model, loops, poses, &configurations, &phi, sigma, &y) {
             Ok(l) => l,
             Err(l) => {
                 // (Checked at the start values by [`ImplicitLoop::check`]; lost on the way.)
-                let why = rank_error(loops, &poses[l.pose], l.rank).to_string();
+                let why = rank_error(loops, poses, &configurations[l.configuration], l.rank).to_string();
                 let mut report = match last {
                     Some(last) => report_of(p, last, run),
                     None => Report::at_start(p),
@@ -302,21 +543,45 @@ fn solve(input: &Input) -> Report {
                 return report;
             }
         };
-        let corrected_poses: Vec<PoseRecord> = poses.iter().zip(&y).map(|(q, y)| corrected(loops, q, sigma, y)).collect();
+        let corrected_poses = corrected_all(loops, poses, &configurations, sigma, &y);
         let mut inner = CalibrationProblem::new(model, loops, &corrected_poses, phi.clone(), p.free.clone());
         inner.priors = p.priors.clone();
-        inner.robust = p.robust.clone();
-        // The constant part L^-1 (J_q S_q y_q + J_x S_x y_x) of each pose's rows.
+        // A configuration's rows, from its first record's to its last's.
+        let rows_of =
+            |inner: &CalibrationProblem, c: &Configuration| inner.rows_of(c.poses.start).start..inner.rows_of(c.poses.end - 1).end;
+        // The constant part L^-1 (J_q S_q y_q + J_x S_x y_x) of each configuration's rows.
         let mut offset = DVector::zeros(inner.pose_rows());
-        for (i, (l, w)) in lin.iter().enumerate() {
-            let nqx = poses[i].q.len() + loops.block(&poses[i]).kind.reading_noise().len();
-            let part = l.jy.columns(0, nqx) * DVector::from_column_slice(&y[i][..nqx]);
-            let rows = inner.rows_of(i);
-            offset.rows_mut(rows.start, rows.len()).copy_from(&(w * part * robust_weight(p, i)));
+        let mut tied_rows = Vec::new();
+        for (c, (_, part, w)) in configurations.iter().zip(&lin) {
+            let rows = rows_of(&inner, c);
+            let robust: Vec<(Range<usize>, f64)> = c.poses.clone().map(|i| (inner.rows_of(i), robust_weight(p, i))).collect();
+            let t = TiedRows {
+                rows: rows.clone(),
+                weight: w.clone(),
+                robust,
+            };
+            if tied {
+                let m = DMatrix::from_column_slice(part.len(), 1, part.as_slice());
+                offset.rows_mut(rows.start, rows.len()).copy_from(&t.apply(&m).column(0));
+                tied_rows.push(t);
+            } else {
+                offset.rows_mut(rows.start, rows.len()).copy_from(&(w * part * t.robust[0].1));
+            }
         }
-        let weights: Vec<DMatrix<f64>> = lin.iter().map(|(_, w)| w.clone()).collect();
-        inner.weights = Some(weights.clone());
-        let frozen = Frozen { inner, offset };
+        let weights: Vec<DMatrix<f64>> = if tied {
+            Vec::new()
+        } else {
+            lin.iter().map(|(_, _, w)| w.clone()).collect()
+        };
+        if !tied {
+            inner.robust = p.robust.clone();
+            inner.weights = Some(weights.clone());
+        }
+        let frozen = Frozen {
+            inner,
+            offset,
+            tied: tied.then_some(tied_rows),
+        };
         let lm: LmReport = levenberg_marquardt(&frozen, &frozen.inner.start(), &opts);
         let new_phi = frozen.inner.full(&lm.x);
         run.iterations += lm.iterations;
@@ -327,13 +592,19 @@ fn solve(input: &Input) -> Report {
         run.history.extend(lm.history.iter().skip(1));
         lm_converged = lm.termination.converged();
         run.termination = lm.termination.describe().to_string();
-        // Eq. 21: y' = Q (E - D dphi) = -J_y^T L^-T r, r the pose's unrobust rows at phi'.
+        // Eq. 21: y' = Q (E - D dphi) = -J_y^T L^-T r, r the configuration's unrobust rows
+        // at phi'.
         let mut moved_y = 0.0f64;
-        for (i, (l, w)) in lin.iter().enumerate() {
-            let rows = frozen.inner.rows_of(i);
-            let r = lm.residuals.rows(rows.start, rows.len()) / robust_weight(p, i).max(f64::MIN_POSITIVE);
+        for ((c, (l, _, w)), yc) in configurations.iter().zip(&lin).zip(y.iter_mut()) {
+            let rows = rows_of(&frozen.inner, c);
+            let mut r = lm.residuals.rows(rows.start, rows.len()).into_owned();
+            for i in c.poses.clone() {
+                let own = frozen.inner.rows_of(i);
+                let weight = robust_weight(p, i).max(f64::MIN_POSITIVE);
+                r.rows_mut(own.start - rows.start, own.len()).iter_mut().for_each(|v| *v /= weight);
+            }
             let next = -(l.jy.transpose() * (w.transpose() * r));
-            for (a, b) in y[i].iter_mut().zip(next.iter()) {
+            for (a, b) in yc.iter_mut().zip(next.iter()) {
                 moved_y = moved_y.max((*a - b).abs());
                 *a = *b;
             }
@@ -348,8 +619,13 @@ fn solve(input: &Input) -> Report {
             "implicit-loop linearisation {step}: chi^2 {:.6e}, largest move {moved_phi:.1e} (parameters), {moved_y:.1e} (corrections, sigmas)",
             lm.cost
         ));
-        drop(frozen);
-        last = Some((corrected_poses, weights, lm));
+        let solved = if tied {
+            LastSolve::Tied(Box::new(tied_report(&frozen, &lm)))
+        } else {
+            drop(frozen);
+            LastSolve::PerPose(corrected_poses, weights, lm)
+        };
+        last = Some(solved);
         if !lm_converged {
             break;
         }
@@ -360,7 +636,7 @@ fn solve(input: &Input) -> Report {
     }
     let last = last.expect("at least one linearisation");
     let mut report = report_of(p, last, run);
-    let corrected = poses.iter().zip(&y).map(|(q, y)| corrected(loops, q, sigma, y)).collect();
+    let corrected = corrected_all(loops, poses, &configurations, sigma, &y);
     report.converged = lm_converged && settled;
     if !lm_converged {
         report.warnings.push(format!(

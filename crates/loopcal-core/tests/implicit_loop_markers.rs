@@ -1,0 +1,323 @@
+//! The implicit loop method with several markers per configuration: a measurement row has
+//! one joint reading, so its markers' records share one vector of joint corrections (one
+//! elimination unit per row). Noise-free joints: ordinary least squares; a seeded Monte
+//! Carlo: the tied standard errors match the scatter, while treating each marker's record
+//! as its own pose (the joint reading counted once per marker) understates it; corrected
+//! rows keep one joint vector; a configuration whose readings cannot be corrected is named.
+
+mod support;
+
+use loopcal_core::calibrate::{calibrate, Outcome, Selection};
+use loopcal_core::campaign::{Campaign, PoseRecord};
+use loopcal_core::io::setup::{self, Setup};
+use loopcal_core::sim::{simulate, SimOptions};
+use support::setup_file;
+
+/// The PUMA test setup measured at three markers (tool points a few cm apart) with
+/// `joint_sigma` and `extra` setup text appended.
+fn puma_three_markers(joint_sigma: f64, extra: &str) -> Setup {
+    let text = std::fs::read_to_string(setup_file("puma560_dh.toml"))
+        .unwrap()
+        .replace("joint_sigma = 0.0", &format!("joint_sigma = {joint_sigma:e}"))
+        .replace("data = \"unused.csv\"", "markers = [1, 2, 3]\ndata = \"unused.csv\"")
+        .replace(
+            "[robot.tool]",
+            "[robot.tool2]\nxyz = [0.0, 0.08, 0.1]\n\n[robot.tool3]\nxyz = [0.07, -0.05, 0.12]\n\n[robot.tool]",
+        )
+        + "\n"
+        + extra;
+    setup::parse(&text, &setup_file("markers.toml")).unwrap()
+}
+
+fn with_estimator(s: &Setup, name: &str) -> Setup {
+    let mut s = s.clone();
+    s.spec.options.estimator = loopcal_core::estimate::registry::find(name).unwrap();
+    s
+}
+
+fn fit(s: &Setup, poses: &[PoseRecord]) -> Outcome {
+    calibrate(&s.spec, &Campaign::of(poses.to_vec()), None).expect("calibrates")
+}
+
+/// The same records with each marker's record on a line of its own: the old treatment,
+/// every record a pose with its own joint corrections.
+fn untied(poses: &[PoseRecord]) -> Vec<PoseRecord> {
+    poses
+        .iter()
+        .map(|p| PoseRecord {
+            line: p.line * 4 + p.tool as u32,
+            ..p.clone()
+        })
+        .collect()
+}
+
+/// Largest |difference| of the identified parameters in units of `a`'s std.
+fn largest_difference(a: &Outcome, b: &Outcome) -> f64 {
+    assert_eq!(a.free, b.free);
+    a.free
+        .iter()
+        .map(|&k| (a.estimate[k] - b.estimate[k]).abs() / a.std[k])
+        .fold(0.0, f64::max)
+}
+
+/// The simulator's rows are three records each (one per marker) sharing line, id and joint
+/// reading: one configuration per row.
+#[test]
+fn a_rows_markers_form_one_configuration() {
+    use loopcal_core::estimate::implicit_loop::configurations;
+    let s = puma_three_markers(3e-4, "");
+    let sim = simulate(
+        &s.spec,
+        &SimOptions {
+            poses: 20,
+            seed: 5,
+            ..Default::default()
+        },
+    );
+    let c = configurations(&sim.calibration);
+    assert_eq!(sim.calibration.len(), 60);
+    assert_eq!(c.len(), 20, "{c:?}");
+    assert!(c.iter().all(|r| r.len() == 3), "{c:?}");
+    assert_eq!(configurations(&untied(&sim.calibration)).len(), 60);
+}
+
+/// Noise-free joints: every reading enters linearly with unit whitened covariance, so the
+/// tied implicit loop method is ordinary least squares (its own whitening and factor, not
+/// the per-pose path's).
+#[test]
+fn with_noise_free_joints_the_tied_method_is_ordinary_least_squares() {
+    let s = puma_three_markers(0.0, "");
+    let sim = simulate(
+        &s.spec,
+        &SimOptions {
+            poses: 40,
+            seed: 3,
+            ..Default::default()
+        },
+    );
+    let lm = fit(&s, &sim.calibration);
+    let il = fit(&with_estimator(&s, "implicit-loop"), &sim.calibration);
+    assert!(il.solve.converged, "{}", il.solve.termination);
+    let d = largest_difference(&lm, &il);
+    assert!(d < 1e-6, "implicit-loop differs from lm by {d:.2e} std");
+    let dstd = lm.free.iter().map(|&k| (lm.std[k] / il.std[k] - 1.0).abs()).fold(0.0, f64::max);
+    assert!(dstd < 1e-6, "standard errors differ by {dstd:.2e} relative");
+}
+
+/// Per identified parameter, the errors (estimate - truth) over the runs and the reported
+/// (a priori) standard errors.
+#[derive(Default)]
+struct Scatter {
+    z: Vec<f64>,
+}
+
+/// `runs` seeded three-marker campaigns (60 rows, joint noise 0.3 mrad, 15 times the
+/// tracker's 20 um at the reach), each fitted tied and untied with the a priori
+/// covariance, the same parameters every run: (tied, untied) z-scores. Also checks every
+/// tied run's corrected rows: one joint vector per row, the loops closed.
+fn monte_carlo(runs: usize) -> (Scatter, Scatter) {
+    let s = with_estimator(&puma_three_markers(3e-4, "[method]\ncovariance = \"a-priori\"\n"), "implicit-loop");
+    let opts = |seed| SimOptions {
+        poses: 60,
+        seed,
+        ..Default::default()
+    };
+    let probe = fit(&s, &simulate(&s.spec, &opts(1)).calibration);
+    let free: Vec<String> = probe.free.iter().map(|&k| probe.layout.params[k].name.clone()).collect();
+    let mut s = s;
+    s.spec.options.selection = Selection::List(free.clone());
+    let (mut tied, mut old) = (Scatter::default(), Scatter::default());
+    for seed in 9000..9000 + runs as u64 {
+        let sim = simulate(
+            &s.spec,
+            &SimOptions {
+                perturb_only: Some(free.clone()),
+                ..opts(seed)
+            },
+        );
+        let t = fit(&s, &sim.calibration);
+        let u = fit(&s, &untied(&sim.calibration));
+        for (o, m) in [(&t, &mut tied), (&u, &mut old)] {
+            assert!(o.solve.converged, "seed {seed}: {}", o.solve.termination);
+            assert_eq!(o.free.len(), free.len(), "seed {seed}");
+            m.z.extend(o.free.iter().map(|&k| (o.estimate[k] - sim.truth[k]) / o.std[k]));
+        }
+        let corrected = t.solve.corrected.as_ref().expect("corrections");
+        for row in corrected.chunks(3) {
+            assert!(
+                row.iter().all(|p| p.q == row[0].q && p.id == row[0].id),
+                "seed {seed}: a row's markers disagree in their joints"
+            );
+        }
+        let worst = t
+            .loops
+            .pose_errors(&*t.model, &t.estimate, corrected)
+            .iter()
+            .map(|e| e.position)
+            .fold(0.0, f64::max);
+        assert!(worst < 1e-9, "seed {seed}: the corrected readings leave {worst} m");
+    }
+    (tied, old)
+}
+
+/// The tied estimator's a priori standard errors match its Monte Carlo scatter (z-score RMS
+/// within [0.7, 1.4] over 30 runs of about 30 parameters); the untied treatment, which
+/// counts the one joint reading once per marker (three markers a few cm apart see nearly
+/// the same joint error: up to sqrt(3) too much information where the joints dominate),
+/// reports standard errors too small. The z-score RMS over R = 30 runs, counted as 4
+/// independent parameters, has a standard error of 1/sqrt(8R) = 0.065: the untied one is
+/// required 3 of them above the tied one.
+#[test]
+fn tied_standard_errors_match_the_scatter_and_untied_ones_understate_it() {
+    let t0 = std::time::Instant::now();
+    let (tied, old) = monte_carlo(30);
+    let (zt, zu) = (support::rms(&tied.z), support::rms(&old.z));
+    eprintln!(
+        "three markers, 30 runs ({:.1} s): z RMS tied {zt:.3}, untied {zu:.3}",
+        t0.elapsed().as_secs_f64()
+    );
+    assert!((0.7..=1.4).contains(&zt), "tied z RMS {zt:.3}");
+    let se = 1.0 / (8.0f64 * 30.0).sqrt();
+    assert!(
+        zu > zt + 3.0 * se,
+        "untied z RMS {zu:.3} vs tied {zt:.3}: expected the double-counted joints to show"
+    );
+}
+
+/// corrections.csv's text: one row per measurement row, the markers' points in their own
+/// columns, the shared joints once.
+#[test]
+fn corrections_have_one_row_per_measurement_row() {
+    let s = with_estimator(&puma_three_markers(3e-4, ""), "implicit-loop");
+    let sim = simulate(
+        &s.spec,
+        &SimOptions {
+            poses: 30,
+            seed: 12,
+            ..Default::default()
+        },
+    );
+    let o = fit(&s, &sim.calibration);
+    let corrected = o.solve.corrected.as_ref().unwrap();
+    let text = loopcal_core::io::campaign::csv_text(&s, corrected);
+    let lines: Vec<&str> = text.lines().collect();
+    assert_eq!(lines.len(), 31, "{text}");
+    assert!(lines[0].contains("x1,y1,z1,x2,y2,z2,x3,y3,z3"), "{}", lines[0]);
+    // The joints moved (noisy joints are corrected), the same for every marker of a row.
+    let moved = corrected
+        .iter()
+        .zip(&sim.calibration)
+        .map(|(c, p)| c.q.iter().zip(&p.q).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max))
+        .fold(0.0, f64::max);
+    assert!(moved > 1e-5, "joint corrections of up to {moved} rad");
+}
+
+/// A configuration whose readings cannot be corrected (a pose reading a quarter turn from
+/// the model's, noise-free joints; here in the second of two records of one row) is named
+/// by its first record's id and line, with its records' count, not a panic.
+#[test]
+fn a_configuration_whose_readings_cannot_be_corrected_is_named() {
+    use loopcal_core::estimate::implicit_loop::check_readings;
+    let text = std::fs::read_to_string(setup_file("puma560_dh.toml"))
+        .unwrap()
+        .replace("kind = \"position\"", "kind = \"pose\"")
+        .replace("joint_sigma = 0.0", "joint_sigma = 0.0\nsigma_angle = 1.0e-4")
+        .replace("parameters = \"auto\"", "parameters = [\"a2\", \"d3\"]")
+        .replace(
+            "[identify]",
+            "[robot.base]\nxyz = [0.1, 0.2, 0.0]\nrpy = [0.0, 0.0, 0.3]\n\n[identify]",
+        )
+        + "\n[method]\nestimator = \"implicit-loop\"\n";
+    let s = setup::parse(&text, &setup_file("eiv.toml")).unwrap();
+    let sim = simulate(
+        &s.spec,
+        &SimOptions {
+            poses: 30,
+            seed: 2,
+            noise_free: true,
+            perturb_only: Some(vec![]),
+            ..Default::default()
+        },
+    );
+    // Every row read twice by the instrument (two records sharing line, id and joints).
+    let mut poses: Vec<PoseRecord> = sim.calibration.iter().flat_map(|p| [p.clone(), p.clone()]).collect();
+    let bad = &mut poses[13];
+    let v = &mut bad.reading.values;
+    let q = nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(v[3], v[4], v[5], v[6]));
+    let t = nalgebra::UnitQuaternion::from_axis_angle(&nalgebra::Vector3::x_axis(), std::f64::consts::FRAC_PI_2) * q;
+    let t = t.quaternion();
+    v[3..7].copy_from_slice(&[t.w, t.i, t.j, t.k]);
+    let line = bad.line;
+    // (A calibration would average the copies as repeated samples: the check itself.)
+    let o = fit(&with_estimator(&s, "lm"), &sim.calibration);
+    let e = check_readings(&*o.model, &o.loops, &poses, &o.estimate, &s.spec.joint_sigma).unwrap_err();
+    let m = e.to_string();
+    assert!(
+        m.contains("pose `7` (its 2 markers' records") && m.contains("rank 11, not 12"),
+        "{m}"
+    );
+    assert!(m.contains(&format!("line {line}")), "{m}");
+    assert!(matches!(e, loopcal_core::Error::Input { .. }), "{e:?}");
+}
+
+/// The stored run: single-marker campaigns (tracker; three planes), implicit-loop's
+/// estimates and standard errors, written by the estimator before configurations were tied
+/// (commit 8aa118f; the tied code gave the same bits). A campaign with one record per row
+/// keeps the per-pose path.
+const STORED: &str = "implicit_loop/single_marker_8aa118f.txt";
+
+/// The single-marker campaigns of [`STORED`]: (name, setup, poses).
+fn single_marker_cases() -> Vec<(&'static str, Setup, Vec<PoseRecord>)> {
+    [("position", 0), ("plane", 3)]
+        .into_iter()
+        .map(|(kind, planes)| {
+            let text = std::fs::read_to_string(setup_file("puma560_dh.toml"))
+                .unwrap()
+                .replace("kind = \"position\"", &format!("kind = \"{kind}\""))
+                .replace("joint_sigma = 0.0", "joint_sigma = 3.0e-4")
+                + "\n[method]\nestimator = \"implicit-loop\"\n";
+            let s = setup::parse(&text, &setup_file("eiv.toml")).unwrap();
+            let sim = simulate(
+                &s.spec,
+                &SimOptions {
+                    poses: 80,
+                    planes,
+                    seed: 3,
+                    ..Default::default()
+                },
+            );
+            (kind, s, sim.calibration)
+        })
+        .collect()
+}
+
+/// Single-marker results are those of the estimator before tying: every identified
+/// parameter within 1e-8 of its std and every std within 1e-8 relative of the stored run
+/// (rounding-level agreement; the run here matched it bit for bit).
+#[test]
+fn single_marker_results_are_those_of_the_untied_estimator() {
+    let stored = std::fs::read_to_string(support::data(STORED)).unwrap();
+    let mut rows = stored.lines().filter(|l| !l.starts_with('#'));
+    for (kind, s, poses) in single_marker_cases() {
+        let o = fit(&s, &poses);
+        assert!(o.solve.converged, "{kind}: {}", o.solve.termination);
+        for &k in &o.free {
+            let row = rows.next().unwrap_or_else(|| panic!("{kind}: the stored run ends early"));
+            let f: Vec<&str> = row.split_whitespace().collect();
+            let name = &o.layout.params[k].name;
+            assert_eq!((f[0], f[1]), (kind, name.as_str()), "{row}");
+            let (est, std): (f64, f64) = (f[2].parse().unwrap(), f[3].parse().unwrap());
+            assert!(
+                (o.estimate[k] - est).abs() <= 1e-8 * std,
+                "{kind} {name}: {} vs stored {est}",
+                o.estimate[k]
+            );
+            assert!(
+                (o.std[k] / std - 1.0).abs() <= 1e-8,
+                "{kind} {name}: std {} vs stored {std}",
+                o.std[k]
+            );
+        }
+    }
+    assert!(rows.next().is_none(), "the stored run has more parameters than identified");
+}
