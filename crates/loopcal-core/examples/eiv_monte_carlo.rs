@@ -10,7 +10,9 @@
 //! the reported std: 1 when the standard errors are honest) and the mean variance factor
 //! chi^2 / dof. Campaigns the simulator cannot make usable (a plane it reached too rarely,
 //! a listed parameter the rank test dropped) are drawn again. Then implicit-loop's time beside lm's on the 1000-pose benchmark campaign
-//! (the bundled PUMA example) with the same joint noise. Run with
+//! (the bundled PUMA example) with the same joint noise, and on it measured at three
+//! markers: implicit-loop with a row's markers tied (one elimination per row) beside each
+//! marker's record eliminated on its own (the records on lines of their own). Run with
 //! `cargo run --release -p loopcal-core --example eiv_monte_carlo [RUNS [JOINT_SIGMA]]`
 //! (default 40 runs, 3e-4 rad); exit status 1 when the tables do not show OLS scattering
 //! more (x 1.1) with an understated spread (z RMS > 2) and honest errors-in-variables
@@ -208,10 +210,53 @@ fn main() -> std::process::ExitCode {
         }
         println!("| {name} | {t:.1} | {it} | {:.2} |", t / lm);
     }
+    markers_benchmark(&path);
     if ok {
         std::process::ExitCode::SUCCESS
     } else {
         eprintln!("the Monte Carlo does not show what it should (see the tables)");
         std::process::ExitCode::FAILURE
+    }
+}
+
+/// The benchmark campaign measured at three markers (1000 rows, 3000 records): lm and
+/// implicit-loop with each row's markers tied, and untied (each record on its own line).
+fn markers_benchmark(path: &std::path::Path) {
+    use loopcal_core::campaign::PoseRecord;
+    let text = std::fs::read_to_string(path)
+        .expect("bundled example")
+        .replace("data = \"calibration.csv\"", "markers = [1, 2, 3]\ndata = \"calibration.csv\"")
+        .replace(
+            "[robot.tool]",
+            "[robot.tool2]\nxyz = [0.0, 0.08, 0.1]\n\n[robot.tool3]\nxyz = [0.07, -0.05, 0.12]\n\n[robot.tool]",
+        );
+    let mut s = setup::parse(&text, path).expect("three-marker setup");
+    s.spec.joint_sigma = vec![joint_sigma(); s.spec.joint_sigma.len()];
+    let sim = simulate(
+        &s.spec,
+        &SimOptions {
+            poses: 1000,
+            seed: 42,
+            ..Default::default()
+        },
+    );
+    let untied: Vec<PoseRecord> = sim
+        .calibration
+        .iter()
+        .map(|p| PoseRecord {
+            line: p.line * 4 + p.tool as u32,
+            ..p.clone()
+        })
+        .collect();
+    println!("\nThe same campaign at three markers (1000 rows, 3000 records), median of 5:\n");
+    println!("| estimator | time (ms) | iterations | x lm |");
+    println!("|---|---:|---:|---:|");
+    let tied = Campaign::of(sim.calibration);
+    let (lm, it) = time(&with_estimator(&s, "lm"), &tied, 5);
+    println!("| lm | {lm:.1} | {it} | 1.00 |");
+    let il = with_estimator(&s, "implicit-loop");
+    for (name, data) in [("implicit-loop, tied", &tied), ("implicit-loop, untied", &Campaign::of(untied))] {
+        let (t, it) = time(&il, data, 5);
+        println!("| {name} | {t:.1} | {it} | {:.2} |", t / lm);
     }
 }

@@ -104,11 +104,13 @@ fn with_noise_free_joints_the_tied_method_is_ordinary_least_squares() {
     assert!(dstd < 1e-6, "standard errors differ by {dstd:.2e} relative");
 }
 
-/// Per identified parameter, the errors (estimate - truth) over the runs and the reported
-/// (a priori) standard errors.
+/// One treatment's Monte Carlo: the z-scores (estimate - truth) / reported (a priori) std
+/// of every identified parameter over the runs.
 #[derive(Default)]
 struct Scatter {
     z: Vec<f64>,
+    /// Seconds spent in the fits.
+    seconds: f64,
 }
 
 /// `runs` seeded three-marker campaigns (60 rows, joint noise 0.3 mrad, 15 times the
@@ -135,8 +137,12 @@ fn monte_carlo(runs: usize) -> (Scatter, Scatter) {
                 ..opts(seed)
             },
         );
+        let clock = std::time::Instant::now();
         let t = fit(&s, &sim.calibration);
+        tied.seconds += clock.elapsed().as_secs_f64();
+        let clock = std::time::Instant::now();
         let u = fit(&s, &untied(&sim.calibration));
+        old.seconds += clock.elapsed().as_secs_f64();
         for (o, m) in [(&t, &mut tied), (&u, &mut old)] {
             assert!(o.solve.converged, "seed {seed}: {}", o.solve.termination);
             assert_eq!(o.free.len(), free.len(), "seed {seed}");
@@ -173,8 +179,10 @@ fn tied_standard_errors_match_the_scatter_and_untied_ones_understate_it() {
     let (tied, old) = monte_carlo(30);
     let (zt, zu) = (support::rms(&tied.z), support::rms(&old.z));
     eprintln!(
-        "three markers, 30 runs ({:.1} s): z RMS tied {zt:.3}, untied {zu:.3}",
-        t0.elapsed().as_secs_f64()
+        "three markers, 30 runs ({:.1} s; fits {:.2} s tied, {:.2} s untied): z RMS tied {zt:.3}, untied {zu:.3}",
+        t0.elapsed().as_secs_f64(),
+        tied.seconds,
+        old.seconds
     );
     assert!((0.7..=1.4).contains(&zt), "tied z RMS {zt:.3}");
     let se = 1.0 / (8.0f64 * 30.0).sqrt();

@@ -37,8 +37,19 @@
 //! coordinates there, which differ from the measured reading's at second order in the
 //! correction, far below the noise).
 //!
-//! Several markers of one configuration are separate poses here: each marker's record gets
-//! its own joint corrections (the shared joint reading is not tied across markers).
+//! Several markers of one configuration (a measurement row: one joint reading, one
+//! instrument reading per marker, a record each, [`configurations`]) are one elimination
+//! unit: their loop equations are stacked and the unit's corrections are
+//! y = [y_q (shared), y_x of marker 1, ..., y_x of marker k], so J_y has the joint columns
+//! of every marker's rows in the same place and L L^T = J_y J_y^T couples the markers' rows
+//! (the same algebra, one bigger system per configuration). Treating each marker's record
+//! as a pose of its own would count the one joint reading once per marker: with three
+//! markers a few cm apart its standard errors understate the scatter (z-score RMS 1.43
+//! against the tied 1.00, `tests/implicit_loop_markers.rs`). With one record per
+//! configuration the per-pose weights of [`CalibrationProblem`] carry L^-1 (bit for bit the
+//! earlier single-record results); with several, L^-1 mixes records' rows, so the
+//! whitening is applied to the unweighted rows here and Levenberg–Marquardt factors the
+//! whitened Jacobian itself (dense, rows x free parameters).
 
 use std::ops::Range;
 
@@ -250,8 +261,16 @@ pub fn linearise_configuration(
     y: &[f64],
     d: &mut FrameDerivatives,
 ) -> (Linearised, DVector<f64>) {
-    let rows: usize = poses[c.poses.clone()].iter().map(|p| loops.block(p).equations()).sum();
     let n = c.joints;
+    if c.poses.len() == 1 {
+        // One record: its own linearisation.
+        let pose = &poses[c.poses.start];
+        let lin = linearise(ws, loops, pose, joint_sigma, y, d);
+        let nqx = n + loops.block(pose).kind.reading_noise().len();
+        let part = lin.jy.columns(0, nqx) * DVector::from_column_slice(&y[..nqx]);
+        return (lin, part);
+    }
+    let rows: usize = poses[c.poses.clone()].iter().map(|p| loops.block(p).equations()).sum();
     let mut g = DVector::zeros(rows);
     let mut jy = DMatrix::zeros(rows, c.len());
     let mut part = DVector::zeros(rows);
@@ -498,10 +517,10 @@ fn corrected_all(loops: &Loops, poses: &[PoseRecord], configurations: &[Configur
         .iter()
         .zip(y)
         .flat_map(|(c, y)| {
-            c.poses
-                .clone()
-                .enumerate()
-                .map(move |(k, i)| corrected(loops, &poses[i], sigma, &c.record(k, y)))
+            c.poses.clone().enumerate().map(move |(k, i)| match c.poses.len() {
+                1 => corrected(loops, &poses[i], sigma, y),
+                _ => corrected(loops, &poses[i], sigma, &c.record(k, y)),
+            })
         })
         .collect()
 }
@@ -554,18 +573,19 @@ fn solve(input: &Input) -> Report {
         let mut tied_rows = Vec::new();
         for (c, (_, part, w)) in configurations.iter().zip(&lin) {
             let rows = rows_of(&inner, c);
-            let robust: Vec<(Range<usize>, f64)> = c.poses.clone().map(|i| (inner.rows_of(i), robust_weight(p, i))).collect();
-            let t = TiedRows {
-                rows: rows.clone(),
-                weight: w.clone(),
-                robust,
-            };
             if tied {
+                let robust = c.poses.clone().map(|i| (inner.rows_of(i), robust_weight(p, i))).collect();
+                let t = TiedRows {
+                    rows: rows.clone(),
+                    weight: w.clone(),
+                    robust,
+                };
                 let m = DMatrix::from_column_slice(part.len(), 1, part.as_slice());
                 offset.rows_mut(rows.start, rows.len()).copy_from(&t.apply(&m).column(0));
                 tied_rows.push(t);
             } else {
-                offset.rows_mut(rows.start, rows.len()).copy_from(&(w * part * t.robust[0].1));
+                let i = c.poses.start;
+                offset.rows_mut(rows.start, rows.len()).copy_from(&(w * part * robust_weight(p, i)));
             }
         }
         let weights: Vec<DMatrix<f64>> = if tied {
