@@ -14,7 +14,7 @@ use loopcal_core::io::setup::{self, Setup};
 use loopcal_core::model::gravity::{torques, PointMass, STANDARD_GRAVITY};
 use loopcal_core::model::serial::SerialArm;
 use loopcal_core::model::termed_arm::TermedArm;
-use loopcal_core::model::{Directions, Frame6, FrameDerivatives, Kinematics};
+use loopcal_core::model::{Directions, Frame6, Kinematics};
 use loopcal_core::sim::{simulate, SimOptions};
 use nalgebra::Vector3;
 use rand::{Rng, SeedableRng};
@@ -96,37 +96,11 @@ fn derivatives_match_central_differences() {
             };
         }
         let q: Vec<f64> = (0..6).map(|_| rng.random_range(-2.0..2.0)).collect();
-        let ws = model.workspace(&phi);
-        let mut d = FrameDerivatives::for_model(&*model);
-        ws.derivatives(&q, 0, &mut d);
-        assert!((d.frame.to_homogeneous() - ws.frame(&q, 0).to_homogeneous()).norm() < 1e-12);
-        let h = 1e-6;
-        let fd = |pa: &[f64], pb: &[f64], qa: &[f64], qb: &[f64]| {
-            let (ta, tb) = (model.tool_frame(pa, qa, 0), model.tool_frame(pb, qb, 0));
-            (
-                (ta.translation.vector - tb.translation.vector) / (2.0 * h),
-                (ta.rotation * tb.rotation.inverse()).scaled_axis() / (2.0 * h),
-            )
-        };
-        for k in 0..layout.len() {
-            let (mut a, mut b) = (phi.clone(), phi.clone());
-            a[k] += h;
-            b[k] -= h;
-            let (dp, dw) = fd(&a, &b, &q, &q);
-            let name = &layout.params[k].name;
-            assert!((dp - d.dp_dphi[k]).norm() < 1e-7, "{name}: {dp} vs {}", d.dp_dphi[k]);
-            assert!((dw - d.dw_dphi[k]).norm() < 1e-7, "{name} rotation");
-            if name.starts_with("ecc") || name.starts_with("compliance") {
-                assert!(d.dp_dphi[k].norm() > 1e-3, "{name} moves the tool");
+        let d = support::check_frame_derivatives(&*model, &layout, &phi, &q, Directions::NONE);
+        for (k, p) in layout.params.iter().enumerate() {
+            if p.name.starts_with("ecc") || p.name.starts_with("compliance") {
+                assert!(d.dp_dphi[k].norm() > 1e-3, "{} moves the tool", p.name);
             }
-        }
-        for j in 0..6 {
-            let (mut a, mut b) = (q.clone(), q.clone());
-            a[j] += h;
-            b[j] -= h;
-            let (dp, dw) = fd(&phi, &phi, &a, &b);
-            assert!((dp - d.dp_dq[j]).norm() < 1e-7, "q{}: {dp} vs {}", j + 1, d.dp_dq[j]);
-            assert!((dw - d.dw_dq[j]).norm() < 1e-7, "q{} rotation", j + 1);
         }
     }
 }
@@ -440,38 +414,11 @@ fn backlash_derivatives_match_central_differences() {
                 dirs.set(j, if rng.random_bool(0.5) { 1.0 } else { -1.0 });
             }
         }
-        let ws = model.workspace(&phi);
-        let mut d = FrameDerivatives::for_model(&*model);
-        ws.derivatives_dirs(&q, dirs, 0, &mut d);
-        assert!((d.frame.to_homogeneous() - ws.frame_dirs(&q, dirs, 0).to_homogeneous()).norm() < 1e-12);
-        let h = 1e-6;
-        let frame = |p: &[f64], q: &[f64]| model.workspace(p).frame_dirs(q, dirs, 0);
-        let fd = |pa: &[f64], pb: &[f64], qa: &[f64], qb: &[f64]| {
-            let (ta, tb) = (frame(pa, qa), frame(pb, qb));
-            (
-                (ta.translation.vector - tb.translation.vector) / (2.0 * h),
-                (ta.rotation * tb.rotation.inverse()).scaled_axis() / (2.0 * h),
-            )
-        };
-        for k in 0..layout.len() {
-            let (mut a, mut b) = (phi.clone(), phi.clone());
-            a[k] += h;
-            b[k] -= h;
-            let (dp, dw) = fd(&a, &b, &q, &q);
-            let name = &layout.params[k].name;
-            assert!((dp - d.dp_dphi[k]).norm() < 1e-7, "{name}: {dp} vs {}", d.dp_dphi[k]);
-            assert!((dw - d.dw_dphi[k]).norm() < 1e-7, "{name} rotation");
-            if name.starts_with("backlash") && trial > 0 && name != "backlash6" {
-                assert!(d.dp_dphi[k].norm() > 1e-3, "{name} moves the tool");
+        let d = support::check_frame_derivatives(&*model, &layout, &phi, &q, dirs);
+        for (k, p) in layout.params.iter().enumerate() {
+            if p.name.starts_with("backlash") && trial > 0 && p.name != "backlash6" {
+                assert!(d.dp_dphi[k].norm() > 1e-3, "{} moves the tool", p.name);
             }
-        }
-        for j in 0..6 {
-            let (mut a, mut b) = (q.clone(), q.clone());
-            a[j] += h;
-            b[j] -= h;
-            let (dp, dw) = fd(&phi, &phi, &a, &b);
-            assert!((dp - d.dp_dq[j]).norm() < 1e-7, "q{}: {dp} vs {}", j + 1, d.dp_dq[j]);
-            assert!((dw - d.dw_dq[j]).norm() < 1e-7, "q{} rotation", j + 1);
         }
     }
 }

@@ -14,7 +14,7 @@ use loopcal_core::io::setup::{self, Setup};
 use loopcal_core::model::gravity::{urdf_torques, PointMass, STANDARD_GRAVITY};
 use loopcal_core::model::termed_urdf::TermedUrdfArm;
 use loopcal_core::model::urdf_chain::UrdfChain;
-use loopcal_core::model::{Directions, FrameDerivatives};
+use loopcal_core::model::Directions;
 use loopcal_core::sim::{simulate, SimOptions};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -90,7 +90,6 @@ fn termed(s: &Setup) -> TermedUrdfArm {
 fn check_derivatives(s: &Setup, seed: u64) {
     let (model, layout) = s.spec.robot.build();
     let dir_joints: Vec<usize> = s.spec.robot.direction_columns().iter().map(|d| d.0).collect();
-    let n = model.num_joints();
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     for _ in 0..8 {
         let mut phi = layout.nominal();
@@ -107,37 +106,11 @@ fn check_derivatives(s: &Setup, seed: u64) {
         for &j in &dir_joints {
             dirs.set(j, if rng.random_bool(0.5) { 1.0 } else { -1.0 });
         }
-        let ws = model.workspace(&phi);
-        let mut d = FrameDerivatives::for_model(&*model);
-        ws.derivatives_dirs(&q, dirs, 0, &mut d);
-        let h = 1e-6;
-        let frame = |p: &[f64], q: &[f64]| model.workspace(p).frame_dirs(q, dirs, 0);
-        let fd = |pa: &[f64], pb: &[f64], qa: &[f64], qb: &[f64]| {
-            let (ta, tb) = (frame(pa, qa), frame(pb, qb));
-            (
-                (ta.translation.vector - tb.translation.vector) / (2.0 * h),
-                (ta.rotation * tb.rotation.inverse()).scaled_axis() / (2.0 * h),
-            )
-        };
-        for k in 0..layout.len() {
-            let (mut a, mut b) = (phi.clone(), phi.clone());
-            a[k] += h;
-            b[k] -= h;
-            let (dp, dw) = fd(&a, &b, &q, &q);
-            let name = &layout.params[k].name;
-            assert!((dp - d.dp_dphi[k]).norm() < 1e-7, "{name}: {dp} vs {}", d.dp_dphi[k]);
-            assert!((dw - d.dw_dphi[k]).norm() < 1e-7, "{name} rotation");
-            if layout.params[k].group == loopcal_core::params::Group::Extra {
-                assert!(d.dp_dphi[k].norm() > 1e-4, "{name} moves the tool");
+        let d = support::check_frame_derivatives(&*model, &layout, &phi, &q, dirs);
+        for (k, p) in layout.params.iter().enumerate() {
+            if p.group == loopcal_core::params::Group::Extra {
+                assert!(d.dp_dphi[k].norm() > 1e-4, "{} moves the tool", p.name);
             }
-        }
-        for j in 0..n {
-            let (mut a, mut b) = (q.clone(), q.clone());
-            a[j] += h;
-            b[j] -= h;
-            let (dp, dw) = fd(&phi, &phi, &a, &b);
-            assert!((dp - d.dp_dq[j]).norm() < 1e-7, "q{}: {dp} vs {}", j + 1, d.dp_dq[j]);
-            assert!((dw - d.dw_dq[j]).norm() < 1e-7, "q{} rotation", j + 1);
         }
     }
 }

@@ -123,3 +123,47 @@ pub fn z_check(z: &[(String, Vec<f64>)]) -> (Vec<String>, f64) {
     eprintln!("{} parameters: overall z RMS {overall:.3}", z.len());
     (bad, overall)
 }
+
+/// Checks the model's frame derivatives at `phi`, `q` and backlash directions `dirs`
+/// against central differences of its frames (step 1e-6, to 1e-7 in position and rotation,
+/// every parameter and every joint reading), and that the derivatives' frame is the frame;
+/// returns the derivatives for further checks.
+pub fn check_frame_derivatives(
+    model: &dyn Kinematics,
+    layout: &loopcal_core::params::Layout,
+    phi: &[f64],
+    q: &[f64],
+    dirs: loopcal_core::model::Directions,
+) -> loopcal_core::model::FrameDerivatives {
+    let ws = model.workspace(phi);
+    let mut d = loopcal_core::model::FrameDerivatives::for_model(model);
+    ws.derivatives_dirs(q, dirs, 0, &mut d);
+    assert!((d.frame.to_homogeneous() - ws.frame_dirs(q, dirs, 0).to_homogeneous()).norm() < 1e-12);
+    let h = 1e-6;
+    let frame = |p: &[f64], q: &[f64]| model.workspace(p).frame_dirs(q, dirs, 0);
+    let fd = |pa: &[f64], pb: &[f64], qa: &[f64], qb: &[f64]| {
+        let (ta, tb) = (frame(pa, qa), frame(pb, qb));
+        (
+            (ta.translation.vector - tb.translation.vector) / (2.0 * h),
+            (ta.rotation * tb.rotation.inverse()).scaled_axis() / (2.0 * h),
+        )
+    };
+    for k in 0..layout.len() {
+        let (mut a, mut b) = (phi.to_vec(), phi.to_vec());
+        a[k] += h;
+        b[k] -= h;
+        let (dp, dw) = fd(&a, &b, q, q);
+        let name = &layout.params[k].name;
+        assert!((dp - d.dp_dphi[k]).norm() < 1e-7, "{name}: {dp} vs {}", d.dp_dphi[k]);
+        assert!((dw - d.dw_dphi[k]).norm() < 1e-7, "{name} rotation");
+    }
+    for j in 0..q.len() {
+        let (mut a, mut b) = (q.to_vec(), q.to_vec());
+        a[j] += h;
+        b[j] -= h;
+        let (dp, dw) = fd(phi, phi, &a, &b);
+        assert!((dp - d.dp_dq[j]).norm() < 1e-7, "q{}: {dp} vs {}", j + 1, d.dp_dq[j]);
+        assert!((dw - d.dw_dq[j]).norm() < 1e-7, "q{} rotation", j + 1);
+    }
+    d
+}
