@@ -26,13 +26,7 @@ would have kept {}.</p>\n<table id=\"selection\"><tr><th>parameters</th><th>held
         s.stated_size
     );
     for (i, c) in s.sets.iter().enumerate() {
-        let next = s.sets.get(i + 1).map_or(&[][..], |n| &n.free[..]);
-        let diff: Vec<String> = c
-            .free
-            .iter()
-            .filter(|k| !next.contains(k))
-            .map(|&k| esc(&o.layout.params[k].name))
-            .collect();
+        let diff: Vec<String> = s.differs_by(i).into_iter().map(|k| esc(&o.layout.params[k].name)).collect();
         let _ = writeln!(
             h,
             "<tr{}><td>{}</td><td>{}</td><td>{} – {} mm</td><td>{}</td><td class=\"l\">{}</td></tr>",

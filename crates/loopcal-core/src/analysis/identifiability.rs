@@ -59,19 +59,13 @@ pub struct Selection {
 /// kept span. Such a parameter could only be "estimated" from noise (pass infinite bounds
 /// for the rank test alone).
 pub fn select_with_bounds(jac: &DMatrix<f64>, tolerance: f64, max_std: &[f64]) -> Selection {
-    let mut sel = decide_with_bounds(jac, tolerance, max_std);
+    let mut sel = decide_sweep(jac, tolerance, &[max_std.to_vec()]).pop().expect("one set of bounds");
     add_combinations(jac, &mut sel);
     sel
 }
 
-/// The decisions of [`select_with_bounds`] without the dropped candidates' combinations
-/// (add them with [`add_combinations`]): for a sweep over many bounds, whose distinct
-/// outcomes are few.
-pub fn decide_with_bounds(jac: &DMatrix<f64>, tolerance: f64, max_std: &[f64]) -> Selection {
-    decide_sweep(jac, tolerance, &[max_std.to_vec()]).pop().expect("one set of bounds")
-}
-
-/// [`decide_with_bounds`] for each of several sets of bounds. The decisions for one set of
+/// The decisions of [`select_with_bounds`], without the dropped candidates' combinations
+/// (add them with [`add_combinations`]), for each of several sets of bounds. The decisions for one set of
 /// bounds depend only on those before them, so each set reuses the previous set's
 /// orthogonal basis up to the first candidate whose decision changes: a sweep over many
 /// bounds costs little more than one where the outcomes are few.

@@ -51,8 +51,8 @@ pub struct Linearised {
     pub union: Vec<usize>,
     /// Per fold: J_f^T J_f, J_f^T r_f, r_f^T r_f over the union's columns.
     pub folds: Vec<FoldSums>,
-    /// The priors' J_p^T J_p and J_p^T r_p (never held out).
-    pub prior: (DMatrix<f64>, DVector<f64>),
+    /// All folds' and the priors' J^T J and J^T r (the priors are never held out).
+    pub total: (DMatrix<f64>, DVector<f64>),
     /// The linearisation point (all parameters).
     pub at: Vec<f64>,
 }
@@ -67,15 +67,19 @@ impl Linearised {
         for (i, p) in problem.priors.iter().enumerate() {
             rp[i] = (at[p.index] - p.centre) / p.sigma;
         }
-        let prior = if jp.nrows() > 0 {
+        let (mut a, mut g) = if jp.nrows() > 0 {
             (jp.transpose() * &jp, jp.transpose() * rp)
         } else {
             (DMatrix::zeros(n, n), DVector::zeros(n))
         };
+        for f in &sums {
+            a += &f.gram;
+            g += &f.jtr;
+        }
         Linearised {
             union: problem.free.clone(),
             folds: sums,
-            prior,
+            total: (a, g),
             at: at.to_vec(),
         }
     }
@@ -96,17 +100,12 @@ impl Linearised {
                 .enumerate()
                 .map(|(c, &k)| if cols.contains(&c) { 0.0 } else { held[k] - self.at[k] }),
         );
-        let mut a = self.prior.0.clone();
-        let mut g = self.prior.1.clone();
-        for f in &self.folds {
-            a += &f.gram;
-            g += &f.jtr;
-        }
+        let (a, g) = &self.total;
         // Per fold: its held-out sum of squares and rows.
         let mut per_fold = Vec::with_capacity(self.folds.len());
         for f in self.folds.iter().filter(|f| f.rows > 0) {
-            let a_train = &a - &f.gram;
-            let g_train = &g - &f.jtr + &a_train * &delta;
+            let a_train = a - &f.gram;
+            let g_train = g - &f.jtr + &a_train * &delta;
             let m = a_train.select_rows(cols.iter()).select_columns(cols.iter());
             let rhs = -g_train.select_rows(cols.iter());
             let d = solve_scaled(&m, &rhs)?;

@@ -77,6 +77,14 @@ pub struct SelectionReport {
     pub stated_size: usize,
 }
 
+impl SelectionReport {
+    /// The parameters candidate `i` estimates that the next smaller candidate does not.
+    pub fn differs_by(&self, i: usize) -> Vec<usize> {
+        let next = self.sets.get(i + 1).map_or(&[][..], |n| &n.free[..]);
+        self.sets[i].free.iter().cloned().filter(|k| !next.contains(k)).collect()
+    }
+}
+
 /// A set with the candidates it leaves out.
 type Chosen = (Vec<usize>, Vec<Unidentifiable>);
 
@@ -106,8 +114,8 @@ fn candidate_sets(
         if free.is_empty() {
             continue;
         }
-        let key = sorted(&free);
-        match sets.iter_mut().find(|c| sorted(&c.free) == key) {
+        // Every set keeps the candidates' order, so equal sets are equal vectors.
+        match sets.iter_mut().find(|c| c.free == free) {
             Some(c) => c.noise = (c.noise.0.min(g), c.noise.1.max(g)),
             None => sets.push(CandidateSet {
                 free,
@@ -120,12 +128,6 @@ fn candidate_sets(
     }
     sets.sort_by_key(|c| Reverse(c.free.len()));
     Ok((sets, stated))
-}
-
-fn sorted(v: &[usize]) -> Vec<usize> {
-    let mut s = v.to_vec();
-    s.sort_unstable();
-    s
 }
 
 /// Chooses the parameter set by cross-validation (module docs) and fits it.
@@ -199,8 +201,8 @@ pub(super) fn select_and_fit(
             admissible = sets.iter().map(|c| c.noise.1 >= shown || !shown.is_finite()).collect();
             admissible[0] = admissible[0] || !admissible.iter().any(|&a| a);
         }
-        fits[at] = Some((solved, scores.clone()));
         let winner = best(&only(&scores, &admissible)).unwrap_or(at);
+        fits[at] = Some((solved, scores));
         if fits[winner].is_some() {
             break;
         }
@@ -208,7 +210,6 @@ pub(super) fn select_and_fit(
     }
     // The best fitted set by the score about its own fit.
     let own: Vec<Option<Score>> = fits.iter().enumerate().map(|(i, f)| f.as_ref().and_then(|(_, s)| s[i])).collect();
-
     let chosen = best(&only(&own, &admissible)).unwrap_or(0);
     let (mut solved, scores) = fits[chosen].take().expect("fitted");
     // A parameter the noise bound would keep at some level but the data leave out: the

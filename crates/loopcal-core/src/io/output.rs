@@ -380,7 +380,7 @@ pub struct CandidateJson {
     pub chosen: bool,
     /// The noise levels (m) at which the noise bound keeps this set: lowest, highest.
     pub noise: [f64; 2],
-    /// The parameters it adds to the next smaller set, or leaves out of the next larger.
+    /// The parameters it estimates that the next smaller set does not.
     pub differs_by: Vec<String>,
 }
 
@@ -394,8 +394,7 @@ impl SelectionJson {
                 .iter()
                 .enumerate()
                 .map(|(i, c)| {
-                    let next = s.sets.get(i + 1).map_or(&[][..], |n| &n.free[..]);
-                    let diff: Vec<usize> = c.free.iter().cloned().filter(|k| !next.contains(k)).collect();
+                    let diff = s.differs_by(i);
                     CandidateJson {
                         parameters: c.free.len(),
                         score: c.score,
