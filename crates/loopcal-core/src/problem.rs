@@ -493,7 +493,9 @@ impl CalibrationProblem<'_> {
         let ws = self.model.workspace(phi);
         let ws = &*ws;
         let zero = || vec![FoldSums::zeros(n); folds];
-        let leaf = |c: usize| {
+        // Adds block `c` of [`QR_CHUNK`] poses to the running sums (one set per worker,
+        // not per block: the folds' Grams are n x n each).
+        let add_block = |mut sums: Vec<FoldSums>, c: usize| {
             let range = c * QR_CHUNK..((c + 1) * QR_CHUNK).min(np);
             let (r0, r1) = (self.offsets[range.start], self.offsets[range.end]);
             let mut rl = vec![0.0; r1 - r0];
@@ -506,17 +508,19 @@ impl CalibrationProblem<'_> {
             let rows_of = |i: usize| self.offsets[i] - r0..self.offsets[i + 1] - r0;
             let gathered: Vec<usize> = order.iter().flat_map(|&i| rows_of(i)).collect();
             let jg = jl.select_rows(gathered.iter());
+            // Transposed once, so that each share is a plain product (`gemm` goes through
+            // matrixmultiply; `gemm_tr` would take column dot products).
+            let jgt = jg.transpose();
             let rg = DVector::from_iterator(gathered.len(), gathered.iter().map(|&k| rl[k]));
-            let mut sums = zero();
             let mut at = 0;
             for group in order.chunk_by(|&a, &b| fold(a) == fold(b)) {
                 let len: usize = group.iter().map(|&i| rows_of(i).len()).sum();
                 if len > 0 {
                     let s = &mut sums[fold(group[0])];
-                    let rows = jg.rows(at, len);
+                    let cols = jgt.columns(at, len);
                     let res = rg.rows(at, len);
-                    s.gram.gemm_tr(1.0, &rows, &rows, 1.0);
-                    s.jtr.gemv_tr(1.0, &rows, &res, 1.0);
+                    s.gram.gemm(1.0, &cols, &jg.rows(at, len), 1.0);
+                    s.jtr.gemv(1.0, &cols, &res, 1.0);
                     s.rtr += res.norm_squared();
                     s.rows += len;
                 }
@@ -535,9 +539,9 @@ impl CalibrationProblem<'_> {
         };
         let leaves = np.div_ceil(QR_CHUNK);
         if !self.worth_parallel() {
-            (0..leaves).map(leaf).fold(zero(), add)
+            (0..leaves).fold(zero(), add_block)
         } else {
-            (0..leaves).into_par_iter().map(leaf).reduce(zero, add)
+            (0..leaves).into_par_iter().fold(zero, add_block).reduce(zero, add)
         }
     }
 

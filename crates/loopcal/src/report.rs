@@ -8,6 +8,8 @@
 
 use std::fmt::Write;
 
+use rayon::prelude::*;
+
 use loopcal_core::analysis::covariance::correlation;
 use loopcal_core::calibrate::{whitened_residuals, Outcome, Status};
 use loopcal_core::campaign::PoseRecord;
@@ -74,10 +76,9 @@ const SECTIONS: [(&str, &str); 9] = [
     ("sec-residuals", "Residuals"),
 ];
 
-/// The HTML being written, with the running figure number.
+/// The HTML of a section being written.
 struct Doc {
     h: String,
-    figures: usize,
 }
 
 impl Doc {
@@ -86,14 +87,32 @@ impl Doc {
         let _ = writeln!(self.h, "<h2 id=\"{id}\">{}. {title}</h2>", k + 1);
     }
 
-    /// A numbered figure; `body` is SVG or HTML, `caption` HTML.
-    fn figure(&mut self, id: &str, body: &str, caption: &str) -> String {
-        self.figures += 1;
-        format!(
-            "<figure id=\"{id}\">{body}<figcaption><b>Figure {}.</b> {caption}</figcaption></figure>\n",
-            self.figures
-        )
+    /// A numbered figure; `body` is SVG or HTML, `caption` HTML. The number is a
+    /// placeholder until [`number_figures`] (sections are written in parallel).
+    fn figure(&self, id: &str, body: &str, caption: &str) -> String {
+        format!("<figure id=\"{id}\">{body}<figcaption><b>Figure {FIGURE_NUMBER}.</b> {caption}</figcaption></figure>\n")
     }
+}
+
+/// Stands for a figure's number while sections are written (a control character, which
+/// escaped report text never holds).
+const FIGURE_NUMBER: char = '\u{1}';
+
+/// The sections' HTML in order, each placeholder replaced by the next figure number: the
+/// figures are numbered in document order.
+fn number_figures(parts: &[String]) -> String {
+    let mut out = String::with_capacity(parts.iter().map(String::len).sum::<usize>() + 64);
+    let mut next = 0;
+    for part in parts {
+        for (k, piece) in part.split(FIGURE_NUMBER).enumerate() {
+            if k > 0 {
+                next += 1;
+                let _ = write!(out, "{next}");
+            }
+            out.push_str(piece);
+        }
+    }
+    out
 }
 
 /// "1st", "2nd", "75th".
@@ -128,10 +147,7 @@ const ONE_PER_PIXEL: &str = " Points that fall on one pixel are drawn once.";
 
 /// The report for a calibration on the calibration data `poses`.
 pub fn html(setup: &Setup, o: &Outcome, r: &ResultJson, poses: &[PoseRecord], valid: Option<&[PoseRecord]>) -> String {
-    let mut d = Doc {
-        h: String::new(),
-        figures: 0,
-    };
+    let mut d = Doc { h: String::new() };
     let title = format!("loopcal calibration report: {}", esc(&setup.name));
     let _ = write!(
         d.h,
@@ -143,21 +159,32 @@ pub fn html(setup: &Setup, o: &Outcome, r: &ResultJson, poses: &[PoseRecord], va
         let _ = writeln!(d.h, "<li><a href=\"#{id}\">{t}</a></li>");
     }
     d.h += "</ol></nav>\n";
-    summary(&mut d, setup, o, r);
-    per_pose(&mut d, o);
-    outliers(&mut d, o, r);
-    joints(&mut d, setup, o, poses, valid);
-    parameters(&mut d, o);
-    unidentifiable(&mut d, o);
-    correlations(&mut d, o);
-    observability(&mut d, o, r);
-    residuals(&mut d, o, r, poses);
+    // The sections (most of the time is their SVG plots) are written in parallel.
+    type Section<'s> = Box<dyn Fn(&mut Doc) + Send + Sync + 's>;
+    let sections: [Section; 9] = [
+        Box::new(|d| summary(d, setup, o, r)),
+        Box::new(|d| per_pose(d, o)),
+        Box::new(|d| outliers(d, o, r)),
+        Box::new(|d| joints(d, setup, o, poses, valid)),
+        Box::new(|d| parameters(d, o)),
+        Box::new(|d| unidentifiable(d, o)),
+        Box::new(|d| correlations(d, o)),
+        Box::new(|d| observability(d, o, r)),
+        Box::new(|d| residuals(d, o, r, poses)),
+    ];
+    let mut parts: Vec<String> = vec![std::mem::take(&mut d.h)];
+    parts.par_extend(sections.par_iter().map(|write_section| {
+        let mut part = Doc { h: String::new() };
+        write_section(&mut part);
+        part.h
+    }));
+    let mut h = number_figures(&parts);
     let _ = writeln!(
-        d.h,
+        h,
         "<footer>Written by loopcal {}. Lengths in mm, angles in degrees unless stated.</footer>\n</body></html>",
         env!("CARGO_PKG_VERSION")
     );
-    d.h
+    h
 }
 
 fn summary(d: &mut Doc, setup: &Setup, o: &Outcome, r: &ResultJson) {

@@ -7,32 +7,46 @@
 /// Appends `x` to `out` exactly as `format!("{x}")` writes it.
 pub fn push_f64(out: &mut String, x: f64) {
     let mut buffer = zmij::Buffer::new();
-    let printed = if x.is_finite() && x != 0.0 { buffer.format_finite(x) } else { "" };
-    let Some(digits) = Digits::of(printed.as_bytes()).filter(|d| !may_tie(x, d.len)) else {
+    let finite = x.is_finite() && x != 0.0;
+    let printed = if finite { buffer.format_finite(x) } else { "" };
+    let exact = if finite { exact_digits(x) } else { None };
+    // A plain form other than an integer's ("100.0") is std's too, unless x may be a tie
+    // (its exact value has at most 18 digits, one more than the shortest can have).
+    if exact.is_some_and(|d| d > 18) && !printed.as_bytes().contains(&b'e') && !printed.ends_with(".0") {
+        out.push_str(printed);
+        return;
+    }
+    let Some(digits) = Digits::of(printed.as_bytes()).filter(|d| exact.is_some_and(|e| e != d.len + 1)) else {
         // NaN, inf, 0, -0 and exact halfway cases (zmij rounds those to even, std up): std.
         use std::fmt::Write;
         let _ = write!(out, "{x}");
         return;
     };
-    if x < 0.0 {
-        out.push('-');
-    }
-    let significant = std::str::from_utf8(&digits.text[..digits.len]).expect("ASCII digits");
-    let zeros = |out: &mut String, n: i64| (0..n).for_each(|_| out.push('0'));
+    // Placed in a stack buffer and appended once: the longest plain form is the sign,
+    // "0.", 323 zeros and 17 digits (5e-324's neighbours), or 17 digits and 292 zeros.
+    let mut text = [0u8; 352];
+    let mut at = usize::from(x < 0.0);
+    text[0] = b'-';
+    let mut put = |bytes: &[u8]| {
+        text[at..at + bytes.len()].copy_from_slice(bytes);
+        at += bytes.len();
+    };
+    let significant = &digits.text[..digits.len];
     let point = digits.point;
     if point <= 0 {
-        out.push_str("0.");
-        zeros(out, -point);
-        out.push_str(significant);
+        put(b"0.");
+        (0..-point).for_each(|_| put(b"0"));
+        put(significant);
     } else if point as usize >= significant.len() {
-        out.push_str(significant);
-        zeros(out, point - significant.len() as i64);
+        put(significant);
+        (0..point - significant.len() as i64).for_each(|_| put(b"0"));
     } else {
         let (whole, fraction) = significant.split_at(point as usize);
-        out.push_str(whole);
-        out.push('.');
-        out.push_str(fraction);
+        put(whole);
+        put(b".");
+        put(fraction);
     }
+    out.push_str(std::str::from_utf8(&text[..at]).expect("ASCII digits"));
 }
 
 /// The significant digits of a number as zmij prints it (`1.25e-7`, `0.001`, `100.0`),
@@ -49,49 +63,55 @@ struct Digits {
 impl Digits {
     fn of(printed: &[u8]) -> Option<Digits> {
         let unsigned = printed.strip_prefix(b"-").unwrap_or(printed);
+        let (mantissa, exponent) = match unsigned.iter().position(|&b| b == b'e' || b == b'E') {
+            Some(k) => (&unsigned[..k], exponent_of(&unsigned[k + 1..])?),
+            None => (unsigned, 0),
+        };
+        let whole = mantissa.iter().position(|&b| b == b'.').unwrap_or(mantissa.len());
         let (mut text, mut len) = ([0u8; 32], 0);
-        // Zeros before the first significant digit, digits before the point.
-        let (mut leading, mut whole, mut in_fraction) = (0i64, 0i64, false);
-        let mut rest = unsigned.iter();
-        let mut exponent = 0i64;
-        for &b in rest.by_ref() {
-            match b {
-                b'.' => in_fraction = true,
-                b'e' | b'E' => {
-                    exponent = std::str::from_utf8(rest.as_slice()).ok()?.parse().ok()?;
-                    break;
-                }
-                b'0'..=b'9' => {
-                    whole += i64::from(!in_fraction);
-                    if len == 0 && b == b'0' {
-                        leading += 1;
-                    } else if len < text.len() {
-                        text[len] = b;
-                        len += 1;
-                    } else {
-                        return None;
-                    }
-                }
-                _ => return None,
+        for &b in mantissa.iter().filter(|&&b| b != b'.') {
+            if !b.is_ascii_digit() || len == text.len() {
+                return None;
             }
+            text[len] = b;
+            len += 1;
         }
+        // Zeros before the first significant digit (on either side of the point).
+        let leading = text[..len].iter().take_while(|&&b| b == b'0').count();
+        text.copy_within(leading..len, 0);
+        len -= leading;
         while len > 0 && text[len - 1] == b'0' {
             len -= 1;
         }
         (len > 0).then_some(Digits {
             text,
             len,
-            point: whole - leading + exponent,
+            point: whole as i64 - leading as i64 + exponent,
         })
     }
 }
 
-/// Whether finite, nonzero `x` may lie exactly halfway between two numbers of `len`
-/// significant digits: its exact decimal value then has `len + 1` digits (the last a 5),
-/// and the shortest forms round differently. Exact in u128: |x| = m 2^e with m odd is
-/// m 5^-e 10^e for e < 0 (at least 23 digits, never a tie, once -e > 31), and an integer
-/// for e >= 0 (`true`, std decides, beyond 2^127).
-fn may_tie(x: f64, len: usize) -> bool {
+/// The exponent after zmij's `e`: an optional sign and at most four digits.
+fn exponent_of(text: &[u8]) -> Option<i64> {
+    let (negative, digits) = match text.split_first() {
+        Some((b'-', rest)) => (true, rest),
+        Some((b'+', rest)) => (false, rest),
+        _ => (false, text),
+    };
+    if digits.is_empty() || digits.len() > 4 || !digits.iter().all(u8::is_ascii_digit) {
+        return None;
+    }
+    let value = digits.iter().fold(0i64, |v, &b| 10 * v + i64::from(b - b'0'));
+    Some(if negative { -value } else { value })
+}
+
+/// The number of digits of finite, nonzero `x`'s exact decimal value, or a lower bound of
+/// it above 18; `None` for an integer beyond 2^127 (not counted). `x` may lie exactly
+/// halfway between two numbers of `len` significant digits (where the shortest forms of
+/// zmij and std round differently) only when this is `len + 1`, the last digit a 5.
+/// Exact in u128: |x| = m 2^e with m odd is m 5^-e 10^e for e < 0 (at least 23 digits
+/// once -e > 31), and an integer for e >= 0.
+fn exact_digits(x: f64) -> Option<usize> {
     let bits = x.to_bits();
     let biased = ((bits >> 52) & 0x7ff) as i64;
     let fraction = bits & ((1u64 << 52) - 1);
@@ -102,21 +122,27 @@ fn may_tie(x: f64, len: usize) -> bool {
     };
     let zeros = m.trailing_zeros();
     let (m, e) = (m >> zeros, e + i64::from(zeros));
-    let exact_digits = if e >= 0 {
+    if e >= 0 {
         if i64::from(u64::BITS - m.leading_zeros()) + e > 127 {
-            return true;
+            return None;
         }
         let mut n = u128::from(m) << e;
         while n % 10 == 0 {
             n /= 10;
         }
-        n.ilog10() as usize + 1
+        Some(n.ilog10() as usize + 1)
     } else if -e > 31 {
-        return false;
+        Some(23)
     } else {
-        (u128::from(m) * 5u128.pow((-e) as u32)).ilog10() as usize + 1
-    };
-    exact_digits == len + 1
+        Some((u128::from(m) * 5u128.pow((-e) as u32)).ilog10() as usize + 1)
+    }
+}
+
+/// Whether `x` may lie exactly halfway between two numbers of `len` significant digits
+/// (see [`exact_digits`]).
+#[cfg(test)]
+fn may_tie(x: f64, len: usize) -> bool {
+    exact_digits(x).is_none_or(|d| d == len + 1)
 }
 
 #[cfg(test)]

@@ -60,10 +60,14 @@ pub fn singular_poses(model: &dyn Kinematics, phi: &[f64], poses: &[PoseRecord])
                 return None;
             }
             let j = DMatrix::from_fn(6, nj, |r, c| if r < 3 { d.dp_dq[c][r] } else { lever * d.dw_dq[c][r - 3] });
+            let jtj = j.transpose() * &j;
+            if nj <= 6 && clearly_regular(&jtj) {
+                return None;
+            }
             // Singular values and right singular vectors from J^T J: its min(6, n) largest
             // eigenvalues are their squares (a redundant arm's null motions are the rest),
             // and the ratio tested, 1e-2, is far above what squaring loses.
-            let eig = SymmetricEigen::new(j.transpose() * &j);
+            let eig = SymmetricEigen::new(jtj);
             let ev = &eig.eigenvalues;
             let mut order: Vec<usize> = (0..nj).collect();
             order.sort_by(|&a, &b| ev[b].total_cmp(&ev[a]));
@@ -77,6 +81,16 @@ pub fn singular_poses(model: &dyn Kinematics, phi: &[f64], poses: &[PoseRecord])
             Some((0..nj).filter(|&k| v[k].abs() >= 0.5 * vmax).collect())
         })
         .collect()
+}
+
+/// Whether the symmetric J^T J (at most 6 x 6) certainly has its smallest eigenvalue above
+/// `SINGULAR_RATIO^2` times its largest: J^T J - SINGULAR_RATIO^2 tr(J^T J) I is positive
+/// definite (a Cholesky factor exists), and tr(J^T J) is at least the largest eigenvalue.
+/// A cheap test that passes most poses; the others are decided by the eigenvalues.
+fn clearly_regular(jtj: &DMatrix<f64>) -> bool {
+    let shift = SINGULAR_RATIO * SINGULAR_RATIO * jtj.trace();
+    let shifted = jtj - DMatrix::identity(jtj.nrows(), jtj.ncols()) * shift;
+    shift > 0.0 && shifted.cholesky().is_some()
 }
 
 /// Per free parameter, the diagonal of the inverse information of `poses` (None when the
@@ -184,4 +198,41 @@ pub fn warning(c: &Context) -> Option<String> {
     Some(format!(
         "{head}: they hurt identifiability, the standard error of {name} is {factor:.2} times what as many regular poses would give{others} (condition number {cond:.3e}); add poses away from the singularity"
     ))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+
+    /// The cheap test never passes a matrix the eigenvalues call near-singular, and passes
+    /// well-conditioned ones: random 6 x n Jacobians, some with a column nearly a
+    /// combination of the others (seeded).
+    #[test]
+    fn clearly_regular_passes_only_what_the_eigenvalues_pass() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        let (mut passed, mut singular) = (0, 0);
+        for trial in 0..4000 {
+            let nj = 1 + trial % 6;
+            let mut j = DMatrix::from_fn(6, nj, |_, _| rng.random_range(-1.0..1.0));
+            if nj > 1 && trial % 2 == 0 {
+                // The last column nearly the first: a ratio around SINGULAR_RATIO.
+                let eps = 10f64.powf(rng.random_range(-4.0..0.0));
+                let c0 = j.column(0).into_owned();
+                let noise = DMatrix::from_fn(6, 1, |_, _| rng.random_range(-1.0..1.0));
+                j.set_column(nj - 1, &(c0 + noise.column(0) * eps));
+            }
+            let jtj = j.transpose() * &j;
+            let ev = SymmetricEigen::new(jtj.clone()).eigenvalues;
+            let (lo, hi) = (ev.min(), ev.max());
+            let regular = lo.max(0.0).sqrt() >= SINGULAR_RATIO * hi.sqrt();
+            if clearly_regular(&jtj) {
+                assert!(regular, "trial {trial}: passed a near-singular matrix ({lo:e} vs {hi:e})");
+                passed += 1;
+            }
+            singular += usize::from(!regular);
+        }
+        assert!(singular > 200, "the trials include near-singular matrices ({singular})");
+        assert!(passed > 2000, "most regular matrices pass the cheap test ({passed})");
+    }
 }
