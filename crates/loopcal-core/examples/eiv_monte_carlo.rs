@@ -11,8 +11,9 @@
 //! chi^2 / dof. Campaigns the simulator cannot make usable (a plane it reached too rarely,
 //! a listed parameter the rank test dropped) are drawn again. Then implicit-loop's time beside lm's on the 1000-pose benchmark campaign
 //! (the bundled PUMA example) with the same joint noise, and on it measured at three
-//! markers: implicit-loop with a row's markers tied (one elimination per row) beside each
-//! marker's record eliminated on its own (the records on lines of their own). Run with
+//! markers: weighted and implicit-loop with a row's markers tied (one whitening or
+//! elimination per row) beside each marker's record weighted or eliminated on its own (the
+//! records on lines of their own). Run with
 //! `cargo run --release -p loopcal-core --example eiv_monte_carlo [RUNS [JOINT_SIGMA]]`
 //! (default 40 runs, 3e-4 rad); exit status 1 when the tables do not show OLS scattering
 //! more (x 1.1) with an understated spread (z RMS > 2) and honest errors-in-variables
@@ -219,8 +220,9 @@ fn main() -> std::process::ExitCode {
     }
 }
 
-/// The benchmark campaign measured at three markers (1000 rows, 3000 records): lm and
-/// implicit-loop with each row's markers tied, and untied (each record on its own line).
+/// The benchmark campaign measured at three markers (1000 rows, 3000 records): lm, and
+/// weighted and implicit-loop with each row's markers tied (one unit per row), and untied
+/// (each record on its own line).
 fn markers_benchmark(path: &std::path::Path) {
     use loopcal_core::campaign::PoseRecord;
     let text = std::fs::read_to_string(path)
@@ -254,9 +256,12 @@ fn markers_benchmark(path: &std::path::Path) {
     let tied = Campaign::of(sim.calibration);
     let (lm, it) = time(&with_estimator(&s, "lm"), &tied, 5);
     println!("| lm | {lm:.1} | {it} | 1.00 |");
-    let il = with_estimator(&s, "implicit-loop");
-    for (name, data) in [("implicit-loop, tied", &tied), ("implicit-loop, untied", &Campaign::of(untied))] {
-        let (t, it) = time(&il, data, 5);
-        println!("| {name} | {t:.1} | {it} | {:.2} |", t / lm);
+    let untied = Campaign::of(untied);
+    for estimator in ["weighted", "implicit-loop"] {
+        let e = with_estimator(&s, estimator);
+        for (how, data) in [("tied", &tied), ("untied", &untied)] {
+            let (t, it) = time(&e, data, 5);
+            println!("| {estimator}, {how} | {t:.1} | {it} | {:.2} |", t / lm);
+        }
     }
 }

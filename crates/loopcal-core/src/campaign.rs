@@ -84,6 +84,33 @@ impl PoseRecord {
     }
 }
 
+/// The measurement rows of `poses`: runs of consecutive records of one row of the file
+/// (the same `line`, `block`, `id` and joint reading; one record per marker, see
+/// [`PoseRecord`]). A row has one joint reading, so its markers' records share its noise:
+/// the estimators that model joint noise treat a row as one unit (an elimination unit of
+/// [`crate::estimate::implicit_loop`], a whitening unit of
+/// [`crate::problem::input_noise_weights`]). A record from no file (`line` 0) is a row of
+/// its own.
+pub fn measurement_rows(poses: &[PoseRecord]) -> Vec<std::ops::Range<usize>> {
+    let same = |a: &PoseRecord, b: &PoseRecord| {
+        a.line > 0
+            && a.line == b.line
+            && a.block == b.block
+            && a.id == b.id
+            && a.q.len() == b.q.len()
+            && a.q.iter().zip(b.q.iter()).all(|(x, y)| x.to_bits() == y.to_bits())
+    };
+    let mut out = Vec::new();
+    let mut start = 0;
+    for i in 1..=poses.len() {
+        if i == poses.len() || !same(&poses[start], &poses[i]) {
+            out.push(start..i);
+            start = i;
+        }
+    }
+    out
+}
+
 /// How well the calibration frame's markers fit each row's measured points, when pose data
 /// are given as marker points (rigid registration residuals, m).
 #[derive(Debug, Clone, PartialEq, Default, serde::Serialize)]

@@ -1,15 +1,17 @@
 //! The stacked calibration problem: loop-closure blocks over all poses, as whitened
 //! residuals and Jacobians in the free parameters, with a priori pseudo-observations and
-//! optional per-pose input-noise weights. Per-pose structure stays visible (each pose's
+//! optional input-noise weights (one whitening per measurement row: a row measured at
+//! several markers is whitened as one unit). Per-pose structure stays visible (each pose's
 //! rows, df/dq, df/dx) for the estimators that need it.
 
+use std::ops::Range;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Mutex;
 
 use nalgebra::{DMatrix, DVector};
 use rayon::prelude::*;
 
-use crate::campaign::PoseRecord;
+use crate::campaign::{measurement_rows, PoseRecord};
 use crate::lm::LeastSquares;
 use crate::loops::Loops;
 use crate::model::{FrameDerivatives, Kinematics, Workspace};
@@ -49,10 +51,11 @@ pub struct CalibrationProblem<'a> {
     pub priors: Vec<Prior>,
     /// First residual row of each pose, and the total after the last.
     offsets: Vec<usize>,
-    /// Input-noise weights: per pose, the inverse Cholesky factor L^-1 of the whitened
-    /// residual's covariance I + J_q P J_q^T (see [`input_noise_weights`]), applied to
-    /// its rows; `None` for ordinary least squares.
-    pub weights: Option<Vec<DMatrix<f64>>>,
+    /// Input-noise weights: per measurement row (consecutive poses, in order), the inverse
+    /// Cholesky factor L^-1 of its stacked whitened residual's covariance
+    /// I + J_q P J_q^T (see [`input_noise_weights`]), applied to the row's rows together;
+    /// poses in no unit are unweighted; `None` for ordinary least squares.
+    pub weights: Option<Vec<RowWeight>>,
     /// Robust-loss weights: per pose, sqrt(w_i) of iteratively reweighted least squares
     /// ([`crate::estimate::robust`]), multiplying its rows after `weights`; `None` for a
     /// plain (linear) loss.
@@ -63,6 +66,27 @@ pub struct CalibrationProblem<'a> {
     /// Whether residual evaluations also form the normal equations (cleared once they
     /// proved too ill-conditioned to be used).
     fuse: AtomicBool,
+}
+
+/// The input-noise whitening of one measurement row ([`input_noise_weights`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct RowWeight {
+    /// The row's records (consecutive indices into the poses).
+    pub poses: Range<usize>,
+    /// L^-1, L L^T the covariance of the records' stacked whitened residuals (square, the
+    /// records' rows).
+    pub factor: DMatrix<f64>,
+}
+
+/// Multiplies residual rows `r` and (optionally) Jacobian rows `jac` (the matrix and its
+/// first row) by a row's whitening factor `w`.
+fn whiten(w: &DMatrix<f64>, r: &mut [f64], jac: Option<(&mut DMatrix<f64>, usize)>) {
+    let rr = w * DVector::from_column_slice(r);
+    r.copy_from_slice(rr.as_slice());
+    if let Some((j, a)) = jac {
+        let rows = j.rows(a, r.len()).into_owned();
+        j.rows_mut(a, r.len()).copy_from(&(w * rows));
+    }
 }
 
 /// J^T J and J^T r of the poses' rows at values `phi` and residuals with `fingerprint`:
@@ -160,7 +184,7 @@ impl<'a> CalibrationProblem<'a> {
     }
 
     /// Rows `range` of pose `i`.
-    pub fn rows_of(&self, i: usize) -> std::ops::Range<usize> {
+    pub fn rows_of(&self, i: usize) -> Range<usize> {
         self.offsets[i]..self.offsets[i + 1]
     }
 
@@ -213,32 +237,95 @@ impl<'a> CalibrationProblem<'a> {
         r
     }
 
-    /// Poses `range` into `r` (their rows, from 0) and `jac` (same rows).
-    fn evaluate_range(&self, ws: &dyn Workspace, range: std::ops::Range<usize>, r: &mut [f64], mut jac: Option<&mut DMatrix<f64>>) {
+    /// Poses `range` into `r` (their rows, from 0) and `jac` (same rows). With input-noise
+    /// weights each measurement row is whitened whole: a row that straddles an end of
+    /// `range` (the parallel and block-wise passes split the poses in fixed ranges) is
+    /// evaluated whole here and only its rows inside `range` kept.
+    fn evaluate_range(&self, ws: &dyn Workspace, range: Range<usize>, r: &mut [f64], mut jac: Option<&mut DMatrix<f64>>) {
         let mut d = FrameDerivatives::for_model(self.model);
         let base = self.offsets[range.start];
-        for i in range {
-            let (a, b) = (self.offsets[i] - base, self.offsets[i + 1] - base);
-            let rows = jac.as_deref_mut().map(|j| (j, a, self.free.as_slice()));
-            self.loops
-                .block(&self.poses[i])
-                .evaluate(ws, &self.poses[i], &mut d, &mut r[a..b], rows);
-            if let Some(w) = &self.weights {
-                let w = &w[i];
-                let rr = w * DVector::from_column_slice(&r[a..b]);
-                r[a..b].copy_from_slice(rr.as_slice());
-                if let Some(j) = jac.as_deref_mut() {
-                    let rows = j.rows(a, b - a).into_owned();
-                    j.rows_mut(a, b - a).copy_from(&(w * rows));
+        let units = self.weights.as_deref().unwrap_or(&[]);
+        let mut k = units.partition_point(|u| u.poses.end <= range.start);
+        let mut i = range.start;
+        while i < range.end {
+            while k < units.len() && units[k].poses.end <= i {
+                k += 1;
+            }
+            match units.get(k).filter(|u| u.poses.start <= i) {
+                Some(u) => {
+                    self.evaluate_row(ws, &mut d, u, &range, r, jac.as_deref_mut());
+                    i = u.poses.end;
+                }
+                None => {
+                    let (a, b) = (self.offsets[i] - base, self.offsets[i + 1] - base);
+                    self.evaluate_pose(ws, &mut d, i, &mut r[a..b], jac.as_deref_mut().map(|j| (j, a)));
+                    i += 1;
                 }
             }
-            if let Some(w) = &self.robust {
+        }
+        if let Some(w) = &self.robust {
+            for i in range {
+                let (a, b) = (self.offsets[i] - base, self.offsets[i + 1] - base);
                 let w = w[i];
                 r[a..b].iter_mut().for_each(|v| *v *= w);
                 if let Some(j) = jac.as_deref_mut() {
                     j.rows_mut(a, b - a).scale_mut(w);
                 }
             }
+        }
+    }
+
+    /// Pose `i`'s unweighted rows into `r` and (optionally) `jac` from its row given.
+    fn evaluate_pose(
+        &self,
+        ws: &dyn Workspace,
+        d: &mut FrameDerivatives,
+        i: usize,
+        r: &mut [f64],
+        jac: Option<(&mut DMatrix<f64>, usize)>,
+    ) {
+        let rows = jac.map(|(j, a)| (j, a, self.free.as_slice()));
+        self.loops.block(&self.poses[i]).evaluate(ws, &self.poses[i], d, r, rows);
+    }
+
+    /// The whitened rows of measurement row `u` inside poses `range` into `r` and `jac`
+    /// (rows from `range`'s first; see [`Self::evaluate_range`]).
+    fn evaluate_row(
+        &self,
+        ws: &dyn Workspace,
+        d: &mut FrameDerivatives,
+        u: &RowWeight,
+        range: &Range<usize>,
+        r: &mut [f64],
+        jac: Option<&mut DMatrix<f64>>,
+    ) {
+        let base = self.offsets[range.start];
+        let (u0, u1) = (self.offsets[u.poses.start], self.offsets[u.poses.end]);
+        if range.start <= u.poses.start && u.poses.end <= range.end {
+            // Inside: evaluated and whitened in place.
+            let mut jac = jac;
+            for i in u.poses.clone() {
+                let (a, b) = (self.offsets[i] - base, self.offsets[i + 1] - base);
+                self.evaluate_pose(ws, d, i, &mut r[a..b], jac.as_deref_mut().map(|j| (j, a)));
+            }
+            whiten(&u.factor, &mut r[u0 - base..u1 - base], jac.map(|j| (j, u0 - base)));
+            return;
+        }
+        // Straddling: the whole row in scratch, then the rows inside `range` copied out.
+        let mut ru = vec![0.0; u1 - u0];
+        let mut ju = jac.is_some().then(|| DMatrix::zeros(u1 - u0, self.free.len()));
+        for i in u.poses.clone() {
+            let (a, b) = (self.offsets[i] - u0, self.offsets[i + 1] - u0);
+            self.evaluate_pose(ws, d, i, &mut ru[a..b], ju.as_mut().map(|j| (j, a)));
+        }
+        whiten(&u.factor, &mut ru, ju.as_mut().map(|j| (j, 0)));
+        let (g0, g1) = (
+            self.offsets[u.poses.start.max(range.start)],
+            self.offsets[u.poses.end.min(range.end)],
+        );
+        r[g0 - base..g1 - base].copy_from_slice(&ru[g0 - u0..g1 - u0]);
+        if let (Some(j), Some(ju)) = (jac, ju) {
+            j.rows_mut(g0 - base, g1 - g0).copy_from(&ju.rows(g0 - u0, g1 - g0));
         }
     }
 
@@ -293,37 +380,53 @@ impl<'a> CalibrationProblem<'a> {
     }
 }
 
-/// Input-noise weights (seed 000, weighted least squares with input noise): with the joint
-/// readings noisy, P = diag(joint_sigma^2), the whitened loop residual of a pose has
-/// covariance I + J_q P J_q^T (J_q its whitened Jacobian in the readings); returns, per
-/// pose, L^-1 with L L^T that covariance, evaluated at `phi`.
+/// Input-noise weights (seed 000, section 5, weighted least squares with input noise):
+/// with the joint readings noisy, P = diag(joint_sigma^2), the whitened loop residual of a
+/// pose has covariance I + J_q P J_q^T (J_q its whitened Jacobian in the readings). The
+/// records of one measurement row ([`measurement_rows`]: one joint reading seen at several
+/// markers) share that reading's noise, so their stacked residual has covariance
+/// I + J_q,row P J_q,row^T with J_q,row their J_q stacked (3k x n for k markers): returns,
+/// per row, L^-1 with L L^T that covariance, evaluated at `phi` (the identity where it is
+/// not positive definite).
 pub fn input_noise_weights(
     model: &dyn Kinematics,
     loops: &Loops,
     poses: &[PoseRecord],
     phi: &[f64],
     joint_sigma: &[f64],
-) -> Vec<DMatrix<f64>> {
+) -> Vec<RowWeight> {
     let ws = model.workspace(phi);
     let mut d = FrameDerivatives::for_model(model);
-    poses
-        .iter()
-        .map(|p| {
-            ws.derivatives_dirs(&p.q, p.dirs, p.tool, &mut d);
-            let jq = loops.joint_jacobian(phi, p, &d);
-            let c = jq.nrows();
-            let mut jp = jq.clone();
+    measurement_rows(poses)
+        .into_iter()
+        .map(|row| {
+            let parts: Vec<DMatrix<f64>> = poses[row.clone()]
+                .iter()
+                .map(|p| {
+                    ws.derivatives_dirs(&p.q, p.dirs, p.tool, &mut d);
+                    loops.joint_jacobian(phi, p, &d)
+                })
+                .collect();
+            let c: usize = parts.iter().map(|j| j.nrows()).sum();
+            let n = parts.first().map_or(0, |j| j.ncols());
+            let mut jp = DMatrix::zeros(c, n);
+            let mut at = 0;
+            for j in &parts {
+                jp.view_mut((at, 0), (j.nrows(), n)).copy_from(j);
+                at += j.nrows();
+            }
             for (j, s) in joint_sigma.iter().enumerate() {
                 jp.column_mut(j).scale_mut(*s);
             }
             let cov = DMatrix::<f64>::identity(c, c) + &jp * jp.transpose();
-            match cov.cholesky() {
+            let factor = match cov.cholesky() {
                 Some(ch) => {
                     let l = ch.l();
                     l.try_inverse().unwrap_or_else(|| DMatrix::identity(c, c))
                 }
                 None => DMatrix::identity(c, c),
-            }
+            };
+            RowWeight { poses: row, factor }
         })
         .collect()
 }
@@ -403,7 +506,7 @@ impl CalibrationProblem<'_> {
 
     /// The residual rows and whitened Jacobian (in the free parameters) of block `c` of
     /// [`QR_CHUNK`] poses.
-    fn block_jacobian(&self, ws: &dyn Workspace, c: usize) -> (std::ops::Range<usize>, DMatrix<f64>) {
+    fn block_jacobian(&self, ws: &dyn Workspace, c: usize) -> (Range<usize>, DMatrix<f64>) {
         let range = c * QR_CHUNK..((c + 1) * QR_CHUNK).min(self.poses.len());
         let (r0, r1) = (self.offsets[range.start], self.offsets[range.end]);
         let mut rl = vec![0.0; r1 - r0];

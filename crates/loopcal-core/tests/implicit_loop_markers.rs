@@ -7,48 +7,14 @@
 
 mod support;
 
-use loopcal_core::calibrate::{calibrate, Outcome, Selection};
-use loopcal_core::campaign::{Campaign, PoseRecord};
+use loopcal_core::calibrate::{Outcome, Selection};
+use loopcal_core::campaign::PoseRecord;
 use loopcal_core::io::setup::{self, Setup};
 use loopcal_core::sim::{simulate, SimOptions};
-use support::setup_file;
-
-/// The PUMA test setup measured at three markers (tool points a few cm apart) with
-/// `joint_sigma` and `extra` setup text appended.
-fn puma_three_markers(joint_sigma: f64, extra: &str) -> Setup {
-    let text = std::fs::read_to_string(setup_file("puma560_dh.toml"))
-        .unwrap()
-        .replace("joint_sigma = 0.0", &format!("joint_sigma = {joint_sigma:e}"))
-        .replace("data = \"unused.csv\"", "markers = [1, 2, 3]\ndata = \"unused.csv\"")
-        .replace(
-            "[robot.tool]",
-            "[robot.tool2]\nxyz = [0.0, 0.08, 0.1]\n\n[robot.tool3]\nxyz = [0.07, -0.05, 0.12]\n\n[robot.tool]",
-        )
-        + "\n"
-        + extra;
-    setup::parse(&text, &setup_file("markers.toml")).unwrap()
-}
-
-fn with_estimator(s: &Setup, name: &str) -> Setup {
-    let mut s = s.clone();
-    s.spec.options.estimator = loopcal_core::estimate::registry::find(name).unwrap();
-    s
-}
+use support::{puma_three_markers, setup_file, untied, with_estimator};
 
 fn fit(s: &Setup, poses: &[PoseRecord]) -> Outcome {
-    calibrate(&s.spec, &Campaign::of(poses.to_vec()), None).expect("calibrates")
-}
-
-/// The same records with each marker's record on a line of its own: the old treatment,
-/// every record a pose with its own joint corrections.
-fn untied(poses: &[PoseRecord]) -> Vec<PoseRecord> {
-    poses
-        .iter()
-        .map(|p| PoseRecord {
-            line: p.line * 4 + p.tool as u32,
-            ..p.clone()
-        })
-        .collect()
+    support::fit_poses(s, poses)
 }
 
 /// Largest |difference| of the identified parameters in units of `a`'s std.
@@ -64,7 +30,7 @@ fn largest_difference(a: &Outcome, b: &Outcome) -> f64 {
 /// reading: one configuration per row.
 #[test]
 fn a_rows_markers_form_one_configuration() {
-    use loopcal_core::estimate::implicit_loop::configurations;
+    use loopcal_core::campaign::measurement_rows;
     let s = puma_three_markers(3e-4, "");
     let sim = simulate(
         &s.spec,
@@ -74,11 +40,11 @@ fn a_rows_markers_form_one_configuration() {
             ..Default::default()
         },
     );
-    let c = configurations(&sim.calibration);
+    let c = measurement_rows(&sim.calibration);
     assert_eq!(sim.calibration.len(), 60);
     assert_eq!(c.len(), 20, "{c:?}");
     assert!(c.iter().all(|r| r.len() == 3), "{c:?}");
-    assert_eq!(configurations(&untied(&sim.calibration)).len(), 60);
+    assert_eq!(measurement_rows(&untied(&sim.calibration)).len(), 60);
 }
 
 /// Noise-free joints: every reading enters linearly with unit whitened covariance, so the
@@ -274,58 +240,17 @@ fn a_configuration_whose_readings_cannot_be_corrected_is_named() {
 /// keeps the per-pose path.
 const STORED: &str = "implicit_loop/single_marker_8aa118f.txt";
 
-/// The single-marker campaigns of [`STORED`]: (name, setup, poses).
-fn single_marker_cases() -> Vec<(&'static str, Setup, Vec<PoseRecord>)> {
-    [("position", 0), ("plane", 3)]
-        .into_iter()
-        .map(|(kind, planes)| {
-            let text = std::fs::read_to_string(setup_file("puma560_dh.toml"))
-                .unwrap()
-                .replace("kind = \"position\"", &format!("kind = \"{kind}\""))
-                .replace("joint_sigma = 0.0", "joint_sigma = 3.0e-4")
-                + "\n[method]\nestimator = \"implicit-loop\"\n";
-            let s = setup::parse(&text, &setup_file("eiv.toml")).unwrap();
-            let sim = simulate(
-                &s.spec,
-                &SimOptions {
-                    poses: 80,
-                    planes,
-                    seed: 3,
-                    ..Default::default()
-                },
-            );
-            (kind, s, sim.calibration)
-        })
-        .collect()
-}
-
 /// Single-marker results are those of the estimator before tying: every identified
 /// parameter within 1e-8 of its std and every std within 1e-8 relative of the stored run
 /// (rounding-level agreement; the run here matched it bit for bit).
 #[test]
 fn single_marker_results_are_those_of_the_untied_estimator() {
-    let stored = std::fs::read_to_string(support::data(STORED)).unwrap();
-    let mut rows = stored.lines().filter(|l| !l.starts_with('#'));
-    for (kind, s, poses) in single_marker_cases() {
-        let o = fit(&s, &poses);
-        assert!(o.solve.converged, "{kind}: {}", o.solve.termination);
-        for &k in &o.free {
-            let row = rows.next().unwrap_or_else(|| panic!("{kind}: the stored run ends early"));
-            let f: Vec<&str> = row.split_whitespace().collect();
-            let name = &o.layout.params[k].name;
-            assert_eq!((f[0], f[1]), (kind, name.as_str()), "{row}");
-            let (est, std): (f64, f64) = (f[2].parse().unwrap(), f[3].parse().unwrap());
-            assert!(
-                (o.estimate[k] - est).abs() <= 1e-8 * std,
-                "{kind} {name}: {} vs stored {est}",
-                o.estimate[k]
-            );
-            assert!(
-                (o.std[k] / std - 1.0).abs() <= 1e-8,
-                "{kind} {name}: std {} vs stored {std}",
-                o.std[k]
-            );
-        }
-    }
-    assert!(rows.next().is_none(), "the stored run has more parameters than identified");
+    let cases: Vec<(&str, Setup, Vec<PoseRecord>)> = [("position", 0), ("plane", 3)]
+        .into_iter()
+        .map(|(kind, planes)| {
+            let (s, poses) = support::single_marker_campaign(kind, planes, 80, "implicit-loop");
+            (kind, s, poses)
+        })
+        .collect();
+    support::check_stored_run(STORED, &cases, 1e-8);
 }

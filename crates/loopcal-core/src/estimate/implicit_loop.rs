@@ -38,7 +38,7 @@
 //! correction, far below the noise).
 //!
 //! Several markers of one configuration (a measurement row: one joint reading, one
-//! instrument reading per marker, a record each, [`configurations`]) are one elimination
+//! instrument reading per marker, a record each, [`measurement_rows`]) are one elimination
 //! unit: their loop equations are stacked and the unit's corrections are
 //! y = [y_q (shared), y_x of marker 1, ..., y_x of marker k], so J_y has the joint columns
 //! of every marker's rows in the same place and L L^T = J_y J_y^T couples the markers' rows
@@ -57,12 +57,12 @@ use nalgebra::{DMatrix, DVector};
 use rayon::prelude::*;
 
 use super::{solve_options, Estimator, Input, Report, Run};
-use crate::campaign::PoseRecord;
+use crate::campaign::{measurement_rows, PoseRecord};
 use crate::error::{Error, Location, Result as LoopcalResult, Source};
 use crate::lm::{levenberg_marquardt, LeastSquares, LmReport};
 use crate::loops::Loops;
 use crate::model::{FrameDerivatives, Kinematics, Workspace};
-use crate::problem::CalibrationProblem;
+use crate::problem::{CalibrationProblem, RowWeight};
 
 /// Most linearisations (outer iterations).
 pub const MAX_LINEARISATIONS: usize = 30;
@@ -168,31 +168,6 @@ pub fn elimination(jy: &DMatrix<f64>) -> Result<DMatrix<f64>, usize> {
     l.try_inverse().ok_or(rank)
 }
 
-/// The configurations of `poses`: runs of consecutive records of one measurement row
-/// (the same `line`, `block`, `id` and joint reading; one record per marker, see
-/// [`crate::campaign::PoseRecord`]). A configuration has one joint reading, so one vector of
-/// joint corrections shared by its markers' records; a record from no file (`line` 0)
-/// is a configuration of its own.
-pub fn configurations(poses: &[PoseRecord]) -> Vec<Range<usize>> {
-    let same = |a: &PoseRecord, b: &PoseRecord| {
-        a.line > 0
-            && a.line == b.line
-            && a.block == b.block
-            && a.id == b.id
-            && a.q.len() == b.q.len()
-            && a.q.iter().zip(b.q.iter()).all(|(x, y)| x.to_bits() == y.to_bits())
-    };
-    let mut out = Vec::new();
-    let mut start = 0;
-    for i in 1..=poses.len() {
-        if i == poses.len() || !same(&poses[start], &poses[i]) {
-            out.push(start..i);
-            start = i;
-        }
-    }
-    out
-}
-
 /// Where a configuration's records find their corrections in its scaled correction
 /// vector [y_q (shared, n joints), marker 1's own, ..., marker k's own] (own: the reading's
 /// coordinates, or a passive constraint's equation errors; see [`correction_len`]).
@@ -239,9 +214,10 @@ impl Configuration {
     }
 }
 
-/// The layouts of every configuration of `poses` ([`configurations`]).
+/// The layouts of every configuration of `poses` (its measurement rows,
+/// [`measurement_rows`]).
 pub fn layouts(loops: &Loops, poses: &[PoseRecord]) -> Vec<Configuration> {
-    configurations(poses)
+    measurement_rows(poses)
         .into_iter()
         .map(|r| Configuration::of(loops, poses, r))
         .collect()
@@ -455,7 +431,7 @@ pub fn check_readings(model: &dyn Kinematics, loops: &Loops, poses: &[PoseRecord
 enum LastSolve {
     /// One record per configuration: the corrected poses, their weights and the solve
     /// (the report is formed at the end, [`report_of`]).
-    PerPose(Vec<PoseRecord>, Vec<DMatrix<f64>>, LmReport),
+    PerPose(Vec<PoseRecord>, Vec<RowWeight>, LmReport),
     /// Tied configurations: the report at the solve's estimate ([`tied_report`]).
     Tied(Box<Report>),
 }
@@ -588,10 +564,17 @@ fn solve(input: &Input) -> Report {
                 offset.rows_mut(rows.start, rows.len()).copy_from(&(w * part * robust_weight(p, i)));
             }
         }
-        let weights: Vec<DMatrix<f64>> = if tied {
+        let weights: Vec<RowWeight> = if tied {
             Vec::new()
         } else {
-            lin.iter().map(|(_, _, w)| w.clone()).collect()
+            configurations
+                .iter()
+                .zip(&lin)
+                .map(|(c, (_, _, w))| RowWeight {
+                    poses: c.poses.clone(),
+                    factor: w.clone(),
+                })
+                .collect()
         };
         if !tied {
             inner.robust = p.robust.clone();

@@ -5,6 +5,16 @@
 //! weights are evaluated at the current estimate (starting from the ordinary least-squares
 //! one) and held for one solve, until the estimate stops moving (relative change below
 //! 1e-9, at most six re-weightings).
+//!
+//! A measurement row seen at several markers (one joint reading, a record per marker,
+//! [`crate::campaign::measurement_rows`]) is weighted as one unit: its markers' residuals
+//! share the joint noise, so the stacked residual of the row has covariance
+//! I + J_q,row P J_q,row^T (J_q,row the records' J_q stacked, 3k x n for k markers) and one
+//! L_row^-1 whitens the row's stacked rows together ([`crate::problem::RowWeight`]).
+//! Weighting each record on its own would count the one joint reading once per marker: on
+//! three markers a few cm apart with the joints dominating, its a priori z-score RMS is
+//! 1.43 against 1.00 tied (`tests/weighted_markers.rs`). A row of one record is weighted
+//! as before, bit for bit.
 
 use super::{solve_options, Estimator, Input, Report};
 use crate::lm::{levenberg_marquardt, LmReport};

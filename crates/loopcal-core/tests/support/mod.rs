@@ -4,7 +4,7 @@
 use std::path::{Path, PathBuf};
 
 use loopcal_core::calibrate::{calibrate, Outcome};
-use loopcal_core::campaign::Campaign;
+use loopcal_core::campaign::{Campaign, PoseRecord};
 use loopcal_core::io::setup::{self, Setup};
 use loopcal_core::io::urdf::load_chain;
 use loopcal_core::model::serial::SerialArm;
@@ -166,4 +166,96 @@ pub fn check_frame_derivatives(
         assert!((dw - d.dw_dq[j]).norm() < 1e-7, "q{} rotation", j + 1);
     }
     d
+}
+
+/// The PUMA test setup (`puma560_dh.toml`) measured at three markers (tool points a few cm
+/// apart) with `joint_sigma` and `extra` setup text appended.
+pub fn puma_three_markers(joint_sigma: f64, extra: &str) -> Setup {
+    let text = std::fs::read_to_string(setup_file("puma560_dh.toml"))
+        .unwrap()
+        .replace("joint_sigma = 0.0", &format!("joint_sigma = {joint_sigma:e}"))
+        .replace("data = \"unused.csv\"", "markers = [1, 2, 3]\ndata = \"unused.csv\"")
+        .replace(
+            "[robot.tool]",
+            "[robot.tool2]\nxyz = [0.0, 0.08, 0.1]\n\n[robot.tool3]\nxyz = [0.07, -0.05, 0.12]\n\n[robot.tool]",
+        )
+        + "\n"
+        + extra;
+    setup::parse(&text, &setup_file("markers.toml")).unwrap()
+}
+
+/// The setup with estimator `name`.
+pub fn with_estimator(s: &Setup, name: &str) -> Setup {
+    let mut s = s.clone();
+    s.spec.options.estimator = loopcal_core::estimate::registry::find(name).unwrap();
+    s
+}
+
+/// Calibrates the poses (no validation poses).
+pub fn fit_poses(s: &Setup, poses: &[PoseRecord]) -> Outcome {
+    calibrate(&s.spec, &Campaign::of(poses.to_vec()), None).expect("calibrates")
+}
+
+/// The same records with each marker's record on a line of its own: the untied
+/// treatment, every record a measurement row of its own (its joint reading counted once
+/// per marker).
+pub fn untied(poses: &[PoseRecord]) -> Vec<PoseRecord> {
+    poses
+        .iter()
+        .map(|p| PoseRecord {
+            line: p.line * 4 + p.tool as u32,
+            ..p.clone()
+        })
+        .collect()
+}
+
+/// A single-marker PUMA campaign (`puma560_dh.toml`, noisy joints 0.3 mrad) of `kind`
+/// (`planes` planes for "plane"), `poses` poses of seed 3, fitted by `estimator`.
+pub fn single_marker_campaign(kind: &str, planes: usize, poses: usize, estimator: &str) -> (Setup, Vec<PoseRecord>) {
+    let text = std::fs::read_to_string(setup_file("puma560_dh.toml"))
+        .unwrap()
+        .replace("kind = \"position\"", &format!("kind = \"{kind}\""))
+        .replace("joint_sigma = 0.0", "joint_sigma = 3.0e-4")
+        + &format!("\n[method]\nestimator = \"{estimator}\"\n");
+    let s = setup::parse(&text, &setup_file("eiv.toml")).unwrap();
+    let sim = simulate(
+        &s.spec,
+        &SimOptions {
+            poses,
+            planes,
+            seed: 3,
+            ..Default::default()
+        },
+    );
+    (s, sim.calibration)
+}
+
+/// Checks fits of `cases` (label, setup, poses) against a stored run (`tests/data/`
+/// `stored`: lines "label parameter estimate std", `#` comments): every identified
+/// parameter within `tolerance` of its std and every std within `tolerance` relative.
+pub fn check_stored_run(stored: &str, cases: &[(&str, Setup, Vec<PoseRecord>)], tolerance: f64) {
+    let text = std::fs::read_to_string(data(stored)).unwrap();
+    let mut rows = text.lines().filter(|l| !l.starts_with('#'));
+    for (label, s, poses) in cases {
+        let o = fit_poses(s, poses);
+        assert!(o.solve.converged, "{label}: {}", o.solve.termination);
+        for &k in &o.free {
+            let row = rows.next().unwrap_or_else(|| panic!("{label}: the stored run ends early"));
+            let f: Vec<&str> = row.split_whitespace().collect();
+            let name = &o.layout.params[k].name;
+            assert_eq!((f[0], f[1]), (*label, name.as_str()), "{row}");
+            let (est, std): (f64, f64) = (f[2].parse().unwrap(), f[3].parse().unwrap());
+            assert!(
+                (o.estimate[k] - est).abs() <= tolerance * std,
+                "{label} {name}: {} vs stored {est}",
+                o.estimate[k]
+            );
+            assert!(
+                (o.std[k] / std - 1.0).abs() <= tolerance,
+                "{label} {name}: std {} vs stored {std}",
+                o.std[k]
+            );
+        }
+    }
+    assert!(rows.next().is_none(), "the stored run has more parameters than identified");
 }
