@@ -206,7 +206,8 @@ fn a_rows_whitened_residual_has_identity_covariance() {
 
 /// The weighted problem's rows are the unweighted rows whitened row by row, whichever pass
 /// forms them: 100 rows of three records (300 poses: the parallel ranges of 128 poses and
-/// the blocks of 64 split rows) give the same residuals and Jacobian as a dense whitening
+/// the blocks of 64 split rows) give the same residuals (also those formed with the normal
+/// equations) and Jacobian as a dense whitening
 /// of the unweighted Jacobian here, and the same R^T R and R^T Q^T r from the normal
 /// equations and the Householder factor, and the same sums over folds, to rounding.
 #[test]
@@ -235,6 +236,10 @@ fn rows_split_between_ranges_and_blocks_are_whitened_whole() {
     let rel = |a: &DMatrix<f64>, b: &DMatrix<f64>| (a - b).amax() / b.amax();
     assert!(rel(&j, &jr) < 1e-13, "Jacobian: {:.2e}", rel(&j, &jr));
     assert!((&r - &rr).amax() / rr.amax() < 1e-13, "residuals");
+    // Levenberg–Marquardt's residuals, formed in the blocks' pass with the normal equations.
+    let mut fused = DVector::zeros(m);
+    assert!(weighted.residuals(&x, &mut fused));
+    assert!((&fused - &rr).amax() / rr.amax() < 1e-13, "residuals of the fused pass");
     let gram = jr.transpose() * &jr;
     let jtr = jr.transpose() * &rr;
     for (name, (rf, qtr)) in [
