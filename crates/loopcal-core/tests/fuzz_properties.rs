@@ -1,7 +1,7 @@
 //! Property tests of the exchange format (issue 12), on small simulated campaigns from
 //! seeded proptest draws: (a) a setup round-trips through `calibrated.toml` (the values to
 //! printed precision, and calibrating again starts at the solution); (b) permuted CSV
-//! columns, CRLF line endings and a UTF-8 byte-order mark give the same campaign and the
+//! columns, CRLF line endings, cells padded with blanks and a UTF-8 byte-order mark give the same campaign and the
 //! same calibration; (c) the same data in m/rad and in mm/deg give the same result to
 //! rounding.
 
@@ -188,12 +188,14 @@ fn a_setup_round_trips_through_calibrated_toml() {
 
 // ----- (b) column order, CRLF, byte-order mark ------------------------------------------
 
-/// `csv` with its columns in `order` (indices of the original columns).
-fn permuted(csv: &str, order: &[usize]) -> String {
+/// `csv` with its columns in `order` (indices of the original columns), each cell padded
+/// with blanks and a tab when `pad` (cells are read trimmed).
+fn permuted(csv: &str, order: &[usize], pad: bool) -> String {
     csv.lines()
         .map(|l| {
             let cells: Vec<&str> = l.split(',').collect();
-            order.iter().map(|&i| cells[i]).collect::<Vec<_>>().join(",") + "\n"
+            let cell = |i: usize| if pad { format!(" \t{} ", cells[i]) } else { cells[i].to_string() };
+            order.iter().map(|&i| cell(i)).collect::<Vec<_>>().join(",") + "\n"
         })
         .collect()
 }
@@ -215,7 +217,7 @@ fn key(p: &PoseRecord) -> (String, Vec<u64>, Vec<u64>, usize, usize) {
 }
 
 #[test]
-fn column_order_crlf_and_bom_do_not_change_the_result() {
+fn column_order_crlf_bom_and_padded_cells_do_not_change_the_result() {
     let dir = scratch::dir("dress");
     let path = scratch::repo("crates/loopcal-core/tests/data/setups/puma560_dh.toml");
     let s = setup::load(&path).unwrap();
@@ -231,12 +233,13 @@ fn column_order_crlf_and_bom_do_not_change_the_result() {
         any::<bool>(),
         any::<bool>(),
         any::<bool>(),
+        any::<bool>(),
     );
     let mut runner = TestRunner::new(config(64, 0xb));
     runner
-        .run(&strategy, |(order, crlf, bom, setup_too)| {
+        .run(&strategy, |(order, crlf, bom, setup_too, pad)| {
             // Through the files, as the command reads them.
-            let file = scratch::write(&dir, "c.csv", dressed(&permuted(&csv, &order), crlf, bom).as_bytes());
+            let file = scratch::write(&dir, "c.csv", dressed(&permuted(&csv, &order, pad), crlf, bom).as_bytes());
             let setup_file = scratch::write(&dir, "s.toml", dressed(&text, crlf && setup_too, bom && setup_too).as_bytes());
             let s2 = setup::load(&setup_file).map_err(|e| TestCaseError::fail(format!("setup: {e}")))?;
             let c = data::load(&file, &s2.columns(), &s2.units).map_err(|e| TestCaseError::fail(format!("data: {e}")))?;

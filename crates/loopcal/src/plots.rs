@@ -193,6 +193,66 @@ fn mesh(chart: &mut Chart, xdesc: &str, ydesc: &str, xfmt: &dyn Fn(&f64) -> Stri
         .ok();
 }
 
+/// The markers of dense point series, written into the SVG directly: plotters' SVG backend
+/// formats seven attributes a circle (about 6,000 instructions), and a report of 1000 poses
+/// draws about 8,000 of them. Our own few lines, not a replacement for the backend: each
+/// series is one group holding its colour, its circles carry only centre and radius, and
+/// the groups go after everything plotters drew (the legend boxes have head room above
+/// the points, so they do not overlap).
+#[derive(Default)]
+struct Dots {
+    svg: String,
+}
+
+impl Dots {
+    /// Circles of `radius` pixels at `points` (chart coordinates), filled with `color`.
+    fn series(&mut self, chart: &Chart, points: &[(f64, f64)], radius: u32, color: RGBAColor) {
+        if points.is_empty() {
+            return;
+        }
+        let _ = write!(
+            self.svg,
+            "<g fill=\"#{:02X}{:02X}{:02X}\" fill-opacity=\"{}\" stroke=\"none\">",
+            color.0, color.1, color.2, color.3
+        );
+        for p in points {
+            let (x, y) = chart.backend_coord(p);
+            let _ = write!(self.svg, "<circle cx=\"{x}\" cy=\"{y}\" r=\"{radius}\"/>");
+        }
+        self.svg.push_str("</g>\n");
+    }
+
+    /// `svg` with the markers placed before its closing tag (nothing to place, or no
+    /// chart: `svg` as it is).
+    fn placed_in(self, mut svg: String) -> String {
+        if let Some(end) = svg.rfind("</svg>").filter(|_| !self.svg.is_empty()) {
+            svg.insert_str(end, &self.svg);
+        }
+        svg
+    }
+}
+
+/// [`chart`] whose `body` may also draw markers through [`Dots`].
+fn chart_with_dots(
+    title: &str,
+    frame: Frame,
+    ranges: (std::ops::Range<f64>, std::ops::Range<f64>),
+    legend: Option<SeriesLabelPosition>,
+    body: impl FnOnce(&mut Chart, &mut Dots),
+) -> String {
+    let mut dots = Dots::default();
+    let svg = chart(title, frame, ranges, legend, |c| body(c, &mut dots));
+    dots.placed_in(svg)
+}
+
+/// A legend entry for a series drawn as [`Dots`]: an empty series carrying the label.
+fn dot_legend(chart: &mut Chart, label: &str, radius: i32, color: RGBColor) {
+    let empty = std::iter::empty::<Circle<(f64, f64), i32>>();
+    if let Ok(a) = chart.draw_series(empty) {
+        a.label(label).legend(move |(x, y)| Circle::new((x + 8, y), radius, color.filled()));
+    }
+}
+
 /// Size and margins of a chart: canvas (width, height), outer margin, width of the y label
 /// area.
 struct Frame {
@@ -255,20 +315,18 @@ pub fn per_pose_errors(title: &str, before: &[f64], after: &[f64]) -> (String, D
         margin: 10,
         y_area: 60,
     };
-    let svg = chart(
+    let svg = chart_with_dots(
         title,
         frame,
         (0.0..n + 1.0, 0.0..top),
         Some(SeriesLabelPosition::UpperRight),
-        |chart| {
+        |chart, dots| {
             mesh(chart, "pose", &format!("position error ({unit})"), &int_tick, (10, 6));
             let series = [(before, RED, "before (nominal)"), (after, BLUE, "after (calibrated)")];
             for (data, color, label) in series {
                 let pts: Vec<(f64, f64)> = keep.iter().filter_map(|&i| data.get(i).map(|&v| ((i + 1) as f64, v * f))).collect();
-                let pts = one_per_pixel(chart, pts);
-                if let Ok(a) = chart.draw_series(pts.into_iter().map(|p| Circle::new(p, 3, color.filled()))) {
-                    a.label(label).legend(move |(x, y)| Circle::new((x + 8, y), 4, color.filled()));
-                }
+                dots.series(chart, &one_per_pixel(chart, pts), 3, color.to_rgba());
+                dot_legend(chart, label, 4, color);
             }
         },
     );
@@ -290,12 +348,12 @@ pub fn standardized_residuals(title: &str, z: &[f64], threshold: f64) -> (String
         margin: 10,
         y_area: 50,
     };
-    let svg = chart(
+    let svg = chart_with_dots(
         title,
         frame,
         (0.0..n + 1.0, bottom..top),
         Some(SeriesLabelPosition::UpperRight),
-        |chart| {
+        |chart, dots| {
             mesh(chart, "pose", "standardised residual z", &int_tick, (10, 6));
             for (above, color, label) in [(false, BLUE, "below the threshold"), (true, RED, "flagged")] {
                 let pts: Vec<(f64, f64)> = drawn
@@ -304,10 +362,8 @@ pub fn standardized_residuals(title: &str, z: &[f64], threshold: f64) -> (String
                     .filter_map(|&i| z.get(i).map(|&v| ((i + 1) as f64, v)))
                     .filter(|p| p.1.is_finite() && (p.1 > threshold) == above)
                     .collect();
-                let pts = one_per_pixel(chart, pts);
-                if let Ok(a) = chart.draw_series(pts.into_iter().map(|p| Circle::new(p, 3, color.filled()))) {
-                    a.label(label).legend(move |(x, y)| Circle::new((x + 8, y), 4, color.filled()));
-                }
+                dots.series(chart, &one_per_pixel(chart, pts), 3, color.to_rgba());
+                dot_legend(chart, label, 4, color);
             }
             let dashes = (0..60).map(|i| {
                 let (a, b) = (n * i as f64 / 60.0, n * (i as f64 + 0.5) / 60.0);
@@ -465,21 +521,19 @@ pub fn normal_qq(title: &str, mut v: Vec<f64>) -> (String, Decimation) {
         margin: 12,
         y_area: 50,
     };
-    let svg = chart(
+    let svg = chart_with_dots(
         title,
         frame,
         (-lim..lim, -lim..lim),
         Some(SeriesLabelPosition::UpperLeft),
-        |chart| {
+        |chart, dots| {
             mesh(chart, "standard normal quantile", "whitened residual", &tick, (8, 8));
             if let Ok(a) = chart.draw_series(LineSeries::new([(-lim, -lim), (lim, lim)], RED.stroke_width(2))) {
                 a.label("y = x")
                     .legend(|(x, y)| PathElement::new([(x, y), (x + 16, y)], RED.stroke_width(2)));
             }
-            let pts = one_per_pixel(chart, pts);
-            if let Ok(a) = chart.draw_series(pts.into_iter().map(|p| Circle::new(p, 2, BLUE.filled()))) {
-                a.label("residuals").legend(|(x, y)| Circle::new((x + 8, y), 3, BLUE.filled()));
-            }
+            dots.series(chart, &one_per_pixel(chart, pts), 2, BLUE.to_rgba());
+            dot_legend(chart, "residuals", 3, BLUE);
         },
     );
     (svg, drawn)
@@ -500,12 +554,11 @@ pub fn scatter(title: &str, xdesc: &str, ydesc: &str, x: (f64, f64), y: (f64, f6
         margin: 10,
         y_area: 55,
     };
-    chart(title, frame, (x.0..x.1, y.0..y.1), None, |chart| {
+    chart_with_dots(title, frame, (x.0..x.1, y.0..y.1), None, |chart, dots| {
         mesh(chart, xdesc, ydesc, &tick, (6, 5));
         for se in series {
             // Lighter markers where they crowd, so that their density shows.
-            let c = se.color.mix(if se.points.len() > 300 { 0.55 } else { 0.85 });
-            chart.draw_series(se.points.iter().map(|&p| Circle::new(p, 2, c.filled()))).ok();
+            dots.series(chart, se.points, 2, se.color.mix(if se.points.len() > 300 { 0.55 } else { 0.85 }));
         }
     })
 }

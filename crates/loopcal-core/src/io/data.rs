@@ -396,9 +396,11 @@ impl<'a> RowSchema<'a> {
             self.block,
         );
         let at = |name: &str| Location::file(path).line(line).field(name);
+        // Cells trimmed (the parallel reader leaves that to here).
+        let rec = |c: usize| rec.get(c).map(str::trim);
         let cell = |c: usize, unit: ColumnUnit| -> Result<f64> {
             let name = &headers[c];
-            let s = rec.get(c).unwrap_or("");
+            let s = rec(c).unwrap_or("");
             if let ColumnUnit::Label(what) = unit {
                 return s
                     .parse::<usize>()
@@ -425,11 +427,11 @@ impl<'a> RowSchema<'a> {
             .map(|(&c, &t)| cell(c, ColumnUnit::Ratio).map(|v| v * units.joint(t)))
             .collect::<Result<Joints>>()?;
         let id = id_col
-            .and_then(|c| rec.get(c))
+            .and_then(rec)
             .map(Label::from)
             .unwrap_or_else(|| (row + 1).to_compact_string());
-        let target = target_col.and_then(|c| rec.get(c)).filter(|s| !s.is_empty()).map(Box::from);
-        let joint = match joint_col.and_then(|c| rec.get(c)).filter(|s| !s.is_empty()) {
+        let target = target_col.and_then(rec).filter(|s| !s.is_empty()).map(Box::from);
+        let joint = match joint_col.and_then(rec).filter(|s| !s.is_empty()) {
             None => None,
             Some(s) => match s.parse::<usize>() {
                 Ok(j) if (1..=q.len()).contains(&j) => u16::try_from(j - 1).ok(),
@@ -443,7 +445,7 @@ impl<'a> RowSchema<'a> {
         };
         let mut dirs = Directions::NONE;
         for &(j, c) in &self.dir_cols {
-            let s = rec.get(c).unwrap_or("");
+            let s = rec(c).unwrap_or("");
             match s.parse::<f64>() {
                 Ok(v) if v == 1.0 || v == -1.0 => dirs.set(j, v),
                 _ => {
@@ -523,10 +525,11 @@ impl<'a> RowSchema<'a> {
 
     /// The poses and row count of data rows `piece` (whole lines, the first at `line`).
     fn parse_piece(&self, piece: &str, line: usize) -> Result<(Vec<PoseRecord>, usize)> {
+        // Cells are trimmed as they are read (`push_poses`): the reader's own trimming
+        // copies every record.
         let mut rdr = csv::ReaderBuilder::new()
             .has_headers(false)
             .flexible(true)
-            .trim(csv::Trim::All)
             .from_reader(piece.as_bytes());
         let mut rec = csv::StringRecord::new();
         let mut poses = Vec::with_capacity(piece.len() / 64);
