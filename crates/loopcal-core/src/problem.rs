@@ -431,6 +431,15 @@ pub fn input_noise_weights(
         .collect()
 }
 
+/// Whether A = L L^T certainly has its smallest eigenvalue at least `limit`: it is at least
+/// 1 / tr(A^-1) = 1 / |L^-1|_F^2 (A^-1 = L^-T L^-1), a triangular inverse instead of the
+/// eigenvalues. At most n times pessimistic: `false` leaves the decision to them.
+fn smallest_eigenvalue_at_least(l: &DMatrix<f64>, limit: f64) -> bool {
+    let n = l.nrows();
+    l.solve_lower_triangular(&DMatrix::identity(n, n))
+        .is_some_and(|inverse| inverse.norm_squared() * limit <= 1.0)
+}
+
 /// Stacks a block of rows [a; b] under a triangular factor and re-triangularises:
 /// returns the n x n factor R of [r_acc; a] and the first n entries of Q^T [q_acc; b].
 fn stack_rows(acc: Option<(DMatrix<f64>, DVector<f64>)>, a: DMatrix<f64>, b: DVector<f64>) -> (DMatrix<f64>, DVector<f64>) {
@@ -656,11 +665,14 @@ impl CalibrationProblem<'_> {
             return None;
         }
         let scaled = DMatrix::from_fn(n, n, |i, j| gram[(i, j)] / (d[i] * d[j]));
-        // The smallest eigenvalue, not a Cholesky pivot: a pivot can be far larger.
-        if scaled.symmetric_eigenvalues().min() < NORMAL_PIVOT {
+        // A matrix that is not positive definite has no Cholesky factor (and its smallest
+        // eigenvalue is below the pivot limit).
+        let l = scaled.clone().cholesky()?.unpack();
+        // The smallest eigenvalue decides, not a Cholesky pivot (a pivot can be far larger);
+        // most problems are certified without it.
+        if !smallest_eigenvalue_at_least(&l, NORMAL_PIVOT) && scaled.symmetric_eigenvalues().min() < NORMAL_PIVOT {
             return None;
         }
-        let l = scaled.cholesky()?.unpack();
         let mut rf = l.transpose();
         for j in 0..n {
             rf.column_mut(j).scale_mut(d[j]);
@@ -759,5 +771,40 @@ impl LeastSquares for CalibrationProblem<'_> {
         let phi = self.full(x);
         let mut r = DVector::zeros(self.num_residuals());
         self.evaluate(&phi, &mut r, Some(j));
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+
+    /// The certificate never passes a matrix whose smallest eigenvalue is below the limit,
+    /// and passes those well above it: random 26 x 26 SPD matrices Q diag(l) Q^T with
+    /// eigenvalues spread over ten decades (seeded).
+    #[test]
+    fn smallest_eigenvalue_certificate_is_a_lower_bound() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        let n = 26;
+        let (mut passed, mut below) = (0, 0);
+        for trial in 0..300 {
+            let q = DMatrix::from_fn(n, n, |_, _| rng.random_range(-1.0..1.0)).qr().q();
+            let smallest = 10f64.powf(rng.random_range(-10.0..0.0));
+            let l = DVector::from_fn(n, |i, _| if i == 0 { smallest } else { rng.random_range(smallest..1.0) });
+            let a = &q * DMatrix::from_diagonal(&l) * q.transpose();
+            let a = (&a + a.transpose()) * 0.5;
+            let Some(chol) = a.clone().cholesky() else {
+                continue;
+            };
+            let lambda = a.symmetric_eigenvalues().min();
+            if smallest_eigenvalue_at_least(&chol.unpack(), NORMAL_PIVOT) {
+                assert!(lambda >= NORMAL_PIVOT, "trial {trial}: certified {lambda:e}");
+                passed += 1;
+            } else {
+                assert!(lambda < n as f64 * 10.0 * NORMAL_PIVOT, "trial {trial}: refused {lambda:e}");
+            }
+            below += usize::from(lambda < NORMAL_PIVOT);
+        }
+        assert!(below > 30 && passed > 100, "{below} below the limit, {passed} certified");
     }
 }
