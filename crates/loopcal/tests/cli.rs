@@ -5,55 +5,25 @@
 
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::Output;
 use std::sync::{Mutex, OnceLock};
 
 use serde_json::Value;
 use tempfile::TempDir;
 
+mod support;
+use support::{assert_success, describe, read, read_json, repo_file, run, s, stderr, stdout};
+
 // ---------------------------------------------------------------------------------------
 // Helpers
 // ---------------------------------------------------------------------------------------
 
-fn bin() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_loopcal"))
-}
-
-fn run(args: &[&str]) -> Output {
-    bin().args(args).output().expect("run loopcal")
-}
-
-fn stdout(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stdout).into_owned()
-}
-
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
-}
-
-fn describe(o: &Output) -> String {
-    format!(
-        "status {:?}\n--- stdout ---\n{}\n--- stderr ---\n{}",
-        o.status.code(),
-        stdout(o),
-        stderr(o)
-    )
-}
-
-fn repo_root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
-}
-
 fn puma_nominal() -> PathBuf {
-    repo_root().join("examples/puma560/nominal.toml")
+    repo_file("examples/puma560/nominal.toml")
 }
 
 fn pose_setup() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/ur5_pose.toml")
-}
-
-fn s(p: &Path) -> &str {
-    p.to_str().expect("utf-8 path")
 }
 
 /// Simulated campaigns shared by the tests: each (setup text, poses, seed) is simulated
@@ -115,22 +85,35 @@ fn puma_campaign(tmp: &TempDir) -> PathBuf {
     simulate(tmp, &puma_nominal(), 40, 11, "sim")
 }
 
+/// A simulated UR5 campaign of pose measurements.
+fn pose_campaign(tmp: &TempDir) -> PathBuf {
+    simulate(tmp, &pose_setup(), 30, 8, "sim")
+}
+
 fn calibrate(setup: &Path, out: &Path, extra: &[&str]) -> Output {
     let mut args = vec!["calibrate", s(setup), "--out", s(out)];
     args.extend_from_slice(extra);
     run(&args)
 }
 
-fn read(p: &Path) -> String {
-    std::fs::read_to_string(p).unwrap_or_else(|e| panic!("cannot read {}: {e}", p.display()))
+/// Simulates a campaign with `campaign`, lets `edit` change its file `name` (`setup.toml`,
+/// `calibration.csv`, …) and calibrates it: the run and the edited file's path.
+fn calibrate_edited(campaign: impl FnOnce(&TempDir) -> PathBuf, name: &str, edit: impl FnOnce(&Path)) -> (Output, PathBuf) {
+    let tmp = TempDir::new().unwrap();
+    let sim = campaign(&tmp);
+    let file = sim.join(name);
+    edit(&file);
+    let o = calibrate(&sim.join("setup.toml"), &tmp.path().join("out"), &[]);
+    (o, file)
+}
+
+/// The 1-based number of the first line of `file` that `is_it` picks.
+fn line_number(file: &Path, is_it: impl Fn(&str) -> bool) -> usize {
+    read(file).lines().position(is_it).expect("the line") + 1
 }
 
 fn write(p: &Path, text: &str) {
     std::fs::write(p, text).unwrap_or_else(|e| panic!("cannot write {}: {e}", p.display()))
-}
-
-fn read_json(p: &Path) -> Value {
-    serde_json::from_str(&read(p)).unwrap_or_else(|e| panic!("{} is not JSON: {e}", p.display()))
 }
 
 /// Replaces the `n`-th (1-based) occurrence of `from` in `text` by `to`.
@@ -288,7 +271,7 @@ fn happy_path_puma560_position() {
     let sim = simulate(&tmp, &puma_nominal(), 60, 3, "sim");
     let out = tmp.path().join("out");
     let o = calibrate(&sim.join("setup.toml"), &out, &[]);
-    assert_eq!(o.status.code(), Some(0), "{}", describe(&o));
+    assert_success(&o);
     assert!(!stdout(&o).trim().is_empty(), "a normal run prints a summary");
 
     let r = read_json(&out.join("result.json"));
@@ -315,7 +298,7 @@ fn happy_path_puma560_position() {
     assert!(cal.is_file());
     let out2 = tmp.path().join("out2");
     let o2 = calibrate(&cal, &out2, &[]);
-    assert_eq!(o2.status.code(), Some(0), "{}", describe(&o2));
+    assert_success(&o2);
     let r2 = read_json(&out2.join("result.json"));
     let after1 = num(&r, "/calibration/rms_after");
     let before2 = num(&r2, "/calibration/rms_before");
@@ -333,7 +316,7 @@ fn json_flag_prints_result_json() {
     let sim = puma_campaign(&tmp);
     let out = tmp.path().join("out");
     let o = calibrate(&sim.join("setup.toml"), &out, &["--json"]);
-    assert_eq!(o.status.code(), Some(0), "{}", describe(&o));
+    assert_success(&o);
     let printed: Value = serde_json::from_str(&stdout(&o)).unwrap_or_else(|e| panic!("stdout is not JSON ({e}): {}", describe(&o)));
     check_result_json(&printed, 40, 20);
     assert_eq!(
@@ -358,15 +341,15 @@ fn quiet_flag_prints_nothing() {
         "--out",
         s(&out),
     ]);
-    assert_eq!(o.status.code(), Some(0), "{}", describe(&o));
+    assert_success(&o);
     assert_eq!(stdout(&o), "", "simulate --quiet printed on stdout");
     let res = tmp.path().join("out");
     let o = calibrate(&out.join("setup.toml"), &res, &["--quiet"]);
-    assert_eq!(o.status.code(), Some(0), "{}", describe(&o));
+    assert_success(&o);
     assert_eq!(stdout(&o), "", "calibrate --quiet printed on stdout");
     assert!(res.join("result.json").is_file());
     let o = calibrate(&out.join("setup.toml"), &res, &["-q"]);
-    assert_eq!(o.status.code(), Some(0), "{}", describe(&o));
+    assert_success(&o);
     assert_eq!(stdout(&o), "", "calibrate -q printed on stdout");
 }
 
@@ -384,7 +367,7 @@ fn pose_campaign_reports_angle_errors() {
     }
     let out = tmp.path().join("out");
     let o = calibrate(&sim.join("setup.toml"), &out, &[]);
-    assert_eq!(o.status.code(), Some(0), "{}", describe(&o));
+    assert_success(&o);
     let r = read_json(&out.join("result.json"));
     check_result_json(&r, 40, 20);
     for key in ["calibration", "validation"] {
@@ -409,7 +392,7 @@ fn units_mm_deg_campaign() {
     let sim = simulate(&tmp, &setup, 40, 9, "sim");
     let out = tmp.path().join("out");
     let o = calibrate(&sim.join("setup.toml"), &out, &[]);
-    assert_eq!(o.status.code(), Some(0), "{}", describe(&o));
+    assert_success(&o);
     let r = read_json(&out.join("result.json"));
     check_result_json(&r, 40, 20);
     // Outputs are SI: a2 = -425 mm, alpha1 = 90 deg; the noise is 0.02 mm.
@@ -434,7 +417,7 @@ fn units_mm_deg_campaign() {
     assert!(read(&cal).contains("mm"), "calibrated.toml lost its [units]");
     let out2 = tmp.path().join("out2");
     let o = calibrate(&cal, &out2, &[]);
-    assert_eq!(o.status.code(), Some(0), "{}", describe(&o));
+    assert_success(&o);
     let r2 = read_json(&out2.join("result.json"));
     let (a, b) = (num(&r, "/calibration/rms_after"), num(&r2, "/calibration/rms_before"));
     assert!((a - b).abs() <= 1e-9 * a, "{a} vs {b}");
@@ -475,209 +458,161 @@ fn missing_validation_file() {
 
 #[test]
 fn toml_syntax_error_names_the_line() {
-    let tmp = TempDir::new().unwrap();
-    let sim = puma_campaign(&tmp);
-    let setup = sim.join("setup.toml");
-    let text = read(&setup);
-    let line = text.lines().position(|l| l.starts_with("sigma = ")).expect("sigma line") + 1;
-    edit_setup(&setup, |t| replace_once(t, "sigma = 0.00002", "sigma = 0.00002 0.1"));
-    let o = calibrate(&setup, &tmp.path().join("out"), &[]);
+    let mut line = 0;
+    let (o, setup) = calibrate_edited(puma_campaign, "setup.toml", |setup| {
+        line = line_number(setup, |l| l.starts_with("sigma = "));
+        edit_setup(setup, |t| replace_once(t, "sigma = 0.00002", "sigma = 0.00002 0.1"));
+    });
     assert_bad_input(&o, &setup, &[&format!("line {line}")]);
 }
 
 #[test]
 fn toml_unclosed_table_header_names_the_line() {
-    let tmp = TempDir::new().unwrap();
-    let sim = puma_campaign(&tmp);
-    let setup = sim.join("setup.toml");
-    let text = read(&setup);
-    let line = text.lines().position(|l| l == "[robot.tool]").expect("tool line") + 1;
-    edit_setup(&setup, |t| replace_once(t, "[robot.tool]", "[robot.tool"));
-    let o = calibrate(&setup, &tmp.path().join("out"), &[]);
+    let mut line = 0;
+    let (o, setup) = calibrate_edited(puma_campaign, "setup.toml", |setup| {
+        line = line_number(setup, |l| l == "[robot.tool]");
+        edit_setup(setup, |t| replace_once(t, "[robot.tool]", "[robot.tool"));
+    });
     assert_bad_input(&o, &setup, &[&format!("line {line}")]);
 }
 
 #[test]
 fn unknown_joint_type_names_the_field() {
-    let tmp = TempDir::new().unwrap();
-    let sim = puma_campaign(&tmp);
-    let setup = sim.join("setup.toml");
-    edit_setup(&setup, |t| replace_nth(t, "type = \"revolute\"", "type = \"spherical\"", 2));
-    let o = calibrate(&setup, &tmp.path().join("out"), &[]);
+    let (o, setup) = calibrate_edited(puma_campaign, "setup.toml", |setup| {
+        edit_setup(setup, |t| replace_nth(t, "type = \"revolute\"", "type = \"spherical\"", 2))
+    });
     assert_bad_input(&o, &setup, &["robot.joints[2].type", "spherical"]);
 }
 
 #[test]
 fn unknown_convention_names_the_field() {
-    let tmp = TempDir::new().unwrap();
-    let sim = puma_campaign(&tmp);
-    let setup = sim.join("setup.toml");
-    edit_setup(&setup, |t| replace_once(t, "convention = \"dh\"", "convention = \"craig\""));
-    let o = calibrate(&setup, &tmp.path().join("out"), &[]);
+    let (o, setup) = calibrate_edited(puma_campaign, "setup.toml", |setup| {
+        edit_setup(setup, |t| replace_once(t, "convention = \"dh\"", "convention = \"craig\""))
+    });
     assert_bad_input(&o, &setup, &["robot.convention", "craig"]);
 }
 
 #[test]
 fn unknown_measurement_kind_names_the_field() {
-    let tmp = TempDir::new().unwrap();
-    let sim = puma_campaign(&tmp);
-    let setup = sim.join("setup.toml");
-    edit_setup(&setup, |t| replace_once(t, "kind = \"position\"", "kind = \"sonar\""));
-    let o = calibrate(&setup, &tmp.path().join("out"), &[]);
+    let (o, setup) = calibrate_edited(puma_campaign, "setup.toml", |setup| {
+        edit_setup(setup, |t| replace_once(t, "kind = \"position\"", "kind = \"sonar\""))
+    });
     assert_bad_input(&o, &setup, &["measurement.kind", "sonar"]);
 }
 
 #[test]
 fn negative_sigma_names_the_field() {
-    let tmp = TempDir::new().unwrap();
-    let sim = puma_campaign(&tmp);
-    let setup = sim.join("setup.toml");
-    edit_setup(&setup, |t| replace_once(t, "sigma = 0.00002", "sigma = -0.00002"));
-    let o = calibrate(&setup, &tmp.path().join("out"), &[]);
+    let (o, setup) = calibrate_edited(puma_campaign, "setup.toml", |setup| {
+        edit_setup(setup, |t| replace_once(t, "sigma = 0.00002", "sigma = -0.00002"))
+    });
     assert_bad_input(&o, &setup, &["measurement.sigma"]);
 }
 
 #[test]
 fn csv_missing_measurement_column() {
-    let tmp = TempDir::new().unwrap();
-    let sim = puma_campaign(&tmp);
-    let csv = sim.join("calibration.csv");
-    drop_column(&csv, "z");
-    let o = calibrate(&sim.join("setup.toml"), &tmp.path().join("out"), &[]);
+    let (o, csv) = calibrate_edited(puma_campaign, "calibration.csv", |csv| drop_column(csv, "z"));
     assert_bad_input(&o, &csv, &["`z`", "line 1"]);
 }
 
 #[test]
 fn csv_non_numeric_cell() {
-    let tmp = TempDir::new().unwrap();
-    let sim = puma_campaign(&tmp);
-    let csv = sim.join("calibration.csv");
-    set_cell(&csv, 5, "q3", "abc");
-    let o = calibrate(&sim.join("setup.toml"), &tmp.path().join("out"), &[]);
+    let (o, csv) = calibrate_edited(puma_campaign, "calibration.csv", |csv| set_cell(csv, 5, "q3", "abc"));
     assert_bad_input(&o, &csv, &["line 6", "q3", "abc"]);
 }
 
 #[test]
 fn csv_nan_cell() {
-    let tmp = TempDir::new().unwrap();
-    let sim = puma_campaign(&tmp);
-    let csv = sim.join("calibration.csv");
-    set_cell(&csv, 7, "y", "NaN");
-    let o = calibrate(&sim.join("setup.toml"), &tmp.path().join("out"), &[]);
+    let (o, csv) = calibrate_edited(puma_campaign, "calibration.csv", |csv| set_cell(csv, 7, "y", "NaN"));
     assert_bad_input(&o, &csv, &["line 8", "`y`"]);
 }
 
 #[test]
 fn csv_inf_cell() {
-    let tmp = TempDir::new().unwrap();
-    let sim = puma_campaign(&tmp);
-    let csv = sim.join("calibration.csv");
-    set_cell(&csv, 2, "q1", "inf");
-    let o = calibrate(&sim.join("setup.toml"), &tmp.path().join("out"), &[]);
+    let (o, csv) = calibrate_edited(puma_campaign, "calibration.csv", |csv| set_cell(csv, 2, "q1", "inf"));
     assert_bad_input(&o, &csv, &["line 3", "q1"]);
 }
 
 #[test]
 fn csv_bad_cell_in_validation_file() {
-    let tmp = TempDir::new().unwrap();
-    let sim = puma_campaign(&tmp);
-    let csv = sim.join("validation.csv");
-    set_cell(&csv, 3, "x", "1.0.0");
-    let o = calibrate(&sim.join("setup.toml"), &tmp.path().join("out"), &[]);
+    let (o, csv) = calibrate_edited(puma_campaign, "validation.csv", |csv| set_cell(csv, 3, "x", "1.0.0"));
     assert_bad_input(&o, &csv, &["line 4", "`x`"]);
 }
 
 #[test]
 fn csv_extra_joint_column() {
-    let tmp = TempDir::new().unwrap();
-    let sim = puma_campaign(&tmp);
-    let csv = sim.join("calibration.csv");
-    let (mut header, mut rows) = split_csv(&read(&csv));
-    let at = col(&header, "q6") + 1;
-    header.insert(at, "q7".into());
-    for r in &mut rows {
-        r.insert(at, "0.1".into());
-    }
-    write(&csv, &join_csv(&header, &rows));
-    let o = calibrate(&sim.join("setup.toml"), &tmp.path().join("out"), &[]);
+    let (o, csv) = calibrate_edited(puma_campaign, "calibration.csv", |csv| {
+        let (mut header, mut rows) = split_csv(&read(csv));
+        let at = col(&header, "q6") + 1;
+        header.insert(at, "q7".into());
+        for r in &mut rows {
+            r.insert(at, "0.1".into());
+        }
+        write(csv, &join_csv(&header, &rows));
+    });
     assert_bad_input(&o, &csv, &["q7", "6 joints"]);
 }
 
 #[test]
 fn csv_missing_joint_column() {
-    let tmp = TempDir::new().unwrap();
-    let sim = puma_campaign(&tmp);
-    let csv = sim.join("calibration.csv");
-    drop_column(&csv, "q6");
-    let o = calibrate(&sim.join("setup.toml"), &tmp.path().join("out"), &[]);
+    let (o, csv) = calibrate_edited(puma_campaign, "calibration.csv", |csv| drop_column(csv, "q6"));
     assert_bad_input(&o, &csv, &["q6", "6 joints"]);
 }
 
 #[test]
 fn too_few_poses() {
-    let tmp = TempDir::new().unwrap();
-    let sim = puma_campaign(&tmp);
-    let csv = sim.join("calibration.csv");
-    let (header, rows) = split_csv(&read(&csv));
-    write(&csv, &join_csv(&header, &rows[..3]));
-    let o = calibrate(&sim.join("setup.toml"), &tmp.path().join("out"), &[]);
+    let (o, csv) = calibrate_edited(puma_campaign, "calibration.csv", |csv| {
+        let (header, rows) = split_csv(&read(csv));
+        write(csv, &join_csv(&header, &rows[..3]));
+    });
     assert_bad_input(&o, &csv, &["poses"]);
 }
 
 #[test]
 fn header_only_csv() {
-    let tmp = TempDir::new().unwrap();
-    let sim = puma_campaign(&tmp);
-    let csv = sim.join("calibration.csv");
-    let (header, _) = split_csv(&read(&csv));
-    write(&csv, &join_csv(&header, &[]));
-    let o = calibrate(&sim.join("setup.toml"), &tmp.path().join("out"), &[]);
+    let (o, csv) = calibrate_edited(puma_campaign, "calibration.csv", |csv| {
+        let (header, _) = split_csv(&read(csv));
+        write(csv, &join_csv(&header, &[]));
+    });
     assert_bad_input(&o, &csv, &[]);
 }
 
 #[test]
 fn pose_quaternion_far_from_unit_norm() {
-    let tmp = TempDir::new().unwrap();
-    let sim = simulate(&tmp, &pose_setup(), 30, 8, "sim");
-    let csv = sim.join("calibration.csv");
-    let (header, mut rows) = split_csv(&read(&csv));
     let row = 4;
-    for c in ["qw", "qx", "qy", "qz"] {
-        let k = col(&header, c);
-        let v: f64 = rows[row - 1][k].parse().unwrap();
-        rows[row - 1][k] = format!("{}", v * 1.2);
-    }
-    write(&csv, &join_csv(&header, &rows));
-    let o = calibrate(&sim.join("setup.toml"), &tmp.path().join("out"), &[]);
+    let (o, csv) = calibrate_edited(pose_campaign, "calibration.csv", |csv| {
+        let (header, mut rows) = split_csv(&read(csv));
+        for c in ["qw", "qx", "qy", "qz"] {
+            let k = col(&header, c);
+            let v: f64 = rows[row - 1][k].parse().unwrap();
+            rows[row - 1][k] = format!("{}", v * 1.2);
+        }
+        write(csv, &join_csv(&header, &rows));
+    });
     assert_bad_input(&o, &csv, &[&format!("line {}", row + 1), "norm"]);
 }
 
 #[test]
 fn pose_setup_without_sigma_angle() {
-    let tmp = TempDir::new().unwrap();
-    let sim = simulate(&tmp, &pose_setup(), 30, 8, "sim");
-    let setup = sim.join("setup.toml");
-    let text = read(&setup);
-    let line = text
-        .lines()
-        .find(|l| l.starts_with("sigma_angle"))
-        .expect("sigma_angle line")
-        .to_string();
-    edit_setup(&setup, |t| replace_once(t, &format!("{line}\n"), ""));
-    let o = calibrate(&setup, &tmp.path().join("out"), &[]);
+    let (o, setup) = calibrate_edited(pose_campaign, "setup.toml", |setup| {
+        let text = read(setup);
+        let line = text
+            .lines()
+            .find(|l| l.starts_with("sigma_angle"))
+            .expect("sigma_angle line")
+            .to_string();
+        edit_setup(setup, |t| replace_once(t, &format!("{line}\n"), ""));
+    });
     assert_bad_input(&o, &setup, &["measurement.sigma_angle"]);
 }
 
 #[test]
 fn explicit_list_with_unobservable_pair() {
-    let tmp = TempDir::new().unwrap();
-    let sim = puma_campaign(&tmp);
-    let setup = sim.join("setup.toml");
-    // Axes 2 and 3 of the PUMA are parallel: d2 and d3 move the tool along the same line.
-    edit_setup(&setup, |t| {
-        replace_once(t, "parameters = \"auto\"", "parameters = [\"a2\", \"d2\", \"d3\"]")
+    let (o, setup) = calibrate_edited(puma_campaign, "setup.toml", |setup| {
+        // Axes 2 and 3 of the PUMA are parallel: d2 and d3 move the tool along the same line.
+        edit_setup(setup, |t| {
+            replace_once(t, "parameters = \"auto\"", "parameters = [\"a2\", \"d2\", \"d3\"]")
+        });
     });
-    let o = calibrate(&setup, &tmp.path().join("out"), &[]);
     let line = assert_bad_input(&o, &setup, &["identify.parameters", "unobservable"]);
     assert!(
         line.contains("d2") || line.contains("d3"),
@@ -687,31 +622,25 @@ fn explicit_list_with_unobservable_pair() {
 
 #[test]
 fn explicit_list_with_unknown_parameter() {
-    let tmp = TempDir::new().unwrap();
-    let sim = puma_campaign(&tmp);
-    let setup = sim.join("setup.toml");
-    edit_setup(&setup, |t| {
-        replace_once(t, "parameters = \"auto\"", "parameters = [\"a2\", \"d9\"]")
+    let (o, setup) = calibrate_edited(puma_campaign, "setup.toml", |setup| {
+        edit_setup(setup, |t| replace_once(t, "parameters = \"auto\"", "parameters = [\"a2\", \"d9\"]"));
     });
-    let o = calibrate(&setup, &tmp.path().join("out"), &[]);
     assert_bad_input(&o, &setup, &["identify.parameters", "d9"]);
 }
 
 #[test]
 fn degenerate_data_for_unknown_base() {
-    let tmp = TempDir::new().unwrap();
-    let sim = puma_campaign(&tmp);
-    let csv = sim.join("calibration.csv");
-    let (header, mut rows) = split_csv(&read(&csv));
-    let first = rows[0].clone();
-    for r in rows.iter_mut() {
-        for j in 1..=6 {
-            let k = col(&header, &format!("q{j}"));
-            r[k] = first[k].clone();
+    let (o, csv) = calibrate_edited(puma_campaign, "calibration.csv", |csv| {
+        let (header, mut rows) = split_csv(&read(csv));
+        let first = rows[0].clone();
+        for r in rows.iter_mut() {
+            for j in 1..=6 {
+                let k = col(&header, &format!("q{j}"));
+                r[k] = first[k].clone();
+            }
         }
-    }
-    write(&csv, &join_csv(&header, &rows));
-    let o = calibrate(&sim.join("setup.toml"), &tmp.path().join("out"), &[]);
+        write(csv, &join_csv(&header, &rows));
+    });
     assert_bad_input(&o, &csv, &[]);
 }
 
@@ -726,43 +655,35 @@ fn simulate_zero_poses_is_bad_input() {
 
 #[test]
 fn nan_in_setup_names_the_field() {
-    let tmp = TempDir::new().unwrap();
-    let sim = puma_campaign(&tmp);
-    let setup = sim.join("setup.toml");
-    edit_setup(&setup, |t| replace_once(t, "a = 0.4318", "a = nan"));
-    let o = calibrate(&setup, &tmp.path().join("out"), &[]);
+    let (o, setup) = calibrate_edited(puma_campaign, "setup.toml", |setup| {
+        edit_setup(setup, |t| replace_once(t, "a = 0.4318", "a = nan"))
+    });
     assert_bad_input(&o, &setup, &["robot.joints[2].a"]);
 }
 
 #[test]
 fn negative_joint_sigma_names_the_field() {
-    let tmp = TempDir::new().unwrap();
-    let sim = puma_campaign(&tmp);
-    let setup = sim.join("setup.toml");
-    edit_setup(&setup, |t| replace_once(t, "joint_sigma = 0.0", "joint_sigma = -1.0e-5"));
-    let o = calibrate(&setup, &tmp.path().join("out"), &[]);
+    let (o, setup) = calibrate_edited(puma_campaign, "setup.toml", |setup| {
+        edit_setup(setup, |t| replace_once(t, "joint_sigma = 0.0", "joint_sigma = -1.0e-5"))
+    });
     assert_bad_input(&o, &setup, &["measurement.joint_sigma"]);
 }
 
 #[test]
 fn unknown_setup_key_names_the_line() {
-    let tmp = TempDir::new().unwrap();
-    let sim = puma_campaign(&tmp);
-    let setup = sim.join("setup.toml");
-    let text = read(&setup);
-    let line = text.lines().position(|l| l.starts_with("sigma = ")).expect("sigma line") + 1;
-    edit_setup(&setup, |t| replace_once(t, "sigma = 0.00002", "sigmaa = 0.00002"));
-    let o = calibrate(&setup, &tmp.path().join("out"), &[]);
+    let mut line = 0;
+    let (o, setup) = calibrate_edited(puma_campaign, "setup.toml", |setup| {
+        line = line_number(setup, |l| l.starts_with("sigma = "));
+        edit_setup(setup, |t| replace_once(t, "sigma = 0.00002", "sigmaa = 0.00002"));
+    });
     assert_bad_input(&o, &setup, &[&format!("line {line}"), "sigmaa"]);
 }
 
 #[test]
 fn missing_required_setup_field() {
-    let tmp = TempDir::new().unwrap();
-    let sim = puma_campaign(&tmp);
-    let setup = sim.join("setup.toml");
-    edit_setup(&setup, |t| replace_once(t, "sigma = 0.00002\n", ""));
-    let o = calibrate(&setup, &tmp.path().join("out"), &[]);
+    let (o, setup) = calibrate_edited(puma_campaign, "setup.toml", |setup| {
+        edit_setup(setup, |t| replace_once(t, "sigma = 0.00002\n", ""))
+    });
     assert_bad_input(&o, &setup, &["sigma"]);
 }
 
@@ -789,55 +710,41 @@ fn robot_without_joints() {
 
 #[test]
 fn csv_row_with_missing_cells() {
-    let tmp = TempDir::new().unwrap();
-    let sim = puma_campaign(&tmp);
-    let csv = sim.join("calibration.csv");
-    let (header, mut rows) = split_csv(&read(&csv));
-    rows[9].pop();
-    write(&csv, &join_csv(&header, &rows));
-    let o = calibrate(&sim.join("setup.toml"), &tmp.path().join("out"), &[]);
+    let (o, csv) = calibrate_edited(puma_campaign, "calibration.csv", |csv| {
+        let (header, mut rows) = split_csv(&read(csv));
+        rows[9].pop();
+        write(csv, &join_csv(&header, &rows));
+    });
     assert_bad_input(&o, &csv, &["line 11"]);
 }
 
 #[test]
 fn csv_empty_cell() {
-    let tmp = TempDir::new().unwrap();
-    let sim = puma_campaign(&tmp);
-    let csv = sim.join("calibration.csv");
-    set_cell(&csv, 12, "x", "");
-    let o = calibrate(&sim.join("setup.toml"), &tmp.path().join("out"), &[]);
+    let (o, csv) = calibrate_edited(puma_campaign, "calibration.csv", |csv| set_cell(csv, 12, "x", ""));
     assert_bad_input(&o, &csv, &["line 13", "`x`"]);
 }
 
 #[test]
 fn empty_csv_file() {
-    let tmp = TempDir::new().unwrap();
-    let sim = puma_campaign(&tmp);
-    let csv = sim.join("calibration.csv");
-    write(&csv, "");
-    let o = calibrate(&sim.join("setup.toml"), &tmp.path().join("out"), &[]);
+    let (o, csv) = calibrate_edited(puma_campaign, "calibration.csv", |csv| write(csv, ""));
     assert_bad_input(&o, &csv, &[]);
 }
 
 #[test]
 fn pose_csv_nan_quaternion() {
-    let tmp = TempDir::new().unwrap();
-    let sim = simulate(&tmp, &pose_setup(), 30, 8, "sim");
-    let csv = sim.join("calibration.csv");
-    set_cell(&csv, 6, "qz", "nan");
-    let o = calibrate(&sim.join("setup.toml"), &tmp.path().join("out"), &[]);
+    let (o, csv) = calibrate_edited(pose_campaign, "calibration.csv", |csv| {
+        set_cell(csv, 6, "qz", "nan");
+    });
     assert_bad_input(&o, &csv, &["line 7", "qz"]);
 }
 
 #[test]
 fn pose_csv_zero_quaternion() {
-    let tmp = TempDir::new().unwrap();
-    let sim = simulate(&tmp, &pose_setup(), 30, 8, "sim");
-    let csv = sim.join("calibration.csv");
-    for c in ["qw", "qx", "qy", "qz"] {
-        set_cell(&csv, 6, c, "0");
-    }
-    let o = calibrate(&sim.join("setup.toml"), &tmp.path().join("out"), &[]);
+    let (o, csv) = calibrate_edited(pose_campaign, "calibration.csv", |csv| {
+        for c in ["qw", "qx", "qy", "qz"] {
+            set_cell(csv, 6, c, "0");
+        }
+    });
     assert_bad_input(&o, &csv, &["line 7"]);
 }
 
@@ -848,7 +755,7 @@ fn too_few_poses_with_known_base() {
     let sim = puma_campaign(&tmp);
     let out = tmp.path().join("out");
     let o = calibrate(&sim.join("setup.toml"), &out, &[]);
-    assert_eq!(o.status.code(), Some(0), "{}", describe(&o));
+    assert_success(&o);
     let csv = sim.join("calibration.csv");
     let (header, rows) = split_csv(&read(&csv));
     write(&csv, &join_csv(&header, &rows[..3]));
@@ -882,7 +789,7 @@ fn unknown_csv_column_is_a_warning() {
     }
     write(&csv, &join_csv(&header, &rows));
     let o = calibrate(&sim.join("setup.toml"), &tmp.path().join("out"), &[]);
-    assert_eq!(o.status.code(), Some(0), "{}", describe(&o));
+    assert_success(&o);
     let err = stderr(&o);
     assert!(
         err.lines().any(|l| l.starts_with("warning:") && l.contains("temperature")),
@@ -897,7 +804,7 @@ fn columns_in_any_order() {
     let sim = puma_campaign(&tmp);
     let reference = tmp.path().join("ref");
     let o = calibrate(&sim.join("setup.toml"), &reference, &[]);
-    assert_eq!(o.status.code(), Some(0), "{}", describe(&o));
+    assert_success(&o);
     let csv = sim.join("calibration.csv");
     let (header, rows) = split_csv(&read(&csv));
     let order: Vec<usize> = (0..header.len()).rev().collect();
@@ -906,7 +813,7 @@ fn columns_in_any_order() {
     write(&csv, &join_csv(&pick(&header), &rows));
     let out = tmp.path().join("out");
     let o = calibrate(&sim.join("setup.toml"), &out, &[]);
-    assert_eq!(o.status.code(), Some(0), "{}", describe(&o));
+    assert_success(&o);
     let (a, b) = (read_json(&reference.join("result.json")), read_json(&out.join("result.json")));
     let (ra, rb) = (num(&a, "/calibration/rms_after"), num(&b, "/calibration/rms_after"));
     assert!((ra - rb).abs() <= 1e-9 * ra, "{ra} vs {rb}");
@@ -980,7 +887,7 @@ fn mixed_campaign_calibrates() {
     let sim = mixed_campaign(&tmp);
     let out = tmp.path().join("out");
     let o = calibrate(&sim.join("setup.toml"), &out, &[]);
-    assert_eq!(o.status.code(), Some(0), "{}", describe(&o));
+    assert_success(&o);
     let r = read_json(&out.join("result.json"));
     assert_eq!(r["kind"], "position+plane");
     assert_eq!(r["equations_per_pose"]["blocks"][1]["measured"], 1);
@@ -988,47 +895,34 @@ fn mixed_campaign_calibrates() {
 
 #[test]
 fn unknown_block_kind_names_the_field() {
-    let tmp = TempDir::new().unwrap();
-    let sim = mixed_campaign(&tmp);
-    let setup = sim.join("setup.toml");
-    edit_setup(&setup, |t| replace_once(t, "kind = \"plane\"", "kind = \"sphere\""));
-    let o = calibrate(&setup, &tmp.path().join("out"), &[]);
+    let (o, setup) = calibrate_edited(mixed_campaign, "setup.toml", |setup| {
+        edit_setup(setup, |t| replace_once(t, "kind = \"plane\"", "kind = \"sphere\""))
+    });
     assert_bad_input(&o, &setup, &["measurement.blocks[2].kind", "sphere"]);
 }
 
 #[test]
 fn mixed_row_in_no_block_names_the_line() {
-    let tmp = TempDir::new().unwrap();
-    let sim = mixed_campaign(&tmp);
-    let csv = sim.join("calibration.csv");
-    set_cell(&csv, 3, "block", "camera");
-    let o = calibrate(&sim.join("setup.toml"), &tmp.path().join("out"), &[]);
+    let (o, csv) = calibrate_edited(mixed_campaign, "calibration.csv", |csv| set_cell(csv, 3, "block", "camera"));
     assert_bad_input(&o, &csv, &["line 4", "`camera`", "no block"]);
 }
 
 #[test]
 fn mixed_campaign_without_block_column() {
-    let tmp = TempDir::new().unwrap();
-    let sim = mixed_campaign(&tmp);
-    let csv = sim.join("calibration.csv");
-    drop_column(&csv, "block");
-    let o = calibrate(&sim.join("setup.toml"), &tmp.path().join("out"), &[]);
+    let (o, csv) = calibrate_edited(mixed_campaign, "calibration.csv", |csv| drop_column(csv, "block"));
     assert_bad_input(&o, &csv, &["`block`"]);
 }
 
 #[test]
 fn block_data_lacking_its_columns() {
-    let tmp = TempDir::new().unwrap();
-    let sim = closed_campaign(&tmp, "distance", 30, "lvdt");
-    let csv = sim.join("calibration.csv");
-    drop_column(&csv, "distance");
-    let o = calibrate(&sim.join("setup.toml"), &tmp.path().join("out"), &[]);
-    assert_bad_input(&o, &csv, &["missing column `distance`"]);
-    let sim = closed_campaign(&tmp, "theodolite", 30, "theo");
-    let csv = sim.join("calibration.csv");
-    drop_column(&csv, "tilt");
-    let o = calibrate(&sim.join("setup.toml"), &tmp.path().join("out2"), &[]);
-    assert_bad_input(&o, &csv, &["missing column `tilt`"]);
+    for (kind, name, column) in [("distance", "lvdt", "distance"), ("theodolite", "theo", "tilt")] {
+        let (o, csv) = calibrate_edited(
+            |tmp| closed_campaign(tmp, kind, 30, name),
+            "calibration.csv",
+            |csv| drop_column(csv, column),
+        );
+        assert_bad_input(&o, &csv, &[&format!("missing column `{column}`")]);
+    }
 }
 
 #[test]
@@ -1046,11 +940,11 @@ fn constraint_with_too_few_poses_for_its_own_parameters() {
 
 #[test]
 fn unknown_guess_of_a_block_parameter() {
-    let tmp = TempDir::new().unwrap();
-    let sim = closed_campaign(&tmp, "point", 30, "point");
-    let setup = sim.join("setup.toml");
-    edit_setup(&setup, |t| t.replace("[measurement]\n", "[measurement]\npivot.x = 0.5\n"));
-    let o = calibrate(&setup, &tmp.path().join("out"), &[]);
+    let (o, setup) = calibrate_edited(
+        |tmp| closed_campaign(tmp, "point", 30, "point"),
+        "setup.toml",
+        |setup| edit_setup(setup, |t| t.replace("[measurement]\n", "[measurement]\npivot.x = 0.5\n")),
+    );
     assert_bad_input(&o, &setup, &["pivot.x", "not a parameter of a `point` measurement"]);
 }
 
@@ -1060,12 +954,12 @@ fn closed_loop_calibrated_toml_feeds_back_with_its_geometry() {
     let sim = closed_campaign(&tmp, "plane", 60, "plane");
     let out = tmp.path().join("out");
     let o = calibrate(&sim.join("setup.toml"), &out, &[]);
-    assert_eq!(o.status.code(), Some(0), "{}", describe(&o));
+    assert_success(&o);
     let cal = read(&out.join("calibrated.toml"));
     assert!(cal.contains("[measurement.plane0]"), "the plane's estimate is written back:\n{cal}");
     let out2 = tmp.path().join("out2");
     let o = calibrate(&out.join("calibrated.toml"), &out2, &[]);
-    assert_eq!(o.status.code(), Some(0), "{}", describe(&o));
+    assert_success(&o);
     let (a, b) = (read_json(&out.join("result.json")), read_json(&out2.join("result.json")));
     let after = num(&a, "/calibration/rms_after");
     assert!((num(&b, "/calibration/rms_before") - after).abs() < 1e-9 + 1e-6 * after);
@@ -1082,7 +976,7 @@ fn convert_dh_to_urdf_and_back() {
     let tmp = TempDir::new().unwrap();
     let urdf = tmp.path().join("puma.urdf");
     let o = run(&["convert", s(&puma_nominal()), "--out", s(&urdf)]);
-    assert_eq!(o.status.code(), Some(0), "{}", describe(&o));
+    assert_success(&o);
     assert!(read(&urdf).contains("<robot name=\"puma560\">"));
     let o = run(&[
         "convert",
@@ -1094,7 +988,7 @@ fn convert_dh_to_urdf_and_back() {
         "--convention",
         "mdh",
     ]);
-    assert_eq!(o.status.code(), Some(0), "{}", describe(&o));
+    assert_success(&o);
     let table = stdout(&o);
     assert!(
         table.contains("convention = \"mdh\"") && table.matches("[[robot.joints]]").count() == 6,
@@ -1107,18 +1001,16 @@ fn convert_dh_to_urdf_and_back() {
         &format!("{table}\n[measurement]\nkind = \"position\"\nsigma = 2.0e-5\ndata = \"none.csv\"\n"),
     );
     let o = run(&["simulate", s(&setup), "--poses", "20", "--out", s(&tmp.path().join("sim"))]);
-    assert_eq!(o.status.code(), Some(0), "{}", describe(&o));
+    assert_success(&o);
     let o = run(&["convert", s(&urdf)]);
     assert_bad_input(&o, Path::new("--base-link"), &["--base-link"]);
 }
 
 #[test]
 fn weighted_estimator_without_joint_noise_names_the_field() {
-    let tmp = TempDir::new().unwrap();
-    let sim = puma_campaign(&tmp);
-    let setup = sim.join("setup.toml");
-    edit_setup(&setup, |t| format!("{t}\n[method]\nestimator = \"weighted\"\n"));
-    let o = calibrate(&setup, &tmp.path().join("out"), &[]);
+    let (o, setup) = calibrate_edited(puma_campaign, "setup.toml", |setup| {
+        edit_setup(setup, |t| format!("{t}\n[method]\nestimator = \"weighted\"\n"))
+    });
     assert_bad_input(&o, &setup, &["method.estimator", "joint_sigma"]);
 }
 
@@ -1142,7 +1034,7 @@ fn one_sided_prior_is_accepted() {
     let setup = sim.join("setup.toml");
     edit_setup(&setup, |t| t.replace("[identify]\n", "[identify]\nprior_length = 0.002\n"));
     let o = calibrate(&setup, &tmp.path().join("out"), &[]);
-    assert_eq!(o.status.code(), Some(0), "{}", describe(&o));
+    assert_success(&o);
 }
 
 // ---- Planning and compensation ----
@@ -1163,7 +1055,7 @@ fn plan_writes_joint_targets_and_predicts() {
         "--json",
         "--how-many",
     ]);
-    assert_eq!(o.status.code(), Some(0), "{}", describe(&o));
+    assert_success(&o);
     let v: Value = serde_json::from_str(&stdout(&o)).unwrap_or_else(|e| panic!("plan --json is not JSON: {e}\n{}", describe(&o)));
     assert_eq!(v["poses"], 20);
     assert_eq!(v["criterion"], "d-optimal");
@@ -1185,7 +1077,7 @@ fn plan_writes_joint_targets_and_predicts() {
         "--out",
         s(&out),
     ]);
-    assert_eq!(o.status.code(), Some(0), "{}", describe(&o));
+    assert_success(&o);
     assert!(stdout(&o).contains("box points reached"), "{}", describe(&o));
     assert_eq!(split_csv(&read(&out)).1.len(), 15);
     // The plan's targets read back as candidates.
@@ -1199,7 +1091,7 @@ fn plan_writes_joint_targets_and_predicts() {
         "--out",
         s(&tmp.path().join("p2.csv")),
     ]);
-    assert_eq!(o.status.code(), Some(0), "{}", describe(&o));
+    assert_success(&o);
 }
 
 /// The instrument comparison: every instrument gets a row; two position trackers on the same
@@ -1223,7 +1115,7 @@ fn plan_compares_instruments() {
         "--monte-carlo",
         "4",
     ]);
-    assert_eq!(o.status.code(), Some(0), "{}", describe(&o));
+    assert_success(&o);
     let v: Value = serde_json::from_str(&stdout(&o)).unwrap();
     let rows = v["instruments"].as_array().unwrap();
     let names: Vec<&str> = rows.iter().map(|r| r["instrument"].as_str().unwrap()).collect();
@@ -1309,14 +1201,14 @@ fn compensated_commands_and_monte_carlo() {
     let sim = puma_campaign(&tmp);
     let res = tmp.path().join("res");
     let o = calibrate(&sim.join("setup.toml"), &res, &[]);
-    assert_eq!(o.status.code(), Some(0), "{}", describe(&o));
+    assert_success(&o);
     // Targets: the measured validation points, with their joint readings as seeds.
     let (header, rows) = split_csv(&read(&sim.join("validation.csv")));
     let targets = tmp.path().join("targets.csv");
     write(&targets, &join_csv(&header, &rows));
     let commands = tmp.path().join("commands.csv");
     let o = run(&["compensate", s(&res.join("calibrated.toml")), s(&targets), "--out", s(&commands)]);
-    assert_eq!(o.status.code(), Some(0), "{}", describe(&o));
+    assert_success(&o);
     let (h, c) = split_csv(&read(&commands));
     assert_eq!(h, ["id", "q1", "q2", "q3", "q4", "q5", "q6", "residual"]);
     assert_eq!(c.len(), rows.len());
@@ -1326,7 +1218,7 @@ fn compensated_commands_and_monte_carlo() {
     // Without an `id` column, the commands have none either (the exchange format's columns).
     drop_column(&targets, "id");
     let o = run(&["compensate", s(&res.join("calibrated.toml")), s(&targets), "--out", s(&commands)]);
-    assert_eq!(o.status.code(), Some(0), "{}", describe(&o));
+    assert_success(&o);
     assert_eq!(split_csv(&read(&commands)).0, ["q1", "q2", "q3", "q4", "q5", "q6", "residual"]);
     // A target file without z.
     drop_column(&targets, "z");
@@ -1334,7 +1226,7 @@ fn compensated_commands_and_monte_carlo() {
     assert_bad_input(&o, &targets, &["`z`"]);
     // Monte Carlo of the campaign.
     let o = run(&["simulate", s(&puma_nominal()), "--poses", "40", "--monte-carlo", "8", "--json"]);
-    assert_eq!(o.status.code(), Some(0), "{}", describe(&o));
+    assert_success(&o);
     let v: Value = serde_json::from_str(&stdout(&o)).unwrap();
     assert_eq!(v["runs"], 8);
     let (obs, pred) = (num(&v, "/position_rms/observed"), num(&v, "/position_rms/predicted"));
@@ -1357,7 +1249,7 @@ fn circle_point_analysis_end_to_end() {
     assert_eq!(header[1], "joint", "{header:?}");
     let res = tmp.path().join("res");
     let o = calibrate(&sim.join("setup.toml"), &res, &[]);
-    assert_eq!(o.status.code(), Some(0), "{}", describe(&o));
+    assert_success(&o);
     let r = read_json(&res.join("result.json"));
     assert_eq!(r["estimator"], "cpa");
     let axes = r["axes"].as_array().unwrap();
@@ -1412,7 +1304,7 @@ fn jacobian_measurement_end_to_end() {
     assert!(!header.iter().any(|h| h == "x"), "{header:?}");
     let res = tmp.path().join("res");
     let o = calibrate(&sim.join("setup.toml"), &res, &[]);
-    assert_eq!(o.status.code(), Some(0), "{}", describe(&o));
+    assert_success(&o);
     let r = read_json(&res.join("result.json"));
     assert_eq!(r["estimator"], "jacobian");
     let jac = r["jacobians"].as_array().unwrap();
@@ -1442,7 +1334,7 @@ fn screw_axis_study_end_to_end() {
     let tmp = TempDir::new().unwrap();
     let out = tmp.path().join("study");
     let o = run(&["study", "screw-axis", "--runs", "3", "--seed", "2", "--out", s(&out)]);
-    assert_eq!(o.status.code(), Some(0), "{}", describe(&o));
+    assert_success(&o);
     let text = stdout(&o);
     assert!(text.contains("| Sarcos-like 7-DOF | CPA |"), "{text}");
     assert!(read(&out.join("report.html")).contains("<svg"));
@@ -1495,7 +1387,7 @@ fn screw_axis_study_end_to_end() {
 #[test]
 fn simulated_urdf_setups_find_their_urdf() {
     let tmp = TempDir::new().unwrap();
-    let urdf = repo_root().join("crates/loopcal-core/tests/data/models/ur5_robot.urdf");
+    let urdf = repo_file("crates/loopcal-core/tests/data/models/ur5_robot.urdf");
     std::fs::copy(&urdf, tmp.path().join("ur5_robot.urdf")).unwrap();
     let setup = tmp.path().join("setup.toml");
     write(
@@ -1511,7 +1403,7 @@ fn simulated_urdf_setups_find_their_urdf() {
         read(&sim.join("setup.toml"))
     );
     let o = calibrate(&sim.join("setup.toml"), &tmp.path().join("res"), &[]);
-    assert_eq!(o.status.code(), Some(0), "{}", describe(&o));
+    assert_success(&o);
 }
 
 /// Data files that cannot be what loopcal reads (issue 12's findings): a column named
@@ -1591,12 +1483,7 @@ fn oversized_simulations_and_unknown_conventions_are_refused() {
         assert!(stderr(&o).contains(&format!("field `{field}`")), "{}", describe(&o));
     }
     assert!(!out.exists(), "nothing is written for a refused simulation");
-    let o = run(&[
-        "convert",
-        s(&repo_root().join("examples/puma560/setup.toml")),
-        "--convention",
-        "xyz",
-    ]);
+    let o = run(&["convert", s(&repo_file("examples/puma560/setup.toml")), "--convention", "xyz"]);
     assert_eq!(o.status.code(), Some(2), "{}", describe(&o));
     assert!(stderr(&o).contains("field `--convention`"), "{}", describe(&o));
 }
@@ -1605,13 +1492,13 @@ fn oversized_simulations_and_unknown_conventions_are_refused() {
 /// into the table) and writes round-off as 0, not as 9.9e-40.
 #[test]
 fn convert_keeps_limits_and_writes_no_round_off() {
-    let o = run(&["convert", s(&repo_root().join("examples/puma560/setup.toml"))]);
-    assert_eq!(o.status.code(), Some(0), "{}", describe(&o));
+    let o = run(&["convert", s(&repo_file("examples/puma560/setup.toml"))]);
+    assert_success(&o);
     let urdf = stdout(&o);
     assert!(urdf.contains("<limit lower=\"-0.7853981634\" upper=\"3.926990817\""), "{urdf}");
-    let ur5 = repo_root().join("crates/loopcal-core/tests/data/models/ur5_robot.urdf");
+    let ur5 = repo_file("crates/loopcal-core/tests/data/models/ur5_robot.urdf");
     let o = run(&["convert", s(&ur5), "--base-link", "base_link", "--tip-link", "tool0"]);
-    assert_eq!(o.status.code(), Some(0), "{}", describe(&o));
+    assert_success(&o);
     let table = stdout(&o);
     // The UR5 URDF: the elbow within ±pi, the others within ±2 pi.
     assert_eq!(table.matches("limits = [-6.28318530718, 6.28318530718]").count(), 5, "{table}");
@@ -1720,7 +1607,7 @@ fn batch_of_good_setups_succeeds_and_quiet_prints_nothing() {
     let dir = batch_folder(&tmp, &["one", "two"], &[]);
     let out = tmp.path().join("out");
     let o = run(&["--quiet", "calibrate", s(&dir), "--out", s(&out)]);
-    assert_eq!(o.status.code(), Some(0), "{}", describe(&o));
+    assert_success(&o);
     assert_eq!((stdout(&o).as_str(), stderr(&o).as_str()), ("", ""), "{}", describe(&o));
     let (_, rows) = summary_rows(&out);
     assert_eq!(rows.len(), 2);
@@ -1821,13 +1708,13 @@ fn no_progress_output_when_stderr_is_not_a_terminal() {
     let tmp = TempDir::new().unwrap();
     let sim = puma_campaign(&tmp);
     let o = calibrate(&sim.join("setup.toml"), &tmp.path().join("out"), &[]);
-    assert_eq!(o.status.code(), Some(0), "{}", describe(&o));
+    assert_success(&o);
     // A clean campaign: no warnings, so stderr must be empty (no bar, spinner or stage).
     assert_eq!(stderr(&o), "", "{}", describe(&o));
     assert!(!stdout(&o).contains('\r') && !stdout(&o).contains('\u{1b}'), "{}", describe(&o));
     let dir = batch_folder(&tmp, &["arm"], &[]);
     let o = calibrate(&dir, &tmp.path().join("batch"), &[]);
-    assert_eq!(o.status.code(), Some(0), "{}", describe(&o));
+    assert_success(&o);
     assert_eq!(stderr(&o), "", "{}", describe(&o));
     assert!(!stdout(&o).contains('\r') && !stdout(&o).contains('\u{1b}'), "{}", describe(&o));
 }

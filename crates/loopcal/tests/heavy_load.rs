@@ -3,21 +3,12 @@
 //! calibration and feedforward reduce the error).
 
 use std::path::Path;
-use std::process::{Command, Output};
 
 use serde_json::Value;
 use tempfile::TempDir;
 
-fn run(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_loopcal"))
-        .args(args)
-        .output()
-        .expect("run loopcal")
-}
-
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
-}
+mod support;
+use support::{run, stderr};
 
 fn rows(path: &Path) -> Vec<Vec<f64>> {
     std::fs::read_to_string(path)
@@ -133,96 +124,29 @@ fn bad_pattern_input_fails_with_one_clear_error() {
     let dir = TempDir::new().unwrap();
     let out = dir.path().join("p.csv");
     let o = out.to_str().unwrap();
-    fails(
-        &[
+    // Each size of the concentric pattern must be positive.
+    for (radius, dr, dtheta, size) in [
+        ("0.6", "0", "20", "--dr"),
+        ("0.6", "-0.05", "20", "--dr"),
+        ("0.6", "0.05", "0", "--dtheta"),
+        ("0.6", "0.05", "-20", "--dtheta"),
+        ("-0.6", "0.05", "20", "--radius"),
+        ("0", "0.05", "20", "--radius"),
+    ] {
+        let args = [
             "pattern",
             "concentric",
             "--radius",
-            "0.6",
+            radius,
             "--dr",
-            "0",
+            dr,
             "--dtheta",
-            "20",
+            dtheta,
             "--out",
             o,
-        ],
-        &["--dr", "positive"],
-    );
-    fails(
-        &[
-            "pattern",
-            "concentric",
-            "--radius",
-            "0.6",
-            "--dr",
-            "-0.05",
-            "--dtheta",
-            "20",
-            "--out",
-            o,
-        ],
-        &["--dr", "positive"],
-    );
-    fails(
-        &[
-            "pattern",
-            "concentric",
-            "--radius",
-            "0.6",
-            "--dr",
-            "0.05",
-            "--dtheta",
-            "0",
-            "--out",
-            o,
-        ],
-        &["--dtheta", "positive"],
-    );
-    fails(
-        &[
-            "pattern",
-            "concentric",
-            "--radius",
-            "0.6",
-            "--dr",
-            "0.05",
-            "--dtheta",
-            "-20",
-            "--out",
-            o,
-        ],
-        &["--dtheta", "positive"],
-    );
-    fails(
-        &[
-            "pattern",
-            "concentric",
-            "--radius",
-            "-0.6",
-            "--dr",
-            "0.05",
-            "--dtheta",
-            "20",
-            "--out",
-            o,
-        ],
-        &["--radius", "positive"],
-    );
-    fails(
-        &[
-            "pattern",
-            "concentric",
-            "--radius",
-            "0",
-            "--dr",
-            "0.05",
-            "--dtheta",
-            "20",
-            "--out",
-            o,
-        ],
-        &["--radius", "positive"],
-    );
+        ];
+        fails(&args, &[size, "positive"]);
+    }
     fails(
         &["pattern", "chessboard", "--radius", "0.6", "--step", "0", "--out", o],
         &["--step"],

@@ -9,7 +9,7 @@ use std::path::{Path, PathBuf};
 use tempfile::TempDir;
 
 mod support;
-use support::{describe, run, s};
+use support::{assert_success, describe, repo_file, run, s, simulate};
 
 /// A CSV file as its header and rows of cells.
 fn csv(path: &Path) -> (Vec<String>, Vec<Vec<String>>) {
@@ -27,7 +27,7 @@ fn cell(header: &[String], row: &[String], name: &str) -> f64 {
 /// A simulated PUMA tracker campaign (joint noise `joint_sigma`, rad) in `tmp/sim`
 /// calibrated by implicit-loop into `tmp/res`; returns (sim, res).
 fn calibrated(tmp: &TempDir, joint_sigma: f64, poses: usize) -> (PathBuf, PathBuf) {
-    let nominal = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../examples/puma560/nominal.toml");
+    let nominal = repo_file("examples/puma560/nominal.toml");
     let text = std::fs::read_to_string(nominal)
         .unwrap()
         .replace("joint_sigma = 0.0", &format!("joint_sigma = {joint_sigma:e}"))
@@ -35,20 +35,10 @@ fn calibrated(tmp: &TempDir, joint_sigma: f64, poses: usize) -> (PathBuf, PathBu
     let setup = tmp.path().join("nominal.toml");
     std::fs::write(&setup, text).unwrap();
     let sim = tmp.path().join("sim");
-    let o = run(&[
-        "simulate",
-        s(&setup),
-        "--poses",
-        &poses.to_string(),
-        "--seed",
-        "5",
-        "--out",
-        s(&sim),
-    ]);
-    assert_eq!(o.status.code(), Some(0), "{}", describe(&o));
+    simulate(&setup, &["--poses", &poses.to_string(), "--seed", "5"], &sim);
     let res = tmp.path().join("res");
     let o = run(&["calibrate", s(&sim.join("setup.toml")), "--out", s(&res)]);
-    assert_eq!(o.status.code(), Some(0), "{}", describe(&o));
+    assert_success(&o);
     assert!(String::from_utf8_lossy(&o.stdout).contains("corrections.csv"), "{}", describe(&o));
     (sim, res)
 }
@@ -157,7 +147,7 @@ fn a_pose_whose_readings_cannot_be_corrected_exits_2_naming_it() {
 #[test]
 fn a_plane_campaigns_corrections_keep_its_columns_and_labels() {
     let tmp = TempDir::new().unwrap();
-    let nominal = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../examples/puma560/nominal.toml");
+    let nominal = repo_file("examples/puma560/nominal.toml");
     let text = std::fs::read_to_string(nominal)
         .unwrap()
         .replace("kind = \"position\"", "kind = \"plane\"")
@@ -170,19 +160,7 @@ fn a_plane_campaigns_corrections_keep_its_columns_and_labels() {
     let setup = tmp.path().join("plane.toml");
     std::fs::write(&setup, text).unwrap();
     let sim = tmp.path().join("sim");
-    let o = run(&[
-        "simulate",
-        s(&setup),
-        "--poses",
-        "60",
-        "--planes",
-        "2",
-        "--seed",
-        "3",
-        "--out",
-        s(&sim),
-    ]);
-    assert_eq!(o.status.code(), Some(0), "{}", describe(&o));
+    simulate(&setup, &["--poses", "60", "--planes", "2", "--seed", "3"], &sim);
     let res = tmp.path().join("res");
     let o = run(&["calibrate", s(&sim.join("setup.toml")), "--out", s(&res)]);
     assert!(matches!(o.status.code(), Some(0) | Some(1)), "{}", describe(&o));

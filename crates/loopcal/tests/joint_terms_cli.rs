@@ -8,15 +8,14 @@ use serde_json::Value;
 use tempfile::TempDir;
 
 mod support;
-use support::{describe, run, s};
+use support::{describe, parameter, read_json, repo_file, run, s, simulate};
 
 const MASS: &str = "\n[[robot.masses]]\nlink = 2\nmass = 8.0\ncom = [-0.2, 0.0, 0.05]\n";
 
 /// The PUMA example's nominal setup with `extra` in `[identify]`, joint 3's `gear_ratio`
 /// and `tail`, written into `tmp`.
 fn setup(tmp: &TempDir, extra: &str, ratio3: &str, tail: &str) -> PathBuf {
-    let nominal = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../examples/puma560/nominal.toml");
-    let text = std::fs::read_to_string(&nominal)
+    let text = std::fs::read_to_string(repo_file("examples/puma560/nominal.toml"))
         .unwrap()
         .replace("parameters = \"auto\"", &format!("parameters = \"auto\"\nextra = [{extra}]"))
         .replace(
@@ -29,33 +28,40 @@ fn setup(tmp: &TempDir, extra: &str, ratio3: &str, tail: &str) -> PathBuf {
     path
 }
 
-#[test]
-fn planted_terms_are_reported_and_written_back() {
-    let tmp = TempDir::new().unwrap();
-    let nominal = setup(&tmp, "\"ecc3.s\", \"ecc3.c\", \"compliance2\"", "2.0", MASS);
+/// Simulates `nominal` (`poses`, `seed`) into `tmp/sim` and calibrates it into `tmp/res`
+/// (exit 0 or 1): the campaign folder, the results folder, truth.json and result.json.
+fn simulate_and_calibrate(tmp: &TempDir, nominal: &Path, poses: &str, seed: &str) -> (PathBuf, PathBuf, Value, Value) {
     let sim = tmp.path().join("sim");
-    let o = run(&["simulate", s(&nominal), "--poses", "80", "--seed", "3", "--out", s(&sim)]);
-    assert_eq!(o.status.code(), Some(0), "{}", describe(&o));
-    let truth: Value = serde_json::from_str(&std::fs::read_to_string(sim.join("truth.json")).unwrap()).unwrap();
+    simulate(nominal, &["--poses", poses, "--seed", seed], &sim);
+    let truth = read_json(&sim.join("truth.json"));
     let out = tmp.path().join("res");
     let o = run(&["calibrate", s(&sim.join("setup.toml")), "--out", s(&out)]);
     assert!(matches!(o.status.code(), Some(0) | Some(1)), "{}", describe(&o));
-    let r: Value = serde_json::from_str(&std::fs::read_to_string(out.join("result.json")).unwrap()).unwrap();
-    for name in ["ecc3.s", "ecc3.c", "compliance2"] {
-        let p = r["parameters"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .find(|p| p["name"] == name)
-            .unwrap_or_else(|| panic!("{name} in result.json"));
+    let result = read_json(&out.join("result.json"));
+    (sim, out, truth, result)
+}
+
+/// Asserts each term of `names` has a positive std and is estimated within four of them
+/// of its value in `truth`, which `planted` accepts (the simulation did plant it).
+fn assert_recovered(result: &Value, truth: &Value, names: &[&str], planted: impl Fn(f64) -> bool) {
+    for name in names {
+        let p = parameter(result, name);
         let (est, std, t) = (
             p["estimate"].as_f64().unwrap(),
             p["std"].as_f64().unwrap(),
             truth[name].as_f64().unwrap(),
         );
         eprintln!("{name}: truth {t:.4e}, estimate {est:.4e}, std {std:.2e}");
-        assert!(t != 0.0 && std > 0.0 && (est - t).abs() < 4.0 * std, "{name}: {p}");
+        assert!(planted(t) && std > 0.0 && (est - t).abs() < 4.0 * std, "{name}: {p}");
     }
+}
+
+#[test]
+fn planted_terms_are_reported_and_written_back() {
+    let tmp = TempDir::new().unwrap();
+    let nominal = setup(&tmp, "\"ecc3.s\", \"ecc3.c\", \"compliance2\"", "2.0", MASS);
+    let (_, out, truth, r) = simulate_and_calibrate(&tmp, &nominal, "80", "3");
+    assert_recovered(&r, &truth, &["ecc3.s", "ecc3.c", "compliance2"], |t| t != 0.0);
     let calibrated = std::fs::read_to_string(out.join("calibrated.toml")).unwrap();
     assert!(calibrated.contains("ecc =") && calibrated.contains("compliance =") && calibrated.contains("gear_ratio"));
     let again = tmp.path().join("again");
@@ -88,9 +94,7 @@ fn bad_terms_exit_2_naming_the_field() {
 fn planted_backlash_is_read_from_the_dir_columns() {
     let tmp = TempDir::new().unwrap();
     let nominal = setup(&tmp, "\"backlash2\", \"backlash3\"", "1.0", "");
-    let sim = tmp.path().join("sim");
-    let o = run(&["simulate", s(&nominal), "--poses", "60", "--seed", "4", "--out", s(&sim)]);
-    assert_eq!(o.status.code(), Some(0), "{}", describe(&o));
+    let (sim, out, truth, r) = simulate_and_calibrate(&tmp, &nominal, "60", "4");
     let csv = std::fs::read_to_string(sim.join("calibration.csv")).unwrap();
     let header: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
     let (c2, c3) = (
@@ -104,26 +108,7 @@ fn planted_backlash_is_read_from_the_dir_columns() {
         .flat_map(|l| [l.split(',').nth(c2).unwrap(), l.split(',').nth(c3).unwrap()])
         .collect();
     assert!(cells.iter().all(|c| *c == "1" || *c == "-1") && cells.contains(&"1") && cells.contains(&"-1"));
-    let truth: Value = serde_json::from_str(&std::fs::read_to_string(sim.join("truth.json")).unwrap()).unwrap();
-    let out = tmp.path().join("res");
-    let o = run(&["calibrate", s(&sim.join("setup.toml")), "--out", s(&out)]);
-    assert!(matches!(o.status.code(), Some(0) | Some(1)), "{}", describe(&o));
-    let r: Value = serde_json::from_str(&std::fs::read_to_string(out.join("result.json")).unwrap()).unwrap();
-    for name in ["backlash2", "backlash3"] {
-        let p = r["parameters"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .find(|p| p["name"] == name)
-            .unwrap_or_else(|| panic!("{name} in result.json"));
-        let (est, std, t) = (
-            p["estimate"].as_f64().unwrap(),
-            p["std"].as_f64().unwrap(),
-            truth[name].as_f64().unwrap(),
-        );
-        eprintln!("{name}: truth {t:.4e}, estimate {est:.4e}, std {std:.2e}");
-        assert!(t > 0.0 && std > 0.0 && (est - t).abs() < 4.0 * std, "{name}: {p}");
-    }
+    assert_recovered(&r, &truth, &["backlash2", "backlash3"], |t| t > 0.0);
     let calibrated = std::fs::read_to_string(out.join("calibrated.toml")).unwrap();
     assert!(calibrated.contains("backlash ="), "{calibrated}");
 }
@@ -135,8 +120,7 @@ fn bad_directions_exit_2_naming_file_line_and_column() {
     let tmp = TempDir::new().unwrap();
     let nominal = setup(&tmp, "\"backlash2\"", "1.0", "");
     let sim = tmp.path().join("sim");
-    let o = run(&["simulate", s(&nominal), "--poses", "30", "--seed", "4", "--out", s(&sim)]);
-    assert_eq!(o.status.code(), Some(0), "{}", describe(&o));
+    simulate(&nominal, &["--poses", "30", "--seed", "4"], &sim);
     let csv = std::fs::read_to_string(sim.join("calibration.csv")).unwrap();
     let header: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
     let c = header.iter().position(|h| *h == "dir2").unwrap();
@@ -209,27 +193,13 @@ fn urdf_terms_through_the_command_line() {
     };
     let nominal = tmp.path().join("nominal.toml");
     std::fs::write(&nominal, text("\"elbow_joint.backlash\", \"shoulder_lift_joint.compliance\"")).unwrap();
-    let sim = tmp.path().join("sim");
-    let o = run(&["simulate", s(&nominal), "--poses", "80", "--seed", "5", "--out", s(&sim)]);
-    assert_eq!(o.status.code(), Some(0), "{}", describe(&o));
+    let (sim, out, truth, r) = simulate_and_calibrate(&tmp, &nominal, "80", "5");
     let csv = std::fs::read_to_string(sim.join("calibration.csv")).unwrap();
     let header = csv.lines().next().unwrap().to_string();
     assert!(header.split(',').any(|h| h == "dir.elbow_joint"), "{header}");
-    let truth: Value = serde_json::from_str(&std::fs::read_to_string(sim.join("truth.json")).unwrap()).unwrap();
-    let out = tmp.path().join("res");
-    let o = run(&["calibrate", s(&sim.join("setup.toml")), "--out", s(&out)]);
-    assert!(matches!(o.status.code(), Some(0) | Some(1)), "{}", describe(&o));
-    let r: Value = serde_json::from_str(&std::fs::read_to_string(out.join("result.json")).unwrap()).unwrap();
-    for name in ["elbow_joint.backlash", "shoulder_lift_joint.compliance"] {
-        let p = r["parameters"].as_array().unwrap().iter().find(|p| p["name"] == name).unwrap();
-        let (est, std, t) = (
-            p["estimate"].as_f64().unwrap(),
-            p["std"].as_f64().unwrap(),
-            truth[name].as_f64().unwrap(),
-        );
-        eprintln!("{name}: truth {t:.4e}, estimate {est:.4e}, std {std:.2e}");
-        assert!(t != 0.0 && std > 0.0 && (est - t).abs() < 4.0 * std, "{name}: {p}");
-    }
+    assert_recovered(&r, &truth, &["elbow_joint.backlash", "shoulder_lift_joint.compliance"], |t| {
+        t != 0.0
+    });
     let calibrated = std::fs::read_to_string(out.join("calibrated.toml")).unwrap();
     assert!(calibrated.contains("[robot.joint_terms.elbow_joint]"), "{calibrated}");
     assert!(out.join("calibrated.urdf").exists());

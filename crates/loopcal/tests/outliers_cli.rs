@@ -2,49 +2,17 @@
 //! the `outliers` of result.json, the report's section, and the bad inputs of each.
 
 use std::path::{Path, PathBuf};
-use std::process::Output;
 
-use serde_json::Value;
 use tempfile::TempDir;
 
 mod support;
-use support::run;
-
-fn describe(o: &Output) -> String {
-    format!(
-        "status {:?}\nstdout:\n{}\nstderr:\n{}",
-        o.status.code(),
-        String::from_utf8_lossy(&o.stdout),
-        String::from_utf8_lossy(&o.stderr)
-    )
-}
-
-fn puma_nominal() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../examples/puma560/nominal.toml")
-}
-
-fn json(p: &Path) -> Value {
-    serde_json::from_str(&std::fs::read_to_string(p).expect("file")).expect("json")
-}
+use support::{assert_success, describe, read_json as json, repo_file, run, simulate};
 
 /// A 120-pose PUMA campaign with 5 % outliers of 3 mm, in `tmp/sim`.
 fn campaign(tmp: &TempDir) -> PathBuf {
     let out = tmp.path().join("sim");
-    let o = run(&[
-        "simulate",
-        puma_nominal().to_str().unwrap(),
-        "--poses",
-        "120",
-        "--seed",
-        "4",
-        "--outliers",
-        "0.05",
-        "--outlier-size",
-        "0.003",
-        "--out",
-        out.to_str().unwrap(),
-    ]);
-    assert_eq!(o.status.code(), Some(0), "{}", describe(&o));
+    let args = ["--poses", "120", "--seed", "4", "--outliers", "0.05", "--outlier-size", "0.003"];
+    simulate(&repo_file("examples/puma560/nominal.toml"), &args, &out);
     out
 }
 
@@ -69,7 +37,7 @@ fn planted_outliers_are_flagged_and_refit_away() {
     let setup = with_method(&sim.join("setup.toml"), "loss = \"huber\"\nrefit = true");
     let out = tmp.path().join("cal");
     let o = run(&["calibrate", setup.to_str().unwrap(), "--out", out.to_str().unwrap()]);
-    assert_eq!(o.status.code(), Some(0), "{}", describe(&o));
+    assert_success(&o);
     let stderr = String::from_utf8_lossy(&o.stderr);
     assert!(stderr.contains("6 pose(s) look like outliers"), "{stderr}");
     let r = json(&out.join("result.json"));
@@ -110,7 +78,7 @@ fn plain_least_squares_flags_and_suggests_a_robust_loss() {
         "--out",
         out.to_str().unwrap(),
     ]);
-    assert_eq!(o.status.code(), Some(0), "{}", describe(&o));
+    assert_success(&o);
     let stderr = String::from_utf8_lossy(&o.stderr);
     assert!(stderr.contains("consider `[method] loss = \"huber\"`"), "{stderr}");
     assert_eq!(json(&out.join("result.json"))["outliers"].as_array().unwrap().len(), 6);
@@ -138,7 +106,11 @@ fn bad_loss_settings_exit_2_naming_the_field() {
         assert!(stderr.contains(field) && stderr.lines().count() == 1, "{method}: {stderr}");
     }
     for (flag, value) in [("--outliers", "1.5"), ("--outlier-size", "-3")] {
-        let mut args: Vec<String> = vec!["simulate".into(), puma_nominal().to_str().unwrap().to_string(), "--out".into()];
+        let mut args: Vec<String> = vec![
+            "simulate".into(),
+            repo_file("examples/puma560/nominal.toml").to_str().unwrap().to_string(),
+            "--out".into(),
+        ];
         args.push(tmp.path().join("s2").to_str().unwrap().to_string());
         args.push("--outliers".into());
         args.push(if flag == "--outliers" { value.into() } else { "0.1".into() });

@@ -10,39 +10,16 @@ use serde_json::Value;
 use tempfile::TempDir;
 
 mod support;
-use support::run;
-
-fn describe(o: &Output) -> String {
-    format!(
-        "status {:?}\nstdout:\n{}\nstderr:\n{}",
-        o.status.code(),
-        String::from_utf8_lossy(&o.stdout),
-        String::from_utf8_lossy(&o.stderr)
-    )
-}
+use support::{assert_success, describe, read_json as json, repo_file, run, simulate};
 
 fn nominal() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../examples/planar3/nominal.toml")
-}
-
-fn json(p: &Path) -> Value {
-    serde_json::from_str(&std::fs::read_to_string(p).expect("file")).expect("json")
+    repo_file("examples/planar3/nominal.toml")
 }
 
 /// A simulated 150-pose planar campaign in `tmp/sim`.
 fn campaign(tmp: &TempDir) -> PathBuf {
     let out = tmp.path().join("sim");
-    let o = run(&[
-        "simulate",
-        nominal().to_str().unwrap(),
-        "--poses",
-        "150",
-        "--seed",
-        "3",
-        "--out",
-        out.to_str().unwrap(),
-    ]);
-    assert_eq!(o.status.code(), Some(0), "{}", describe(&o));
+    simulate(&nominal(), &["--poses", "150", "--seed", "3"], &out);
     out
 }
 
@@ -64,7 +41,7 @@ fn simulate_calibrate_and_reload() {
     let sim = campaign(&tmp);
     let out = tmp.path().join("res");
     let o = calibrate(&sim.join("setup.toml"), &out);
-    assert_eq!(o.status.code(), Some(0), "{}", describe(&o));
+    assert_success(&o);
     let r = json(&out.join("result.json"));
     let truth = json(&sim.join("truth.json"));
     for name in ["dl1", "dl2", "dl3", "dth1", "dth2", "dth3"] {
@@ -84,7 +61,7 @@ fn simulate_calibrate_and_reload() {
     assert!(text.contains("offsets") && text.contains("planar3"), "{text}");
     let again = tmp.path().join("again");
     let o = calibrate(&out.join("calibrated.toml"), &again);
-    assert_eq!(o.status.code(), Some(0), "{}", describe(&o));
+    assert_success(&o);
     let r2 = json(&again.join("result.json"));
     let before = r2["calibration"]["rms_before"].as_f64().unwrap();
     let after = r["calibration"]["rms_after"].as_f64().unwrap();
@@ -106,7 +83,7 @@ fn aco_writes_its_history() {
     .unwrap();
     let out = tmp.path().join("aco");
     let o = calibrate(&setup, &out);
-    assert_eq!(o.status.code(), Some(0), "{}", describe(&o));
+    assert_success(&o);
     let r = json(&out.join("result.json"));
     let h: Vec<f64> = r["history"].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect();
     assert_eq!(h.len(), 40);
@@ -132,7 +109,7 @@ fn compensate_by_closed_form_inverse() {
         out.to_str().unwrap(),
         "-q",
     ]);
-    assert_eq!(o.status.code(), Some(0), "{}", describe(&o));
+    assert_success(&o);
     let text = std::fs::read_to_string(&out).unwrap();
     for line in text.lines().skip(1) {
         let residual: f64 = line.rsplit(',').next().unwrap().parse().unwrap();

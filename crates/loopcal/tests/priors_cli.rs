@@ -2,20 +2,22 @@
 //! objective): a simulated PUMA 560 campaign calibrated with priors writes them, with how
 //! far each estimate moved, to result.json and the report; a bad prior exits 2.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 use serde_json::Value;
 use tempfile::TempDir;
 
 mod support;
-use support::{describe, run, s};
+use support::{describe, repo_file, run, s, simulate};
 
 /// A simulated PUMA campaign in `tmp/sim`, its setup with `priors` appended.
 fn campaign(tmp: &TempDir, priors: &str) -> PathBuf {
-    let nominal = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../examples/puma560/nominal.toml");
     let out = tmp.path().join("sim");
-    let o = run(&["simulate", s(&nominal), "--poses", "40", "--seed", "12", "--out", s(&out)]);
-    assert_eq!(o.status.code(), Some(0), "{}", describe(&o));
+    simulate(
+        &repo_file("examples/puma560/nominal.toml"),
+        &["--poses", "40", "--seed", "12"],
+        &out,
+    );
     let setup = out.join("setup.toml");
     let text = std::fs::read_to_string(&setup).unwrap() + "\n" + priors;
     std::fs::write(&setup, text).unwrap();

@@ -10,16 +10,18 @@ use serde_json::Value;
 use tempfile::TempDir;
 
 mod support;
-use support::{describe, run, s};
+use support::{describe, read_json, repo_file, run, s, simulate};
 
 /// A simulated PUMA campaign in `tmp/sim` (20 um noise), its `[identify]` section given by
 /// `identify` and its stated sigma by `sigma`.
 fn campaign(tmp: &TempDir, identify: &str, sigma: &str) -> PathBuf {
-    let nominal = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../examples/puma560/nominal.toml");
     let out = tmp.path().join("sim");
     if !out.join("setup.toml").is_file() {
-        let o = run(&["simulate", s(&nominal), "--poses", "40", "--seed", "12", "--out", s(&out)]);
-        assert_eq!(o.status.code(), Some(0), "{}", describe(&o));
+        simulate(
+            &repo_file("examples/puma560/nominal.toml"),
+            &["--poses", "40", "--seed", "12"],
+            &out,
+        );
     }
     let text = std::fs::read_to_string(out.join("setup.toml"))
         .unwrap()
@@ -33,7 +35,7 @@ fn campaign(tmp: &TempDir, identify: &str, sigma: &str) -> PathBuf {
 fn calibrate(setup: &Path, out: &Path) -> Value {
     let o = run(&["calibrate", s(setup), "--out", s(out)]);
     assert!(matches!(o.status.code(), Some(0) | Some(1)), "{}", describe(&o));
-    serde_json::from_str(&std::fs::read_to_string(out.join("result.json")).unwrap()).unwrap()
+    read_json(&out.join("result.json"))
 }
 
 fn identified(r: &Value) -> Vec<String> {
