@@ -7,7 +7,7 @@
 
 mod support;
 
-use loopcal_core::calibrate::{Outcome, Selection};
+use loopcal_core::calibrate::Outcome;
 use loopcal_core::campaign::PoseRecord;
 use loopcal_core::io::setup::{self, Setup};
 use loopcal_core::sim::{simulate, SimOptions};
@@ -70,92 +70,36 @@ fn with_noise_free_joints_the_tied_method_is_ordinary_least_squares() {
     assert!(dstd < 1e-6, "standard errors differ by {dstd:.2e} relative");
 }
 
-/// One treatment's Monte Carlo: the z-scores (estimate - truth) / reported (a priori) std
-/// of every identified parameter over the runs.
-#[derive(Default)]
-struct Scatter {
-    z: Vec<f64>,
-    /// Seconds spent in the fits.
-    seconds: f64,
-}
-
-/// `runs` seeded three-marker campaigns (60 rows, joint noise 0.3 mrad, 15 times the
-/// tracker's 20 um at the reach), each fitted tied and untied with the a priori
-/// covariance, the same parameters every run: (tied, untied) z-scores. Also checks every
-/// tied run's corrected rows: one joint vector per row, the loops closed.
-fn monte_carlo(runs: usize) -> (Scatter, Scatter) {
-    let s = with_estimator(&puma_three_markers(3e-4, "[method]\ncovariance = \"a-priori\"\n"), "implicit-loop");
-    let opts = |seed| SimOptions {
-        poses: 60,
-        seed,
-        ..Default::default()
-    };
-    let probe = fit(&s, &simulate(&s.spec, &opts(1)).calibration);
-    let free: Vec<String> = probe.free.iter().map(|&k| probe.layout.params[k].name.clone()).collect();
-    let mut s = s;
-    s.spec.options.selection = Selection::List(free.clone());
-    let (mut tied, mut old) = (Scatter::default(), Scatter::default());
-    for seed in 9000..9000 + runs as u64 {
-        let sim = simulate(
-            &s.spec,
-            &SimOptions {
-                perturb_only: Some(free.clone()),
-                ..opts(seed)
-            },
+/// Every tied run's corrected rows: one joint vector per row, the loops closed.
+fn check_corrected_rows(t: &Outcome, seed: u64) {
+    let corrected = t.solve.corrected.as_ref().expect("corrections");
+    for row in corrected.chunks(3) {
+        assert!(
+            row.iter().all(|p| p.q == row[0].q && p.id == row[0].id),
+            "seed {seed}: a row's markers disagree in their joints"
         );
-        let clock = std::time::Instant::now();
-        let t = fit(&s, &sim.calibration);
-        tied.seconds += clock.elapsed().as_secs_f64();
-        let clock = std::time::Instant::now();
-        let u = fit(&s, &untied(&sim.calibration));
-        old.seconds += clock.elapsed().as_secs_f64();
-        for (o, m) in [(&t, &mut tied), (&u, &mut old)] {
-            assert!(o.solve.converged, "seed {seed}: {}", o.solve.termination);
-            assert_eq!(o.free.len(), free.len(), "seed {seed}");
-            m.z.extend(o.free.iter().map(|&k| (o.estimate[k] - sim.truth[k]) / o.std[k]));
-        }
-        let corrected = t.solve.corrected.as_ref().expect("corrections");
-        for row in corrected.chunks(3) {
-            assert!(
-                row.iter().all(|p| p.q == row[0].q && p.id == row[0].id),
-                "seed {seed}: a row's markers disagree in their joints"
-            );
-        }
-        let worst = t
-            .loops
-            .pose_errors(&*t.model, &t.estimate, corrected)
-            .iter()
-            .map(|e| e.position)
-            .fold(0.0, f64::max);
-        assert!(worst < 1e-9, "seed {seed}: the corrected readings leave {worst} m");
     }
-    (tied, old)
+    let worst = t
+        .loops
+        .pose_errors(&*t.model, &t.estimate, corrected)
+        .iter()
+        .map(|e| e.position)
+        .fold(0.0, f64::max);
+    assert!(worst < 1e-9, "seed {seed}: the corrected readings leave {worst} m");
 }
 
-/// The tied estimator's a priori standard errors match its Monte Carlo scatter (z-score RMS
-/// within [0.7, 1.4] over 30 runs of about 30 parameters); the untied treatment, which
-/// counts the one joint reading once per marker (three markers a few cm apart see nearly
-/// the same joint error: up to sqrt(3) too much information where the joints dominate),
-/// reports standard errors too small. The z-score RMS over R = 30 runs, counted as 4
-/// independent parameters, has a standard error of 1/sqrt(8R) = 0.065: the untied one is
-/// required 3 of them above the tied one.
+/// Over 30 seeded three-marker campaigns (60 rows, joint noise 0.3 mrad, 15 times the
+/// tracker's 20 um at the reach), the tied estimator's a priori standard errors match its
+/// Monte Carlo scatter (z-score RMS within [0.7, 1.4] over 30 runs of about 30
+/// parameters); the untied treatment, which counts the one joint reading once per marker
+/// (three markers a few cm apart see nearly the same joint error: up to sqrt(3) too much
+/// information where the joints dominate), reports standard errors too small. The z-score
+/// RMS over R = 30 runs, counted as 4 independent parameters, has a standard error of
+/// 1/sqrt(8R) = 0.065: the untied one is required 3 of them above the tied one. Every tied
+/// run's corrected rows are checked too.
 #[test]
 fn tied_standard_errors_match_the_scatter_and_untied_ones_understate_it() {
-    let t0 = std::time::Instant::now();
-    let (tied, old) = monte_carlo(30);
-    let (zt, zu) = (support::rms(&tied.z), support::rms(&old.z));
-    eprintln!(
-        "three markers, 30 runs ({:.1} s; fits {:.2} s tied, {:.2} s untied): z RMS tied {zt:.3}, untied {zu:.3}",
-        t0.elapsed().as_secs_f64(),
-        tied.seconds,
-        old.seconds
-    );
-    assert!((0.7..=1.4).contains(&zt), "tied z RMS {zt:.3}");
-    let se = 1.0 / (8.0f64 * 30.0).sqrt();
-    assert!(
-        zu > zt + 3.0 * se,
-        "untied z RMS {zu:.3} vs tied {zt:.3}: expected the double-counted joints to show"
-    );
+    support::assert_tied_matches_and_untied_understates("three markers", "implicit-loop", 30, 0.7..=1.4, check_corrected_rows);
 }
 
 /// corrections.csv's text: one row per measurement row, the markers' points in their own

@@ -8,7 +8,6 @@
 mod support;
 
 use loopcal_core::calibrate::prepare::{prepare, Prepared};
-use loopcal_core::calibrate::{Outcome, Selection};
 use loopcal_core::campaign::{Campaign, PoseRecord};
 use loopcal_core::io::setup::Setup;
 use loopcal_core::lm::LeastSquares;
@@ -16,83 +15,18 @@ use loopcal_core::model::FrameDerivatives;
 use loopcal_core::problem::{input_noise_weights, CalibrationProblem};
 use loopcal_core::sim::{simulate, SimOptions};
 use nalgebra::{DMatrix, DVector};
-use support::{fit_poses, puma_three_markers, untied, with_estimator};
+use support::{puma_three_markers, with_estimator};
 
-/// One treatment's Monte Carlo: the z-scores (estimate - truth) / reported (a priori) std
-/// of every identified parameter over the runs.
-#[derive(Default)]
-struct Scatter {
-    z: Vec<f64>,
-    /// Seconds spent in the fits.
-    seconds: f64,
-}
-
-impl Scatter {
-    fn add(&mut self, o: &Outcome, truth: &[f64], free: usize, seed: u64) {
-        assert!(o.solve.converged, "seed {seed}: {}", o.solve.termination);
-        assert_eq!(o.free.len(), free, "seed {seed}");
-        self.z.extend(o.free.iter().map(|&k| (o.estimate[k] - truth[k]) / o.std[k]));
-    }
-}
-
-/// `runs` seeded three-marker campaigns (60 rows, joint noise 0.3 mrad, 15 times the
-/// tracker's 20 um at the reach), each fitted by `weighted` tied (rows as units) and
-/// untied (every record a row of its own) with the a priori covariance, the same
-/// parameters every run: (tied, untied) z-scores.
-fn monte_carlo(runs: usize) -> (Scatter, Scatter) {
-    let s = with_estimator(&puma_three_markers(3e-4, "[method]\ncovariance = \"a-priori\"\n"), "weighted");
-    let opts = |seed| SimOptions {
-        poses: 60,
-        seed,
-        ..Default::default()
-    };
-    let probe = fit_poses(&s, &simulate(&s.spec, &opts(1)).calibration);
-    let free: Vec<String> = probe.free.iter().map(|&k| probe.layout.params[k].name.clone()).collect();
-    let mut s = s;
-    s.spec.options.selection = Selection::List(free.clone());
-    let (mut tied, mut old) = (Scatter::default(), Scatter::default());
-    for seed in 9000..9000 + runs as u64 {
-        let sim = simulate(
-            &s.spec,
-            &SimOptions {
-                perturb_only: Some(free.clone()),
-                ..opts(seed)
-            },
-        );
-        let clock = std::time::Instant::now();
-        let t = fit_poses(&s, &sim.calibration);
-        tied.seconds += clock.elapsed().as_secs_f64();
-        tied.add(&t, &sim.truth, free.len(), seed);
-        let clock = std::time::Instant::now();
-        let u = fit_poses(&s, &untied(&sim.calibration));
-        old.seconds += clock.elapsed().as_secs_f64();
-        old.add(&u, &sim.truth, free.len(), seed);
-    }
-    (tied, old)
-}
-
-/// The tied a priori standard errors match the Monte Carlo scatter: z-score RMS within
-/// [0.8, 1.25] over 30 runs of about 30 parameters; the untied treatment (the one joint
-/// reading counted once per marker) understates it. The z-score RMS over R = 30 runs,
-/// counted as 4 independent parameters, has a standard error of 1/sqrt(8R) = 0.065: the
-/// untied one is required 3 of them above the tied one.
+/// Over 30 seeded three-marker campaigns (60 rows, joint noise 0.3 mrad, 15 times the
+/// tracker's 20 um at the reach) fitted by `weighted`, the tied a priori standard errors
+/// match the Monte Carlo scatter: z-score RMS within [0.8, 1.25] over 30 runs of about 30
+/// parameters; the untied treatment (the one joint reading counted once per marker)
+/// understates it. The z-score RMS over R = 30 runs, counted as 4 independent parameters,
+/// has a standard error of 1/sqrt(8R) = 0.065: the untied one is required 3 of them above
+/// the tied one.
 #[test]
 fn tied_standard_errors_match_the_scatter_and_untied_ones_understate_it() {
-    let t0 = std::time::Instant::now();
-    let (tied, old) = monte_carlo(30);
-    let (zt, zu) = (support::rms(&tied.z), support::rms(&old.z));
-    eprintln!(
-        "weighted, three markers, 30 runs ({:.1} s; fits {:.2} s tied, {:.2} s untied): z RMS tied {zt:.3}, untied {zu:.3}",
-        t0.elapsed().as_secs_f64(),
-        tied.seconds,
-        old.seconds
-    );
-    assert!((0.8..=1.25).contains(&zt), "tied z RMS {zt:.3}");
-    let se = 1.0 / (8.0f64 * 30.0).sqrt();
-    assert!(
-        zu > zt + 3.0 * se,
-        "untied z RMS {zu:.3} vs tied {zt:.3}: expected the double-counted joints to show"
-    );
+    support::assert_tied_matches_and_untied_understates("weighted, three markers", "weighted", 30, 0.8..=1.25, |_, _| {});
 }
 
 /// The single-marker campaigns of the stored run: (label, setup, poses); the last one

@@ -3,7 +3,7 @@
 
 use std::path::{Path, PathBuf};
 
-use loopcal_core::calibrate::{calibrate, Outcome};
+use loopcal_core::calibrate::{calibrate, Outcome, Selection};
 use loopcal_core::campaign::{Campaign, PoseRecord};
 use loopcal_core::io::setup::{self, Setup};
 use loopcal_core::io::urdf::load_chain;
@@ -207,6 +207,89 @@ pub fn untied(poses: &[PoseRecord]) -> Vec<PoseRecord> {
             ..p.clone()
         })
         .collect()
+}
+
+/// One treatment's Monte Carlo: the z-scores (estimate - truth) / reported (a priori) std
+/// of every identified parameter over the runs.
+#[derive(Default)]
+pub struct Scatter {
+    pub z: Vec<f64>,
+    /// Seconds spent in the fits.
+    pub seconds: f64,
+}
+
+impl Scatter {
+    /// Fits `poses` (timed), checks the fit converged with `free` parameters and adds its
+    /// z-scores against `truth`; returns the fit.
+    fn fit(&mut self, s: &Setup, poses: &[PoseRecord], truth: &[f64], free: usize, seed: u64) -> Outcome {
+        let clock = std::time::Instant::now();
+        let o = fit_poses(s, poses);
+        self.seconds += clock.elapsed().as_secs_f64();
+        assert!(o.solve.converged, "seed {seed}: {}", o.solve.termination);
+        assert_eq!(o.free.len(), free, "seed {seed}");
+        self.z.extend(o.free.iter().map(|&k| (o.estimate[k] - truth[k]) / o.std[k]));
+        o
+    }
+}
+
+/// `runs` seeded three-marker campaigns (60 rows, joint noise 0.3 mrad, 15 times the
+/// tracker's 20 um at the reach), each fitted by `estimator` tied (rows as units) and
+/// untied (every record a row of its own) with the a priori covariance, the same
+/// parameters every run: (tied, untied) z-scores. `check_tied(fit, seed)` checks each
+/// tied fit further.
+pub fn three_marker_monte_carlo(estimator: &str, runs: usize, mut check_tied: impl FnMut(&Outcome, u64)) -> (Scatter, Scatter) {
+    let s = with_estimator(&puma_three_markers(3e-4, "[method]\ncovariance = \"a-priori\"\n"), estimator);
+    let opts = |seed| SimOptions {
+        poses: 60,
+        seed,
+        ..Default::default()
+    };
+    let probe = fit_poses(&s, &simulate(&s.spec, &opts(1)).calibration);
+    let free: Vec<String> = probe.free.iter().map(|&k| probe.layout.params[k].name.clone()).collect();
+    let mut s = s;
+    s.spec.options.selection = Selection::List(free.clone());
+    let (mut tied, mut old) = (Scatter::default(), Scatter::default());
+    for seed in 9000..9000 + runs as u64 {
+        let sim = simulate(
+            &s.spec,
+            &SimOptions {
+                perturb_only: Some(free.clone()),
+                ..opts(seed)
+            },
+        );
+        let t = tied.fit(&s, &sim.calibration, &sim.truth, free.len(), seed);
+        old.fit(&s, &untied(&sim.calibration), &sim.truth, free.len(), seed);
+        check_tied(&t, seed);
+    }
+    (tied, old)
+}
+
+/// Runs [`three_marker_monte_carlo`] and asserts the tied z-score RMS lies in `tied_rms`
+/// and the untied one at least 3 standard errors above it: the z RMS over R runs, counted
+/// as 4 independent parameters, has a standard error of 1/sqrt(8R). `label` names the
+/// case in the printed summary.
+pub fn assert_tied_matches_and_untied_understates(
+    label: &str,
+    estimator: &str,
+    runs: usize,
+    tied_rms: std::ops::RangeInclusive<f64>,
+    check_tied: impl FnMut(&Outcome, u64),
+) {
+    let t0 = std::time::Instant::now();
+    let (tied, old) = three_marker_monte_carlo(estimator, runs, check_tied);
+    let (zt, zu) = (rms(&tied.z), rms(&old.z));
+    eprintln!(
+        "{label}, {runs} runs ({:.1} s; fits {:.2} s tied, {:.2} s untied): z RMS tied {zt:.3}, untied {zu:.3}",
+        t0.elapsed().as_secs_f64(),
+        tied.seconds,
+        old.seconds
+    );
+    assert!(tied_rms.contains(&zt), "tied z RMS {zt:.3}");
+    let se = 1.0 / (8.0 * runs as f64).sqrt();
+    assert!(
+        zu > zt + 3.0 * se,
+        "untied z RMS {zu:.3} vs tied {zt:.3}: expected the double-counted joints to show"
+    );
 }
 
 /// A single-marker PUMA campaign (`puma560_dh.toml`, noisy joints 0.3 mrad) of `kind`
