@@ -9,7 +9,7 @@ use loopcal_core::calibrate::{calibrate, Outcome};
 use loopcal_core::campaign::Campaign;
 use loopcal_core::io::setup::{self, Setup};
 use loopcal_core::sim::{simulate, SimOptions, Simulated};
-use support::setup_file;
+use support::{pose_campaign_for_implicit_loop, quarter_turn, setup_file};
 
 /// The PUMA 560 test setup as `kind` with `joint_sigma` and `extra` setup text appended.
 fn puma(kind: &str, joint_sigma: f64, extra: &str) -> Setup {
@@ -517,27 +517,7 @@ fn the_corrected_readings_close_the_loops() {
 /// the reading) is named, not a panic.
 #[test]
 fn a_pose_whose_readings_cannot_be_corrected_is_named() {
-    let text = std::fs::read_to_string(setup_file("puma560_dh.toml"))
-        .unwrap()
-        .replace("kind = \"position\"", "kind = \"pose\"")
-        .replace("joint_sigma = 0.0", "joint_sigma = 0.0\nsigma_angle = 1.0e-4")
-        .replace("parameters = \"auto\"", "parameters = [\"a2\", \"d3\"]")
-        .replace(
-            "[identify]",
-            "[robot.base]\nxyz = [0.1, 0.2, 0.0]\nrpy = [0.0, 0.0, 0.3]\n\n[identify]",
-        )
-        + "\n[method]\nestimator = \"implicit-loop\"\n";
-    let s = setup::parse(&text, &setup_file("eiv.toml")).unwrap();
-    let mut sim = simulate(
-        &s.spec,
-        &SimOptions {
-            poses: 30,
-            seed: 2,
-            noise_free: true,
-            perturb_only: Some(vec![]),
-            ..Default::default()
-        },
-    );
+    let (s, mut sim) = pose_campaign_for_implicit_loop();
     quarter_turn(&mut sim.calibration[6]);
     let e = calibrate(&s.spec, &Campaign::of(sim.calibration.clone()), None).unwrap_err();
     let m = e.to_string();
@@ -549,15 +529,6 @@ fn a_pose_whose_readings_cannot_be_corrected_is_named() {
     if let Err(e) = calibrate(&lm.spec, &Campaign::of(sim.calibration), None) {
         panic!("lm: {e}");
     }
-}
-
-/// Turns a pose reading's orientation a quarter turn about the world x axis.
-pub fn quarter_turn(p: &mut loopcal_core::campaign::PoseRecord) {
-    let v = &mut p.reading.values;
-    let q = nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(v[3], v[4], v[5], v[6]));
-    let t = nalgebra::UnitQuaternion::from_axis_angle(&nalgebra::Vector3::x_axis(), std::f64::consts::FRAC_PI_2) * q;
-    let t = t.quaternion();
-    v[3..7].copy_from_slice(&[t.w, t.i, t.j, t.k]);
 }
 
 /// Under a robust loss (reweighting around the estimator, each pose's share of chi^2) the

@@ -9,9 +9,9 @@ mod support;
 
 use loopcal_core::calibrate::Outcome;
 use loopcal_core::campaign::PoseRecord;
-use loopcal_core::io::setup::{self, Setup};
+use loopcal_core::io::setup::Setup;
 use loopcal_core::sim::{simulate, SimOptions};
-use support::{puma_three_markers, setup_file, untied, with_estimator};
+use support::{pose_campaign_for_implicit_loop, puma_three_markers, quarter_turn, untied, with_estimator};
 
 fn fit(s: &Setup, poses: &[PoseRecord]) -> Outcome {
     support::fit_poses(s, poses)
@@ -136,35 +136,11 @@ fn corrections_have_one_row_per_measurement_row() {
 #[test]
 fn a_configuration_whose_readings_cannot_be_corrected_is_named() {
     use loopcal_core::estimate::implicit_loop::check_readings;
-    let text = std::fs::read_to_string(setup_file("puma560_dh.toml"))
-        .unwrap()
-        .replace("kind = \"position\"", "kind = \"pose\"")
-        .replace("joint_sigma = 0.0", "joint_sigma = 0.0\nsigma_angle = 1.0e-4")
-        .replace("parameters = \"auto\"", "parameters = [\"a2\", \"d3\"]")
-        .replace(
-            "[identify]",
-            "[robot.base]\nxyz = [0.1, 0.2, 0.0]\nrpy = [0.0, 0.0, 0.3]\n\n[identify]",
-        )
-        + "\n[method]\nestimator = \"implicit-loop\"\n";
-    let s = setup::parse(&text, &setup_file("eiv.toml")).unwrap();
-    let sim = simulate(
-        &s.spec,
-        &SimOptions {
-            poses: 30,
-            seed: 2,
-            noise_free: true,
-            perturb_only: Some(vec![]),
-            ..Default::default()
-        },
-    );
+    let (s, sim) = pose_campaign_for_implicit_loop();
     // Every row read twice by the instrument (two records sharing line, id and joints).
     let mut poses: Vec<PoseRecord> = sim.calibration.iter().flat_map(|p| [p.clone(), p.clone()]).collect();
     let bad = &mut poses[13];
-    let v = &mut bad.reading.values;
-    let q = nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(v[3], v[4], v[5], v[6]));
-    let t = nalgebra::UnitQuaternion::from_axis_angle(&nalgebra::Vector3::x_axis(), std::f64::consts::FRAC_PI_2) * q;
-    let t = t.quaternion();
-    v[3..7].copy_from_slice(&[t.w, t.i, t.j, t.k]);
+    quarter_turn(bad);
     let line = bad.line;
     // (A calibration would average the copies as repeated samples: the check itself.)
     let o = fit(&with_estimator(&s, "lm"), &sim.calibration);
