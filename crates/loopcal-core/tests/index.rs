@@ -290,29 +290,33 @@ fn freedom_may_replace_type() {
     assert_eq!(a.index(), b.index());
 }
 
+/// A mechanism file's text: its `space`, `links` and joints (type, the two links it joins,
+/// how many of its freedoms are sensed; 0 leaves `sensed` out).
+fn mechanism_text(space: &str, links: usize, joints: &[(&str, [usize; 2], usize)]) -> String {
+    let mut t = format!("[mechanism]\nspace = \"{space}\"\nlinks = {links}\n");
+    for (kind, [a, b], sensed) in joints {
+        t += &format!("[[mechanism.joints]]\ntype = \"{kind}\"\nbetween = [{a}, {b}]\n");
+        if *sensed > 0 {
+            t += &format!("sensed = {sensed}\n");
+        }
+    }
+    t
+}
+
 #[test]
 fn planar_four_bar() {
     // A planar four-bar (lambda = 3): M = 3 (4 - 1) - 4 * 2 = 1.
-    let text = r#"
-[mechanism]
-space = "planar"
-links = 4
-[[mechanism.joints]]
-type = "revolute"
-between = [0, 1]
-sensed = 1
-[[mechanism.joints]]
-type = "revolute"
-between = [1, 2]
-[[mechanism.joints]]
-type = "revolute"
-between = [2, 3]
-sensed = 1
-[[mechanism.joints]]
-type = "revolute"
-between = [3, 0]
-"#;
-    let ix = mechanism_file::parse(text, Path::new("fourbar.toml")).unwrap().index();
+    let text = mechanism_text(
+        "planar",
+        4,
+        &[
+            ("revolute", [0, 1], 1),
+            ("revolute", [1, 2], 0),
+            ("revolute", [2, 3], 1),
+            ("revolute", [3, 0], 0),
+        ],
+    );
+    let ix = mechanism_file::parse(&text, Path::new("fourbar.toml")).unwrap().index();
     assert_eq!((ix.lambda, ix.mobility, ix.sensors, ix.calibration_index), (3, 1, 2, 1));
     // The same linkage as a spherical four-bar has the same counts.
     let sph = mechanism_file::parse(&text.replace("planar", "spherical"), Path::new("fourbar.toml"))
@@ -325,23 +329,12 @@ between = [3, 0]
 fn planar_joint_freedoms() {
     // Planar 2R arm whose end point slides in a slot (pin in slot = point-line, f = 2):
     // M = 3 * 2 - (2 + 2 + 1) = 1, S = 2, C = 1.
-    let text = r#"
-[mechanism]
-space = "planar"
-links = 3
-[[mechanism.joints]]
-type = "revolute"
-between = [0, 1]
-sensed = 1
-[[mechanism.joints]]
-type = "revolute"
-between = [1, 2]
-sensed = 1
-[[mechanism.joints]]
-type = "point-line"
-between = [2, 0]
-"#;
-    let ix = mechanism_file::parse(text, Path::new("slot.toml")).unwrap().index();
+    let text = mechanism_text(
+        "planar",
+        3,
+        &[("revolute", [0, 1], 1), ("revolute", [1, 2], 1), ("point-line", [2, 0], 0)],
+    );
+    let ix = mechanism_file::parse(&text, Path::new("slot.toml")).unwrap().index();
     assert_eq!((ix.mobility, ix.sensors, ix.calibration_index), (1, 2, 1));
     assert_eq!(JointType::Free.freedom(Space::Planar), Some(3));
     assert_eq!(JointType::Spherical.freedom(Space::Planar), None);
