@@ -49,21 +49,13 @@ fn puma(extra: &[&str], ratio3: Option<&str>, tail: &str) -> Setup {
     setup::parse(&puma_text(extra, ratio3, tail), &path).unwrap_or_else(|e| panic!("setup parses: {e}"))
 }
 
+/// The message refusing the PUMA with `extra` terms (see [`puma_text`]).
 fn refused(extra: &[&str], ratio3: Option<&str>, tail: &str) -> String {
-    let path = setup_file("puma560_dh.toml");
-    match setup::parse(&puma_text(extra, ratio3, tail), &path) {
-        Ok(_) => panic!("accepted: {extra:?} {ratio3:?} {tail}"),
-        Err(e) => e.to_string(),
-    }
+    support::refusal(&puma_text(extra, ratio3, tail), &setup_file("puma560_dh.toml"))
 }
 
 fn termed(s: &Setup) -> TermedArm {
-    s.spec
-        .robot
-        .as_any()
-        .downcast_ref::<TermedArm>()
-        .expect("a DH arm with joint terms")
-        .clone()
+    support::robot_as(s)
 }
 
 /// The decorated model's analytic derivatives in every parameter and reading against
@@ -325,23 +317,30 @@ fn bad_input_is_refused_naming_the_field() {
 #[test]
 fn errors_in_variables_estimators_recover_the_terms() {
     let planted = [("ecc3.s", 4e-4), ("ecc3.c", -3e-4), ("compliance2", 2e-5)];
+    assert_estimators_recover(&["weighted", "implicit-loop"], &planted, Some("2"), MASSES, 8);
+}
+
+/// Plants `planted` (name, value) in the PUMA with those terms (joint 3's `gear_ratio`
+/// `ratio3`, `tail` appended) and 20 urad joint noise: each of `estimators` recovers every
+/// term within 3 std from 100 poses of seed `seed`.
+fn assert_estimators_recover(estimators: &[&str], planted: &[(&str, f64)], ratio3: Option<&str>, tail: &str, seed: u64) {
     let truth: Vec<(String, f64)> = planted.iter().map(|(n, v)| (n.to_string(), *v)).collect();
     let names: Vec<&str> = planted.iter().map(|p| p.0).collect();
-    for estimator in ["weighted", "implicit-loop"] {
-        let text = puma_text(&["ecc3.s", "ecc3.c", "compliance2"], Some("2"), MASSES).replace("joint_sigma = 0.0", "joint_sigma = 2.0e-5")
+    for estimator in estimators {
+        let text = puma_text(&names, ratio3, tail).replace("joint_sigma = 0.0", "joint_sigma = 2.0e-5")
             + &format!("\n[method]\nestimator = \"{estimator}\"\n");
         let s = setup::parse(&text, &setup_file("puma560_dh.toml")).unwrap_or_else(|e| panic!("{e}"));
         let sim = simulate(
             &s.spec,
             &SimOptions {
                 poses: 100,
-                seed: 8,
+                seed,
                 truth: truth.clone(),
                 ..Default::default()
             },
         );
         let o = run(&s, &sim);
-        assert_eq!(o.estimator, estimator);
+        assert_eq!(o.estimator, *estimator);
         let z = z_of(&o, &truth, &names);
         assert!(z < 3.0, "{estimator}: worst z {z:.2}");
     }
@@ -448,26 +447,7 @@ fn planted_backlash_is_recovered() {
 #[test]
 fn errors_in_variables_estimators_recover_the_backlash() {
     let planted = [("backlash2", 2e-3), ("backlash3", 1.5e-3), ("ecc3.s", 4e-4)];
-    let truth: Vec<(String, f64)> = planted.iter().map(|(n, v)| (n.to_string(), *v)).collect();
-    let names: Vec<&str> = planted.iter().map(|p| p.0).collect();
-    for estimator in ["lm", "weighted", "implicit-loop"] {
-        let text = puma_text(&["backlash2", "backlash3", "ecc3.s"], None, "").replace("joint_sigma = 0.0", "joint_sigma = 2.0e-5")
-            + &format!("\n[method]\nestimator = \"{estimator}\"\n");
-        let s = setup::parse(&text, &setup_file("puma560_dh.toml")).unwrap_or_else(|e| panic!("{e}"));
-        let sim = simulate(
-            &s.spec,
-            &SimOptions {
-                poses: 100,
-                seed: 9,
-                truth: truth.clone(),
-                ..Default::default()
-            },
-        );
-        let o = run(&s, &sim);
-        assert_eq!(o.estimator, estimator);
-        let z = z_of(&o, &truth, &names);
-        assert!(z < 3.0, "{estimator}: worst z {z:.2}");
-    }
+    assert_estimators_recover(&["lm", "weighted", "implicit-loop"], &planted, None, "", 9);
 }
 
 /// `calibrated.toml` writes `backlash` into the joint rows (setup's angle unit) and

@@ -70,19 +70,11 @@ fn parse(text: &str) -> Setup {
 }
 
 fn refused(text: &str) -> String {
-    match setup::parse(text, &setup_file("urdf.toml")) {
-        Ok(_) => panic!("accepted: {text}"),
-        Err(e) => e.to_string(),
-    }
+    support::refusal(text, &setup_file("urdf.toml"))
 }
 
 fn termed(s: &Setup) -> TermedUrdfArm {
-    s.spec
-        .robot
-        .as_any()
-        .downcast_ref::<TermedUrdfArm>()
-        .expect("a URDF arm with joint terms")
-        .clone()
+    support::robot_as(s)
 }
 
 /// Analytic derivatives of `s`'s model in every parameter and reading against central

@@ -38,6 +38,24 @@ pub fn load_urdf(file: &str, base: &str, tip: &str) -> UrdfChain {
     load_chain(&model(file), base, tip).unwrap_or_else(|e| panic!("{file} {base} -> {tip}: {e}"))
 }
 
+/// The message with which a setup text (read as the file `path`) is refused.
+pub fn refusal(text: &str, path: &Path) -> String {
+    match setup::parse(text, path) {
+        Ok(_) => panic!("accepted: {text}"),
+        Err(e) => e.to_string(),
+    }
+}
+
+/// The setup's robot as its model type `T`.
+pub fn robot_as<T: Clone + 'static>(s: &Setup) -> T {
+    s.spec
+        .robot
+        .as_any()
+        .downcast_ref::<T>()
+        .unwrap_or_else(|| panic!("the robot is a {}", std::any::type_name::<T>()))
+        .clone()
+}
+
 /// Position difference (m) and rotation angle (rad) between two poses.
 pub fn pose_diff(a: &Isometry3<f64>, b: &Isometry3<f64>) -> (f64, f64) {
     (
