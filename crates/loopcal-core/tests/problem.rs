@@ -7,7 +7,7 @@ mod support;
 use std::sync::Arc;
 
 use loopcal_core::analysis::identifiability::{select_with_bounds, DEFAULT_TOLERANCE};
-use loopcal_core::calibrate::prepare::prepare;
+use loopcal_core::calibrate::prepare::{prepare, Prepared};
 use loopcal_core::campaign::Campaign;
 use loopcal_core::io::setup;
 use loopcal_core::lm::LeastSquares;
@@ -87,25 +87,32 @@ fn assembled_jacobian_matches_central_differences() {
     }
 }
 
-/// The streaming factor reproduces the normal-equation quantities of the full Jacobian
-/// (R^T R = J^T J, R^T Q^T r = J^T r), with and without priors, serial and parallel.
-#[test]
-fn streaming_factor_matches_the_full_jacobian() {
+/// A campaign of `poses` simulated poses (the default seed) of the PUMA example's setup,
+/// prepared for calibration.
+fn prepared_puma(poses: usize) -> (Campaign, Prepared) {
     let s = setup::parse(
         include_str!("../../../examples/puma560/setup.toml"),
         std::path::Path::new("examples/puma560/setup.toml"),
     )
     .unwrap();
+    let sim = simulate(
+        &s.spec,
+        &SimOptions {
+            poses,
+            ..Default::default()
+        },
+    );
+    let calib = Campaign::of(sim.calibration);
+    let prepared = prepare(&s.spec, &calib, None).unwrap();
+    (calib, prepared)
+}
+
+/// The streaming factor reproduces the normal-equation quantities of the full Jacobian
+/// (R^T R = J^T J, R^T Q^T r = J^T r), with and without priors, serial and parallel.
+#[test]
+fn streaming_factor_matches_the_full_jacobian() {
     for poses in [30, 700] {
-        let sim = simulate(
-            &s.spec,
-            &SimOptions {
-                poses,
-                ..Default::default()
-            },
-        );
-        let calib = Campaign::of(sim.calibration);
-        let prepared = prepare(&s.spec, &calib, None).unwrap();
+        let (calib, prepared) = prepared_puma(poses);
         let free: Vec<usize> = (6..20).collect();
         let mut p = CalibrationProblem::new(
             &*prepared.model,
@@ -149,20 +156,7 @@ fn streaming_factor_matches_the_full_jacobian() {
 /// repeated column) is refused and gets the Householder factor itself.
 #[test]
 fn normal_equation_factor_agrees_with_householder_and_refuses_rank_deficiency() {
-    let s = setup::parse(
-        include_str!("../../../examples/puma560/setup.toml"),
-        std::path::Path::new("examples/puma560/setup.toml"),
-    )
-    .unwrap();
-    let sim = simulate(
-        &s.spec,
-        &SimOptions {
-            poses: 400,
-            ..Default::default()
-        },
-    );
-    let calib = Campaign::of(sim.calibration);
-    let prepared = prepare(&s.spec, &calib, None).unwrap();
+    let (calib, prepared) = prepared_puma(400);
     let free: Vec<usize> = (6..20).collect();
     let p = CalibrationProblem::new(
         &*prepared.model,
@@ -197,20 +191,7 @@ fn normal_equation_factor_agrees_with_householder_and_refuses_rank_deficiency() 
 /// and drops the same parameters, with the same combinations to 1e-6.
 #[test]
 fn gram_root_makes_the_householder_factors_rank_decisions() {
-    let s = setup::parse(
-        include_str!("../../../examples/puma560/setup.toml"),
-        std::path::Path::new("examples/puma560/setup.toml"),
-    )
-    .unwrap();
-    let sim = simulate(
-        &s.spec,
-        &SimOptions {
-            poses: 300,
-            ..Default::default()
-        },
-    );
-    let calib = Campaign::of(sim.calibration);
-    let prepared = prepare(&s.spec, &calib, None).unwrap();
+    let (calib, prepared) = prepared_puma(300);
     let all: Vec<usize> = (0..prepared.layout.len()).collect();
     let p = CalibrationProblem::new(
         &*prepared.model,
