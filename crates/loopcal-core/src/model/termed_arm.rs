@@ -7,7 +7,7 @@ use std::sync::Arc;
 use super::gravity::PointMass;
 use super::joint_terms::{Backlash, Compliance, Eccentricity, Gravity, JointTermsModel};
 use super::serial::SerialArm;
-use super::{JointType, Kinematics, RobotModel};
+use super::{Chain, JointType, Kinematics, RobotModel};
 use crate::params::{Group, Layout, Quantity};
 
 /// Per-joint terms of a [`TermedArm`].
@@ -138,23 +138,36 @@ pub fn dh_term_name(joint: usize, term: &str) -> String {
     }
 }
 
+/// An arm's chain and layout decorated by `terms` (one per joint, of joint types `types`):
+/// the terms' parameters pushed onto the layout by [`push_terms`], named by `name`, and
+/// `gravity()` giving the compliance terms' torques when there are any.
+pub(crate) fn decorate(
+    (mut chain, mut layout): (Chain, Layout),
+    terms: &[JointTerms],
+    types: &[JointType],
+    name: &dyn Fn(usize, &str) -> String,
+    gravity: impl FnOnce() -> Gravity,
+) -> (JointTermsModel, Layout) {
+    let (ecc, compliance, backlash) = push_terms(&mut layout, terms, types, name);
+    chain.num_params = layout.len();
+    let gravity = (!compliance.is_empty()).then(gravity);
+    let model = JointTermsModel {
+        inner: Arc::new(chain),
+        ecc,
+        compliance,
+        backlash,
+        gravity,
+    };
+    (model, layout)
+}
+
 impl TermedArm {
     /// The decorated model and its layout: the arm's (base, joints, tools, gains), then per
     /// joint with the terms `ecc{i}.s`, `ecc{i}.c`, then `compliance{i}`, then `backlash{i}`.
     pub fn model(&self) -> (JointTermsModel, Layout) {
-        let (mut chain, mut layout) = self.arm.chain();
-        let types = self.arm.joint_types();
-        let (ecc, compliance, backlash) = push_terms(&mut layout, &self.terms, &types, &dh_term_name);
-        chain.num_params = layout.len();
-        let gravity = (!compliance.is_empty()).then(|| Gravity::Serial(self.arm.clone(), self.masses.clone()));
-        let model = JointTermsModel {
-            inner: Arc::new(chain),
-            ecc,
-            compliance,
-            backlash,
-            gravity,
-        };
-        (model, layout)
+        decorate(self.arm.chain(), &self.terms, &self.arm.joint_types(), &dh_term_name, || {
+            Gravity::Serial(self.arm.clone(), self.masses.clone())
+        })
     }
 }
 

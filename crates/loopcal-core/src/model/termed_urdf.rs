@@ -7,7 +7,7 @@ use std::sync::Arc;
 
 use super::gravity::PointMass;
 use super::joint_terms::{Gravity, JointTermsModel};
-use super::termed_arm::{push_terms, JointTerms, TERMS};
+use super::termed_arm::{decorate, JointTerms, TERMS};
 use super::urdf_arm::UrdfArm;
 use super::{JointType, Kinematics, RobotModel};
 use crate::params::Layout;
@@ -41,20 +41,11 @@ pub struct TermedUrdfArm {
 impl TermedUrdfArm {
     /// The decorated model and its layout: the arm's, then the terms (as a DH arm's).
     pub fn model(&self) -> (JointTermsModel, Layout) {
-        let (mut chain, mut layout) = self.arm.chain();
         let names = self.arm.joint_names();
-        let types = self.arm.joint_types();
-        let (ecc, compliance, backlash) = push_terms(&mut layout, &self.terms, &types, &|j, t| urdf_term_name(&names[j], t));
-        chain.num_params = layout.len();
-        let gravity = (!compliance.is_empty()).then(|| Gravity::Urdf(self.arm.chain.clone(), self.masses.clone()));
-        let model = JointTermsModel {
-            inner: Arc::new(chain),
-            ecc,
-            compliance,
-            backlash,
-            gravity,
-        };
-        (model, layout)
+        let name = |j: usize, t: &str| urdf_term_name(&names[j], t);
+        decorate(self.arm.chain(), &self.terms, &self.arm.joint_types(), &name, || {
+            Gravity::Urdf(self.arm.chain.clone(), self.masses.clone())
+        })
     }
 }
 
