@@ -6,7 +6,7 @@
 
 use nalgebra::{Isometry3, Quaternion, UnitQuaternion, Vector3};
 
-use super::shared::point;
+use super::shared::{check_unit_norm, point};
 use super::{
     Closure, Column, ColumnError, ColumnUnit, Columns, Description, EndJoint, Flags, Local, LoopKind, OwnSlot, PoseError, Reading,
 };
@@ -72,13 +72,7 @@ impl LoopKind for Pose {
     }
     fn reading(&self, v: Vec<f64>) -> Result<Reading, ColumnError> {
         let quat = Quaternion::new(v[3], v[4], v[5], v[6]);
-        let norm = quat.norm();
-        if (norm - 1.0).abs() > QUATERNION_NORM_TOLERANCE || norm.is_nan() {
-            return Err(ColumnError {
-                column: "qw",
-                message: format!("quaternion (qw, qx, qy, qz) has norm {norm:.6}, not 1 (tolerance {QUATERNION_NORM_TOLERANCE})"),
-            });
-        }
+        check_unit_norm(quat.norm(), QUATERNION_NORM_TOLERANCE, "qw", "quaternion (qw, qx, qy, qz)")?;
         Ok(reading_of(Vector3::new(v[0], v[1], v[2]), UnitQuaternion::from_quaternion(quat)))
     }
     fn perturb(&self, r: &Reading, dx: &[f64]) -> Reading {

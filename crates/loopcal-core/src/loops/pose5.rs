@@ -5,7 +5,7 @@
 
 use nalgebra::{Isometry3, Vector3};
 
-use super::shared::point;
+use super::shared::{check_unit_norm, point};
 use super::{
     Closure, Column, ColumnError, ColumnUnit, Columns, Description, EndJoint, Flags, Local, LoopKind, OwnSlot, PoseError, Reading,
 };
@@ -66,12 +66,7 @@ impl LoopKind for Pose5 {
     fn reading(&self, v: Vec<f64>) -> Result<Reading, ColumnError> {
         let u = Vector3::new(v[3], v[4], v[5]);
         let norm = u.norm();
-        if (norm - 1.0).abs() > DIRECTION_NORM_TOLERANCE || norm.is_nan() {
-            return Err(ColumnError {
-                column: "ux",
-                message: format!("direction (ux, uy, uz) has norm {norm:.6}, not 1 (tolerance {DIRECTION_NORM_TOLERANCE})"),
-            });
-        }
+        check_unit_norm(norm, DIRECTION_NORM_TOLERANCE, "ux", "direction (ux, uy, uz)")?;
         Ok(reading_of(Vector3::new(v[0], v[1], v[2]), u / norm))
     }
     fn perturb(&self, r: &Reading, dx: &[f64]) -> Reading {

@@ -6,7 +6,7 @@ use rand::RngCore;
 use rand_distr::{Distribution, StandardNormal};
 
 use super::local::v3;
-use super::{OwnParameter, OwnSlot, Reading};
+use super::{ColumnError, OwnParameter, OwnSlot, Reading};
 use crate::geometry::fit::principal_axes;
 use crate::geometry::rotation::perpendicular_pair;
 use crate::params::Quantity;
@@ -46,6 +46,18 @@ pub fn indices(own: &[OwnSlot]) -> Vec<usize> {
 /// The tool point that leads a measured reading.
 pub fn point(r: &Reading) -> Vector3<f64> {
     Vector3::new(r.values[0], r.values[1], r.values[2])
+}
+
+/// Refuses a reading whose `vector` (named by its columns, say `quaternion (qw, qx, qy, qz)`,
+/// the first of them `column`) has a norm `norm` farther than `tolerance` from 1, or NaN.
+pub fn check_unit_norm(norm: f64, tolerance: f64, column: &'static str, vector: &str) -> Result<(), ColumnError> {
+    if (norm - 1.0).abs() > tolerance || norm.is_nan() {
+        return Err(ColumnError {
+            column,
+            message: format!("{vector} has norm {norm:.6}, not 1 (tolerance {tolerance})"),
+        });
+    }
+    Ok(())
 }
 
 /// A unit direction drawn uniformly (three standard normal draws, normalised).
