@@ -382,21 +382,28 @@ fn one_per_pixel(chart: &Chart, pts: Vec<(f64, f64)>) -> Vec<(f64, f64)> {
     pts.into_iter().filter(|p| seen.insert(chart.backend_coord(p))).collect()
 }
 
-/// A line plot on a log-10 y axis (convergence, singular values). The x axis counts from
-/// `first` in steps of one.
-pub fn log_line(title: &str, xlabel: &str, ylabel: &str, values: &[f64], first: usize) -> String {
-    let logs: Vec<f64> = values.iter().map(|v| v.max(1e-300).log10()).collect();
-    let (lo, hi) = logs
+/// An axis range for `values`: theirs padded by 6 % of it on each side; when they are all
+/// one value v, v -/+ `flat_pad(v)`; (-1, 1) when there are none.
+fn padded_range(values: &[f64], flat_pad: impl Fn(f64) -> f64) -> (f64, f64) {
+    let (lo, hi) = values
         .iter()
         .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| (a.min(v), b.max(v)));
-    let (lo, hi) = if !lo.is_finite() {
+    if !lo.is_finite() {
         (-1.0, 1.0)
     } else if hi > lo {
         let pad = 0.06 * (hi - lo);
         (lo - pad, hi + pad)
     } else {
-        (lo - 1.0, lo + 1.0)
-    };
+        let pad = flat_pad(lo);
+        (lo - pad, hi + pad)
+    }
+}
+
+/// A line plot on a log-10 y axis (convergence, singular values). The x axis counts from
+/// `first` in steps of one.
+pub fn log_line(title: &str, xlabel: &str, ylabel: &str, values: &[f64], first: usize) -> String {
+    let logs: Vec<f64> = values.iter().map(|v| v.max(1e-300).log10()).collect();
+    let (lo, hi) = padded_range(&logs, |_| 1.0);
     let x0 = first as f64;
     let x1 = (first + values.len().max(2) - 1) as f64;
     let frame = Frame {
@@ -598,18 +605,7 @@ pub fn line_with_mark(title: &str, xdesc: &str, ydesc: &str, points: &[(f64, f64
 /// Figures 12 and 16): iterations 1..n on x, the value in `ydesc` units on y (the range
 /// padded to the values'; at most [`MAX_POSES`] points drawn, evenly thinned).
 pub fn history(title: &str, ydesc: &str, values: &[f64]) -> String {
-    let (lo, hi) = values
-        .iter()
-        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| (a.min(v), b.max(v)));
-    let (lo, hi) = if !lo.is_finite() {
-        (-1.0, 1.0)
-    } else if hi > lo {
-        let pad = 0.06 * (hi - lo);
-        (lo - pad, hi + pad)
-    } else {
-        let pad = lo.abs().max(1e-12) * 0.1;
-        (lo - pad, hi + pad)
-    };
+    let (lo, hi) = padded_range(values, |v| v.abs().max(1e-12) * 0.1);
     let n = values.len().max(2);
     let frame = Frame {
         size: (360, 240),
