@@ -181,53 +181,9 @@ fn gravity_torques_are_minus_the_gradient_of_the_potential() {
     }
 }
 
-/// Largest |estimate - truth| / std over `names`, printing each.
-fn z_of(o: &Outcome, truth: &[(String, f64)], names: &[&str]) -> f64 {
-    names
-        .iter()
-        .map(|n| {
-            let k = o.layout.index_of(n).unwrap_or_else(|| panic!("no {n}"));
-            assert!(
-                o.free.contains(&k),
-                "{n} is estimated (unidentifiable: {:?})",
-                support::unidentifiable(o)
-            );
-            let t = truth.iter().find(|t| t.0 == *n).unwrap().1;
-            let z = (o.estimate[k] - t) / o.std[k];
-            eprintln!(
-                "{n}: truth {t:.4e}, estimate {:.4e}, std {:.2e}, z {z:+.2}",
-                o.estimate[k], o.std[k]
-            );
-            z.abs()
-        })
-        .fold(0.0, f64::max)
-}
-
-/// Simulates a campaign of `with` (the truth of `planted` replacing drawn values), fits it
-/// with and without the terms, checks recovery within 3 std and that validation improves.
-fn recovers(with: &Setup, planted: &[(&str, f64)], seed: u64) -> (f64, f64, Outcome) {
-    let truth: Vec<(String, f64)> = planted.iter().map(|(n, v)| (n.to_string(), *v)).collect();
-    let opts = SimOptions {
-        poses: 100,
-        validation_poses: 100,
-        seed,
-        truth: truth.clone(),
-        ..Default::default()
-    };
-    let sim = simulate(&with.spec, &opts);
-    for (n, v) in &truth {
-        assert_eq!(sim.truth[sim.layout.index_of(n).unwrap()], *v, "{n} planted");
-    }
-    let o = run(with, &sim);
-    let names: Vec<&str> = planted.iter().map(|p| p.0).collect();
-    let z = z_of(&o, &truth, &names);
-    assert!(z < 3.0, "recovered within 3 std: worst z {z:.2}");
-    let plain = puma(&[], None, "");
-    let without = run(&plain, &sim);
-    let (v_with, v_without) = (o.validation.as_ref().unwrap().1.rms, without.validation.as_ref().unwrap().1.rms);
-    eprintln!("validation RMS: with the terms {v_with:.3e} m, without {v_without:.3e} m");
-    assert!(v_with < 0.5 * v_without, "{v_with:e} vs {v_without:e}");
-    (v_with, v_without, o)
+/// [`support::recovers_terms`] on the PUMA, without the terms the plain PUMA.
+fn recovers(with: &Setup, planted: &[(&str, f64)], seed: u64) -> Outcome {
+    support::recovers_terms("dh", with, &puma(&[], None, ""), planted, seed)
 }
 
 #[test]
@@ -250,7 +206,7 @@ fn planted_compliance_is_recovered() {
 fn calibrated_toml_round_trips_the_terms() {
     let s = puma(&["ecc3.s", "ecc3.c", "compliance2"], Some("2"), MASSES);
     let planted = [("ecc3.s", 4e-4), ("ecc3.c", -2e-4), ("compliance2", 2e-5)];
-    let truth: Vec<(String, f64)> = planted.iter().map(|(n, v)| (n.to_string(), *v)).collect();
+    let truth = support::planted_truth(&planted);
     let sim = simulate(
         &s.spec,
         &SimOptions {
@@ -324,7 +280,7 @@ fn errors_in_variables_estimators_recover_the_terms() {
 /// `ratio3`, `tail` appended) and 20 urad joint noise: each of `estimators` recovers every
 /// term within 3 std from 100 poses of seed `seed`.
 fn assert_estimators_recover(estimators: &[&str], planted: &[(&str, f64)], ratio3: Option<&str>, tail: &str, seed: u64) {
-    let truth: Vec<(String, f64)> = planted.iter().map(|(n, v)| (n.to_string(), *v)).collect();
+    let truth = support::planted_truth(planted);
     let names: Vec<&str> = planted.iter().map(|p| p.0).collect();
     for estimator in estimators {
         let text = puma_text(&names, ratio3, tail).replace("joint_sigma = 0.0", "joint_sigma = 2.0e-5")
@@ -341,7 +297,7 @@ fn assert_estimators_recover(estimators: &[&str], planted: &[(&str, f64)], ratio
         );
         let o = run(&s, &sim);
         assert_eq!(o.estimator, *estimator);
-        let z = z_of(&o, &truth, &names);
+        let z = support::worst_z(&o, &truth);
         assert!(z < 3.0, "{estimator}: worst z {z:.2}");
     }
 }

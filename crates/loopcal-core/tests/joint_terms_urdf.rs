@@ -9,7 +9,6 @@
 
 mod support;
 
-use loopcal_core::calibrate::Outcome;
 use loopcal_core::io::setup::{self, Setup};
 use loopcal_core::model::gravity::{urdf_torques, PointMass, STANDARD_GRAVITY};
 use loopcal_core::model::termed_urdf::TermedUrdfArm;
@@ -221,51 +220,6 @@ fn urdf_gravity_torques_are_minus_the_gradient_of_the_potential() {
     assert!((tau[0] + weight).abs() < 1e-9 * weight, "{} vs -{weight}", tau[0]);
 }
 
-/// Largest |estimate - truth| / std over `truth`, printing each.
-fn z_of(o: &Outcome, truth: &[(String, f64)]) -> f64 {
-    truth
-        .iter()
-        .map(|(n, t)| {
-            let k = o.layout.index_of(n).unwrap_or_else(|| panic!("no {n}"));
-            assert!(
-                o.free.contains(&k),
-                "{n} is estimated (unidentifiable: {:?})",
-                support::unidentifiable(o)
-            );
-            let z = (o.estimate[k] - t) / o.std[k];
-            eprintln!(
-                "{n}: truth {t:.4e}, estimate {:.4e}, std {:.2e}, z {z:+.2}",
-                o.estimate[k], o.std[k]
-            );
-            z.abs()
-        })
-        .fold(0.0, f64::max)
-}
-
-/// Simulates `with` with `planted` terms, fits it with and without them (`plain`), checks
-/// recovery within 3 std and that validation improves at least twofold.
-fn recovers(what: &str, with: &Setup, plain: &Setup, planted: &[(&str, f64)], seed: u64) -> Outcome {
-    let truth: Vec<(String, f64)> = planted.iter().map(|(n, v)| (n.to_string(), *v)).collect();
-    let sim = simulate(
-        &with.spec,
-        &SimOptions {
-            poses: 100,
-            validation_poses: 100,
-            seed,
-            truth: truth.clone(),
-            ..Default::default()
-        },
-    );
-    let o = run(with, &sim);
-    let z = z_of(&o, &truth);
-    assert!(z < 3.0, "{what}: recovered within 3 std: worst z {z:.2}");
-    let without = run(plain, &sim);
-    let (v_with, v_without) = (o.validation.as_ref().unwrap().1.rms, without.validation.as_ref().unwrap().1.rms);
-    eprintln!("{what}: validation RMS with the terms {v_with:.3e} m, without {v_without:.3e} m");
-    assert!(v_with < 0.5 * v_without, "{what}: {v_with:e} vs {v_without:e}");
-    o
-}
-
 #[test]
 fn planted_urdf_terms_are_recovered() {
     let planted = [
@@ -276,18 +230,18 @@ fn planted_urdf_terms_are_recovered() {
         ("wrist_1_joint.ecc.c", -3e-4),
     ];
     let names: Vec<&str> = planted.iter().map(|p| p.0).collect();
-    recovers("ur5", &parse(&ur5_text(&names, "")), &parse(&ur5_text(&[], "")), &planted, 31);
+    support::recovers_terms("ur5", &parse(&ur5_text(&names, "")), &parse(&ur5_text(&[], "")), &planted, 31);
 }
 
 #[test]
 fn planted_prismatic_terms_are_recovered() {
     let planted = [("compliance3", 4e-6), ("backlash3", 1.0e-3)];
     let names: Vec<&str> = planted.iter().map(|p| p.0).collect();
-    let o = recovers("dh boom", &parse(&lift_text(&names, "")), &parse(&lift_text(&[], "")), &planted, 32);
+    let o = support::recovers_terms("dh boom", &parse(&lift_text(&names, "")), &parse(&lift_text(&[], "")), &planted, 32);
     let k = o.layout.index_of("compliance3").unwrap();
     assert_eq!(o.layout.params[k].quantity.unit(), "m/N");
     let planted = [("torso_lift_joint.backlash", 1.0e-3)];
-    recovers(
+    support::recovers_terms(
         "tiago torso",
         &parse(&tiago_text(&["torso_lift_joint.backlash"], "")),
         &parse(&tiago_text(&[], "")),
@@ -325,7 +279,7 @@ fn calibrated_toml_round_trips_urdf_terms() {
     ];
     let names: Vec<&str> = planted.iter().map(|p| p.0).collect();
     let s = parse(&ur5_text(&names, "[robot.joint_terms.wrist_1_joint]\ngear_ratio = 3.0\n"));
-    let truth: Vec<(String, f64)> = planted.iter().map(|(n, v)| (n.to_string(), *v)).collect();
+    let truth = support::planted_truth(&planted);
     let sim = simulate(
         &s.spec,
         &SimOptions {

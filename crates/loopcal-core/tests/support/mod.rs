@@ -107,6 +107,58 @@ pub fn unidentifiable(o: &Outcome) -> Vec<String> {
     o.unidentifiable.iter().map(|u| o.layout.params[u.index].name.clone()).collect()
 }
 
+/// Planted values as [`SimOptions::truth`] takes them.
+pub fn planted_truth(planted: &[(&str, f64)]) -> Vec<(String, f64)> {
+    planted.iter().map(|(n, v)| (n.to_string(), *v)).collect()
+}
+
+/// Largest |estimate - truth| / std over the parameters of `truth` (each must be
+/// estimated), printing each.
+pub fn worst_z(o: &Outcome, truth: &[(String, f64)]) -> f64 {
+    truth
+        .iter()
+        .map(|(n, t)| {
+            let k = o.layout.index_of(n).unwrap_or_else(|| panic!("no {n}"));
+            assert!(o.free.contains(&k), "{n} is estimated (unidentifiable: {:?})", unidentifiable(o));
+            let z = (o.estimate[k] - t) / o.std[k];
+            eprintln!(
+                "{n}: truth {t:.4e}, estimate {:.4e}, std {:.2e}, z {z:+.2}",
+                o.estimate[k], o.std[k]
+            );
+            z.abs()
+        })
+        .fold(0.0, f64::max)
+}
+
+/// Simulates `with` (100 calibration and 100 validation poses of `seed`, the `planted`
+/// values replacing drawn ones) and fits it with and without the terms (`plain`): every
+/// term planted, recovered within 3 std, and the validation RMS at least halved by the
+/// terms. `what` names the case in messages.
+pub fn recovers_terms(what: &str, with: &Setup, plain: &Setup, planted: &[(&str, f64)], seed: u64) -> Outcome {
+    let truth = planted_truth(planted);
+    let sim = simulate(
+        &with.spec,
+        &SimOptions {
+            poses: 100,
+            validation_poses: 100,
+            seed,
+            truth: truth.clone(),
+            ..Default::default()
+        },
+    );
+    for (n, v) in &truth {
+        assert_eq!(sim.truth[sim.layout.index_of(n).unwrap()], *v, "{what}: {n} planted");
+    }
+    let o = run(with, &sim);
+    let z = worst_z(&o, &truth);
+    assert!(z < 3.0, "{what}: recovered within 3 std: worst z {z:.2}");
+    let without = run(plain, &sim);
+    let (v_with, v_without) = (o.validation.as_ref().unwrap().1.rms, without.validation.as_ref().unwrap().1.rms);
+    eprintln!("{what}: validation RMS with the terms {v_with:.3e} m, without {v_without:.3e} m");
+    assert!(v_with < 0.5 * v_without, "{what}: {v_with:e} vs {v_without:e}");
+    o
+}
+
 /// Per identified parameter (by name, in the first run's order), the z-scores
 /// (noisy - noise-free) / reported std over `runs` campaigns; `pair(r)` calibrates run r's
 /// noisy and noise-free campaigns, which must identify the same parameters.
