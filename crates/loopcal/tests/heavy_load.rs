@@ -3,6 +3,7 @@
 //! calibration and feedforward reduce the error).
 
 use std::path::Path;
+use std::process::Output;
 
 use serde_json::Value;
 use tempfile::TempDir;
@@ -21,6 +22,13 @@ fn rows(path: &Path) -> Vec<Vec<f64>> {
 
 const SETUP: &str = "[robot]\nmodel = \"planar3\"\nlengths = [0.3, 0.3, 0.0]\n\n[measurement]\nkind = \"position\"\nsigma = 2.0e-5\n";
 
+/// A good invocation: exit 0 (else its stderr is shown).
+fn succeeds(args: &[&str]) -> Output {
+    let o = run(args);
+    assert!(o.status.success(), "{args:?}: {}", stderr(&o));
+    o
+}
+
 /// A bad invocation: exit 2 and one `error:` line containing every word of `words`.
 fn fails(args: &[&str], words: &[&str]) {
     let o = run(args);
@@ -37,7 +45,7 @@ fn fails(args: &[&str], words: &[&str]) {
 fn concentric_pattern_has_the_papers_216_targets_and_joint_angles_reach_them() {
     let dir = TempDir::new().unwrap();
     let out = dir.path().join("c.csv");
-    let o = run(&[
+    succeeds(&[
         "pattern",
         "concentric",
         "--radius",
@@ -49,12 +57,11 @@ fn concentric_pattern_has_the_papers_216_targets_and_joint_angles_reach_them() {
         "--out",
         out.to_str().unwrap(),
     ]);
-    assert!(o.status.success(), "{}", stderr(&o));
     assert!(std::fs::read_to_string(&out).unwrap().starts_with("x,y\n"));
     assert_eq!(rows(&out).len(), 216);
     let setup = dir.path().join("s.toml");
     std::fs::write(&setup, SETUP).unwrap();
-    let o = run(&[
+    succeeds(&[
         "pattern",
         "concentric",
         "--radius",
@@ -69,7 +76,6 @@ fn concentric_pattern_has_the_papers_216_targets_and_joint_angles_reach_them() {
         "--out",
         out.to_str().unwrap(),
     ]);
-    assert!(o.status.success(), "{}", stderr(&o));
     let r = rows(&out);
     assert_eq!(r.len(), 432);
     assert!(std::fs::read_to_string(&out).unwrap().starts_with("x,y,q1,q2,q3\n"));
@@ -79,7 +85,7 @@ fn concentric_pattern_has_the_papers_216_targets_and_joint_angles_reach_them() {
         assert!((x - row[0]).abs() < 1e-9 && (y - row[1]).abs() < 1e-9, "{row:?}");
     }
     for (kind, extra) in [("chessboard", ["--step", "0.1"]), ("triangle", ["--step", "0.1"])] {
-        let o = run(&[
+        succeeds(&[
             "pattern",
             kind,
             "--radius",
@@ -89,10 +95,9 @@ fn concentric_pattern_has_the_papers_216_targets_and_joint_angles_reach_them() {
             "--out",
             out.to_str().unwrap(),
         ]);
-        assert!(o.status.success(), "{}", stderr(&o));
         assert!(rows(&out).iter().all(|p| p[0].hypot(p[1]) <= 0.6 + 1e-9));
     }
-    let o = run(&[
+    succeeds(&[
         "pattern",
         "trajectory",
         "--centre",
@@ -108,7 +113,6 @@ fn concentric_pattern_has_the_papers_216_targets_and_joint_angles_reach_them() {
         "--out",
         out.to_str().unwrap(),
     ]);
-    assert!(o.status.success(), "{}", stderr(&o));
     let r = rows(&out);
     assert_eq!(r.len(), 36);
     // On the circle, and on the negative elbow: sin(q2 - q1) <= 0.
@@ -273,7 +277,7 @@ fn bad_pattern_input_fails_with_one_clear_error() {
 fn quick_study_has_every_figure_and_calibration_reduces_the_error() {
     let dir = TempDir::new().unwrap();
     let out = dir.path().join("study");
-    let o = run(&[
+    let o = succeeds(&[
         "study",
         "heavy-load",
         "--quick",
@@ -284,7 +288,6 @@ fn quick_study_has_every_figure_and_calibration_reduces_the_error() {
         "--json",
         "--quiet",
     ]);
-    assert!(o.status.success(), "{}", stderr(&o));
     let j: Value = serde_json::from_slice(&o.stdout).expect("study.json on stdout");
     let file: Value = serde_json::from_str(&std::fs::read_to_string(out.join("study.json")).unwrap()).unwrap();
     assert_eq!(j, file);
@@ -384,13 +387,12 @@ fn a_pattern_drives_the_simulator() {
     let pat = dir.path().join("pat.csv");
     let s = setup.to_str().unwrap();
     let p = pat.to_str().unwrap();
-    let o = run(&[
+    succeeds(&[
         "pattern", "triangle", "--radius", "0.55", "--step", "0.1", "--setup", s, "--out", p, "--quiet",
     ]);
-    assert!(o.status.success(), "{}", stderr(&o));
     let n = rows(&pat).len();
     let sim = dir.path().join("sim");
-    let o = run(&[
+    succeeds(&[
         "simulate",
         s,
         "--configurations",
@@ -401,19 +403,17 @@ fn a_pattern_drives_the_simulator() {
         sim.to_str().unwrap(),
         "--quiet",
     ]);
-    assert!(o.status.success(), "{}", stderr(&o));
     assert_eq!(rows(&sim.join("calibration.csv")).len(), n, "one pose per pattern row");
     let out = dir.path().join("out");
-    let o = run(&[
+    succeeds(&[
         "calibrate",
         sim.join("setup.toml").to_str().unwrap(),
         "--out",
         out.to_str().unwrap(),
         "--quiet",
     ]);
-    assert!(o.status.success(), "{}", stderr(&o));
     let xy = dir.path().join("xy.csv");
-    let o = run(&[
+    succeeds(&[
         "pattern",
         "triangle",
         "--radius",
@@ -424,7 +424,6 @@ fn a_pattern_drives_the_simulator() {
         xy.to_str().unwrap(),
         "--quiet",
     ]);
-    assert!(o.status.success(), "{}", stderr(&o));
     fails(
         &[
             "simulate",
