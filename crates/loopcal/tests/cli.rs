@@ -439,21 +439,16 @@ fn missing_setup_file() {
 
 #[test]
 fn missing_data_file() {
-    let tmp = TempDir::new().unwrap();
-    let sim = puma_campaign(&tmp);
-    let setup = sim.join("setup.toml");
-    edit_setup(&setup, |t| replace_once(t, "data = \"calibration.csv\"", "data = \"missing.csv\""));
-    let o = calibrate(&setup, &tmp.path().join("out"), &[]);
-    assert_bad_input(&o, &sim.join("missing.csv"), &["measurement.data", "setup.toml"]);
+    let (o, setup) = calibrate_edited(puma_campaign, "setup.toml", |setup| {
+        edit_setup(setup, |t| replace_once(t, "data = \"calibration.csv\"", "data = \"missing.csv\""))
+    });
+    assert_bad_input(&o, &setup.with_file_name("missing.csv"), &["measurement.data", "setup.toml"]);
 }
 
 #[test]
 fn missing_validation_file() {
-    let tmp = TempDir::new().unwrap();
-    let sim = puma_campaign(&tmp);
-    std::fs::remove_file(sim.join("validation.csv")).unwrap();
-    let o = calibrate(&sim.join("setup.toml"), &tmp.path().join("out"), &[]);
-    assert_bad_input(&o, &sim.join("validation.csv"), &[]);
+    let (o, csv) = calibrate_edited(puma_campaign, "validation.csv", |csv| std::fs::remove_file(csv).unwrap());
+    assert_bad_input(&o, &csv, &[]);
 }
 
 #[test]
@@ -779,16 +774,14 @@ fn unwritable_output_folder() {
 
 #[test]
 fn unknown_csv_column_is_a_warning() {
-    let tmp = TempDir::new().unwrap();
-    let sim = puma_campaign(&tmp);
-    let csv = sim.join("calibration.csv");
-    let (mut header, mut rows) = split_csv(&read(&csv));
-    header.push("temperature".into());
-    for r in &mut rows {
-        r.push("21.5".into());
-    }
-    write(&csv, &join_csv(&header, &rows));
-    let o = calibrate(&sim.join("setup.toml"), &tmp.path().join("out"), &[]);
+    let (o, _) = calibrate_edited(puma_campaign, "calibration.csv", |csv| {
+        let (mut header, mut rows) = split_csv(&read(csv));
+        header.push("temperature".into());
+        for r in &mut rows {
+            r.push("21.5".into());
+        }
+        write(csv, &join_csv(&header, &rows));
+    });
     assert_success(&o);
     let err = stderr(&o);
     assert!(
@@ -1016,24 +1009,26 @@ fn weighted_estimator_without_joint_noise_names_the_field() {
 
 #[test]
 fn block_in_validation_only_names_the_validation_file() {
-    let tmp = TempDir::new().unwrap();
-    let sim = mixed_campaign(&tmp);
-    let csv = sim.join("calibration.csv");
-    let (header, rows) = split_csv(&read(&csv));
-    let b = col(&header, "block");
-    let tracker: Vec<Vec<String>> = rows.into_iter().filter(|r| r[b] == "tracker").collect();
-    write(&csv, &join_csv(&header, &tracker));
-    let o = calibrate(&sim.join("setup.toml"), &tmp.path().join("out"), &[]);
-    assert_bad_input(&o, &sim.join("validation.csv"), &["`table` block", "no calibration poses"]);
+    let (o, csv) = calibrate_edited(mixed_campaign, "calibration.csv", |csv| {
+        let (header, rows) = split_csv(&read(csv));
+        let b = col(&header, "block");
+        let tracker: Vec<Vec<String>> = rows.into_iter().filter(|r| r[b] == "tracker").collect();
+        write(csv, &join_csv(&header, &tracker));
+    });
+    assert_bad_input(
+        &o,
+        &csv.with_file_name("validation.csv"),
+        &["`table` block", "no calibration poses"],
+    );
 }
 
 #[test]
 fn one_sided_prior_is_accepted() {
-    let tmp = TempDir::new().unwrap();
-    let sim = closed_campaign(&tmp, "plane", 60, "plane");
-    let setup = sim.join("setup.toml");
-    edit_setup(&setup, |t| t.replace("[identify]\n", "[identify]\nprior_length = 0.002\n"));
-    let o = calibrate(&setup, &tmp.path().join("out"), &[]);
+    let (o, _) = calibrate_edited(
+        |tmp| closed_campaign(tmp, "plane", 60, "plane"),
+        "setup.toml",
+        |setup| edit_setup(setup, |t| t.replace("[identify]\n", "[identify]\nprior_length = 0.002\n")),
+    );
     assert_success(&o);
 }
 
@@ -1207,7 +1202,8 @@ fn compensated_commands_and_monte_carlo() {
     let targets = tmp.path().join("targets.csv");
     write(&targets, &join_csv(&header, &rows));
     let commands = tmp.path().join("commands.csv");
-    let o = run(&["compensate", s(&res.join("calibrated.toml")), s(&targets), "--out", s(&commands)]);
+    let compensate = || run(&["compensate", s(&res.join("calibrated.toml")), s(&targets), "--out", s(&commands)]);
+    let o = compensate();
     assert_success(&o);
     let (h, c) = split_csv(&read(&commands));
     assert_eq!(h, ["id", "q1", "q2", "q3", "q4", "q5", "q6", "residual"]);
@@ -1217,12 +1213,12 @@ fn compensated_commands_and_monte_carlo() {
     }
     // Without an `id` column, the commands have none either (the exchange format's columns).
     drop_column(&targets, "id");
-    let o = run(&["compensate", s(&res.join("calibrated.toml")), s(&targets), "--out", s(&commands)]);
+    let o = compensate();
     assert_success(&o);
     assert_eq!(split_csv(&read(&commands)).0, ["q1", "q2", "q3", "q4", "q5", "q6", "residual"]);
     // A target file without z.
     drop_column(&targets, "z");
-    let o = run(&["compensate", s(&res.join("calibrated.toml")), s(&targets), "--out", s(&commands)]);
+    let o = compensate();
     assert_bad_input(&o, &targets, &["`z`"]);
     // Monte Carlo of the campaign.
     let o = run(&["simulate", s(&puma_nominal()), "--poses", "40", "--monte-carlo", "8", "--json"]);
