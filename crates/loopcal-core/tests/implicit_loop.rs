@@ -638,12 +638,7 @@ fn every_loop_kind_calibrates_and_with_noise_free_joints_is_ordinary_least_squar
                 eprintln!("{kind}: implicit-loop - lm {d:.2e} std");
                 assert!(d < tol, "{kind}: implicit-loop differs from lm by {d:.2e} std");
             } else if k.end_joint().sensed > 0 {
-                let worst = il
-                    .loops
-                    .pose_errors(&*il.model, &il.estimate, corrected)
-                    .iter()
-                    .map(|e| e.position)
-                    .fold(0.0, f64::max);
+                let worst = support::worst_position_error(&il, corrected);
                 assert!(worst < 1e-9, "{kind}: the corrected readings leave {worst} m");
             }
         }

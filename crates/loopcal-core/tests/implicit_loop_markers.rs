@@ -79,12 +79,7 @@ fn check_corrected_rows(t: &Outcome, seed: u64) {
             "seed {seed}: a row's markers disagree in their joints"
         );
     }
-    let worst = t
-        .loops
-        .pose_errors(&*t.model, &t.estimate, corrected)
-        .iter()
-        .map(|e| e.position)
-        .fold(0.0, f64::max);
+    let worst = support::worst_position_error(t, corrected);
     assert!(worst < 1e-9, "seed {seed}: the corrected readings leave {worst} m");
 }
 

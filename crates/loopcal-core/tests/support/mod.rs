@@ -107,6 +107,16 @@ pub fn unidentifiable(o: &Outcome) -> Vec<String> {
     o.unidentifiable.iter().map(|u| o.layout.params[u.index].name.clone()).collect()
 }
 
+/// The largest position error (m) the fit's model and estimate leave on the `poses` (say,
+/// its corrected readings).
+pub fn worst_position_error(o: &Outcome, poses: &[PoseRecord]) -> f64 {
+    o.loops
+        .pose_errors(&*o.model, &o.estimate, poses)
+        .iter()
+        .map(|e| e.position)
+        .fold(0.0, f64::max)
+}
+
 /// Planted values as [`SimOptions::truth`] takes them.
 pub fn planted_truth(planted: &[(&str, f64)]) -> Vec<(String, f64)> {
     planted.iter().map(|(n, v)| (n.to_string(), *v)).collect()
