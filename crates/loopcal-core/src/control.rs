@@ -222,14 +222,7 @@ mod tests {
     use crate::model::{Frame6, JointType};
 
     fn puma() -> SerialArm {
-        let row = |a: f64, alpha: f64, d: f64| DhRow {
-            joint_type: JointType::Revolute,
-            a,
-            alpha,
-            d,
-            theta: 0.0,
-            gain: 0.0,
-        };
+        let row = |a: f64, alpha: f64, d: f64| DhRow::new(JointType::Revolute, a, alpha, d, 0.0);
         use std::f64::consts::FRAC_PI_2 as H;
         SerialArm {
             convention: Convention::Dh,

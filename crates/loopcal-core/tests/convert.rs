@@ -157,17 +157,6 @@ fn ur10_table_is_the_published_one() {
     eprintln!("UR10 from URDF: {:#?}", dh.joints);
 }
 
-fn row(joint_type: JointType, a: f64, alpha: f64, d: f64, theta: f64) -> DhRow {
-    DhRow {
-        joint_type,
-        a,
-        alpha,
-        d,
-        theta,
-        gain: 0.0,
-    }
-}
-
 fn arm(convention: Convention, joints: Vec<DhRow>) -> SerialArm {
     SerialArm {
         convention,
@@ -199,26 +188,26 @@ fn degenerate_axes_gains_and_tools() {
     let tables = [
         // Coincident consecutive axes, then anti-parallel offset ones.
         vec![
-            row(R, 0.0, 0.0, 0.2, 0.1),
-            row(R, 0.0, 0.0, 0.1, -0.3),
-            row(R, 0.3, PI, 0.0, 0.0),
-            row(R, 0.2, 0.0, 0.05, 0.2),
+            DhRow::new(R, 0.0, 0.0, 0.2, 0.1),
+            DhRow::new(R, 0.0, 0.0, 0.1, -0.3),
+            DhRow::new(R, 0.3, PI, 0.0, 0.0),
+            DhRow::new(R, 0.2, 0.0, 0.05, 0.2),
         ],
         // Prismatic stages (Cartesian), then a spherical wrist.
         vec![
-            row(P, 0.0, -PI / 2.0, 0.3, 0.0),
-            row(P, 0.0, PI / 2.0, 0.2, -PI / 2.0),
-            row(P, 0.1, 0.0, 0.4, 0.0),
-            row(R, 0.0, -PI / 2.0, 0.0, 0.0),
-            row(R, 0.0, PI / 2.0, 0.0, 0.5),
-            row(R, 0.0, 0.0, 0.1, 0.0),
+            DhRow::new(P, 0.0, -PI / 2.0, 0.3, 0.0),
+            DhRow::new(P, 0.0, PI / 2.0, 0.2, -PI / 2.0),
+            DhRow::new(P, 0.1, 0.0, 0.4, 0.0),
+            DhRow::new(R, 0.0, -PI / 2.0, 0.0, 0.0),
+            DhRow::new(R, 0.0, PI / 2.0, 0.0, 0.5),
+            DhRow::new(R, 0.0, 0.0, 0.1, 0.0),
         ],
         // Skew axes everywhere.
         vec![
-            row(R, 0.1, 0.7, 0.2, 0.3),
-            row(P, -0.2, -1.1, 0.3, 0.4),
-            row(R, 0.3, 2.5, -0.1, -2.0),
-            row(R, 0.05, -0.3, 0.0, 1.0),
+            DhRow::new(R, 0.1, 0.7, 0.2, 0.3),
+            DhRow::new(P, -0.2, -1.1, 0.3, 0.4),
+            DhRow::new(R, 0.3, 2.5, -0.1, -2.0),
+            DhRow::new(R, 0.05, -0.3, 0.0, 1.0),
         ],
     ];
     let mut rng = ChaCha8Rng::seed_from_u64(5);
@@ -264,7 +253,11 @@ fn parallel_axes_give_zero_twist() {
     use JointType::Revolute as R;
     let a = arm(
         Convention::Dh,
-        vec![row(R, 0.4, 0.0, 0.3, 0.0), row(R, 0.3, 0.0, 0.0, 0.0), row(R, 0.0, 0.0, 0.1, 0.0)],
+        vec![
+            DhRow::new(R, 0.4, 0.0, 0.3, 0.0),
+            DhRow::new(R, 0.3, 0.0, 0.0, 0.0),
+            DhRow::new(R, 0.0, 0.0, 0.1, 0.0),
+        ],
     );
     let urdf = serial_to_chain(&a, "planar");
     for conv in [Convention::Dh, Convention::Mdh] {
@@ -292,8 +285,8 @@ fn impossible_conversions_are_errors() {
     let two = arm(
         Convention::Dh,
         vec![
-            row(JointType::Revolute, 0.5, 0.0, 0.0, 0.0),
-            row(JointType::Revolute, 0.2, 0.0, 0.0, 0.0),
+            DhRow::new(JointType::Revolute, 0.5, 0.0, 0.0, 0.0),
+            DhRow::new(JointType::Revolute, 0.2, 0.0, 0.0, 0.0),
         ],
     );
     let mut urdf = serial_to_chain(&two, "tilted");

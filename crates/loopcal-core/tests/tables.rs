@@ -121,26 +121,12 @@ fn arm_with(m: &Model, flipped: &[(&str, usize)]) -> Result<SerialArm, String> {
             0 => {
                 // The toolbox ignores link.theta of a revolute link.
                 assert_eq!(l.theta, 0.0, "{} link {i}: revolute with theta", m.name);
-                DhRow {
-                    joint_type: JointType::Revolute,
-                    a: l.a,
-                    alpha: l.alpha,
-                    d: l.d,
-                    theta: l.offset,
-                    gain: 0.0,
-                }
+                DhRow::new(JointType::Revolute, l.a, l.alpha, l.d, l.offset)
             }
             1 => {
                 // ... and link.d of a prismatic one.
                 assert_eq!(l.d, 0.0, "{} link {i}: prismatic with d", m.name);
-                DhRow {
-                    joint_type: JointType::Prismatic,
-                    a: l.a,
-                    alpha: l.alpha,
-                    d: l.offset,
-                    theta: l.theta,
-                    gain: 0.0,
-                }
+                DhRow::new(JointType::Prismatic, l.a, l.alpha, l.offset, l.theta)
             }
             s => return Err(format!("link {i} has sigma {s}")),
         };

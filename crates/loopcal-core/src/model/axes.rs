@@ -673,14 +673,7 @@ fn assemble(axes: &[JointAxis], q: &[f64], tools: &[Vector3<f64>], nominal: &Ser
         .map(|j| {
             let (a, alpha, d, theta) = read_row(&(frames[j].inverse() * frames[j + 1]), conv);
             let nom = rows[j];
-            DhRow {
-                joint_type: nom.joint_type,
-                a,
-                alpha: near(alpha, nom.alpha),
-                d: d - qp(j),
-                theta: near(theta - qr(j), nom.theta),
-                gain: 0.0,
-            }
+            DhRow::new(nom.joint_type, a, near(alpha, nom.alpha), d - qp(j), near(theta - qr(j), nom.theta))
         })
         .collect();
     let keep = |row: &mut DhRow, nom: &DhRow, a: bool, alpha: bool, d: bool, theta: bool| {
@@ -934,19 +927,8 @@ mod tests {
     use rand_distr::{Distribution, StandardNormal};
     use std::f64::consts::FRAC_PI_2;
 
-    fn row(joint_type: JointType, a: f64, alpha: f64, d: f64, theta: f64) -> DhRow {
-        DhRow {
-            joint_type,
-            a,
-            alpha,
-            d,
-            theta,
-            gain: 0.0,
-        }
-    }
-
     fn rev(a: f64, alpha: f64, d: f64, theta: f64) -> DhRow {
-        row(JointType::Revolute, a, alpha, d, theta)
+        DhRow::new(JointType::Revolute, a, alpha, d, theta)
     }
 
     /// A DH arm with a base off the measurement frame and two marker points.
@@ -986,7 +968,7 @@ mod tests {
         dh_arm(vec![
             rev(0.0, -FRAC_PI_2, 0.412, 0.0),
             rev(0.0, FRAC_PI_2, 0.154, 0.0),
-            row(JointType::Prismatic, 0.0, 0.0, 0.05, -FRAC_PI_2),
+            DhRow::new(JointType::Prismatic, 0.0, 0.0, 0.05, -FRAC_PI_2),
             rev(0.0, -FRAC_PI_2, 0.0, 0.0),
             rev(0.0, FRAC_PI_2, 0.0, 0.0),
             rev(0.0, 0.0, 0.263, 0.0),
@@ -1218,7 +1200,7 @@ mod tests {
                     } else {
                         JointType::Revolute
                     };
-                    row(
+                    DhRow::new(
                         t,
                         rng.random_range(-0.5..0.5),
                         rng.random_range(-3.0..3.0),
@@ -1291,7 +1273,7 @@ mod tests {
         let mut rng = ChaCha8Rng::seed_from_u64(9);
         for t in [JointType::Revolute, JointType::Prismatic] {
             for conv in [Convention::Dh, Convention::Mdh] {
-                let mut nominal = dh_arm(vec![row(t, 0.1, 0.4, 0.2, 0.3)]);
+                let mut nominal = dh_arm(vec![DhRow::new(t, 0.1, 0.4, 0.2, 0.3)]);
                 nominal.convention = conv;
                 let truth = perturb(&nominal, &mut rng);
                 let qstar = random_q(&truth, &mut rng, 1.5);

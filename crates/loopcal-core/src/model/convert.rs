@@ -389,14 +389,7 @@ pub fn urdf_to_serial_at(chain: &UrdfChain, convention: Convention, flange_link:
     let joints = (1..=n)
         .map(|i| {
             let (a, alpha, d, theta) = read_row(&(frames[i - 1].inverse() * frames[i]), convention);
-            DhRow {
-                joint_type: axes[i - 1].kind,
-                a,
-                alpha,
-                d,
-                theta,
-                gain: 0.0,
-            }
+            DhRow::new(axes[i - 1].kind, a, alpha, d, theta)
         })
         .collect();
     let arm = SerialArm {

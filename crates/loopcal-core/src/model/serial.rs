@@ -42,6 +42,20 @@ pub struct DhRow {
     pub gain: f64,
 }
 
+impl DhRow {
+    /// A row of joint type `joint_type` with `a`, `alpha`, `d` and `theta`, without gain.
+    pub fn new(joint_type: JointType, a: f64, alpha: f64, d: f64, theta: f64) -> Self {
+        DhRow {
+            joint_type,
+            a,
+            alpha,
+            d,
+            theta,
+            gain: 0.0,
+        }
+    }
+}
+
 /// A serial arm: DH/MDH table, base frame and tool frames.
 #[derive(Debug, Clone, PartialEq)]
 pub struct SerialArm {
