@@ -74,6 +74,22 @@ pub struct PoseRecord {
 }
 
 impl PoseRecord {
+    /// A pose `id` at file line `line` (0: not read from a file), joint readings `q` and
+    /// instrument reading `reading`: the first tool, the first block, no target, no sweep
+    /// joint, no known directions.
+    pub fn new(id: impl Into<Label>, line: u32, q: impl Into<Joints>, reading: Reading) -> Self {
+        PoseRecord {
+            id: id.into(),
+            line,
+            q: q.into(),
+            reading,
+            tool: 0,
+            block: 0,
+            target: None,
+            joint: None,
+            dirs: Default::default(),
+        }
+    }
     /// [`PoseRecord::line`] as a `usize`.
     pub fn line(&self) -> usize {
         self.line as usize

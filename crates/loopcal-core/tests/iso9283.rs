@@ -35,15 +35,13 @@ fn accuracy_and_repeatability_of_constructed_visits() {
         for (v, d) in offsets.iter().enumerate() {
             let x = commanded + a + d;
             poses.push(PoseRecord {
-                id: format!("{t}-{v}").into(),
-                line: (poses.len() + 2) as u32,
-                q: q.as_slice().into(),
-                reading: Reading::new(vec![x.x, x.y, x.z]),
-                tool: 0,
-                block: 0,
                 target: Some(format!("P{}", t + 1).into()),
-                joint: None,
-                dirs: Default::default(),
+                ..PoseRecord::new(
+                    format!("{t}-{v}"),
+                    (poses.len() + 2) as u32,
+                    q.as_slice(),
+                    Reading::new(vec![x.x, x.y, x.z]),
+                )
             });
         }
     }

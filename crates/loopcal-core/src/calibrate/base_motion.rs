@@ -78,17 +78,12 @@ mod tests {
         (0..20u32)
             .map(|i| {
                 let t = f64::from(i);
-                PoseRecord {
-                    id: i.to_string().into(),
-                    line: i + 2,
-                    q: vec![(0.7 * t).sin() * 2.0, (1.3 * t).cos() * 1.5].into(),
-                    reading: crate::loops::Reading::none(),
-                    tool: 0,
-                    block: 0,
-                    target: None,
-                    joint: None,
-                    dirs: Default::default(),
-                }
+                PoseRecord::new(
+                    i.to_string(),
+                    i + 2,
+                    vec![(0.7 * t).sin() * 2.0, (1.3 * t).cos() * 1.5],
+                    crate::loops::Reading::none(),
+                )
             })
             .collect()
     }

@@ -183,17 +183,13 @@ mod tests {
             for _ in 0..25 {
                 let mut g = || -> f64 { StandardNormal.sample(&mut rng) };
                 let values = vec![0.1 * i as f64 + 1e-4 * g(), 0.5 + 1e-4 * g(), 1.0 + 1e-4 * g()];
-                poses.push(PoseRecord {
-                    id: format!("p{i}").into(),
-                    line: (poses.len() + 2) as u32,
-                    q: smallvec::smallvec![0.01 * i as f64; 6],
-                    reading: Reading::new(values),
-                    tool: 0,
-                    block: 0,
-                    target: None,
-                    joint: None,
-                    dirs: Default::default(),
-                });
+                let line = (poses.len() + 2) as u32;
+                poses.push(PoseRecord::new(
+                    format!("p{i}"),
+                    line,
+                    vec![0.01 * i as f64; 6],
+                    Reading::new(values),
+                ));
             }
         }
         let (avg, stats) = average(&kinds, &poses);

@@ -147,15 +147,8 @@ mod tests {
 
     fn pose(line: usize, q: Vec<f64>, joint: Option<usize>) -> PoseRecord {
         PoseRecord {
-            id: line.to_string().into(),
-            line: line as u32,
-            q: q.into(),
-            reading: Reading::new(vec![0.0; 3]),
-            tool: 0,
-            block: 0,
-            target: None,
             joint: joint.map(|j| j as u16),
-            dirs: Default::default(),
+            ..PoseRecord::new(line.to_string(), line as u32, q, Reading::new(vec![0.0; 3]))
         }
     }
 

@@ -476,17 +476,7 @@ mod tests {
         let mut rng = ChaCha8Rng::seed_from_u64(5);
         for kind in registry::all().into_iter().filter(|k| k.end_joint().sensed > 0) {
             let (c, phi, frame, _) = instance(kind, &mut rng);
-            let pose = crate::campaign::PoseRecord {
-                id: "1".into(),
-                line: 2,
-                q: Default::default(),
-                reading: c.reading(&phi, &frame),
-                tool: 0,
-                block: 0,
-                target: None,
-                joint: None,
-                dirs: Default::default(),
-            };
+            let pose = crate::campaign::PoseRecord::new("1", 2, crate::campaign::Joints::new(), c.reading(&phi, &frame));
             let block = Block {
                 name: kind.name().into(),
                 kind,

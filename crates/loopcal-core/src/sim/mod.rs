@@ -310,15 +310,8 @@ fn project(
     let mut q = q.to_vec();
     let mut d = FrameDerivatives::for_model(model);
     let pose = |q: &[f64]| PoseRecord {
-        id: Label::default(),
-        line: 0,
-        q: q.into(),
-        reading: reading.clone(),
-        tool: 0,
-        block: 0,
-        target: None,
-        joint: None,
         dirs,
+        ..PoseRecord::new(Label::default(), 0, q, reading.clone())
     };
     let ws = model.workspace(phi);
     let c = block.equations();
@@ -479,15 +472,9 @@ fn draw_block(
                 }
             };
             out.push(PoseRecord {
-                id: (i + 1).to_compact_string(),
-                line: (i + 2) as u32,
-                q: q_read.as_slice().into(),
-                reading: rec,
                 tool,
-                block: 0,
-                target: None,
-                joint: None,
                 dirs,
+                ..PoseRecord::new((i + 1).to_compact_string(), (i + 2) as u32, q_read.as_slice(), rec)
             });
         }
         i += 1;

@@ -159,17 +159,12 @@ pub fn campaign(spec: &Spec, opts: &SimOptions, layout: Layout, mut truth: Vec<f
             values.extend(six.iter());
             values.extend(per_joint.iter());
             let line = calibration.len() + 2;
-            calibration.push(PoseRecord {
-                id: (line - 1).to_compact_string(),
-                line: line as u32,
-                q: q_read.as_slice().into(),
-                reading: Reading::new(values),
-                tool: 0,
-                block: 0,
-                target: None,
-                joint: None,
-                dirs: Default::default(),
-            });
+            calibration.push(PoseRecord::new(
+                (line - 1).to_compact_string(),
+                line as u32,
+                q_read.as_slice(),
+                Reading::new(values),
+            ));
         }
     }
     // Validation: the sensor origin at random configurations, in the measurement frame.
@@ -180,15 +175,8 @@ pub fn campaign(spec: &Spec, opts: &SimOptions, layout: Layout, mut truth: Vec<f
             let p = model.tool_frame(phi, &q, 0).translation.vector;
             let p = p.map(|v| v + if opts.validation_noise { sigma_p * unit(rng) } else { 0.0 });
             PoseRecord {
-                id: (i + 1).to_compact_string(),
-                line: (i + 2) as u32,
-                q: q.into(),
-                dirs: Default::default(),
-                reading: Reading::new(vec![p.x, p.y, p.z]),
-                tool: 0,
                 block: 1,
-                target: None,
-                joint: None,
+                ..PoseRecord::new((i + 1).to_compact_string(), (i + 2) as u32, q, Reading::new(vec![p.x, p.y, p.z]))
             }
         })
         .collect();

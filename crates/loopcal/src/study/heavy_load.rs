@@ -104,17 +104,7 @@ fn pipeline(lengths: [f64; 3], poses: &[Pose], sigma: f64, method: &str, quiet: 
     let records: Vec<PoseRecord> = poses
         .iter()
         .enumerate()
-        .map(|(i, p)| PoseRecord {
-            id: (i + 1).to_string().into(),
-            line: 0,
-            q: p.theta.as_slice().into(),
-            reading: Reading::new(p.measured.to_vec()),
-            tool: 0,
-            block: 0,
-            target: None,
-            joint: None,
-            dirs: Default::default(),
-        })
+        .map(|(i, p)| PoseRecord::new((i + 1).to_string(), 0, p.theta.as_slice(), Reading::new(p.measured.to_vec())))
         .collect();
     let spinner = crate::progress::spinner(quiet);
     s.spec.options.progress = crate::progress::stages(&spinner);

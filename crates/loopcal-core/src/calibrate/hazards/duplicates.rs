@@ -149,17 +149,7 @@ mod tests {
     use crate::campaign::Reading;
 
     fn pose(id: &str, q: f64, x: f64) -> PoseRecord {
-        PoseRecord {
-            id: id.into(),
-            line: 0,
-            q: smallvec::smallvec![q, 0.5],
-            reading: Reading::new(vec![x, 0.0, 0.0]),
-            tool: 0,
-            block: 0,
-            target: None,
-            joint: None,
-            dirs: Default::default(),
-        }
+        PoseRecord::new(id, 0, vec![q, 0.5], Reading::new(vec![x, 0.0, 0.0]))
     }
 
     /// Below the ratio nothing is said; above it, copies and repeated configurations are

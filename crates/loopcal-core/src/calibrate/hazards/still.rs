@@ -98,17 +98,7 @@ mod tests {
     use crate::campaign::Reading;
 
     fn pose(q: Vec<f64>) -> PoseRecord {
-        PoseRecord {
-            id: Default::default(),
-            line: 0,
-            q: q.into(),
-            reading: Reading::none(),
-            tool: 0,
-            block: 0,
-            target: None,
-            joint: None,
-            dirs: Default::default(),
-        }
+        PoseRecord::new("", 0, q, Reading::none())
     }
 
     /// A joint at one reading is still; noise within the bound is still; a real move is not.
