@@ -33,15 +33,6 @@ fn fit(s: &Setup, sim: &Simulated) -> Outcome {
     calibrate(&s.spec, &Campaign::of(sim.calibration.clone()), None).expect("calibrates")
 }
 
-/// Largest |difference| of the identified parameters in units of their std.
-fn largest_difference(a: &Outcome, b: &Outcome) -> f64 {
-    assert_eq!(a.free, b.free);
-    a.free
-        .iter()
-        .map(|&k| (a.estimate[k] - b.estimate[k]).abs() / a.std[k])
-        .fold(0.0, f64::max)
-}
-
 /// Noise-free joints: every reading enters linearly with unit whitened covariance, so the
 /// implicit loop method is ordinary least squares (position: the tracker's point; plane:
 /// the constraint's equation error); with priors too, and priors so wide they add nothing
@@ -63,7 +54,7 @@ fn with_noise_free_joints_it_is_ordinary_least_squares() {
             let lm = fit(&s, &sim);
             let il = fit(&with_estimator(&s, "implicit-loop"), &sim);
             assert!(il.solve.converged, "{kind}: {}", il.solve.termination);
-            let d = largest_difference(&lm, &il);
+            let d = support::largest_difference(&lm, &il);
             eprintln!("{kind} {priors:?}: largest difference {d:.2e} std");
             assert!(d < 1e-6, "{kind} {priors:?}: implicit-loop differs from lm by {d:.2e} std");
             let dstd = lm.free.iter().map(|&k| (lm.std[k] / il.std[k] - 1.0).abs()).fold(0.0, f64::max);
@@ -435,7 +426,7 @@ fn wide_priors_leave_the_plain_fit_and_a_tight_one_holds_its_parameter() {
         },
     );
     let (a, b) = (fit(&plain, &sim), fit(&wide, &sim));
-    let d = largest_difference(&a, &b);
+    let d = support::largest_difference(&a, &b);
     assert!(d < 1e-6, "wide priors moved the implicit-loop fit by {d:.2e} std");
     let a2 = a.layout.index_of("a2").unwrap();
     let nominal = a.layout.params[a2].nominal;
@@ -453,7 +444,7 @@ fn wide_priors_leave_the_plain_fit_and_a_tight_one_holds_its_parameter() {
         "a2's std {} is at most its prior sigma (scaled: {bound})",
         t.std[a2]
     );
-    let d = largest_difference(&t, &tw);
+    let d = support::largest_difference(&t, &tw);
     assert!(d < 0.05, "with the prior, implicit-loop and weighted differ by {d:.2e} std");
 }
 
@@ -563,7 +554,7 @@ fn under_a_huber_loss_it_downweights_the_planted_outliers_like_weighted() {
         let i = sim.calibration.iter().position(|p| p.id == id).unwrap();
         assert!(weights[i] < 0.2, "planted outlier {id} keeps weight {}", weights[i]);
     }
-    let d = largest_difference(&w, &il);
+    let d = support::largest_difference(&w, &il);
     assert!(d < 0.05, "implicit-loop and weighted under Huber differ by {d:.2e} std");
 }
 
@@ -629,7 +620,7 @@ fn every_loop_kind_calibrates_and_with_noise_free_joints_is_ordinary_least_squar
             assert_eq!(corrected.len(), sim.calibration.len(), "{kind}");
             if js == 0.0 {
                 let lm = fit(&s, &sim);
-                let d = largest_difference(&lm, &il);
+                let d = support::largest_difference(&lm, &il);
                 let tol = if k.flags().orientation && k.end_joint().sensed > 0 {
                     1e-3
                 } else {
@@ -672,11 +663,11 @@ fn a_mixed_campaign_is_corrected_block_by_block() {
         assert!(il.solve.converged, "joint_sigma {js}: {}", il.solve.termination);
         assert_eq!(il.solve.corrected.as_ref().unwrap().len(), sim.calibration.len());
         if js == 0.0 {
-            let d = largest_difference(&fit(&s, &sim), &il);
+            let d = support::largest_difference(&fit(&s, &sim), &il);
             assert!(d < 1e-6, "mixed: implicit-loop differs from lm by {d:.2e} std");
         } else {
             let w = fit(&with_estimator(&s, "weighted"), &sim);
-            let d = largest_difference(&w, &il);
+            let d = support::largest_difference(&w, &il);
             assert!(d < 0.05, "mixed: implicit-loop and weighted differ by {d:.2e} std");
         }
     }

@@ -17,15 +17,6 @@ fn fit(s: &Setup, poses: &[PoseRecord]) -> Outcome {
     support::fit_poses(s, poses)
 }
 
-/// Largest |difference| of the identified parameters in units of `a`'s std.
-fn largest_difference(a: &Outcome, b: &Outcome) -> f64 {
-    assert_eq!(a.free, b.free);
-    a.free
-        .iter()
-        .map(|&k| (a.estimate[k] - b.estimate[k]).abs() / a.std[k])
-        .fold(0.0, f64::max)
-}
-
 /// The simulator's rows are three records each (one per marker) sharing line, id and joint
 /// reading: one configuration per row.
 #[test]
@@ -64,7 +55,7 @@ fn with_noise_free_joints_the_tied_method_is_ordinary_least_squares() {
     let lm = fit(&s, &sim.calibration);
     let il = fit(&with_estimator(&s, "implicit-loop"), &sim.calibration);
     assert!(il.solve.converged, "{}", il.solve.termination);
-    let d = largest_difference(&lm, &il);
+    let d = support::largest_difference(&lm, &il);
     assert!(d < 1e-6, "implicit-loop differs from lm by {d:.2e} std");
     let dstd = lm.free.iter().map(|&k| (lm.std[k] / il.std[k] - 1.0).abs()).fold(0.0, f64::max);
     assert!(dstd < 1e-6, "standard errors differ by {dstd:.2e} relative");

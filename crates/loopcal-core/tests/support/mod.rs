@@ -117,6 +117,16 @@ pub fn worst_position_error(o: &Outcome, poses: &[PoseRecord]) -> f64 {
         .fold(0.0, f64::max)
 }
 
+/// Largest |difference| of the identified parameters of two fits (the same ones) in units
+/// of `a`'s std.
+pub fn largest_difference(a: &Outcome, b: &Outcome) -> f64 {
+    assert_eq!(a.free, b.free);
+    a.free
+        .iter()
+        .map(|&k| (a.estimate[k] - b.estimate[k]).abs() / a.std[k])
+        .fold(0.0, f64::max)
+}
+
 /// Planted values as [`SimOptions::truth`] takes them.
 pub fn planted_truth(planted: &[(&str, f64)]) -> Vec<(String, f64)> {
     planted.iter().map(|(n, v)| (n.to_string(), *v)).collect()
