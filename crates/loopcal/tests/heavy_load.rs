@@ -22,6 +22,10 @@ fn rows(path: &Path) -> Vec<Vec<f64>> {
 
 const SETUP: &str = "[robot]\nmodel = \"planar3\"\nlengths = [0.3, 0.3, 0.0]\n\n[measurement]\nkind = \"position\"\nsigma = 2.0e-5\n";
 
+/// `loopcal pattern` for the paper's concentric targets (dr = 0.05 m, dtheta = 20 degrees
+/// inside a 0.6 m circle).
+const PAPER_CONCENTRIC: [&str; 8] = ["pattern", "concentric", "--radius", "0.6", "--dr", "0.05", "--dtheta", "20"];
+
 /// A good invocation: exit 0 (else its stderr is shown).
 fn succeeds(args: &[&str]) -> Output {
     let o = run(args);
@@ -45,37 +49,18 @@ fn fails(args: &[&str], words: &[&str]) {
 fn concentric_pattern_has_the_papers_216_targets_and_joint_angles_reach_them() {
     let dir = TempDir::new().unwrap();
     let out = dir.path().join("c.csv");
-    succeeds(&[
-        "pattern",
-        "concentric",
-        "--radius",
-        "0.6",
-        "--dr",
-        "0.05",
-        "--dtheta",
-        "20",
-        "--out",
-        out.to_str().unwrap(),
-    ]);
+    succeeds(&[&PAPER_CONCENTRIC[..], &["--out", out.to_str().unwrap()]].concat());
     assert!(std::fs::read_to_string(&out).unwrap().starts_with("x,y\n"));
     assert_eq!(rows(&out).len(), 216);
     let setup = dir.path().join("s.toml");
     std::fs::write(&setup, SETUP).unwrap();
-    succeeds(&[
-        "pattern",
-        "concentric",
-        "--radius",
-        "0.6",
-        "--dr",
-        "0.05",
-        "--dtheta",
-        "20",
-        "--from-origin",
-        "--setup",
-        setup.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-    ]);
+    succeeds(
+        &[
+            &PAPER_CONCENTRIC[..],
+            &["--from-origin", "--setup", setup.to_str().unwrap(), "--out", out.to_str().unwrap()],
+        ]
+        .concat(),
+    );
     let r = rows(&out);
     assert_eq!(r.len(), 432);
     assert!(std::fs::read_to_string(&out).unwrap().starts_with("x,y,q1,q2,q3\n"));
@@ -235,20 +220,7 @@ fn bad_pattern_input_fails_with_one_clear_error() {
     let bad = dir.path().join("bad.toml");
     std::fs::write(&bad, SETUP.replace("[0.3, 0.3, 0.0]", "[0.3, 0.3]")).unwrap();
     fails(
-        &[
-            "pattern",
-            "concentric",
-            "--radius",
-            "0.6",
-            "--dr",
-            "0.05",
-            "--dtheta",
-            "20",
-            "--setup",
-            bad.to_str().unwrap(),
-            "--out",
-            o,
-        ],
+        &[&PAPER_CONCENTRIC[..], &["--setup", bad.to_str().unwrap(), "--out", o]].concat(),
         &["bad.toml", "robot.lengths", "needs 3 values", "got 2"],
     );
     // The output folder cannot be made: its parent is a file.
@@ -256,18 +228,7 @@ fn bad_pattern_input_fails_with_one_clear_error() {
     std::fs::write(&file, "x").unwrap();
     let inside = file.join("p.csv");
     fails(
-        &[
-            "pattern",
-            "concentric",
-            "--radius",
-            "0.6",
-            "--dr",
-            "0.05",
-            "--dtheta",
-            "20",
-            "--out",
-            inside.to_str().unwrap(),
-        ],
+        &[&PAPER_CONCENTRIC[..], &["--out", inside.to_str().unwrap()]].concat(),
         &["cannot write this output file", "plain"],
     );
     assert!(!out.exists(), "nothing written by a failed command");
