@@ -18,15 +18,7 @@ fn puma(edit: impl Fn(String) -> String) -> Setup {
 
 /// The PUMA with a tracker and one more block of `kind` (known base for constraints).
 fn puma_mixed(kind: &str) -> Setup {
-    puma(|t| {
-        t.replace(
-            "[measurement]\nkind = \"position\"\nsigma = 2.0e-5\n",
-            "[measurement]\nkind = \"mixed\"\n",
-        ) + &format!(
-            "\n[[measurement.blocks]]\nname = \"tracker\"\nkind = \"position\"\nsigma = 2.0e-5\n\n\
-                 [[measurement.blocks]]\nname = \"other\"\nkind = \"{kind}\"\nsigma = 2.0e-5\nsigma_angle = 1.0e-4\n"
-        )
-    })
+    puma(|t| support::tracker_and(&t, kind))
 }
 
 fn opts(poses: usize, seed: u64) -> SimOptions {

@@ -11,6 +11,7 @@
 //! seeds, fixed case counts) runs in `cargo test --release` instead.
 
 mod fuzzing;
+mod support;
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::path::{Path, PathBuf};
@@ -227,13 +228,7 @@ fn setup_of(path: &str, edit: impl Fn(String) -> String) -> Setup {
 /// The PUMA tracker setup with one more block of `kind`: a mixed campaign.
 fn puma_mixed(kind: &str) -> Setup {
     setup_of("crates/loopcal-core/tests/data/setups/puma560_dh.toml", |t| {
-        t.replace(
-            "[measurement]\nkind = \"position\"\nsigma = 2.0e-5\n",
-            "[measurement]\nkind = \"mixed\"\n",
-        ) + &format!(
-            "\n[[measurement.blocks]]\nname = \"tracker\"\nkind = \"position\"\nsigma = 2.0e-5\n\n\
-             [[measurement.blocks]]\nname = \"other\"\nkind = \"{kind}\"\nsigma = 2.0e-5\nsigma_angle = 1.0e-4\n"
-        )
+        support::tracker_and(&t, kind)
     })
 }
 

@@ -258,6 +258,18 @@ pub fn check_frame_derivatives(
     d
 }
 
+/// A tracker setup's text (`[measurement]` of kind `position`, sigma 20 um) made a mixed
+/// campaign: the tracker and one more block, `other`, of `kind`.
+pub fn tracker_and(text: &str, kind: &str) -> String {
+    text.replace(
+        "[measurement]\nkind = \"position\"\nsigma = 2.0e-5\n",
+        "[measurement]\nkind = \"mixed\"\n",
+    ) + &format!(
+        "\n[[measurement.blocks]]\nname = \"tracker\"\nkind = \"position\"\nsigma = 2.0e-5\n\n\
+         [[measurement.blocks]]\nname = \"other\"\nkind = \"{kind}\"\nsigma = 2.0e-5\nsigma_angle = 1.0e-4\n"
+    )
+}
+
 /// The PUMA test setup (`puma560_dh.toml`) measured at three markers (tool points a few cm
 /// apart) with `joint_sigma` and `extra` setup text appended.
 pub fn puma_three_markers(joint_sigma: f64, extra: &str) -> Setup {
