@@ -9,7 +9,8 @@ use loopcal_core::calibrate::{calibrate, Outcome};
 use loopcal_core::campaign::Campaign;
 use loopcal_core::io::setup::{self, Setup};
 use loopcal_core::sim::{simulate, SimOptions, Simulated};
-use support::{pose_campaign_for_implicit_loop, quarter_turn, setup_file};
+use support::uncorrectable::quarter_turn;
+use support::{pose_campaign_for_implicit_loop, setup_file};
 
 /// The PUMA 560 test setup as `kind` with `joint_sigma` and `extra` setup text appended.
 fn puma(kind: &str, joint_sigma: f64, extra: &str) -> Setup {

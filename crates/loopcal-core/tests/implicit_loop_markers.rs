@@ -11,7 +11,8 @@ use loopcal_core::calibrate::Outcome;
 use loopcal_core::campaign::PoseRecord;
 use loopcal_core::io::setup::Setup;
 use loopcal_core::sim::{simulate, SimOptions};
-use support::{pose_campaign_for_implicit_loop, puma_three_markers, quarter_turn, untied, with_estimator};
+use support::uncorrectable::quarter_turn;
+use support::{pose_campaign_for_implicit_loop, puma_three_markers, untied, with_estimator};
 
 fn fit(s: &Setup, poses: &[PoseRecord]) -> Outcome {
     support::fit_poses(s, poses)

@@ -9,6 +9,8 @@ use std::path::{Path, PathBuf};
 use tempfile::TempDir;
 
 mod support;
+#[path = "../../loopcal-core/tests/support/uncorrectable.rs"]
+mod uncorrectable;
 use support::{assert_success, describe, repo_file, run, s, simulate};
 
 /// A CSV file as its header and rows of cells.
@@ -100,16 +102,7 @@ fn a_pose_whose_readings_cannot_be_corrected_exits_2_naming_it() {
     use loopcal_core::io::setup;
     use loopcal_core::sim::{simulate, SimOptions};
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../loopcal-core/tests/data/setups");
-    let text = std::fs::read_to_string(dir.join("puma560_dh.toml"))
-        .unwrap()
-        .replace("kind = \"position\"", "kind = \"pose\"")
-        .replace("joint_sigma = 0.0", "joint_sigma = 0.0\nsigma_angle = 1.0e-4")
-        .replace("parameters = \"auto\"", "parameters = [\"a2\", \"d3\"]")
-        .replace(
-            "[identify]",
-            "[robot.base]\nxyz = [0.1, 0.2, 0.0]\nrpy = [0.0, 0.0, 0.3]\n\n[identify]",
-        )
-        + "\n[method]\nestimator = \"implicit-loop\"\n";
+    let text = uncorrectable::implicit_loop_pose_text(&std::fs::read_to_string(dir.join("puma560_dh.toml")).unwrap());
     let tmp = TempDir::new().unwrap();
     let path = tmp.path().join("pose.toml");
     std::fs::write(&path, &text).unwrap();
@@ -125,10 +118,7 @@ fn a_pose_whose_readings_cannot_be_corrected_exits_2_naming_it() {
             ..Default::default()
         },
     );
-    let v = &mut sim.calibration[6].reading.values;
-    let q = nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(v[3], v[4], v[5], v[6]));
-    let t = nalgebra::UnitQuaternion::from_axis_angle(&nalgebra::Vector3::x_axis(), std::f64::consts::FRAC_PI_2) * q;
-    v[3..7].copy_from_slice(&[t.w, t.i, t.j, t.k]);
+    uncorrectable::quarter_turn(&mut sim.calibration[6]);
     let out = tmp.path().join("sim");
     loopcal_core::io::campaign::write(&st, &sim, &out).unwrap();
     let o = run(&["calibrate", s(&out.join("setup.toml")), "--out", s(&tmp.path().join("res"))]);

@@ -13,6 +13,8 @@ use loopcal_core::model::Kinematics;
 use loopcal_core::sim::{simulate, SimOptions, Simulated};
 use nalgebra::Isometry3;
 
+pub mod uncorrectable;
+
 /// A file of `tests/data/`.
 pub fn data(path: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data").join(path)
@@ -397,16 +399,7 @@ pub fn assert_tied_matches_and_untied_understates(
 /// The PUMA test setup measured as poses (a known base, `a2` and `d3` identified) fitted
 /// by implicit-loop, and a noise-free, unperturbed 30-pose campaign of it (seed 2).
 pub fn pose_campaign_for_implicit_loop() -> (Setup, Simulated) {
-    let text = std::fs::read_to_string(setup_file("puma560_dh.toml"))
-        .unwrap()
-        .replace("kind = \"position\"", "kind = \"pose\"")
-        .replace("joint_sigma = 0.0", "joint_sigma = 0.0\nsigma_angle = 1.0e-4")
-        .replace("parameters = \"auto\"", "parameters = [\"a2\", \"d3\"]")
-        .replace(
-            "[identify]",
-            "[robot.base]\nxyz = [0.1, 0.2, 0.0]\nrpy = [0.0, 0.0, 0.3]\n\n[identify]",
-        )
-        + "\n[method]\nestimator = \"implicit-loop\"\n";
+    let text = uncorrectable::implicit_loop_pose_text(&std::fs::read_to_string(setup_file("puma560_dh.toml")).unwrap());
     let s = setup::parse(&text, &setup_file("eiv.toml")).unwrap();
     let sim = simulate(
         &s.spec,
@@ -419,15 +412,6 @@ pub fn pose_campaign_for_implicit_loop() -> (Setup, Simulated) {
         },
     );
     (s, sim)
-}
-
-/// Turns a pose reading's orientation a quarter turn about the world x axis.
-pub fn quarter_turn(p: &mut PoseRecord) {
-    let v = &mut p.reading.values;
-    let q = nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(v[3], v[4], v[5], v[6]));
-    let t = nalgebra::UnitQuaternion::from_axis_angle(&nalgebra::Vector3::x_axis(), std::f64::consts::FRAC_PI_2) * q;
-    let t = t.quaternion();
-    v[3..7].copy_from_slice(&[t.w, t.i, t.j, t.k]);
 }
 
 /// A single-marker PUMA campaign (`puma560_dh.toml`, noisy joints 0.3 mrad) of `kind`
