@@ -9,7 +9,8 @@ use loopcal_core::calibrate::{calibrate, Outcome};
 use loopcal_core::campaign::Campaign;
 use loopcal_core::io::setup::{self, Setup};
 use loopcal_core::sim::{simulate, SimOptions, Simulated};
-use support::setup_file;
+use support::uncorrectable::quarter_turn;
+use support::{pose_campaign_for_implicit_loop, setup_file};
 
 /// The PUMA 560 test setup as `kind` with `joint_sigma` and `extra` setup text appended.
 fn puma(kind: &str, joint_sigma: f64, extra: &str) -> Setup {
@@ -33,15 +34,6 @@ fn fit(s: &Setup, sim: &Simulated) -> Outcome {
     calibrate(&s.spec, &Campaign::of(sim.calibration.clone()), None).expect("calibrates")
 }
 
-/// Largest |difference| of the identified parameters in units of their std.
-fn largest_difference(a: &Outcome, b: &Outcome) -> f64 {
-    assert_eq!(a.free, b.free);
-    a.free
-        .iter()
-        .map(|&k| (a.estimate[k] - b.estimate[k]).abs() / a.std[k])
-        .fold(0.0, f64::max)
-}
-
 /// Noise-free joints: every reading enters linearly with unit whitened covariance, so the
 /// implicit loop method is ordinary least squares (position: the tracker's point; plane:
 /// the constraint's equation error); with priors too, and priors so wide they add nothing
@@ -63,7 +55,7 @@ fn with_noise_free_joints_it_is_ordinary_least_squares() {
             let lm = fit(&s, &sim);
             let il = fit(&with_estimator(&s, "implicit-loop"), &sim);
             assert!(il.solve.converged, "{kind}: {}", il.solve.termination);
-            let d = largest_difference(&lm, &il);
+            let d = support::largest_difference(&lm, &il);
             eprintln!("{kind} {priors:?}: largest difference {d:.2e} std");
             assert!(d < 1e-6, "{kind} {priors:?}: implicit-loop differs from lm by {d:.2e} std");
             let dstd = lm.free.iter().map(|&k| (lm.std[k] / il.std[k] - 1.0).abs()).fold(0.0, f64::max);
@@ -435,7 +427,7 @@ fn wide_priors_leave_the_plain_fit_and_a_tight_one_holds_its_parameter() {
         },
     );
     let (a, b) = (fit(&plain, &sim), fit(&wide, &sim));
-    let d = largest_difference(&a, &b);
+    let d = support::largest_difference(&a, &b);
     assert!(d < 1e-6, "wide priors moved the implicit-loop fit by {d:.2e} std");
     let a2 = a.layout.index_of("a2").unwrap();
     let nominal = a.layout.params[a2].nominal;
@@ -453,7 +445,7 @@ fn wide_priors_leave_the_plain_fit_and_a_tight_one_holds_its_parameter() {
         "a2's std {} is at most its prior sigma (scaled: {bound})",
         t.std[a2]
     );
-    let d = largest_difference(&t, &tw);
+    let d = support::largest_difference(&t, &tw);
     assert!(d < 0.05, "with the prior, implicit-loop and weighted differ by {d:.2e} std");
 }
 
@@ -517,27 +509,7 @@ fn the_corrected_readings_close_the_loops() {
 /// the reading) is named, not a panic.
 #[test]
 fn a_pose_whose_readings_cannot_be_corrected_is_named() {
-    let text = std::fs::read_to_string(setup_file("puma560_dh.toml"))
-        .unwrap()
-        .replace("kind = \"position\"", "kind = \"pose\"")
-        .replace("joint_sigma = 0.0", "joint_sigma = 0.0\nsigma_angle = 1.0e-4")
-        .replace("parameters = \"auto\"", "parameters = [\"a2\", \"d3\"]")
-        .replace(
-            "[identify]",
-            "[robot.base]\nxyz = [0.1, 0.2, 0.0]\nrpy = [0.0, 0.0, 0.3]\n\n[identify]",
-        )
-        + "\n[method]\nestimator = \"implicit-loop\"\n";
-    let s = setup::parse(&text, &setup_file("eiv.toml")).unwrap();
-    let mut sim = simulate(
-        &s.spec,
-        &SimOptions {
-            poses: 30,
-            seed: 2,
-            noise_free: true,
-            perturb_only: Some(vec![]),
-            ..Default::default()
-        },
-    );
+    let (s, mut sim) = pose_campaign_for_implicit_loop();
     quarter_turn(&mut sim.calibration[6]);
     let e = calibrate(&s.spec, &Campaign::of(sim.calibration.clone()), None).unwrap_err();
     let m = e.to_string();
@@ -549,15 +521,6 @@ fn a_pose_whose_readings_cannot_be_corrected_is_named() {
     if let Err(e) = calibrate(&lm.spec, &Campaign::of(sim.calibration), None) {
         panic!("lm: {e}");
     }
-}
-
-/// Turns a pose reading's orientation a quarter turn about the world x axis.
-pub fn quarter_turn(p: &mut loopcal_core::campaign::PoseRecord) {
-    let v = &mut p.reading.values;
-    let q = nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(v[3], v[4], v[5], v[6]));
-    let t = nalgebra::UnitQuaternion::from_axis_angle(&nalgebra::Vector3::x_axis(), std::f64::consts::FRAC_PI_2) * q;
-    let t = t.quaternion();
-    v[3..7].copy_from_slice(&[t.w, t.i, t.j, t.k]);
 }
 
 /// Under a robust loss (reweighting around the estimator, each pose's share of chi^2) the
@@ -592,7 +555,7 @@ fn under_a_huber_loss_it_downweights_the_planted_outliers_like_weighted() {
         let i = sim.calibration.iter().position(|p| p.id == id).unwrap();
         assert!(weights[i] < 0.2, "planted outlier {id} keeps weight {}", weights[i]);
     }
-    let d = largest_difference(&w, &il);
+    let d = support::largest_difference(&w, &il);
     assert!(d < 0.05, "implicit-loop and weighted under Huber differ by {d:.2e} std");
 }
 
@@ -658,7 +621,7 @@ fn every_loop_kind_calibrates_and_with_noise_free_joints_is_ordinary_least_squar
             assert_eq!(corrected.len(), sim.calibration.len(), "{kind}");
             if js == 0.0 {
                 let lm = fit(&s, &sim);
-                let d = largest_difference(&lm, &il);
+                let d = support::largest_difference(&lm, &il);
                 let tol = if k.flags().orientation && k.end_joint().sensed > 0 {
                     1e-3
                 } else {
@@ -667,12 +630,7 @@ fn every_loop_kind_calibrates_and_with_noise_free_joints_is_ordinary_least_squar
                 eprintln!("{kind}: implicit-loop - lm {d:.2e} std");
                 assert!(d < tol, "{kind}: implicit-loop differs from lm by {d:.2e} std");
             } else if k.end_joint().sensed > 0 {
-                let worst = il
-                    .loops
-                    .pose_errors(&*il.model, &il.estimate, corrected)
-                    .iter()
-                    .map(|e| e.position)
-                    .fold(0.0, f64::max);
+                let worst = support::worst_position_error(&il, corrected);
                 assert!(worst < 1e-9, "{kind}: the corrected readings leave {worst} m");
             }
         }
@@ -706,11 +664,11 @@ fn a_mixed_campaign_is_corrected_block_by_block() {
         assert!(il.solve.converged, "joint_sigma {js}: {}", il.solve.termination);
         assert_eq!(il.solve.corrected.as_ref().unwrap().len(), sim.calibration.len());
         if js == 0.0 {
-            let d = largest_difference(&fit(&s, &sim), &il);
+            let d = support::largest_difference(&fit(&s, &sim), &il);
             assert!(d < 1e-6, "mixed: implicit-loop differs from lm by {d:.2e} std");
         } else {
             let w = fit(&with_estimator(&s, "weighted"), &sim);
-            let d = largest_difference(&w, &il);
+            let d = support::largest_difference(&w, &il);
             assert!(d < 0.05, "mixed: implicit-loop and weighted differ by {d:.2e} std");
         }
     }

@@ -7,23 +7,15 @@
 
 mod support;
 
-use loopcal_core::calibrate::{Outcome, Selection};
+use loopcal_core::calibrate::Outcome;
 use loopcal_core::campaign::PoseRecord;
-use loopcal_core::io::setup::{self, Setup};
+use loopcal_core::io::setup::Setup;
 use loopcal_core::sim::{simulate, SimOptions};
-use support::{puma_three_markers, setup_file, untied, with_estimator};
+use support::uncorrectable::quarter_turn;
+use support::{pose_campaign_for_implicit_loop, puma_three_markers, untied, with_estimator};
 
 fn fit(s: &Setup, poses: &[PoseRecord]) -> Outcome {
     support::fit_poses(s, poses)
-}
-
-/// Largest |difference| of the identified parameters in units of `a`'s std.
-fn largest_difference(a: &Outcome, b: &Outcome) -> f64 {
-    assert_eq!(a.free, b.free);
-    a.free
-        .iter()
-        .map(|&k| (a.estimate[k] - b.estimate[k]).abs() / a.std[k])
-        .fold(0.0, f64::max)
 }
 
 /// The simulator's rows are three records each (one per marker) sharing line, id and joint
@@ -64,98 +56,37 @@ fn with_noise_free_joints_the_tied_method_is_ordinary_least_squares() {
     let lm = fit(&s, &sim.calibration);
     let il = fit(&with_estimator(&s, "implicit-loop"), &sim.calibration);
     assert!(il.solve.converged, "{}", il.solve.termination);
-    let d = largest_difference(&lm, &il);
+    let d = support::largest_difference(&lm, &il);
     assert!(d < 1e-6, "implicit-loop differs from lm by {d:.2e} std");
     let dstd = lm.free.iter().map(|&k| (lm.std[k] / il.std[k] - 1.0).abs()).fold(0.0, f64::max);
     assert!(dstd < 1e-6, "standard errors differ by {dstd:.2e} relative");
 }
 
-/// One treatment's Monte Carlo: the z-scores (estimate - truth) / reported (a priori) std
-/// of every identified parameter over the runs.
-#[derive(Default)]
-struct Scatter {
-    z: Vec<f64>,
-    /// Seconds spent in the fits.
-    seconds: f64,
-}
-
-/// `runs` seeded three-marker campaigns (60 rows, joint noise 0.3 mrad, 15 times the
-/// tracker's 20 um at the reach), each fitted tied and untied with the a priori
-/// covariance, the same parameters every run: (tied, untied) z-scores. Also checks every
-/// tied run's corrected rows: one joint vector per row, the loops closed.
-fn monte_carlo(runs: usize) -> (Scatter, Scatter) {
-    let s = with_estimator(&puma_three_markers(3e-4, "[method]\ncovariance = \"a-priori\"\n"), "implicit-loop");
-    let opts = |seed| SimOptions {
-        poses: 60,
-        seed,
-        ..Default::default()
-    };
-    let probe = fit(&s, &simulate(&s.spec, &opts(1)).calibration);
-    let free: Vec<String> = probe.free.iter().map(|&k| probe.layout.params[k].name.clone()).collect();
-    let mut s = s;
-    s.spec.options.selection = Selection::List(free.clone());
-    let (mut tied, mut old) = (Scatter::default(), Scatter::default());
-    for seed in 9000..9000 + runs as u64 {
-        let sim = simulate(
-            &s.spec,
-            &SimOptions {
-                perturb_only: Some(free.clone()),
-                ..opts(seed)
-            },
+/// Every tied run's corrected rows: one joint vector per row, the loops closed.
+fn check_corrected_rows(t: &Outcome, seed: u64) {
+    let corrected = t.solve.corrected.as_ref().expect("corrections");
+    for row in corrected.chunks(3) {
+        assert!(
+            row.iter().all(|p| p.q == row[0].q && p.id == row[0].id),
+            "seed {seed}: a row's markers disagree in their joints"
         );
-        let clock = std::time::Instant::now();
-        let t = fit(&s, &sim.calibration);
-        tied.seconds += clock.elapsed().as_secs_f64();
-        let clock = std::time::Instant::now();
-        let u = fit(&s, &untied(&sim.calibration));
-        old.seconds += clock.elapsed().as_secs_f64();
-        for (o, m) in [(&t, &mut tied), (&u, &mut old)] {
-            assert!(o.solve.converged, "seed {seed}: {}", o.solve.termination);
-            assert_eq!(o.free.len(), free.len(), "seed {seed}");
-            m.z.extend(o.free.iter().map(|&k| (o.estimate[k] - sim.truth[k]) / o.std[k]));
-        }
-        let corrected = t.solve.corrected.as_ref().expect("corrections");
-        for row in corrected.chunks(3) {
-            assert!(
-                row.iter().all(|p| p.q == row[0].q && p.id == row[0].id),
-                "seed {seed}: a row's markers disagree in their joints"
-            );
-        }
-        let worst = t
-            .loops
-            .pose_errors(&*t.model, &t.estimate, corrected)
-            .iter()
-            .map(|e| e.position)
-            .fold(0.0, f64::max);
-        assert!(worst < 1e-9, "seed {seed}: the corrected readings leave {worst} m");
     }
-    (tied, old)
+    let worst = support::worst_position_error(t, corrected);
+    assert!(worst < 1e-9, "seed {seed}: the corrected readings leave {worst} m");
 }
 
-/// The tied estimator's a priori standard errors match its Monte Carlo scatter (z-score RMS
-/// within [0.7, 1.4] over 30 runs of about 30 parameters); the untied treatment, which
-/// counts the one joint reading once per marker (three markers a few cm apart see nearly
-/// the same joint error: up to sqrt(3) too much information where the joints dominate),
-/// reports standard errors too small. The z-score RMS over R = 30 runs, counted as 4
-/// independent parameters, has a standard error of 1/sqrt(8R) = 0.065: the untied one is
-/// required 3 of them above the tied one.
+/// Over 30 seeded three-marker campaigns (60 rows, joint noise 0.3 mrad, 15 times the
+/// tracker's 20 um at the reach), the tied estimator's a priori standard errors match its
+/// Monte Carlo scatter (z-score RMS within [0.7, 1.4] over 30 runs of about 30
+/// parameters); the untied treatment, which counts the one joint reading once per marker
+/// (three markers a few cm apart see nearly the same joint error: up to sqrt(3) too much
+/// information where the joints dominate), reports standard errors too small. The z-score
+/// RMS over R = 30 runs, counted as 4 independent parameters, has a standard error of
+/// 1/sqrt(8R) = 0.065: the untied one is required 3 of them above the tied one. Every tied
+/// run's corrected rows are checked too.
 #[test]
 fn tied_standard_errors_match_the_scatter_and_untied_ones_understate_it() {
-    let t0 = std::time::Instant::now();
-    let (tied, old) = monte_carlo(30);
-    let (zt, zu) = (support::rms(&tied.z), support::rms(&old.z));
-    eprintln!(
-        "three markers, 30 runs ({:.1} s; fits {:.2} s tied, {:.2} s untied): z RMS tied {zt:.3}, untied {zu:.3}",
-        t0.elapsed().as_secs_f64(),
-        tied.seconds,
-        old.seconds
-    );
-    assert!((0.7..=1.4).contains(&zt), "tied z RMS {zt:.3}");
-    let se = 1.0 / (8.0f64 * 30.0).sqrt();
-    assert!(
-        zu > zt + 3.0 * se,
-        "untied z RMS {zu:.3} vs tied {zt:.3}: expected the double-counted joints to show"
-    );
+    support::assert_tied_matches_and_untied_understates("three markers", "implicit-loop", 30, 0.7..=1.4, check_corrected_rows);
 }
 
 /// corrections.csv's text: one row per measurement row, the markers' points in their own
@@ -192,35 +123,11 @@ fn corrections_have_one_row_per_measurement_row() {
 #[test]
 fn a_configuration_whose_readings_cannot_be_corrected_is_named() {
     use loopcal_core::estimate::implicit_loop::check_readings;
-    let text = std::fs::read_to_string(setup_file("puma560_dh.toml"))
-        .unwrap()
-        .replace("kind = \"position\"", "kind = \"pose\"")
-        .replace("joint_sigma = 0.0", "joint_sigma = 0.0\nsigma_angle = 1.0e-4")
-        .replace("parameters = \"auto\"", "parameters = [\"a2\", \"d3\"]")
-        .replace(
-            "[identify]",
-            "[robot.base]\nxyz = [0.1, 0.2, 0.0]\nrpy = [0.0, 0.0, 0.3]\n\n[identify]",
-        )
-        + "\n[method]\nestimator = \"implicit-loop\"\n";
-    let s = setup::parse(&text, &setup_file("eiv.toml")).unwrap();
-    let sim = simulate(
-        &s.spec,
-        &SimOptions {
-            poses: 30,
-            seed: 2,
-            noise_free: true,
-            perturb_only: Some(vec![]),
-            ..Default::default()
-        },
-    );
+    let (s, sim) = pose_campaign_for_implicit_loop();
     // Every row read twice by the instrument (two records sharing line, id and joints).
     let mut poses: Vec<PoseRecord> = sim.calibration.iter().flat_map(|p| [p.clone(), p.clone()]).collect();
     let bad = &mut poses[13];
-    let v = &mut bad.reading.values;
-    let q = nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(v[3], v[4], v[5], v[6]));
-    let t = nalgebra::UnitQuaternion::from_axis_angle(&nalgebra::Vector3::x_axis(), std::f64::consts::FRAC_PI_2) * q;
-    let t = t.quaternion();
-    v[3..7].copy_from_slice(&[t.w, t.i, t.j, t.k]);
+    quarter_turn(bad);
     let line = bad.line;
     // (A calibration would average the copies as repeated samples: the check itself.)
     let o = fit(&with_estimator(&s, "lm"), &sim.calibration);

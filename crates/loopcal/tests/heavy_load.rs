@@ -3,21 +3,13 @@
 //! calibration and feedforward reduce the error).
 
 use std::path::Path;
-use std::process::{Command, Output};
+use std::process::Output;
 
 use serde_json::Value;
 use tempfile::TempDir;
 
-fn run(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_loopcal"))
-        .args(args)
-        .output()
-        .expect("run loopcal")
-}
-
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
-}
+mod support;
+use support::{run, stderr};
 
 fn rows(path: &Path) -> Vec<Vec<f64>> {
     std::fs::read_to_string(path)
@@ -29,6 +21,17 @@ fn rows(path: &Path) -> Vec<Vec<f64>> {
 }
 
 const SETUP: &str = "[robot]\nmodel = \"planar3\"\nlengths = [0.3, 0.3, 0.0]\n\n[measurement]\nkind = \"position\"\nsigma = 2.0e-5\n";
+
+/// `loopcal pattern` for the paper's concentric targets (dr = 0.05 m, dtheta = 20 degrees
+/// inside a 0.6 m circle).
+const PAPER_CONCENTRIC: [&str; 8] = ["pattern", "concentric", "--radius", "0.6", "--dr", "0.05", "--dtheta", "20"];
+
+/// A good invocation: exit 0 (else its stderr is shown).
+fn succeeds(args: &[&str]) -> Output {
+    let o = run(args);
+    assert!(o.status.success(), "{args:?}: {}", stderr(&o));
+    o
+}
 
 /// A bad invocation: exit 2 and one `error:` line containing every word of `words`.
 fn fails(args: &[&str], words: &[&str]) {
@@ -46,39 +49,18 @@ fn fails(args: &[&str], words: &[&str]) {
 fn concentric_pattern_has_the_papers_216_targets_and_joint_angles_reach_them() {
     let dir = TempDir::new().unwrap();
     let out = dir.path().join("c.csv");
-    let o = run(&[
-        "pattern",
-        "concentric",
-        "--radius",
-        "0.6",
-        "--dr",
-        "0.05",
-        "--dtheta",
-        "20",
-        "--out",
-        out.to_str().unwrap(),
-    ]);
-    assert!(o.status.success(), "{}", stderr(&o));
+    succeeds(&[&PAPER_CONCENTRIC[..], &["--out", out.to_str().unwrap()]].concat());
     assert!(std::fs::read_to_string(&out).unwrap().starts_with("x,y\n"));
     assert_eq!(rows(&out).len(), 216);
     let setup = dir.path().join("s.toml");
     std::fs::write(&setup, SETUP).unwrap();
-    let o = run(&[
-        "pattern",
-        "concentric",
-        "--radius",
-        "0.6",
-        "--dr",
-        "0.05",
-        "--dtheta",
-        "20",
-        "--from-origin",
-        "--setup",
-        setup.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-    ]);
-    assert!(o.status.success(), "{}", stderr(&o));
+    succeeds(
+        &[
+            &PAPER_CONCENTRIC[..],
+            &["--from-origin", "--setup", setup.to_str().unwrap(), "--out", out.to_str().unwrap()],
+        ]
+        .concat(),
+    );
     let r = rows(&out);
     assert_eq!(r.len(), 432);
     assert!(std::fs::read_to_string(&out).unwrap().starts_with("x,y,q1,q2,q3\n"));
@@ -88,7 +70,7 @@ fn concentric_pattern_has_the_papers_216_targets_and_joint_angles_reach_them() {
         assert!((x - row[0]).abs() < 1e-9 && (y - row[1]).abs() < 1e-9, "{row:?}");
     }
     for (kind, extra) in [("chessboard", ["--step", "0.1"]), ("triangle", ["--step", "0.1"])] {
-        let o = run(&[
+        succeeds(&[
             "pattern",
             kind,
             "--radius",
@@ -98,10 +80,9 @@ fn concentric_pattern_has_the_papers_216_targets_and_joint_angles_reach_them() {
             "--out",
             out.to_str().unwrap(),
         ]);
-        assert!(o.status.success(), "{}", stderr(&o));
         assert!(rows(&out).iter().all(|p| p[0].hypot(p[1]) <= 0.6 + 1e-9));
     }
-    let o = run(&[
+    succeeds(&[
         "pattern",
         "trajectory",
         "--centre",
@@ -117,7 +98,6 @@ fn concentric_pattern_has_the_papers_216_targets_and_joint_angles_reach_them() {
         "--out",
         out.to_str().unwrap(),
     ]);
-    assert!(o.status.success(), "{}", stderr(&o));
     let r = rows(&out);
     assert_eq!(r.len(), 36);
     // On the circle, and on the negative elbow: sin(q2 - q1) <= 0.
@@ -133,96 +113,29 @@ fn bad_pattern_input_fails_with_one_clear_error() {
     let dir = TempDir::new().unwrap();
     let out = dir.path().join("p.csv");
     let o = out.to_str().unwrap();
-    fails(
-        &[
+    // Each size of the concentric pattern must be positive.
+    for (radius, dr, dtheta, size) in [
+        ("0.6", "0", "20", "--dr"),
+        ("0.6", "-0.05", "20", "--dr"),
+        ("0.6", "0.05", "0", "--dtheta"),
+        ("0.6", "0.05", "-20", "--dtheta"),
+        ("-0.6", "0.05", "20", "--radius"),
+        ("0", "0.05", "20", "--radius"),
+    ] {
+        let args = [
             "pattern",
             "concentric",
             "--radius",
-            "0.6",
+            radius,
             "--dr",
-            "0",
+            dr,
             "--dtheta",
-            "20",
+            dtheta,
             "--out",
             o,
-        ],
-        &["--dr", "positive"],
-    );
-    fails(
-        &[
-            "pattern",
-            "concentric",
-            "--radius",
-            "0.6",
-            "--dr",
-            "-0.05",
-            "--dtheta",
-            "20",
-            "--out",
-            o,
-        ],
-        &["--dr", "positive"],
-    );
-    fails(
-        &[
-            "pattern",
-            "concentric",
-            "--radius",
-            "0.6",
-            "--dr",
-            "0.05",
-            "--dtheta",
-            "0",
-            "--out",
-            o,
-        ],
-        &["--dtheta", "positive"],
-    );
-    fails(
-        &[
-            "pattern",
-            "concentric",
-            "--radius",
-            "0.6",
-            "--dr",
-            "0.05",
-            "--dtheta",
-            "-20",
-            "--out",
-            o,
-        ],
-        &["--dtheta", "positive"],
-    );
-    fails(
-        &[
-            "pattern",
-            "concentric",
-            "--radius",
-            "-0.6",
-            "--dr",
-            "0.05",
-            "--dtheta",
-            "20",
-            "--out",
-            o,
-        ],
-        &["--radius", "positive"],
-    );
-    fails(
-        &[
-            "pattern",
-            "concentric",
-            "--radius",
-            "0",
-            "--dr",
-            "0.05",
-            "--dtheta",
-            "20",
-            "--out",
-            o,
-        ],
-        &["--radius", "positive"],
-    );
+        ];
+        fails(&args, &[size, "positive"]);
+    }
     fails(
         &["pattern", "chessboard", "--radius", "0.6", "--step", "0", "--out", o],
         &["--step"],
@@ -307,20 +220,7 @@ fn bad_pattern_input_fails_with_one_clear_error() {
     let bad = dir.path().join("bad.toml");
     std::fs::write(&bad, SETUP.replace("[0.3, 0.3, 0.0]", "[0.3, 0.3]")).unwrap();
     fails(
-        &[
-            "pattern",
-            "concentric",
-            "--radius",
-            "0.6",
-            "--dr",
-            "0.05",
-            "--dtheta",
-            "20",
-            "--setup",
-            bad.to_str().unwrap(),
-            "--out",
-            o,
-        ],
+        &[&PAPER_CONCENTRIC[..], &["--setup", bad.to_str().unwrap(), "--out", o]].concat(),
         &["bad.toml", "robot.lengths", "needs 3 values", "got 2"],
     );
     // The output folder cannot be made: its parent is a file.
@@ -328,18 +228,7 @@ fn bad_pattern_input_fails_with_one_clear_error() {
     std::fs::write(&file, "x").unwrap();
     let inside = file.join("p.csv");
     fails(
-        &[
-            "pattern",
-            "concentric",
-            "--radius",
-            "0.6",
-            "--dr",
-            "0.05",
-            "--dtheta",
-            "20",
-            "--out",
-            inside.to_str().unwrap(),
-        ],
+        &[&PAPER_CONCENTRIC[..], &["--out", inside.to_str().unwrap()]].concat(),
         &["cannot write this output file", "plain"],
     );
     assert!(!out.exists(), "nothing written by a failed command");
@@ -349,7 +238,7 @@ fn bad_pattern_input_fails_with_one_clear_error() {
 fn quick_study_has_every_figure_and_calibration_reduces_the_error() {
     let dir = TempDir::new().unwrap();
     let out = dir.path().join("study");
-    let o = run(&[
+    let o = succeeds(&[
         "study",
         "heavy-load",
         "--quick",
@@ -360,7 +249,6 @@ fn quick_study_has_every_figure_and_calibration_reduces_the_error() {
         "--json",
         "--quiet",
     ]);
-    assert!(o.status.success(), "{}", stderr(&o));
     let j: Value = serde_json::from_slice(&o.stdout).expect("study.json on stdout");
     let file: Value = serde_json::from_str(&std::fs::read_to_string(out.join("study.json")).unwrap()).unwrap();
     assert_eq!(j, file);
@@ -460,13 +348,12 @@ fn a_pattern_drives_the_simulator() {
     let pat = dir.path().join("pat.csv");
     let s = setup.to_str().unwrap();
     let p = pat.to_str().unwrap();
-    let o = run(&[
+    succeeds(&[
         "pattern", "triangle", "--radius", "0.55", "--step", "0.1", "--setup", s, "--out", p, "--quiet",
     ]);
-    assert!(o.status.success(), "{}", stderr(&o));
     let n = rows(&pat).len();
     let sim = dir.path().join("sim");
-    let o = run(&[
+    succeeds(&[
         "simulate",
         s,
         "--configurations",
@@ -477,19 +364,17 @@ fn a_pattern_drives_the_simulator() {
         sim.to_str().unwrap(),
         "--quiet",
     ]);
-    assert!(o.status.success(), "{}", stderr(&o));
     assert_eq!(rows(&sim.join("calibration.csv")).len(), n, "one pose per pattern row");
     let out = dir.path().join("out");
-    let o = run(&[
+    succeeds(&[
         "calibrate",
         sim.join("setup.toml").to_str().unwrap(),
         "--out",
         out.to_str().unwrap(),
         "--quiet",
     ]);
-    assert!(o.status.success(), "{}", stderr(&o));
     let xy = dir.path().join("xy.csv");
-    let o = run(&[
+    succeeds(&[
         "pattern",
         "triangle",
         "--radius",
@@ -500,7 +385,6 @@ fn a_pattern_drives_the_simulator() {
         xy.to_str().unwrap(),
         "--quiet",
     ]);
-    assert!(o.status.success(), "{}", stderr(&o));
     fails(
         &[
             "simulate",

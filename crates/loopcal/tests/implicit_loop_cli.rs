@@ -9,7 +9,9 @@ use std::path::{Path, PathBuf};
 use tempfile::TempDir;
 
 mod support;
-use support::{describe, run, s};
+#[path = "../../loopcal-core/tests/support/uncorrectable.rs"]
+mod uncorrectable;
+use support::{assert_success, describe, repo_file, run, s, simulate};
 
 /// A CSV file as its header and rows of cells.
 fn csv(path: &Path) -> (Vec<String>, Vec<Vec<String>>) {
@@ -27,7 +29,7 @@ fn cell(header: &[String], row: &[String], name: &str) -> f64 {
 /// A simulated PUMA tracker campaign (joint noise `joint_sigma`, rad) in `tmp/sim`
 /// calibrated by implicit-loop into `tmp/res`; returns (sim, res).
 fn calibrated(tmp: &TempDir, joint_sigma: f64, poses: usize) -> (PathBuf, PathBuf) {
-    let nominal = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../examples/puma560/nominal.toml");
+    let nominal = repo_file("examples/puma560/nominal.toml");
     let text = std::fs::read_to_string(nominal)
         .unwrap()
         .replace("joint_sigma = 0.0", &format!("joint_sigma = {joint_sigma:e}"))
@@ -35,20 +37,10 @@ fn calibrated(tmp: &TempDir, joint_sigma: f64, poses: usize) -> (PathBuf, PathBu
     let setup = tmp.path().join("nominal.toml");
     std::fs::write(&setup, text).unwrap();
     let sim = tmp.path().join("sim");
-    let o = run(&[
-        "simulate",
-        s(&setup),
-        "--poses",
-        &poses.to_string(),
-        "--seed",
-        "5",
-        "--out",
-        s(&sim),
-    ]);
-    assert_eq!(o.status.code(), Some(0), "{}", describe(&o));
+    simulate(&setup, &["--poses", &poses.to_string(), "--seed", "5"], &sim);
     let res = tmp.path().join("res");
     let o = run(&["calibrate", s(&sim.join("setup.toml")), "--out", s(&res)]);
-    assert_eq!(o.status.code(), Some(0), "{}", describe(&o));
+    assert_success(&o);
     assert!(String::from_utf8_lossy(&o.stdout).contains("corrections.csv"), "{}", describe(&o));
     (sim, res)
 }
@@ -110,16 +102,7 @@ fn a_pose_whose_readings_cannot_be_corrected_exits_2_naming_it() {
     use loopcal_core::io::setup;
     use loopcal_core::sim::{simulate, SimOptions};
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../loopcal-core/tests/data/setups");
-    let text = std::fs::read_to_string(dir.join("puma560_dh.toml"))
-        .unwrap()
-        .replace("kind = \"position\"", "kind = \"pose\"")
-        .replace("joint_sigma = 0.0", "joint_sigma = 0.0\nsigma_angle = 1.0e-4")
-        .replace("parameters = \"auto\"", "parameters = [\"a2\", \"d3\"]")
-        .replace(
-            "[identify]",
-            "[robot.base]\nxyz = [0.1, 0.2, 0.0]\nrpy = [0.0, 0.0, 0.3]\n\n[identify]",
-        )
-        + "\n[method]\nestimator = \"implicit-loop\"\n";
+    let text = uncorrectable::implicit_loop_pose_text(&std::fs::read_to_string(dir.join("puma560_dh.toml")).unwrap());
     let tmp = TempDir::new().unwrap();
     let path = tmp.path().join("pose.toml");
     std::fs::write(&path, &text).unwrap();
@@ -135,10 +118,7 @@ fn a_pose_whose_readings_cannot_be_corrected_exits_2_naming_it() {
             ..Default::default()
         },
     );
-    let v = &mut sim.calibration[6].reading.values;
-    let q = nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(v[3], v[4], v[5], v[6]));
-    let t = nalgebra::UnitQuaternion::from_axis_angle(&nalgebra::Vector3::x_axis(), std::f64::consts::FRAC_PI_2) * q;
-    v[3..7].copy_from_slice(&[t.w, t.i, t.j, t.k]);
+    uncorrectable::quarter_turn(&mut sim.calibration[6]);
     let out = tmp.path().join("sim");
     loopcal_core::io::campaign::write(&st, &sim, &out).unwrap();
     let o = run(&["calibrate", s(&out.join("setup.toml")), "--out", s(&tmp.path().join("res"))]);
@@ -157,7 +137,7 @@ fn a_pose_whose_readings_cannot_be_corrected_exits_2_naming_it() {
 #[test]
 fn a_plane_campaigns_corrections_keep_its_columns_and_labels() {
     let tmp = TempDir::new().unwrap();
-    let nominal = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../examples/puma560/nominal.toml");
+    let nominal = repo_file("examples/puma560/nominal.toml");
     let text = std::fs::read_to_string(nominal)
         .unwrap()
         .replace("kind = \"position\"", "kind = \"plane\"")
@@ -170,19 +150,7 @@ fn a_plane_campaigns_corrections_keep_its_columns_and_labels() {
     let setup = tmp.path().join("plane.toml");
     std::fs::write(&setup, text).unwrap();
     let sim = tmp.path().join("sim");
-    let o = run(&[
-        "simulate",
-        s(&setup),
-        "--poses",
-        "60",
-        "--planes",
-        "2",
-        "--seed",
-        "3",
-        "--out",
-        s(&sim),
-    ]);
-    assert_eq!(o.status.code(), Some(0), "{}", describe(&o));
+    simulate(&setup, &["--poses", "60", "--planes", "2", "--seed", "3"], &sim);
     let res = tmp.path().join("res");
     let o = run(&["calibrate", s(&sim.join("setup.toml")), "--out", s(&res)]);
     assert!(matches!(o.status.code(), Some(0) | Some(1)), "{}", describe(&o));
