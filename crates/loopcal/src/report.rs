@@ -94,9 +94,9 @@ impl Doc {
     }
 }
 
-/// Stands for a figure's number while sections are written (a control character, which
-/// escaped report text never holds).
-const FIGURE_NUMBER: char = '\u{1}';
+/// Stands for a figure's number while sections are written: markup, which no text from
+/// the data can form (their `<` is always escaped), and never left in the report.
+const FIGURE_NUMBER: &str = "<figure-number/>";
 
 /// The sections' HTML in order, each placeholder replaced by the next figure number: the
 /// figures are numbered in document order.
@@ -803,4 +803,26 @@ fn colony_history(d: &mut Doc, o: &Outcome, t: &loopcal_core::estimate::Trace, s
         "Each identified parameter of the best ant after each iteration (lengths in mm, angles in rad).",
     );
     d.h += &f;
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Figures are numbered in document order across the sections, and no placeholder is
+    /// left; text that merely looks alike (escaped) is kept.
+    #[test]
+    fn figures_are_numbered_in_document_order() {
+        let f = FIGURE_NUMBER;
+        let parts = [
+            "head".to_string(),
+            format!("<b>Figure {f}.</b> a &lt;figure-number/&gt;"),
+            String::new(),
+            format!("<b>Figure {f}.</b><b>Figure {f}.</b>"),
+        ];
+        assert_eq!(
+            number_figures(&parts),
+            "head<b>Figure 1.</b> a &lt;figure-number/&gt;<b>Figure 2.</b><b>Figure 3.</b>"
+        );
+    }
 }
