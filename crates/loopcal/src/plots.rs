@@ -215,9 +215,18 @@ impl Dots {
             "<g fill=\"#{:02X}{:02X}{:02X}\" fill-opacity=\"{}\" stroke=\"none\">",
             color.0, color.1, color.2, color.3
         );
+        // Integers by itoa: `write!` would take most of the time here.
+        let mut digits = itoa::Buffer::new();
+        let r = digits.format(radius).to_string();
         for p in points {
             let (x, y) = chart.backend_coord(p);
-            let _ = write!(self.svg, "<circle cx=\"{x}\" cy=\"{y}\" r=\"{radius}\"/>");
+            self.svg.push_str("<circle cx=\"");
+            self.svg.push_str(digits.format(x));
+            self.svg.push_str("\" cy=\"");
+            self.svg.push_str(digits.format(y));
+            self.svg.push_str("\" r=\"");
+            self.svg.push_str(&r);
+            self.svg.push_str("\"/>");
         }
         self.svg.push_str("</g>\n");
     }
