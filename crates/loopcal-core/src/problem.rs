@@ -368,7 +368,7 @@ impl<'a> CalibrationProblem<'a> {
         let parts: Vec<(usize, DVector<f64>)> = (0..np.div_ceil(QR_CHUNK))
             .into_par_iter()
             .map(|c| {
-                let (rows, jl) = self.block_jacobian(&*ws, c);
+                let (rows, _, jl) = self.block_jacobian(&*ws, c);
                 (rows.start, jl * v)
             })
             .collect();
@@ -513,15 +513,21 @@ impl CalibrationProblem<'_> {
         }
     }
 
-    /// The residual rows and whitened Jacobian (in the free parameters) of block `c` of
-    /// [`QR_CHUNK`] poses.
-    fn block_jacobian(&self, ws: &dyn Workspace, c: usize) -> (Range<usize>, DMatrix<f64>) {
-        let range = c * QR_CHUNK..((c + 1) * QR_CHUNK).min(self.poses.len());
+    /// The poses of block `c` of [`QR_CHUNK`].
+    fn block_poses(&self, c: usize) -> Range<usize> {
+        c * QR_CHUNK..((c + 1) * QR_CHUNK).min(self.poses.len())
+    }
+
+    /// Block `c` of [`QR_CHUNK`] poses: its residual rows (indices into the stacked
+    /// residual), their whitened residuals and their whitened Jacobian in the free
+    /// parameters.
+    fn block_jacobian(&self, ws: &dyn Workspace, c: usize) -> (Range<usize>, Vec<f64>, DMatrix<f64>) {
+        let range = self.block_poses(c);
         let (r0, r1) = (self.offsets[range.start], self.offsets[range.end]);
         let mut rl = vec![0.0; r1 - r0];
         let mut jl = DMatrix::zeros(r1 - r0, self.free.len());
         self.evaluate_range(ws, range, &mut rl, Some(&mut jl));
-        (r0..r1, jl)
+        (r0..r1, rl, jl)
     }
 
     /// R and Q^T r from the normal equations (see [`Self::data_factor_at`]), or `None` when
@@ -562,7 +568,8 @@ impl CalibrationProblem<'_> {
         match fill {
             Some(mut rest) => {
                 for c in 0..leaves {
-                    let rows = self.offsets[((c + 1) * QR_CHUNK).min(np)] - self.offsets[c * QR_CHUNK];
+                    let poses = self.block_poses(c);
+                    let rows = self.offsets[poses.end] - self.offsets[poses.start];
                     let (head, tail) = std::mem::take(&mut rest).split_at_mut(rows);
                     outs.push(Some(head));
                     rest = tail;
@@ -572,7 +579,7 @@ impl CalibrationProblem<'_> {
         }
         let fills = outs.iter().any(Option::is_some);
         let leaf = |(c, out): (usize, Option<&mut [f64]>)| {
-            let range = c * QR_CHUNK..((c + 1) * QR_CHUNK).min(np);
+            let range = self.block_poses(c);
             let (r0, r1) = (self.offsets[range.start], self.offsets[range.end]);
             let mut local = Vec::new();
             let rows = out.unwrap_or_else(|| {
@@ -608,14 +615,11 @@ impl CalibrationProblem<'_> {
         // Adds block `c` of [`QR_CHUNK`] poses to the running sums (one set per worker,
         // not per block: the folds' Grams are n x n each).
         let add_block = |mut sums: Vec<FoldSums>, c: usize| {
-            let range = c * QR_CHUNK..((c + 1) * QR_CHUNK).min(np);
-            let (r0, r1) = (self.offsets[range.start], self.offsets[range.end]);
-            let mut rl = vec![0.0; r1 - r0];
-            let mut jl = DMatrix::zeros(r1 - r0, n);
-            self.evaluate_range(ws, range.clone(), &mut rl, Some(&mut jl));
+            let (rows, rl, jl) = self.block_jacobian(ws, c);
+            let r0 = rows.start;
             // The block's rows gathered fold by fold, so that each fold's share is one
             // product of a contiguous slice.
-            let mut order: Vec<usize> = range.clone().collect();
+            let mut order: Vec<usize> = self.block_poses(c).collect();
             order.sort_by_key(|&i| fold(i));
             let rows_of = |i: usize| self.offsets[i] - r0..self.offsets[i + 1] - r0;
             let gathered: Vec<usize> = order.iter().flat_map(|&i| rows_of(i)).collect();
@@ -724,7 +728,7 @@ impl CalibrationProblem<'_> {
             (None, b) => b,
         };
         let leaf = |c: usize| {
-            let (rows, jl) = self.block_jacobian(ws, c);
+            let (rows, _, jl) = self.block_jacobian(ws, c);
             Some(stack_rows(None, jl, r.rows(rows.start, rows.len()).into_owned()))
         };
         let acc = if !self.worth_parallel() {
