@@ -138,13 +138,6 @@ fn exact_digits(x: f64) -> Option<usize> {
     }
 }
 
-/// Whether `x` may lie exactly halfway between two numbers of `len` significant digits
-/// (see [`exact_digits`]).
-#[cfg(test)]
-fn may_tie(x: f64, len: usize) -> bool {
-    exact_digits(x).is_none_or(|d| d == len + 1)
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -191,7 +184,8 @@ mod tests {
             // Exactly halfway between ...312 and ...313: zmij rounds to even, std up.
             f64::from_bits(0x424a_e08a_a1cf_ba00),
         ];
-        assert!(may_tie(f64::from_bits(0x424a_e08a_a1cf_ba00), 17));
+        // Its exact value has 18 digits: one more than its 17 shortest ones.
+        assert_eq!(exact_digits(f64::from_bits(0x424a_e08a_a1cf_ba00)), Some(18));
         for k in -320..=308 {
             cases.push(10f64.powi(k));
             cases.push(-1.5 * 10f64.powi(k));
