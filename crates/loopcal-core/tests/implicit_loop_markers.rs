@@ -40,8 +40,8 @@ fn a_rows_markers_form_one_configuration() {
 }
 
 /// Noise-free joints: every reading enters linearly with unit whitened covariance, so the
-/// tied implicit loop method is ordinary least squares (its own whitening and factor, not
-/// the per-pose path's).
+/// tied implicit loop method is ordinary least squares (its rows' whitening is the
+/// identity, each row's three records together).
 #[test]
 fn with_noise_free_joints_the_tied_method_is_ordinary_least_squares() {
     let s = puma_three_markers(0.0, "");
@@ -160,4 +160,48 @@ fn single_marker_results_are_those_of_the_untied_estimator() {
         })
         .collect();
     support::check_stored_run(STORED, &cases, 1e-8);
+}
+
+/// The stored three-marker run: estimates and standard errors of the tied estimator when
+/// it whitened the configurations itself and factored the dense whitened Jacobian (commit
+/// e96331a), before the configurations became [`loopcal_core::problem::RowWeight`]s of
+/// the block-wise problem.
+const STORED_TIED: &str = "implicit_loop/three_markers_e96331a.txt";
+
+/// Tied results are those of the dense solve: every identified parameter within 1e-6 of
+/// its std (the Huber case's reweighting rounds stop at their own tolerance: 2.8e-7 std
+/// here; the others agree to 2e-8) and every std within 1e-6 relative.
+#[test]
+fn tied_results_are_those_of_the_dense_solve() {
+    use loopcal_core::sim::GrossErrors;
+    let cases: Vec<(&str, Setup, Vec<PoseRecord>)> = [
+        ("three-markers", "", 60, 21, None),
+        (
+            "three-markers-huber",
+            "[method]\nloss = \"huber\"\n",
+            60,
+            22,
+            Some(GrossErrors {
+                fraction: 0.05,
+                size: 5e-3,
+            }),
+        ),
+        ("three-markers-300", "", 300, 23, None),
+    ]
+    .into_iter()
+    .map(|(label, extra, poses, seed, outliers)| {
+        let s = with_estimator(&puma_three_markers(3e-4, extra), "implicit-loop");
+        let sim = simulate(
+            &s.spec,
+            &SimOptions {
+                poses,
+                seed,
+                outliers,
+                ..Default::default()
+            },
+        );
+        (label, s, sim.calibration)
+    })
+    .collect();
+    support::check_stored_run(STORED_TIED, &cases, 1e-6);
 }

@@ -45,11 +45,11 @@
 //! (the same algebra, one bigger system per configuration). Treating each marker's record
 //! as a pose of its own would count the one joint reading once per marker: with three
 //! markers a few cm apart its standard errors understate the scatter (z-score RMS 1.43
-//! against the tied 1.00, `tests/implicit_loop_markers.rs`). With one record per
-//! configuration the per-pose weights of [`CalibrationProblem`] carry L^-1 (bit for bit the
-//! earlier single-record results); with several, L^-1 mixes records' rows, so the
-//! whitening is applied to the unweighted rows here and Levenberg–Marquardt factors the
-//! whitened Jacobian itself (dense, rows x free parameters).
+//! against the tied 1.00, `tests/implicit_loop_markers.rs`). Each configuration's L^-1 is
+//! one [`RowWeight`] of [`CalibrationProblem`], which whitens a row's records together in
+//! its block-wise passes, so the cost stays linear in the rows whatever the markers (with
+//! one record per configuration these are the per-pose weights, bit for bit the earlier
+//! single-record results).
 
 use std::ops::Range;
 
@@ -330,53 +330,14 @@ fn linearise_all(
     out.into_iter().collect()
 }
 
-/// A configuration's rows in the stacked problem, its whitening L^-1 and each record's rows
-/// with its robust sqrt-weight, for a campaign whose configurations have several markers.
-struct TiedRows {
-    rows: Range<usize>,
-    weight: DMatrix<f64>,
-    robust: Vec<(Range<usize>, f64)>,
-}
-
-impl TiedRows {
-    /// Rows `m` (the configuration's, from 0) whitened and robustly weighted.
-    fn apply(&self, m: &DMatrix<f64>) -> DMatrix<f64> {
-        let mut out = &self.weight * m;
-        for (rows, w) in &self.robust {
-            out.rows_mut(rows.start - self.rows.start, rows.len()).scale_mut(*w);
-        }
-        out
-    }
-}
-
 /// The linearised parameter problem of one linearisation: the weighted rows
-/// L_i^-1 f(x_i + S y_i, phi) of `inner` (at the corrected readings) minus the constant
-/// L_i^-1 J_qx y_qx (the robust weights applied to both). With one record per
-/// configuration the weights are `inner`'s per-pose ones; with several (`tied`) a
-/// configuration's L^-1 mixes its records' rows, so `inner` is unweighted and the
-/// whitening is applied here, configuration by configuration.
+/// L^-1 f(x + S y, phi) of `inner` (at the corrected readings; one whitening per
+/// configuration, [`RowWeight`], which couples a configuration's records' rows when it has
+/// several) minus the constant L^-1 J_qx y_qx (the robust weights applied to both).
 struct Frozen<'a> {
     inner: CalibrationProblem<'a>,
     /// The constant part of each pose's rows (pose rows; the priors' rows get none).
     offset: DVector<f64>,
-    /// The configurations' whitening when they have several records.
-    tied: Option<Vec<TiedRows>>,
-}
-
-impl Frozen<'_> {
-    /// Whitens the poses' rows of `m` configuration by configuration (`tied` only).
-    fn whiten(&self, m: &mut DMatrix<f64>) {
-        let Some(tied) = &self.tied else { return };
-        let cols = m.ncols();
-        let parts: Vec<DMatrix<f64>> = tied
-            .par_iter()
-            .with_min_len(64)
-            .map(|t| t.apply(&m.view((t.rows.start, 0), (t.rows.len(), cols)).into_owned()))
-            .collect();
-        for (t, part) in tied.iter().zip(parts) {
-            m.view_mut((t.rows.start, 0), (t.rows.len(), cols)).copy_from(&part);
-        }
-    }
 }
 
 impl LeastSquares for Frozen<'_> {
@@ -388,11 +349,6 @@ impl LeastSquares for Frozen<'_> {
     }
     fn residuals(&self, x: &DVector<f64>, r: &mut DVector<f64>) -> bool {
         let ok = self.inner.residuals(x, r);
-        if self.tied.is_some() {
-            let mut m = DMatrix::from_column_slice(r.len(), 1, r.as_slice());
-            self.whiten(&mut m);
-            r.copy_from(&m.column(0));
-        }
         let m = self.offset.len();
         let mut rows = r.rows_mut(0, m);
         rows -= &self.offset;
@@ -400,14 +356,9 @@ impl LeastSquares for Frozen<'_> {
     }
     fn jacobian(&self, x: &DVector<f64>, j: &mut DMatrix<f64>) {
         self.inner.jacobian(x, j);
-        self.whiten(j);
     }
     fn r_factor(&self, x: &DVector<f64>, r: &DVector<f64>) -> Option<(DMatrix<f64>, DVector<f64>)> {
-        // (Tied: Levenberg–Marquardt factors the whitened Jacobian itself.)
-        match self.tied {
-            None => self.inner.r_factor(x, r),
-            Some(_) => None,
-        }
+        self.inner.r_factor(x, r)
     }
 }
 
@@ -427,64 +378,19 @@ pub fn check_readings(model: &dyn Kinematics, loops: &Loops, poses: &[PoseRecord
     }
 }
 
-/// The last linearisation's solve, for its report.
-enum LastSolve {
-    /// One record per configuration: the corrected poses, their weights and the solve
-    /// (the report is formed at the end, [`report_of`]).
-    PerPose(Vec<PoseRecord>, Vec<RowWeight>, LmReport),
-    /// Tied configurations: the report at the solve's estimate ([`tied_report`]).
-    Tied(Box<Report>),
-}
+/// The last linearisation's solve, for its report: the corrected poses, their weights and
+/// the solve (the report is formed at the end, [`report_of`]).
+struct LastSolve(Vec<PoseRecord>, Vec<RowWeight>, LmReport);
 
 /// The report of the last linearisation's solve: its rows (the weighted ones at its
 /// corrected readings, the priors') and the factor of their Jacobian at its estimate.
 fn report_of(p: &CalibrationProblem, last: LastSolve, run: Run) -> Report {
-    match last {
-        LastSolve::PerPose(poses, weights, lm) => {
-            let mut inner = CalibrationProblem::new(p.model, p.loops, &poses, p.phi.clone(), p.free.clone());
-            inner.priors = p.priors.clone();
-            inner.robust = p.robust.clone();
-            inner.weights = Some(weights);
-            Report::at(&inner, &lm.x, lm.residuals, run)
-        }
-        LastSolve::Tied(report) => Report {
-            iterations: run.iterations,
-            evaluations: run.evaluations,
-            converged: run.converged,
-            termination: run.termination,
-            history: run.history,
-            ..*report
-        },
-    }
-}
-
-/// The report of a tied linearisation's solve `lm` (run fields left for [`report_of`]):
-/// R of the whitened Jacobian of the poses' rows at its estimate, by Householder QR
-/// (nalgebra's).
-fn tied_report(frozen: &Frozen, lm: &LmReport) -> Report {
-    let inner = &frozen.inner;
-    let n = inner.num_params();
-    let mut j = DMatrix::zeros(inner.num_residuals(), n);
-    frozen.jacobian(&lm.x, &mut j);
-    let data_rows = inner.pose_rows();
-    let mut jd = DMatrix::zeros(data_rows.max(n), n);
-    jd.view_mut((0, 0), (data_rows, n)).copy_from(&j.rows(0, data_rows));
-    let data_factor = jd.qr().r();
-    Report {
-        estimate: inner.full(&lm.x),
-        residuals: lm.residuals.clone(),
-        data_rows,
-        data_factor,
-        iterations: 0,
-        evaluations: 0,
-        converged: false,
-        termination: String::new(),
-        history: Vec::new(),
-        warnings: Vec::new(),
-        robust: None,
-        trace: None,
-        corrected: None,
-    }
+    let LastSolve(poses, weights, lm) = last;
+    let mut inner = CalibrationProblem::new(p.model, p.loops, &poses, p.phi.clone(), p.free.clone());
+    inner.priors = p.priors.clone();
+    inner.robust = p.robust.clone();
+    inner.weights = Some(weights);
+    Report::at(&inner, &lm.x, lm.residuals, run)
 }
 
 /// Every record corrected by its configuration's scaled corrections.
@@ -509,7 +415,6 @@ fn solve(input: &Input) -> Report {
     let sigma = input.joint_sigma;
     let opts = solve_options(input.max_iterations);
     let configurations = layouts(loops, poses);
-    let tied = configurations.iter().any(|c| c.poses.len() > 1);
     let mut y: Vec<Vec<f64>> = configurations.iter().map(|c| vec![0.0; c.len()]).collect();
     let mut phi = p.phi.clone();
     let mut run = Run {
@@ -546,45 +451,26 @@ fn solve(input: &Input) -> Report {
             |inner: &CalibrationProblem, c: &Configuration| inner.rows_of(c.poses.start).start..inner.rows_of(c.poses.end - 1).end;
         // The constant part L^-1 (J_q S_q y_q + J_x S_x y_x) of each configuration's rows.
         let mut offset = DVector::zeros(inner.pose_rows());
-        let mut tied_rows = Vec::new();
         for (c, (_, part, w)) in configurations.iter().zip(&lin) {
             let rows = rows_of(&inner, c);
-            if tied {
-                let robust = c.poses.clone().map(|i| (inner.rows_of(i), robust_weight(p, i))).collect();
-                let t = TiedRows {
-                    rows: rows.clone(),
-                    weight: w.clone(),
-                    robust,
-                };
-                let m = DMatrix::from_column_slice(part.len(), 1, part.as_slice());
-                offset.rows_mut(rows.start, rows.len()).copy_from(&t.apply(&m).column(0));
-                tied_rows.push(t);
-            } else {
-                let i = c.poses.start;
-                offset.rows_mut(rows.start, rows.len()).copy_from(&(w * part * robust_weight(p, i)));
+            let mut own = w * part;
+            for i in c.poses.clone() {
+                let r = inner.rows_of(i);
+                own.rows_mut(r.start - rows.start, r.len()).scale_mut(robust_weight(p, i));
             }
+            offset.rows_mut(rows.start, rows.len()).copy_from(&own);
         }
-        let weights: Vec<RowWeight> = if tied {
-            Vec::new()
-        } else {
-            configurations
-                .iter()
-                .zip(&lin)
-                .map(|(c, (_, _, w))| RowWeight {
-                    poses: c.poses.clone(),
-                    factor: w.clone(),
-                })
-                .collect()
-        };
-        if !tied {
-            inner.robust = p.robust.clone();
-            inner.weights = Some(weights.clone());
-        }
-        let frozen = Frozen {
-            inner,
-            offset,
-            tied: tied.then_some(tied_rows),
-        };
+        let weights: Vec<RowWeight> = configurations
+            .iter()
+            .zip(&lin)
+            .map(|(c, (_, _, w))| RowWeight {
+                poses: c.poses.clone(),
+                factor: w.clone(),
+            })
+            .collect();
+        inner.robust = p.robust.clone();
+        inner.weights = Some(weights.clone());
+        let frozen = Frozen { inner, offset };
         let lm: LmReport = levenberg_marquardt(&frozen, &frozen.inner.start(), &opts);
         let new_phi = frozen.inner.full(&lm.x);
         run.iterations += lm.iterations;
@@ -622,13 +508,8 @@ fn solve(input: &Input) -> Report {
             "implicit-loop linearisation {step}: chi^2 {:.6e}, largest move {moved_phi:.1e} (parameters), {moved_y:.1e} (corrections, sigmas)",
             lm.cost
         ));
-        let solved = if tied {
-            LastSolve::Tied(Box::new(tied_report(&frozen, &lm)))
-        } else {
-            drop(frozen);
-            LastSolve::PerPose(corrected_poses, weights, lm)
-        };
-        last = Some(solved);
+        drop(frozen);
+        last = Some(LastSolve(corrected_poses, weights, lm));
         if !lm_converged {
             break;
         }
