@@ -5,7 +5,7 @@
 //! rows, df/dq, df/dx) for the estimators that need it.
 
 use std::ops::Range;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::sync::Mutex;
 
 use nalgebra::{DMatrix, DVector};
@@ -66,6 +66,11 @@ pub struct CalibrationProblem<'a> {
     /// Whether residual evaluations also form the normal equations (cleared once they
     /// proved too ill-conditioned to be used).
     fuse: AtomicBool,
+    /// An earlier pass for the first residual evaluation, if it is at the same point
+    /// ([`Self::prime`]).
+    primed: Mutex<Option<Pass>>,
+    /// Passes over the poses made so far ([`Self::passes`]).
+    passes: AtomicUsize,
 }
 
 /// The input-noise whitening of one measurement row ([`input_noise_weights`]).
@@ -98,6 +103,39 @@ struct GramCache {
     fingerprint: u64,
     gram: DMatrix<f64>,
     jtr: DVector<f64>,
+}
+
+/// One pass over the poses at `phi`: their residual rows and normal equations in the
+/// parameters `columns` (with the problem's weights). The rank test's pass, at the point
+/// where the fit then starts, serves as the fit's first evaluation
+/// ([`CalibrationProblem::prime`]): one pass over the poses fewer. The model, loops and
+/// poses are known by address (a lifetime here would make every problem invariant in its
+/// own): a pass is made and used while its caller's borrow of the poses stays alive.
+pub struct Pass {
+    /// Addresses of the model, the loops and the first pose, and the number of poses.
+    of: (usize, usize, usize, usize),
+    weights: Option<Vec<RowWeight>>,
+    robust: Option<Vec<f64>>,
+    phi: Vec<f64>,
+    columns: Vec<usize>,
+    residuals: Vec<f64>,
+    gram: DMatrix<f64>,
+    jtr: DVector<f64>,
+}
+
+impl Pass {
+    /// The normal equations in parameters `free` (each among the pass's columns), or `None`.
+    fn restricted(&self, free: &[usize]) -> Option<(DMatrix<f64>, DVector<f64>)> {
+        let at: Vec<usize> = free
+            .iter()
+            .map(|k| self.columns.iter().position(|c| c == k))
+            .collect::<Option<_>>()?;
+        let n = at.len();
+        Some((
+            DMatrix::from_fn(n, n, |i, j| self.gram[(at[i], at[j])]),
+            DVector::from_fn(n, |i, _| self.jtr[at[i]]),
+        ))
+    }
 }
 
 /// One fold's share of the normal equations ([`CalibrationProblem::fold_normal_equations`]).
@@ -153,6 +191,8 @@ impl<'a> CalibrationProblem<'a> {
             robust: None,
             gram: Mutex::new(None),
             fuse: AtomicBool::new(true),
+            primed: Mutex::new(None),
+            passes: AtomicUsize::new(0),
         }
     }
 
@@ -170,7 +210,21 @@ impl<'a> CalibrationProblem<'a> {
             robust: self.robust.clone(),
             gram: Mutex::new(None),
             fuse: AtomicBool::new(true),
+            primed: Mutex::new(None),
+            passes: AtomicUsize::new(0),
         }
+    }
+
+    /// Passes over the poses this problem has made (each evaluation of their residuals, with
+    /// or without derivatives, counts one): what an evaluation kept or reused saves.
+    pub fn passes(&self) -> usize {
+        self.passes.load(Ordering::Relaxed)
+    }
+
+    /// The model at `phi` for one pass over the poses (counted, [`Self::passes`]).
+    fn pass_workspace<'w>(&'w self, phi: &'w [f64]) -> Box<dyn Workspace + 'w> {
+        self.passes.fetch_add(1, Ordering::Relaxed);
+        self.model.workspace(phi)
     }
 
     /// Residual rows of the poses (before the priors' rows).
@@ -332,7 +386,7 @@ impl<'a> CalibrationProblem<'a> {
     fn evaluate_poses(&self, phi: &[f64], r: &mut DVector<f64>, jac: Option<&mut DMatrix<f64>>) {
         let n = self.free.len();
         let np = self.poses.len();
-        let ws = self.model.workspace(phi);
+        let ws = self.pass_workspace(phi);
         if !self.worth_parallel() {
             let rows = self.pose_rows();
             self.evaluate_range(&*ws, 0..np, &mut r.as_mut_slice()[..rows], jac);
@@ -364,7 +418,7 @@ impl<'a> CalibrationProblem<'a> {
     /// J v (poses' rows only) at `phi`, evaluated block by block so that J is never formed.
     pub fn jacobian_times(&self, phi: &[f64], v: &DVector<f64>) -> DVector<f64> {
         let np = self.poses.len();
-        let ws = self.model.workspace(phi);
+        let ws = self.pass_workspace(phi);
         let parts: Vec<(usize, DVector<f64>)> = (0..np.div_ceil(QR_CHUNK))
             .into_par_iter()
             .map(|c| {
@@ -559,7 +613,7 @@ impl CalibrationProblem<'_> {
     fn normal_equations(&self, phi: &[f64], r: Option<&[f64]>, fill: Option<&mut [f64]>) -> (DMatrix<f64>, DVector<f64>) {
         let n = self.free.len();
         let np = self.poses.len();
-        let ws = self.model.workspace(phi);
+        let ws = self.pass_workspace(phi);
         let ws = &*ws;
         let leaves = np.div_ceil(QR_CHUNK);
         // Each block's rows of `fill`, split up front so that blocks write their residuals
@@ -609,7 +663,7 @@ impl CalibrationProblem<'_> {
     pub fn fold_normal_equations(&self, phi: &[f64], folds: usize, fold: &(dyn Fn(usize) -> usize + Sync)) -> Vec<FoldSums> {
         let n = self.free.len();
         let np = self.poses.len();
-        let ws = self.model.workspace(phi);
+        let ws = self.pass_workspace(phi);
         let ws = &*ws;
         let zero = || vec![FoldSums::zeros(n); folds];
         // Adds block `c` of [`QR_CHUNK`] poses to the running sums (one set per worker,
@@ -694,8 +748,63 @@ impl CalibrationProblem<'_> {
     /// for tolerances at or above [`GRAM_RANK_TOLERANCE`]. One matrix product per block of
     /// poses instead of their reflections.
     pub fn gram_root_at(&self, phi: &[f64]) -> DMatrix<f64> {
-        let n = self.free.len();
         let (gram, _) = self.normal_equations(phi, None, None);
+        Self::gram_root(&gram)
+    }
+
+    /// [`Self::gram_root_at`], with the pass it came from (residuals and J^T r formed in
+    /// the same pass) for a later problem starting at `phi` ([`Self::prime`]).
+    pub fn gram_root_and_pass_at(&self, phi: &[f64]) -> (DMatrix<f64>, Pass) {
+        let mut residuals = vec![0.0; self.pose_rows()];
+        let (gram, jtr) = self.normal_equations(phi, None, Some(&mut residuals));
+        let root = Self::gram_root(&gram);
+        let pass = Pass {
+            of: self.identity(),
+            weights: self.weights.clone(),
+            robust: self.robust.clone(),
+            phi: phi.to_vec(),
+            columns: self.free.clone(),
+            residuals,
+            gram,
+            jtr,
+        };
+        (root, pass)
+    }
+
+    /// Gives the problem an earlier `pass` for its first residual evaluation: used (no pass
+    /// over the poses) if that evaluation is at the pass's values, on the same model, loops,
+    /// poses and weights, with the free parameters among its columns; dropped otherwise.
+    pub fn prime(&self, pass: Pass) {
+        if let Ok(mut p) = self.primed.lock() {
+            *p = Some(pass);
+        }
+    }
+
+    /// The primed pass (taken: only the first evaluation may use it) if it applies at
+    /// `phi`, as the residual rows and the normal equations in the free parameters.
+    fn take_primed(&self, phi: &[f64]) -> Option<(Vec<f64>, DMatrix<f64>, DVector<f64>)> {
+        let pass = self.primed.lock().ok()?.take()?;
+        let same = pass.of == self.identity() && pass.phi == phi && pass.weights == self.weights && pass.robust == self.robust;
+        if !same {
+            return None;
+        }
+        let (gram, jtr) = pass.restricted(&self.free)?;
+        Some((pass.residuals, gram, jtr))
+    }
+
+    /// The model's, the loops' and the first pose's addresses, and the number of poses.
+    fn identity(&self) -> (usize, usize, usize, usize) {
+        (
+            self.model as *const dyn Kinematics as *const () as usize,
+            self.loops as *const Loops as usize,
+            self.poses.as_ptr() as usize,
+            self.poses.len(),
+        )
+    }
+
+    /// The square root of a Gram matrix (see [`Self::gram_root_at`]).
+    fn gram_root(gram: &DMatrix<f64>) -> DMatrix<f64> {
+        let n = gram.nrows();
         // Column norms; a column without effect (or not finite) scales by 1, then by 0.
         let d: Vec<f64> = (0..n)
             .map(|k| gram[(k, k)].sqrt())
@@ -719,7 +828,7 @@ impl CalibrationProblem<'_> {
     pub fn householder_factor_at(&self, phi: &[f64], r: &DVector<f64>) -> (DMatrix<f64>, DVector<f64>) {
         let n = self.free.len();
         let np = self.poses.len();
-        let ws = self.model.workspace(phi);
+        let ws = self.pass_workspace(phi);
         let ws = &*ws;
         let leaves: Vec<usize> = (0..np.div_ceil(QR_CHUNK)).collect();
         let reduce = |a: Option<(DMatrix<f64>, DVector<f64>)>, b: Option<(DMatrix<f64>, DVector<f64>)>| match (a, b) {
@@ -750,7 +859,20 @@ impl LeastSquares for CalibrationProblem<'_> {
     fn residuals(&self, x: &DVector<f64>, r: &mut DVector<f64>) -> bool {
         let phi = self.full(x);
         let rows = self.pose_rows();
-        if self.fuse.load(Ordering::Relaxed) && !self.free.is_empty() && rows >= self.free.len() {
+        if let Some((residuals, gram, jtr)) = self.take_primed(&phi) {
+            // The earlier pass at this point (the rank test's): no pass of its own.
+            r.as_mut_slice()[..rows].copy_from_slice(&residuals);
+            self.evaluate_priors(&phi, r, None);
+            let fingerprint = fingerprint(&r.as_slice()[..rows]);
+            if let Ok(mut c) = self.gram.lock() {
+                *c = Some(GramCache {
+                    phi,
+                    fingerprint,
+                    gram,
+                    jtr,
+                });
+            }
+        } else if self.fuse.load(Ordering::Relaxed) && !self.free.is_empty() && rows >= self.free.len() {
             // One pass for the residuals and the normal equations the next factor needs.
             self.evaluate_priors(&phi, r, None);
             let (gram, jtr) = self.normal_equations(&phi, None, Some(&mut r.as_mut_slice()[..rows]));

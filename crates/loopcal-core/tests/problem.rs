@@ -219,3 +219,60 @@ fn gram_root_makes_the_householder_factors_rank_decisions() {
         }
     }
 }
+
+/// The rank test's pass (all parameters) primes a fit of a subset at the same point: its
+/// first evaluation makes no pass of its own and gives the residuals and the factor an
+/// unprimed problem computes; a pass at another point, or for a problem with other
+/// weights, is not used (the problem makes its own pass) and changes nothing.
+#[test]
+fn a_rank_test_pass_serves_a_fit_at_its_point_only() {
+    let (calib, prepared) = prepared_puma(300);
+    let all: Vec<usize> = (0..prepared.layout.len()).collect();
+    let phi = prepared.layout.nominal();
+    // The parameters the rank test keeps (a well-conditioned set: the normal-equation
+    // factor, from the fused pass).
+    let probe = CalibrationProblem::new(&*prepared.model, &prepared.loops, &calib.poses, phi.clone(), all.clone());
+    let kept = select_with_bounds(&probe.gram_root_at(&phi), DEFAULT_TOLERANCE, &vec![f64::INFINITY; all.len()]).kept;
+    let free: Vec<usize> = kept.iter().map(|&c| all[c]).skip(1).collect();
+    let problem = |phi: &[f64]| CalibrationProblem::new(&*prepared.model, &prepared.loops, &calib.poses, phi.to_vec(), free.clone());
+    let pass_at = |phi: &[f64]| {
+        let probe = CalibrationProblem::new(&*prepared.model, &prepared.loops, &calib.poses, phi.to_vec(), all.clone());
+        let (root, pass) = probe.gram_root_and_pass_at(phi);
+        assert_eq!(root, probe.gram_root_at(phi), "the same root with its pass kept");
+        pass
+    };
+    // (residuals, factor, passes made) of the first evaluation and factor at the start.
+    let first = |p: &CalibrationProblem| {
+        let x = p.start();
+        let mut r = DVector::zeros(p.num_residuals());
+        assert!(p.residuals(&x, &mut r));
+        let (rf, qtr) = p.r_factor(&x, &r).unwrap();
+        (r, rf, qtr, p.passes())
+    };
+    let (r0, rf0, q0, passes0) = first(&problem(&phi));
+    assert_eq!(passes0, 1, "one fused pass for the residuals and the factor");
+    let primed = problem(&phi);
+    primed.prime(pass_at(&phi));
+    let (r1, rf1, q1, passes1) = first(&primed);
+    assert_eq!(passes1, 0, "the rank test's pass served the first evaluation");
+    assert_eq!(r1, r0);
+    assert!((&rf1 - &rf0).norm() < 1e-12 * rf0.norm() && (&q1 - &q0).norm() < 1e-12 * q0.norm());
+    // Only the first evaluation: the next one makes its pass.
+    let mut r = DVector::zeros(primed.num_residuals());
+    assert!(primed.residuals(&primed.start(), &mut r));
+    assert_eq!(primed.passes(), 1);
+    // Another point: not used.
+    let mut moved = phi.clone();
+    moved[free[0]] += 1e-9;
+    let elsewhere = problem(&phi);
+    elsewhere.prime(pass_at(&moved));
+    let (r2, rf2, _, passes2) = first(&elsewhere);
+    assert_eq!((passes2, &r2, &rf2), (1, &r0, &rf0));
+    // Other weights (robust ones): not used.
+    let mut robust = problem(&phi);
+    robust.robust = Some(vec![0.5; calib.poses.len()]);
+    robust.prime(pass_at(&phi));
+    let (r3, _, _, passes3) = first(&robust);
+    assert_eq!(passes3, 1);
+    assert!((r3 - r0 * 0.5).norm() < 1e-15 * r.norm());
+}

@@ -31,6 +31,9 @@ pub fn css(c: RGBColor) -> String {
 const CAPTION: u32 = 17;
 const LABEL: u32 = 14;
 const DESC: u32 = 15;
+/// Faint grid lines between two labelled ones (plotters draws up to 10 by default, about
+/// 80 of a chart's 100 SVG elements of grid; one keeps a finer grid to read values by).
+const LIGHT_LINES: usize = 1;
 
 /// Scales to a "nice" unit for display: returns (factor, unit name) for lengths in m.
 pub fn length_unit(max_m: f64) -> (f64, &'static str) {
@@ -189,6 +192,7 @@ fn mesh(chart: &mut Chart, xdesc: &str, ydesc: &str, xfmt: &dyn Fn(&f64) -> Stri
         .axis_desc_style(("sans-serif", DESC))
         .bold_line_style(RGBColor(215, 215, 215))
         .light_line_style(RGBColor(242, 242, 242))
+        .max_light_lines(LIGHT_LINES)
         .draw()
         .ok();
 }
@@ -677,7 +681,8 @@ pub fn bars(title: &str, xdesc: &str, labels: &[String], values: &[f64]) -> Stri
             .axis_desc_style(("sans-serif", DESC))
             .disable_y_mesh()
             .bold_line_style(RGBColor(215, 215, 215))
-            .light_line_style(RGBColor(242, 242, 242));
+            .light_line_style(RGBColor(242, 242, 242))
+            .max_light_lines(LIGHT_LINES);
         if log {
             mesh.x_labels(((right - left).ceil() as usize + 1) * 4).x_label_formatter(&decade);
         } else {
@@ -737,6 +742,9 @@ pub fn diverging(r: f64) -> (u8, u8, u8) {
     (mix(a.0, b.0), mix(a.1, b.1), mix(a.2, b.2))
 }
 
+/// Lower-case hexadecimal digits.
+const HEX: &[u8; 16] = b"0123456789abcdef";
+
 /// Heat map of a correlation matrix with `names` on both axes, a colour bar -1..1 and a
 /// tooltip per cell. `breaks[k]` draws a separator before row/column k (parameter groups).
 pub fn correlation_heatmap(title: &str, names: &[String], breaks: &[bool], rho: &DMatrix<f64>) -> String {
@@ -758,21 +766,47 @@ font-family=\"sans-serif\"><rect x=\"0\" y=\"0\" width=\"{w}\" height=\"{h}\" fi
         left + side / 2.0,
         esc(title)
     );
+    // n^2 cells: the names escaped once, and the coordinates (whole pixels: `cell`, `left`
+    // and `top` are integers) written by itoa, the same text as `{}` of their f64 values.
+    let escaped: Vec<String> = names.iter().map(|name| esc(name)).collect();
+    let whole = |v: f64| (v.fract() == 0.0 && v.abs() < 1e15).then_some(v as i64);
+    let mut digits = itoa::Buffer::new();
+    let size = format!("\" width=\"{cell}\" height=\"{cell}\" fill=\"#");
     for i in 0..n {
         for j in 0..n {
             let r = rho[(i, j)];
             let (cr, cg, cb) = diverging(r);
-            let tip = if r.is_finite() {
-                format!("{} / {}: ρ = {:+.4}", esc(&names[i]), esc(&names[j]), r)
+            let (x, y) = (left + j as f64 * cell, top + i as f64 * cell);
+            s.push_str("<rect x=\"");
+            match whole(x) {
+                Some(v) => s.push_str(digits.format(v)),
+                None => {
+                    let _ = write!(s, "{x}");
+                }
+            }
+            s.push_str("\" y=\"");
+            match whole(y) {
+                Some(v) => s.push_str(digits.format(v)),
+                None => {
+                    let _ = write!(s, "{y}");
+                }
+            }
+            s.push_str(&size);
+            for byte in [cr, cg, cb] {
+                s.push(HEX[usize::from(byte >> 4)] as char);
+                s.push(HEX[usize::from(byte & 15)] as char);
+            }
+            s.push_str("\"><title>");
+            s.push_str(&escaped[i]);
+            s.push_str(" / ");
+            s.push_str(&escaped[j]);
+            s.push_str(": ");
+            if r.is_finite() {
+                let _ = write!(s, "ρ = {r:+.4}");
             } else {
-                format!("{} / {}: not available", esc(&names[i]), esc(&names[j]))
-            };
-            let _ = writeln!(
-                s,
-                "<rect x=\"{}\" y=\"{}\" width=\"{cell}\" height=\"{cell}\" fill=\"#{cr:02x}{cg:02x}{cb:02x}\"><title>{tip}</title></rect>",
-                left + j as f64 * cell,
-                top + i as f64 * cell
-            );
+                s.push_str("not available");
+            }
+            s.push_str("</title></rect>\n");
         }
     }
     // Parameter-group separators and the frame.

@@ -22,12 +22,12 @@
 use std::cmp::Reverse;
 
 use super::cross_validation::{fold_of_each, Linearised, Score};
-use super::select::{identify_at, Unidentifiable};
+use super::select::{identify_at, Split, Unidentifiable};
 use super::spec::{Options, Selection, SelectionMethod};
 use super::{fit_priors, fit_set, held_start, prepare, Solved, Spec};
 use crate::campaign::PoseRecord;
 use crate::error::Result;
-use crate::problem::CalibrationProblem;
+use crate::problem::{CalibrationProblem, Pass};
 
 /// Fits at most this many candidate sets.
 pub const MAX_ROUNDS: usize = 4;
@@ -85,18 +85,16 @@ impl SelectionReport {
     }
 }
 
-/// A set with the candidates it leaves out.
-type Chosen = (Vec<usize>, Vec<Unidentifiable>);
-
 /// The candidates at every noise level of the grid, one entry per distinct set (largest
-/// first), and the set of the stated noise.
+/// first), the set of the stated noise, and the rank test's pass over the poses at `at`
+/// (for the first fit, which starts there).
 fn candidate_sets(
     spec: &Spec,
     prepared: &prepare::Prepared,
     poses: &[PoseRecord],
     at: &[f64],
     cand: &[usize],
-) -> Result<(Vec<CandidateSet>, Chosen)> {
+) -> Result<(Vec<CandidateSet>, Split, Option<Pass>)> {
     let stated_sigma = prepared.loops.blocks[0].noise.sigma;
     let grid = noise_grid();
     // The noise bound's limits scale as 1 / sigma: at level g they are stated / g times
@@ -107,7 +105,7 @@ fn candidate_sets(
         .chain([1.0])
         .collect();
     let (model, layout, loops) = (&*prepared.model, &prepared.layout, &prepared.loops);
-    let mut all = identify_at(&spec.options, model, loops, layout, poses, at, cand, &scales)?;
+    let (mut all, pass) = identify_at(&spec.options, model, loops, layout, poses, at, cand, &scales)?;
     let stated = all.pop().expect("the stated scale");
     let mut sets: Vec<CandidateSet> = Vec::new();
     for (&g, (free, unidentifiable)) in grid.iter().zip(all) {
@@ -127,7 +125,7 @@ fn candidate_sets(
         }
     }
     sets.sort_by_key(|c| Reverse(c.free.len()));
-    Ok((sets, stated))
+    Ok((sets, stated, pass))
 }
 
 /// Chooses the parameter set by cross-validation (module docs) and fits it.
@@ -141,12 +139,12 @@ pub(super) fn select_and_fit(
     start: &[f64],
     notes: Vec<String>,
 ) -> Result<Solved> {
-    let (mut sets, stated) = candidate_sets(spec, prepared, poses, judged_at, cand)?;
+    let (mut sets, stated, mut pass) = candidate_sets(spec, prepared, poses, judged_at, cand)?;
     let stated_size = stated.0.len();
     if sets.len() <= 1 {
         // Nothing to choose: every noise level keeps the same set.
         let (free, unidentifiable) = sets.first().map_or(stated, |c| (c.free.clone(), c.unidentifiable.clone()));
-        let mut solved = fit_set(spec, prepared, poses, start, free, unidentifiable, notes)?;
+        let mut solved = fit_set(spec, prepared, poses, start, pass, free, unidentifiable, notes)?;
         sets.iter_mut().for_each(|c| c.fitted = true);
         solved.selection = (!sets.is_empty()).then_some(SelectionReport {
             folds: 0,
@@ -183,6 +181,7 @@ pub(super) fn select_and_fit(
             prepared,
             poses,
             start,
+            pass.take(),
             sets[at].free.clone(),
             sets[at].unidentifiable.clone(),
             notes.clone(),

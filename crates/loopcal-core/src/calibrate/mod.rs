@@ -35,8 +35,9 @@ use crate::lm::{levenberg_marquardt, LmOptions};
 use crate::loops::Loops;
 use crate::model::{Kinematics, RobotModel};
 use crate::params::{Group, Layout};
-use crate::problem::CalibrationProblem;
+use crate::problem::{CalibrationProblem, Pass};
 pub use diagnostics::Equations;
+use select::identify_with_pass;
 pub use select::{candidates, identify, Unidentifiable};
 pub use spec::{BlockSpec, Options, Progress, Selection, Spec};
 
@@ -331,19 +332,23 @@ fn solve_iteratively(spec: &Spec, prepared: &prepare::Prepared, poses: &[PoseRec
     let solved = if data_selection::applies(&spec.options) {
         data_selection::select_and_fit(spec, prepared, poses, &judged_at, &cand, &start, notes)?
     } else {
-        let (free, unidentifiable) = identify(&spec.options, model, loops, layout, poses, &judged_at, &cand)?;
-        fit_set(spec, prepared, poses, &start, free, unidentifiable, notes)?
+        let ((free, unidentifiable), pass) = identify_with_pass(&spec.options, model, loops, layout, poses, &judged_at, &cand)?;
+        fit_set(spec, prepared, poses, &start, pass, free, unidentifiable, notes)?
     };
     Ok(Solved { derived, ..solved })
 }
 
 /// The iterative solve of one parameter set `free` from `start` (the unidentifiable
-/// parameters held at nominal), with the guards, the covariance and the outlier diagnostics.
+/// parameters held at nominal), with the guards, the covariance and the outlier diagnostics;
+/// `pass`, an earlier pass over the poses (the rank test's), serves as the solve's first
+/// evaluation if it was at the same point ([`CalibrationProblem::prime`]).
+#[allow(clippy::too_many_arguments)]
 fn fit_set(
     spec: &Spec,
     prepared: &prepare::Prepared,
     poses: &[PoseRecord],
     start: &[f64],
+    pass: Option<Pass>,
     free: Vec<usize>,
     unidentifiable: Vec<Unidentifiable>,
     notes: Vec<String>,
@@ -371,6 +376,9 @@ fn fit_set(
     let guarded = !select::has_length_reference(&spec.options, loops, layout) && spec.options.guards;
     let mut problem = CalibrationProblem::new(model, loops, poses, start, free.clone());
     problem.priors = fit_priors(spec, layout, &free, guarded);
+    if let Some(pass) = pass {
+        problem.prime(pass);
+    }
     spec.options.progress.stage(&format!("solving ({} parameters)", free.len()));
     let observer = |s: &str| spec.options.progress.stage(s);
     let input = Input {

@@ -12,7 +12,7 @@ use crate::error::{Error, Location, Result, Source};
 use crate::loops::Loops;
 use crate::model::{Kinematics, RobotModel};
 use crate::params::{Group, Layout, Quantity};
-use crate::problem::{CalibrationProblem, GRAM_RANK_TOLERANCE};
+use crate::problem::{CalibrationProblem, Pass, GRAM_RANK_TOLERANCE};
 
 /// An unidentifiable parameter with the reason, by name.
 #[derive(Debug, Clone, PartialEq)]
@@ -154,6 +154,10 @@ fn reason(layout: &Layout, opts: &Options, index: usize, d: &Dropped, combinatio
     }
 }
 
+/// A split of the candidates: the free parameters, and the unidentifiable ones with their
+/// reasons.
+pub type Split = (Vec<usize>, Vec<Unidentifiable>);
+
 /// The rank test alone (and, with `noise_bound`, the bound on standard errors from the
 /// stated noise) on candidates `cand` (priority order) at values `phi`: the kept ones and
 /// the dropped ones with their reasons.
@@ -170,12 +174,14 @@ pub fn rank_select(
 ) -> (Vec<usize>, Vec<Unidentifiable>) {
     let scale = if noise_bound { 1.0 } else { f64::INFINITY };
     rank_select_at(opts, model, loops, layout, poses, phi, cand, &[scale])
+        .0
         .pop()
         .expect("one scale")
 }
 
 /// [`rank_select`] for each of `scales`, the bounds on standard errors multiplied by it
-/// (infinity: the rank test alone), from one factor of the Jacobian.
+/// (infinity: the rank test alone), from one factor of the Jacobian; with the pass over
+/// the poses at `phi` it came from when that was the Gram's (for a fit starting there).
 #[allow(clippy::too_many_arguments)]
 fn rank_select_at(
     opts: &Options,
@@ -186,17 +192,18 @@ fn rank_select_at(
     phi: &[f64],
     cand: &[usize],
     scales: &[f64],
-) -> Vec<(Vec<usize>, Vec<Unidentifiable>)> {
+) -> (Vec<Split>, Option<Pass>) {
     let mut probe = CalibrationProblem::new(model, loops, poses, phi.to_vec(), cand.to_vec());
     // Identifiability from the triangular factor R of J: same inner products (J^T J =
     // R^T R), so the same decisions and combinations, at O(n^2) memory.
     // Only R is used (no residuals needed for Q^T r), or any S with S^T S = J^T J: the
     // Gram's square root when the tolerance is far above its rounding, else Householder
     // (not a Cholesky factor: the candidates are often rank-deficient together).
-    let r0 = if opts.rank_tolerance >= GRAM_RANK_TOLERANCE {
-        probe.gram_root_at(phi)
+    let (r0, pass) = if opts.rank_tolerance >= GRAM_RANK_TOLERANCE {
+        let (root, pass) = probe.gram_root_and_pass_at(phi);
+        (root, Some(pass))
     } else {
-        probe.householder_factor_at(phi, &DVector::zeros(probe.pose_rows())).0
+        (probe.householder_factor_at(phi, &DVector::zeros(probe.pose_rows())).0, None)
     };
     // The user's priors are information too (seed 000, section 5): their rows below R make
     // a parameter with a prior identifiable, to its prior sigma, and exempt it from the
@@ -247,7 +254,7 @@ fn rank_select_at(
         which.push(outcomes.len());
         outcomes.push((kept, dropped));
     }
-    which.into_iter().map(|i| outcomes[i].clone()).collect()
+    (which.into_iter().map(|i| outcomes[i].clone()).collect(), pass)
 }
 
 /// Splits the candidates into free and unidentifiable parameters at values `phi`
@@ -262,14 +269,29 @@ pub fn identify(
     phi: &[f64],
     cand: &[usize],
 ) -> Result<(Vec<usize>, Vec<Unidentifiable>)> {
-    Ok(identify_at(opts, model, loops, layout, poses, phi, cand, &[1.0])?
-        .pop()
-        .expect("one scale"))
+    identify_with_pass(opts, model, loops, layout, poses, phi, cand).map(|(set, _)| set)
+}
+
+/// [`identify`], with the rank test's pass over the poses at `phi` when it has one (see
+/// [`identify_at`]).
+pub fn identify_with_pass(
+    opts: &Options,
+    model: &dyn Kinematics,
+    loops: &Loops,
+    layout: &Layout,
+    poses: &[PoseRecord],
+    phi: &[f64],
+    cand: &[usize],
+) -> Result<(Split, Option<Pass>)> {
+    let (mut sets, pass) = identify_at(opts, model, loops, layout, poses, phi, cand, &[1.0])?;
+    Ok((sets.pop().expect("one scale"), pass))
 }
 
 /// [`identify`] for each of `scales`, the bounds on standard errors from the stated noise
 /// multiplied by it (infinity: the rank test alone): the sets the noise bound would keep
-/// were the noise `1 / scale` times the stated one, from one factor of the Jacobian.
+/// were the noise `1 / scale` times the stated one, from one factor of the Jacobian; with
+/// the pass over the poses it came from, if any, for a fit that starts at `phi`
+/// ([`CalibrationProblem::prime`]).
 #[allow(clippy::too_many_arguments)]
 pub fn identify_at(
     opts: &Options,
@@ -280,7 +302,7 @@ pub fn identify_at(
     phi: &[f64],
     cand: &[usize],
     scales: &[f64],
-) -> Result<Vec<(Vec<usize>, Vec<Unidentifiable>)>> {
+) -> Result<(Vec<Split>, Option<Pass>)> {
     // A constraint's own geometry (plane, line, pivot, fixture) is expressed in the robot
     // base frame, so the instrument-to-base pose cannot be separated from it; the residual
     // vector is not exactly invariant under the constraint's symmetries (only its norm is),
@@ -326,14 +348,16 @@ pub fn identify_at(
         .map(|(k, _)| k)
         .collect();
     let held = unidentifiable;
-    rank_select_at(opts, model, loops, layout, poses, phi, &cand, scales)
+    let (sets, pass) = rank_select_at(opts, model, loops, layout, poses, phi, &cand, scales);
+    let sets = sets
         .into_iter()
         .map(|(kept, dropped)| {
             let mut unidentifiable = held.clone();
             unidentifiable.extend(dropped);
             scale_reference(opts, loops, layout, kept, unidentifiable)
         })
-        .collect()
+        .collect::<Result<Vec<_>>>()?;
+    Ok((sets, pass))
 }
 
 /// Checks an explicit list, and holds a scale reference where the loop has no length
