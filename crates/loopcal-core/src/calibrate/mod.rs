@@ -168,11 +168,15 @@ fn prefit(spec: &Spec, p: &prepare::Prepared, poses: &[PoseRecord], cand: &[usiz
         selection: Selection::Auto,
         ..spec.options.clone()
     };
-    let (fr, _) = identify(&auto, &*p.model, &p.loops, &p.layout, poses, &phi, &frames)?;
+    let ((fr, _), pass) = identify_with_pass(&auto, &*p.model, &p.loops, &p.layout, poses, &phi, &frames)?;
     if fr.is_empty() || fr.len() >= rows {
         return Ok(phi);
     }
     let rigid = CalibrationProblem::new(&*p.model, &p.loops, poses, phi.clone(), fr);
+    // Its rank test's pass, at the same values, is the fit's first evaluation.
+    if let Some(pass) = pass {
+        rigid.prime(pass);
+    }
     // Only a start for the full fit: loose tolerances.
     let opts = LmOptions {
         max_iterations: 30,
