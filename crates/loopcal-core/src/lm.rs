@@ -80,6 +80,29 @@ pub trait LeastSquares {
     fn r_factor(&self, _x: &DVector<f64>, _r: &DVector<f64>) -> Option<(DMatrix<f64>, DVector<f64>)> {
         None
     }
+    /// As [`Self::residuals`], at a trial point whose step passes the `xtol` test: if it is
+    /// accepted, the run ends there, so a problem may also form what is wanted at the
+    /// estimate afterwards (the same residuals either way).
+    fn final_residuals(&self, x: &DVector<f64>, r: &mut DVector<f64>) -> bool {
+        self.residuals(x, r)
+    }
+}
+
+/// The evaluation of a trial point `x` reached by a step of scaled length `pnorm`: the
+/// final one ([`LeastSquares::final_residuals`]) when the step passes the `xtol` test.
+fn trial_residuals<P: LeastSquares + ?Sized>(
+    problem: &P,
+    x: &DVector<f64>,
+    diag: &DVector<f64>,
+    pnorm: f64,
+    opts: &LmOptions,
+    r: &mut DVector<f64>,
+) -> bool {
+    if pnorm <= opts.xtol * (x.component_mul(diag).norm() + opts.xtol) {
+        problem.final_residuals(x, r)
+    } else {
+        problem.residuals(x, r)
+    }
 }
 
 /// Tolerances and limits of [`levenberg_marquardt`].
@@ -432,7 +455,7 @@ fn refine<P: LeastSquares + ?Sized>(
         }
         let x_trial = &st.x + &step.p;
         st.evaluations += 1;
-        if !problem.residuals(&x_trial, r_trial) {
+        if !trial_residuals(problem, &x_trial, diag, pnorm, opts, r_trial) {
             return false;
         }
         let trial_cost = r_trial.norm_squared();
@@ -541,7 +564,7 @@ pub fn levenberg_marquardt<P: LeastSquares + ?Sized>(problem: &P, x0: &DVector<f
             }
             let x_trial = &st.x + &p;
             st.evaluations += 1;
-            let ok = problem.residuals(&x_trial, &mut r_trial);
+            let ok = trial_residuals(problem, &x_trial, &diag, pnorm, opts, &mut r_trial);
             let trial_cost = r_trial.norm_squared();
             let trial_norm = if ok && trial_cost.is_finite() {
                 trial_cost.sqrt()

@@ -6,7 +6,7 @@
 
 use std::ops::Range;
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
-use std::sync::Mutex;
+use std::sync::{Arc, Mutex};
 
 use nalgebra::{DMatrix, DVector};
 use rayon::prelude::*;
@@ -71,6 +71,11 @@ pub struct CalibrationProblem<'a> {
     primed: Mutex<Option<Pass>>,
     /// Passes over the poses made so far ([`Self::passes`]).
     passes: AtomicUsize,
+    /// Folds whose normal equations the final evaluation of a solve also sums
+    /// ([`crate::lm::LeastSquares::final_residuals`], [`Self::take_final_folds`]).
+    pub sum_folds: Option<Arc<Folds>>,
+    /// The folds' sums of the last final evaluation, at its values.
+    final_folds: Mutex<Option<(Vec<f64>, Vec<FoldSums>)>>,
 }
 
 /// The input-noise whitening of one measurement row ([`input_noise_weights`]).
@@ -138,6 +143,17 @@ impl Pass {
     }
 }
 
+/// The folds of k-fold cross-validation: each pose's fold and their number. A problem given
+/// them ([`CalibrationProblem::sum_folds`]) sums the folds' normal equations in its final
+/// evaluation too, so that the cross-validation about the fit needs no pass of its own.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Folds {
+    /// Fold of each pose.
+    pub of_pose: Vec<usize>,
+    /// Number of folds.
+    pub count: usize,
+}
+
 /// One fold's share of the normal equations ([`CalibrationProblem::fold_normal_equations`]).
 #[derive(Debug, Clone)]
 pub struct FoldSums {
@@ -193,6 +209,8 @@ impl<'a> CalibrationProblem<'a> {
             fuse: AtomicBool::new(true),
             primed: Mutex::new(None),
             passes: AtomicUsize::new(0),
+            sum_folds: None,
+            final_folds: Mutex::new(None),
         }
     }
 
@@ -212,6 +230,8 @@ impl<'a> CalibrationProblem<'a> {
             fuse: AtomicBool::new(true),
             primed: Mutex::new(None),
             passes: AtomicUsize::new(0),
+            sum_folds: None,
+            final_folds: Mutex::new(None),
         }
     }
 
@@ -567,6 +587,34 @@ impl CalibrationProblem<'_> {
         }
     }
 
+    /// Each block's rows of `fill` (of [`QR_CHUNK`] poses; all `None` without it), split up
+    /// front so that blocks write their residuals in place (nothing per block is kept but
+    /// the running sums).
+    fn block_slices<'f>(&self, fill: Option<&'f mut [f64]>) -> Vec<Option<&'f mut [f64]>> {
+        let leaves = self.poses.len().div_ceil(QR_CHUNK);
+        let mut outs: Vec<Option<&mut [f64]>> = Vec::with_capacity(leaves);
+        match fill {
+            Some(mut rest) => {
+                for c in 0..leaves {
+                    let poses = self.block_poses(c);
+                    let rows = self.offsets[poses.end] - self.offsets[poses.start];
+                    let (head, tail) = std::mem::take(&mut rest).split_at_mut(rows);
+                    outs.push(Some(head));
+                    rest = tail;
+                }
+            }
+            None => outs.resize_with(leaves, || None),
+        }
+        outs
+    }
+
+    /// The folds' sums of the final evaluation ([`Self::sum_folds`]) if it was at `at`
+    /// (taken).
+    pub fn take_final_folds(&self, at: &[f64]) -> Option<Vec<FoldSums>> {
+        let (phi, sums) = self.final_folds.lock().ok()?.take()?;
+        (phi == at).then_some(sums)
+    }
+
     /// The poses of block `c` of [`QR_CHUNK`].
     fn block_poses(&self, c: usize) -> Range<usize> {
         c * QR_CHUNK..((c + 1) * QR_CHUNK).min(self.poses.len())
@@ -612,25 +660,9 @@ impl CalibrationProblem<'_> {
     /// residuals are evaluated in the same pass and written there (then `r` is unused).
     fn normal_equations(&self, phi: &[f64], r: Option<&[f64]>, fill: Option<&mut [f64]>) -> (DMatrix<f64>, DVector<f64>) {
         let n = self.free.len();
-        let np = self.poses.len();
         let ws = self.pass_workspace(phi);
         let ws = &*ws;
-        let leaves = np.div_ceil(QR_CHUNK);
-        // Each block's rows of `fill`, split up front so that blocks write their residuals
-        // in place (nothing per block is kept but the running sums).
-        let mut outs: Vec<Option<&mut [f64]>> = Vec::with_capacity(leaves);
-        match fill {
-            Some(mut rest) => {
-                for c in 0..leaves {
-                    let poses = self.block_poses(c);
-                    let rows = self.offsets[poses.end] - self.offsets[poses.start];
-                    let (head, tail) = std::mem::take(&mut rest).split_at_mut(rows);
-                    outs.push(Some(head));
-                    rest = tail;
-                }
-            }
-            None => outs.resize_with(leaves, || None),
-        }
+        let outs = self.block_slices(fill);
         let fills = outs.iter().any(Option::is_some);
         let leaf = |(c, out): (usize, Option<&mut [f64]>)| {
             let range = self.block_poses(c);
@@ -661,15 +693,23 @@ impl CalibrationProblem<'_> {
     /// k-fold cross-validation, [`crate::calibrate::cross_validation`]). One pass over the
     /// poses, block by block; a pose's rows carry the problem's weights.
     pub fn fold_normal_equations(&self, phi: &[f64], folds: usize, fold: &(dyn Fn(usize) -> usize + Sync)) -> Vec<FoldSums> {
+        self.fold_sums(phi, folds, fold, None)
+    }
+
+    /// [`Self::fold_normal_equations`]; with `fill`, the residuals are written there in the
+    /// same pass.
+    fn fold_sums(&self, phi: &[f64], folds: usize, fold: &(dyn Fn(usize) -> usize + Sync), fill: Option<&mut [f64]>) -> Vec<FoldSums> {
         let n = self.free.len();
-        let np = self.poses.len();
         let ws = self.pass_workspace(phi);
         let ws = &*ws;
         let zero = || vec![FoldSums::zeros(n); folds];
         // Adds block `c` of [`QR_CHUNK`] poses to the running sums (one set per worker,
-        // not per block: the folds' Grams are n x n each).
-        let add_block = |mut sums: Vec<FoldSums>, c: usize| {
+        // not per block: the folds' Grams are n x n each), its residuals to `out`.
+        let add_block = |mut sums: Vec<FoldSums>, (c, out): (usize, Option<&mut [f64]>)| {
             let (rows, rl, jl) = self.block_jacobian(ws, c);
+            if let Some(out) = out {
+                out.copy_from_slice(&rl);
+            }
             let r0 = rows.start;
             // The block's rows gathered fold by fold, so that each fold's share is one
             // product of a contiguous slice.
@@ -707,11 +747,11 @@ impl CalibrationProblem<'_> {
             }
             a
         };
-        let leaves = np.div_ceil(QR_CHUNK);
+        let outs = self.block_slices(fill);
         if !self.worth_parallel() {
-            (0..leaves).fold(zero(), add_block)
+            outs.into_iter().enumerate().fold(zero(), add_block)
         } else {
-            (0..leaves).into_par_iter().fold(zero, add_block).reduce(zero, add)
+            outs.into_par_iter().enumerate().fold(zero, add_block).reduce(zero, add)
         }
     }
 
@@ -792,6 +832,20 @@ impl CalibrationProblem<'_> {
         Some((pass.residuals, gram, jtr))
     }
 
+    /// Keeps the normal equations at `phi` of the poses' residual rows `r` for the factor
+    /// that usually follows ([`GramCache`]).
+    fn keep_normal_equations(&self, phi: Vec<f64>, r: &[f64], gram: DMatrix<f64>, jtr: DVector<f64>) {
+        let fingerprint = fingerprint(r);
+        if let Ok(mut c) = self.gram.lock() {
+            *c = Some(GramCache {
+                phi,
+                fingerprint,
+                gram,
+                jtr,
+            });
+        }
+    }
+
     /// The model's, the loops' and the first pose's addresses, and the number of poses.
     fn identity(&self) -> (usize, usize, usize, usize) {
         (
@@ -863,28 +917,12 @@ impl LeastSquares for CalibrationProblem<'_> {
             // The earlier pass at this point (the rank test's): no pass of its own.
             r.as_mut_slice()[..rows].copy_from_slice(&residuals);
             self.evaluate_priors(&phi, r, None);
-            let fingerprint = fingerprint(&r.as_slice()[..rows]);
-            if let Ok(mut c) = self.gram.lock() {
-                *c = Some(GramCache {
-                    phi,
-                    fingerprint,
-                    gram,
-                    jtr,
-                });
-            }
+            self.keep_normal_equations(phi, &r.as_slice()[..rows], gram, jtr);
         } else if self.fuse.load(Ordering::Relaxed) && !self.free.is_empty() && rows >= self.free.len() {
             // One pass for the residuals and the normal equations the next factor needs.
             self.evaluate_priors(&phi, r, None);
             let (gram, jtr) = self.normal_equations(&phi, None, Some(&mut r.as_mut_slice()[..rows]));
-            let fingerprint = fingerprint(&r.as_slice()[..rows]);
-            if let Ok(mut c) = self.gram.lock() {
-                *c = Some(GramCache {
-                    phi,
-                    fingerprint,
-                    gram,
-                    jtr,
-                });
-            }
+            self.keep_normal_equations(phi, &r.as_slice()[..rows], gram, jtr);
         } else {
             self.evaluate(&phi, r, None);
         }
@@ -892,6 +930,29 @@ impl LeastSquares for CalibrationProblem<'_> {
     }
     fn r_factor(&self, x: &DVector<f64>, r: &DVector<f64>) -> Option<(DMatrix<f64>, DVector<f64>)> {
         Some(self.factor_at(&self.full(x), r))
+    }
+    fn final_residuals(&self, x: &DVector<f64>, r: &mut DVector<f64>) -> bool {
+        let rows = self.pose_rows();
+        let folds = match &self.sum_folds {
+            Some(f) if self.fuse.load(Ordering::Relaxed) && !self.free.is_empty() && rows >= self.free.len() => Arc::clone(f),
+            _ => return self.residuals(x, r),
+        };
+        // One pass for the residuals, the folds' sums and their total, the normal
+        // equations the next factor needs.
+        let phi = self.full(x);
+        self.evaluate_priors(&phi, r, None);
+        let sums = self.fold_sums(&phi, folds.count, &|i| folds.of_pose[i], Some(&mut r.as_mut_slice()[..rows]));
+        let n = self.free.len();
+        let (mut gram, mut jtr) = (DMatrix::zeros(n, n), DVector::zeros(n));
+        for f in &sums {
+            gram += &f.gram;
+            jtr += &f.jtr;
+        }
+        self.keep_normal_equations(phi.clone(), &r.as_slice()[..rows], gram, jtr);
+        if let Ok(mut kept) = self.final_folds.lock() {
+            *kept = Some((phi, sums));
+        }
+        r.iter().all(|v| v.is_finite())
     }
     fn jacobian(&self, x: &DVector<f64>, j: &mut DMatrix<f64>) {
         let phi = self.full(x);

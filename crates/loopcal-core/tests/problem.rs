@@ -276,3 +276,49 @@ fn a_rank_test_pass_serves_a_fit_at_its_point_only() {
     assert_eq!(passes3, 1);
     assert!((r3 - r0 * 0.5).norm() < 1e-15 * r.norm());
 }
+
+/// A fit given the cross-validation's folds sums their normal equations in its final pass:
+/// the same sums as the folds' own pass about the estimate (to rounding), with no pass more
+/// than the fit without them, and the same iterates bit for bit.
+#[test]
+fn a_fits_final_pass_sums_the_folds() {
+    use loopcal_core::calibrate::cross_validation::fold_of_each;
+    use loopcal_core::lm::{levenberg_marquardt, LmOptions};
+    use loopcal_core::problem::Folds;
+    let (calib, prepared) = prepared_puma(300);
+    let all: Vec<usize> = (0..prepared.layout.len()).collect();
+    let phi = prepared.layout.nominal();
+    let probe = CalibrationProblem::new(&*prepared.model, &prepared.loops, &calib.poses, phi.clone(), all.clone());
+    let kept = select_with_bounds(&probe.gram_root_at(&phi), DEFAULT_TOLERANCE, &vec![f64::INFINITY; all.len()]).kept;
+    let free: Vec<usize> = kept.iter().map(|&c| all[c]).collect();
+    let (of_pose, count) = fold_of_each(&calib.poses);
+    let fit = |folds: bool| {
+        let mut p = CalibrationProblem::new(&*prepared.model, &prepared.loops, &calib.poses, phi.clone(), free.clone());
+        if folds {
+            p.sum_folds = Some(std::sync::Arc::new(Folds {
+                of_pose: of_pose.clone(),
+                count,
+            }));
+        }
+        let lm = levenberg_marquardt(&p, &p.start(), &LmOptions::default());
+        assert!(lm.termination.converged(), "{}", lm.termination.describe());
+        let sums = p.take_final_folds(&p.full(&lm.x));
+        let at = p.full(&lm.x);
+        (lm.x, p.passes(), sums, at)
+    };
+    let (x0, passes0, none, _) = fit(false);
+    assert!(none.is_none());
+    let (x1, passes1, sums, at) = fit(true);
+    assert_eq!(x1, x0, "the same iterates");
+    assert_eq!(passes1, passes0, "no pass more");
+    let sums = sums.expect("the final pass summed the folds");
+    let plain = CalibrationProblem::new(&*prepared.model, &prepared.loops, &calib.poses, at.clone(), free.clone());
+    let direct = plain.fold_normal_equations(&at, count, &|i| of_pose[i]);
+    assert_eq!(sums.len(), direct.len());
+    for (a, b) in sums.iter().zip(&direct) {
+        assert_eq!(a.rows, b.rows);
+        assert!((&a.gram - &b.gram).norm() <= 1e-12 * b.gram.norm());
+        assert!((&a.jtr - &b.jtr).norm() <= 1e-12 * (b.jtr.norm() + b.gram.norm().sqrt()));
+        assert!((a.rtr - b.rtr).abs() <= 1e-12 * b.rtr);
+    }
+}

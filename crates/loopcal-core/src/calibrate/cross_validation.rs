@@ -61,6 +61,13 @@ impl Linearised {
     /// The folds of `problem` (free parameters: the union; priors: theirs) about `at`.
     pub fn about(problem: &CalibrationProblem, at: &[f64], fold: &[usize], folds: usize) -> Self {
         let sums = problem.fold_normal_equations(at, folds, &|i| fold[i]);
+        Self::of_sums(problem, at, sums)
+    }
+
+    /// As [`Self::about`], from the folds' sums `sums` about `at` already formed (in the
+    /// union's columns, with the problem's weights: the fit's final pass,
+    /// [`CalibrationProblem::sum_folds`]).
+    pub fn of_sums(problem: &CalibrationProblem, at: &[f64], sums: Vec<FoldSums>) -> Self {
         let jp = problem.prior_jacobian();
         let n = problem.free.len();
         let mut rp = DVector::zeros(jp.nrows());

@@ -20,14 +20,15 @@
 //! scores.
 
 use std::cmp::Reverse;
+use std::sync::Arc;
 
 use super::cross_validation::{fold_of_each, Linearised, Score};
 use super::select::{identify_at, Split, Unidentifiable};
 use super::spec::{Options, Selection, SelectionMethod};
-use super::{fit_priors, fit_set, held_start, prepare, Solved, Spec};
+use super::{fit_priors, fit_set, held_start, prepare, Reuse, Solved, Spec};
 use crate::campaign::PoseRecord;
 use crate::error::Result;
-use crate::problem::{CalibrationProblem, Pass};
+use crate::problem::{CalibrationProblem, Folds, Pass};
 
 /// Fits at most this many candidate sets.
 pub const MAX_ROUNDS: usize = 4;
@@ -144,7 +145,8 @@ pub(super) fn select_and_fit(
     if sets.len() <= 1 {
         // Nothing to choose: every noise level keeps the same set.
         let (free, unidentifiable) = sets.first().map_or(stated, |c| (c.free.clone(), c.unidentifiable.clone()));
-        let mut solved = fit_set(spec, prepared, poses, start, pass, free, unidentifiable, notes)?;
+        let reuse = Reuse { pass, folds: None };
+        let mut solved = fit_set(spec, prepared, poses, start, reuse, free, unidentifiable, notes)?;
         sets.iter_mut().for_each(|c| c.fitted = true);
         solved.selection = (!sets.is_empty()).then_some(SelectionReport {
             folds: 0,
@@ -164,6 +166,10 @@ pub(super) fn select_and_fit(
         }
     }
     let (fold, folds) = fold_of_each(poses);
+    let shared_folds = Arc::new(Folds {
+        of_pose: fold.clone(),
+        count: folds,
+    });
     let held: Vec<Vec<f64>> = sets.iter().map(|c| held_start(spec, layout, start, &c.unidentifiable)).collect();
     let unit = prepared.loops.blocks[0].noise.sigma;
     let mut fits: Vec<Option<(Solved, Vec<Option<Score>>)>> = (0..sets.len()).map(|_| None).collect();
@@ -176,12 +182,18 @@ pub(super) fn select_and_fit(
     for _ in 0..MAX_ROUNDS {
         // Errors propagate: the largest set is fitted first, so too few poses for the
         // rank test's own set is reported as it is without a choice.
-        let solved = fit_set(
+        // A set that is the union itself sums the folds in its solve's final pass (the
+        // folds' normal equations about its fit, below).
+        let reuse = Reuse {
+            pass: pass.take(),
+            folds: (sets[at].free == union).then(|| Arc::clone(&shared_folds)),
+        };
+        let mut solved = fit_set(
             spec,
             prepared,
             poses,
             start,
-            pass.take(),
+            reuse,
             sets[at].free.clone(),
             sets[at].unidentifiable.clone(),
             notes.clone(),
@@ -191,7 +203,10 @@ pub(super) fn select_and_fit(
         // decide the folds it falls in).
         probe.robust = solved.report.robust.as_ref().map(|r| r.weights.iter().map(|w| w.sqrt()).collect());
         probe.priors = fit_priors(spec, layout, &union, solved.guarded);
-        let lin = Linearised::about(&probe, &solved.report.estimate, &fold, folds);
+        let lin = match solved.folds.take() {
+            Some(sums) if sets[at].free == union => Linearised::of_sums(&probe, &solved.report.estimate, sums),
+            _ => Linearised::about(&probe, &solved.report.estimate, &fold, folds),
+        };
         let scores: Vec<Option<Score>> = sets.iter().zip(&held).map(|(c, h)| lin.score(&c.free, h)).collect();
         if fits.iter().all(Option::is_none) {
             // The noise the data show (the largest set's a posteriori sigma, whatever the

@@ -35,7 +35,7 @@ use crate::lm::{levenberg_marquardt, LmOptions};
 use crate::loops::Loops;
 use crate::model::{Kinematics, RobotModel};
 use crate::params::{Group, Layout};
-use crate::problem::{CalibrationProblem, Pass};
+use crate::problem::{CalibrationProblem, FoldSums, Folds, Pass};
 pub use diagnostics::Equations;
 use select::identify_with_pass;
 pub use select::{candidates, identify, Unidentifiable};
@@ -231,6 +231,9 @@ struct Solved {
     notes: Vec<String>,
     /// How the data chose the parameter set, when they did.
     selection: Option<data_selection::SelectionReport>,
+    /// The folds' normal equations at the estimate, when the solve's final pass summed
+    /// them ([`Reuse::folds`]).
+    folds: Option<Vec<FoldSums>>,
 }
 
 /// The closed-form answer of a derived estimator (`cpa`, `jacobian`): the derived values
@@ -294,6 +297,7 @@ fn take_derived(spec: &Spec, prepared: &prepare::Prepared, poses: &[PoseRecord],
         outliers,
         notes: Vec::new(),
         selection: None,
+        folds: None,
     })
 }
 
@@ -337,22 +341,33 @@ fn solve_iteratively(spec: &Spec, prepared: &prepare::Prepared, poses: &[PoseRec
         data_selection::select_and_fit(spec, prepared, poses, &judged_at, &cand, &start, notes)?
     } else {
         let ((free, unidentifiable), pass) = identify_with_pass(&spec.options, model, loops, layout, poses, &judged_at, &cand)?;
-        fit_set(spec, prepared, poses, &start, pass, free, unidentifiable, notes)?
+        let reuse = Reuse { pass, folds: None };
+        fit_set(spec, prepared, poses, &start, reuse, free, unidentifiable, notes)?
     };
     Ok(Solved { derived, ..solved })
 }
 
+/// What a fit takes from earlier work and gives for later ([`fit_set`]).
+#[derive(Default)]
+struct Reuse {
+    /// An earlier pass over the poses (the rank test's), the solve's first evaluation if it
+    /// was at the same point ([`CalibrationProblem::prime`]).
+    pass: Option<Pass>,
+    /// Folds whose normal equations the solve's final pass also sums
+    /// ([`CalibrationProblem::sum_folds`]), kept in [`Solved::folds`].
+    folds: Option<Arc<Folds>>,
+}
+
 /// The iterative solve of one parameter set `free` from `start` (the unidentifiable
 /// parameters held at nominal), with the guards, the covariance and the outlier diagnostics;
-/// `pass`, an earlier pass over the poses (the rank test's), serves as the solve's first
-/// evaluation if it was at the same point ([`CalibrationProblem::prime`]).
+/// see [`Reuse`] for `reuse`.
 #[allow(clippy::too_many_arguments)]
 fn fit_set(
     spec: &Spec,
     prepared: &prepare::Prepared,
     poses: &[PoseRecord],
     start: &[f64],
-    pass: Option<Pass>,
+    reuse: Reuse,
     free: Vec<usize>,
     unidentifiable: Vec<Unidentifiable>,
     notes: Vec<String>,
@@ -380,8 +395,13 @@ fn fit_set(
     let guarded = !select::has_length_reference(&spec.options, loops, layout) && spec.options.guards;
     let mut problem = CalibrationProblem::new(model, loops, poses, start, free.clone());
     problem.priors = fit_priors(spec, layout, &free, guarded);
-    if let Some(pass) = pass {
+    if let Some(pass) = reuse.pass {
         problem.prime(pass);
+    }
+    // (A robust loss reweights in rounds of other problems: the folds would be summed in
+    // vain.)
+    if spec.options.loss.loss == robust::Loss::Linear {
+        problem.sum_folds = reuse.folds;
     }
     spec.options.progress.stage(&format!("solving ({} parameters)", free.len()));
     let observer = |s: &str| spec.options.progress.stage(s);
@@ -398,6 +418,7 @@ fn fit_set(
     spec.options
         .progress
         .stage(&format!("covariance (solved in {} iterations)", report.iterations));
+    let folds = problem.take_final_folds(&report.estimate).filter(|_| report.robust.is_none());
     let outliers = outliers::find(&problem, &report, free.len());
     let cov = if report.robust.is_some() {
         covariance_of(
@@ -429,6 +450,7 @@ fn fit_set(
         outliers,
         notes,
         selection: None,
+        folds,
     })
 }
 
@@ -592,6 +614,7 @@ pub fn calibrate(spec: &Spec, calib: &Campaign, valid: Option<&Campaign>) -> Res
         outliers,
         notes: solve_notes,
         selection,
+        folds: _,
     } = solved;
     spec.options.progress.stage("scoring");
     let mut estimate = report.estimate.clone();
