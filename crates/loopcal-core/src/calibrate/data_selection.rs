@@ -22,6 +22,8 @@
 use std::cmp::Reverse;
 use std::sync::Arc;
 
+use rayon::prelude::*;
+
 use super::cross_validation::{fold_of_each, Linearised, Score};
 use super::select::{identify_at, Split, Unidentifiable};
 use super::spec::{Options, Selection, SelectionMethod};
@@ -207,7 +209,7 @@ pub(super) fn select_and_fit(
             Some(sums) if sets[at].free == union => Linearised::of_sums(&probe, &solved.report.estimate, sums),
             _ => Linearised::about(&probe, &solved.report.estimate, &fold, folds),
         };
-        let scores: Vec<Option<Score>> = sets.iter().zip(&held).map(|(c, h)| lin.score(&c.free, h)).collect();
+        let scores: Vec<Option<Score>> = sets.par_iter().zip(&held).map(|(c, h)| lin.score(&c.free, h)).collect();
         if fits.iter().all(Option::is_none) {
             // The noise the data show (the largest set's a posteriori sigma, whatever the
             // stated one): a set kept only for noise levels below it is not a candidate.
