@@ -153,11 +153,12 @@ pub fn add_combinations(jac: &DMatrix<f64>, sel: &mut Selection) {
             jk.set_column(i, &jac.column(c));
         }
         let qr = jk.qr();
+        let r = qr.r();
         for d in dropped.iter_mut().filter(|d| d.why != Why::NoEffect) {
             let mut b = jac.column(d.candidate).into_owned();
             qr.q_tr_mul(&mut b);
             let mut x = b.rows(0, kept.len()).into_owned();
-            if qr.r().solve_upper_triangular_mut(&mut x) {
+            if r.solve_upper_triangular_mut(&mut x) {
                 let mut terms: Vec<(usize, f64)> = kept
                     .iter()
                     .zip(x.iter())
