@@ -220,6 +220,16 @@ fn gram_root_makes_the_householder_factors_rank_decisions() {
     }
 }
 
+/// The parameters the rank test keeps at nominal values (a well-conditioned set: its
+/// factor comes from the normal equations of the fused pass).
+fn kept_at_nominal(calib: &Campaign, prepared: &Prepared) -> Vec<usize> {
+    let all: Vec<usize> = (0..prepared.layout.len()).collect();
+    let phi = prepared.layout.nominal();
+    let probe = CalibrationProblem::new(&*prepared.model, &prepared.loops, &calib.poses, phi.clone(), all.clone());
+    let kept = select_with_bounds(&probe.gram_root_at(&phi), DEFAULT_TOLERANCE, &vec![f64::INFINITY; all.len()]).kept;
+    kept.iter().map(|&c| all[c]).collect()
+}
+
 /// The rank test's pass (all parameters) primes a fit of a subset at the same point: its
 /// first evaluation makes no pass of its own and gives the residuals and the factor an
 /// unprimed problem computes; a pass at another point, or for a problem with other
@@ -229,11 +239,7 @@ fn a_rank_test_pass_serves_a_fit_at_its_point_only() {
     let (calib, prepared) = prepared_puma(300);
     let all: Vec<usize> = (0..prepared.layout.len()).collect();
     let phi = prepared.layout.nominal();
-    // The parameters the rank test keeps (a well-conditioned set: the normal-equation
-    // factor, from the fused pass).
-    let probe = CalibrationProblem::new(&*prepared.model, &prepared.loops, &calib.poses, phi.clone(), all.clone());
-    let kept = select_with_bounds(&probe.gram_root_at(&phi), DEFAULT_TOLERANCE, &vec![f64::INFINITY; all.len()]).kept;
-    let free: Vec<usize> = kept.iter().map(|&c| all[c]).skip(1).collect();
+    let free: Vec<usize> = kept_at_nominal(&calib, &prepared).into_iter().skip(1).collect();
     let problem = |phi: &[f64]| CalibrationProblem::new(&*prepared.model, &prepared.loops, &calib.poses, phi.to_vec(), free.clone());
     let pass_at = |phi: &[f64]| {
         let probe = CalibrationProblem::new(&*prepared.model, &prepared.loops, &calib.poses, phi.to_vec(), all.clone());
@@ -286,11 +292,8 @@ fn a_fits_final_pass_sums_the_folds() {
     use loopcal_core::lm::{levenberg_marquardt, LmOptions};
     use loopcal_core::problem::Folds;
     let (calib, prepared) = prepared_puma(300);
-    let all: Vec<usize> = (0..prepared.layout.len()).collect();
     let phi = prepared.layout.nominal();
-    let probe = CalibrationProblem::new(&*prepared.model, &prepared.loops, &calib.poses, phi.clone(), all.clone());
-    let kept = select_with_bounds(&probe.gram_root_at(&phi), DEFAULT_TOLERANCE, &vec![f64::INFINITY; all.len()]).kept;
-    let free: Vec<usize> = kept.iter().map(|&c| all[c]).collect();
+    let free = kept_at_nominal(&calib, &prepared);
     let (of_pose, count) = fold_of_each(&calib.poses);
     let fit = |folds: bool| {
         let mut p = CalibrationProblem::new(&*prepared.model, &prepared.loops, &calib.poses, phi.clone(), free.clone());
