@@ -16,6 +16,9 @@ use crate::lm::LeastSquares;
 use crate::loops::Loops;
 use crate::model::{FrameDerivatives, Kinematics, Workspace};
 
+mod reuse;
+pub use reuse::{Folds, Pass};
+
 /// Poses per parallel work item.
 const CHUNK: usize = 128;
 
@@ -108,50 +111,6 @@ struct GramCache {
     fingerprint: u64,
     gram: DMatrix<f64>,
     jtr: DVector<f64>,
-}
-
-/// One pass over the poses at `phi`: their residual rows and normal equations in the
-/// parameters `columns` (with the problem's weights). The rank test's pass, at the point
-/// where the fit then starts, serves as the fit's first evaluation
-/// ([`CalibrationProblem::prime`]): one pass over the poses fewer. The model, loops and
-/// poses are known by address (a lifetime here would make every problem invariant in its
-/// own): a pass is made and used while its caller's borrow of the poses stays alive.
-pub struct Pass {
-    /// Addresses of the model, the loops and the first pose, and the number of poses.
-    of: (usize, usize, usize, usize),
-    weights: Option<Vec<RowWeight>>,
-    robust: Option<Vec<f64>>,
-    phi: Vec<f64>,
-    columns: Vec<usize>,
-    residuals: Vec<f64>,
-    gram: DMatrix<f64>,
-    jtr: DVector<f64>,
-}
-
-impl Pass {
-    /// The normal equations in parameters `free` (each among the pass's columns), or `None`.
-    fn restricted(&self, free: &[usize]) -> Option<(DMatrix<f64>, DVector<f64>)> {
-        let at: Vec<usize> = free
-            .iter()
-            .map(|k| self.columns.iter().position(|c| c == k))
-            .collect::<Option<_>>()?;
-        let n = at.len();
-        Some((
-            DMatrix::from_fn(n, n, |i, j| self.gram[(at[i], at[j])]),
-            DVector::from_fn(n, |i, _| self.jtr[at[i]]),
-        ))
-    }
-}
-
-/// The folds of k-fold cross-validation: each pose's fold and their number. A problem given
-/// them ([`CalibrationProblem::sum_folds`]) sums the folds' normal equations in its final
-/// evaluation too, so that the cross-validation about the fit needs no pass of its own.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Folds {
-    /// Fold of each pose.
-    pub of_pose: Vec<usize>,
-    /// Number of folds.
-    pub count: usize,
 }
 
 /// One fold's share of the normal equations ([`CalibrationProblem::fold_normal_equations`]).
@@ -608,13 +567,6 @@ impl CalibrationProblem<'_> {
         outs
     }
 
-    /// The folds' sums of the final evaluation ([`Self::sum_folds`]) if it was at `at`
-    /// (taken).
-    pub fn take_final_folds(&self, at: &[f64]) -> Option<Vec<FoldSums>> {
-        let (phi, sums) = self.final_folds.lock().ok()?.take()?;
-        (phi == at).then_some(sums)
-    }
-
     /// The poses of block `c` of [`QR_CHUNK`].
     fn block_poses(&self, c: usize) -> Range<usize> {
         c * QR_CHUNK..((c + 1) * QR_CHUNK).min(self.poses.len())
@@ -792,46 +744,6 @@ impl CalibrationProblem<'_> {
         Self::gram_root(&gram)
     }
 
-    /// [`Self::gram_root_at`], with the pass it came from (residuals and J^T r formed in
-    /// the same pass) for a later problem starting at `phi` ([`Self::prime`]).
-    pub fn gram_root_and_pass_at(&self, phi: &[f64]) -> (DMatrix<f64>, Pass) {
-        let mut residuals = vec![0.0; self.pose_rows()];
-        let (gram, jtr) = self.normal_equations(phi, None, Some(&mut residuals));
-        let root = Self::gram_root(&gram);
-        let pass = Pass {
-            of: self.identity(),
-            weights: self.weights.clone(),
-            robust: self.robust.clone(),
-            phi: phi.to_vec(),
-            columns: self.free.clone(),
-            residuals,
-            gram,
-            jtr,
-        };
-        (root, pass)
-    }
-
-    /// Gives the problem an earlier `pass` for its first residual evaluation: used (no pass
-    /// over the poses) if that evaluation is at the pass's values, on the same model, loops,
-    /// poses and weights, with the free parameters among its columns; dropped otherwise.
-    pub fn prime(&self, pass: Pass) {
-        if let Ok(mut p) = self.primed.lock() {
-            *p = Some(pass);
-        }
-    }
-
-    /// The primed pass (taken: only the first evaluation may use it) if it applies at
-    /// `phi`, as the residual rows and the normal equations in the free parameters.
-    fn take_primed(&self, phi: &[f64]) -> Option<(Vec<f64>, DMatrix<f64>, DVector<f64>)> {
-        let pass = self.primed.lock().ok()?.take()?;
-        let same = pass.of == self.identity() && pass.phi == phi && pass.weights == self.weights && pass.robust == self.robust;
-        if !same {
-            return None;
-        }
-        let (gram, jtr) = pass.restricted(&self.free)?;
-        Some((pass.residuals, gram, jtr))
-    }
-
     /// Keeps the normal equations at `phi` of the poses' residual rows `r` for the factor
     /// that usually follows ([`GramCache`]).
     fn keep_normal_equations(&self, phi: Vec<f64>, r: &[f64], gram: DMatrix<f64>, jtr: DVector<f64>) {
@@ -844,16 +756,6 @@ impl CalibrationProblem<'_> {
                 jtr,
             });
         }
-    }
-
-    /// The model's, the loops' and the first pose's addresses, and the number of poses.
-    fn identity(&self) -> (usize, usize, usize, usize) {
-        (
-            self.model as *const dyn Kinematics as *const () as usize,
-            self.loops as *const Loops as usize,
-            self.poses.as_ptr() as usize,
-            self.poses.len(),
-        )
     }
 
     /// The square root of a Gram matrix (see [`Self::gram_root_at`]).
@@ -932,27 +834,10 @@ impl LeastSquares for CalibrationProblem<'_> {
         Some(self.factor_at(&self.full(x), r))
     }
     fn final_residuals(&self, x: &DVector<f64>, r: &mut DVector<f64>) -> bool {
-        let rows = self.pose_rows();
-        let folds = match &self.sum_folds {
-            Some(f) if self.fuse.load(Ordering::Relaxed) && !self.free.is_empty() && rows >= self.free.len() => Arc::clone(f),
-            _ => return self.residuals(x, r),
-        };
-        // One pass for the residuals, the folds' sums and their total, the normal
-        // equations the next factor needs.
-        let phi = self.full(x);
-        self.evaluate_priors(&phi, r, None);
-        let sums = self.fold_sums(&phi, folds.count, &|i| folds.of_pose[i], Some(&mut r.as_mut_slice()[..rows]));
-        let n = self.free.len();
-        let (mut gram, mut jtr) = (DMatrix::zeros(n, n), DVector::zeros(n));
-        for f in &sums {
-            gram += &f.gram;
-            jtr += &f.jtr;
+        match self.folds_to_sum() {
+            Some(folds) => self.final_pass(x, r, &folds),
+            None => self.residuals(x, r),
         }
-        self.keep_normal_equations(phi.clone(), &r.as_slice()[..rows], gram, jtr);
-        if let Ok(mut kept) = self.final_folds.lock() {
-            *kept = Some((phi, sums));
-        }
-        r.iter().all(|v| v.is_finite())
     }
     fn jacobian(&self, x: &DVector<f64>, j: &mut DMatrix<f64>) {
         let phi = self.full(x);
