@@ -88,6 +88,12 @@ pub trait LeastSquares {
     }
 }
 
+/// The `xtol` test of a step of scaled length `pnorm` to a point of scaled norm `xnorm`:
+/// |D p| <= xtol (|D x| + xtol).
+fn passes_xtol(pnorm: f64, xnorm: f64, opts: &LmOptions) -> bool {
+    pnorm <= opts.xtol * (xnorm + opts.xtol)
+}
+
 /// The evaluation of a trial point `x` reached by a step of scaled length `pnorm`: the
 /// final one ([`LeastSquares::final_residuals`]) when the step passes the `xtol` test.
 fn trial_residuals<P: LeastSquares + ?Sized>(
@@ -98,7 +104,7 @@ fn trial_residuals<P: LeastSquares + ?Sized>(
     opts: &LmOptions,
     r: &mut DVector<f64>,
 ) -> bool {
-    if pnorm <= opts.xtol * (x.component_mul(diag).norm() + opts.xtol) {
+    if passes_xtol(pnorm, x.component_mul(diag).norm(), opts) {
         problem.final_residuals(x, r)
     } else {
         problem.residuals(x, r)
@@ -468,7 +474,7 @@ fn refine<P: LeastSquares + ?Sized>(
         st.history.push(trial_cost);
         prev = pnorm;
         let xnorm = st.x.component_mul(diag).norm();
-        if pnorm <= opts.xtol * (xnorm + opts.xtol) {
+        if passes_xtol(pnorm, xnorm, opts) {
             return true;
         }
     }
@@ -610,7 +616,7 @@ pub fn levenberg_marquardt<P: LeastSquares + ?Sized>(problem: &P, x0: &DVector<f
             if actred.abs() <= opts.ftol && prered <= opts.ftol && ratio <= 2.0 {
                 return done(st, &mut jac, &mut diag, delta, Termination::Cost, &mut r_trial);
             }
-            if accepted && pnorm <= opts.xtol * (xnorm + opts.xtol) {
+            if accepted && passes_xtol(pnorm, xnorm, opts) {
                 return finish(st, Termination::Step);
             }
             if !accepted && par == 0.0 && prered <= REFINE_PRERED {

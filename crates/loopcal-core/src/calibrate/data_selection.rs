@@ -167,11 +167,8 @@ pub(super) fn select_and_fit(
             }
         }
     }
-    let (fold, folds) = fold_of_each(poses);
-    let shared_folds = Arc::new(Folds {
-        of_pose: fold.clone(),
-        count: folds,
-    });
+    let (of_pose, folds) = fold_of_each(poses);
+    let shared_folds = Arc::new(Folds { of_pose, count: folds });
     let held: Vec<Vec<f64>> = sets.iter().map(|c| held_start(spec, layout, start, &c.unidentifiable)).collect();
     let unit = prepared.loops.blocks[0].noise.sigma;
     let mut fits: Vec<Option<(Solved, Vec<Option<Score>>)>> = (0..sets.len()).map(|_| None).collect();
@@ -205,9 +202,10 @@ pub(super) fn select_and_fit(
         // decide the folds it falls in).
         probe.robust = solved.report.robust.as_ref().map(|r| r.weights.iter().map(|w| w.sqrt()).collect());
         probe.priors = fit_priors(spec, layout, &union, solved.guarded);
+        // (Sums come back only from a fit of the union, asked for them above.)
         let lin = match solved.folds.take() {
-            Some(sums) if sets[at].free == union => Linearised::of_sums(&probe, &solved.report.estimate, sums),
-            _ => Linearised::about(&probe, &solved.report.estimate, &fold, folds),
+            Some(sums) => Linearised::of_sums(&probe, &solved.report.estimate, sums),
+            None => Linearised::about(&probe, &solved.report.estimate, &shared_folds.of_pose, folds),
         };
         let scores: Vec<Option<Score>> = sets.par_iter().zip(&held).map(|(c, h)| lin.score(&c.free, h)).collect();
         if fits.iter().all(Option::is_none) {

@@ -348,7 +348,6 @@ fn solve_iteratively(spec: &Spec, prepared: &prepare::Prepared, poses: &[PoseRec
 }
 
 /// What a fit takes from earlier work and gives for later ([`fit_set`]).
-#[derive(Default)]
 struct Reuse {
     /// An earlier pass over the poses (the rank test's), the solve's first evaluation if it
     /// was at the same point ([`CalibrationProblem::prime`]).

@@ -469,8 +469,8 @@ fn solve(input: &Input) -> Report {
             })
             .collect();
         inner.robust = p.robust.clone();
-        inner.weights = Some(weights.clone());
-        let frozen = Frozen { inner, offset };
+        inner.weights = Some(weights);
+        let mut frozen = Frozen { inner, offset };
         let lm: LmReport = levenberg_marquardt(&frozen, &frozen.inner.start(), &opts);
         let new_phi = frozen.inner.full(&lm.x);
         run.iterations += lm.iterations;
@@ -508,6 +508,8 @@ fn solve(input: &Input) -> Report {
             "implicit-loop linearisation {step}: chi^2 {:.6e}, largest move {moved_phi:.1e} (parameters), {moved_y:.1e} (corrections, sigmas)",
             lm.cost
         ));
+        // The weights go to the report (the problem borrows the corrected poses).
+        let weights = frozen.inner.weights.take().expect("set above");
         drop(frozen);
         last = Some(LastSolve(corrected_poses, weights, lm));
         if !lm_converged {

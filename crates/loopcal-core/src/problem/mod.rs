@@ -154,6 +154,28 @@ impl<'a> CalibrationProblem<'a> {
             row += loops.block(p).equations();
         }
         offsets.push(row);
+        Self::assembled(model, loops, poses, phi, free, offsets)
+    }
+
+    /// The same problem at other values and free parameters (priors and weights kept).
+    pub fn with(&self, phi: Vec<f64>, free: Vec<usize>) -> Self {
+        CalibrationProblem {
+            priors: self.priors.clone(),
+            weights: self.weights.clone(),
+            robust: self.robust.clone(),
+            ..Self::assembled(self.model, self.loops, self.poses, phi, free, self.offsets.clone())
+        }
+    }
+
+    /// A problem with the poses' row `offsets`, without priors or weights, nothing cached.
+    fn assembled(
+        model: &'a dyn Kinematics,
+        loops: &'a Loops,
+        poses: &'a [PoseRecord],
+        phi: Vec<f64>,
+        free: Vec<usize>,
+        offsets: Vec<usize>,
+    ) -> Self {
         CalibrationProblem {
             model,
             loops,
@@ -173,25 +195,10 @@ impl<'a> CalibrationProblem<'a> {
         }
     }
 
-    /// The same problem at other values and free parameters (priors and weights kept).
-    pub fn with(&self, phi: Vec<f64>, free: Vec<usize>) -> Self {
-        CalibrationProblem {
-            model: self.model,
-            loops: self.loops,
-            poses: self.poses,
-            phi,
-            free,
-            priors: self.priors.clone(),
-            offsets: self.offsets.clone(),
-            weights: self.weights.clone(),
-            robust: self.robust.clone(),
-            gram: Mutex::new(None),
-            fuse: AtomicBool::new(true),
-            primed: Mutex::new(None),
-            passes: AtomicUsize::new(0),
-            sum_folds: None,
-            final_folds: Mutex::new(None),
-        }
+    /// Whether residual evaluations also form the normal equations: the fusion is on (not
+    /// switched off by ill-conditioning) and there are free parameters and rows enough.
+    fn fuses(&self) -> bool {
+        self.fuse.load(Ordering::Relaxed) && !self.free.is_empty() && self.pose_rows() >= self.free.len()
     }
 
     /// Passes over the poses this problem has made (each evaluation of their residuals, with
@@ -820,7 +827,7 @@ impl LeastSquares for CalibrationProblem<'_> {
             r.as_mut_slice()[..rows].copy_from_slice(&residuals);
             self.evaluate_priors(&phi, r, None);
             self.keep_normal_equations(phi, &r.as_slice()[..rows], gram, jtr);
-        } else if self.fuse.load(Ordering::Relaxed) && !self.free.is_empty() && rows >= self.free.len() {
+        } else if self.fuses() {
             // One pass for the residuals and the normal equations the next factor needs.
             self.evaluate_priors(&phi, r, None);
             let (gram, jtr) = self.normal_equations(&phi, None, Some(&mut r.as_mut_slice()[..rows]));

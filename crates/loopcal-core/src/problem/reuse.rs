@@ -3,7 +3,6 @@
 //! final pass summing the cross-validation's folds ([`Folds`],
 //! [`CalibrationProblem::sum_folds`]). See docs/design.md, items 20 and 21.
 
-use std::sync::atomic::Ordering;
 use std::sync::Arc;
 
 use nalgebra::{DMatrix, DVector};
@@ -118,9 +117,7 @@ impl CalibrationProblem<'_> {
     /// normal equations (those of a problem with no free parameter, or fewer rows than
     /// parameters, or too ill-conditioned for them, cannot).
     pub(super) fn folds_to_sum(&self) -> Option<Arc<Folds>> {
-        let rows = self.pose_rows();
-        let usable = self.fuse.load(Ordering::Relaxed) && !self.free.is_empty() && rows >= self.free.len();
-        self.sum_folds.as_ref().filter(|_| usable).map(Arc::clone)
+        self.sum_folds.as_ref().filter(|_| self.fuses()).map(Arc::clone)
     }
 
     /// The final evaluation at `x` with `folds`: one pass for the residuals, the folds'
