@@ -24,6 +24,9 @@ pub struct Calibrated {
     pub result: ResultJson,
     /// Warnings of the data and the calibration, in order.
     pub warnings: Vec<String>,
+    /// Wall time (s) of the two tasks run side by side when the files are written: the
+    /// other files, and the report's drawing.
+    pub writing_times: Option<(f64, f64)>,
 }
 
 /// Creates the output folder.
@@ -85,6 +88,7 @@ pub fn calibrate_campaign(s: &setup::Setup, calib: &Campaign, valid: Option<&Cam
     o.solve.residuals = nalgebra::DVector::zeros(0);
     warnings.extend(o.warnings.iter().cloned());
     let r = output::result_json(&o);
+    let mut writing_times = None;
     if let Some(out) = out {
         let progress = &s.spec.options.progress;
         progress.stage("writing result.json, calibrated.toml, errors.csv");
@@ -96,19 +100,22 @@ pub fn calibrate_campaign(s: &setup::Setup, calib: &Campaign, valid: Option<&Cam
         };
         let valid = valid.map(|v| average(&kinds, &v.poses).0);
         // The report (plots) is drawn while the other files are written.
-        let (files, html) = rayon::join(
+        let ((files, files_time), (html, report_time)) = rayon::join(
             || {
-                output::write_result_json(out, &r)?;
-                output::write_calibrated_toml(s, &o, out)?;
-                write_errors_csv(&out.join("errors.csv"), s, &o, &calib, valid.as_deref())?;
-                if let Some(corrected) = &o.solve.corrected {
-                    write_corrections_csv(&out.join(CORRECTIONS_CSV), s, corrected)?;
-                }
-                Ok::<_, Error>(())
+                timed(|| {
+                    output::write_result_json(out, &r)?;
+                    output::write_calibrated_toml(s, &o, out)?;
+                    write_errors_csv(&out.join("errors.csv"), s, &o, &calib, valid.as_deref())?;
+                    if let Some(corrected) = &o.solve.corrected {
+                        write_corrections_csv(&out.join(CORRECTIONS_CSV), s, corrected)?;
+                    }
+                    Ok::<_, Error>(())
+                })
             },
-            || report::html(s, &o, &r, &calib, valid.as_deref()),
+            || timed(|| report::html(s, &o, &r, &calib, valid.as_deref())),
         );
         files?;
+        writing_times = Some((files_time, report_time));
         progress.stage("writing report.html");
         output::write_file(&out.join("report.html"), &html)?;
     }
@@ -116,7 +123,15 @@ pub fn calibrate_campaign(s: &setup::Setup, calib: &Campaign, valid: Option<&Cam
         outcome: o,
         result: r,
         warnings,
+        writing_times,
     })
+}
+
+/// `f`'s value and its wall time (s).
+fn timed<T>(f: impl FnOnce() -> T) -> (T, f64) {
+    let t0 = std::time::Instant::now();
+    let v = f();
+    (v, t0.elapsed().as_secs_f64())
 }
 
 /// Most rows (poses x samples x markers) and planes `simulate` writes: far beyond any

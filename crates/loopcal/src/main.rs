@@ -47,6 +47,10 @@ enum Command {
         /// Print result.json on stdout (a batch: its summary rows).
         #[arg(long)]
         json: bool,
+        /// Print on stderr how long each stage took (wall time), from reading the setup to
+        /// writing the report.
+        #[arg(long)]
+        timings: bool,
     },
     /// Write a synthetic campaign (perturbed truth, noisy calibration data, noise-free
     /// validation data) that `calibrate` accepts.
@@ -219,13 +223,28 @@ fn large_blocks_mapped() {
 #[cfg(not(all(target_os = "linux", target_env = "gnu")))]
 fn large_blocks_mapped() {}
 
+/// `calibrate --timings`: each stage's wall time on stderr, the side-by-side writing
+/// tasks under the stage that runs them.
+fn print_timings(clock: &progress::StageClock, writing: Option<(f64, f64)>) {
+    let (stages, total) = clock.durations();
+    eprintln!("timings (wall ms):");
+    for (name, t) in stages {
+        eprintln!("{:>10.3}  {name}", t * 1e3);
+        if let (true, Some((files, report))) = (name.starts_with("writing result.json"), writing) {
+            eprintln!("{:>10.3}    of which result.json, calibrated.toml, errors.csv", files * 1e3);
+            eprintln!("{:>10.3}    of which drawing the report, beside them", report * 1e3);
+        }
+    }
+    eprintln!("{:>10.3}  in all, since the command's arguments were read", total * 1e3);
+}
+
 fn main() -> ExitCode {
     large_blocks_mapped();
     let cli = Cli::parse();
     let quiet = cli.quiet;
     let result = match cli.command {
-        Command::Calibrate { setup, out, json } if setup.is_dir() => batch::run(&setup, &out, json, quiet),
-        Command::Calibrate { setup, out, json } => run_calibrate(&setup, &out, json, quiet),
+        Command::Calibrate { setup, out, json, .. } if setup.is_dir() => batch::run(&setup, &out, json, quiet),
+        Command::Calibrate { setup, out, json, timings } => run_calibrate(&setup, &out, json, timings, quiet),
         Command::Simulate {
             setup,
             poses,
@@ -319,20 +338,26 @@ fn main() -> ExitCode {
     }
 }
 
-fn run_calibrate(setup_path: &Path, out: &Path, json: bool, quiet: bool) -> Result<ExitCode, Error> {
+fn run_calibrate(setup_path: &Path, out: &Path, json: bool, timings: bool, quiet: bool) -> Result<ExitCode, Error> {
+    let clock = progress::StageClock::start();
     // The output folder first: nothing is read or computed for results that cannot be kept.
     commands::writable_dir(out)?;
     let stages = progress::spinner(quiet);
+    let observer = progress::stages_timed(&stages, clock.clone());
     let done = (|| {
-        stages.set_message(format!("reading {}", setup_path.display()));
+        observer.stage(&format!("reading {}", setup_path.display()));
         let mut s = setup::load(setup_path)?;
+        observer.stage("reading the data");
         let (calib, valid) = s.load_data()?;
-        s.spec.options.progress = progress::stages(&stages);
+        s.spec.options.progress = observer.clone();
         let c = commands::calibrate_campaign(&s, &calib, valid.as_ref(), Some(out))?;
         Ok::<_, Error>((s, calib, c))
     })();
     stages.finish_and_clear();
     let (s, calib, c) = done?;
+    if timings {
+        print_timings(&clock, c.writing_times);
+    }
     for w in &c.warnings {
         eprintln!("warning: {w}");
     }

@@ -3,7 +3,8 @@
 //! captured output stay clean).
 
 use std::io::IsTerminal;
-use std::time::Duration;
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
 
 use indicatif::{ProgressBar, ProgressStyle};
 use loopcal_core::calibrate::Progress;
@@ -39,4 +40,50 @@ pub fn spinner(quiet: bool) -> ProgressBar {
 pub fn stages(spinner: &ProgressBar) -> Progress {
     let s = spinner.clone();
     Progress::new(move |stage| s.set_message(stage.to_string()))
+}
+
+/// Wall-clock marks of the stages of one run, for `calibrate --timings`: a stage lasts from
+/// its mark until the next one (or the end).
+pub struct StageClock {
+    start: Instant,
+    marks: Mutex<Vec<(String, Instant)>>,
+}
+
+impl StageClock {
+    /// A clock started now.
+    pub fn start() -> Arc<Self> {
+        Arc::new(StageClock {
+            start: Instant::now(),
+            marks: Mutex::new(Vec::new()),
+        })
+    }
+
+    /// Marks that `stage` begins now.
+    pub fn mark(&self, stage: &str) {
+        let now = Instant::now();
+        self.marks.lock().unwrap_or_else(|e| e.into_inner()).push((stage.to_string(), now));
+    }
+
+    /// Each stage with how long it lasted (s), the last one ending now, and the time since
+    /// the clock started.
+    pub fn durations(&self) -> (Vec<(String, f64)>, f64) {
+        let now = Instant::now();
+        let marks = self.marks.lock().unwrap_or_else(|e| e.into_inner());
+        let ends = marks.iter().skip(1).map(|(_, t)| *t).chain(std::iter::once(now));
+        let stages = marks
+            .iter()
+            .zip(ends)
+            .map(|((name, t0), t1)| (name.clone(), (t1 - *t0).as_secs_f64()))
+            .collect();
+        (stages, (now - self.start).as_secs_f64())
+    }
+}
+
+/// The core's stage observer, showing each stage on the spinner and marking it on `clock`.
+pub fn stages_timed(spinner: &ProgressBar, clock: Arc<StageClock>) -> Progress {
+    let s = spinner.clone();
+    Progress::new(move |stage| {
+        clock.mark(stage);
+        s.set_message(stage.to_string());
+    })
 }

@@ -326,6 +326,75 @@ fn json_flag_prints_result_json() {
     );
 }
 
+/// `--timings` lists every stage once, in order, with a time, and their sum is at most the
+/// whole (the side-by-side writing tasks each at most their stage).
+#[test]
+fn timings_flag_lists_the_stages() {
+    let tmp = TempDir::new().unwrap();
+    let sim = puma_campaign(&tmp);
+    let o = calibrate(&sim.join("setup.toml"), &tmp.path().join("out"), &["--quiet", "--timings"]);
+    assert_success(&o);
+    assert_eq!(stdout(&o), "", "--timings wrote on stdout");
+    let err = String::from_utf8_lossy(&o.stderr).to_string();
+    let rows: Vec<(f64, String)> = err
+        .lines()
+        .skip_while(|l| !l.starts_with("timings"))
+        .skip(1)
+        .map(|l| {
+            let (t, name) = l
+                .trim_start()
+                .split_once("  ")
+                .unwrap_or_else(|| panic!("not a timing row: {l:?}\n{err}"));
+            (t.parse().unwrap_or_else(|_| panic!("no time in {l:?}")), name.to_string())
+        })
+        .collect();
+    let names: Vec<&str> = rows.iter().map(|(_, n)| n.trim()).collect();
+    let at = |needle: &str| {
+        names
+            .iter()
+            .position(|n| n.starts_with(needle))
+            .unwrap_or_else(|| panic!("no stage {needle:?} in\n{err}"))
+    };
+    assert!(
+        names[0].starts_with("reading ") && names[0].ends_with("setup.toml"),
+        "the setup first:\n{err}"
+    );
+    let order = [
+        "reading the data",
+        "registering",
+        "identifying",
+        "solving",
+        "covariance",
+        "scoring",
+        "writing result.json",
+        "writing report.html",
+        "in all",
+    ];
+    let places: Vec<usize> = order.iter().map(|n| at(n)).collect();
+    assert!(places.windows(2).all(|w| w[0] < w[1]), "stages out of order:\n{err}");
+    let (total, _) = rows.last().unwrap();
+    let stages: f64 = rows
+        .iter()
+        .filter(|(_, n)| !n.starts_with(' ') && !n.starts_with("in all"))
+        .map(|(t, _)| t)
+        .sum();
+    assert!(
+        rows.iter().all(|(t, _)| *t >= 0.0) && stages <= total + 1e-3,
+        "stages sum to {stages} ms of {total}:\n{err}"
+    );
+    let writing = rows[at("writing result.json")].0;
+    let parts: Vec<f64> = rows
+        .iter()
+        .filter(|(_, n)| n.trim_start().starts_with("of which"))
+        .map(|(t, _)| *t)
+        .collect();
+    assert_eq!(parts.len(), 2, "the two writing tasks:\n{err}");
+    assert!(
+        parts.iter().all(|p| *p <= writing + 1e-3),
+        "a writing task outlasts its stage:\n{err}"
+    );
+}
+
 #[test]
 fn quiet_flag_prints_nothing() {
     let tmp = TempDir::new().unwrap();
