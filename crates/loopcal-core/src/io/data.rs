@@ -69,8 +69,17 @@ fn splits_at_line_ends(text: &str) -> bool {
     memchr::memchr2(b'"', b'\r', text.as_bytes()).is_none()
 }
 
-/// Bytes of a block parsed as one parallel work item.
+/// Most bytes of a block parsed as one parallel work item.
 const PIECE_BYTES: usize = 256 << 10;
+/// Fewest bytes of a parallel work item: below them, a piece's own reader costs more than
+/// sharing the rows saves.
+const MIN_PIECE_BYTES: usize = 16 << 10;
+
+/// The piece size for `len` bytes of rows: two pieces per thread where the text is short
+/// (a thousand-pose file is parsed by every core), [`PIECE_BYTES`] at most.
+fn piece_bytes(len: usize) -> usize {
+    (len / (2 * rayon::current_num_threads().max(1))).clamp(MIN_PIECE_BYTES, PIECE_BYTES)
+}
 
 /// [`load`]'s reading in blocks; `None` when the file must be read as one stream. Any
 /// error waits for the check of the rest of the file: a byte that is not UTF-8 anywhere
@@ -91,7 +100,7 @@ fn load_in_blocks(path: &Path, cols: &Columns, units: &Units) -> Result<Option<C
         loop {
             let text = &block.text[from..];
             let first_line = block.first_line + memchr::memchr_iter(b'\n', &block.text.as_bytes()[..from]).count();
-            rows += schema.parse_pieces(text, PIECE_BYTES, first_line, rows, &mut poses)?;
+            rows += schema.parse_pieces(text, piece_bytes(text.len()), first_line, rows, &mut poses)?;
             let next = blocks.next_block()?;
             blocks.recycle(std::mem::replace(
                 &mut block,
