@@ -4,7 +4,7 @@
 
 use std::path::Path;
 
-use loopcal_core::analysis::stats::closing_poses;
+use loopcal_core::analysis::stats::{closing_poses, ErrorStats};
 use loopcal_core::calibrate::samples::average;
 use loopcal_core::calibrate::{calibrate, Outcome};
 use loopcal_core::campaign::{Campaign, PoseRecord};
@@ -322,17 +322,28 @@ fn errors_csv(
         }
         t.push('\n');
     };
-    // The full errors are recomputed (the outcome keeps only their positions), a block
-    // of chunks at a time, the chunks formatted in parallel; each block is written while
-    // the next is computed.
+    // The full errors are those the scoring kept, or, for a set too large for them to be
+    // kept, recomputed a block of chunks at a time; the chunks are formatted in parallel,
+    // each block written while the next is computed.
     let nominal = o.layout.nominal();
-    let mut rows = |name: &str, poses: &[PoseRecord]| -> std::io::Result<()> {
+    let mut rows = |name: &str, poses: &[PoseRecord], scored: &(ErrorStats, ErrorStats)| -> std::io::Result<()> {
         let poses = closing_poses(&o.loops, poses);
+        let kept = |e: &ErrorStats| e.errors.len() == poses.len();
+        let kept = (kept(&scored.0) && kept(&scored.1)).then_some((&scored.0.errors[..], &scored.1.errors[..]));
         // One chunk per thread in flight: the text held at once stays about two MiB.
         let per_block = rayon::current_num_threads().max(1) * ERROR_ROWS_CHUNK;
-        let text_of = |block: &[PoseRecord]| -> Vec<String> {
-            let before = o.loops.pose_errors(&*o.model, &nominal, block);
-            let after = o.loops.pose_errors(&*o.model, &o.estimate, block);
+        let text_of = |start: usize, block: &[PoseRecord]| -> Vec<String> {
+            let computed;
+            let (before, after) = match kept {
+                Some((b, a)) => (&b[start..start + block.len()], &a[start..start + block.len()]),
+                None => {
+                    computed = (
+                        o.loops.pose_errors(&*o.model, &nominal, block),
+                        o.loops.pose_errors(&*o.model, &o.estimate, block),
+                    );
+                    (&computed.0[..], &computed.1[..])
+                }
+            };
             block
                 .par_chunks(ERROR_ROWS_CHUNK)
                 .zip(before.par_chunks(ERROR_ROWS_CHUNK))
@@ -347,16 +358,63 @@ fn errors_csv(
                 .collect()
         };
         let mut pending: Vec<String> = Vec::new();
-        for block in poses.chunks(per_block) {
-            let (written, next) = rayon::join(|| pending.iter().try_for_each(|t| w.write_all(t.as_bytes())), || text_of(block));
+        for (k, block) in poses.chunks(per_block).enumerate() {
+            let (written, next) = rayon::join(
+                || pending.iter().try_for_each(|t| w.write_all(t.as_bytes())),
+                || text_of(k * per_block, block),
+            );
             written?;
             pending = next;
         }
         pending.iter().try_for_each(|t| w.write_all(t.as_bytes()))
     };
-    rows("calibration", calib)?;
-    if let (Some(v), Some(_)) = (valid, &o.validation) {
-        rows("validation", v)?;
+    rows("calibration", calib, &o.calibration)?;
+    if let (Some(v), Some(scored)) = (valid, &o.validation) {
+        rows("validation", v, scored)?;
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// errors.csv from the errors the scoring kept is the file recomputed from the model,
+    /// byte for byte, with repeated samples averaged, a validation set, and more poses than
+    /// one block of the writing holds.
+    #[test]
+    fn errors_csv_from_kept_errors_is_the_recomputed_file() {
+        let s = setup::parse(crate::bench::EXAMPLE_SETUP, Path::new("examples/puma560/setup.toml")).expect("setup");
+        let poses = 2 * rayon::current_num_threads().max(1) * ERROR_ROWS_CHUNK + 7;
+        let opts = sim::SimOptions {
+            poses,
+            validation_poses: 15,
+            samples: 2,
+            seed: 5,
+            ..Default::default()
+        };
+        let c = sim::simulate(&s.spec, &opts);
+        let (calib, valid) = (Campaign::of(c.calibration), Campaign::of(c.validation));
+        let mut o = calibrate(&s.spec, &calib, Some(&valid)).expect("calibrates");
+        assert!(o.repeated.is_some(), "the samples are averaged");
+        let kinds: Vec<_> = s.spec.blocks.iter().map(|b| b.kind).collect();
+        let (calib, valid) = (average(&kinds, &calib.poses).0, average(&kinds, &valid.poses).0);
+        let file = |o: &Outcome| {
+            let mut text = Vec::new();
+            errors_csv(&mut text, &s, o, &calib, Some(&valid)).expect("written");
+            String::from_utf8(text).expect("UTF-8")
+        };
+        assert_eq!(o.calibration.0.errors.len(), poses, "the scoring keeps a small set's errors");
+        let kept = file(&o);
+        for stats in [&mut o.calibration.0, &mut o.calibration.1] {
+            stats.errors.clear();
+        }
+        if let Some((before, after)) = &mut o.validation {
+            before.errors.clear();
+            after.errors.clear();
+        }
+        let recomputed = file(&o);
+        assert_eq!(kept.lines().count(), 1 + poses + 15);
+        assert_eq!(kept, recomputed);
+    }
 }

@@ -3,12 +3,13 @@
 use std::borrow::Cow;
 
 use crate::campaign::PoseRecord;
-use crate::loops::Loops;
+use crate::loops::{Loops, PoseError};
 use crate::model::Kinematics;
 
 /// Per-pose position errors and their summaries. The full per-pose errors (angles, tool
-/// point deltas) are not kept, so that memory holds one number per pose: a file that
-/// needs them recomputes them ([`Loops::pose_errors`] on [`closing_poses`]).
+/// point deltas) are kept only for sets of at most [`KEPT_ERRORS`] poses, so that a large
+/// set's memory holds one number per pose: a file that needs them and finds them not kept
+/// recomputes them ([`Loops::pose_errors`] on [`closing_poses`]).
 #[derive(Debug, Clone, PartialEq)]
 pub struct ErrorStats {
     /// Per-pose position errors ([`crate::loops::PoseError::position`], m), of the poses that close a
@@ -21,7 +22,14 @@ pub struct ErrorStats {
     /// sqrt(mean angle^2) (rad) over the poses that measure an orientation (pose, pose5);
     /// `None` when none does.
     pub rms_angle: Option<f64>,
+    /// The full errors of the same poses, in the same order, for a set of at most
+    /// [`KEPT_ERRORS`] poses; empty for a larger one.
+    pub errors: Vec<PoseError>,
 }
+
+/// Most poses of a set whose full errors [`error_stats`] keeps ([`ErrorStats::errors`],
+/// 56 bytes a pose: 7 MiB): below it, `errors.csv` takes them instead of recomputing them.
+pub const KEPT_ERRORS: usize = 1 << 17;
 
 /// Poses whose errors are computed in one piece: bounds the memory of the full errors.
 const ERRORS_CHUNK: usize = 1 << 16;
@@ -41,7 +49,9 @@ pub fn closing_poses<'a>(loops: &Loops, poses: &'a [PoseRecord]) -> Cow<'a, [Pos
 /// without other poses, the RMS and largest errors are NaN.
 pub fn error_stats(model: &dyn Kinematics, loops: &Loops, phi: &[f64], poses: &[PoseRecord]) -> ErrorStats {
     let poses = closing_poses(loops, poses);
+    let keep = poses.len() <= KEPT_ERRORS;
     let mut positions = Vec::with_capacity(poses.len());
+    let mut kept = Vec::with_capacity(if keep { poses.len() } else { 0 });
     let (mut angles, mut angle_squares) = (0usize, 0.0);
     for piece in poses.chunks(ERRORS_CHUNK) {
         let errors = loops.pose_errors(model, phi, piece);
@@ -49,6 +59,9 @@ pub fn error_stats(model: &dyn Kinematics, loops: &Loops, phi: &[f64], poses: &[
         for a in errors.iter().filter_map(|e| e.angle) {
             angles += 1;
             angle_squares += a * a;
+        }
+        if keep {
+            kept.extend(errors);
         }
     }
     let n = positions.len().max(1) as f64;
@@ -66,5 +79,6 @@ pub fn error_stats(model: &dyn Kinematics, loops: &Loops, phi: &[f64], poses: &[
         rms,
         max,
         rms_angle,
+        errors: kept,
     }
 }
