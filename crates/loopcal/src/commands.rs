@@ -266,7 +266,7 @@ const ERROR_ROWS_CHUNK: usize = 2048;
 fn write_errors_csv(path: &Path, s: &setup::Setup, o: &Outcome, calib: &[PoseRecord], valid: Option<&[PoseRecord]>) -> Result<(), Error> {
     use std::io::Write;
     let fail = |e: std::io::Error| Error::input(Location::file(path), format!("cannot write file: {e}"));
-    let file = std::fs::File::create(path).map_err(fail)?;
+    let file = output::create_afresh(path).map_err(fail)?;
     let mut w = std::io::BufWriter::with_capacity(1 << 20, file);
     errors_csv(&mut w, s, o, calib, valid).map_err(fail)?;
     w.flush().map_err(fail)

@@ -429,7 +429,21 @@ pub fn write_file(path: &Path, text: &str) -> Result<()> {
     if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).map_err(fail)?;
     }
-    std::fs::write(path, text).map_err(fail)
+    use std::io::Write;
+    create_afresh(path).and_then(|mut f| f.write_all(text.as_bytes())).map_err(fail)
+}
+
+/// Creates the file `path` afresh: a file already there is removed, not truncated. On ext4
+/// (its default `auto_da_alloc`), closing a file that was truncated and written again waits
+/// for the new data's blocks to be allocated and their write-back started, about a
+/// millisecond a file when a run writes over the last one's results; a new file is written
+/// back later, as any other. (A symbolic link there is replaced, not followed.)
+pub fn create_afresh(path: &Path) -> std::io::Result<std::fs::File> {
+    match std::fs::remove_file(path) {
+        Err(e) if e.kind() != std::io::ErrorKind::NotFound => return Err(e),
+        _ => {}
+    }
+    std::fs::File::create(path)
 }
 
 /// Writes `result.json` into `out`.
