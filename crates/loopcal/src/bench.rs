@@ -104,7 +104,6 @@ pub fn run(sizes: &[usize], repeat: usize, stages: bool, quiet: bool) -> Result<
     sorted.sort_unstable();
     let bar = progress::bar((sorted.len() * repeat) as u64, "{bar:40} {pos}/{len} {msg}", quiet);
     let mut rows = Vec::new();
-    let mut by_stage = Vec::new();
     for &n in &sorted {
         let opts = sim::SimOptions {
             poses: n,
@@ -118,43 +117,100 @@ pub fn run(sizes: &[usize], repeat: usize, stages: bool, quiet: bool) -> Result<
             warnings: vec![],
             marker_fit: None,
         };
-        let mut times = Vec::new();
-        stage_times.lock().unwrap_or_else(|e| e.into_inner()).clear();
-        let mut iters = 0;
-        let mut params = 0;
-        for _ in 0..repeat {
-            bar.set_message(format!("{n} poses"));
-            let t0 = Instant::now();
-            let o = calibrate(&s.spec, &campaign, None)?;
-            s.spec.options.progress.stage(END);
-            times.push(t0.elapsed().as_secs_f64());
-            iters = o.solve.iterations;
-            params = o.free.len();
-            bar.inc(1);
-        }
-        times.sort_by(f64::total_cmp);
-        let med = times[times.len() / 2];
-        rows.push((n, params, iters, med, med / iters.max(1) as f64, peak_memory_mib()));
-        by_stage.push((n, median_by_stage(&stage_times.lock().unwrap_or_else(|e| e.into_inner()))));
+        bar.set_message(format!("{n} poses"));
+        rows.push(time_calibrations(&s.spec, &campaign, None, repeat, &bar, &stage_times)?);
     }
     bar.finish_and_clear();
+    print_rows(&rows, stages);
+    Ok(ExitCode::SUCCESS)
+}
+
+/// `bench --setup`: the in-process calibration of a setup's own data (read once, validated
+/// as `calibrate` does, no files written), the median of `repeat` runs.
+pub fn run_setup(path: &std::path::Path, repeat: usize, stages: bool, quiet: bool) -> Result<ExitCode, Error> {
+    let mut s = setup::load(path)?;
+    let (calib, valid) = s.load_data()?;
+    let stage_times = Arc::new(Mutex::new(StageTimes::new()));
+    if stages {
+        s.spec.options.progress = stage_timer(stage_times.clone());
+    }
+    let bar = progress::bar(repeat as u64, "{bar:40} {pos}/{len} {msg}", quiet);
+    bar.set_message(format!("{}", path.display()));
+    let row = time_calibrations(&s.spec, &calib, valid.as_ref(), repeat, &bar, &stage_times).map_err(|e| s.locate(e))?;
+    bar.finish_and_clear();
+    print_rows(&[row], stages);
+    Ok(ExitCode::SUCCESS)
+}
+
+/// One size's figures: its median calibration and median stage times.
+struct Timed {
+    poses: usize,
+    params: usize,
+    iterations: usize,
+    median: f64,
+    memory: Option<f64>,
+    stages: Vec<(String, f64)>,
+}
+
+/// The median of `repeat` in-process calibrations of `calib` (validated on `valid`), with
+/// the stages `stage_times` collects (when the spec's progress is [`stage_timer`]).
+fn time_calibrations(
+    spec: &loopcal_core::calibrate::Spec,
+    calib: &Campaign,
+    valid: Option<&Campaign>,
+    repeat: usize,
+    bar: &indicatif::ProgressBar,
+    stage_times: &Mutex<StageTimes>,
+) -> Result<Timed, Error> {
+    let mut times = Vec::new();
+    stage_times.lock().unwrap_or_else(|e| e.into_inner()).clear();
+    let (mut iterations, mut params) = (0, 0);
+    for _ in 0..repeat {
+        let t0 = Instant::now();
+        let o = calibrate(spec, calib, valid)?;
+        spec.options.progress.stage(END);
+        times.push(t0.elapsed().as_secs_f64());
+        iterations = o.solve.iterations;
+        params = o.free.len();
+        bar.inc(1);
+    }
+    times.sort_by(f64::total_cmp);
+    Ok(Timed {
+        poses: calib.poses.len(),
+        params,
+        iterations,
+        median: times[times.len() / 2],
+        memory: peak_memory_mib(),
+        stages: median_by_stage(&stage_times.lock().unwrap_or_else(|e| e.into_inner())),
+    })
+}
+
+/// The table of `rows` (and, with `stages`, each size's stage medians).
+fn print_rows(rows: &[Timed], stages: bool) {
     println!("| poses | parameters | iterations | whole calibration (ms) | per iteration (ms) | peak memory so far (MiB) |");
     println!("|---:|---:|---:|---:|---:|---:|");
-    for (n, p, it, t, ti, mem) in rows {
-        let mem = mem.map_or("n/a".to_string(), |m| format!("{m:.0}"));
-        println!("| {n} | {p} | {it} | {:.2} | {:.3} | {mem} |", t * 1e3, ti * 1e3);
+    for r in rows {
+        let mem = r.memory.map_or("n/a".to_string(), |m| format!("{m:.0}"));
+        let per_iteration = r.median / r.iterations.max(1) as f64;
+        println!(
+            "| {} | {} | {} | {:.2} | {:.3} | {mem} |",
+            r.poses,
+            r.params,
+            r.iterations,
+            r.median * 1e3,
+            per_iteration * 1e3
+        );
     }
     if stages {
-        for (n, st) in by_stage {
+        for r in rows {
             println!();
-            println!("| stage ({n} poses) | median (ms) |");
+            println!("| stage ({} poses) | median (ms) |", r.poses);
             println!("|---|---:|");
-            for (name, t) in st {
+            for (name, t) in &r.stages {
                 println!("| {name} | {:.3} |", t * 1e3);
             }
         }
     }
-    Ok(ExitCode::SUCCESS)
 }
 
 /// Per stage (in order of first appearance), the median of its durations in `times`.

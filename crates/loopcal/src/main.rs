@@ -205,6 +205,10 @@ enum Command {
         /// Also print how long each stage of the calibration took (median per size).
         #[arg(long)]
         stages: bool,
+        /// Instead, time the calibration of this setup's own data in-process (read once;
+        /// no output files), for the ratio of `calibrate`'s whole process to it.
+        #[arg(long)]
+        setup: Option<PathBuf>,
     },
 }
 
@@ -309,6 +313,12 @@ fn main() -> ExitCode {
             monte_carlo: Some(runs),
             ..
         } => bench::monte_carlo(poses.first().copied().unwrap_or(1000).max(1), runs.max(1), quiet),
+        Command::Bench {
+            setup: Some(setup),
+            repeat,
+            stages,
+            ..
+        } => bench::run_setup(&setup, repeat.max(1), stages, quiet),
         Command::Bench { poses, repeat, stages, .. } => bench::run(&poses, repeat.max(1), stages, quiet),
         Command::Convert {
             input,

@@ -1800,3 +1800,33 @@ fn bench_stages_lists_every_calibration_stage() {
         assert!(ms > 0.0, "{line}");
     }
 }
+
+/// `bench --setup` times the setup's own campaign in-process: one row with its pose
+/// count, parameters and iterations as `calibrate` reports them; a missing setup is bad
+/// input naming the file.
+#[test]
+fn bench_setup_times_the_setups_own_campaign() {
+    let tmp = TempDir::new().unwrap();
+    let sim = puma_campaign(&tmp);
+    let setup = sim.join("setup.toml");
+    let o = run(&["bench", "--setup", s(&setup), "--repeat", "3", "--stages", "--quiet"]);
+    assert!(o.status.success(), "{}", describe(&o));
+    let text = String::from_utf8_lossy(&o.stdout);
+    let row: Vec<String> = text
+        .lines()
+        .find(|l| l.starts_with("| 40 |"))
+        .unwrap_or_else(|| panic!("no row of the 40 poses in\n{text}"))
+        .split('|')
+        .map(|c| c.trim().to_string())
+        .collect();
+    let c = calibrate(&setup, &tmp.path().join("out"), &["--json"]);
+    assert_success(&c);
+    let r: Value = serde_json::from_str(&stdout(&c)).unwrap();
+    assert_eq!(row[3], r["iterations"].to_string(), "iterations:\n{text}");
+    assert!(row[4].parse::<f64>().unwrap() > 0.0, "{text}");
+    assert!(text.contains("| scoring |"), "stages:\n{text}");
+    let missing = tmp.path().join("none.toml");
+    let o = run(&["bench", "--setup", s(&missing)]);
+    assert_eq!(o.status.code(), Some(2), "{}", describe(&o));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("none.toml"), "{}", describe(&o));
+}
