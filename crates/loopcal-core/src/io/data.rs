@@ -100,8 +100,15 @@ fn load_in_blocks(path: &Path, cols: &Columns, units: &Units) -> Result<Option<C
         loop {
             let text = &block.text[from..];
             let first_line = block.first_line + memchr::memchr_iter(b'\n', &block.text.as_bytes()[..from]).count();
-            rows += schema.parse_pieces(text, piece_bytes(text.len()), first_line, rows, &mut poses)?;
-            let next = blocks.next_block()?;
+            // The next block is read (and checked to be UTF-8) while this one is parsed.
+            let (parsed, next) = rayon::join(
+                || schema.parse_pieces(text, piece_bytes(text.len()), first_line, rows, &mut poses),
+                || blocks.next_block(),
+            );
+            // A block that cannot be read or is not UTF-8 is told before a parse error in
+            // this one (as when the whole file is checked first).
+            let next = next?;
+            rows += parsed?;
             blocks.recycle(std::mem::replace(
                 &mut block,
                 Block {
@@ -394,7 +401,7 @@ impl<'a> RowSchema<'a> {
 
     /// Appends the pose records of data row `row` (0-based; its number is the default
     /// id), `rec`, at `line`.
-    fn push_poses(&self, rec: &csv::StringRecord, row: usize, line: usize, poses: &mut Vec<PoseRecord>) -> Result<()> {
+    fn push_poses(&self, rec: &(impl Cells + ?Sized), row: usize, line: usize, poses: &mut Vec<PoseRecord>) -> Result<()> {
         let (headers, path, units, kind, joint_types) = (&self.headers, self.path, self.units, self.kind, self.joint_types);
         let (q_cols, records, id_col, target_col, joint_col, block) = (
             &self.q_cols,
@@ -406,7 +413,7 @@ impl<'a> RowSchema<'a> {
         );
         let at = |name: &str| Location::file(path).line(line).field(name);
         // Cells trimmed (the parallel reader leaves that to here).
-        let rec = |c: usize| rec.get(c).map(str::trim);
+        let rec = |c: usize| rec.cell(c).map(str::trim);
         let cell = |c: usize, unit: ColumnUnit| -> Result<f64> {
             let name = &headers[c];
             let s = rec(c).unwrap_or("");
@@ -533,38 +540,50 @@ impl<'a> RowSchema<'a> {
     }
 
     /// The poses and row count of data rows `piece` (whole lines, the first at `line`).
+    /// Pieces come from blocks in which no cell is quoted and no line ends in `\r`
+    /// ([`splits_at_line_ends`]), so the records are the lines that are not empty and their
+    /// cells the text between commas: split here directly, as the `csv` crate's reader
+    /// would (its byte-wise state machine, made for quotes, took a fifth of the reading).
+    /// A record is numbered as that reader numbers it: by the line after the previous
+    /// record's (a record after empty lines by the first of them).
     fn parse_piece(&self, piece: &str, line: usize) -> Result<(Vec<PoseRecord>, usize)> {
-        // Cells are trimmed as they are read (`push_poses`): the reader's own trimming
-        // copies every record.
-        let mut rdr = csv::ReaderBuilder::new()
-            .has_headers(false)
-            .flexible(true)
-            .from_reader(piece.as_bytes());
-        let mut rec = csv::StringRecord::new();
         let mut poses = Vec::with_capacity(piece.len() / 64);
-        let file_line = |local: u64| line + local as usize - 1;
-        for row in 0.. {
-            match rdr.read_record(&mut rec) {
-                Ok(true) => {}
-                Ok(false) => {
-                    poses.shrink_to_fit();
-                    return Ok((poses, row));
-                }
-                Err(e) => {
-                    let local = e.position().map_or(row as u64 + 1, |p| p.line());
-                    return Err(Error::input(
-                        Location::file(self.path).line(file_line(local)),
-                        format!("malformed CSV row: {e}"),
-                    ));
-                }
+        let mut cells: Vec<&str> = Vec::with_capacity(self.headers.len());
+        let (mut rows, mut after_previous) = (0, line);
+        let text = piece.strip_suffix('\n').unwrap_or(piece);
+        for (k, record) in text.split('\n').enumerate() {
+            if record.is_empty() {
+                continue;
             }
-            let at = file_line(rec.position().map_or(row as u64 + 1, |p| p.line()));
-            if rec.len() != self.headers.len() {
-                return Err(unequal_lengths(self.path, at, rec.len(), self.headers.len()));
+            cells.clear();
+            cells.extend(record.split(','));
+            let at = after_previous;
+            after_previous = line + k + 1;
+            if cells.len() != self.headers.len() {
+                return Err(unequal_lengths(self.path, at, cells.len(), self.headers.len()));
             }
-            self.push_poses(&rec, row, at, &mut poses)?;
+            self.push_poses(&cells[..], rows, at, &mut poses)?;
+            rows += 1;
         }
-        unreachable!("the rows end")
+        poses.shrink_to_fit();
+        Ok((poses, rows))
+    }
+}
+
+/// A row's cells by column (a `csv` record, or cells split by [`RowSchema::parse_piece`]).
+trait Cells {
+    fn cell(&self, c: usize) -> Option<&str>;
+}
+
+impl Cells for csv::StringRecord {
+    fn cell(&self, c: usize) -> Option<&str> {
+        self.get(c)
+    }
+}
+
+impl Cells for [&str] {
+    fn cell(&self, c: usize) -> Option<&str> {
+        self.get(c).copied()
     }
 }
 
@@ -782,6 +801,9 @@ mod tests {
             "q1,q2,x,y,z\n0,0,1,2,3\n0,0,1,2\n0,0,1,2,3\n",
             "q1,q2,x,y,z\n0,0,1,2,3\n\n0,0,1,2,3,4\n",
             "q1,q2,x,y,z\n0,0,1,2,3\n0,0,1,2,inf\n0,0,1,2,3\n",
+            "q1,q2,x,y,z\n0,0,1,2,3\n  \n0,0,1,2,3\n",
+            "q1,q2,x,y,z\n0,0,1,2,3\n0,0,1,2,3,\n",
+            "q1,q2,x,y,z\n0,0,1,2,3\n\n\n0,0,1,,3\n",
         ];
         let c = cols(&Position, 2);
         for text in texts {
