@@ -321,3 +321,33 @@ fn a_large_campaigns_sampled_prefit_still_reaches_the_exact_solution() {
     let va = o.validation.as_ref().unwrap().1.rms;
     assert!(va < 1e-9, "validation rms after {va} m");
 }
+
+/// A calibration's numbers do not depend on the number of threads nor on the run: the
+/// passes' sums are combined in a fixed order (8000 poses: 125 blocks, more than one run of
+/// the partial sums each, in parallel).
+#[test]
+fn results_are_the_same_on_any_number_of_threads() {
+    let s = loopcal_core::io::setup::parse(
+        include_str!("../../../examples/puma560/setup.toml"),
+        std::path::Path::new("examples/puma560/setup.toml"),
+    )
+    .unwrap();
+    let sim = loopcal_core::sim::simulate(
+        &s.spec,
+        &loopcal_core::sim::SimOptions {
+            poses: 8000,
+            seed: 3,
+            ..Default::default()
+        },
+    );
+    let calib = loopcal_core::campaign::Campaign::of(sim.calibration);
+    let on = |threads: usize| {
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+        let o = pool.install(|| loopcal_core::calibrate::calibrate(&s.spec, &calib, None)).unwrap();
+        (o.estimate.clone(), o.std.clone(), o.solve.iterations)
+    };
+    let one = on(1);
+    for threads in [2, 3, 2] {
+        assert_eq!(on(threads), one, "{threads} threads");
+    }
+}

@@ -50,12 +50,13 @@ fn single_marker_cases() -> Vec<(&'static str, Setup, Vec<PoseRecord>)> {
 const STORED: &str = "weighted/single_marker_f78713b.txt";
 
 /// Single-marker results are those before rows were weighted as units: every identified
-/// parameter within 1e-12 of its std and every std within 1e-12 relative of the stored run
-/// (a row of one record is whitened by the same operations; the run here matched it bit
-/// for bit).
+/// parameter within 1e-9 of its std and every std within 1e-9 relative of the stored run
+/// (a row of one record is whitened by the same operations; the run matched it bit for
+/// bit until the parallel passes' sums were combined in a fixed order, which moved the
+/// 400-pose case by about ten units in the last place).
 #[test]
 fn single_marker_results_are_unchanged() {
-    support::check_stored_run(STORED, &single_marker_cases(), 1e-12);
+    support::check_stored_run(STORED, &single_marker_cases(), 1e-9);
 }
 
 /// A three-marker campaign of `rows` rows (joint noise 0.3 mrad), prepared: the setup, its

@@ -223,6 +223,17 @@ impl<'a> CalibrationProblem<'a> {
         self.poses.len() * self.model.num_params().max(1) >= PARALLEL_WORK
     }
 
+    /// [`ordered_fold`] over `items`, in parallel when the pass is worth it.
+    fn fold_in_order<I: Send, A: Send>(
+        &self,
+        items: Vec<I>,
+        zero: impl Fn() -> A + Sync,
+        fold: impl Fn(A, I) -> A + Sync,
+        combine: impl Fn(A, A) -> A,
+    ) -> A {
+        ordered_fold(items, self.worth_parallel(), zero, fold, combine)
+    }
+
     /// Rows `range` of pose `i`.
     pub fn rows_of(&self, i: usize) -> Range<usize> {
         self.offsets[i]..self.offsets[i + 1]
@@ -514,6 +525,37 @@ fn stack_rows(acc: Option<(DMatrix<f64>, DVector<f64>)>, a: DMatrix<f64>, b: DVe
 /// Poses per block of the streaming QR.
 const QR_CHUNK: usize = 64;
 
+/// Partial results of a pass over the blocks: a fixed number, so that the grouping of every
+/// floating-point sum depends on the number of blocks alone, not on threads or timing
+/// (rayon's `reduce` splits where work is stolen: a campaign's results differed in the last
+/// digits from run to run).
+const PARTIALS: usize = 64;
+
+/// `items` folded in [`PARTIALS`] runs of consecutive items (each run from `zero`, in
+/// parallel when `parallel`), the runs' results then combined in order: the same sums in
+/// the same order on any number of threads.
+fn ordered_fold<I: Send, A: Send>(
+    items: Vec<I>,
+    parallel: bool,
+    zero: impl Fn() -> A + Sync,
+    fold: impl Fn(A, I) -> A + Sync,
+    combine: impl Fn(A, A) -> A,
+) -> A {
+    let per_run = items.len().div_ceil(PARTIALS).max(1);
+    let mut runs: Vec<Vec<I>> = Vec::with_capacity(PARTIALS);
+    let mut items = items.into_iter().peekable();
+    while items.peek().is_some() {
+        runs.push(items.by_ref().take(per_run).collect());
+    }
+    let fold_run = |run: Vec<I>| run.into_iter().fold(zero(), &fold);
+    let partials: Vec<A> = if parallel {
+        runs.into_par_iter().map(fold_run).collect()
+    } else {
+        runs.into_iter().map(fold_run).collect()
+    };
+    partials.into_iter().reduce(combine).unwrap_or_else(zero)
+}
+
 /// Smallest rank tolerance (relative part of a column outside the others' span) that
 /// [`CalibrationProblem::gram_root_at`] resolves with a wide margin (its rounding is about
 /// 1.5e-8); below it rank decisions use the Householder factor.
@@ -640,11 +682,8 @@ impl CalibrationProblem<'_> {
         };
         let add = |(ga, ba): (DMatrix<f64>, DVector<f64>), (gb, bb): (DMatrix<f64>, DVector<f64>)| (ga + gb, ba + bb);
         let zero = || (DMatrix::zeros(n, n), DVector::zeros(n));
-        if !self.worth_parallel() {
-            outs.into_iter().enumerate().map(leaf).fold(zero(), add)
-        } else {
-            outs.into_par_iter().enumerate().map(leaf).reduce(zero, add)
-        }
+        let items: Vec<_> = outs.into_iter().enumerate().collect();
+        self.fold_in_order(items, zero, |acc, item| add(acc, leaf(item)), add)
     }
 
     /// The normal equations of the poses' rows at `phi` split into folds: for each fold f,
@@ -706,12 +745,8 @@ impl CalibrationProblem<'_> {
             }
             a
         };
-        let outs = self.block_slices(fill);
-        if !self.worth_parallel() {
-            outs.into_iter().enumerate().fold(zero(), add_block)
-        } else {
-            outs.into_par_iter().enumerate().fold(zero, add_block).reduce(zero, add)
-        }
+        let items: Vec<_> = self.block_slices(fill).into_iter().enumerate().collect();
+        self.fold_in_order(items, zero, add_block, add)
     }
 
     /// R and Q^T r from the normal equations `gram`, `jtr` (see [`Self::data_factor_at`]).
@@ -803,11 +838,7 @@ impl CalibrationProblem<'_> {
             let (rows, _, jl) = self.block_jacobian(ws, c);
             Some(stack_rows(None, jl, r.rows(rows.start, rows.len()).into_owned()))
         };
-        let acc = if !self.worth_parallel() {
-            leaves.into_iter().map(leaf).fold(None, reduce)
-        } else {
-            leaves.into_par_iter().map(leaf).reduce(|| None, reduce)
-        };
+        let acc = self.fold_in_order(leaves, || None, |acc, c| reduce(acc, leaf(c)), reduce);
         acc.unwrap_or_else(|| (DMatrix::zeros(n, n), DVector::zeros(n)))
     }
 }
