@@ -351,3 +351,62 @@ fn results_are_the_same_on_any_number_of_threads() {
         assert_eq!(on(threads), one, "{threads} threads");
     }
 }
+
+/// The solver's residuals a report takes instead of its own pass are the plain whitened
+/// residuals of the calibration poses at the estimate, bit for bit: position, plane
+/// (renormalised normals: not offered), pose and three-marker campaigns, with priors, on
+/// both sides of the parallel passes' threshold; not offered for a robust loss or another
+/// estimator.
+#[test]
+fn plain_residuals_are_the_whitened_residuals_bit_for_bit() {
+    use loopcal_core::calibrate::whitened_residuals;
+    let mut cases: Vec<(String, Setup, Vec<loopcal_core::campaign::PoseRecord>)> = Vec::new();
+    for (kind, planes, poses) in [("position", 0, 60), ("position", 0, 3000), ("plane", 3, 200)] {
+        let (s, p) = support::single_marker_campaign(kind, planes, poses, "lm");
+        cases.push((format!("{kind} {poses}"), s, p));
+    }
+    let panda = load("panda_mdh_pose.toml");
+    let sim = simulate(
+        &panda.spec,
+        &SimOptions {
+            poses: 150,
+            seed: 4,
+            ..Default::default()
+        },
+    );
+    cases.push(("panda pose".into(), panda, sim.calibration));
+    let markers = support::puma_three_markers(0.0, "[priors.parameters]\na3 = { mean = 0.4318, sigma = 5.0e-4 }\n");
+    let sim = simulate(
+        &markers.spec,
+        &SimOptions {
+            poses: 120,
+            seed: 5,
+            ..Default::default()
+        },
+    );
+    cases.push(("three markers, a prior".into(), markers, sim.calibration));
+    let mut offered = 0;
+    for (label, s, poses) in &cases {
+        let mut o = support::fit_poses(s, poses);
+        let plain = o.take_plain_residuals();
+        if label.starts_with("plane") {
+            assert!(plain.is_none(), "{label}: the normals are renormalised after the fit");
+            continue;
+        }
+        let plain = plain.unwrap_or_else(|| panic!("{label}: a plain lm fit offers its residuals"));
+        let recomputed = whitened_residuals(&*o.model, &o.loops, &o.estimate, poses);
+        assert_eq!(plain.len(), recomputed.len(), "{label}");
+        assert!(
+            plain.iter().zip(recomputed.iter()).all(|(a, b)| a.to_bits() == b.to_bits()),
+            "{label}"
+        );
+        offered += 1;
+    }
+    assert_eq!(offered, cases.len() - 1);
+    let (s, poses) = support::single_marker_campaign("position", 0, 60, "weighted");
+    assert!(support::fit_poses(&s, &poses).take_plain_residuals().is_none(), "weighted");
+    let mut huber = s.clone();
+    huber.spec.options.estimator = loopcal_core::estimate::registry::find("lm").unwrap();
+    huber.spec.options.loss.loss = loopcal_core::estimate::robust::Loss::Huber;
+    assert!(support::fit_poses(&huber, &poses).take_plain_residuals().is_none(), "huber");
+}

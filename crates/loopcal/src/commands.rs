@@ -82,9 +82,10 @@ pub fn calibrate_campaign(s: &setup::Setup, calib: &Campaign, valid: Option<&Cam
         .cloned()
         .collect();
     let mut o = calibrate(&s.spec, calib, valid).map_err(|e| s.locate(e))?;
-    // No output file reads the solver's residual vector (the report recomputes the plain
-    // whitened residuals a block at a time): released before the files are written (24 MB
-    // at a million position poses).
+    // The report takes the solver's residuals where they are the plain whitened residuals
+    // (no pass of its own); no other output reads them: released before the files are
+    // written (24 MB at a million position poses).
+    let plain_residuals = o.take_plain_residuals();
     o.solve.residuals = nalgebra::DVector::zeros(0);
     warnings.extend(o.warnings.iter().cloned());
     let r = output::result_json(&o);
@@ -112,7 +113,7 @@ pub fn calibrate_campaign(s: &setup::Setup, calib: &Campaign, valid: Option<&Cam
                     Ok::<_, Error>(())
                 })
             },
-            || timed(|| report::html(s, &o, &r, &calib, valid.as_deref())),
+            || timed(|| report::html(s, &o, &r, &calib, valid.as_deref(), plain_residuals)),
         );
         files?;
         writing_times = Some((files_time, report_time));

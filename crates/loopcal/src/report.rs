@@ -145,8 +145,17 @@ fn drawn(d: &plots::Decimation, what: &str, largest: &str) -> String {
 /// Caption note of a plot that draws points on one pixel once.
 const ONE_PER_PIXEL: &str = " Points that fall on one pixel are drawn once.";
 
-/// The report for a calibration on the calibration data `poses`.
-pub fn html(setup: &Setup, o: &Outcome, r: &ResultJson, poses: &[PoseRecord], valid: Option<&[PoseRecord]>) -> String {
+/// The report for a calibration on the calibration data `poses`; `residuals`, when given,
+/// are their whitened residuals at the estimate ([`Outcome::take_plain_residuals`]),
+/// otherwise computed here.
+pub fn html(
+    setup: &Setup,
+    o: &Outcome,
+    r: &ResultJson,
+    poses: &[PoseRecord],
+    valid: Option<&[PoseRecord]>,
+    residuals: Option<Vec<f64>>,
+) -> String {
     let mut d = Doc { h: String::new() };
     let title = format!("loopcal calibration report: {}", esc(&setup.name));
     let _ = write!(
@@ -160,6 +169,7 @@ pub fn html(setup: &Setup, o: &Outcome, r: &ResultJson, poses: &[PoseRecord], va
     }
     d.h += "</ol></nav>\n";
     // The sections (most of the time is their SVG plots) are written in parallel.
+    let plain = std::sync::Mutex::new(residuals);
     type Section<'s> = Box<dyn Fn(&mut Doc) + Send + Sync + 's>;
     let sections: [Section; 9] = [
         Box::new(|d| summary(d, setup, o, r)),
@@ -170,7 +180,7 @@ pub fn html(setup: &Setup, o: &Outcome, r: &ResultJson, poses: &[PoseRecord], va
         Box::new(|d| unidentifiable(d, o)),
         Box::new(|d| correlations(d, o)),
         Box::new(|d| observability(d, o, r)),
-        Box::new(|d| residuals(d, o, r, poses)),
+        Box::new(|d| residuals_section(d, o, r, poses, &plain)),
     ];
     let mut parts: Vec<String> = vec![std::mem::take(&mut d.h)];
     parts.par_extend(sections.par_iter().map(|write_section| {
@@ -724,14 +734,20 @@ poses hardly excite; their ratio is the condition number.",
 /// Poses whose whitened residuals the report computes at once.
 const RESIDUAL_POSES: usize = 1 << 16;
 
-fn residuals(d: &mut Doc, o: &Outcome, r: &ResultJson, poses: &[PoseRecord]) {
+/// The residuals section: the histogram and normal probability plot of the whitened
+/// residuals at the estimate (`plain`'s, taken, or computed a block of poses at a time: no
+/// second copy while they are computed).
+fn residuals_section(d: &mut Doc, o: &Outcome, r: &ResultJson, poses: &[PoseRecord], plain: &std::sync::Mutex<Option<Vec<f64>>>) {
     d.section("sec-residuals");
-    // A block of poses at a time: no second copy of the residuals while they are computed.
-    let rows = poses.iter().map(|p| o.loops.block(p).equations()).sum();
-    let mut v: Vec<f64> = Vec::with_capacity(rows);
-    for block in poses.chunks(RESIDUAL_POSES) {
-        v.extend(whitened_residuals(&*o.model, &o.loops, &o.estimate, block).iter());
-    }
+    let given = plain.lock().unwrap_or_else(|e| e.into_inner()).take();
+    let v = given.unwrap_or_else(|| {
+        let rows = poses.iter().map(|p| o.loops.block(p).equations()).sum();
+        let mut v: Vec<f64> = Vec::with_capacity(rows);
+        for block in poses.chunks(RESIDUAL_POSES) {
+            v.extend(whitened_residuals(&*o.model, &o.loops, &o.estimate, block).iter());
+        }
+        v
+    });
     let outside = v.iter().filter(|x| x.abs() >= plots::HISTOGRAM_RANGE).count();
     let hist = d.figure(
         "fig-residual-histogram",

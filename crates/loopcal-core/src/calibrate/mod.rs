@@ -140,6 +140,24 @@ impl Outcome {
     pub fn measured_equations(&self) -> Vec<usize> {
         self.equations.iter().map(|e| e.measured).collect()
     }
+
+    /// The poses' rows of the solver's residuals, taken out of [`Report::residuals`], when
+    /// they are the plain whitened residuals of the calibration poses at the estimate
+    /// ([`whitened_residuals`], the same operations): a least-squares fit by `lm` with no
+    /// robust weights and no refit, whose estimate was not renormalised. `None` (and the
+    /// residuals left) otherwise. A report takes them instead of another pass over the poses.
+    pub fn take_plain_residuals(&mut self) -> Option<Vec<f64>> {
+        let plain = self.estimator == "lm"
+            && self.solve.robust.is_none()
+            && self.refit.is_none()
+            && self.solve.estimate == self.estimate
+            && self.solve.residuals.len() >= self.solve.data_rows;
+        plain.then(|| {
+            let mut rows: Vec<f64> = std::mem::replace(&mut self.solve.residuals, DVector::zeros(0)).data.into();
+            rows.truncate(self.solve.data_rows);
+            rows
+        })
+    }
 }
 
 /// Stage "pre-fit": the instrument, constraint and tool frames alone, the robot held at
