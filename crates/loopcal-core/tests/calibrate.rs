@@ -365,26 +365,20 @@ fn plain_residuals_are_the_whitened_residuals_bit_for_bit() {
         let (s, p) = support::single_marker_campaign(kind, planes, poses, "lm");
         cases.push((format!("{kind} {poses}"), s, p));
     }
+    let simulated = |s: &Setup, poses: usize, seed: u64| {
+        let opts = SimOptions {
+            poses,
+            seed,
+            ..Default::default()
+        };
+        simulate(&s.spec, &opts).calibration
+    };
     let panda = load("panda_mdh_pose.toml");
-    let sim = simulate(
-        &panda.spec,
-        &SimOptions {
-            poses: 150,
-            seed: 4,
-            ..Default::default()
-        },
-    );
-    cases.push(("panda pose".into(), panda, sim.calibration));
+    let poses = simulated(&panda, 150, 4);
+    cases.push(("panda pose".into(), panda, poses));
     let markers = support::puma_three_markers(0.0, "[priors.parameters]\na3 = { mean = 0.4318, sigma = 5.0e-4 }\n");
-    let sim = simulate(
-        &markers.spec,
-        &SimOptions {
-            poses: 120,
-            seed: 5,
-            ..Default::default()
-        },
-    );
-    cases.push(("three markers, a prior".into(), markers, sim.calibration));
+    let poses = simulated(&markers, 120, 5);
+    cases.push(("three markers, a prior".into(), markers, poses));
     let mut offered = 0;
     for (label, s, poses) in &cases {
         let mut o = support::fit_poses(s, poses);
