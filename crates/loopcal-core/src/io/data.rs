@@ -71,8 +71,8 @@ fn splits_at_line_ends(text: &str) -> bool {
 
 /// Most bytes of a block parsed as one parallel work item.
 const PIECE_BYTES: usize = 256 << 10;
-/// Fewest bytes of a parallel work item: below them, a piece's own reader costs more than
-/// sharing the rows saves.
+/// Fewest bytes of a parallel work item: below them, handing a piece to another thread
+/// costs more than sharing its rows saves.
 const MIN_PIECE_BYTES: usize = 16 << 10;
 
 /// The piece size for `len` bytes of rows: two pieces per thread where the text is short
