@@ -556,7 +556,7 @@ impl<'a> RowSchema<'a> {
                 continue;
             }
             cells.clear();
-            cells.extend(record.split(','));
+            split_cells(record, &mut cells);
             let at = after_previous;
             after_previous = line + k + 1;
             if cells.len() != self.headers.len() {
@@ -568,6 +568,20 @@ impl<'a> RowSchema<'a> {
         poses.shrink_to_fit();
         Ok((poses, rows))
     }
+}
+
+/// Appends the comma-separated cells of `record` to `cells`. One loop over the bytes: a
+/// cell is about twenty, where `str::split`'s memchr set-up per cell cost five times as
+/// many instructions.
+fn split_cells<'t>(record: &'t str, cells: &mut Vec<&'t str>) {
+    let mut start = 0;
+    for (i, &b) in record.as_bytes().iter().enumerate() {
+        if b == b',' {
+            cells.push(&record[start..i]);
+            start = i + 1;
+        }
+    }
+    cells.push(&record[start..]);
 }
 
 /// A row's cells by column (a `csv` record, or cells split by [`RowSchema::parse_piece`]).
