@@ -5,11 +5,9 @@
 //! core, and the speed-up.
 
 use std::process::ExitCode;
-use std::sync::{Arc, Mutex};
 use std::time::Instant;
 
 use loopcal_core::calibrate::calibrate;
-use loopcal_core::calibrate::spec::Progress;
 use loopcal_core::campaign::Campaign;
 use loopcal_core::io::setup;
 use loopcal_core::{sim, Error};
@@ -68,37 +66,16 @@ pub fn monte_carlo(poses: usize, runs: usize, quiet: bool) -> Result<ExitCode, E
     Ok(ExitCode::SUCCESS)
 }
 
-/// Stage durations of one calibration, in the order the stages began (s).
-type StageTimes = Vec<(String, f64)>;
-
-/// A progress observer that appends to `times` how long each stage ran (a stage ends when
-/// the next begins; the caller ends the last with [`END`]).
-fn stage_timer(times: Arc<Mutex<StageTimes>>) -> Progress {
-    let last = Mutex::new(None::<(String, Instant)>);
-    Progress::new(move |stage| {
-        let now = Instant::now();
-        let mut last = last.lock().unwrap_or_else(|e| e.into_inner());
-        if let Some((name, t0)) = last.take() {
-            times
-                .lock()
-                .unwrap_or_else(|e| e.into_inner())
-                .push((name, (now - t0).as_secs_f64()));
-        }
-        // "solving (26 parameters)" and its like: the stage's name without the details.
-        let name = stage.split(" (").next().unwrap_or(stage).to_string();
-        *last = (stage != END).then_some((name, now));
-    })
-}
-
-/// The pseudo-stage that ends the last one.
+/// The pseudo-stage marked after each calibration: it ends the last stage, and the time
+/// until the next calibration's first is no stage's.
 const END: &str = "end";
 
 /// Runs the benchmark and prints a table (and, with `stages`, each stage's median time).
 pub fn run(sizes: &[usize], repeat: usize, stages: bool, quiet: bool) -> Result<ExitCode, Error> {
     let mut s = setup::parse(EXAMPLE_SETUP, std::path::Path::new("examples/puma560/setup.toml"))?;
-    let stage_times = Arc::new(Mutex::new(StageTimes::new()));
+    let clock = progress::StageClock::start();
     if stages {
-        s.spec.options.progress = stage_timer(stage_times.clone());
+        s.spec.options.progress = clock.observer();
     }
     let mut sorted = sizes.to_vec();
     sorted.sort_unstable();
@@ -118,7 +95,7 @@ pub fn run(sizes: &[usize], repeat: usize, stages: bool, quiet: bool) -> Result<
             marker_fit: None,
         };
         bar.set_message(format!("{n} poses"));
-        rows.push(time_calibrations(&s.spec, &campaign, None, repeat, &bar, &stage_times)?);
+        rows.push(time_calibrations(&s.spec, &campaign, None, repeat, &bar, &clock)?);
     }
     bar.finish_and_clear();
     print_rows(&rows, stages);
@@ -130,13 +107,13 @@ pub fn run(sizes: &[usize], repeat: usize, stages: bool, quiet: bool) -> Result<
 pub fn run_setup(path: &std::path::Path, repeat: usize, stages: bool, quiet: bool) -> Result<ExitCode, Error> {
     let mut s = setup::load(path)?;
     let (calib, valid) = s.load_data()?;
-    let stage_times = Arc::new(Mutex::new(StageTimes::new()));
+    let clock = progress::StageClock::start();
     if stages {
-        s.spec.options.progress = stage_timer(stage_times.clone());
+        s.spec.options.progress = clock.observer();
     }
     let bar = progress::bar(repeat as u64, "{bar:40} {pos}/{len} {msg}", quiet);
     bar.set_message(format!("{}", path.display()));
-    let row = time_calibrations(&s.spec, &calib, valid.as_ref(), repeat, &bar, &stage_times).map_err(|e| s.locate(e))?;
+    let row = time_calibrations(&s.spec, &calib, valid.as_ref(), repeat, &bar, &clock).map_err(|e| s.locate(e))?;
     bar.finish_and_clear();
     print_rows(&[row], stages);
     Ok(ExitCode::SUCCESS)
@@ -153,22 +130,22 @@ struct Timed {
 }
 
 /// The median of `repeat` in-process calibrations of `calib` (validated on `valid`), with
-/// the stages `stage_times` collects (when the spec's progress is [`stage_timer`]).
+/// the median of each stage `clock` marks (when it is the spec's progress observer).
 fn time_calibrations(
     spec: &loopcal_core::calibrate::Spec,
     calib: &Campaign,
     valid: Option<&Campaign>,
     repeat: usize,
     bar: &indicatif::ProgressBar,
-    stage_times: &Mutex<StageTimes>,
+    clock: &progress::StageClock,
 ) -> Result<Timed, Error> {
     let mut times = Vec::new();
-    stage_times.lock().unwrap_or_else(|e| e.into_inner()).clear();
+    clock.clear();
     let (mut iterations, mut params) = (0, 0);
     for _ in 0..repeat {
         let t0 = Instant::now();
         let o = calibrate(spec, calib, valid)?;
-        spec.options.progress.stage(END);
+        clock.mark(END);
         times.push(t0.elapsed().as_secs_f64());
         iterations = o.solve.iterations;
         params = o.free.len();
@@ -181,7 +158,7 @@ fn time_calibrations(
         iterations,
         median: times[times.len() / 2],
         memory: peak_memory_mib(),
-        stages: median_by_stage(&stage_times.lock().unwrap_or_else(|e| e.into_inner())),
+        stages: median_by_stage(&clock.durations().0),
     })
 }
 
@@ -213,10 +190,17 @@ fn print_rows(rows: &[Timed], stages: bool) {
     }
 }
 
-/// Per stage (in order of first appearance), the median of its durations in `times`.
+/// Per stage (in order of first appearance, named without its details, [`END`] left out),
+/// the median of its durations in `times`.
 fn median_by_stage(times: &[(String, f64)]) -> Vec<(String, f64)> {
-    let mut names: Vec<&String> = Vec::new();
-    for (name, _) in times {
+    // "solving (26 parameters)" and its like: the stage's name without the details.
+    let times: Vec<(&str, f64)> = times
+        .iter()
+        .filter(|(name, _)| name != END)
+        .map(|(name, t)| (name.split(" (").next().unwrap_or(name), *t))
+        .collect();
+    let mut names: Vec<&str> = Vec::new();
+    for &(name, _) in &times {
         if !names.contains(&name) {
             names.push(name);
         }
@@ -224,9 +208,9 @@ fn median_by_stage(times: &[(String, f64)]) -> Vec<(String, f64)> {
     names
         .into_iter()
         .map(|name| {
-            let mut v: Vec<f64> = times.iter().filter(|(n, _)| n == name).map(|(_, t)| *t).collect();
+            let mut v: Vec<f64> = times.iter().filter(|(n, _)| *n == name).map(|(_, t)| *t).collect();
             v.sort_by(f64::total_cmp);
-            (name.clone(), v[v.len() / 2])
+            (name.to_string(), v[v.len() / 2])
         })
         .collect()
 }

@@ -329,8 +329,8 @@ fn errors_csv(
     let nominal = o.layout.nominal();
     let mut rows = |name: &str, poses: &[PoseRecord], scored: &(ErrorStats, ErrorStats)| -> std::io::Result<()> {
         let poses = closing_poses(&o.loops, poses);
-        let kept = |e: &ErrorStats| e.errors.len() == poses.len();
-        let kept = (kept(&scored.0) && kept(&scored.1)).then_some((&scored.0.errors[..], &scored.1.errors[..]));
+        let whole = |e: &ErrorStats| e.errors.len() == poses.len();
+        let kept = (whole(&scored.0) && whole(&scored.1)).then_some((&scored.0.errors[..], &scored.1.errors[..]));
         // One chunk per thread in flight: the text held at once stays about two MiB.
         let per_block = rayon::current_num_threads().max(1) * ERROR_ROWS_CHUNK;
         let text_of = |start: usize, block: &[PoseRecord]| -> Vec<String> {

@@ -64,6 +64,17 @@ impl StageClock {
         self.marks.lock().unwrap_or_else(|e| e.into_inner()).push((stage.to_string(), now));
     }
 
+    /// Forgets the stages marked so far.
+    pub fn clear(&self) {
+        self.marks.lock().unwrap_or_else(|e| e.into_inner()).clear();
+    }
+
+    /// The core's stage observer marking each stage on this clock.
+    pub fn observer(self: &Arc<Self>) -> Progress {
+        let clock = Arc::clone(self);
+        Progress::new(move |stage| clock.mark(stage))
+    }
+
     /// Each stage with how long it lasted (s), the last one ending now, and the time since
     /// the clock started.
     pub fn durations(&self) -> (Vec<(String, f64)>, f64) {

@@ -425,11 +425,11 @@ impl SelectionJson {
 
 /// Writes `text` to `path`, naming the file on failure.
 pub fn write_file(path: &Path, text: &str) -> Result<()> {
+    use std::io::Write;
     let fail = |e: std::io::Error| Error::input(Location::file(path), format!("cannot write file: {e}"));
     if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).map_err(fail)?;
     }
-    use std::io::Write;
     create_afresh(path).and_then(|mut f| f.write_all(text.as_bytes())).map_err(fail)
 }
 

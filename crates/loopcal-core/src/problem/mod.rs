@@ -226,7 +226,7 @@ impl<'a> CalibrationProblem<'a> {
     /// [`ordered_fold`] over `items`, in parallel when the pass is worth it.
     fn fold_in_order<I: Send, A: Send>(
         &self,
-        items: Vec<I>,
+        items: impl ExactSizeIterator<Item = I>,
         zero: impl Fn() -> A + Sync,
         fold: impl Fn(A, I) -> A + Sync,
         combine: impl Fn(A, A) -> A,
@@ -535,7 +535,7 @@ const PARTIALS: usize = 64;
 /// parallel when `parallel`), the runs' results then combined in order: the same sums in
 /// the same order on any number of threads.
 fn ordered_fold<I: Send, A: Send>(
-    items: Vec<I>,
+    items: impl ExactSizeIterator<Item = I>,
     parallel: bool,
     zero: impl Fn() -> A + Sync,
     fold: impl Fn(A, I) -> A + Sync,
@@ -543,7 +543,7 @@ fn ordered_fold<I: Send, A: Send>(
 ) -> A {
     let per_run = items.len().div_ceil(PARTIALS).max(1);
     let mut runs: Vec<Vec<I>> = Vec::with_capacity(PARTIALS);
-    let mut items = items.into_iter().peekable();
+    let mut items = items.peekable();
     while items.peek().is_some() {
         runs.push(items.by_ref().take(per_run).collect());
     }
@@ -682,8 +682,7 @@ impl CalibrationProblem<'_> {
         };
         let add = |(ga, ba): (DMatrix<f64>, DVector<f64>), (gb, bb): (DMatrix<f64>, DVector<f64>)| (ga + gb, ba + bb);
         let zero = || (DMatrix::zeros(n, n), DVector::zeros(n));
-        let items: Vec<_> = outs.into_iter().enumerate().collect();
-        self.fold_in_order(items, zero, |acc, item| add(acc, leaf(item)), add)
+        self.fold_in_order(outs.into_iter().enumerate(), zero, |acc, item| add(acc, leaf(item)), add)
     }
 
     /// The normal equations of the poses' rows at `phi` split into folds: for each fold f,
@@ -745,8 +744,7 @@ impl CalibrationProblem<'_> {
             }
             a
         };
-        let items: Vec<_> = self.block_slices(fill).into_iter().enumerate().collect();
-        self.fold_in_order(items, zero, add_block, add)
+        self.fold_in_order(self.block_slices(fill).into_iter().enumerate(), zero, add_block, add)
     }
 
     /// R and Q^T r from the normal equations `gram`, `jtr` (see [`Self::data_factor_at`]).
@@ -828,7 +826,7 @@ impl CalibrationProblem<'_> {
         let np = self.poses.len();
         let ws = self.pass_workspace(phi);
         let ws = &*ws;
-        let leaves: Vec<usize> = (0..np.div_ceil(QR_CHUNK)).collect();
+        let leaves = 0..np.div_ceil(QR_CHUNK);
         let reduce = |a: Option<(DMatrix<f64>, DVector<f64>)>, b: Option<(DMatrix<f64>, DVector<f64>)>| match (a, b) {
             (Some(a), Some((rb, qb))) => Some(stack_rows(Some(a), rb, qb)),
             (a, None) => a,
